@@ -1,0 +1,51 @@
+"""`cornet` command line. Each subcommand lives in its own module and is imported only
+when used, so `cornet agent` loads numpy, msgpack and zenoh and nothing heavier.
+
+A user's mistake (`ScenarioError`) becomes one clear message on stderr and exit status 2.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+
+# command -> (module, function, one-line help); function(argv: list[str]) -> int
+COMMANDS = {
+    "design": ("coordinator.design_cmd", "main", "design every agent's observer and controller, print the report"),
+    "simulate": ("coordinator.simulate_cmd", "main", "simulate the whole network in one process"),
+    "certify": ("coordinator.certify_cmd", "main", "monodromy certificate of the switched error dynamics"),
+    "run": ("coordinator.fleet", "main", "run a whole fleet of processes on loopback over Zenoh"),
+    "leader": ("agent.leader_process", "main", "run the leader (group exosystem) process"),
+    "agent": ("agent.process", "main", "run one agent process"),
+    "coordinator": ("coordinator.switcher", "main", "run the switching coordinator process"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: cornet COMMAND [options]   (cornet COMMAND --help for its options)", "", "commands:"]
+    lines += [f"  {name:<12} {h}" for name, (_, _, h) in COMMANDS.items()]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(_usage())
+        return 0 if argv else 2
+    cmd, rest = argv[0], argv[1:]
+    if cmd not in COMMANDS:
+        print(f"cornet: unknown command {cmd!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    mod_name, fn_name, _ = COMMANDS[cmd]
+    from shared.errors import ScenarioError
+    try:
+        fn = getattr(importlib.import_module(mod_name), fn_name)
+        return int(fn(rest) or 0)
+    except ScenarioError as exc:
+        print(f"cornet {cmd}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,404 @@
+"""Scenario files: TOML read with the standard library, checked once at the boundary.
+
+Every key is documented in docs/scenario.md. Loading checks shapes, types and
+references (graph names, agent ids); whether the stated problem is *solvable* is the
+design layer's business (`shared.design`). Both raise `ScenarioError` with a message
+that names the agent, the matrix and what was found.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ScenarioError
+
+DESIGNS = ("auto", "unified", "case1", "case2")
+DISCRETIZATIONS = ("exact", "emulate")
+
+
+@dataclass(frozen=True)
+class LeaderSpec:
+    """Group exosystem nu_0: x0' = A x0, y_d0 = C x0; D is D_0 of e_i."""
+    A: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    x_init: np.ndarray
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """Agent i: plant (A, B), outputs y_s = Cs x + Cw w, y_d = Cd x, error e = Ds x + Dw w + D0 x0,
+    and an optional individual exosystem w' = S w (q = 0 when absent)."""
+    id: int
+    A: np.ndarray
+    B: np.ndarray
+    Cs: np.ndarray
+    Cd: np.ndarray
+    Ds: np.ndarray
+    S: np.ndarray
+    Cw: np.ndarray
+    Dw: np.ndarray
+    w_init: np.ndarray
+    x_init: np.ndarray
+    F: np.ndarray | None = None
+    Ka: np.ndarray | None = None
+    Ks: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def m(self) -> int:
+        return self.B.shape[1]
+
+    @property
+    def q(self) -> int:
+        return self.S.shape[0]
+
+
+@dataclass(frozen=True)
+class GraphSpec:
+    """A leader-follower graph. `adjacency[i, j]` (0 = leader, then agents in file order)
+    is a_ij > 0 when node i hears node j."""
+    name: str
+    adjacency: np.ndarray
+
+
+@dataclass(frozen=True)
+class Switching:
+    """A periodic switching signal: `sequence` of (graph name, duration) repeated."""
+    sequence: tuple[tuple[str, float], ...]
+
+    @property
+    def period(self) -> float:
+        return float(sum(d for _, d in self.sequence))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    design: str
+    eps: float
+    theta: float
+    dt: float
+    duration: float
+    discretization: str
+    delay: int
+    leader: LeaderSpec
+    agents: tuple[AgentSpec, ...]
+    graphs: dict[str, GraphSpec]
+    switching: Switching
+    faults: tuple[dict, ...] = ()
+    source: str = ""
+    raw: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def agent_ids(self) -> list[int]:
+        return [a.id for a in self.agents]
+
+    @property
+    def p1(self) -> int:
+        return self.agents[0].Cs.shape[0]
+
+    @property
+    def p2(self) -> int:
+        return self.leader.C.shape[0]
+
+    def with_overrides(self, **kw) -> "Scenario":
+        """A copy with some top-level values replaced (dt, duration, eps, delay, ...),
+        re-checked like the file itself."""
+        new = replace(self, **kw)
+        _check_time(new)
+        _check_observer(new.eps, new.theta)
+        return new
+
+
+# --------------------------------------------------------------------------- parsing
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and check a scenario file. Raises ScenarioError naming what is wrong."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(f"scenario file not found: {p}") from None
+    except OSError as exc:
+        raise ScenarioError(f"cannot read scenario file {p}: {exc.strerror}") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+    return parse_scenario(doc, source=str(p))
+
+
+def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
+    known = {"name", "design", "observer", "time", "leader", "agent", "graph", "switching", "fault"}
+    unknown = sorted(set(doc) - known)
+    if unknown:
+        raise ScenarioError(f"{source}: unknown top-level key(s) {unknown}; known keys are {sorted(known)}")
+    name = _get(doc, "name", str, "the scenario")
+    design = doc.get("design", "auto")
+    if design not in DESIGNS:
+        raise ScenarioError(f"design = {design!r} is not one of {list(DESIGNS)}")
+
+    obs = _table(doc, "observer")
+    eps = _number(obs, "eps", "[observer]")
+    theta = _number(obs, "theta", "[observer]")
+    _check_observer(eps, theta)
+
+    tim = _table(doc, "time")
+    dt = _number(tim, "dt", "[time]")
+    duration = _number(tim, "duration", "[time]")
+    discretization = tim.get("discretization", "exact")
+    if discretization not in DISCRETIZATIONS:
+        raise ScenarioError(f"[time] discretization = {discretization!r} is not one of {list(DISCRETIZATIONS)}")
+    delay = tim.get("delay", 0)
+    if not isinstance(delay, int) or isinstance(delay, bool) or delay not in (0, 1):
+        raise ScenarioError(f"[time] delay = {delay!r}: must be 0 (same-step exchange) or 1 (one step of message delay)")
+
+    leader = _parse_leader(_table(doc, "leader"))
+    agent_docs = doc.get("agent")
+    if not isinstance(agent_docs, list) or not agent_docs:
+        raise ScenarioError("missing [[agent]] tables: a scenario needs at least one agent")
+    agents = tuple(_parse_agent(a, k, leader) for k, a in enumerate(agent_docs))
+    ids = [a.id for a in agents]
+    dup = sorted({i for i in ids if ids.count(i) > 1})
+    if dup:
+        raise ScenarioError(f"agent id(s) {dup} appear more than once")
+    p1 = {a.id: a.Cs.shape[0] for a in agents}
+    if len(set(p1.values())) > 1:
+        raise ScenarioError(f"all agents must have the same number of rows in Cs (p1); found {p1}")
+
+    graph_docs = doc.get("graph")
+    if not isinstance(graph_docs, list) or not graph_docs:
+        raise ScenarioError("missing [[graph]] tables: a scenario needs at least one graph")
+    graphs: dict[str, GraphSpec] = {}
+    for k, g in enumerate(graph_docs):
+        spec = _parse_graph(g, k, ids)
+        if spec.name in graphs:
+            raise ScenarioError(f"graph name {spec.name!r} appears more than once")
+        graphs[spec.name] = spec
+
+    switching = _parse_switching(_table(doc, "switching"), graphs)
+    faults = tuple(doc.get("fault", []) or [])
+    sc = Scenario(name=name, design=design, eps=eps, theta=theta, dt=dt, duration=duration,
+                  discretization=discretization, delay=delay, leader=leader, agents=agents,
+                  graphs=graphs, switching=switching, faults=faults, source=source, raw=doc)
+    _check_time(sc)
+    return sc
+
+
+def _check_observer(eps: float, theta: float) -> None:
+    if not (0.0 < eps <= 1.0):
+        raise ScenarioError(f"[observer] eps = {eps:g} is outside (0, 1]")
+    if not theta > 0.0:
+        raise ScenarioError(f"[observer] theta = {theta:g} must be positive")
+
+
+def _check_time(sc: Scenario) -> None:
+    if not sc.dt > 0:
+        raise ScenarioError(f"[time] dt = {sc.dt:g} must be positive")
+    if not sc.duration > 0:
+        raise ScenarioError(f"[time] duration = {sc.duration:g} must be positive")
+    for gname, d in sc.switching.sequence:
+        steps = d / sc.dt
+        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+            raise ScenarioError(
+                f"dt = {sc.dt:g} s does not divide the switching duration {d:g} s of graph {gname!r} "
+                f"({steps:.6g} steps); choose a dt that divides every duration")
+
+
+def _get(doc: dict, key: str, typ, where: str):
+    if key not in doc:
+        raise ScenarioError(f"{where}: missing key {key!r}")
+    val = doc[key]
+    if not isinstance(val, typ):
+        raise ScenarioError(f"{where}: {key} = {val!r} must be a {typ.__name__}")
+    return val
+
+
+def _table(doc: dict, key: str) -> dict:
+    if key not in doc:
+        raise ScenarioError(f"missing table [{key}]")
+    if not isinstance(doc[key], dict):
+        raise ScenarioError(f"[{key}] must be a table")
+    return doc[key]
+
+
+def _number(doc: dict, key: str, where: str) -> float:
+    if key not in doc:
+        raise ScenarioError(f"{where}: missing key {key!r}")
+    v = doc[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ScenarioError(f"{where}: {key} = {v!r} must be a finite number")
+    return float(v)
+
+
+def _matrix(doc: dict, key: str, where: str, rows: int | None = None, cols: int | None = None,
+            required: bool = True) -> np.ndarray | None:
+    if key not in doc:
+        if required:
+            raise ScenarioError(f"{where}: missing matrix {key}")
+        return None
+    v = doc[key]
+    if not isinstance(v, list) or not v or not all(isinstance(r, list) for r in v):
+        raise ScenarioError(f"{where}: {key} must be a non-empty list of rows, e.g. [[1, 0], [0, 1]]; got {v!r}")
+    widths = {len(r) for r in v}
+    if len(widths) != 1 or 0 in widths:
+        raise ScenarioError(f"{where}: rows of {key} have different or zero lengths {sorted(widths)}")
+    for r_i, r in enumerate(v):
+        for c_i, x in enumerate(r):
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                raise ScenarioError(f"{where}: {key}[{r_i}][{c_i}] = {x!r} is not a finite number")
+    M = np.array(v, dtype=float)
+    if rows is not None and M.shape[0] != rows:
+        raise ScenarioError(f"{where}: {key} has {M.shape[0]} rows, expected {rows} (it is {M.shape[0]}x{M.shape[1]})")
+    if cols is not None and M.shape[1] != cols:
+        raise ScenarioError(f"{where}: {key} has {M.shape[1]} columns, expected {cols} (it is {M.shape[0]}x{M.shape[1]})")
+    return M
+
+
+def _vector(doc: dict, key: str, where: str, length: int, default: float | None = None) -> np.ndarray:
+    if key not in doc:
+        if default is None:
+            raise ScenarioError(f"{where}: missing vector {key}")
+        return np.full(length, default, dtype=float)
+    v = doc[key]
+    if not isinstance(v, list):
+        raise ScenarioError(f"{where}: {key} must be a list of {length} numbers; got {v!r}")
+    for c_i, x in enumerate(v):
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            raise ScenarioError(f"{where}: {key}[{c_i}] = {x!r} is not a finite number")
+    if len(v) != length:
+        raise ScenarioError(f"{where}: {key} has {len(v)} entries, expected {length}")
+    return np.array(v, dtype=float)
+
+
+def _square(M: np.ndarray, name: str, where: str) -> int:
+    if M.shape[0] != M.shape[1]:
+        raise ScenarioError(f"{where}: {name} must be square; it is {M.shape[0]}x{M.shape[1]}")
+    return M.shape[0]
+
+
+def _parse_leader(doc: dict) -> LeaderSpec:
+    w = "[leader]"
+    A = _matrix(doc, "A", w)
+    n0 = _square(A, "A", w)
+    C = _matrix(doc, "C", w, cols=n0)
+    D = _matrix(doc, "D", w, cols=n0)
+    x = _vector(doc, "x_init", w, n0)
+    return LeaderSpec(A=A, C=C, D=D, x_init=x)
+
+
+def _parse_agent(doc: dict, k: int, leader: LeaderSpec) -> AgentSpec:
+    if not isinstance(doc, dict):
+        raise ScenarioError(f"[[agent]] number {k + 1} must be a table")
+    if "id" not in doc:
+        raise ScenarioError(f"[[agent]] number {k + 1}: missing key 'id'")
+    aid = doc["id"]
+    if isinstance(aid, bool) or not isinstance(aid, int) or aid < 1:
+        raise ScenarioError(f"[[agent]] number {k + 1}: id = {aid!r} must be a positive integer (0 is the leader)")
+    w = f"agent {aid}"
+    A = _matrix(doc, "A", w)
+    n = _square(A, "A", w)
+    B = _matrix(doc, "B", w, rows=n)
+    Cs = _matrix(doc, "Cs", w, cols=n)
+    p2, n0 = leader.C.shape
+    Cd = _matrix(doc, "Cd", w, rows=p2, cols=n)
+    r = leader.D.shape[0]
+    Ds = _matrix(doc, "Ds", w, rows=r, cols=n)
+    exo_keys = [kk for kk in ("S", "Cw", "Dw", "w_init") if kk in doc]
+    if exo_keys and len(exo_keys) != 4:
+        missing = [kk for kk in ("S", "Cw", "Dw", "w_init") if kk not in doc]
+        raise ScenarioError(f"{w}: the individual exosystem needs S, Cw, Dw and w_init together; missing {missing}")
+    if exo_keys:
+        S = _matrix(doc, "S", w)
+        q = _square(S, "S", w)
+        Cw = _matrix(doc, "Cw", w, rows=Cs.shape[0], cols=q)
+        Dw = _matrix(doc, "Dw", w, rows=r, cols=q)
+        w0 = _vector(doc, "w_init", w, q)
+    else:
+        S = np.zeros((0, 0)); Cw = np.zeros((Cs.shape[0], 0)); Dw = np.zeros((r, 0)); w0 = np.zeros(0)
+    x0 = _vector(doc, "x_init", w, n, default=0.0)
+    m = B.shape[1]
+    F = _matrix(doc, "F", w, rows=m, cols=n, required=False)
+    Ka = _matrix(doc, "Ka", w, rows=n + S.shape[0], cols=Cs.shape[0], required=False)
+    Ks = _matrix(doc, "Ks", w, rows=S.shape[0], cols=Cs.shape[0], required=False) if S.shape[0] else None
+    unknown = sorted(set(doc) - {"id", "A", "B", "Cs", "Cd", "Ds", "S", "Cw", "Dw", "w_init", "x_init", "F", "Ka", "Ks"})
+    if unknown:
+        raise ScenarioError(f"{w}: unknown key(s) {unknown}")
+    return AgentSpec(id=aid, A=A, B=B, Cs=Cs, Cd=Cd, Ds=Ds, S=S, Cw=Cw, Dw=Dw, w_init=w0, x_init=x0,
+                     F=F, Ka=Ka, Ks=Ks)
+
+
+def _parse_graph(doc: dict, k: int, ids: list[int]) -> GraphSpec:
+    if not isinstance(doc, dict) or "name" not in doc or not isinstance(doc["name"], str):
+        raise ScenarioError(f"[[graph]] number {k + 1}: missing string key 'name'")
+    name = doc["name"]
+    w = f"graph {name!r}"
+    N = len(ids) + 1
+    index = {0: 0, **{aid: j + 1 for j, aid in enumerate(ids)}}
+    has_e, has_a = "edges" in doc, "adjacency" in doc
+    if has_e == has_a:
+        raise ScenarioError(f"{w}: give exactly one of 'edges' or 'adjacency'")
+    if has_a:
+        Adj = _matrix(doc, "adjacency", w, rows=N, cols=N)
+        if np.any(Adj < 0):
+            raise ScenarioError(f"{w}: adjacency has negative entries")
+        if np.any(np.diag(Adj) != 0):
+            raise ScenarioError(f"{w}: adjacency must have a zero diagonal (a_ii = 0)")
+        if np.any(Adj[0] != 0):
+            raise ScenarioError(f"{w}: the leader (row 0 of adjacency) has no parent; row 0 must be zero")
+    else:
+        edges = doc["edges"]
+        if not isinstance(edges, list):
+            raise ScenarioError(f"{w}: edges must be a list of [parent, child] or [parent, child, weight]")
+        Adj = np.zeros((N, N))
+        for e in edges:
+            if (not isinstance(e, list) or len(e) not in (2, 3)
+                    or not all(isinstance(v, int) and not isinstance(v, bool) for v in e[:2])):
+                raise ScenarioError(f"{w}: edge {e!r} must be [parent, child] or [parent, child, weight] with integer ids")
+            parent, child = e[0], e[1]
+            weight = e[2] if len(e) == 3 else 1.0
+            if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not (weight > 0 and math.isfinite(weight)):
+                raise ScenarioError(f"{w}: edge {e!r} has weight {weight!r}; weights must be positive numbers")
+            for v in (parent, child):
+                if v not in index:
+                    raise ScenarioError(f"{w}: edge {e!r} names node {v}, which is neither the leader 0 nor an agent id {ids}")
+            if child == 0:
+                raise ScenarioError(f"{w}: edge {e!r} points into the leader; the leader has no parent")
+            if parent == child:
+                raise ScenarioError(f"{w}: edge {e!r} is a self-loop")
+            Adj[index[child], index[parent]] = float(weight)
+    return GraphSpec(name=name, adjacency=Adj)
+
+
+def _parse_switching(doc: dict, graphs: dict[str, GraphSpec]) -> Switching:
+    w = "[switching]"
+    seq = doc.get("sequence")
+    if not isinstance(seq, list) or not seq:
+        raise ScenarioError(f"{w}: missing sequence = [[graph, duration], ...]")
+    out = []
+    for item in seq:
+        if (not isinstance(item, list) or len(item) != 2 or not isinstance(item[0], str)
+                or isinstance(item[1], bool) or not isinstance(item[1], (int, float))):
+            raise ScenarioError(f"{w}: sequence entry {item!r} must be [graph name, duration]")
+        gname, d = item
+        if gname not in graphs:
+            raise ScenarioError(f"{w}: sequence names unknown graph {gname!r}; graphs are {sorted(graphs)}")
+        if not (d > 0 and math.isfinite(d)):
+            raise ScenarioError(f"{w}: duration {d!r} of graph {gname!r} must be positive")
+        out.append((gname, float(d)))
+    sw = Switching(sequence=tuple(out))
+    if "period" in doc:
+        period = doc["period"]
+        if isinstance(period, bool) or not isinstance(period, (int, float)):
+            raise ScenarioError(f"{w}: period = {period!r} must be a number")
+        if abs(period - sw.period) > 1e-9 * max(1.0, sw.period):
+            raise ScenarioError(f"{w}: period = {period:g} but the durations of sequence add up to {sw.period:g}")
+    return sw
