@@ -1,0 +1,128 @@
+"""Key expressions of a cornet fleet: one root ``cornet/<fleet>/...`` and liveliness under
+``@cornet_lv/<fleet>/...`` (the convention of rmw_zenoh's ``@ros2_lv``). The layout is
+documented in docs/runtime.md; every process builds its keys here and nowhere else.
+
+Node ids: the leader is node 0, agents are their scenario ids (>= 1). The coordinator
+has no node id; on the wire it signs as ``COORDINATOR_ID`` (-1).
+"""
+from __future__ import annotations
+
+import re
+
+COORDINATOR_ID = -1
+LEADER_ID = 0
+
+_FLEET_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
+
+
+def check_fleet(name: str) -> str:
+    """A fleet name is one key chunk: letters, digits, '_' and '-' (no '/', '*', '$', '@')."""
+    if not isinstance(name, str) or not _FLEET_RE.match(name):
+        from .errors import ScenarioError
+        raise ScenarioError(f"fleet name {name!r} must be non-empty and use only letters, digits, '_' and '-'")
+    return name
+
+
+def role_of(node: int) -> str:
+    return "leader" if node == LEADER_ID else "agent"
+
+
+class FleetKeys:
+    """All key expressions of one fleet."""
+
+    def __init__(self, fleet: str):
+        self.fleet = check_fleet(fleet)
+        self.root = f"cornet/{fleet}"
+        self.lv_root = f"@cornet_lv/{fleet}"
+
+    def _node(self, node: int) -> str:
+        return f"{self.root}/leader" if node == LEADER_ID else f"{self.root}/agent/{node}"
+
+    # ---------------------------------------------------------------- control path
+    def out(self, node: int) -> str:
+        """A node's per-step output: agent (k, y_d, yhat), leader (k, y_d0)."""
+        return f"{self._node(node)}/out"
+
+    def assign(self, agent: int) -> str:
+        """Neighbour assignments for one agent, published by the coordinator."""
+        return f"{self.root}/agent/{agent}/assign"
+
+    def edges(self, node: int) -> str:
+        """A source node's confirmed out-edges (readiness barrier), read by the coordinator."""
+        return f"{self._node(node)}/edges"
+
+    def progress(self, node: int) -> str:
+        """Last completed step of a node (lockstep flow control) and its counters."""
+        return f"{self._node(node)}/progress"
+
+    @property
+    def progress_all(self) -> str:
+        return f"{self.root}/*/**/progress"
+
+    @property
+    def edges_all(self) -> str:
+        return f"{self.root}/*/**/edges"
+
+    @property
+    def clock(self) -> str:
+        """Coordinator -> all: lockstep grant (highest step that may run) and start / stop."""
+        return f"{self.root}/clock"
+
+    # ---------------------------------------------------------------- recording only
+    def telemetry(self, node: int) -> str:
+        """Ground truth for the recorder; the control path never subscribes to it."""
+        return f"{self.root}/telemetry/leader" if node == LEADER_ID else f"{self.root}/telemetry/agent/{node}"
+
+    @property
+    def telemetry_all(self) -> str:
+        return f"{self.root}/telemetry/**"
+
+    def report(self, node: int) -> str:
+        """A node's final counters at the end of a run."""
+        return f"{self._node(node)}/report"
+
+    @property
+    def report_all(self) -> str:
+        return f"{self.root}/*/**/report"
+
+    # ---------------------------------------------------------------- bundles
+    def bundle(self, node: int) -> str:
+        """Queryable served by the coordinator: the node's msgpack bundle (shared/bundle.py)."""
+        return f"{self.root}/bundle/leader" if node == LEADER_ID else f"{self.root}/bundle/agent/{node}"
+
+    # ---------------------------------------------------------------- liveliness
+    def alive(self, role: str, node: int | None = None) -> str:
+        """One token per process: @cornet_lv/<fleet>/<role>/<id> (coordinator: .../coordinator/0)."""
+        return f"{self.lv_root}/{role}/{0 if node is None else node}"
+
+    @property
+    def alive_all(self) -> str:
+        return f"{self.lv_root}/**"
+
+    def edge_token(self, src: int, dst: int) -> str:
+        """Declared by dst after its subscriber to src's output; seen by src (readiness barrier)."""
+        return f"{self.lv_root}/edge/{src}/{dst}"
+
+    def edge_tokens_from(self, src: int) -> str:
+        return f"{self.lv_root}/edge/{src}/*"
+
+
+def parse_alive(key: str) -> tuple[str, int] | None:
+    """'@cornet_lv/<fleet>/<role>/<id>' -> (role, id); None for anything else (edge tokens)."""
+    parts = str(key).split("/")
+    if len(parts) != 4 or parts[2] not in ("leader", "agent", "coordinator"):
+        return None
+    try:
+        return parts[2], int(parts[3])
+    except ValueError:
+        return None
+
+
+def parse_edge_token(key: str) -> tuple[int, int] | None:
+    parts = str(key).split("/")
+    if len(parts) != 5 or parts[2] != "edge":
+        return None
+    try:
+        return int(parts[3]), int(parts[4])
+    except ValueError:
+        return None

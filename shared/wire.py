@@ -1,0 +1,145 @@
+"""Wire format of every cornet message: one msgpack array in the Zenoh payload.
+
+    [version, kind, sender, step, ...body]
+
+Everything travels in the payload (no attachment) so that one decode validates a whole
+message: a sample whose header and body disagree cannot exist. Vectors are msgpack
+``bin`` of little-endian float64 (bit exact: a lockstep run reproduces the simulation bit
+for bit). The kinds and their bodies are listed in docs/runtime.md.
+
+Decoding never raises anything but `Invalid`, whose `.reason` is one of `REASONS`; the
+receivers count invalid samples by reason and drop them.
+"""
+from __future__ import annotations
+
+import math
+
+import msgpack
+import numpy as np
+
+WIRE_VERSION = 1
+
+OUT = 1            # agent: y_d, yhat | leader: y_d0, b""
+TELEM_AGENT = 2    # x, w, u, z, y_s, y_d, yhat (ground truth for the recorder)
+TELEM_LEADER = 3   # x0
+ASSIGN = 4         # graph name, [[node, weight], ...] valid for steps m >= step
+CLOCK = 5          # command ("grant" | "start" | "stop"), argument
+PROGRESS = 6       # counters dict; step = last completed step
+EDGES = 7          # [dst, ...]: agents whose subscriber to the sender's output is confirmed
+REPORT = 8         # final counters dict; step = last completed step
+
+KINDS = {OUT: 2, TELEM_AGENT: 7, TELEM_LEADER: 1, ASSIGN: 2, CLOCK: 2, PROGRESS: 1, EDGES: 1, REPORT: 1}
+
+REASONS = ("decode", "version", "kind", "sender", "step", "dims", "nonfinite", "old_step", "ahead", "duplicate")
+
+_F8 = np.dtype("<f8")
+_pack = msgpack.Packer(use_bin_type=True).pack
+
+
+class Invalid(Exception):
+    """A received sample that must be dropped; `reason` is one of REASONS."""
+
+    def __init__(self, reason: str, detail: str = ""):
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason = reason
+
+
+# --------------------------------------------------------------------------- encode
+def encode_out(sender: int, k: int, y_d: np.ndarray, yhat: np.ndarray | None) -> bytes:
+    return _pack([WIRE_VERSION, OUT, sender, k, y_d.tobytes(), b"" if yhat is None else yhat.tobytes()])
+
+
+def encode_telem_agent(sender: int, k: int, x, w, u, z, y_s, y_d, yhat) -> bytes:
+    return _pack([WIRE_VERSION, TELEM_AGENT, sender, k, x.tobytes(), w.tobytes(), u.tobytes(), z.tobytes(),
+                  y_s.tobytes(), y_d.tobytes(), yhat.tobytes()])
+
+
+def encode_telem_leader(k: int, x0: np.ndarray) -> bytes:
+    return _pack([WIRE_VERSION, TELEM_LEADER, 0, k, x0.tobytes()])
+
+
+def encode(kind: int, sender: int, k: int, *body) -> bytes:
+    return _pack([WIRE_VERSION, kind, sender, k, *body])
+
+
+# --------------------------------------------------------------------------- decode
+def _header(data: bytes) -> list:
+    try:
+        msg = msgpack.unpackb(data, raw=False, use_list=True, strict_map_key=False)
+    except Exception as exc:  # msgpack raises several types (ExtraData, ValueError, ...)
+        raise Invalid("decode", type(exc).__name__) from None
+    if not isinstance(msg, list) or len(msg) < 4:
+        raise Invalid("decode", "not a cornet message array")
+    v, kind, sender, k = msg[0], msg[1], msg[2], msg[3]
+    if v != WIRE_VERSION or type(v) is not int:
+        raise Invalid("version", f"{v!r} (expected {WIRE_VERSION})")
+    if type(kind) is not int or kind not in KINDS or len(msg) != 4 + KINDS[kind]:
+        raise Invalid("kind", f"{kind!r} with {len(msg) - 4} body fields")
+    if type(sender) is not int:
+        raise Invalid("sender", repr(sender))
+    if type(k) is not int or k < -1 or k > 2**62:
+        raise Invalid("step", repr(k))
+    return msg
+
+
+def vector(b, n: int, what: str = "vector") -> np.ndarray:
+    """bin -> float64 vector of length n, finite (raises Invalid)."""
+    if not isinstance(b, bytes) or len(b) != 8 * n:
+        raise Invalid("dims", f"{what}: {len(b) if isinstance(b, bytes) else type(b).__name__} bytes, expected {8 * n}")
+    a = np.frombuffer(b, dtype=_F8)
+    if n and not np.isfinite(a).all():
+        raise Invalid("nonfinite", what)
+    return a
+
+
+def decode_out(data: bytes, sender: int, p2: int, out: np.ndarray) -> int:
+    """Validate an OUT sample from `sender` and write r = y_d - yhat (leader: y_d0) into
+    `out` (p2,). Returns the step index. Raises Invalid."""
+    msg = _header(data)
+    if msg[1] != OUT:
+        raise Invalid("kind", f"{msg[1]} on an output key")
+    if msg[2] != sender:
+        raise Invalid("sender", f"{msg[2]} on the key of node {sender}")
+    k = msg[3]
+    if k < 0:
+        raise Invalid("step", repr(k))
+    y = vector(msg[4], p2, "y_d")
+    if sender == 0:
+        if msg[5] != b"":
+            raise Invalid("dims", "leader output carries a yhat")
+        out[:] = y
+    else:
+        np.subtract(y, vector(msg[5], p2, "yhat"), out=out)
+    return k
+
+
+def decode(data: bytes, kind: int | None = None, sender: int | None = None) -> list:
+    """Validate the header (and the kind / sender when given); return the message list.
+    Bodies other than OUT are checked by their consumer (shapes known only there)."""
+    msg = _header(data)
+    if kind is not None and msg[1] != kind:
+        raise Invalid("kind", f"{msg[1]} (expected {kind})")
+    if sender is not None and msg[2] != sender:
+        raise Invalid("sender", f"{msg[2]} (expected {sender})")
+    return msg
+
+
+def decode_assign(data: bytes) -> tuple[int, str, tuple[tuple[int, float], ...]]:
+    msg = decode(data, ASSIGN, -1)
+    graph, nbrs = msg[4], msg[5]
+    if not isinstance(graph, str) or not isinstance(nbrs, list):
+        raise Invalid("decode", "assignment body")
+    out = []
+    for e in nbrs:
+        if (not isinstance(e, list) or len(e) != 2 or type(e[0]) is not int
+                or not isinstance(e[1], (int, float)) or isinstance(e[1], bool)
+                or not math.isfinite(e[1]) or not e[1] > 0):
+            raise Invalid("decode", f"assignment entry {e!r}")
+        out.append((e[0], float(e[1])))
+    return msg[3], graph, tuple(out)
+
+
+def counters_dict(obj) -> dict:
+    if not isinstance(obj, dict) or not all(isinstance(k, str) for k in obj):
+        raise Invalid("decode", "counters")
+    return obj
