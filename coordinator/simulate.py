@@ -103,9 +103,8 @@ def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress:
     seg_nb = {}
     for s in fd.schedule.segments:
         seg_nb[s.graph] = [[(node[j], wgt) for j, wgt in fd.schedule.neighbours_in_graph(s.graph, i)] for i in ids]
-    seg_of_step = fd.schedule._seg_of
     segs = fd.schedule.segments
-    P = fd.schedule.period_steps
+    seg_of_step = np.array([fd.schedule.segment_index(k) for k in range(steps)], dtype=np.int64)
     bar = _Progress(steps) if progress else None
     for k in range(steps):
         slot = k % slots
@@ -118,7 +117,7 @@ def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress:
             hist_r[slot, a + 1] = st.r
         m = k - delay
         if m >= 0:
-            nbs = seg_nb[segs[seg_of_step[m % P]].graph]
+            nbs = seg_nb[segs[seg_of_step[m]].graph]
             mslot = m % slots
             for a, st in enumerate(agents):
                 nb = nbs[a]
@@ -144,7 +143,7 @@ def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress:
             bar.update(k + 1)
     if bar is not None:
         bar.close()
-    res.graph = [segs[seg_of_step[k % P]].graph for k in range(0, steps)]
+    res.graph = [segs[g].graph for g in seg_of_step]
     return res
 
 

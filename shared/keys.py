@@ -99,12 +99,10 @@ class FleetKeys:
     def alive_all(self) -> str:
         return f"{self.lv_root}/**"
 
-    def edge_token(self, src: int, dst: int) -> str:
-        """Declared by dst after its subscriber to src's output; seen by src (readiness barrier)."""
-        return f"{self.lv_root}/edge/{src}/{dst}"
-
-    def edge_tokens_from(self, src: int) -> str:
-        return f"{self.lv_root}/edge/{src}/*"
+    def edge_token(self, src: int, dst: int, switch: int) -> str:
+        """Declared by dst, after its subscriber to src's output, for the assignment that
+        takes effect at step `switch`; seen by src (readiness barrier, docs/runtime.md)."""
+        return f"{self.lv_root}/edge/{src}/{dst}/{switch}"
 
 
 def parse_alive(key: str) -> tuple[str, int] | None:
@@ -118,11 +116,12 @@ def parse_alive(key: str) -> tuple[str, int] | None:
         return None
 
 
-def parse_edge_token(key: str) -> tuple[int, int] | None:
+def parse_edge_token(key: str) -> tuple[int, int, int] | None:
+    """'@cornet_lv/<fleet>/edge/<src>/<dst>/<switch>' -> (src, dst, switch); None otherwise."""
     parts = str(key).split("/")
-    if len(parts) != 5 or parts[2] != "edge":
+    if len(parts) != 6 or parts[2] != "edge":
         return None
     try:
-        return int(parts[3]), int(parts[4])
+        return int(parts[3]), int(parts[4]), int(parts[5])
     except ValueError:
         return None

@@ -74,6 +74,7 @@ class GraphSpec:
 class Switching:
     """A periodic switching signal: `sequence` of (graph name, duration) repeated."""
     sequence: tuple[tuple[str, float], ...]
+    repeat: bool = True          # False: play the sequence once, then keep its last graph
 
     @property
     def period(self) -> float:
@@ -394,7 +395,13 @@ def _parse_switching(doc: dict, graphs: dict[str, GraphSpec]) -> Switching:
         if not (d > 0 and math.isfinite(d)):
             raise ScenarioError(f"{w}: duration {d!r} of graph {gname!r} must be positive")
         out.append((gname, float(d)))
-    sw = Switching(sequence=tuple(out))
+    repeat = doc.get("repeat", True)
+    if not isinstance(repeat, bool):
+        raise ScenarioError(f"{w}: repeat = {repeat!r} must be true or false")
+    unknown = sorted(set(doc) - {"sequence", "period", "repeat"})
+    if unknown:
+        raise ScenarioError(f"{w}: unknown key(s) {unknown}")
+    sw = Switching(sequence=tuple(out), repeat=repeat)
     if "period" in doc:
         period = doc["period"]
         if isinstance(period, bool) or not isinstance(period, (int, float)):

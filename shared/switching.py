@@ -34,6 +34,7 @@ class SwitchSchedule:
             start += n
         self.segments = tuple(segs)
         self.period_steps = start
+        self.repeat = sc.switching.repeat
         self._seg_of = np.repeat(np.arange(len(segs)), [s.steps for s in segs])
         # in-neighbours per (graph, agent): tuple of (node id, weight), leader first
         self._nb: dict[tuple[str, int], tuple[tuple[int, float], ...]] = {}
@@ -43,8 +44,13 @@ class SwitchSchedule:
                 row = g.adjacency[self.index[aid]]
                 self._nb[(name, aid)] = tuple((j, float(row[self.index[j]])) for j in nodes if row[self.index[j]] > 0)
 
+    def segment_index(self, k: int) -> int:
+        if not self.repeat and k >= self.period_steps:
+            return len(self.segments) - 1          # a one-shot sequence keeps its last graph
+        return int(self._seg_of[k % self.period_steps])
+
     def segment_at(self, k: int) -> Segment:
-        return self.segments[int(self._seg_of[k % self.period_steps])]
+        return self.segments[self.segment_index(k)]
 
     def graph_at(self, k: int) -> str:
         return self.segment_at(k).graph
@@ -58,6 +64,8 @@ class SwitchSchedule:
     def switch_steps(self, total_steps: int) -> list[tuple[int, str]]:
         """(first step, graph) of every interval that starts before total_steps."""
         out, k0 = [], 0
+        if not self.repeat:
+            return [(s.start, s.graph) for s in self.segments if s.start < total_steps]
         while k0 < total_steps:
             for s in self.segments:
                 if k0 + s.start >= total_steps:

@@ -1,0 +1,111 @@
+"""Scenario-level certificates: the exact verdicts of the monodromy for the continuous
+design and the fixed-step maps the runtime executes, beside the paper's sufficient
+conditions, and how much empty-graph time each tolerates."""
+from __future__ import annotations
+
+import numpy as np
+
+from shared.certificate import Certificate, continuous_monodromy, discrete_monodromy
+from shared.design import FleetDesign, design_fleet
+from shared.errors import ScenarioError
+
+
+def require_periodic(fd: FleetDesign) -> None:
+    sw = fd.scenario.switching
+    if not sw.repeat:
+        raise ScenarioError("certify needs a periodic switching signal, but [switching] repeat = false "
+                            "(the sequence plays once and then keeps its last graph); the monodromy is defined "
+                            "for periodic signals only. Use the paper's dwell-time quantities in `cornet design`.")
+
+
+def _segments(fd: FleetDesign, sequence=None):
+    sc = fd.scenario
+    seq = sequence if sequence is not None else sc.switching.sequence
+    return [(sc.graphs[g].adjacency, d) for g, d in seq]
+
+
+def continuous_certificate(fd: FleetDesign, sequence=None) -> Certificate:
+    sc = fd.scenario
+    return continuous_monodromy([fd.continuous[i] for i in sc.agent_ids],
+                                [(a.A, a.B, a.Cs, a.Cd) for a in sc.agents], _segments(fd, sequence))
+
+
+def discrete_certificate(fd: FleetDesign, discretization: str | None = None, sequence=None) -> Certificate:
+    sc = fd.scenario
+    bundles = fd.bundles(discretization)
+    segs = [(adj, max(1, int(round(d / sc.dt)))) for adj, d in _segments(fd, sequence)]
+    return discrete_monodromy([bundles[i] for i in sc.agent_ids], segs, sc.dt, sc.delay)
+
+
+def with_empty_share(fd: FleetDesign, share: float):
+    """The switching sequence with the same period, the empty-graph (no spanning tree)
+    intervals taking `share` of it and the connected ones shrunk proportionally."""
+    seq = fd.scenario.switching.sequence
+    conn = [fd.graphs[g]["spanning_tree"] for g, _ in seq]
+    P = sum(d for _, d in seq)
+    Tc = sum(d for (g, d), c in zip(seq, conn) if c)
+    Td = P - Tc
+    if Td == 0 or Tc == 0:
+        return None
+    return [(g, d * (share * P / Td if not c else (1 - share) * P / Tc)) for (g, d), c in zip(seq, conn)]
+
+
+def critical_empty_share(fd: FleetDesign, which: str, tol: float = 0.005) -> float | None:
+    """Largest share of each period the empty graphs may take with the monodromy still
+    contracting (bisection; the certificate is exact, the share is resolved to `tol`)."""
+    def ok(share):
+        seq = with_empty_share(fd, share)
+        if which == "continuous":
+            return continuous_certificate(fd, seq).converges
+        return discrete_certificate(fd, which, seq).converges
+    if with_empty_share(fd, 0.5) is None:
+        return None
+    lo, hi = 0.0, 0.999
+    if ok(hi):
+        return hi
+    if not ok(lo + tol):
+        return 0.0
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def eps_sweep(fd: FleetDesign, grid=None) -> dict:
+    sc = fd.scenario
+    grid = np.round(np.arange(0.05, 1.0001, 0.05), 4) if grid is None else grid
+    rows = []
+    for eps in grid:
+        f2 = design_fleet(sc.with_overrides(eps=float(eps)))
+        c = continuous_certificate(f2)
+        e = discrete_certificate(f2, "emulate")
+        rows.append({"eps": float(eps), "continuous_rate": c.decay_rate, "continuous_converges": c.converges,
+                     "emulate_rate": e.decay_rate, "emulate_converges": e.converges})
+
+    def ranges(key):
+        out, start = [], None
+        for r in rows + [{"eps": None, key: False}]:
+            if r[key] and start is None:
+                start = r["eps"]
+            if not r[key] and start is not None:
+                out.append([start, prev])
+                start = None
+            prev = r["eps"]
+        return out
+    return {"grid": rows, "continuous_converges_for": ranges("continuous_converges"),
+            "emulate_converges_for": ranges("emulate_converges")}
+
+
+def empty_graph_growth(fd: FleetDesign, which: str) -> float:
+    """Growth rate (1/s) of the closed-loop error while the graph is empty: ln rho(M_empty)/dt
+    for fixed-step maps, max Re eig of the generator for the continuous design."""
+    sc = fd.scenario
+    empty = [g for g, v in fd.graphs.items() if not v["spanning_tree"]]
+    if not empty:
+        return float("nan")
+    g = empty[0]
+    if which == "continuous":
+        c = continuous_certificate(fd, [(g, 1.0)])
+        return c.decay_rate
+    c = discrete_certificate(fd, which, [(g, sc.dt)])
+    return c.decay_rate

@@ -1,0 +1,83 @@
+"""Helpers shared by the user-facing commands: scenario loading with command-line
+overrides, checked numbers, and atomic file output (nothing half-written)."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+from shared.errors import ScenarioError
+from shared.scenario import Scenario, load_scenario
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports bad arguments as a ScenarioError (exit 2, one message)."""
+
+    def error(self, message):
+        raise ScenarioError(f"{self.prog}: {message}")
+
+
+def parser(prog: str, description: str) -> argparse.ArgumentParser:
+    return _Parser(prog=prog, description=description)
+
+
+def add_time_overrides(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--dt", type=float, help="fixed step in seconds (overrides [time] dt)")
+    p.add_argument("--duration", type=float, help="run length in seconds (overrides [time] duration)")
+    p.add_argument("--delay", type=int, choices=(0, 1), help="steps of message delay (overrides [time] delay)")
+    p.add_argument("--discretization", choices=("exact", "emulate"), help="overrides [time] discretization")
+
+
+def load_with_overrides(path: str, args) -> Scenario:
+    sc = load_scenario(path)
+    kw = {}
+    for key in ("dt", "duration", "delay", "discretization", "eps"):
+        v = getattr(args, key, None)
+        if v is not None:
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ScenarioError(f"--{key} = {v} must be a finite number")
+            kw[key] = v
+    return sc.with_overrides(**kw) if kw else sc
+
+
+def write_atomic(path: str | Path, data: bytes | str) -> None:
+    """Write to a temporary file in the same directory, then rename over the target."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data.encode() if isinstance(data, str) else data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def dumps(doc) -> str:
+    return json.dumps(doc, indent=2, default=_json_default)
+
+
+def _json_default(o):
+    import numpy as np
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, complex):
+        return [o.real, o.imag]
+    raise TypeError(type(o))
+
+
+def fmt_matrix(M, indent: str = "      ") -> str:
+    import numpy as np
+    M = np.atleast_2d(np.asarray(M, dtype=float))
+    if M.size == 0:
+        return indent + "[]"
+    M = np.where(np.abs(M) < 5e-13, 0.0, M)       # print -1e-17 as 0
+    rows = ["  ".join(f"{v:9.4f}" for v in r) for r in M]
+    return "\n".join(indent + "[" + r + " ]" for r in rows)

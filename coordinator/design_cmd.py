@@ -1,0 +1,71 @@
+"""`cornet design SCENARIO [--json] [--bundle DIR]`: design and report; optionally write
+each agent's bundle (what `cornet agent --bundle FILE` runs)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from shared.bundle import to_bytes
+from shared.design import design_fleet, report
+
+from .cliutil import add_time_overrides, dumps, fmt_matrix, load_with_overrides, parser, write_atomic
+
+
+def main(argv: list[str]) -> int:
+    p = parser("cornet design", "Design every agent's observer and controller; print the report.")
+    p.add_argument("scenario")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.add_argument("--bundle", metavar="DIR", help="write agent-<id>.bundle and leader.bundle into DIR")
+    add_time_overrides(p)
+    args = p.parse_args(argv)
+    sc = load_with_overrides(args.scenario, args)
+    fd = design_fleet(sc)
+    doc = report(fd)
+    if args.bundle:
+        out = Path(args.bundle)
+        for aid, b in fd.agents.items():
+            write_atomic(out / f"agent-{aid}.bundle", to_bytes(b))
+        write_atomic(out / "leader.bundle", to_bytes(fd.leader))
+    if args.json:
+        print(dumps(doc))
+    else:
+        print(render(doc))
+        if args.bundle:
+            print(f"\nbundles written to {args.bundle}/ (agent-<id>.bundle, leader.bundle)")
+    return 0
+
+
+def render(doc: dict) -> str:
+    L = [f"scenario {doc['scenario']}: design {doc['design']}  ({doc['design_reason']})",
+         f"eps = {doc['eps']:g}, theta = {doc['theta']:g}, dt = {doc['dt']:g} s, "
+         f"discretization = {doc['discretization']}, delay = {doc['delay']}", ""]
+    for aid, a in doc["agents"].items():
+        L.append(f"agent {aid}")
+        for key in ("F", "Pi", "Gamma", "Ka", "Ks"):
+            if key in a:
+                L.append(f"  {key} =")
+                L.append(fmt_matrix(a[key]))
+        if a["removed_modes"]:
+            L.append(f"  removed redundant modes: {a['removed_modes']}")
+        if "sampled" in a:
+            s = a["sampled"]
+            L.append(f"  sampled design: F_d =")
+            L.append(fmt_matrix(s["Fd"]))
+            L.append(f"  ({s['y_s_unobservable_dim']} state(s) of xbar not seen by y_s are corrected over the network)")
+        L.append("")
+    L.append("graphs")
+    for g, v in doc["graphs"].items():
+        L.append(f"  {g:<8} spanning tree from leader: {'yes' if v['spanning_tree'] else 'no '}   "
+                 f"min Re eig(L) = {v['min_re_eig_L']:.4f}")
+    L.append("")
+    L.append("checks")
+    for c in doc["checks"]:
+        mark = "ok  " if c["ok"] else ("info" if c.get("informational") else "FAIL")
+        L.append(f"  [{mark}] {c['name']}: {c['detail']}")
+    dw = doc["dwell_time"]
+    L.append("")
+    L.append(f"Lemma 3 (alpha = {dw['alpha']}): lambda_max(P) = {dw['lambda_max_P']:.4g}, kappa* = {dw['kappa_star']:.4g}, "
+             f"T^c/T^d = {dw['Tc_over_Td']:.4g}, eps bound = {dw['eps_bound']:.3g} -> sufficient condition "
+             f"{'holds' if dw['sufficient_condition_holds'] else 'does not hold'} (run `cornet certify` for the exact answer)")
+    for w in doc["warnings"]:
+        L.append(f"warning: {w}")
+    return "\n".join(L)
