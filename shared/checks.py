@@ -13,6 +13,9 @@ from .scenario import AgentSpec, GraphSpec, LeaderSpec, Scenario
 
 
 def check(name: str, ok: bool, detail: str, **numbers) -> dict:
+    """A check result; `fail` (the message to refuse with) is kept only when it failed."""
+    if ok:
+        numbers.pop("fail", None)
     return {"name": name, "ok": bool(ok), "detail": detail, **numbers}
 
 
@@ -49,7 +52,9 @@ def assumption4(a: AgentSpec, L: LeaderSpec) -> list[dict]:
     n, m, pe = a.n, a.m, a.Ds.shape[0]
     unstab = [lam for lam in uncontrollable_modes(a.A, a.B) if lam.real >= 0]
     out.append(check(f"agent {a.id}: (A, B) stabilisable", not unstab,
-                     "stabilisable" if not unstab else f"uncontrollable modes {fmt_eigs(unstab)} with Re >= 0"))
+                     "stabilisable" if not unstab else f"uncontrollable modes {fmt_eigs(unstab)} with Re >= 0",
+                     fail=f"agent {a.id}: (A, B) is not stabilisable: uncontrollable mode(s) {fmt_eigs(unstab)} "
+                          f"with Re >= 0 (Assumption 4)"))
 
     def pencil(s):
         return np.block([[a.A - s * np.eye(n), a.B], [a.Ds, np.zeros((pe, m))]])
@@ -59,7 +64,9 @@ def assumption4(a: AgentSpec, L: LeaderSpec) -> list[dict]:
     nrank = rank(pencil(s0))
     right_inv = nrank == n + pe
     out.append(check(f"agent {a.id}: (A, B, Ds) right-invertible", right_inv,
-                     f"normal rank of the system matrix {nrank} (needs n + rows(Ds) = {n + pe})"))
+                     f"normal rank of the system matrix {nrank} (needs n + rows(Ds) = {n + pe})",
+                     fail=f"agent {a.id}: (A, B, Ds) is not right-invertible: the normal rank of "
+                          f"[[A - sI, B], [Ds, 0]] is {nrank} < n + rows(Ds) = {n + pe} (Assumption 4)"))
     zeros = []
     if m == pe:
         M = np.block([[a.A, a.B], [a.Ds, np.zeros((pe, m))]])
@@ -71,6 +78,10 @@ def assumption4(a: AgentSpec, L: LeaderSpec) -> list[dict]:
     out.append(check(f"agent {a.id}: no invariant zero of (A, B, Ds) at an eigenvalue of S or A0", not clash,
                      (f"invariant zeros {fmt_eigs(zeros)}; " if m == pe else "") +
                      f"exosystem eigenvalues {fmt_eigs(exo)}" + (f"; coincide: {fmt_eigs(clash)}" if clash else ""),
+                     fail=f"agent {a.id}: an invariant zero of (A, B, Ds) coincides with an exosystem eigenvalue: "
+                          f"rank [[A - lambda I, B], [Ds, 0]] < {n + pe} at lambda = {fmt_eigs(clash)}, coincide: "
+                          f"{fmt_eigs(clash)} (exosystem eigenvalues {fmt_eigs(exo)}); the regulator equations have "
+                          f"no solution (Assumption 4)",
                      invariant_zeros=[[z.real, z.imag] for z in zeros]))
     return out
 

@@ -70,9 +70,8 @@ def design_fleet(sc: Scenario) -> FleetDesign:
         checks += ck.assumption3(a, L)
         checks += ck.assumption4(a, L)
     for c in checks:
-        if not c["ok"] and ("stabilisable" in c["name"] or "invariant zero" in c["name"]
-                            or "right-invertible" in c["name"]):
-            raise DesignError(f"{c['name'].replace(': ', ': Assumption 4 fails: ', 1)} — {c['detail']}")
+        if not c["ok"] and "fail" in c:
+            raise DesignError(c["fail"])
     graphs = ck.graph_facts(sc)
     connected = {k: v for k, v in graphs.items() if v["spanning_tree"]}
     if not connected:
