@@ -33,10 +33,32 @@ def _layout(bundles: list[AgentBundle], delay: int):
     return offs, hist, o
 
 
-def step_matrix(bundles: list[AgentBundle], adjacency: np.ndarray, delay: int) -> np.ndarray:
-    """M with s[k+1] = M s[k] (exosystem inputs dropped) under one graph.
+def exo_layout(bundles: list[AgentBundle], delay: int, n0: int, p2: int):
+    """Offsets of the exosystem states appended by `step_matrix(..., leader=...)`:
+    w_i per agent, then x0, then (delay 1) the leader's r_0 of the previous step."""
+    _, _, N = _layout(bundles, delay)
+    w_offs, o = [], N
+    for b in bundles:
+        w_offs.append(o)
+        o += b.q
+    x0_off = o
+    o += n0
+    h0 = o
+    o += p2 if delay else 0
+    return w_offs, x0_off, h0, o
+
+
+def step_matrix(bundles: list[AgentBundle], adjacency: np.ndarray, delay: int, leader=None) -> np.ndarray:
+    """M with s[k+1] = M s[k] under one graph. Without `leader` the exosystems are dropped
+    (they are inputs; the certificate needs only the rest); with the LeaderBundle they are
+    appended as states (w_i, x0, leader history) and M propagates the whole network.
     adjacency is the (n+1)x(n+1) leader-follower matrix, rows/cols in bundle order after 0."""
-    offs, hist, N = _layout(bundles, delay)
+    offs, hist, N0 = _layout(bundles, delay)
+    if leader is not None:
+        n0, p2 = leader.A0d.shape[0], leader.C0.shape[0]
+        w_offs, x0_off, h0, N = exo_layout(bundles, delay, n0, p2)
+    else:
+        N = N0
     M = np.zeros((N, N))
     for i, b in enumerate(bundles):
         row = adjacency[i + 1]
@@ -70,6 +92,19 @@ def step_matrix(bundles: list[AgentBundle], adjacency: np.ndarray, delay: int) -
                     xj, zj = offs[j], offs[j] + bj.n
                     M[zs, xj:xj + bj.n] -= row[j + 1] * Gd @ bj.Cd
                     M[zs, zj:zj + bj.nz] += row[j + 1] * Gd @ bj.Hd
+        if leader is not None:
+            ws = slice(w_offs[i], w_offs[i] + b.q)
+            M[ws, ws] = b.Sd
+            M[zs, ws] += Gs @ b.Cw
+            if row[0] > 0:          # the leader's r_0 = y_d0 = C0 x0 enters nu with weight -a_i0
+                if delay:
+                    M[zs, h0:h0 + leader.C0.shape[0]] -= row[0] * Gd
+                else:
+                    M[zs, x0_off:x0_off + n0] -= row[0] * Gd @ leader.C0
+    if leader is not None:
+        M[x0_off:x0_off + n0, x0_off:x0_off + n0] = leader.A0d
+        if delay:
+            M[h0:h0 + p2, x0_off:x0_off + n0] = leader.C0
     return M
 
 

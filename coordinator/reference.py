@@ -1,0 +1,173 @@
+"""Whole-network propagation with one matrix per graph.
+
+- `simulate_fused`: the fixed-step system the runtime executes (the bundles' maps), as one
+  linear map per graph; equal to the per-agent simulator up to rounding, several times faster.
+- `continuous_reference`: the paper's continuous closed loop (plants, exosystems, observers,
+  controllers) propagated exactly with the matrix exponential between switching instants,
+  sampled on a grid; `continuous_ode` is the same system for scipy's solve_ivp (Radau),
+  used in the tests as an independent cross-check.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+
+from shared.certificate import _layout, continuous_generator, exo_layout, step_matrix
+from shared.design import FleetDesign
+
+
+def _state0(fd: FleetDesign, bundles, delay):
+    offs, hist, _ = _layout(bundles, delay)
+    n0, p2 = fd.leader.A0d.shape[0], fd.leader.C0.shape[0]
+    w_offs, x0_off, h0, N = exo_layout(bundles, delay, n0, p2)
+    s = np.zeros(N)
+    for i, b in enumerate(bundles):
+        s[offs[i]:offs[i] + b.n] = b.x_init
+        s[w_offs[i]:w_offs[i] + b.q] = b.w_init
+    s[x0_off:x0_off + n0] = fd.leader.x_init
+    return s, offs, w_offs, x0_off
+
+
+def simulate_fused(fd: FleetDesign, steps: int | None = None) -> dict:
+    """Returns {"t", "e": {id: (steps, pe)}} of the fixed-step system."""
+    sc = fd.scenario
+    steps = int(round(sc.duration / sc.dt)) if steps is None else steps
+    ids = sc.agent_ids
+    bundles = [fd.agents[i] for i in ids]
+    delay = sc.delay
+    s, offs, w_offs, x0_off = _state0(fd, bundles, delay)
+    mats = {g: step_matrix(bundles, g_spec.adjacency, delay, leader=fd.leader) for g, g_spec in sc.graphs.items()}
+    n0 = fd.leader.A0d.shape[0]
+    S = np.zeros((steps, s.size))
+    sched = fd.schedule
+    for k in range(steps):
+        S[k] = s
+        # at step k the innovation uses the graph of step k - delay (none before step `delay`)
+        m = k - delay
+        if m >= 0:
+            s = mats[sched.graph_at(m)] @ s
+        else:
+            s = _no_innovation_matrix(fd, bundles, delay) @ s
+    out = {"t": np.arange(steps) * sc.dt, "e": {}}
+    X0 = S[:, x0_off:x0_off + n0]
+    for i, b in enumerate(bundles):
+        x = S[:, offs[i]:offs[i] + b.n]
+        e = x @ b.Ds.T + X0 @ b.D0.T
+        if b.q:
+            e += S[:, w_offs[i]:w_offs[i] + b.q] @ b.Dw.T
+        out["e"][ids[i]] = e
+    return out
+
+
+def _no_innovation_matrix(fd, bundles, delay):
+    n = len(bundles)
+    return step_matrix(bundles, np.zeros((n + 1, n + 1)), delay, leader=fd.leader)
+
+
+# ------------------------------------------------------------------ continuous design
+def continuous_system(fd: FleetDesign):
+    """Generators G_g of s' = G_g s with s = [x_1, z_1, ..., w_1, ..., x0] for each graph."""
+    sc = fd.scenario
+    ids = sc.agent_ids
+    cos = [fd.continuous[i] for i in ids]
+    plants = [(a.A, a.B, a.Cs, a.Cd) for a in sc.agents]
+    sizes = [a.n + co.Ac.shape[0] for a, co in zip(sc.agents, cos)]
+    N0 = sum(sizes)
+    qs = [a.q for a in sc.agents]
+    n0 = sc.leader.A.shape[0]
+    N = N0 + sum(qs) + n0
+    offs = np.cumsum([0] + sizes)
+    w_offs = N0 + np.cumsum([0] + qs)
+    x0_off = N0 + sum(qs)
+    gens = {}
+    for g, spec in sc.graphs.items():
+        G = np.zeros((N, N))
+        G[:N0, :N0] = continuous_generator(cos, plants, spec.adjacency)
+        for i, (a, co) in enumerate(zip(sc.agents, cos)):
+            zs = slice(offs[i] + a.n, offs[i + 1])
+            ws = slice(w_offs[i], w_offs[i] + a.q)
+            G[ws, ws] = a.S
+            G[zs, ws] += co.Ks @ a.Cw
+            a0 = spec.adjacency[i + 1, 0]
+            if a0 > 0:
+                G[zs, x0_off:x0_off + n0] -= a0 * co.Kz @ sc.leader.C
+        G[x0_off:, x0_off:] = sc.leader.A
+        gens[g] = G
+    s0 = np.zeros(N)
+    for i, a in enumerate(sc.agents):
+        s0[offs[i]:offs[i] + a.n] = a.x_init
+        s0[w_offs[i]:w_offs[i] + a.q] = a.w_init
+    s0[x0_off:] = sc.leader.x_init
+    return gens, s0, (offs, w_offs, x0_off)
+
+
+def errors_from_states(fd: FleetDesign, S: np.ndarray, layout) -> dict:
+    offs, w_offs, x0_off = layout
+    sc = fd.scenario
+    X0 = S[:, x0_off:]
+    out = {}
+    for i, a in enumerate(sc.agents):
+        e = S[:, offs[i]:offs[i] + a.n] @ a.Ds.T + X0 @ sc.leader.D.T
+        if a.q:
+            e += S[:, w_offs[i]:w_offs[i] + a.q] @ a.Dw.T
+        out[a.id] = e
+    return out
+
+
+def switching_intervals(fd: FleetDesign, T: float):
+    """[(t0, t1, graph)] covering [0, T]."""
+    out, t = [], 0.0
+    seq = fd.scenario.switching.sequence
+    while t < T - 1e-12:
+        for g, d in seq:
+            t1 = min(t + d, T)
+            out.append((t, t1, g))
+            t = t1
+            if t >= T - 1e-12:
+                break
+        if not fd.scenario.switching.repeat and t < T - 1e-12:
+            out.append((t, T, seq[-1][0]))
+            t = T
+    return out
+
+
+def continuous_reference(fd: FleetDesign, T: float, h: float) -> dict:
+    """Exact propagation (expm) of the continuous closed loop, sampled every h seconds;
+    switching instants must be multiples of h."""
+    gens, s, layout = continuous_system(fd)
+    steps = int(round(T / h))
+    props = {g: sla.expm(G * h) for g, G in gens.items()}
+    S = np.zeros((steps + 1, s.size))
+    S[0] = s
+    k = 0
+    for t0, t1, g in switching_intervals(fd, T):
+        n = int(round((t1 - t0) / h))
+        Ph = props[g]
+        for _ in range(n):
+            s = Ph @ s
+            k += 1
+            S[k] = s
+    t = np.arange(steps + 1) * h
+    return {"t": t, "e": errors_from_states(fd, S, layout), "S": S}
+
+
+def continuous_ode(fd: FleetDesign, T: float, t_eval: np.ndarray, method: str = "Radau", rtol: float = 1e-10,
+                   atol: float = 1e-12) -> dict:
+    """The same continuous closed loop integrated by scipy.integrate.solve_ivp, restarted
+    at every switching instant."""
+    from scipy.integrate import solve_ivp
+    gens, s, layout = continuous_system(fd)
+    S = np.zeros((t_eval.size, s.size))
+    for t0, t1, g in switching_intervals(fd, T):
+        G = gens[g]
+        sel = np.flatnonzero((t_eval >= t0 - 1e-12) & (t_eval <= t1 + 1e-12))
+        sol = solve_ivp(lambda t, y: G @ y, (t0, t1), s, method=method, rtol=rtol, atol=atol,
+                        t_eval=t_eval[sel] if sel.size else None, jac=lambda t, y: G)
+        if not sol.success:
+            raise RuntimeError(sol.message)
+        if sel.size:
+            S[sel] = sol.y.T
+        s = sol.y[:, -1] if not sel.size or abs(t_eval[sel[-1]] - t1) > 1e-12 else sol.y[:, -1]
+        if sel.size == 0 or abs(sol.t[-1] - t1) > 1e-12:
+            s = solve_ivp(lambda t, y: G @ y, (t0, t1), s, method=method, rtol=rtol, atol=atol, jac=lambda t, y: G).y[:, -1]
+    return {"t": t_eval, "e": errors_from_states(fd, S, layout)}

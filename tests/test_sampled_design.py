@@ -1,0 +1,86 @@
+"""The sampled-data ("exact") design: e_i regulated to round-off at the samples."""
+import numpy as np
+import pytest
+
+from scenario_util import example_path
+from shared.bundle import AgentBundle
+from shared.design import design_fleet
+from shared.scenario import load_scenario
+
+from agent.step import AgentStep
+from coordinator.certify import critical_empty_share, discrete_certificate, empty_graph_growth
+from coordinator.reference import simulate_fused
+from coordinator.simulate import simulate
+
+
+def _fleet(n, dt, delay, disc="exact"):
+    sc = load_scenario(example_path(n)).with_overrides(dt=dt, delay=delay, discretization=disc)
+    return design_fleet(sc)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+@pytest.mark.parametrize("delay", [0, 1])
+def test_exact_regulation_at_the_samples_dt_10ms(n, delay):
+    """The per-agent path (the code the agents run) over 200 s: round-off at the samples."""
+    fd = _fleet(n, 0.01, delay)
+    res = simulate(fd, keep_states=False)
+    assert res.max_abs_e_over(180.0) < 1e-10
+    assert discrete_certificate(fd).rho < 1
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+@pytest.mark.parametrize("delay", [0, 1])
+def test_exact_regulation_at_the_samples_dt_1ms(n, delay):
+    """200,000 steps: the fused path (tested equal to the per-agent path) keeps CI fast."""
+    fd = _fleet(n, 0.001, delay)
+    run = simulate_fused(fd)
+    tail = run["t"] >= 180.0
+    assert max(np.abs(e[tail]).max() for e in run["e"].values()) < 1e-10
+    assert discrete_certificate(fd).rho < 1
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_empty_graph_does_not_grow_the_error(n):
+    """While the graph is empty, the part each agent cannot see evolves with the exosystem
+    model (rotation / constants here): the closed-loop error does not grow."""
+    fd = _fleet(n, 0.01, 0)
+    assert empty_graph_growth(fd, "exact") <= 1e-9
+    assert empty_graph_growth(fd, "continuous") > 0.5 or n == 2     # the continuous design grows (+0.7/s on Ex. 1)
+
+
+@pytest.mark.parametrize("n,goal", [(1, 0.90), (2, 0.90), (3, 0.79)])
+def test_converges_with_long_empty_graph_intervals(n, goal):
+    fd = _fleet(n, 0.01, 0)
+    assert critical_empty_share(fd, "exact", tol=0.02) >= goal
+
+
+def _scalar_bundle(delay):
+    """A 1-state observer with identity maps, to see exactly which values advance() uses."""
+    z = lambda *s: np.zeros(s)
+    one = np.ones((1, 1, 1))
+    return AgentBundle(agent_id=1, dt=0.1, delay=delay, discretization="exact", own_ref="residual",
+                       Ad=np.eye(1), Bd=z(1, 1), Sd=z(0, 0), Cs=z(1, 1), Cw=z(1, 0), Cd=np.eye(1), Ds=np.eye(1),
+                       Dw=z(1, 0), D0=np.eye(1), x_init=z(1), w_init=z(0), degrees=np.array([0.0]),
+                       Phi=z(1, 1, 1), Gamma=z(1, 1, 1), Gs=z(1, 1, 1), Gd=one, Ku=z(1, 1), Hd=z(1, 1), W=np.eye(1),
+                       E=np.eye(1))
+
+
+def test_delayed_innovation_pairs_own_and_neighbour_values_of_the_same_step():
+    """With delay 1, z[k+1] = Gd * nu[k-1] and nu[k-1] = a (r_i[k-1] - r_j[k-1]): the own
+    residual must be the one of step k-1, not of step k (mixing steps leaves an O(dt) error)."""
+    st = AgentStep(_scalar_bundle(delay=1))
+    w = np.array([2.0]); r = np.zeros((1, 1))
+    st.observe(0, np.zeros(1), np.array([5.0]))       # r_i[0] = 5 (Hd = 0)
+    st.advance(0, w, r)
+    st.observe(1, np.zeros(1), np.array([7.0]))       # r_i[1] = 7
+    r[0, 0] = 1.0                                      # r_j[0] = 1
+    st.advance(1, w, r)
+    assert st.z[0] == pytest.approx(2.0 * (5.0 - 1.0))   # not 2 * (7 - 1)
+
+
+def test_same_step_innovation_without_delay():
+    st = AgentStep(_scalar_bundle(delay=0))
+    w = np.array([2.0]); r = np.array([[1.0]])
+    st.observe(0, np.zeros(1), np.array([5.0]))
+    st.advance(1, w, r)
+    assert st.z[0] == pytest.approx(8.0)
