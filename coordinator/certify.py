@@ -109,3 +109,58 @@ def empty_graph_growth(fd: FleetDesign, which: str) -> float:
         return c.decay_rate
     c = discrete_certificate(fd, which, [(g, sc.dt)])
     return c.decay_rate
+
+
+def experienced_certificate(fd: FleetDesign, plan, total_steps: int) -> dict:
+    """Theory check of a fault plan. Finite faults leave the asymptotic signal unchanged;
+    faults for good and periodic ones (period a multiple of the switching period) make a
+    periodic experienced signal, certified exactly by its monodromy over the common period.
+    Beside it, T^c/T^d of the signal actually experienced over the run (paper's quantities)."""
+    from math import lcm
+
+    from shared.certificate import discrete_monodromy
+    from shared.checks import has_spanning_tree_from_leader
+    from shared.faults import experienced_adjacency, removed_edges
+    from shared.scenario import GraphSpec
+    sc = fd.scenario
+    sched = fd.schedule
+    if not sched.repeat:
+        return {"exact": False, "reason": "switching signal is not periodic"}
+    P = sched.period_steps
+    H = P
+    k0 = 0
+    for f in plan.faults:
+        if f.every:
+            H = lcm(H, f.every)
+            k0 = max(k0, f.start)
+        elif f.end is None:
+            k0 = max(k0, f.start)
+        else:
+            k0 = max(k0, f.end)
+    k0 = -(-k0 // H) * H
+    ids = sc.agent_ids
+    segs, cur, n = [], None, 0
+    for k in range(k0, k0 + H):
+        A = experienced_adjacency(sc.graphs[sched.graph_at(k)].adjacency, ids, removed_edges(plan, k))
+        if cur is not None and np.array_equal(A, cur):
+            n += 1
+        else:
+            if cur is not None:
+                segs.append((cur, n))
+            cur, n = A, 1
+    segs.append((cur, n))
+    bundles = [fd.agents[i] for i in ids]
+    cert = discrete_monodromy(bundles, segs, sc.dt, sc.delay)
+    # experienced T^c / T^d over the run
+    tc = td = 0
+    for k in range(total_steps):
+        A = experienced_adjacency(sc.graphs[sched.graph_at(k)].adjacency, ids, removed_edges(plan, k))
+        if has_spanning_tree_from_leader(GraphSpec("x", A)):
+            tc += 1
+        else:
+            td += 1
+    connected_ever = any(has_spanning_tree_from_leader(GraphSpec("x", A)) for A, _ in segs)
+    return {"exact": True, "from_step": k0, "period_steps": H, "rho": cert.rho, "decay_rate": cert.decay_rate,
+            "converges": cert.converges, "asymptotic_signal_has_spanning_tree": connected_ever,
+            "Tc_over_Td_experienced": (tc / td) if td else float("inf"),
+            "kappa_star": fd.dwell["kappa_star"]}

@@ -20,6 +20,7 @@ import numpy as np
 from agent.plant import LeaderStep, SimulatedPlant
 from agent.step import AgentStep
 from shared.design import FleetDesign, design_fleet
+from shared.faults import removed_edges
 from shared.scenario import Scenario
 
 CONVERGED = 1e-3
@@ -71,7 +72,10 @@ def _fleet(target) -> FleetDesign:
 
 
 def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress: bool = False,
-             keep_states: bool = True) -> SimResult:
+             keep_states: bool = True, faults=None) -> SimResult:
+    """`faults` (a shared.faults.FaultPlan): run the signal the plan leaves the fleet with -
+    edges of dropped links, partitions and dead or paused senders are absent at those steps
+    (the topological effect only; process restarts are the runtime's business)."""
     fd = _fleet(target)
     sc = fd.scenario
     steps = int(round(sc.duration / sc.dt)) if steps is None else int(steps)
@@ -106,6 +110,7 @@ def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress:
     segs = fd.schedule.segments
     seg_of_step = np.array([fd.schedule.segment_index(k) for k in range(steps)], dtype=np.int64)
     bar = _Progress(steps) if progress else None
+    _id = (lambda j: 0 if j < 0 else ids[j])
     for k in range(steps):
         slot = k % slots
         y0 = leader.output()
@@ -118,6 +123,11 @@ def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress:
         m = k - delay
         if m >= 0:
             nbs = seg_nb[segs[seg_of_step[m]].graph]
+            if faults:
+                cut = removed_edges(faults, m)
+                if cut:
+                    nbs = [[(j, wgt) for j, wgt in nb if (_id(j), i) not in cut and (_id(j), "*") not in cut]
+                           for i, nb in zip(ids, nbs)]
             mslot = m % slots
             for a, st in enumerate(agents):
                 nb = nbs[a]

@@ -171,7 +171,9 @@ def _certificate(Mono: np.ndarray, log_scale: float, period: float, per_graph: d
     log_rho = (np.log(r) + log_scale) if r > 0 else -np.inf
     rho = float(np.exp(min(log_rho, 700.0)))
     rate = float(max(log_rho, -1e6) / period)
-    return Certificate(rho=rho, period=period, decay_rate=rate, converges=bool(log_rho < 0.0), per_graph_rho=per_graph)
+    # rho = 1 to rounding (a neutrally stable mode nobody corrects, e.g. a follower cut off
+    # for good) is not convergence: demand a decay of at least 1e-9 per period
+    return Certificate(rho=rho, period=period, decay_rate=rate, converges=bool(log_rho < -1e-9), per_graph_rho=per_graph)
 
 
 def continuous_generator(cos, plants, adjacency: np.ndarray) -> np.ndarray:

@@ -1,0 +1,189 @@
+"""Fault plans: what to break, when, and the switching signal it leaves the fleet with.
+
+A plan is a list of `[[fault]]` tables (in the scenario or in a file given with
+`cornet run --faults FILE`). Times are in seconds (`start`, `end`) or steps (`start_step`,
+`end_step`); `end` absent means "for good"; `every` repeats the fault with that period.
+
+    kind = "drop_link"   from = J, to = I          I stops hearing J (its subscription is removed)
+    kind = "partition"   hosts = [[0, 1], [2, 3]]  transport-level split (namespace tests)
+    kind = "kill"        agent = I, restart_after = 5.0   SIGKILL, then restart after the delay
+    kind = "pause"       agent = I                  SIGSTOP at start, SIGCONT at end
+    kind = "inject"      agent = I, payloads = [...], rate = 50   bad samples on I's output key
+
+The *experienced* signal: a dropped link, a partition and a dead or paused sender all remove
+edges (the receiver treats a missing neighbour as an absent edge). `experienced_adjacency`
+gives the adjacency each step really uses, which the simulator can run and the certificate
+can evaluate - that is the theory check of a fault plan.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ScenarioError
+
+KINDS = ("drop_link", "partition", "kill", "pause", "inject")
+PAYLOADS = ("random", "truncated", "oversized", "bad_version", "wrong_dim", "nan", "inf", "forged_sender",
+            "duplicate", "reordered", "stale")
+
+
+@dataclass(frozen=True)
+class Fault:
+    kind: str
+    start: int                     # first step affected
+    end: int | None                # first step no longer affected (None: for good)
+    every: int | None = None       # repeat period in steps
+    src: int | None = None         # drop_link: sender
+    dst: int | None = None         # drop_link: receiver
+    agent: int | None = None       # kill / pause / inject
+    restart_after: int | None = None
+    groups: tuple = ()             # partition: tuple of tuples of node ids
+    payloads: tuple = ()
+    rate: float = 50.0
+    index: int = 0
+
+    def active(self, k: int) -> bool:
+        if self.every:
+            if k < self.start:
+                return False
+            k = self.start + (k - self.start) % self.every
+        return k >= self.start and (self.end is None or k < self.end)
+
+    def describe(self) -> str:
+        span = f"steps [{self.start}, {'inf' if self.end is None else self.end})" + (f" every {self.every}" if self.every else "")
+        if self.kind == "drop_link":
+            return f"drop link {self.src} -> {self.dst}, {span}"
+        if self.kind == "partition":
+            return f"partition {list(map(list, self.groups))}, {span}"
+        if self.kind == "inject":
+            return f"inject {list(self.payloads)} on agent {self.agent} at {self.rate:g}/s, {span}"
+        extra = f", restart after {self.restart_after} steps" if self.kind == "kill" and self.restart_after else ""
+        return f"{self.kind} agent {self.agent}, {span}{extra}"
+
+
+@dataclass
+class FaultPlan:
+    faults: list[Fault] = field(default_factory=list)
+
+    def __bool__(self):
+        return bool(self.faults)
+
+    def of_kind(self, *kinds) -> list[Fault]:
+        return [f for f in self.faults if f.kind in kinds]
+
+
+def _time(doc: dict, key: str, dt: float, where: str, required: bool) -> int | None:
+    skey = f"{key}_step"
+    if skey in doc:
+        v = doc[skey]
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ScenarioError(f"{where}: {skey} = {v!r} must be a non-negative integer")
+        return v
+    if key in doc:
+        v = doc[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise ScenarioError(f"{where}: {key} = {v!r} must be a non-negative number of seconds")
+        return int(round(v / dt))
+    if required:
+        raise ScenarioError(f"{where}: missing {key} (seconds) or {skey}")
+    return None
+
+
+def parse_faults(items: list, agent_ids: list[int], dt: float, source: str = "fault plan") -> FaultPlan:
+    if not isinstance(items, list):
+        raise ScenarioError(f"{source}: [[fault]] must be an array of tables")
+    nodes = set(agent_ids) | {0}
+    out = []
+    for n, doc in enumerate(items):
+        where = f"{source}: fault {n + 1}"
+        if not isinstance(doc, dict):
+            raise ScenarioError(f"{where} must be a table")
+        kind = doc.get("kind")
+        if kind not in KINDS:
+            raise ScenarioError(f"{where}: kind = {kind!r} is not one of {list(KINDS)}")
+        start = _time(doc, "start", dt, where, True)
+        end = _time(doc, "end", dt, where, False)
+        if end is not None and end <= start:
+            raise ScenarioError(f"{where}: end ({end} steps) must come after start ({start} steps)")
+        every = _time(doc, "every", dt, where, False)
+        if every is not None and (end is None or every <= end - start):
+            raise ScenarioError(f"{where}: every must exceed the fault's length (end - start)")
+        kw = dict(kind=kind, start=start, end=end, every=every, index=n)
+
+        def agent_key(key="agent", allow_leader=False):
+            v = doc.get(key)
+            ok = (nodes if allow_leader else set(agent_ids))
+            if isinstance(v, bool) or not isinstance(v, int) or v not in ok:
+                raise ScenarioError(f"{where}: {key} = {v!r} must be one of {sorted(ok)}")
+            return v
+        if kind == "drop_link":
+            kw["src"] = agent_key("from", allow_leader=True)
+            kw["dst"] = agent_key("to")
+            if kw["src"] == kw["dst"]:
+                raise ScenarioError(f"{where}: from and to are the same node {kw['src']}")
+        elif kind == "partition":
+            groups = doc.get("hosts")
+            if (not isinstance(groups, list) or len(groups) < 2
+                    or not all(isinstance(g, list) and g and all(isinstance(x, int) and x in nodes for x in g) for g in groups)):
+                raise ScenarioError(f"{where}: hosts must be two or more lists of node ids from {sorted(nodes)}")
+            flat = [x for g in groups for x in g]
+            if len(flat) != len(set(flat)):
+                raise ScenarioError(f"{where}: a node appears in two groups of the partition")
+            kw["groups"] = tuple(tuple(g) for g in groups)
+        elif kind in ("kill", "pause", "inject"):
+            kw["agent"] = agent_key()
+            if kind == "kill":
+                r = doc.get("restart_after")
+                if r is not None:
+                    if isinstance(r, bool) or not isinstance(r, (int, float)) or r < 0:
+                        raise ScenarioError(f"{where}: restart_after = {r!r} must be a non-negative number of seconds")
+                    kw["restart_after"] = int(round(r / dt))
+                if end is None and r is not None:
+                    kw["end"] = start + kw["restart_after"]
+            if kind == "inject":
+                pl = doc.get("payloads", list(PAYLOADS))
+                bad = [p for p in pl if p not in PAYLOADS] if isinstance(pl, list) else [pl]
+                if bad:
+                    raise ScenarioError(f"{where}: unknown payload kind(s) {bad}; known: {list(PAYLOADS)}")
+                kw["payloads"] = tuple(pl)
+                rate = doc.get("rate", 50.0)
+                if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0:
+                    raise ScenarioError(f"{where}: rate = {rate!r} must be a positive number of samples per second")
+                kw["rate"] = float(rate)
+        out.append(Fault(**kw))
+    return FaultPlan(out)
+
+
+def removed_edges(plan: FaultPlan, k: int) -> set[tuple[int, int]]:
+    """(sender, receiver) pairs that no sample crosses at step k. A killed or paused agent
+    sends nothing (its out-edges are gone); inject faults remove nothing (bad samples are
+    dropped, good ones still arrive)."""
+    out = set()
+    for f in plan.faults:
+        if not f.active(k):
+            continue
+        if f.kind == "drop_link":
+            out.add((f.src, f.dst))
+        elif f.kind in ("kill", "pause"):
+            out.add((f.agent, "*"))
+        elif f.kind == "partition":
+            for g in f.groups:
+                for h in f.groups:
+                    if g is not h:
+                        out.update((a, b) for a in g for b in h)
+    return out
+
+
+def experienced_adjacency(adjacency: np.ndarray, ids: list[int], removed: set) -> np.ndarray:
+    if not removed:
+        return adjacency
+    A = adjacency.copy()
+    index = {0: 0, **{aid: j + 1 for j, aid in enumerate(ids)}}
+    for src, dst in removed:
+        if dst == "*":
+            A[:, index[src]] = 0.0
+        else:
+            A[index[dst], index[src]] = 0.0
+    return A
