@@ -15,8 +15,7 @@ def record_simulation(fd, res, rrd=None, connect=None, serve=False, run_id: str 
             if g != last_graph:
                 edges = [(j, i, w) for i in fd.scenario.agent_ids
                          for j, w in fd.schedule.neighbours_in_graph(g, i)]
-                rec.topology(k, g, edges)
-                rec.event(k, f"switch to graph {g}")
+                rec.topology(k, g, edges)          # also writes the switch as a text entry
                 last_graph = g
             rec.add_leader_sample(k, res.x0[k])
             for i in res.ids:

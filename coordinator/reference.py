@@ -28,6 +28,33 @@ def _state0(fd: FleetDesign, bundles, delay):
     return s, offs, w_offs, x0_off
 
 
+BLOCK = 64
+
+
+def _powers(M: np.ndarray, B: int) -> np.ndarray:
+    """[M; M^2; ...; M^B] stacked, shape (B*N, N), for block propagation."""
+    out = np.empty((B,) + M.shape)
+    P = M
+    for j in range(B):
+        out[j] = P
+        P = M @ P
+    return out.reshape(B * M.shape[0], M.shape[1])
+
+
+def _propagate(stack: np.ndarray, s: np.ndarray, n: int, out: np.ndarray, k: int, B: int) -> np.ndarray:
+    """Write s_{k+1} .. s_{k+n} = M^j s into out (rows k+1 ..) with one matmul per B steps;
+    returns the last state. stack = _powers(M, B)."""
+    N = s.size
+    done = 0
+    while done < n:
+        m = min(B, n - done)
+        blk = (stack[: m * N] @ s).reshape(m, N)
+        out[k + 1 + done: k + 1 + done + m] = blk
+        s = blk[-1]
+        done += m
+    return s
+
+
 def simulate_fused(fd: FleetDesign, steps: int | None = None) -> dict:
     """Returns {"t", "e": {id: (steps, pe)}} of the fixed-step system."""
     sc = fd.scenario
@@ -38,16 +65,26 @@ def simulate_fused(fd: FleetDesign, steps: int | None = None) -> dict:
     s, offs, w_offs, x0_off = _state0(fd, bundles, delay)
     mats = {g: step_matrix(bundles, g_spec.adjacency, delay, leader=fd.leader) for g, g_spec in sc.graphs.items()}
     n0 = fd.leader.A0d.shape[0]
-    S = np.zeros((steps, s.size))
+    S = np.zeros((steps + 1, s.size))
     sched = fd.schedule
-    for k in range(steps):
+    S[0] = s
+    # at step k the innovation uses the graph of step k - delay (none before step `delay`)
+    k = 0
+    while k < min(delay, steps):
+        s = _no_innovation_matrix(fd, bundles, delay) @ s
+        k += 1
         S[k] = s
-        # at step k the innovation uses the graph of step k - delay (none before step `delay`)
-        m = k - delay
-        if m >= 0:
-            s = mats[sched.graph_at(m)] @ s
-        else:
-            s = _no_innovation_matrix(fd, bundles, delay) @ s
+    stacks = {}
+    while k < steps:
+        g = sched.graph_at(k - delay)
+        n = 1
+        while k + n < steps and sched.graph_at(k + n - delay) == g:
+            n += 1
+        if g not in stacks:
+            stacks[g] = _powers(mats[g], BLOCK)
+        s = _propagate(stacks[g], s, n, S, k, BLOCK)
+        k += n
+    S = S[:steps]
     out = {"t": np.arange(steps) * sc.dt, "e": {}}
     X0 = S[:, x0_off:x0_off + n0]
     for i, b in enumerate(bundles):
@@ -136,14 +173,15 @@ def continuous_reference(fd: FleetDesign, T: float, h: float) -> dict:
     switching instants must be multiples of h."""
     gens, s, layout = continuous_system(fd)
     steps = int(round(T / h))
+    # one product per sample: block powers of this strongly non-normal high-gain map raise
+    # the round-off floor of Example 1 from 2e-9 to 5e-7 (measured), so no blocking here
     props = {g: sla.expm(G * h) for g, G in gens.items()}
     S = np.zeros((steps + 1, s.size))
     S[0] = s
     k = 0
     for t0, t1, g in switching_intervals(fd, T):
-        n = int(round((t1 - t0) / h))
         Ph = props[g]
-        for _ in range(n):
+        for _ in range(int(round((t1 - t0) / h))):
             s = Ph @ s
             k += 1
             S[k] = s

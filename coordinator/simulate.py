@@ -120,6 +120,8 @@ def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress:
             pl.measure(ys[a], yd[a])
             st.observe(k, ys[a], yd[a])
             hist_r[slot, a + 1] = st.r
+            if keep_states:
+                res.z[ids[a]][k] = st.z          # z[k], before advance
         m = k - delay
         if m >= 0:
             nbs = seg_nb[segs[seg_of_step[m]].graph]
@@ -146,7 +148,7 @@ def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress:
             res.e[i][k] = e
             res.u[i][k] = st.u; res.y_d[i][k] = yd[a]; res.yhat[i][k] = st.yhat
             if keep_states:
-                res.x[i][k] = pl.x; res.w[i][k] = pl.w; res.z[i][k] = st.z; res.y_s[i][k] = ys[a]
+                res.x[i][k] = pl.x; res.w[i][k] = pl.w; res.y_s[i][k] = ys[a]
             pl.actuate(st.u)
         leader.advance()
         if bar is not None:

@@ -1,0 +1,104 @@
+"""`cornet leader`: the group exosystem x0[k+1] = A0d x0[k] as its own process.
+
+Per step k it publishes (k, y_d0) on cornet/<fleet>/leader/out and (k, x0) on the
+telemetry key. lockstep: step k runs once the coordinator grants it; realtime: at the
+absolute deadline t0 + k dt (time.monotonic()), a passed deadline is skipped and counted
+as an overrun (the exosystem keeps physical time). Same loop discipline as the agents.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import zenoh
+
+from shared import wire
+from shared.bundle import LeaderBundle
+from shared.errors import ScenarioError
+from shared.keys import LEADER_ID, FleetKeys
+from agent.plant import LeaderStep
+from agent.process import Node, add_node_args, fetch_bundle, load_bundle_file
+from agent.zenoh_io import make_config
+
+
+class LeaderNode(Node):
+    role = "leader"
+
+    def __init__(self, session, keys, bundle: LeaderBundle, run_mode: str):
+        super().__init__(session, keys, LEADER_ID, run_mode)
+        self.leader = LeaderStep(bundle)
+
+    def run_lockstep(self, K: int, timeout: float) -> None:
+        ld = self.leader
+        put_out, put_tel = self.pub_out.put, self.pub_tel.put
+        for k in range(K):
+            if self.grant < k and not self.wait_grant(k, 3 * timeout):
+                return
+            y = ld.output()
+            put_out(wire.encode_out(0, k, y, None))
+            put_tel(wire.encode_telem_leader(k, ld.x0))
+            ld.advance()
+            self.done = k
+            if (k & 7) == 7:
+                self.pump(0)
+                self.progress(force=True)
+
+    def run_realtime(self, K: int) -> None:
+        ld = self.leader
+        put_out, put_tel = self.pub_out.put, self.pub_tel.put
+        t0, dt = self.realtime_clock()
+        mono = time.monotonic
+        k = 0
+        while k < K:
+            deadline = t0 + k * dt
+            now = mono()
+            while now < deadline:
+                self.pump(deadline - now)
+                now = mono()
+            if self.stopped:
+                break
+            if now > deadline + dt:
+                late = min(int((now - deadline) / dt), K - k)
+                for _ in range(late):
+                    ld.advance()
+                self.c.overruns += late
+                k += late
+                continue
+            y = ld.output()
+            put_out(wire.encode_out(0, k, y, None))
+            put_tel(wire.encode_telem_leader(k, ld.x0))
+            ld.advance()
+            self.done = k
+            if (k & 15) == 15:
+                self.progress(force=True)
+            k += 1
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="cornet leader", description="run the leader (group exosystem) process")
+    add_node_args(p)
+    args = p.parse_args(argv)
+    keys = FleetKeys(args.fleet)
+    with zenoh.open(make_config(args)) as session:
+        bundle = load_bundle_file(args.bundle) if args.bundle else fetch_bundle(session, keys, LEADER_ID, args.wait)
+        if not isinstance(bundle, LeaderBundle):
+            raise ScenarioError("the bundle is not a leader bundle")
+        node = LeaderNode(session, keys, bundle, args.run_mode)
+        node.declare_alive()
+        try:
+            node.wait_start(args.wait)
+        except TimeoutError as exc:
+            print(f"cornet leader: {exc}", file=sys.stderr)
+            return 3
+        info = node.start_info
+        if node.lockstep:
+            node.run_lockstep(int(info["steps"]), float(info["timeout"]))
+        else:
+            node.run_realtime(int(info["steps"]))
+        node.finish(float(info.get("linger", 10.0)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

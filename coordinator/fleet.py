@@ -1,0 +1,201 @@
+"""`cornet run SCENARIO`: a whole fleet as separate processes on loopback, over Zenoh.
+
+Designs the fleet, writes the bundles to a temporary directory (or, with
+``--bundles zenoh``, lets the coordinator serve them through its queryable), and starts
+the coordinator, the leader and every agent as child processes: peer mode, multicast
+scouting off, each listening on its own free loopback port and connecting to every
+other one (Zenoh 1.x peers do not relay, so the mesh is full). It waits, prints the
+coordinator's summary (or its JSON document with --json) and exits 0; a child that dies
+is reported and the run exits 1. Ctrl-C stops every child within 2 s.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+
+from agent.zenoh_io import zenoh_argv
+from coordinator.cliutil import add_time_overrides, load_with_overrides, parser
+from shared.bundle import to_bytes
+from shared.errors import ScenarioError
+
+
+def free_ports(n: int) -> list[int]:
+    socks, ports = [], []
+    for _ in range(n):
+        s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        s.bind(("127.0.0.1", 0))
+        socks.append(s)
+        ports.append(s.getsockname()[1])
+    for s in socks:
+        s.close()
+    return ports
+
+
+def _die_with_parent():
+    try:   # Linux: the child gets SIGTERM if cornet run dies (no orphans)
+        import ctypes
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+    except Exception:
+        pass
+
+
+class Child:
+    def __init__(self, name: str, argv: list[str], logdir: Path):
+        self.name = name
+        self.out = open(logdir / f"{name}.out", "wb")
+        self.err_path = logdir / f"{name}.err"
+        self.err = open(self.err_path, "wb")
+        self.p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", *argv], stdout=self.out,
+                                  stderr=self.err, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+
+    def tail(self, n: int = 15) -> str:
+        self.err.flush()
+        try:
+            lines = self.err_path.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return "\n".join("    " + s for s in lines[-n:])
+
+    def close(self):
+        self.out.close()
+        self.err.close()
+
+
+def stop_all(children: list[Child], grace: float = 1.5) -> None:
+    for c in children:
+        if c.p.poll() is None:
+            try:
+                c.p.send_signal(signal.SIGINT)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + grace
+    for c in children:
+        try:
+            c.p.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            c.p.kill()
+            c.p.wait()
+
+
+def main(argv: list[str]) -> int:
+    p = parser("cornet run", "run a whole fleet of processes on loopback over Zenoh")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                   help="lockstep (deterministic; equals cornet simulate) or realtime (wall clock)")
+    add_time_overrides(p)
+    p.add_argument("--json", action="store_true", help="print the result document as JSON")
+    p.add_argument("--rrd", metavar="FILE", help="record the run to a Rerun .rrd file")
+    p.add_argument("--connect", metavar="URL", help="stream the run to a Rerun viewer at URL")
+    p.add_argument("--serve", action="store_true", help="serve the recording to Rerun viewers (gRPC)")
+    p.add_argument("--bundles", choices=("file", "zenoh"), default="file",
+                   help="hand agents their bundle as a file (default) or through the coordinator's queryable")
+    p.add_argument("--fleet", default=None, help="fleet name (default: a fresh one per run)")
+    p.add_argument("--window", type=int, default=32, help="lockstep grant window in steps")
+    p.add_argument("--timeout", type=float, default=5.0, help="lockstep dead-neighbour timeout in seconds")
+    p.add_argument("--stale", type=int, default=2, help="realtime staleness bound in steps")
+    p.add_argument("--save", metavar="FILE.npz", help="save the trajectories gathered from telemetry")
+    p.add_argument("--peer", action="append", default=[], metavar="ENDPOINT",
+                   help="also connect every child to this Zenoh endpoint (a monitor or test session)")
+    p.add_argument("--logs", metavar="DIR", help="keep the children's stdout/stderr in DIR")
+    args = p.parse_args(argv)
+
+    sc = load_with_overrides(args.scenario, args)
+    from shared.design import design_fleet
+    fd = design_fleet(sc)
+    K = int(round(sc.duration / sc.dt))
+    fleet = args.fleet or f"run{uuid.uuid4().hex[:8]}"
+    tmp = tempfile.TemporaryDirectory(prefix="cornet-run-")
+    work = Path(tmp.name)
+    logdir = Path(args.logs) if args.logs else work
+    logdir.mkdir(parents=True, exist_ok=True)
+    for aid, b in fd.agents.items():
+        (work / f"agent-{aid}.bundle").write_bytes(to_bytes(b))
+    (work / "leader.bundle").write_bytes(to_bytes(fd.leader))
+
+    names = ["coordinator", "leader"] + [f"agent-{i}" for i in sc.agent_ids]
+    ports = free_ports(len(names))
+    ends = [f"tcp/127.0.0.1:{port}" for port in ports]
+
+    def zargs(idx: int) -> list[str]:
+        return zenoh_argv(listen=[ends[idx]], connect=[e for j, e in enumerate(ends) if j != idx] + args.peer) + \
+            ["--fleet", fleet, "--run-mode", args.mode]
+
+    overrides = []
+    for key in ("dt", "duration", "delay", "discretization"):
+        v = getattr(args, key, None)
+        if v is not None:
+            overrides += [f"--{key}", str(v)]
+    result_path = work / "result.json"
+    co_argv = ["coordinator", args.scenario, *overrides, *zargs(0), "--bundle-dir", str(work),
+               "--window", str(args.window), "--timeout", str(args.timeout), "--stale", str(args.stale),
+               "--result", str(result_path)]
+    if args.save:
+        co_argv += ["--save", args.save]
+    if args.rrd:
+        co_argv += ["--rrd", args.rrd]
+    if args.connect:
+        co_argv += ["--rerun-connect", args.connect]
+    if args.serve:
+        co_argv += ["--rerun-serve"]
+    children: list[Child] = []
+    bundle_arg = lambda name: [] if args.bundles == "zenoh" else ["--bundle", str(work / f"{name}.bundle")]
+    t_launch = time.monotonic()
+    try:
+        children.append(Child("coordinator", co_argv, logdir))
+        children.append(Child("leader", ["leader", *zargs(1), *bundle_arg("leader")], logdir))
+        for j, aid in enumerate(sc.agent_ids):
+            children.append(Child(f"agent-{aid}", ["agent", "--id", str(aid), *zargs(2 + j),
+                                                   *bundle_arg(f"agent-{aid}")], logdir))
+        budget = 60.0 + (K * sc.dt if args.mode == "realtime" else K / 200.0)
+        failed: dict[str, int] = {}
+        co = children[0]
+        while co.p.poll() is None:
+            for c in children[1:]:
+                rc = c.p.poll()
+                if rc not in (None, 0) and c.name not in failed:
+                    failed[c.name] = rc
+                    print(f"cornet run: {c.name} exited with status {rc}\n{c.tail()}", file=sys.stderr)
+            if time.monotonic() - t_launch > budget:
+                print(f"cornet run: no result after {budget:.0f} s; stopping the fleet", file=sys.stderr)
+                stop_all(children)
+                return 1
+            time.sleep(0.05)
+        deadline = time.monotonic() + 3.0
+        for c in children[1:]:
+            try:
+                rc = c.p.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                rc = None
+            if rc not in (None, 0) and c.name not in failed:
+                failed[c.name] = rc
+                print(f"cornet run: {c.name} exited with status {rc}\n{c.tail()}", file=sys.stderr)
+        stop_all(children)
+        if co.p.returncode not in (0, 1) or not result_path.exists():
+            print(f"cornet run: the coordinator failed (status {co.p.returncode})\n{co.tail()}", file=sys.stderr)
+            return 1
+        res = json.loads(result_path.read_text())
+        res["wall_total_s"] = time.monotonic() - t_launch
+        res["failed"] = failed
+        from coordinator.switcher import summary_table
+        print(json.dumps(res, indent=1) if args.json else summary_table(res))
+        if failed or res["died"]:
+            print(f"cornet run: children failed or died: {failed or res['died']}", file=sys.stderr)
+            return 1
+        return 0
+    except KeyboardInterrupt:
+        stop_all(children)
+        print("cornet run: interrupted; every child stopped", file=sys.stderr)
+        return 130
+    finally:
+        stop_all(children, grace=0.5)
+        for c in children:
+            c.close()
+        tmp.cleanup()

@@ -1,0 +1,665 @@
+"""The fleet's Rerun recording: telemetry joined by step, batched into columns.
+
+One Rerun recording per run: application id ``cornet``, recording id = the run id, so that
+what several processes or hosts log under the same run id merges into one recording in
+the viewer (``rerun a.rrd b.rrd``, or several streams into one live viewer).
+
+`FleetRecorder` is fed ground-truth telemetry in any order (agent samples and leader
+samples of a step may arrive separately, over the network). It computes the tracking
+error itself once both halves of a step are there, because agents never see x0:
+
+    e_i[k]              = Ds x_i + Dw w_i + D0 x0                 (agent.plant.tracking_error)
+    estimate_error_i[k] = W [x_i; w_i; x0] - E z_i                (xbar - xbar_hat)
+
+and sends everything with ``send_columns`` every `batch_steps` steps (and on flush/close),
+never one ``log`` call per sample. Entity tree, timelines, blueprint and sinks are
+documented in docs/rerun.md.
+
+Rerun is imported lazily (`_rerun`), so parsing the command line of `cornet run` does not
+load it, and `AgentSideLogger` is what an agent process imports, only when it is given
+``--rerun URL``.
+
+A small harness, ``python -m coordinator.recorder``, records a synthetic fleet or a
+scenario run in one process; it is what the SIGINT/SIGTERM test stops midway.
+"""
+from __future__ import annotations
+
+import argparse
+import atexit
+import contextlib
+import signal
+import socket
+import sys
+import threading
+import time
+import uuid
+from typing import Iterator
+
+import numpy as np
+
+from shared.errors import ScenarioError
+
+APPLICATION_ID = "cornet"
+DEFAULT_GRPC_PORT = 9876
+DEFAULT_CONNECT_URL = f"rerun+http://127.0.0.1:{DEFAULT_GRPC_PORT}/proxy"
+LEVELS = ("TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL")
+
+
+def _rerun():
+    import rerun as rr
+    import rerun.blueprint as rrb
+    return rr, rrb
+
+
+def _time_columns(rr, ks: np.ndarray, dt: float | None) -> list:
+    """`step` (sequence) and `sim_time` (duration k*dt; omitted when dt is None) for the steps ks.
+
+    sim_time is given as integer nanoseconds: float seconds would be truncated by rerun's
+    seconds -> ns conversion (0.29 s * 1e9 = 289999999.99999997 -> 289999999 ns)."""
+    cols = [rr.TimeColumn("step", sequence=ks)]
+    if dt is not None:
+        ns = np.rint(ks * (dt * 1e9)).astype(np.int64).astype("timedelta64[ns]")
+        cols.append(rr.TimeColumn("sim_time", duration=ns))
+    return cols
+
+
+def _names(prefix: str, dim: int) -> list[str]:
+    return [prefix] if dim == 1 else [f"{prefix}[{j}]" for j in range(dim)]
+
+
+def entity_paths(agent_id: int) -> dict[str, str]:
+    """The entities one agent's telemetry goes to (see docs/rerun.md)."""
+    base = f"agents/{agent_id}"
+    return {"y": f"{base}/y", "yhat": f"{base}/yhat", "e": f"{base}/e", "u": f"{base}/u",
+            "estimate_error": f"{base}/estimate_error",
+            "estimate_error_components": f"{base}/estimate_error/components"}
+
+
+def default_blueprint(agent_ids: list[int]):
+    """Time series per quantity (y, e, u, estimate_error), the topology graph, the event
+    log, and the time panel on `step`."""
+    _, rrb = _rerun()
+    paths = [entity_paths(i) for i in agent_ids]
+    y = rrb.TimeSeriesView(name="y: outputs y_d,i and reference y_d0",
+                           contents=["leader/y"] + [p["y"] for p in paths])
+    e = rrb.TimeSeriesView(name="e: tracking errors", contents=[p["e"] for p in paths])
+    u = rrb.TimeSeriesView(name="u: control inputs", contents=[p["u"] for p in paths])
+    est = rrb.TimeSeriesView(name="estimate error |W[x;w;x0] - E z|",
+                             contents=[p["estimate_error"] for p in paths])
+    graph = rrb.GraphView(name="topology", origin="topology")
+    # the recorder's events, and those agents log themselves (AgentSideLogger.text)
+    log = rrb.TextLogView(name="events", origin="/",
+                          contents=["events"] + [f"agents/{i}/agent/events" for i in agent_ids])
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Grid(y, e, u, est),
+            rrb.Vertical(graph, log, row_shares=[1, 1]),
+            column_shares=[3, 1],
+        ),
+        # "following": the cursor stays on the newest step, live and when a file is opened
+        rrb.TimePanel(timeline="step", play_state="following"),
+        collapse_panels=False,
+    )
+
+
+class _AgentBuffer:
+    """One agent's samples since the last send, one row [x, w, u, z, y_d, yhat] per sample
+    in arrival order, and the rows (`late`) whose leader sample had not arrived by then."""
+
+    def __init__(self, bundle, cap: int):
+        b = bundle
+        self.b = b
+        self.id = b.agent_id
+        self.paths = entity_paths(b.agent_id)
+        self.Ds, self.Dw, self.D0 = (np.asarray(b.Ds, float), np.asarray(b.Dw, float), np.asarray(b.D0, float))
+        self.W, self.E = np.asarray(b.W, float), np.asarray(b.E, float)
+        self.q = b.q
+        sizes = {"x": b.n, "w": b.q, "u": b.m, "z": self.E.shape[1], "y_d": b.p2, "yhat": b.p2}
+        self.sizes = sizes
+        off, self.sl = 0, {}
+        for name, s in sizes.items():
+            self.sl[name] = slice(off, off + s)
+            off += s
+        self.rows = np.zeros((cap, off))
+        self.ks = np.zeros(cap, np.int64)
+        self.count = 0
+        self.late_k = np.zeros(0, np.int64)
+        self.late = np.zeros((0, off))
+
+
+class FleetRecorder:
+    """Write one Rerun recording of a fleet run (application id ``cornet``, recording id
+    `run_id`) to any of: an .rrd file, a live viewer, a gRPC server a viewer connects to later.
+
+    Parameters
+    ----------
+    fleet
+        Has ``.scenario`` (``.name``, ``.dt``, ``.agent_ids``), ``.agents`` (agent id ->
+        `shared.bundle.AgentBundle`) and ``.leader`` (`LeaderBundle`): a
+        `shared.design.FleetDesign`.
+    run_id
+        The Rerun recording id. Every process of the run that logs with the same id
+        (`AgentSideLogger`) ends up in the same recording.
+    rrd
+        Path of an .rrd file to write (headless). Complete (footer and all) after `close`.
+    connect
+        URL of a running viewer, ``rerun+http://HOST:PORT/proxy``.
+    serve
+        Start a gRPC server (port `serve_port`) that viewers connect to later; its URL is
+        printed and kept in `serve_url`. It buffers up to 1 GiB and stops at `close`.
+    batch_steps
+        Rows per entity per ``send_columns`` call: every buffer is sent as soon as one agent
+        (or the leader) has `batch_steps` samples buffered, and on `flush` / `close`.
+    serve_port
+        Port of the gRPC server of `serve` (keyword only; an addition to the agreed interface).
+    max_pending_steps
+        How many leader samples are kept for joining late agent samples, and how many agent
+        samples per agent may wait for their leader sample; past it the oldest waiting sample
+        is dropped (its e is not recorded) and counted in `dropped`. Default 4 * batch_steps,
+        at least 2000.
+
+    Notes
+    -----
+    Samples of step k may arrive in any order. Values are copied on arrival, so callers may
+    reuse their arrays. The methods take a lock and may be called from several threads.
+    `close` is idempotent and also runs at interpreter exit; for SIGTERM see `stop_on_signals`.
+    """
+
+    def __init__(self, fleet, run_id: str, rrd: str | None = None, connect: str | None = None,
+                 serve: bool = False, batch_steps: int = 500, *, serve_port: int = DEFAULT_GRPC_PORT,
+                 max_pending_steps: int | None = None):
+        if not (rrd or connect or serve):
+            raise ScenarioError("recorder: no sink; give at least one of --rrd FILE, --connect URL, --serve")
+        if isinstance(batch_steps, bool) or not isinstance(batch_steps, int) or batch_steps < 1:
+            raise ScenarioError(f"recorder: batch_steps = {batch_steps!r} must be a positive integer")
+        if connect is not None and not connect.startswith(("rerun://", "rerun+http://", "rerun+https://")):
+            raise ScenarioError(f"recorder: --connect {connect!r} is not a Rerun URL like {DEFAULT_CONNECT_URL}")
+        rr, _ = _rerun()
+        self._rr = rr
+        self.run_id = str(run_id)
+        self.dt = float(fleet.scenario.dt)
+        self.agent_ids = [int(i) for i in fleet.scenario.agent_ids]
+        self.batch_steps = batch_steps
+        self.max_pending = int(max_pending_steps or max(4 * batch_steps, 2000))
+        self.C0 = np.asarray(fleet.leader.C0, float)
+        self._agents = {i: _AgentBuffer(fleet.agents[i], batch_steps) for i in self.agent_ids}
+        self._l_k = np.zeros(batch_steps, np.int64)
+        self._l_x0 = np.zeros((batch_steps, self.C0.shape[1]))
+        self._nl = 0
+        self._x0: dict[int, np.ndarray] = {}      # the last max_pending leader states, by step
+        self.dropped = 0
+        self.samples = 0                          # agent + leader samples accepted
+        self._lock = threading.Lock()
+        self._closed = False
+        self.serve_url: str | None = None
+
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=self.run_id)
+        # only the `step` and `sim_time` timelines; no wall-clock log_time/log_tick columns
+        rec.set_log_tick_enabled(False)
+        rec.set_log_time_enabled(False)
+        sinks = []
+        if rrd:
+            sinks.append(rr.FileSink(str(rrd)))
+        if connect:
+            sinks.append(rr.GrpcSink(connect))
+        if serve:
+            server = rr.GrpcServerSink(port=int(serve_port))
+            sinks.append(server)
+            self.serve_url = server.uri
+        rec.set_sinks(*sinks, default_blueprint=default_blueprint(self.agent_ids))
+        if self.serve_url:
+            host = socket.gethostname()
+            print(f"cornet recorder: serving run {self.run_id} at {self.serve_url}; open it with "
+                  f"`rerun {self.serve_url.replace('0.0.0.0', host)}`", file=sys.stderr, flush=True)
+        self._rec = rec
+        rec.send_recording_name(f"{fleet.scenario.name} ({self.run_id})")
+        self._log_static_names()
+        atexit.register(self.close)
+
+    # ------------------------------------------------------------------ samples
+    def add_agent_sample(self, agent_id: int, k: int, x, w, u, z, y_s, y_d, yhat) -> None:
+        """Ground truth (x, w) and the agent's own values (u, z, y_s, y_d, yhat) of step k.
+        y_s is not recorded (the agent's measurement; its information is in x and w)."""
+        with self._lock:
+            if self._closed:
+                return
+            a = self._agents[agent_id]
+            i = a.count
+            try:
+                np.concatenate((x, w, u, z, y_d, yhat), out=a.rows[i])
+            except ValueError:
+                got = {n: np.shape(v) for n, v in zip(a.sizes, (x, w, u, z, y_d, yhat))}
+                raise ValueError(f"recorder: agent {agent_id} step {k}: sample sizes {got}, "
+                                 f"expected {a.sizes}") from None
+            a.ks[i] = k
+            a.count = i + 1
+            self.samples += 1
+            if i + 1 == self.batch_steps:
+                self._send()
+
+    def add_leader_sample(self, k: int, x0) -> None:
+        """The group exosystem state x0 of step k (ground truth; leader/y = C0 x0)."""
+        with self._lock:
+            if self._closed:
+                return
+            i = self._nl
+            row = self._l_x0[i]
+            row[:] = x0
+            self._l_k[i] = k
+            self._nl = i + 1
+            self.samples += 1
+            x0d = self._x0
+            x0d[k] = row.copy()
+            if len(x0d) > self.max_pending:
+                del x0d[next(iter(x0d))]
+            if i + 1 == self.batch_steps:
+                self._send()
+
+    # ------------------------------------------------------------------ events
+    def topology(self, k: int, graph: str, edges: list[tuple[int, int, float]]) -> None:
+        """The communication graph from step k on: (parent, child, weight), node 0 = leader.
+        Logged as GraphNodes + directed GraphEdges under `topology`, and as a text entry
+        (with the weights) under `events`; call it at every switch and every link fault."""
+        rr = self._rr
+        nodes = [0] + self.agent_ids
+        nodes += sorted({v for e in edges for v in e[:2]} - set(nodes))
+        labels = ["leader" if v == 0 else f"agent {v}" for v in nodes]
+        # a fixed circle, leader on the left, so that the picture does not jump at a switch
+        ang = np.pi + 2 * np.pi * np.arange(len(nodes)) / len(nodes)
+        pos = np.stack([120 * np.cos(ang), -120 * np.sin(ang)], axis=1)
+        desc = ", ".join(f"{p}->{c}" + ("" if float(wt) == 1.0 else f" ({float(wt):g})") for p, c, wt in edges)
+        with self._lock:
+            if self._closed:
+                return
+            self._at(k)
+            self._rec.log("topology", rr.GraphNodes([str(v) for v in nodes], labels=labels, positions=pos),
+                          rr.GraphEdges([(str(p), str(c)) for p, c, _ in edges], graph_type="directed"))
+            self._rec.log("events", rr.TextLog(f"k={k}: topology {graph}: {desc or 'no edges'}", level="INFO"))
+
+    def event(self, k: int, text: str, level: str = "INFO") -> None:
+        """A text entry under `events` at step k (switches, faults, detections)."""
+        level = level.upper()
+        if level not in LEVELS:
+            raise ValueError(f"event level {level!r} is not one of {list(LEVELS)}")
+        with self._lock:
+            if self._closed:
+                return
+            self._at(k)
+            self._rec.log("events", self._rr.TextLog(f"k={k}: {text}", level=level))
+
+    def _at(self, k: int) -> None:
+        self._rec.set_time("step", sequence=int(k))
+        self._rec.set_time("sim_time", duration=np.timedelta64(int(round(k * self.dt * 1e9)), "ns"))
+
+    # ------------------------------------------------------------------ output
+    def _log_static_names(self) -> None:
+        rr, rec = self._rr, self._rec
+        rec.log("leader/y", rr.SeriesLines(names=_names("y_d0", self.C0.shape[0])), static=True)
+        for i, a in self._agents.items():
+            p = a.paths
+            rec.log(p["y"], rr.SeriesLines(names=_names(f"y_d{i}", a.sizes["y_d"])), static=True)
+            rec.log(p["yhat"], rr.SeriesLines(names=_names(f"yhat_{i}", a.sizes["yhat"])), static=True)
+            rec.log(p["e"], rr.SeriesLines(names=_names(f"e_{i}", a.Ds.shape[0])), static=True)
+            rec.log(p["u"], rr.SeriesLines(names=_names(f"u_{i}", a.sizes["u"])), static=True)
+            rec.log(p["estimate_error"], rr.SeriesLines(names=[f"agent {i}"]), static=True)
+            rec.log(p["estimate_error_components"],
+                    rr.SeriesLines(names=_names(f"xbar_{i}-xbarhat_{i}", a.W.shape[0])), static=True)
+
+    def _columns(self, path: str, times: list, values: np.ndarray) -> None:
+        if values.ndim == 2 and values.shape[1] == 0:
+            return
+        self._rec.send_columns(path, indexes=times, columns=self._rr.Scalars.columns(scalars=values))
+
+    def _send(self) -> None:
+        """Send every buffer as columns and empty them (lock held). Arrays handed to rerun
+        are fresh copies: pyarrow may wrap numpy memory without copying it."""
+        rr, dt = self._rr, self.dt
+        if self._nl:
+            ks = self._l_k[:self._nl].copy()
+            self._columns("leader/y", _time_columns(rr, ks, dt), self._l_x0[:self._nl] @ self.C0.T)
+            self._nl = 0
+        x0d = self._x0
+        for a in self._agents.values():
+            c, sl = a.count, a.sl
+            if c:
+                ks, rows = a.ks[:c].copy(), a.rows[:c].copy()
+                a.count = 0
+                t = _time_columns(rr, ks, dt)
+                for name, ent in (("y_d", "y"), ("yhat", "yhat"), ("u", "u")):
+                    self._columns(a.paths[ent], t, rows[:, sl[name]].copy())
+                if len(a.late_k):
+                    ks, rows = np.concatenate([a.late_k, ks]), np.concatenate([a.late, rows])
+            elif len(a.late_k):
+                ks, rows = a.late_k, a.late
+            else:
+                continue
+            # join with the leader's x0 of the same step: e and the estimate error
+            found = [x0d.get(k) for k in ks.tolist()]
+            have = np.fromiter((v is not None for v in found), bool, len(found))
+            if have.any():
+                x0 = np.stack([v for v in found if v is not None])
+                r = rows[have]
+                x, w, z = r[:, sl["x"]], r[:, sl["w"]], r[:, sl["z"]]
+                e = x @ a.Ds.T + x0 @ a.D0.T
+                if a.q:
+                    e += w @ a.Dw.T
+                err = np.concatenate([x, w, x0], axis=1) @ a.W.T - z @ a.E.T
+                t = _time_columns(rr, ks[have], dt)
+                self._columns(a.paths["e"], t, e)
+                self._columns(a.paths["estimate_error"], t, np.linalg.norm(err, axis=1))
+                self._columns(a.paths["estimate_error_components"], t, err)
+            a.late_k, a.late = ks[~have], rows[~have]
+            extra = len(a.late_k) - self.max_pending
+            if extra > 0:
+                a.late_k, a.late = a.late_k[extra:], a.late[extra:]
+                self.dropped += extra
+
+    def flush(self) -> None:
+        """Send what is buffered and wait until the sinks have it."""
+        with self._lock:
+            if self._closed:
+                return
+            self._send()
+        self._rec.flush()
+
+    def close(self) -> None:
+        """Send what is buffered, finish every sink (the .rrd gets its footer) and stop.
+        Idempotent. Agent samples whose leader sample never came are counted and reported
+        as a WARN event (their y, yhat and u are recorded; e and the estimate error are not)."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            try:
+                self._send()
+                unjoined = sum(len(a.late_k) for a in self._agents.values())
+                if unjoined or self.dropped:
+                    self._at(max((int(a.late_k.max()) for a in self._agents.values() if len(a.late_k)), default=0))
+                    self._rec.log("events", self._rr.TextLog(
+                        f"recorder: {unjoined} agent sample(s) without a leader sample at close, "
+                        f"{self.dropped} dropped past the pending bound; e not recorded for them",
+                        level="WARN"))
+                self._rec.flush()
+            finally:
+                self._rec.disconnect()       # finalises the file sink: footer written
+                with contextlib.suppress(Exception):
+                    atexit.unregister(self.close)
+
+    def __enter__(self) -> "FleetRecorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# --------------------------------------------------------------------------- signals
+@contextlib.contextmanager
+def stop_on_signals(signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[None]:
+    """Within the block, the first SIGINT or SIGTERM raises KeyboardInterrupt in the main
+    thread, so that ``finally`` blocks and ``with FleetRecorder(...)`` run and the .rrd is
+    completed; further signals are ignored while it is being completed. Handlers are
+    restored on exit. Only usable from the main thread (a no-op elsewhere).
+
+        with stop_on_signals(), FleetRecorder(fleet, run_id, rrd="run.rrd") as rec:
+            ...   # the run
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    stopping = False
+
+    def handler(signum, frame):
+        nonlocal stopping
+        if stopping:
+            return
+        stopping = True
+        raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
+
+    old = {s: signal.signal(s, handler) for s in signals}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+# --------------------------------------------------------------------------- command line
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The recording options `cornet run` and `cornet simulate` share."""
+    g = parser.add_argument_group("recording (Rerun)")
+    g.add_argument("--rrd", metavar="FILE", help="write the run to a Rerun .rrd file (headless)")
+    g.add_argument("--connect", metavar="URL",
+                   help=f"stream to a running Rerun viewer, e.g. {DEFAULT_CONNECT_URL}")
+    g.add_argument("--serve", action="store_true",
+                   help="serve the recording over gRPC for viewers to connect later (URL printed)")
+    g.add_argument("--serve-port", metavar="PORT", type=int, default=DEFAULT_GRPC_PORT,
+                   help=f"port of --serve (default {DEFAULT_GRPC_PORT})")
+    g.add_argument("--run-id", metavar="ID", help="Rerun recording id (default: a new one); "
+                   "agents logging with the same id merge into the same recording")
+    g.add_argument("--batch-steps", metavar="N", type=int, default=500,
+                   help="steps per send_columns batch (default 500)")
+
+
+def new_run_id(name: str = "run") -> str:
+    return f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}"
+
+
+def from_args(fleet, args: argparse.Namespace, run_id: str | None = None) -> FleetRecorder | None:
+    """A recorder for the options of `add_arguments`, or None when no sink is asked for."""
+    if not (args.rrd or args.connect or args.serve):
+        return None
+    rid = run_id or args.run_id or new_run_id(fleet.scenario.name)
+    return FleetRecorder(fleet, rid, rrd=args.rrd, connect=args.connect, serve=args.serve,
+                         batch_steps=args.batch_steps, serve_port=args.serve_port)
+
+
+# --------------------------------------------------------------------------- agent side
+class AgentSideLogger:
+    """What `cornet agent --rerun URL` logs from the agent's own process into the run's
+    recording (same application id and recording id, so the viewer merges it).
+
+    Entities go under ``agents/<id>/agent/<name>``, apart from the recorder's. `url` is a
+    viewer or server URL (``rerun+http://HOST:PORT/proxy``) or, on a headless host, a path
+    ending in ``.rrd`` (merge later with ``rerun recorder.rrd agent-2.rrd``). Scalars are
+    buffered and sent as columns every `batch_steps` steps. Import this class lazily, only
+    when --rerun is given: the agent process otherwise never loads rerun.
+
+        log = AgentSideLogger(agent_id, run_id, url)
+        log.scalar(k, "r", step.r); log.scalar(k, "degree", degree)
+        log.text(k, "lost neighbour 3", "WARN")
+        log.close()
+    """
+
+    def __init__(self, agent_id: int, run_id: str, url: str, dt: float | None = None, batch_steps: int = 500):
+        rr, _ = _rerun()
+        self._rr = rr
+        self.agent_id = int(agent_id)
+        self.dt = None if dt is None else float(dt)     # None: no sim_time, `step` only
+        self.batch_steps = int(batch_steps)
+        self.base = f"agents/{self.agent_id}/agent"
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=str(run_id), send_properties=False)
+        rec.set_log_tick_enabled(False)
+        rec.set_log_time_enabled(False)
+        if url.startswith(("rerun://", "rerun+http://", "rerun+https://")):
+            rec.set_sinks(rr.GrpcSink(url))
+        elif url.endswith(".rrd"):
+            rec.set_sinks(rr.FileSink(url))
+        else:
+            raise ScenarioError(f"--rerun {url!r}: give a Rerun URL like {DEFAULT_CONNECT_URL} or a FILE.rrd")
+        self._rec = rec
+        self._buf: dict[str, tuple[list[int], list[np.ndarray]]] = {}
+        self._n = 0
+        self._closed = False
+        atexit.register(self.close)
+
+    def scalar(self, k: int, name: str, values) -> None:
+        """Buffer the scalar(s) `values` of step k under agents/<id>/agent/<name>."""
+        ks, vs = self._buf.setdefault(name, ([], []))
+        ks.append(int(k))
+        vs.append(np.array(values, float).reshape(-1))
+        self._n = max(self._n, len(ks))
+        if self._n >= self.batch_steps:
+            self.flush()
+
+    def text(self, k: int, text: str, level: str = "INFO") -> None:
+        self._rec.set_time("step", sequence=int(k))
+        if self.dt is not None:
+            self._rec.set_time("sim_time", duration=np.timedelta64(int(round(k * self.dt * 1e9)), "ns"))
+        self._rec.log(f"{self.base}/events", self._rr.TextLog(f"k={k}: agent {self.agent_id}: {text}", level=level))
+
+    def flush(self) -> None:
+        rr = self._rr
+        for name, (ks, vs) in self._buf.items():
+            if ks:
+                self._rec.send_columns(f"{self.base}/{name}", indexes=_time_columns(rr, np.array(ks), self.dt),
+                                       columns=rr.Scalars.columns(scalars=np.stack(vs)))
+        self._buf.clear()
+        self._n = 0
+        self._rec.flush()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self.flush()
+        finally:
+            self._rec.disconnect()
+            with contextlib.suppress(Exception):
+                atexit.unregister(self.close)
+
+
+# --------------------------------------------------------------------------- harness
+def synthetic_fleet(n_agents: int = 3, dt: float = 0.01, seed: int = 0):
+    """A shape-correct fleet of random matrices (no design): for the harness and the bench.
+    Agent i has n = 2 + i % 2 states, q = 1, m = 1, p2 = 1, nz = n + q + n0; n0 = 2."""
+    from types import SimpleNamespace
+
+    from shared.bundle import AgentBundle, LeaderBundle
+
+    rng = np.random.default_rng(seed)
+    n0, p2 = 2, 1
+    C0 = np.array([[1.0, 0.0]])
+    agents = {}
+    for i in range(1, n_agents + 1):
+        n, q, m = 2 + i % 2, 1, 1
+        nz, nx = n + q + n0, n + q + n0
+        agents[i] = AgentBundle(
+            agent_id=i, dt=dt, delay=0, discretization="exact", own_ref="residual",
+            Ad=np.eye(n), Bd=rng.normal(size=(n, m)), Sd=np.eye(q), Cs=rng.normal(size=(1, n)),
+            Cw=rng.normal(size=(1, q)), Cd=rng.normal(size=(p2, n)), Ds=rng.normal(size=(p2, n)),
+            Dw=rng.normal(size=(p2, q)), D0=-C0, x_init=np.zeros(n), w_init=np.zeros(q),
+            degrees=np.array([1.0]), Phi=np.eye(nz)[None], Gamma=np.zeros((1, nz, m)),
+            Gs=np.zeros((1, nz, 1)), Gd=np.zeros((1, nz, p2)), Ku=rng.normal(size=(m, nz)),
+            Hd=rng.normal(size=(p2, nz)), W=rng.normal(size=(nx, n + q + n0)), E=rng.normal(size=(nx, nz)))
+    leader = LeaderBundle(dt=dt, A0d=np.eye(n0), C0=C0, x_init=np.array([1.0, 0.0]))
+    sc = SimpleNamespace(name="synthetic", dt=dt, agent_ids=list(agents))
+    return SimpleNamespace(scenario=sc, agents=agents, leader=leader, schedule=None)
+
+
+def _feed_synthetic(rec: FleetRecorder, fleet, steps: int, rate: float, seed: int = 1) -> None:
+    rng = np.random.default_rng(seed)
+    for k in range(steps):
+        rec.add_leader_sample(k, np.array([np.cos(k * fleet.scenario.dt), -np.sin(k * fleet.scenario.dt)]))
+        for i, b in fleet.agents.items():
+            rec.add_agent_sample(i, k, rng.normal(size=b.n), rng.normal(size=b.q), rng.normal(size=b.m),
+                                 rng.normal(size=b.nz), rng.normal(size=b.p1), rng.normal(size=b.p2),
+                                 rng.normal(size=b.p2))
+        if k == steps // 2:
+            rec.event(k, "half way", "INFO")
+        if rate:
+            time.sleep(1.0 / rate)
+
+
+def lockstep_run(fleet, steps: int, rec: FleetRecorder | None, rate: float = 0.0) -> None:
+    """A minimal in-process lockstep loop over a designed fleet (AgentStep, SimulatedPlant,
+    LeaderStep, the switching schedule), feeding `rec` each step; for the harness, the
+    docs screenshot and the bench. The simulator proper is coordinator/simulate.py."""
+    from agent.plant import LeaderStep, SimulatedPlant
+    from agent.step import AgentStep
+
+    ids = list(fleet.scenario.agent_ids)
+    sched = fleet.schedule
+    steps_ = {i: AgentStep(fleet.agents[i]) for i in ids}
+    plants = {i: SimulatedPlant(fleet.agents[i]) for i in ids}
+    leader = LeaderStep(fleet.leader)
+    ys = {i: np.zeros(fleet.agents[i].p1) for i in ids}
+    yd = {i: np.zeros(fleet.agents[i].p2) for i in ids}
+    delay = int(fleet.agents[ids[0]].delay)
+    p2 = fleet.leader.C0.shape[0]
+    hist = [dict() for _ in range(delay + 1)]      # r_j of recent steps, leader's r_0 = y_d0
+    graph = None
+    w = np.zeros(8)
+    rnb = np.zeros((8, p2))
+    for k in range(steps):
+        g = sched.graph_at(k)
+        if g != graph:
+            graph = g
+            if rec is not None:
+                edges = [(j, i, wt) for i in ids for j, wt in sched.neighbours_in_graph(g, i)]
+                rec.topology(k, g, edges)
+        x0 = leader.x0.copy()
+        r_now = {0: leader.output().copy()}
+        for i in ids:
+            plants[i].measure(ys[i], yd[i])
+            s = steps_[i]
+            s.observe(k, ys[i], yd[i])
+            r_now[i] = s.r.copy()
+            if rec is not None:
+                rec.add_agent_sample(i, k, plants[i].x, plants[i].w, s.u, s.z, ys[i], yd[i], s.yhat)
+        if rec is not None:
+            rec.add_leader_sample(k, x0)
+        hist[k % (delay + 1)] = r_now
+        m = k - delay
+        for i in ids:
+            s = steps_[i]
+            if m < 0:
+                s.advance(0, w, rnb)
+            else:
+                nb = sched.in_neighbours(i, m)
+                old = hist[m % (delay + 1)]
+                for c, (j, wt) in enumerate(nb):
+                    w[c] = wt
+                    rnb[c] = old[j]
+                s.advance(len(nb), w, rnb)
+            plants[i].actuate(s.u)
+        leader.advance()
+        if rate:
+            time.sleep(1.0 / rate)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m coordinator.recorder",
+                                description="Record a synthetic fleet or a scenario run to Rerun (test harness).")
+    p.add_argument("--scenario", metavar="FILE", help="design this scenario and run it in lockstep "
+                   "(default: random telemetry of a synthetic 3-agent fleet)")
+    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--rate", type=float, default=0.0, help="steps per second (default: as fast as possible)")
+    add_arguments(p)
+    args = p.parse_args(argv)
+    if args.scenario:
+        from shared.design import design_fleet
+        from shared.scenario import load_scenario
+        fleet = design_fleet(load_scenario(args.scenario))
+    else:
+        fleet = synthetic_fleet()
+    with stop_on_signals():
+        rec = from_args(fleet, args)
+        if rec is None:
+            raise ScenarioError("give at least one of --rrd FILE, --connect URL, --serve")
+        try:
+            print(f"recording {rec.run_id}", flush=True)
+            if args.scenario:
+                lockstep_run(fleet, args.steps, rec, args.rate)
+            else:
+                _feed_synthetic(rec, fleet, args.steps, args.rate)
+        except KeyboardInterrupt as exc:
+            print(f"interrupted ({exc}); completing the recording", file=sys.stderr, flush=True)
+            return 130
+        finally:
+            rec.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,493 @@
+"""`cornet coordinator SCENARIO`: the switching coordinator of a fleet, its own process.
+
+It follows the scenario's switching signal and tells each agent its in-neighbours, ahead
+of time; it serves every node its bundle (queryable cornet/<fleet>/bundle/...); it paces
+a lockstep run (grant window) and starts a realtime one (common epoch); and it collects
+the ground-truth telemetry, joins it by step and computes e_i = Ds x + Dw w + D0 x0
+(agent.plant.tracking_error). The protocol is in docs/runtime.md:
+
+    barrier   wait for the liveliness token of the leader and of every agent
+    announce  ASSIGN (s, graph, neighbours) to agent i before step s; agent i subscribes
+              and declares @cornet_lv/<fleet>/edge/<j>/<i>/<s>; source j reports the
+              tokens it sees in its PROGRESS: edge j->i is then routable at j
+    lockstep  grant G = min(frontier + window, K - 1, s - 1 for the first switch s whose
+              edges are not all confirmed); frontier = min last completed step of the
+              live nodes (a node whose token disappears is dropped and reported)
+    realtime  start at epoch t0 once the first switches are confirmed; later switches are
+              announced `lookahead` steps ahead; an unconfirmed switch reaching its step is
+              counted (late_switches)
+"""
+from __future__ import annotations
+
+import json
+import queue
+import sys
+import time
+import uuid
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import zenoh
+
+from shared import wire
+from shared.bundle import AgentBundle, LeaderBundle, from_bytes, to_bytes
+from shared.errors import ScenarioError
+from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, parse_alive
+from shared.switching import SwitchSchedule
+from agent.plant import tracking_error
+from agent.zenoh_io import add_zenoh_args, make_config
+
+CONVERGED = 1e-3
+T_PROGRESS, T_REPORT, T_TELEM, T_LV = range(4)
+
+
+def load_fleet(scenario, bundle_dir: str | None):
+    """(fleet-like object with .scenario .agents .leader .schedule). Bundles from DIR
+    (agent-<id>.bundle, leader.bundle: `cornet design --bundle DIR`) or designed here."""
+    if bundle_dir is None:
+        from shared.design import design_fleet
+        return design_fleet(scenario)
+    d = Path(bundle_dir)
+    try:
+        agents = {i: from_bytes((d / f"agent-{i}.bundle").read_bytes()) for i in scenario.agent_ids}
+        leader = from_bytes((d / "leader.bundle").read_bytes())
+    except FileNotFoundError as exc:
+        raise ScenarioError(f"bundle directory {d}: missing {Path(exc.filename).name}") from None
+    if not all(isinstance(b, AgentBundle) for b in agents.values()) or not isinstance(leader, LeaderBundle):
+        raise ScenarioError(f"bundle directory {d}: wrong bundle kinds")
+    return SimpleNamespace(scenario=scenario, agents=agents, leader=leader, schedule=SwitchSchedule(scenario))
+
+
+def assignments(schedule: SwitchSchedule, ids, K: int) -> dict[int, list[tuple[int, str, tuple]]]:
+    """Per agent, the steps at which its in-neighbour set changes (step 0 always)."""
+    out = {i: [] for i in ids}
+    for s, g in schedule.switch_steps(K):
+        for i in ids:
+            nb = schedule.neighbours_in_graph(g, i)
+            if not out[i] or out[i][-1][2] != nb:
+                out[i].append((s, g, nb))
+    return out
+
+
+def metrics(dt: float, e: np.ndarray, u: np.ndarray) -> dict:
+    """As coordinator.simulate.SimResult.metrics; steps without telemetry (NaN) are skipped."""
+    mag = np.max(np.abs(e), axis=1) if e.shape[1] else np.zeros(len(e))
+    ok = ~np.isnan(mag)
+    steps = len(mag)
+    tail = max(1, steps // 10)
+    tail_vals = mag[-tail:][ok[-tail:]]
+    above = np.flatnonzero(ok & ~(mag < CONVERGED))
+    if not ok.any():
+        conv = None
+    elif above.size == 0:
+        conv = 0.0
+    elif above[-1] == np.flatnonzero(ok)[-1]:
+        conv = None
+    else:
+        conv = float((above[-1] + 1) * dt)
+    last = np.flatnonzero(ok)
+    return {"max_abs_e_tail": float(tail_vals.max()) if tail_vals.size else None,
+            "convergence_time": conv,
+            "peak_abs_u": float(np.nanmax(np.abs(u))) if u.size and ok.any() else 0.0,
+            "final_abs_e": float(mag[last[-1]]) if last.size else None,
+            "steps": int(ok.sum())}
+
+
+class Coordinator:
+    def __init__(self, session, keys: FleetKeys, fleet, K: int, mode: str, window: int = 32,
+                 timeout: float = 5.0, stale: int = 2, lookahead: int | None = None, recorder=None):
+        self.s, self.keys, self.fleet, self.K, self.mode = session, keys, fleet, K, mode
+        sc = fleet.scenario
+        self.sc, self.dt, self.ids = sc, sc.dt, list(sc.agent_ids)
+        self.window, self.timeout, self.stale = window, timeout, stale
+        self.ring = 2 * window + stale + 16
+        self.lookahead = lookahead if lookahead is not None else (window if mode == "lockstep"
+                                                                   else max(20, int(round(0.2 / sc.dt))))
+        self.rec = recorder
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.nodes = [LEADER_ID] + self.ids
+        self.alive: set[int] = set()
+        self.seen: set[int] = set()
+        self.died: list[int] = []
+        self.progress = {n: -1 for n in self.nodes}
+        self.counters: dict[int, dict] = {}
+        self.edges: dict[int, set] = {n: set() for n in self.nodes}
+        self.reports: dict[int, dict] = {}
+        self.invalid = 0
+        self.late_switches = 0
+        self.plan = assignments(fleet.schedule, self.ids, K)
+        self.todo = sorted((s, i, g, nb) for i in self.ids for (s, g, nb) in self.plan[i])
+        self.announced: list[tuple[int, int, str, tuple]] = []
+        self.next_todo = 0
+        self.confirmed: set[tuple[int, int]] = set()
+        # telemetry, joined by step at the end
+        A = fleet.agents
+        self.X = {i: np.full((K, A[i].n), np.nan) for i in self.ids}
+        self.W = {i: np.full((K, A[i].q), np.nan) for i in self.ids}
+        self.U = {i: np.full((K, A[i].m), np.nan) for i in self.ids}
+        self.Z = {i: np.full((K, A[i].nz), np.nan) for i in self.ids}
+        self.X0 = np.full((K, fleet.leader.A0d.shape[0]), np.nan)
+        self.have = {n: np.zeros(K, bool) for n in self.nodes}
+        self.dims = {i: (A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2, A[i].p2) for i in self.ids}
+        q = self.inbox
+        cb = lambda tag: (lambda smp: q.put((tag, str(smp.key_expr), smp.payload.to_bytes())))
+        self._subs = [
+            session.declare_subscriber(keys.progress_all, cb(T_PROGRESS)),
+            session.declare_subscriber(keys.report_all, cb(T_REPORT)),
+            session.declare_subscriber(keys.telemetry_all, cb(T_TELEM)),
+            session.liveliness().declare_subscriber(
+                keys.alive_all, lambda smp: q.put((T_LV, str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT)),
+                history=True),
+        ]
+        self._bundles = {i: to_bytes(A[i]) for i in self.ids}
+        self._bundles[LEADER_ID] = to_bytes(fleet.leader)
+        self._qs = [session.declare_queryable(keys.bundle(n), self._serve(n)) for n in self.nodes]
+        self.pub_clock = session.declare_publisher(keys.clock)
+        self.pub_assign = {i: session.declare_publisher(keys.assign(i)) for i in self.ids}
+        self.token = session.liveliness().declare_token(keys.alive("coordinator"))
+        self.grant = -1
+        if recorder is not None:
+            sch = fleet.schedule
+            for s, g in sch.switch_steps(K):
+                recorder.topology(s, g, [(j, i, a) for i in self.ids for j, a in sch.neighbours_in_graph(g, i)])
+
+    def _serve(self, n: int):
+        data = self._bundles[n]
+        return lambda query: query.reply(query.key_expr, data)
+
+    # ------------------------------------------------------------------ inbox
+    def pump(self, timeout: float) -> None:
+        try:
+            item = self.inbox.get(timeout=timeout) if timeout > 0 else self.inbox.get_nowait()
+        except queue.Empty:
+            return
+        while True:
+            self._handle(item)
+            try:
+                item = self.inbox.get_nowait()
+            except queue.Empty:
+                return
+
+    def _node_of(self, key: str) -> int | None:
+        parts = key.split("/")
+        if len(parts) >= 4 and parts[2] == "leader":
+            return LEADER_ID
+        if len(parts) >= 5 and parts[2] == "agent":
+            try:
+                return int(parts[3])
+            except ValueError:
+                return None
+        if len(parts) >= 4 and parts[2] == "telemetry":
+            if parts[3] == "leader":
+                return LEADER_ID
+            try:
+                return int(parts[4])
+            except (ValueError, IndexError):
+                return None
+        return None
+
+    def _handle(self, item) -> None:
+        tag, key, data = item
+        if tag == T_LV:
+            a = parse_alive(key)
+            if a is None or a[0] == "coordinator":
+                return
+            role, nid = a
+            if nid not in self.progress or (role == "leader") != (nid == LEADER_ID):
+                return
+            if data:
+                self.alive.add(nid)
+                self.seen.add(nid)
+            elif nid in self.alive:
+                self.alive.discard(nid)
+                if nid not in self.reports:
+                    self.died.append(nid)
+                    self.event(f"{'leader' if nid == 0 else f'agent {nid}'} lost (liveliness token gone) "
+                               f"after step {self.progress.get(nid, -1)}", "ERROR")
+            return
+        nid = self._node_of(key)
+        if nid is None or nid not in self.progress:
+            self.invalid += 1
+            return
+        try:
+            if tag == T_TELEM:
+                self._telemetry(nid, data)
+            elif tag == T_PROGRESS:
+                msg = wire.decode(data, wire.PROGRESS, nid)
+                body = wire.counters_dict(msg[4])
+                self.progress[nid] = max(self.progress[nid], msg[3])
+                self.counters[nid] = body
+                self.edges[nid] = {(int(d), int(s)) for d, s in body.get("edges", [])}
+            elif tag == T_REPORT:
+                msg = wire.decode(data, wire.REPORT, nid)
+                self.reports[nid] = wire.counters_dict(msg[4])
+                self.progress[nid] = max(self.progress[nid], msg[3])
+        except (wire.Invalid, TypeError, ValueError):
+            self.invalid += 1
+
+    def _telemetry(self, nid: int, data: bytes) -> None:
+        if nid == LEADER_ID:
+            msg = wire.decode(data, wire.TELEM_LEADER, 0)
+            k = msg[3]
+            if not 0 <= k < self.K:
+                raise wire.Invalid("step")
+            self.X0[k] = wire.vector(msg[4], self.X0.shape[1], "x0")
+            self.have[0][k] = True
+            if self.rec is not None:
+                self.rec.add_leader_sample(k, self.X0[k])
+            return
+        msg = wire.decode(data, wire.TELEM_AGENT, nid)
+        k = msg[3]
+        if not 0 <= k < self.K:
+            raise wire.Invalid("step")
+        v = [wire.vector(b, n) for b, n in zip(msg[4:], self.dims[nid])]
+        self.X[nid][k], self.W[nid][k], self.U[nid][k], self.Z[nid][k] = v[0], v[1], v[2], v[3]
+        self.have[nid][k] = True
+        if self.rec is not None:
+            self.rec.add_agent_sample(nid, k, *v)
+
+    def event(self, text: str, level: str = "INFO") -> None:
+        print(f"cornet coordinator: {text}", file=sys.stderr, flush=True)
+        if self.rec is not None:
+            try:
+                self.rec.event(max(0, min(self.progress.values())), text, level)
+            except Exception:
+                pass
+
+    # ------------------------------------------------------------------ barrier
+    def wait_nodes(self, wait: float) -> None:
+        deadline = time.monotonic() + wait
+        while not set(self.nodes) <= self.alive:
+            if time.monotonic() > deadline:
+                missing = sorted(set(self.nodes) - self.alive)
+                raise TimeoutError(f"nodes {missing} (0 = leader) not alive after {wait:g} s")
+            self.pump(0.05)
+
+    def announce_until(self, s_max: int) -> None:
+        while self.next_todo < len(self.todo) and self.todo[self.next_todo][0] <= s_max:
+            s, i, g, nb = self.todo[self.next_todo]
+            self.next_todo += 1
+            self.pub_assign[i].put(wire.encode(wire.ASSIGN, COORDINATOR_ID, s, g, [[j, a] for j, a in nb]))
+            self.announced.append((s, i, g, nb))
+
+    def first_unconfirmed(self) -> int | None:
+        """Earliest announced switch step whose new edges are not all routable yet."""
+        for s, i, g, nb in self.announced:
+            if (s, i) in self.confirmed:
+                continue
+            ok = all(j not in self.alive or (i, s) in self.edges[j] for j, _ in nb) or i not in self.alive
+            if ok:
+                self.confirmed.add((s, i))
+            else:
+                return s
+        return None
+
+    def publish_clock(self, cmd: str, k: int, arg=None) -> None:
+        self.pub_clock.put(wire.encode(wire.CLOCK, COORDINATOR_ID, k, cmd, arg))
+
+    def start_info(self, t0: float | None = None) -> dict:
+        return {"mode": self.mode, "steps": self.K, "dt": self.dt, "ring": self.ring, "timeout": self.timeout,
+                "stale": self.stale, "t0": t0, "linger": 10.0}
+
+    # ------------------------------------------------------------------ runs
+    def run_lockstep(self) -> float:
+        self.announce_until(self.lookahead)
+        self.publish_clock("start", 0, self.start_info())
+        t_start = None
+        last_start = time.monotonic()
+        while True:
+            live = [n for n in self.nodes if n in self.alive and n not in self.reports]
+            if not live and all(n in self.reports or n in self.died for n in self.nodes):
+                break
+            frontier = min((self.progress[n] for n in live), default=self.K)
+            self.announce_until(frontier + self.window + self.lookahead)
+            g = min(frontier + self.window, self.K - 1)
+            s = self.first_unconfirmed()
+            if s is not None:
+                g = min(g, s - 1)
+            if g > self.grant:
+                if t_start is None and g >= 0:
+                    t_start = time.monotonic()
+                self.grant = g
+                self.publish_clock("grant", g)
+            now = time.monotonic()
+            if now - last_start > 0.25:   # repeated: a late subscriber still gets start and grant
+                last_start = now
+                if self.grant < self.K - 1:
+                    self.publish_clock("start", 0, self.start_info())
+                    self.publish_clock("grant", self.grant)
+            self.pump(0.01)
+        return time.monotonic() - (t_start or time.monotonic())
+
+    def run_realtime(self, lead: float = 0.5) -> float:
+        self.announce_until(self.lookahead)
+        t_conf = time.monotonic() + 10.0
+        while self.first_unconfirmed() is not None and time.monotonic() < t_conf:
+            self.pump(0.01)
+        t0_wall = time.time() + lead
+        t0 = time.monotonic() + lead
+        info = self.start_info(t0_wall)
+        self.publish_clock("start", 0, info)
+        dt, K = self.dt, self.K
+        k = 0
+        end = t0 + K * dt + 10.0
+        last_start = time.monotonic()
+        while True:
+            now = time.monotonic()
+            if now >= t0 + k * dt and k < K:
+                k = min(K, int((now - t0) / dt) + 1)
+                self.announce_until(k + self.lookahead)
+                s = self.first_unconfirmed()
+                while s is not None and s <= k:
+                    self.late_switches += 1
+                    self.event(f"switch at step {s} reached before its edges were confirmed", "WARN")
+                    for a in self.announced:
+                        if a[0] == s:
+                            self.confirmed.add((a[0], a[1]))
+                    s = self.first_unconfirmed()
+            if k < 1 and now - last_start > 0.1:
+                last_start = now
+                self.publish_clock("start", 0, info)
+            if all(n in self.reports or n in self.died or n not in self.alive for n in self.nodes) and k >= K:
+                break
+            if now > end:
+                break
+            nxt = t0 + k * dt if k < K else now + 0.05
+            self.pump(max(0.0005, min(0.05, nxt - time.monotonic())))
+        return K * dt
+
+    def stop(self) -> None:
+        t_end = time.monotonic() + 0.2      # what is still in flight (telemetry of the last steps)
+        while time.monotonic() < t_end:
+            self.pump(0.02)
+        for _ in range(3):
+            self.publish_clock("stop", self.K)
+            time.sleep(0.02)
+
+    # ------------------------------------------------------------------ results
+    def results(self, wall: float) -> dict:
+        fl = self.fleet
+        agents = {}
+        tot = {"invalid": 0, "stale": 0, "overruns": 0}
+        for i in self.ids:
+            b = fl.agents[i]
+            e = np.full((self.K, b.Ds.shape[0]), np.nan)
+            both = self.have[i] & self.have[0]
+            for k in np.flatnonzero(both):
+                e[k] = tracking_error(b, self.X[i][k], self.W[i][k], self.X0[k])
+            self._e = getattr(self, "_e", {})
+            self._e[i] = e
+            u = self.U[i][both] if both.any() else np.zeros((0, b.m))
+            row = metrics(self.dt, e, u)
+            c = self.reports.get(i) or self.counters.get(i) or {}
+            for key in ("received", "invalid", "stale", "overruns", "timeouts"):
+                row[key] = int(c.get(key, 0))
+            row["invalid_by_reason"] = c.get("invalid_by_reason", {})
+            for key in tot:
+                tot[key] += row[key]
+            agents[str(i)] = row
+        lc = self.reports.get(0) or self.counters.get(0) or {}
+        tot["overruns"] += int(lc.get("overruns", 0))
+        return {"scenario": self.sc.name, "mode": self.mode, "dt": self.dt, "duration": self.K * self.dt,
+                "steps": self.K, "agents": agents,
+                "leader": {"steps": int(self.have[0].sum()), "overruns": int(lc.get("overruns", 0))},
+                "steps_per_s": (self.K / wall) if wall > 0 else None, "wall_s": wall,
+                "invalid": tot["invalid"], "stale": tot["stale"], "overruns": tot["overruns"],
+                "late_switches": self.late_switches, "coordinator_invalid": self.invalid,
+                "died": sorted(self.died)}
+
+    def save(self, path: str) -> None:
+        arrays = {"x0": self.X0}
+        for i in self.ids:
+            arrays[f"e_{i}"] = self._e[i]
+            arrays[f"x_{i}"], arrays[f"w_{i}"] = self.X[i], self.W[i]
+            arrays[f"u_{i}"], arrays[f"z_{i}"] = self.U[i], self.Z[i]
+        np.savez(path, **arrays)
+
+
+def summary_table(res: dict) -> str:
+    lines = [f"{res['scenario']}: {res['mode']} run, {res['steps']} steps of {res['dt']:g} s "
+             f"({res['steps_per_s'] or 0:.0f} steps/s)",
+             f"{'agent':>6} {'final |e|':>11} {'tail |e|':>11} {'conv t':>8} {'steps':>7} {'recv':>8} "
+             f"{'invalid':>8} {'stale':>7} {'overruns':>9}"]
+    for aid, r in res["agents"].items():
+        fe = "-" if r["final_abs_e"] is None else f"{r['final_abs_e']:.3e}"
+        te = "-" if r["max_abs_e_tail"] is None else f"{r['max_abs_e_tail']:.3e}"
+        ct = "-" if r["convergence_time"] is None else f"{r['convergence_time']:.2f}"
+        lines.append(f"{aid:>6} {fe:>11} {te:>11} {ct:>8} {r['steps']:>7} {r['received']:>8} "
+                     f"{r['invalid']:>8} {r['stale']:>7} {r['overruns']:>9}")
+    lines.append(f"leader: {res['leader']['steps']} steps, {res['leader']['overruns']} overruns; "
+                 f"late switches {res['late_switches']}")
+    if res["died"]:
+        lines.append(f"DIED: {res['died']} (0 = leader)")
+    return "\n".join(lines)
+
+
+def open_recorder(fleet, run_id: str, rrd=None, connect=None, serve=False):
+    """The Rerun recorder (coordinator/recorder.py) when a sink is asked for; else None."""
+    if not (rrd or connect or serve):
+        return None
+    try:
+        from coordinator.recorder import FleetRecorder
+    except ImportError as exc:
+        print(f"cornet: recorder unavailable ({exc}); running without it", file=sys.stderr)
+        return None
+    return FleetRecorder(fleet, run_id, rrd=rrd, connect=connect, serve=serve)
+
+
+def main(argv: list[str]) -> int:
+    from coordinator.cliutil import add_time_overrides, load_with_overrides, parser
+    p = parser("cornet coordinator", "run the switching coordinator of a fleet")
+    p.add_argument("scenario", help="scenario TOML file")
+    add_time_overrides(p)
+    add_zenoh_args(p)
+    p.add_argument("--bundle-dir", metavar="DIR", help="serve the bundles of DIR (cornet design --bundle DIR) "
+                   "instead of designing here")
+    p.add_argument("--window", type=int, default=32, help="lockstep grant window in steps (default 32)")
+    p.add_argument("--timeout", type=float, default=5.0, help="lockstep: seconds a silent neighbour is waited "
+                   "for before its edge is absent for the step (default 5)")
+    p.add_argument("--stale", type=int, default=2, help="realtime staleness bound in steps (default 2)")
+    p.add_argument("--wait", type=float, default=30.0, help="seconds to wait for every node to be alive")
+    p.add_argument("--result", metavar="FILE", help="write the result document (JSON) to FILE")
+    p.add_argument("--save", metavar="FILE.npz", help="save e, x, w, u, z per agent and x0 (from telemetry)")
+    p.add_argument("--json", action="store_true", help="print the result document instead of the table")
+    p.add_argument("--run-id", default=None, help="Rerun recording id (default: random)")
+    p.add_argument("--rrd", metavar="FILE", help="record telemetry to a Rerun .rrd file")
+    p.add_argument("--rerun-connect", metavar="URL", help="stream telemetry to a Rerun viewer")
+    p.add_argument("--rerun-serve", action="store_true", help="serve the recording over gRPC")
+    args = p.parse_args(argv)
+    if args.window < 2:
+        raise ScenarioError(f"--window {args.window}: must be at least 2 steps")
+    if args.stale < 0:
+        raise ScenarioError(f"--stale {args.stale}: must be >= 0")
+    sc = load_with_overrides(args.scenario, args)
+    fleet = load_fleet(sc, args.bundle_dir)
+    K = int(round(sc.duration / sc.dt))
+    keys = FleetKeys(args.fleet)
+    rec = open_recorder(fleet, args.run_id or uuid.uuid4().hex[:12], args.rrd, args.rerun_connect, args.rerun_serve)
+    try:
+        with zenoh.open(make_config(args)) as session:
+            co = Coordinator(session, keys, fleet, K, args.run_mode, window=args.window, timeout=args.timeout,
+                             stale=args.stale, recorder=rec)
+            try:
+                co.wait_nodes(args.wait)
+            except TimeoutError as exc:
+                print(f"cornet coordinator: {exc}", file=sys.stderr)
+                return 3
+            wall = co.run_lockstep() if args.run_mode == "lockstep" else co.run_realtime()
+            co.stop()
+            res = co.results(wall)
+            if args.save:
+                co.save(args.save)
+    finally:
+        if rec is not None:
+            rec.close()
+    if args.result:
+        Path(args.result).write_text(json.dumps(res, indent=1))
+    print(json.dumps(res, indent=1) if args.json else summary_table(res))
+    return 1 if res["died"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,130 @@
+"""Lockstep `cornet run` equals `simulate` on the shipped examples, across switches.
+
+Every process runs the same AgentStep / SimulatedPlant / LeaderStep code as the
+simulator, sums the neighbour terms in the same order (leader first, then by the
+schedule's order) and gets bit-exact float64 over the wire, so the trajectories are
+identical; the assertion allows 1e-12 (the issue's bound), not more. 13 s of scenario
+time covers the switches at 6 s and 12 s (the period is g1 6 s, g2 6 s, g3 6 s, g0 2 s).
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shared.design import design_fleet
+from shared.scenario import load_scenario
+from coordinator.simulate import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+TOL = 1e-12
+
+
+def cornet(*args, timeout=90):
+    return subprocess.run([sys.executable, "-m", "coordinator.cli", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def _compare(scenario, npz, **over):
+    sc = load_scenario(ROOT / scenario).with_overrides(**over)
+    sim = simulate(design_fleet(sc))
+    got = np.load(npz)
+    for i in sc.agent_ids:
+        for name, ref in (("e", sim.e[i]), ("x", sim.x[i]), ("u", sim.u[i]), ("z", sim.z[i])):
+            assert not np.isnan(got[f"{name}_{i}"]).any(), f"agent {i}: {name} has steps without telemetry"
+            assert np.max(np.abs(got[f"{name}_{i}"] - ref)) <= TOL, f"agent {i}: {name} differs"
+    return sc
+
+
+@pytest.mark.parametrize("example", [1, 2, 3])
+def test_lockstep_run_equals_simulation(example, tmp_path):
+    npz = tmp_path / "run.npz"
+    r = cornet("run", f"scenarios/paper-example-{example}.toml", "--duration", "13", "--json", "--save", str(npz))
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["steps"] == 1300 and doc["invalid"] == 0 and doc["stale"] == 0, doc
+    assert all(a["steps"] == 1300 and a["timeouts"] == 0 for a in doc["agents"].values()), doc
+    _compare(f"scenarios/paper-example-{example}.toml", npz, duration=13.0)
+
+
+def test_lockstep_with_one_step_delay_and_bundles_over_zenoh(tmp_path):
+    npz = tmp_path / "run.npz"
+    r = cornet("run", "scenarios/paper-example-2.toml", "--duration", "7", "--delay", "1", "--bundles", "zenoh",
+               "--json", "--save", str(npz))
+    assert r.returncode == 0, r.stderr
+    _compare("scenarios/paper-example-2.toml", npz, duration=7.0, delay=1)
+
+
+def test_agent_process_imports_no_scipy_rerun_or_matplotlib():
+    code = ("import sys, agent.process, agent.leader_process, agent.zenoh_io, shared.wire, shared.keys; "
+            "bad = [m for m in ('scipy', 'rerun', 'matplotlib') if m in sys.modules]; print(bad); sys.exit(bool(bad))")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def _children(pid):
+    r = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True)
+    return [int(x) for x in r.stdout.split()]
+
+
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    st = Path(f"/proc/{pid}/stat")
+    return not (st.exists() and st.read_text().split()[2] == "Z")
+
+
+def _start_long_run(duration="2000", run_for=2.0):
+    p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "run", "scenarios/paper-example-1.toml",
+                          "--duration", duration, "--timeout", "1"], cwd=ROOT, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 20
+    kids = []
+    while time.monotonic() < deadline and len(kids) < 5:
+        time.sleep(0.2)
+        kids = _children(p.pid)
+    assert len(kids) == 5, "the fleet did not start"
+    time.sleep(run_for)       # let it run
+    return p, kids
+
+
+def test_ctrl_c_stops_every_child_within_two_seconds():
+    p, kids = _start_long_run()
+    try:
+        t = time.monotonic()
+        p.send_signal(signal.SIGINT)
+        p.wait(timeout=5)
+        while any(_alive(k) for k in kids) and time.monotonic() - t < 2.0:
+            time.sleep(0.05)
+        assert not any(_alive(k) for k in kids), "children survive Ctrl-C"
+        assert time.monotonic() - t <= 2.0 + 0.2      # 0.2 s: this test's own polling
+        assert p.returncode == 130
+    finally:
+        p.kill()
+        for k in kids:
+            if _alive(k):
+                os.kill(k, signal.SIGKILL)
+
+
+def test_a_dead_agent_is_reported_and_the_run_fails_without_hanging():
+    p, kids = _start_long_run(duration="60", run_for=1.0)
+    try:
+        # children: coordinator, leader, agents in scenario order -> the last one is an agent
+        os.kill(kids[-1], signal.SIGKILL)
+        # the survivors drop the dead node's edges (liveliness) and the fleet exits non-zero
+        # instead of hanging (the 6000 steps take a few seconds; 80 s is a generous bound)
+        out, err = p.communicate(timeout=80)
+        assert p.returncode == 1
+        assert "exited with status" in err or "DIED" in out
+    finally:
+        p.kill()
+        for k in kids:
+            if _alive(k):
+                os.kill(k, signal.SIGKILL)
