@@ -21,9 +21,9 @@ from agent.plant import LeaderStep, SimulatedPlant
 from agent.step import AgentStep
 from shared.design import FleetDesign, design_fleet
 from shared.faults import removed_edges
+from shared.metrics import error_metrics
 from shared.scenario import Scenario
 
-CONVERGED = 1e-3
 
 
 @dataclass
@@ -46,21 +46,7 @@ class SimResult:
     graph: list = field(default_factory=list)    # graph name of each step
 
     def metrics(self) -> dict:
-        out = {}
-        tail = max(1, self.steps // 10)
-        for i in self.ids:
-            mag = np.max(np.abs(self.e[i]), axis=1)
-            above = np.flatnonzero(~(mag < CONVERGED))
-            if above.size == 0:
-                conv = 0.0
-            elif above[-1] == self.steps - 1:
-                conv = None
-            else:
-                conv = float(self.t[above[-1] + 1])
-            out[str(i)] = {"max_abs_e_tail": float(np.max(mag[-tail:])), "convergence_time": conv,
-                           "peak_abs_u": float(np.max(np.abs(self.u[i]))) if self.u[i].size else 0.0,
-                           "final_abs_e": float(mag[-1])}
-        return out
+        return {str(i): error_metrics(self.dt, self.e[i], self.u[i]) for i in self.ids}
 
     def max_abs_e_over(self, t0: float, t1: float | None = None) -> float:
         sel = (self.t >= t0 - 1e-12) & ((self.t <= t1 + 1e-12) if t1 is not None else True)

@@ -34,11 +34,11 @@ from shared import wire
 from shared.bundle import AgentBundle, LeaderBundle, from_bytes, to_bytes
 from shared.errors import ScenarioError
 from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, parse_alive
+from shared.metrics import error_metrics
 from shared.switching import SwitchSchedule
 from agent.plant import tracking_error
 from agent.zenoh_io import add_zenoh_args, make_config
 
-CONVERGED = 1e-3
 T_PROGRESS, T_REPORT, T_TELEM, T_LV = range(4)
 
 
@@ -68,30 +68,6 @@ def assignments(schedule: SwitchSchedule, ids, K: int) -> dict[int, list[tuple[i
             if not out[i] or out[i][-1][2] != nb:
                 out[i].append((s, g, nb))
     return out
-
-
-def metrics(dt: float, e: np.ndarray, u: np.ndarray) -> dict:
-    """As coordinator.simulate.SimResult.metrics; steps without telemetry (NaN) are skipped."""
-    mag = np.max(np.abs(e), axis=1) if e.shape[1] else np.zeros(len(e))
-    ok = ~np.isnan(mag)
-    steps = len(mag)
-    tail = max(1, steps // 10)
-    tail_vals = mag[-tail:][ok[-tail:]]
-    above = np.flatnonzero(ok & ~(mag < CONVERGED))
-    if not ok.any():
-        conv = None
-    elif above.size == 0:
-        conv = 0.0
-    elif above[-1] == np.flatnonzero(ok)[-1]:
-        conv = None
-    else:
-        conv = float((above[-1] + 1) * dt)
-    last = np.flatnonzero(ok)
-    return {"max_abs_e_tail": float(tail_vals.max()) if tail_vals.size else None,
-            "convergence_time": conv,
-            "peak_abs_u": float(np.nanmax(np.abs(u))) if u.size and ok.any() else 0.0,
-            "final_abs_e": float(mag[last[-1]]) if last.size else None,
-            "steps": int(ok.sum())}
 
 
 class Coordinator:
@@ -379,7 +355,7 @@ class Coordinator:
             self._e = getattr(self, "_e", {})
             self._e[i] = e
             u = self.U[i][both] if both.any() else np.zeros((0, b.m))
-            row = metrics(self.dt, e, u)
+            row = error_metrics(self.dt, e, u)
             c = self.reports.get(i) or self.counters.get(i) or {}
             for key in ("received", "invalid", "stale", "overruns", "timeouts"):
                 row[key] = int(c.get(key, 0))
