@@ -168,11 +168,12 @@ def inter_sample_ripple(fd: FleetDesign, res: SimResult, tail_fraction: float = 
 
 
 class _Progress:
-    """A terminal progress bar (stderr) - only when stderr is a terminal."""
+    """A progress bar, drawn only when stdout is a terminal (never in --json mode, pipes
+    or CI logs), and erased before the summary is printed."""
 
     def __init__(self, total: int):
         self.total, self.last = total, -1
-        self.on = sys.stderr.isatty()
+        self.on = sys.stdout.isatty()
 
     def update(self, k: int):
         if not self.on:
@@ -181,10 +182,10 @@ class _Progress:
         if pct != self.last:
             self.last = pct
             bar = "#" * (pct // 4)
-            sys.stderr.write(f"\r  simulating [{bar:<25}] {pct:3d}%")
-            sys.stderr.flush()
+            sys.stdout.write(f"\r  simulating [{bar:<25}] {pct:3d}%")
+            sys.stdout.flush()
 
     def close(self):
         if self.on:
-            sys.stderr.write("\r" + " " * 50 + "\r")
-            sys.stderr.flush()
+            sys.stdout.write("\r" + " " * 50 + "\r")
+            sys.stdout.flush()

@@ -6,7 +6,10 @@ Choices the paper leaves open, stated here and in docs/design.md:
 - K_ai, K_si (observer gains of Cases I and II), when absent: the dual LQR
   (stationary Kalman gain with unit weights): K = -X C^T, X the CARE solution of the dual.
 - Sampled design: F_d places eig(A_d + B_d F_d) at exp(dt * eig(A + B F)) (pole mapping, so
-  the discrete closed loop has the continuous design's poles; scipy.signal.place_poles);
+  the discrete closed loop has the continuous design's poles). Single-input: the unique
+  gain of Ackermann's formula, solved against the controllability matrix (no inverse) and
+  checked by its closed-loop eigenvalues; multi-input: scipy.signal.place_poles (imported
+  only then - scipy.signal alone costs ~0.5 s of start-up);
   where placement is impossible (repeated poles beyond rank B) it falls back to the
   discrete LQR with Q = dt I, R = I / dt.
 """
@@ -14,7 +17,6 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg as sla
-from scipy.signal import place_poles
 
 from .errors import DesignError
 from .linalg import fmt_eigs, is_hurwitz, is_schur, uncontrollable_modes
@@ -69,7 +71,7 @@ def discrete_feedback(Ad, Bd, F_cont, A, B, dt, *, who: str) -> np.ndarray:
     """F_d with A_d + B_d F_d Schur: pole mapping of the continuous design, else DLQR."""
     poles = np.exp(dt * np.linalg.eigvals(A + B @ F_cont))
     try:
-        Fd = -place_poles(Ad, Bd, poles).gain_matrix
+        Fd = _ackermann(Ad, Bd, poles) if Bd.shape[1] == 1 else _place(Ad, Bd, poles)
         if is_schur(Ad + Bd @ Fd) and np.allclose(np.sort_complex(np.linalg.eigvals(Ad + Bd @ Fd)),
                                                     np.sort_complex(poles), atol=1e-6):
             return Fd
@@ -78,6 +80,24 @@ def discrete_feedback(Ad, Bd, F_cont, A, B, dt, *, who: str) -> np.ndarray:
     n, m = Bd.shape
     X = _dare(Ad, Bd, dt * np.eye(n), np.eye(m) / dt, who)
     return -np.linalg.solve(np.eye(m) / dt + Bd.T @ X @ Bd, Bd.T @ X @ Ad)
+
+
+def _ackermann(A, B, poles) -> np.ndarray:
+    """F with eig(A + B F) = poles for single-input (A, B): F = -e_n^T C^{-1} phi(A), C the
+    controllability matrix, phi the desired characteristic polynomial; solved, not inverted."""
+    n = A.shape[0]
+    coeffs = np.real(np.poly(poles))                  # phi(s) = s^n + c1 s^(n-1) + ... + cn
+    phiA = np.zeros_like(A)
+    for c in coeffs:
+        phiA = phiA @ A + c * np.eye(n)
+    C = np.hstack([np.linalg.matrix_power(A, k) @ B for k in range(n)])
+    en = np.zeros((1, n)); en[0, -1] = 1.0
+    return -np.linalg.solve(C.T, en.T).T @ phiA
+
+
+def _place(A, B, poles) -> np.ndarray:
+    from scipy.signal import place_poles
+    return -place_poles(A, B, poles).gain_matrix
 
 
 def kalman_predictor_gain(Ad, C, q: float, r: float, *, who: str) -> np.ndarray:
