@@ -41,11 +41,12 @@ T_OUT, T_ASSIGN, T_CLOCK, T_LV, T_EDGE = range(5)
 
 
 class Counters:
-    __slots__ = ("received", "stale", "overruns", "timeouts", "invalid")
+    __slots__ = ("received", "stale", "late", "overruns", "timeouts", "invalid")
 
     def __init__(self):
         self.received = 0
         self.stale = 0
+        self.late = 0          # realtime: r_j[m] missing, an older step m' within the bound used
         self.overruns = 0
         self.timeouts = 0
         self.invalid = dict.fromkeys(wire.REASONS, 0)
@@ -56,7 +57,7 @@ class Counters:
     def as_dict(self) -> dict:
         return {"received": self.received, "invalid": sum(self.invalid.values()),
                 "invalid_by_reason": {k: v for k, v in self.invalid.items() if v},
-                "stale": self.stale, "overruns": self.overruns, "timeouts": self.timeouts}
+                "stale": self.stale, "late": self.late, "overruns": self.overruns, "timeouts": self.timeouts}
 
 
 class NeighbourRing:
@@ -434,6 +435,8 @@ class AgentNode(Node):
                         self.weights[count] = a
                         count += 1
                         used = True
+                        if mm != m:
+                            self.c.late += 1
                         break
             if not used:
                 self.c.stale += 1

@@ -345,7 +345,7 @@ class Coordinator:
     def results(self, wall: float) -> dict:
         fl = self.fleet
         agents = {}
-        tot = {"invalid": 0, "stale": 0, "overruns": 0}
+        tot = {"invalid": 0, "stale": 0, "late": 0, "overruns": 0}
         for i in self.ids:
             b = fl.agents[i]
             e = np.full((self.K, b.Ds.shape[0]), np.nan)
@@ -357,7 +357,7 @@ class Coordinator:
             u = self.U[i][both] if both.any() else np.zeros((0, b.m))
             row = error_metrics(self.dt, e, u)
             c = self.reports.get(i) or self.counters.get(i) or {}
-            for key in ("received", "invalid", "stale", "overruns", "timeouts"):
+            for key in ("received", "invalid", "stale", "late", "overruns", "timeouts"):
                 row[key] = int(c.get(key, 0))
             row["invalid_by_reason"] = c.get("invalid_by_reason", {})
             for key in tot:
@@ -369,7 +369,7 @@ class Coordinator:
                 "steps": self.K, "agents": agents,
                 "leader": {"steps": int(self.have[0].sum()), "overruns": int(lc.get("overruns", 0))},
                 "steps_per_s": (self.K / wall) if wall > 0 else None, "wall_s": wall,
-                "invalid": tot["invalid"], "stale": tot["stale"], "overruns": tot["overruns"],
+                "invalid": tot["invalid"], "stale": tot["stale"], "late": tot["late"], "overruns": tot["overruns"],
                 "late_switches": self.late_switches, "coordinator_invalid": self.invalid,
                 "died": sorted(self.died)}
 

@@ -40,7 +40,9 @@ def test_realtime_run_at_100_hz_converges_and_reports_overruns(tmp_path):
         peak = np.nanmax(np.abs(e))
         # the simulation decays |e| by more than 10x in 15 s on this example (tail 0.03 / 0.27 / 0.15)
         assert a["max_abs_e_tail"] <= 0.1 * peak, (aid, a["max_abs_e_tail"], peak)
-        if doc["overruns"] == 0 and doc["stale"] == 0:
+        # bit-equal to the simulation only when every step used the neighbour values of
+        # exactly the step the design assumes (no overrun, no absent edge, no late value)
+        if doc["overruns"] == 0 and doc["stale"] == 0 and doc["late"] == 0:
             ok = ~np.isnan(e[:, 0])
             assert np.max(np.abs(e[ok] - sim.e[int(aid)][ok])) <= 1e-12
 
