@@ -24,6 +24,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from shared.toml_out import dumps  # noqa: E402
+
 
 def cornet_run(scenario: str, *extra: str) -> dict:
     r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", scenario, "--json", *extra], cwd=ROOT,
@@ -34,30 +36,8 @@ def cornet_run(scenario: str, *extra: str) -> dict:
 
 
 # ------------------------------------------------------------------ 20-agent scenario
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-
-
 def write_toml(doc: dict, path: Path) -> None:
-    out = []
-    for k, v in doc.items():
-        if not isinstance(v, (dict, list)) or (isinstance(v, list) and not (v and isinstance(v[0], dict))):
-            out.append(f"{k} = {_toml_value(v)}")
-    for k, v in doc.items():
-        if isinstance(v, dict):
-            out.append(f"\n[{k}]")
-            out += [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items()]
-        elif isinstance(v, list) and v and isinstance(v[0], dict):
-            for item in v:
-                out.append(f"\n[[{k}]]")
-                out += [f"{kk} = {_toml_value(vv)}" for kk, vv in item.items()]
-    path.write_text("\n".join(out) + "\n")
+    path.write_text(dumps(doc))
 
 
 def fleet_20(path: Path) -> Path:
