@@ -7,9 +7,10 @@
    to the end of `close()` (file complete). A "scalar sample" is one float that ends up in
    the recording: per agent sample y_d, yhat, u, e, |estimate error| and its components;
    per leader sample y_d0. Goal: at least 100,000 per second.
-2. In-process overhead: `coordinator.recorder.lockstep_run` (one process, no messages) on
-   Example 1 with and without a recorder; best of 3 each. An upper bound: the loop costs only
-   ~50 us a step, so the recorder's ~20 us a step weighs far more here than in a real run.
+2. In-process overhead: the reference simulator (one process, no messages) on Example 1,
+   alone and followed by feeding the recorder step by step; best of 3 each. An upper bound:
+   the loop costs only ~50 us a step, so the recorder's ~20 us a step weighs far more here
+   than in a real run.
 3. Fleet overhead (the issue's figure, goal at most 10 %): `cornet run` of Example 1 in
    lockstep over Zenoh on loopback, with and without `--rrd`, alternated `--repeats` times;
    the run's own `wall_s` (stepping) and `wall_total_s` (including startup and closing the
@@ -28,7 +29,9 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from coordinator.recorder import FleetRecorder, _feed_synthetic, lockstep_run, synthetic_fleet  # noqa: E402
+from coordinator.record_sim import feed_simulation  # noqa: E402
+from coordinator.recorder import FleetRecorder, _feed_synthetic, synthetic_fleet  # noqa: E402
+from coordinator.simulate import simulate  # noqa: E402
 
 
 def scalars_per_step(fleet) -> int:
@@ -73,12 +76,12 @@ def overhead(steps: int, batch_steps: int, repeats: int = 3) -> tuple[float, flo
     with tempfile.TemporaryDirectory() as d:
         for r in range(repeats):
             t0 = time.perf_counter()
-            lockstep_run(fleet, steps, None)
+            res = simulate(fleet, steps=steps)
             bare.append(time.perf_counter() - t0)
             rec = FleetRecorder(fleet, f"bench-{r}", rrd=os.path.join(d, f"x{r}.rrd"), batch_steps=batch_steps)
             t0 = time.perf_counter()
-            lockstep_run(fleet, steps, rec)
-            rec.close()
+            res = simulate(fleet, steps=steps)
+            feed_simulation(fleet, res, rec)        # closes rec
             rec_t.append(time.perf_counter() - t0)
     return min(bare), min(rec_t)
 

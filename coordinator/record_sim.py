@@ -1,13 +1,20 @@
 """Feed a finished simulation into the Rerun recorder, exactly as a live run would."""
 from __future__ import annotations
 
-import uuid
+import time
+
+from .recorder import FleetRecorder, stop_on_signals
 
 
-def record_simulation(fd, res, rrd=None, connect=None, serve=False, run_id: str | None = None) -> str:
-    from .recorder import FleetRecorder
-    run_id = run_id or f"sim-{fd.scenario.name}-{uuid.uuid4().hex[:8]}"
-    rec = FleetRecorder(fd, run_id, rrd=rrd, connect=connect, serve=serve)
+def record_simulation(fd, res, rec: FleetRecorder, rate: float = 0.0) -> None:
+    """Log every step of `res` (a SimResult) and close the recording (also on SIGINT/SIGTERM)."""
+    with stop_on_signals():
+        feed_simulation(fd, res, rec, rate)
+
+
+def feed_simulation(fd, res, rec: FleetRecorder, rate: float = 0.0) -> None:
+    """Feed `res` step by step, as a live run's telemetry would arrive; `rate` (steps/s)
+    throttles it (tests that interrupt a recording midway). Closes `rec`."""
     try:
         last_graph = None
         for k in range(res.steps):
@@ -21,6 +28,7 @@ def record_simulation(fd, res, rrd=None, connect=None, serve=False, run_id: str 
             for i in res.ids:
                 rec.add_agent_sample(i, k, res.x[i][k], res.w[i][k], res.u[i][k], res.z[i][k],
                                      res.y_s[i][k], res.y_d[i][k], res.yhat[i][k])
+            if rate:
+                time.sleep(1.0 / rate)
     finally:
         rec.close()
-    return run_id

@@ -571,63 +571,6 @@ def _feed_synthetic(rec: FleetRecorder, fleet, steps: int, rate: float, seed: in
             time.sleep(1.0 / rate)
 
 
-def lockstep_run(fleet, steps: int, rec: FleetRecorder | None, rate: float = 0.0) -> None:
-    """A minimal in-process lockstep loop over a designed fleet (AgentStep, SimulatedPlant,
-    LeaderStep, the switching schedule), feeding `rec` each step; for the harness, the
-    docs screenshot and the bench. The simulator proper is coordinator/simulate.py."""
-    from agent.plant import LeaderStep, SimulatedPlant
-    from agent.step import AgentStep
-
-    ids = list(fleet.scenario.agent_ids)
-    sched = fleet.schedule
-    steps_ = {i: AgentStep(fleet.agents[i]) for i in ids}
-    plants = {i: SimulatedPlant(fleet.agents[i]) for i in ids}
-    leader = LeaderStep(fleet.leader)
-    ys = {i: np.zeros(fleet.agents[i].p1) for i in ids}
-    yd = {i: np.zeros(fleet.agents[i].p2) for i in ids}
-    delay = int(fleet.agents[ids[0]].delay)
-    p2 = fleet.leader.C0.shape[0]
-    hist = [dict() for _ in range(delay + 1)]      # r_j of recent steps, leader's r_0 = y_d0
-    graph = None
-    w = np.zeros(8)
-    rnb = np.zeros((8, p2))
-    for k in range(steps):
-        g = sched.graph_at(k)
-        if g != graph:
-            graph = g
-            if rec is not None:
-                edges = [(j, i, wt) for i in ids for j, wt in sched.neighbours_in_graph(g, i)]
-                rec.topology(k, g, edges)
-        x0 = leader.x0.copy()
-        r_now = {0: leader.output().copy()}
-        for i in ids:
-            plants[i].measure(ys[i], yd[i])
-            s = steps_[i]
-            s.observe(k, ys[i], yd[i])
-            r_now[i] = s.r.copy()
-            if rec is not None:
-                rec.add_agent_sample(i, k, plants[i].x, plants[i].w, s.u, s.z, ys[i], yd[i], s.yhat)
-        if rec is not None:
-            rec.add_leader_sample(k, x0)
-        hist[k % (delay + 1)] = r_now
-        m = k - delay
-        for i in ids:
-            s = steps_[i]
-            if m < 0:
-                s.advance(0, w, rnb)
-            else:
-                nb = sched.in_neighbours(i, m)
-                old = hist[m % (delay + 1)]
-                for c, (j, wt) in enumerate(nb):
-                    w[c] = wt
-                    rnb[c] = old[j]
-                s.advance(len(nb), w, rnb)
-            plants[i].actuate(s.u)
-        leader.advance()
-        if rate:
-            time.sleep(1.0 / rate)
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m coordinator.recorder",
                                 description="Record a synthetic fleet or a scenario run to Rerun (test harness).")
@@ -650,7 +593,9 @@ def main(argv: list[str] | None = None) -> int:
         try:
             print(f"recording {rec.run_id}", flush=True)
             if args.scenario:
-                lockstep_run(fleet, args.steps, rec, args.rate)
+                from .record_sim import feed_simulation
+                from .simulate import simulate
+                feed_simulation(fleet, simulate(fleet, steps=args.steps), rec, args.rate)
             else:
                 _feed_synthetic(rec, fleet, args.steps, args.rate)
         except KeyboardInterrupt as exc:

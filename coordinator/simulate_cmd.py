@@ -6,14 +6,9 @@ import time
 
 from shared.design import design_fleet
 
+from . import recorder
 from .cliutil import add_time_overrides, dumps, load_with_overrides, parser
 from .simulate import inter_sample_ripple, simulate
-
-
-def add_rerun_options(p) -> None:
-    p.add_argument("--rrd", metavar="FILE", help="write a Rerun recording (headless)")
-    p.add_argument("--connect", metavar="URL", help="stream to a live Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
-    p.add_argument("--serve", action="store_true", help="serve the recording over gRPC for a viewer to connect later")
 
 
 def main(argv: list[str]) -> int:
@@ -22,7 +17,7 @@ def main(argv: list[str]) -> int:
     add_time_overrides(p)
     p.add_argument("--plot", metavar="FILE.png", help="write output, error and log-error figures")
     p.add_argument("--json", action="store_true", help="print one JSON document")
-    add_rerun_options(p)
+    recorder.add_arguments(p)          # the same recording options as `cornet run`
     args = p.parse_args(argv)
     sc = load_with_overrides(args.scenario, args)
     fd = design_fleet(sc)
@@ -32,9 +27,10 @@ def main(argv: list[str]) -> int:
     doc = {"scenario": sc.name, "dt": sc.dt, "duration": sc.duration, "steps": res.steps,
            "discretization": sc.discretization, "delay": sc.delay, "agents": res.metrics(),
            "inter_sample_ripple": inter_sample_ripple(fd, res), "wall_time_s": wall}
-    if args.rrd or args.connect or args.serve:
+    rec = recorder.from_args(fd, args, run_id=args.run_id or recorder.new_run_id(f"sim-{sc.name}"))
+    if rec is not None:
         from .record_sim import record_simulation
-        record_simulation(fd, res, rrd=args.rrd, connect=args.connect, serve=args.serve)
+        record_simulation(fd, res, rec)
     figs = []
     if args.plot:
         from .plots import save_figures

@@ -321,21 +321,21 @@ def test_rrd_is_complete_after_signal_midway(tmp_path, sig):
 
 
 def test_paper_example_1_recording_equals_the_simulation(tmp_path):
-    """A live-fed recording of Example 1 holds, step for step, what the reference simulator
-    computes: y_d and u bit for bit (same AgentStep code, same order), e to rounding."""
+    """A recording of Example 1 fed step by step holds what the reference simulator
+    computes: y_d and u bit for bit, e (computed by the recorder) to rounding."""
     design = pytest.importorskip("shared.design")
-    from coordinator.recorder import lockstep_run
+    from coordinator.record_sim import feed_simulation
     from coordinator.simulate import simulate
     from shared.scenario import load_scenario
 
     fleet = design.design_fleet(load_scenario(ROOT / "scenarios" / "paper-example-1.toml"))
     path = tmp_path / "ex1.rrd"
     steps = 700                                           # 7 s: crosses the g1 -> g2 switch at 6 s
+    ref = simulate(fleet, steps=steps)
     with FleetRecorder(fleet, "test-ex1", rrd=str(path), batch_steps=200) as rec:
-        lockstep_run(fleet, steps, rec)
+        feed_simulation(fleet, ref, rec)
     verify(path)
     got = read_rrd(path)
-    ref = simulate(fleet, steps=steps)
     for i in fleet.scenario.agent_ids:
         assert sorted(got[f"agents/{i}/e"]) == list(range(steps))
         y = np.array([got[f"agents/{i}/y"][k][0] for k in range(steps)])
