@@ -5,6 +5,7 @@ agent's observer and controller, and produce the bundles the agents will execute
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -55,11 +56,22 @@ def choose_design(sc: Scenario) -> tuple[str, str]:
 def _bundles(sc: Scenario, disc: str, cont: dict[int, ContinuousObserver]):
     bundles, sampled = {}, {}
     for a in sc.agents:
-        if disc == "exact":
-            bundles[a.id], sampled[a.id] = exact_design(sc, a, cont[a.id].F)
-        else:
-            bundles[a.id] = emulate_bundle(sc, a, cont[a.id])
+        with _numerics(f"agent {a.id}", f"the {disc} fixed-step design"):
+            if disc == "exact":
+                bundles[a.id], sampled[a.id] = exact_design(sc, a, cont[a.id].F)
+            else:
+                bundles[a.id] = emulate_bundle(sc, a, cont[a.id])
     return bundles, sampled
+
+
+@contextmanager
+def _numerics(who: str, what: str):
+    """A numerical failure deep in scipy (singular system, overflow) still reaches the user
+    as one message naming the agent, not as a traceback."""
+    try:
+        yield
+    except (np.linalg.LinAlgError, ValueError, FloatingPointError, OverflowError) as exc:
+        raise DesignError(f"{who}: {what} failed numerically: {exc}") from None
 
 
 def design_fleet(sc: Scenario) -> FleetDesign:
@@ -94,12 +106,13 @@ def design_fleet(sc: Scenario) -> FleetDesign:
     cont: dict[int, ContinuousObserver] = {}
     warnings: list[str] = []
     for a in sc.agents:
-        if design == "unified":
-            co = unified(a, L, sc.eps, sc.theta, nbar_u)
-        elif design == "case1":
-            co = case1(a, L, sc.eps, sc.theta)
-        else:
-            co = case2(a, L, sc.eps, sc.theta, nbar_2)
+        with _numerics(f"agent {a.id}", f"the {design} design"):
+            if design == "unified":
+                co = unified(a, L, sc.eps, sc.theta, nbar_u)
+            elif design == "case1":
+                co = case1(a, L, sc.eps, sc.theta)
+            else:
+                co = case2(a, L, sc.eps, sc.theta, nbar_2)
         cont[a.id] = co
         warnings += co.warnings
     P = next(iter(cont.values())).P          # the same for every agent (A, C, Theta are common)

@@ -23,7 +23,11 @@ from .linalg import fmt_eigs, is_hurwitz, is_schur, uncontrollable_modes
 
 
 def _care(A, B, Q, R, who):
-    X = sla.solve_continuous_are(A, B, Q, R)
+    try:
+        X = sla.solve_continuous_are(A, B, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise DesignError(f"{who}: the continuous Riccati equation has no stabilising solution ({exc}); "
+                          f"the pair is not stabilisable/detectable, eig(A) = {fmt_eigs(np.linalg.eigvals(A))}") from None
     res = np.max(np.abs(A.T @ X + X @ A - X @ B @ np.linalg.solve(R, B.T @ X) + Q))
     if res > 1e-7 * max(1.0, np.max(np.abs(X))):
         raise DesignError(f"{who}: continuous Riccati equation solved inaccurately (residual {res:.2e})")
@@ -31,7 +35,13 @@ def _care(A, B, Q, R, who):
 
 
 def _dare(A, B, Q, R, who):
-    X = sla.solve_discrete_are(A, B, Q, R)
+    try:
+        X = sla.solve_discrete_are(A, B, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise DesignError(f"{who}: the discrete Riccati equation has no stabilising solution ({exc}); "
+                          f"eig(A) = {fmt_eigs(np.linalg.eigvals(A))} (|.| = "
+                          f"{fmt_eigs(np.abs(np.linalg.eigvals(A)))}): a mode on or outside the unit circle "
+                          f"cannot be corrected by this output") from None
     S = R + B.T @ X @ B
     res = np.max(np.abs(A.T @ X @ A - X - A.T @ X @ B @ np.linalg.solve(S, B.T @ X @ A) + Q))
     if res > 1e-7 * max(1.0, np.max(np.abs(X))):

@@ -90,7 +90,10 @@ def riccati(A: np.ndarray, C: np.ndarray, Theta: np.ndarray, who: str) -> tuple[
     """P = P^T > 0 with A P + P A^T - 2 P C^T Theta C P + I = 0 (eq:P-full, eq:P-special1/2),
     the CARE of the dual pair with R = (2 Theta)^{-1} (Theta diagonal, so R is exact)."""
     R = np.diag(1.0 / (2.0 * np.diag(Theta)))
-    P = sla.solve_continuous_are(A.T, C.T, np.eye(A.shape[0]), R)
+    try:
+        P = sla.solve_continuous_are(A.T, C.T, np.eye(A.shape[0]), R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise DesignError(f"{who}: the observer Riccati equation (eq:P-full) has no solution ({exc})") from None
     res = float(np.max(np.abs(A @ P + P @ A.T - 2 * P @ C.T @ Theta @ C @ P + np.eye(A.shape[0]))))
     if res > 1e-7 * max(1.0, np.max(np.abs(P))):
         raise DesignError(f"{who}: observer Riccati equation solved inaccurately (residual {res:.2e})")

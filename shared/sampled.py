@@ -32,6 +32,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from .bundle import AgentBundle, LeaderBundle
+from .errors import DesignError
 from .gains import discrete_feedback, kalman_predictor_gain
 from .linalg import is_schur, unobservable_subspace, zoh
 from .observers import ContinuousObserver, unified_reduction
@@ -125,5 +126,6 @@ def exact_design(sc: Scenario, a: AgentSpec, F_cont: np.ndarray) -> tuple[AgentB
                          Ad=Ad_plant, Bd=Bd_plant, Sd=Sd, Cs=a.Cs, Cw=a.Cw, Cd=a.Cd, Ds=a.Ds, Dw=a.Dw, D0=L.D,
                          x_init=a.x_init, w_init=a.w_init, degrees=np.array([0.0]), Phi=Phi[None], Gamma=Bbd[None],
                          Gs=Gs[None], Gd=Gd_used[None], Ku=Ku, Hd=Cd_b, W=red.W, E=np.eye(N))
-    assert is_schur(Ad + Bd @ Fd)
+    if not is_schur(Ad + Bd @ Fd):       # discrete_feedback guarantees it; keep the promise checked
+        raise DesignError(f"{who}: no F_d makes A_d + B_d F_d Schur")
     return bundle, SampledDesign(Fd=Fd, Pid=Pid, Gammad=Gamd, Gs=Gs, Gd=Gd, Vu=Vu, regulator_residual=reg_res)
