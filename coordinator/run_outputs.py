@@ -1,0 +1,29 @@
+"""What `cornet run` leaves behind: the trajectories gathered from telemetry, turned into
+the same figures `cornet simulate --plot` draws (steps without telemetry, e.g. realtime
+overruns, are NaN and left as gaps)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .simulate import SimResult
+
+
+def result_from_saved(fd, npz_path: str | Path) -> SimResult:
+    """A SimResult view of the .npz the coordinator saves (e, x, w, u, z per agent, x0)."""
+    sc = fd.scenario
+    data = np.load(npz_path)
+    steps = data["x0"].shape[0]
+    res = SimResult(scenario=sc.name, dt=sc.dt, steps=steps, ids=sc.agent_ids, t=np.arange(steps) * sc.dt)
+    for i in sc.agent_ids:
+        res.e[i], res.x[i], res.w[i] = data[f"e_{i}"], data[f"x_{i}"], data[f"w_{i}"]
+        res.u[i], res.z[i] = data[f"u_{i}"], data[f"z_{i}"]
+    res.x0 = data["x0"]
+    res.graph = [fd.schedule.graph_at(k) for k in range(steps)]
+    return res
+
+
+def write_figures(fd, npz_path: str | Path, out_png: str | Path) -> list[Path]:
+    from .plots import save_figures
+    return save_figures(fd, result_from_saved(fd, npz_path), out_png)
