@@ -32,9 +32,18 @@ class LeaderNode(Node):
     def run_lockstep(self, K: int, timeout: float) -> None:
         ld = self.leader
         put_out, put_tel = self.pub_out.put, self.pub_tel.put
-        for k in range(K):
+        k = 0
+        while k < K:
             if self.grant < k and not self.wait_grant(k, 3 * timeout):
                 return
+            if self.rejoin_to is not None:     # resumed after the fleet went on: keep its time
+                J, self.rejoin_to = self.rejoin_to, None
+                if J > k:
+                    for _ in range(J - k):
+                        ld.advance()
+                    k, self.done = J, J - 1
+                    self.c.rejoins += 1
+                    continue
             y = ld.output()
             put_out(wire.encode_out(0, k, y, None))
             put_tel(wire.encode_telem_leader(k, ld.x0))
@@ -43,6 +52,7 @@ class LeaderNode(Node):
             if (k & 7) == 7:
                 self.pump(0)
                 self.progress(force=True)
+            k += 1
 
     def run_realtime(self, K: int) -> None:
         ld = self.leader
@@ -58,6 +68,7 @@ class LeaderNode(Node):
                 now = mono()
             if self.stopped:
                 break
+            self.rejoin_to = None       # realtime: the clock says where we are
             if now > deadline + dt:
                 late = min(int((now - deadline) / dt), K - k)
                 for _ in range(late):

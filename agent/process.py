@@ -40,8 +40,12 @@ from agent.zenoh_io import add_zenoh_args, make_config
 T_OUT, T_ASSIGN, T_CLOCK, T_LV, T_EDGE = range(5)
 
 
+class NonFinite(RuntimeError):
+    """The agent's own state (observer z or plant x) is no longer finite."""
+
+
 class Counters:
-    __slots__ = ("received", "stale", "late", "overruns", "timeouts", "invalid")
+    __slots__ = ("received", "stale", "late", "overruns", "timeouts", "invalid", "absent_dead", "rejoins")
 
     def __init__(self):
         self.received = 0
@@ -49,6 +53,8 @@ class Counters:
         self.late = 0          # realtime: r_j[m] missing, an older step m' within the bound used
         self.overruns = 0
         self.timeouts = 0
+        self.absent_dead = 0   # edges absent because the neighbour was dead or not yet rejoined
+        self.rejoins = 0       # times this node jumped ahead to rejoin the fleet
         self.invalid = dict.fromkeys(wire.REASONS, 0)
 
     def bad(self, reason: str) -> None:
@@ -57,7 +63,8 @@ class Counters:
     def as_dict(self) -> dict:
         return {"received": self.received, "invalid": sum(self.invalid.values()),
                 "invalid_by_reason": {k: v for k, v in self.invalid.items() if v},
-                "stale": self.stale, "late": self.late, "overruns": self.overruns, "timeouts": self.timeouts}
+                "stale": self.stale, "late": self.late, "overruns": self.overruns, "timeouts": self.timeouts,
+                "absent_dead": self.absent_dead, "rejoins": self.rejoins}
 
 
 class NeighbourRing:
@@ -96,6 +103,8 @@ class Node:
         self.coordinator_alive = False
         self.out_edges: set[tuple[int, int]] = set()   # (dst, switch step) tokens seen
         self.done = -1                                  # last completed step
+        self.rejoin_to: int | None = None               # coordinator: "continue at step J"
+        self.log = None                                 # AgentSideLogger (cornet agent --rerun)
         self._last_progress = 0.0
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
         self.cc = cc
@@ -136,6 +145,18 @@ class Node:
                 self.started = True
             elif cmd == "stop":
                 self.stopped = True
+            elif cmd == "rejoin" and isinstance(val, dict):
+                n, J = val.get("agent"), val.get("step")
+                if type(n) is not int or type(J) is not int:
+                    self.c.bad("decode")
+                elif n == self.id:
+                    if not self.started:
+                        self.start_info = val
+                        self.started = True
+                    if J > self.done + 1:
+                        self.rejoin_to = J
+                else:
+                    self.on_rejoin(n, J)
         elif tag == T_LV:
             put, key = arg, data
             e = parse_edge_token(key)
@@ -151,14 +172,15 @@ class Node:
                     self.coordinator_alive = put
                 else:
                     (self.alive_nodes.add if put else self.alive_nodes.discard)(nid)
-                    if not put:
-                        self.on_dead(nid)
+                    (self.on_alive if put else self.on_dead)(nid)
         elif tag == T_ASSIGN:
             self.on_assign(data)
 
     def on_out(self, src: int, data: bytes) -> None: ...
     def on_assign(self, data: bytes) -> None: ...
     def on_dead(self, nid: int) -> None: ...
+    def on_alive(self, nid: int) -> None: ...
+    def on_rejoin(self, nid: int, step: int) -> None: ...
 
     def pump(self, timeout: float) -> bool:
         """Handle one inbox item, waiting at most `timeout` s; then everything queued."""
@@ -182,6 +204,15 @@ class Node:
             body["edges"] = sorted(self.out_edges)
             self.pub_progress.put(wire.encode(wire.PROGRESS, self.id, self.done, body))
 
+    def wait_rejoin(self, wait: float) -> None:
+        """A restarted node: wait for the coordinator's "rejoin" (step J and the start info)."""
+        deadline = time.monotonic() + wait
+        while self.rejoin_to is None:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{self.role} {self.id}: no rejoin from the coordinator within {wait:g} s")
+            self.pump(0.02)
+            self.progress()
+
     def wait_start(self, wait: float) -> None:
         deadline = time.monotonic() + wait
         while not self.started:
@@ -195,8 +226,12 @@ class Node:
         t_last = time.monotonic()
         self.progress(force=True)
         while self.grant < k:
-            if self.stopped or not self.coordinator_alive:
+            # the coordinator's token may go and come back (this node was paused and lost
+            # its links): give up only after `timeout` s without a grant
+            if self.stopped:
                 return False
+            if self.rejoin_to is not None:
+                return True
             g = self.grant
             self.pump(0.02)
             self.progress()
@@ -248,6 +283,10 @@ class AgentNode(Node):
         self.cur: tuple[tuple[int, float], ...] = ()
         self.cur_graph = ""
         self.dead: set[int] = set()
+        self.absent_before: dict[int, int] = {}   # rejoined neighbour j: no value of steps < J
+        self.joined = 0                           # first step this process ran (rejoin: J)
+        self.ckpt_path: str | None = None         # checkpoint file (written atomically)
+        self.ckpt_every = 25
         nmax = 64
         self.weights = np.zeros(nmax)
         self.r_nb = np.zeros((nmax, b.p2))
@@ -308,6 +347,78 @@ class AgentNode(Node):
 
     def on_dead(self, nid: int) -> None:
         self.dead.add(nid)
+        if self.log is not None:
+            self.log.text(max(self.done, 0), f"node {nid} lost (liveliness)", "WARN")
+
+    def on_alive(self, nid: int) -> None:
+        self.dead.discard(nid)
+
+    def on_rejoin(self, nid: int, step: int) -> None:
+        """Node `nid` continues at step J: it has no value of an earlier step (absent edge)."""
+        self.absent_before[nid] = step
+        self.dead.discard(nid)
+        ring = self.rings.get(nid)
+        if ring is not None and ring.first_needed < step:
+            ring.first_needed = step       # its steps < J were never going to come
+        if self.log is not None:
+            self.log.text(max(self.done, 0), f"node {nid} rejoins at step {step}")
+
+    # ------------------------------------------------------------------ own state
+    def check_finite(self, k: int) -> None:
+        if not np.isfinite(self.step.z.sum() + self.plant.x.sum()):
+            raise NonFinite(f"agent {self.id}: own state became non-finite at step {k} "
+                            f"(observer z or plant x; the design diverges at this dt/eps); stopping")
+
+    def write_checkpoint(self, k: int) -> None:
+        """Plant state after step k (x[k+1], w[k+1]) and u[k]: tmp file, then rename (atomic)."""
+        import msgpack
+        import os
+        pl = self.plant
+        tmp = self.ckpt_path + ".tmp"
+        with open(tmp, "wb") as fh:
+            fh.write(msgpack.packb([1, k, pl.x.tobytes(), pl.w.tobytes(), self.step.u.tobytes()]))
+        os.replace(tmp, self.ckpt_path)
+
+    def restore(self, k0: int) -> str:
+        """A restarted agent: the simulated plant from the checkpoint, carried to step k0 with
+        the checkpointed u held (the plant kept running while the process was down); the
+        observer starts afresh (z = 0). Without a checkpoint: x_init carried with u = 0."""
+        import msgpack
+        pl, b = self.plant, self.b
+        k_c, u = -1, np.zeros(b.m)
+        what = "no checkpoint: plant from x_init"
+        if self.ckpt_path and Path(self.ckpt_path).exists():
+            try:
+                v, k_c, x, w, ub = msgpack.unpackb(Path(self.ckpt_path).read_bytes())
+                x, w, u = (np.frombuffer(a, "<f8").copy() for a in (x, w, ub))
+                if v != 1 or x.shape != pl.x.shape or w.shape != pl.w.shape or u.shape != (b.m,):
+                    raise ValueError("shape")
+                np.copyto(pl.x, x)
+                np.copyto(pl.w, w)
+                what = f"plant from the checkpoint of step {k_c}"
+            except Exception as exc:
+                k_c, u = -1, np.zeros(b.m)
+                what = f"checkpoint unreadable ({exc}): plant from x_init"
+        for _ in range(max(0, k0 - (k_c + 1))):
+            pl.actuate(u)
+        return f"{what}, carried to step {k0} with u held; observer started afresh"
+
+    def _jump(self, k: int, J: int) -> None:
+        """Rejoin at step J > k (after a pause): the plant keeps physical time with u held,
+        the observer keeps its state; neighbour values of steps < J are never used."""
+        for _ in range(J - k):
+            self.plant.actuate(self.step.u)
+        self.joined = J
+        self.lo = max(self.lo, J - self.delay)
+        self.done = J - 1
+        self.c.rejoins += 1
+        self.progress(force=True)
+        if self.log is not None:
+            self.log.text(J, f"rejoined at step {J} (skipped {J - k} steps, u held)")
+
+    def _log_step(self, k: int, count: int) -> None:
+        self.log.scalar(k, "r", self.step.r)
+        self.log.scalar(k, "in_degree", [float(self.weights[:count].sum())])
 
     def _subscribe(self, j: int, s: int) -> None:
         if j in self.nb_subs:
@@ -350,10 +461,10 @@ class AgentNode(Node):
         while True:
             missing = False
             for j, _ in self.cur:
-                if j not in self.dead and not self.rings[j].has(m):
+                if j not in self.dead and m >= self.absent_before.get(j, 0) and not self.rings[j].has(m):
                     missing = True
                     break
-            if not missing:
+            if not missing or self.rejoin_to is not None:
                 break
             now = time.monotonic()
             if t_end is None:
@@ -371,6 +482,8 @@ class AgentNode(Node):
                 count += 1
             else:
                 self.c.stale += 1
+                if j in self.dead or m < self.absent_before.get(j, 0):
+                    self.c.absent_dead += 1
         return self._admissible(count)
 
     def _admissible(self, count: int) -> int:
@@ -384,17 +497,27 @@ class AgentNode(Node):
         self.c.stale += count
         return 0
 
-    def run_lockstep(self, K: int, timeout: float) -> None:
+    def run_lockstep(self, K: int, timeout: float, k0: int = 0) -> None:
         step, plant, kid = self.step, self.plant, self.id
         ys, yd = self.y_s, self.y_d
         enc_out, enc_tel = wire.encode_out, wire.encode_telem_agent
         put_out, put_tel = self.pub_out.put, self.pub_tel.put
-        delay = self.delay
-        for k in range(K):
+        delay, ckpt = self.delay, self.ckpt_every if self.ckpt_path else 0
+        self.joined = k0
+        self.lo = max(self.lo, k0 - delay)
+        k = k0
+        while k < K:
             if self.grant < k and not self.wait_grant(k, 3 * timeout):
                 return
+            if self.rejoin_to is not None:        # we were paused and the fleet went on
+                J, self.rejoin_to = self.rejoin_to, None
+                if J > k:
+                    self._jump(k, J)
+                    k = J
+                    continue
             plant.measure(ys, yd)
             step.observe(k, ys, yd)
+            self.check_finite(k)
             put_out(enc_out(kid, k, yd, step.yhat))
             put_tel(enc_tel(kid, k, plant.x, plant.w, step.u, step.z, ys, yd, step.yhat))
             m = k - delay
@@ -402,15 +525,20 @@ class AgentNode(Node):
             if m >= 0:
                 if self.pending and self.pending[0][0] <= m:
                     self.apply_assignments(m)
-                if self.cur:
+                if self.cur and m >= self.joined:   # own values of steps < joined do not exist
                     count = self.collect_lockstep(m, timeout)
                 self.lo = m + 1
             step.advance(count, self.weights, self.r_nb)
             plant.actuate(step.u)
             self.done = k
+            if self.log is not None:
+                self._log_step(k, count)
+            if ckpt and k % ckpt == 0:
+                self.write_checkpoint(k)
             if (k & 7) == 7:
                 self.pump(0)
                 self.progress(force=True)
+            k += 1
 
     # ------------------------------------------------------------------ realtime
     def collect_realtime(self, m: int, stale: int) -> int:
@@ -440,6 +568,8 @@ class AgentNode(Node):
                         break
             if not used:
                 self.c.stale += 1
+                if j in self.dead:
+                    self.c.absent_dead += 1
         return self._admissible_rt(count)
 
     def _admissible_rt(self, count: int) -> int:
@@ -451,7 +581,7 @@ class AgentNode(Node):
         self.c.stale += count
         return 0
 
-    def run_realtime(self, K: int, stale: int) -> None:
+    def run_realtime(self, K: int, stale: int, k0: int = 0) -> None:
         step, plant, kid = self.step, self.plant, self.id
         ys, yd = self.y_s, self.y_d
         enc_out, enc_tel = wire.encode_out, wire.encode_telem_agent
@@ -463,7 +593,9 @@ class AgentNode(Node):
         self._own_slot_step = -1
         prev = -1                      # last executed step, advance pending
         mono = time.monotonic
-        k = 0
+        ckpt = self.ckpt_every if self.ckpt_path else 0
+        k = k0
+        self.joined = k0
         while k < K:
             deadline = t0 + k * dt
             now = mono()
@@ -484,8 +616,10 @@ class AgentNode(Node):
                 continue
             if prev >= 0:              # advance of step k-1 at the start of period k
                 self._advance_rt(prev, stale, slot_steps)
+            self.rejoin_to = None      # realtime: the clock, not the coordinator, says where we are
             plant.measure(ys, yd)
             step.observe(k, ys, yd)
+            self.check_finite(k)
             slot_steps[k % (delay + 1)] = k
             self.own_steps[k % H] = k
             self.own_vals[k % H] = step.r if residual else yd
@@ -494,6 +628,8 @@ class AgentNode(Node):
             plant.actuate(step.u)
             prev = k
             self.done = k
+            if ckpt and k % ckpt == 0:
+                self.write_checkpoint(k)
             if (k & 15) == 15:
                 self.progress(force=True)
             k += 1
@@ -507,10 +643,12 @@ class AgentNode(Node):
             if self.pending and self.pending[0][0] <= m:
                 self.apply_assignments(m)
             self._own_slot_step = int(slot_steps[m % (self.delay + 1)])
-            if self.cur:
+            if self.cur and m >= self.joined:
                 count = self.collect_realtime(m, stale)
             self.lo = m + 1 - stale
         self.step.advance(count, self.weights, self.r_nb)
+        if self.log is not None:
+            self._log_step(kp, count)
 
 
 # --------------------------------------------------------------------------- bundles
@@ -550,6 +688,13 @@ def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="cornet agent", description="run one agent process")
     p.add_argument("--id", type=int, required=True, help="agent id (as in the scenario)")
     add_node_args(p)
+    p.add_argument("--checkpoint", metavar="FILE", help="write the plant state to FILE every 25 steps "
+                   "(atomically: tmp file + rename); with --rejoin, restore it")
+    p.add_argument("--rejoin", action="store_true", help="this process restarts a dead agent: wait for the "
+                   "coordinator's rejoin step instead of the start of the run (docs/faults.md)")
+    p.add_argument("--rerun", metavar="URL", help="log this agent's own entities (agents/<id>/agent/...) to a "
+                   "Rerun viewer URL or FILE.rrd, into the run's recording (--run-id)")
+    p.add_argument("--run-id", default=None, help="Rerun recording id of the run (with --rerun)")
     args = p.parse_args(argv)
     keys = FleetKeys(args.fleet)
     conf = make_config(args)
@@ -561,9 +706,10 @@ def main(argv: list[str]) -> int:
         if not isinstance(bundle, AgentBundle) or bundle.agent_id != args.id:
             raise ScenarioError(f"bundle is not agent {args.id}'s")
         node = AgentNode(session, keys, bundle, args.run_mode)
+        node.ckpt_path = args.checkpoint
         node.declare_alive()
         try:
-            node.wait_start(args.wait)
+            node.wait_rejoin(args.wait) if args.rejoin else node.wait_start(args.wait)
         except TimeoutError as exc:
             print(f"cornet agent: {exc}", file=sys.stderr)
             return 3
@@ -574,10 +720,29 @@ def main(argv: list[str]) -> int:
             print(f"cornet agent {args.id}: coordinator runs {info.get('mode')}, this agent {args.run_mode}",
                   file=sys.stderr)
             return 2
-        if node.lockstep:
-            node.run_lockstep(K, float(info["timeout"]))
-        else:
-            node.run_realtime(K, int(info["stale"]))
+        if args.rerun:     # imported only here: without --rerun the agent never loads rerun
+            from coordinator.recorder import AgentSideLogger
+            node.log = AgentSideLogger(args.id, args.run_id or f"{args.fleet}", args.rerun, dt=float(info["dt"]))
+        k0 = 0
+        if args.rejoin:
+            k0, node.rejoin_to = node.rejoin_to, None
+            if not node.lockstep:      # realtime: start at the step the clock is at
+                t0, dt = node.realtime_clock()
+                k0 = max(k0, int((time.monotonic() - t0) / dt) + 1)
+            what = node.restore(k0)
+            node.c.rejoins += 1
+            print(f"cornet agent {args.id}: rejoins at step {k0}: {what}", file=sys.stderr, flush=True)
+        try:
+            if node.lockstep:
+                node.run_lockstep(K, float(info["timeout"]), k0)
+            else:
+                node.run_realtime(K, int(info["stale"]), k0)
+        except NonFinite as exc:
+            print(f"cornet agent {args.id}: error: {exc}", file=sys.stderr, flush=True)
+            return 4         # the token goes with the session: neighbours drop the edge at once
+        finally:
+            if node.log is not None:
+                node.log.close()
         node.finish(float(info.get("linger", 10.0)))
     return 0
 

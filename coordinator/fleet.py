@@ -6,7 +6,14 @@ the coordinator, the leader and every agent as child processes: peer mode, multi
 scouting off, each listening on its own free loopback port and connecting to every
 other one (Zenoh 1.x peers do not relay, so the mesh is full). It waits, prints the
 coordinator's summary (or its JSON document with --json) and exits 0; a child that dies
-is reported and the run exits 1. Ctrl-C stops every child within 2 s.
+is reported and the run exits 1. Ctrl-C or SIGTERM is forwarded (SIGINT) to every child,
+the coordinator completing its recording, and stops them within 2 s (the coordinator: 10 s
+when recording).
+
+With a fault plan (`--faults FILE` and/or the scenario's [[fault]]), the coordinator
+enacts the link drops and logs every fault; kill, pause and inject faults are enacted by
+`coordinator.faults.FaultInjector` in this process (it owns the children), through its
+own Zenoh session in the mesh. A child killed by the plan is not a failure.
 """
 from __future__ import annotations
 
@@ -25,6 +32,7 @@ from agent.zenoh_io import zenoh_argv
 from coordinator.cliutil import add_time_overrides, load_with_overrides, parser
 from shared.bundle import to_bytes
 from shared.errors import ScenarioError
+from shared.keys import FleetKeys
 
 
 def free_ports(n: int) -> list[int]:
@@ -73,13 +81,14 @@ def stop_all(children: list[Child], grace: float = 1.5) -> None:
     for c in children:
         if c.p.poll() is None:
             try:
+                c.p.send_signal(signal.SIGCONT)      # a child paused by a fault plan
                 c.p.send_signal(signal.SIGINT)
             except ProcessLookupError:
                 pass
-    deadline = time.monotonic() + grace
+    t = time.monotonic()
     for c in children:
         try:
-            c.p.wait(timeout=max(0.0, deadline - time.monotonic()))
+            c.p.wait(timeout=max(0.0, t + getattr(c, "grace", grace) - time.monotonic()))
         except subprocess.TimeoutExpired:
             c.p.kill()
             c.p.wait()
@@ -105,11 +114,24 @@ def main(argv: list[str]) -> int:
     p.add_argument("--peer", action="append", default=[], metavar="ENDPOINT",
                    help="also connect every child to this Zenoh endpoint (a monitor or test session)")
     p.add_argument("--logs", metavar="DIR", help="keep the children's stdout/stderr in DIR")
+    p.add_argument("--faults", metavar="FILE", help="fault plan: [[fault]] tables (docs/faults.md)")
+    p.add_argument("--lease", type=int, metavar="MS", help="Zenoh transport lease of every process in ms "
+                   "(transport/link/tx/lease; default Zenoh's 10000): a paused peer is lost within it")
+    p.add_argument("--fault-seed", type=int, default=0, help="seed of the injector's bad samples")
     args = p.parse_args(argv)
+    from coordinator.recorder import stop_on_signals
+    with stop_on_signals():      # SIGTERM like Ctrl-C: forwarded to the children, who are waited for
+        return _run(args)
+
+
+def _run(args) -> int:
 
     sc = load_with_overrides(args.scenario, args)
+    from coordinator.switcher import load_plan
+    plan = load_plan(sc, args.faults)          # checked here, before anything starts
     from shared.design import design_fleet
     fd = design_fleet(sc)
+    run_id = f"{sc.name}-{uuid.uuid4().hex[:8]}"
     K = int(round(sc.duration / sc.dt))
     fleet = args.fleet or f"run{uuid.uuid4().hex[:8]}"
     tmp = tempfile.TemporaryDirectory(prefix="cornet-run-")
@@ -120,13 +142,15 @@ def main(argv: list[str]) -> int:
         (work / f"agent-{aid}.bundle").write_bytes(to_bytes(b))
     (work / "leader.bundle").write_bytes(to_bytes(fd.leader))
 
-    names = ["coordinator", "leader"] + [f"agent-{i}" for i in sc.agent_ids]
+    active = plan.of_kind("kill", "pause", "inject")
+    names = ["coordinator", "leader"] + [f"agent-{i}" for i in sc.agent_ids] + (["injector"] if active else [])
     ports = free_ports(len(names))
     ends = [f"tcp/127.0.0.1:{port}" for port in ports]
+    cfg = [f"transport/link/tx/lease:{args.lease}"] if args.lease else []
 
     def zargs(idx: int) -> list[str]:
-        return zenoh_argv(listen=[ends[idx]], connect=[e for j, e in enumerate(ends) if j != idx] + args.peer) + \
-            ["--fleet", fleet, "--run-mode", args.mode]
+        return zenoh_argv(listen=[ends[idx]], connect=[e for j, e in enumerate(ends) if j != idx] + args.peer,
+                          cfg=cfg) + ["--fleet", fleet, "--run-mode", args.mode]
 
     overrides = []
     for key in ("dt", "duration", "delay", "discretization"):
@@ -136,7 +160,9 @@ def main(argv: list[str]) -> int:
     result_path = work / "result.json"
     co_argv = ["coordinator", args.scenario, *overrides, *zargs(0), "--bundle-dir", str(work),
                "--window", str(args.window), "--timeout", str(args.timeout), "--stale", str(args.stale),
-               "--result", str(result_path)]
+               "--result", str(result_path), "--run-id", run_id]
+    if args.faults:
+        co_argv += ["--faults", args.faults]
     if args.save:
         co_argv += ["--save", args.save]
     if args.rrd:
@@ -147,20 +173,51 @@ def main(argv: list[str]) -> int:
         co_argv += ["--rerun-serve"]
     children: list[Child] = []
     bundle_arg = lambda name: [] if args.bundles == "zenoh" else ["--bundle", str(work / f"{name}.bundle")]
+    agent_argv = {}
+    for j, aid in enumerate(sc.agent_ids):
+        agent_argv[aid] = ["agent", "--id", str(aid), *zargs(2 + j), *bundle_arg(f"agent-{aid}")]
+        if plan.of_kind("kill"):
+            agent_argv[aid] += ["--checkpoint", str(work / f"agent-{aid}.ckpt")]
+        if args.connect:     # the agents log their own entities into the same recording
+            agent_argv[aid] += ["--rerun", args.connect, "--run-id", run_id]
     t_launch = time.monotonic()
+    injector = session = None
     try:
+        if active:
+            import zenoh
+            from agent.zenoh_io import add_zenoh_args, make_config
+            from coordinator.cliutil import parser as _parser
+            zp = _parser("injector", "")
+            add_zenoh_args(zp)
+            session = zenoh.open(make_config(zp.parse_args(zargs(len(names) - 1))))
         children.append(Child("coordinator", co_argv, logdir))
+        children[0].grace = 10.0 if (args.rrd or args.connect or args.serve) else 1.5
         children.append(Child("leader", ["leader", *zargs(1), *bundle_arg("leader")], logdir))
-        for j, aid in enumerate(sc.agent_ids):
-            children.append(Child(f"agent-{aid}", ["agent", "--id", str(aid), *zargs(2 + j),
-                                                   *bundle_arg(f"agent-{aid}")], logdir))
+        procs = {}
+        for aid in sc.agent_ids:
+            procs[aid] = Child(f"agent-{aid}", agent_argv[aid], logdir)
+            children.append(procs[aid])
+        if active:
+            from coordinator.faults import FaultInjector
+            restarts = {}
+
+            def restart(aid):
+                restarts[aid] = restarts.get(aid, 0) + 1
+                c = Child(f"agent-{aid}-restart{restarts[aid]}", agent_argv[aid] + ["--rejoin"], logdir)
+                children.append(c)
+                return c
+            injector = FaultInjector(session, FleetKeys(fleet), plan, K, sc.agent_ids, fd.leader.C0.shape[0],
+                                     procs, restart, args.mode, seed=args.fault_seed)
+            injector.start()
         budget = 60.0 + (K * sc.dt if args.mode == "realtime" else K / 200.0)
+        budget += sum(10.0 for f in plan.faults if f.kind in ("kill", "pause"))
         failed: dict[str, int] = {}
         co = children[0]
+        expected = (lambda c: injector is not None and c.p.pid in injector.expected_exit)
         while co.p.poll() is None:
             for c in children[1:]:
                 rc = c.p.poll()
-                if rc not in (None, 0) and c.name not in failed:
+                if rc not in (None, 0) and c.name not in failed and not expected(c):
                     failed[c.name] = rc
                     print(f"cornet run: {c.name} exited with status {rc}\n{c.tail()}", file=sys.stderr)
             if time.monotonic() - t_launch > budget:
@@ -174,7 +231,7 @@ def main(argv: list[str]) -> int:
                 rc = c.p.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 rc = None
-            if rc not in (None, 0) and c.name not in failed:
+            if rc not in (None, 0) and c.name not in failed and not expected(c):
                 failed[c.name] = rc
                 print(f"cornet run: {c.name} exited with status {rc}\n{c.tail()}", file=sys.stderr)
         stop_all(children)
@@ -183,6 +240,8 @@ def main(argv: list[str]) -> int:
             return 1
         res = json.loads(result_path.read_text())
         res["wall_total_s"] = time.monotonic() - t_launch
+        if injector is not None:
+            res["injector"] = {"events": injector.log, "bad_samples_sent": injector.sent}
         res["failed"] = failed
         from coordinator.switcher import summary_table
         print(json.dumps(res, indent=1) if args.json else summary_table(res))
@@ -195,7 +254,11 @@ def main(argv: list[str]) -> int:
         print("cornet run: interrupted; every child stopped", file=sys.stderr)
         return 130
     finally:
+        if injector is not None:
+            injector.stop()
         stop_all(children, grace=0.5)
+        if session is not None:
+            session.close()
         for c in children:
             c.close()
         tmp.cleanup()

@@ -220,7 +220,7 @@ class FleetRecorder:
     def add_agent_sample(self, agent_id: int, k: int, x, w, u, z, y_s, y_d, yhat) -> None:
         """Ground truth (x, w) and the agent's own values (u, z, y_s, y_d, yhat) of step k.
         y_s is not recorded (the agent's measurement; its information is in x and w)."""
-        with self._lock:
+        with self._guard():
             if self._closed:
                 return
             a = self._agents[agent_id]
@@ -239,7 +239,7 @@ class FleetRecorder:
 
     def add_leader_sample(self, k: int, x0) -> None:
         """The group exosystem state x0 of step k (ground truth; leader/y = C0 x0)."""
-        with self._lock:
+        with self._guard():
             if self._closed:
                 return
             i = self._nl
@@ -268,7 +268,7 @@ class FleetRecorder:
         ang = np.pi + 2 * np.pi * np.arange(len(nodes)) / len(nodes)
         pos = np.stack([120 * np.cos(ang), -120 * np.sin(ang)], axis=1)
         desc = ", ".join(f"{p}->{c}" + ("" if float(wt) == 1.0 else f" ({float(wt):g})") for p, c, wt in edges)
-        with self._lock:
+        with self._guard():
             if self._closed:
                 return
             self._at(k)
@@ -281,7 +281,7 @@ class FleetRecorder:
         level = level.upper()
         if level not in LEVELS:
             raise ValueError(f"event level {level!r} is not one of {list(LEVELS)}")
-        with self._lock:
+        with self._guard():
             if self._closed:
                 return
             self._at(k)
@@ -356,7 +356,7 @@ class FleetRecorder:
 
     def flush(self) -> None:
         """Send what is buffered and wait until the sinks have it."""
-        with self._lock:
+        with self._guard():
             if self._closed:
                 return
             self._send()
@@ -366,7 +366,7 @@ class FleetRecorder:
         """Send what is buffered, finish every sink (the .rrd gets its footer) and stop.
         Idempotent. Agent samples whose leader sample never came are counted and reported
         as a WARN event (their y, yhat and u are recorded; e and the estimate error are not)."""
-        with self._lock:
+        with self._guard():
             if self._closed:
                 return
             self._closed = True
@@ -385,6 +385,13 @@ class FleetRecorder:
                 with contextlib.suppress(Exception):
                     atexit.unregister(self.close)
 
+    @contextlib.contextmanager
+    def _guard(self):
+        """The lock, inside a section where stop_on_signals defers SIGINT/SIGTERM: a signal
+        landing in the middle of a batch being sent must not lose the batch."""
+        with _critical(), self._lock:
+            yield
+
     def __enter__(self) -> "FleetRecorder":
         return self
 
@@ -393,6 +400,23 @@ class FleetRecorder:
 
 
 # --------------------------------------------------------------------------- signals
+_CRITICAL = 0        # depth of recorder sections in which a stop signal is deferred
+_PENDING = None      # the signal that arrived meanwhile
+
+
+@contextlib.contextmanager
+def _critical():
+    global _CRITICAL, _PENDING
+    _CRITICAL += 1
+    try:
+        yield
+    finally:
+        _CRITICAL -= 1
+        if _CRITICAL == 0 and _PENDING is not None:
+            signum, _PENDING = _PENDING, None
+            raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
+
+
 @contextlib.contextmanager
 def stop_on_signals(signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[None]:
     """Within the block, the first SIGINT or SIGTERM raises KeyboardInterrupt in the main
@@ -410,9 +434,13 @@ def stop_on_signals(signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) 
 
     def handler(signum, frame):
         nonlocal stopping
+        global _PENDING
         if stopping:
             return
         stopping = True
+        if _CRITICAL:                 # inside the recorder: raise when the section ends
+            _PENDING = signum
+            return
         raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
 
     old = {s: signal.signal(s, handler) for s in signals}

@@ -27,6 +27,7 @@ import uuid
 from pathlib import Path
 from types import SimpleNamespace
 
+import msgpack
 import numpy as np
 import zenoh
 
@@ -39,7 +40,7 @@ from shared.switching import SwitchSchedule
 from agent.plant import tracking_error
 from agent.zenoh_io import add_zenoh_args, make_config
 
-T_PROGRESS, T_REPORT, T_TELEM, T_LV = range(4)
+T_PROGRESS, T_REPORT, T_TELEM, T_LV, T_FAULT = range(5)
 
 
 def load_fleet(scenario, bundle_dir: str | None):
@@ -72,7 +73,8 @@ def assignments(schedule: SwitchSchedule, ids, K: int) -> dict[int, list[tuple[i
 
 class Coordinator:
     def __init__(self, session, keys: FleetKeys, fleet, K: int, mode: str, window: int = 32,
-                 timeout: float = 5.0, stale: int = 2, lookahead: int | None = None, recorder=None):
+                 timeout: float = 5.0, stale: int = 2, lookahead: int | None = None, recorder=None,
+                 faults=None):
         self.s, self.keys, self.fleet, self.K, self.mode = session, keys, fleet, K, mode
         sc = fleet.scenario
         self.sc, self.dt, self.ids = sc, sc.dt, list(sc.agent_ids)
@@ -92,7 +94,23 @@ class Coordinator:
         self.reports: dict[int, dict] = {}
         self.invalid = 0
         self.late_switches = 0
-        self.plan = assignments(fleet.schedule, self.ids, K)
+        from coordinator.faults import faults_key, occurrences, plan_assignments
+        self.faults = faults if faults else None
+        self.plan = plan_assignments(fleet.schedule, self.ids, K, self.faults)
+        # fault bookkeeping: planned boundaries (logged as the fleet passes them), what the
+        # injector reports it did (wall clock), liveliness losses and rejoins
+        self.fault_marks = sorted((a if ev == "start" else b, ev == "start", f.index, ev)
+                                  for f in (self.faults.faults if self.faults else [])
+                                  for a, b in occurrences(f, K) for ev in ("start", "end")
+                                  if ev == "start" or (b is not None and b < K))
+        self.next_mark = 0
+        self.injected: list[dict] = []              # injector events
+        self.lost: dict[int, list] = {}             # node -> [(wall t, last step)] losses
+        self.back: dict[int, list] = {}             # node -> [(wall t, rejoin step J)]
+        self.rejoining: dict[int, int] = {}         # node -> J, until it reports step >= J
+        self.rejoined_at: dict[int, list] = {}      # node -> [(wall t, step)] first progress >= J
+        self._last_rejoin_msg = 0.0
+        self._realtime_k = 0
         self.todo = sorted((s, i, g, nb) for i in self.ids for (s, g, nb) in self.plan[i])
         self.announced: list[tuple[int, int, str, tuple]] = []
         self.next_todo = 0
@@ -115,6 +133,7 @@ class Coordinator:
             session.liveliness().declare_subscriber(
                 keys.alive_all, lambda smp: q.put((T_LV, str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT)),
                 history=True),
+            session.declare_subscriber(faults_key(keys), cb(T_FAULT)),
         ]
         self._bundles = {i: to_bytes(A[i]) for i in self.ids}
         self._bundles[LEADER_ID] = to_bytes(fleet.leader)
@@ -126,7 +145,16 @@ class Coordinator:
         if recorder is not None:
             sch = fleet.schedule
             for s, g in sch.switch_steps(K):
-                recorder.topology(s, g, [(j, i, a) for i in self.ids for j, a in sch.neighbours_in_graph(g, i)])
+                recorder.topology(s, g, self.experienced_edges(s, g))
+
+    def experienced_edges(self, k: int, graph: str | None = None) -> list[tuple[int, int, float]]:
+        """(parent, child, weight) of step k: the schedule's graph less the plan's removed edges."""
+        from shared.faults import removed_edges
+        sch = self.fleet.schedule
+        g = graph or sch.graph_at(k)
+        cut = removed_edges(self.faults, k) if self.faults else set()
+        return [(j, i, a) for i in self.ids for j, a in sch.neighbours_in_graph(g, i)
+                if (j, i) not in cut and (j, "*") not in cut]
 
     def _serve(self, n: int):
         data = self._bundles[n]
@@ -172,15 +200,36 @@ class Coordinator:
             role, nid = a
             if nid not in self.progress or (role == "leader") != (nid == LEADER_ID):
                 return
+            name = "leader" if nid == 0 else f"agent {nid}"
             if data:
+                if nid in self.alive:
+                    return
                 self.alive.add(nid)
+                if nid in self.seen and nid in self.died:
+                    self.rejoin(nid)
                 self.seen.add(nid)
             elif nid in self.alive:
                 self.alive.discard(nid)
                 if nid not in self.reports:
                     self.died.append(nid)
-                    self.event(f"{'leader' if nid == 0 else f'agent {nid}'} lost (liveliness token gone) "
-                               f"after step {self.progress.get(nid, -1)}", "ERROR")
+                    self.lost.setdefault(nid, []).append((time.time(), self.progress.get(nid, -1)))
+                    self.rejoining.pop(nid, None)
+                    self.event(f"{name} lost (liveliness token gone) after step {self.progress.get(nid, -1)}",
+                               "ERROR")
+            return
+        if tag == T_FAULT:
+            try:
+                doc = msgpack.unpackb(data)
+                if not isinstance(doc, dict) or not isinstance(doc.get("i"), int):
+                    raise ValueError
+            except Exception:
+                self.invalid += 1
+                return
+            self.injected.append(doc)
+            f = self.faults.faults[doc["i"]] if self.faults and 0 <= doc["i"] < len(self.faults.faults) else None
+            what = f.describe() if f else f"fault {doc['i']}"
+            self.event(f"injector: fault {doc['i'] + 1} ({what}) {doc.get('ev')} at step {doc.get('k')}"
+                       + (f": {doc['text']}" if doc.get("text") else ""), "WARN")
             return
         nid = self._node_of(key)
         if nid is None or nid not in self.progress:
@@ -194,6 +243,12 @@ class Coordinator:
                 body = wire.counters_dict(msg[4])
                 self.progress[nid] = max(self.progress[nid], msg[3])
                 self.counters[nid] = body
+                J = self.rejoining.get(nid)
+                if J is not None and msg[3] >= J - 1 and nid in self.alive:
+                    del self.rejoining[nid]
+                    self.rejoined_at.setdefault(nid, []).append((time.time(), msg[3]))
+                    self.event(f"{'leader' if nid == 0 else f'agent {nid}'} is back in step with the fleet "
+                               f"(at step {msg[3]})")
                 self.edges[nid] = {(int(d), int(s)) for d, s in body.get("edges", [])}
             elif tag == T_REPORT:
                 msg = wire.decode(data, wire.REPORT, nid)
@@ -249,15 +304,69 @@ class Coordinator:
 
     def first_unconfirmed(self) -> int | None:
         """Earliest announced switch step whose new edges are not all routable yet."""
+        first = None
         for s, i, g, nb in self.announced:
-            if (s, i) in self.confirmed:
+            if (s, i) in self.confirmed or (first is not None and s >= first):
                 continue
             ok = all(j not in self.alive or (i, s) in self.edges[j] for j, _ in nb) or i not in self.alive
             if ok:
                 self.confirmed.add((s, i))
             else:
-                return s
-        return None
+                first = s
+        return first
+
+    # ------------------------------------------------------------------ rejoin
+    def rejoin(self, n: int) -> None:
+        """Node n is alive again after it was lost (restarted, or resumed after a pause): it
+        continues at step J (lockstep: the first step not granted yet; realtime: a lookahead
+        ahead of the clock). It and every agent hearing it get their assignment in force at
+        J again, so the readiness barrier re-confirms the edges touching n before J is
+        granted; the other nodes treat n as absent for steps < J."""
+        J = self.grant + 1 if self.mode == "lockstep" else self._realtime_k + self.lookahead
+        self.died.remove(n)
+        self.back.setdefault(n, []).append((time.time(), J))
+        self.rejoining[n] = J
+        self.progress[n] = max(self.progress[n], J - 1)
+        for i in self.ids:
+            ent = [e for e in self.plan[i] if e[0] <= J]
+            if not ent:
+                continue
+            s0, g, nb = ent[-1]
+            if i != n and all(j != n for j, _ in nb):
+                continue
+            self.pub_assign[i].put(wire.encode(wire.ASSIGN, COORDINATOR_ID, J, g, [[j, a] for j, a in nb]))
+            self.announced.append((J, i, g, nb))
+            if i == n:       # and what is announced for later
+                for (s, ii, gg, nbb) in self.announced:
+                    if ii == n and s > J:
+                        self.pub_assign[n].put(wire.encode(wire.ASSIGN, COORDINATOR_ID, s, gg,
+                                                           [[j, a] for j, a in nbb]))
+        # later switches whose edges from n were confirmed while n was gone: confirm again
+        self.confirmed -= {(s, i) for (s, i, g, nb) in self.announced if s > J and any(j == n for j, _ in nb)}
+        self.send_rejoin(force=True)
+        self.event(f"{'leader' if n == 0 else f'agent {n}'} alive again: rejoins at step {J}")
+
+    def send_rejoin(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if not self.rejoining or (not force and now - self._last_rejoin_msg < 0.2):
+            return
+        self._last_rejoin_msg = now
+        for n, J in self.rejoining.items():
+            self.publish_clock("rejoin", J, {**self.start_info(self._t0_wall), "agent": n, "step": J})
+
+    def fault_events(self, k: int) -> None:
+        """Log each planned fault boundary once the fleet has reached it (summary + recording)."""
+        while self.next_mark < len(self.fault_marks) and self.fault_marks[self.next_mark][0] <= k:
+            step, _, idx, ev = self.fault_marks[self.next_mark]
+            self.next_mark += 1
+            f = self.faults.faults[idx]
+            self.event(f"fault {idx + 1} {'starts' if ev == 'start' else 'ends'} at step {step}: {f.describe()}",
+                       "WARN" if ev == "start" else "INFO")
+            if self.rec is not None and f.kind in ("drop_link", "partition", "kill", "pause"):
+                try:
+                    self.rec.topology(step, self.fleet.schedule.graph_at(step), self.experienced_edges(step))
+                except Exception:
+                    pass
 
     def publish_clock(self, cmd: str, k: int, arg=None) -> None:
         self.pub_clock.put(wire.encode(wire.CLOCK, COORDINATOR_ID, k, cmd, arg))
@@ -267,6 +376,8 @@ class Coordinator:
                 "stale": self.stale, "t0": t0, "linger": 10.0}
 
     # ------------------------------------------------------------------ runs
+    _t0_wall = None
+
     def run_lockstep(self) -> float:
         self.announce_until(self.lookahead)
         self.publish_clock("start", 0, self.start_info())
@@ -278,6 +389,8 @@ class Coordinator:
                 break
             frontier = min((self.progress[n] for n in live), default=self.K)
             self.announce_until(frontier + self.window + self.lookahead)
+            self.fault_events(frontier)
+            self.send_rejoin()
             g = min(frontier + self.window, self.K - 1)
             s = self.first_unconfirmed()
             if s is not None:
@@ -303,6 +416,7 @@ class Coordinator:
             self.pump(0.01)
         t0_wall = time.time() + lead
         t0 = time.monotonic() + lead
+        self._t0_wall = t0_wall
         info = self.start_info(t0_wall)
         self.publish_clock("start", 0, info)
         dt, K = self.dt, self.K
@@ -313,7 +427,9 @@ class Coordinator:
             now = time.monotonic()
             if now >= t0 + k * dt and k < K:
                 k = min(K, int((now - t0) / dt) + 1)
+                self._realtime_k = k
                 self.announce_until(k + self.lookahead)
+                self.fault_events(k)
                 s = self.first_unconfirmed()
                 while s is not None and s <= k:
                     self.late_switches += 1
@@ -322,6 +438,7 @@ class Coordinator:
                         if a[0] == s:
                             self.confirmed.add((a[0], a[1]))
                     s = self.first_unconfirmed()
+            self.send_rejoin()
             if k < 1 and now - last_start > 0.1:
                 last_start = now
                 self.publish_clock("start", 0, info)
@@ -357,7 +474,7 @@ class Coordinator:
             u = self.U[i][both] if both.any() else np.zeros((0, b.m))
             row = error_metrics(self.dt, e, u)
             c = self.reports.get(i) or self.counters.get(i) or {}
-            for key in ("received", "invalid", "stale", "late", "overruns", "timeouts"):
+            for key in ("received", "invalid", "stale", "late", "overruns", "timeouts", "absent_dead", "rejoins"):
                 row[key] = int(c.get(key, 0))
             row["invalid_by_reason"] = c.get("invalid_by_reason", {})
             for key in tot:
@@ -365,13 +482,101 @@ class Coordinator:
             agents[str(i)] = row
         lc = self.reports.get(0) or self.counters.get(0) or {}
         tot["overruns"] += int(lc.get("overruns", 0))
-        return {"scenario": self.sc.name, "mode": self.mode, "dt": self.dt, "duration": self.K * self.dt,
+        # a node lost to a kill / pause fault of the plan and not back is expected, not a failure
+        planned = {f.agent for f in (self.faults.of_kind("kill", "pause") if self.faults else [])}
+        extra = {}
+        if self.faults:
+            extra = {"faults": self.fault_report(agents), "theory": self.theory()}
+        return {**extra,"scenario": self.sc.name, "mode": self.mode, "dt": self.dt, "duration": self.K * self.dt,
                 "steps": self.K, "agents": agents,
                 "leader": {"steps": int(self.have[0].sum()), "overruns": int(lc.get("overruns", 0))},
                 "steps_per_s": (self.K / wall) if wall > 0 else None, "wall_s": wall,
                 "invalid": tot["invalid"], "stale": tot["stale"], "late": tot["late"], "overruns": tot["overruns"],
                 "late_switches": self.late_switches, "coordinator_invalid": self.invalid,
-                "died": sorted(self.died)}
+                "died": sorted(n for n in self.died if n not in planned),
+                "lost_by_fault": sorted(n for n in self.died if n in planned)}
+
+    def fault_report(self, agents: dict) -> list[dict]:
+        """Per fault: what was planned, when it was enacted (injector), when liveliness
+        detected it, when the node was back in step, and its effect."""
+        out = []
+        t_of = lambda i, ev: next((d for d in self.injected if d.get("i") == i and d.get("ev") == ev), None)
+        for f in self.faults.faults:
+            st, en = t_of(f.index, "start"), t_of(f.index, "end")
+            row = {"index": f.index, "kind": f.kind, "description": f.describe(), "start_step": f.start,
+                   "end_step": f.end, "every": f.every, "enacted_step": st and st.get("k"),
+                   "detected_at": None, "recovered_at": None, "effect": ""}
+            if f.kind == "drop_link":
+                row["detected_at"] = 0.0
+                row["effect"] = (f"edge {f.src} -> {f.dst} absent from step {f.start}"
+                                 + (f" to {f.end}" if f.end is not None else " for good")
+                                 + (f", every {f.every} steps" if f.every else "")
+                                 + " (announced ahead as an assignment; the receiver's subscription removed)")
+                if f.end is not None:
+                    row["recovered_at"] = 0.0
+            elif f.kind in ("kill", "pause") and st is not None:
+                lost = [t for t, _ in self.lost.get(f.agent, []) if t >= st["t"] - 0.05]
+                if lost:
+                    row["detected_at"] = round(lost[0] - st["t"], 4)
+                back = [(t, k) for t, k in self.rejoined_at.get(f.agent, []) if en is not None and t >= en["t"]]
+                rj = [J for t, J in self.back.get(f.agent, []) if en is not None and t >= en["t"]]
+                if back:
+                    row["recovered_at"] = round(back[0][0] - en["t"], 4)
+                a = agents.get(str(f.agent), {})
+                row["effect"] = (f"agent {f.agent} {'killed' if f.kind == 'kill' else 'paused'} at step {st.get('k')}"
+                                 + (f", lost by liveliness after {row['detected_at']:.3f} s" if lost else
+                                    ", not seen lost by liveliness")
+                                 + (f"; rejoined at step {rj[0]}" if rj else ("; did not come back" if en is None
+                                                                             else "; not back in step"))
+                                 + f"; edges absent at its neighbours (dead or rejoining): "
+                                 + str(sum(r.get("absent_dead", 0) for r in agents.values())))
+            elif f.kind == "inject":
+                bad = {}
+                for r in agents.values():
+                    for k, v in r.get("invalid_by_reason", {}).items():
+                        bad[k] = bad.get(k, 0) + v
+                sent = en.get("sent") if en else None
+                row["detected_at"] = 0.0 if bad else None
+                row["recovered_at"] = 0.0 if en else None
+                row["effect"] = (f"bad samples on agent {f.agent}'s output key"
+                                 + (f" ({sent} sent)" if sent is not None else "")
+                                 + f"; dropped by the receivers, by reason: {bad}")
+            elif f.kind == "partition":
+                row["effect"] = "transport-level; enacted by the network-namespace tooling, not by cornet run"
+            out.append(row)
+        return out
+
+    def theory(self) -> dict:
+        """experienced_certificate of the plan vs. the measured run: converging when, for
+        every agent, max |e_i| over the last switching period of the run is below half its
+        max over the period before (or below 1e-6). Whole periods, because |e| need not
+        decrease within one (an empty graph lets it grow)."""
+        try:
+            from coordinator.certify import experienced_certificate
+            fd = self.fleet
+            if not hasattr(fd, "dwell"):          # bundles from a directory: design for the theory
+                from shared.design import design_fleet
+                fd = design_fleet(self.sc)
+            cert = experienced_certificate(fd, self.faults, self.K)
+        except Exception as exc:
+            cert = {"exact": False, "reason": f"{type(exc).__name__}: {exc}"}
+        K = self.K
+        P = self.fleet.schedule.period_steps if self.fleet.schedule.repeat else K // 10
+        W = max(1, min(P, K // 2))
+        a, b = K - 2 * W, K - W
+        measured, windows = True, {}
+        for i in self.ids:
+            e = self._e[i]
+            prev = float(np.nanmax(np.abs(e[a:b]))) if np.isfinite(e[a:b]).any() else float("nan")
+            tail = float(np.nanmax(np.abs(e[b:]))) if np.isfinite(e[b:]).any() else float("nan")
+            ok = (tail <= 1e-6) or (tail <= 0.5 * prev)
+            windows[str(i)] = {"max_abs_e_prev_window": prev, "max_abs_e_tail": tail, "converging": bool(ok)}
+            measured = measured and bool(ok)
+        pred = cert.get("converges")
+        return {"predicted_converges": pred, "measured_converges": measured,
+                "agree": None if pred is None else bool(pred) == measured, "certificate": {
+                    k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in cert.items()},
+                "per_agent": windows}
 
     def save(self, path: str) -> None:
         arrays = {"x0": self.X0}
@@ -380,6 +585,20 @@ class Coordinator:
             arrays[f"x_{i}"], arrays[f"w_{i}"] = self.X[i], self.W[i]
             arrays[f"u_{i}"], arrays[f"z_{i}"] = self.U[i], self.Z[i]
         np.savez(path, **arrays)
+
+
+def load_plan(sc, path: str | None):
+    """The scenario's [[fault]] tables followed by those of the --faults FILE."""
+    from shared.faults import FaultPlan, parse_faults
+    from coordinator.faults import load_fault_file
+    plan = parse_faults(list(sc.faults), sc.agent_ids, sc.dt, source=f"{sc.name}: [[fault]]") if sc.faults \
+        else FaultPlan()
+    if path:
+        more = load_fault_file(path, sc.agent_ids, sc.dt)
+        n = len(plan.faults)
+        from dataclasses import replace
+        plan = FaultPlan(plan.faults + [replace(f, index=n + j) for j, f in enumerate(more.faults)])
+    return plan
 
 
 def summary_table(res: dict) -> str:
@@ -397,6 +616,18 @@ def summary_table(res: dict) -> str:
                  f"late switches {res['late_switches']}")
     if res["died"]:
         lines.append(f"DIED: {res['died']} (0 = leader)")
+    if res.get("lost_by_fault"):
+        lines.append(f"lost to the fault plan and not back: {res['lost_by_fault']}")
+    fmt = lambda v: "-" if v is None else f"{v:.3f} s"
+    for f in res.get("faults", []):
+        lines.append(f"fault {f['index'] + 1}: {f['description']}; detected {fmt(f['detected_at'])}, "
+                     f"recovered {fmt(f['recovered_at'])}: {f['effect']}")
+    th = res.get("theory")
+    if th:
+        pc, mc = th["predicted_converges"], th["measured_converges"]
+        verdict = "AGREE" if th["agree"] else ("DISAGREE" if th["agree"] is not None else "no prediction")
+        lines.append(f"theory: the experienced signal {'converges' if pc else 'does not converge' if pc is not None else '?'}"
+                     f" (certificate); measured: {'converging' if mc else 'NOT converging'}: {verdict}")
     return "\n".join(lines)
 
 
@@ -432,6 +663,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--rrd", metavar="FILE", help="record telemetry to a Rerun .rrd file")
     p.add_argument("--rerun-connect", metavar="URL", help="stream telemetry to a Rerun viewer")
     p.add_argument("--rerun-serve", action="store_true", help="serve the recording over gRPC")
+    p.add_argument("--faults", metavar="FILE", help="fault plan ([[fault]] tables, docs/faults.md), in addition "
+                   "to the scenario's [[fault]]; the coordinator enacts drop_link and logs every fault")
     args = p.parse_args(argv)
     if args.window < 2:
         raise ScenarioError(f"--window {args.window}: must be at least 2 steps")
@@ -441,11 +674,16 @@ def main(argv: list[str]) -> int:
     fleet = load_fleet(sc, args.bundle_dir)
     K = int(round(sc.duration / sc.dt))
     keys = FleetKeys(args.fleet)
+    plan = load_plan(sc, args.faults)
+    from coordinator.recorder import stop_on_signals
     rec = open_recorder(fleet, args.run_id or uuid.uuid4().hex[:12], args.rrd, args.rerun_connect, args.rerun_serve)
     try:
-        with zenoh.open(make_config(args)) as session:
+        # SIGTERM as SIGINT: KeyboardInterrupt, so the finally below completes the .rrd
+        with stop_on_signals(), zenoh.open(make_config(args)) as session:
             co = Coordinator(session, keys, fleet, K, args.run_mode, window=args.window, timeout=args.timeout,
-                             stale=args.stale, recorder=rec)
+                             stale=args.stale, recorder=rec, faults=plan)
+            for f in plan.faults:
+                co.event(f"fault plan: {f.describe()}")
             try:
                 co.wait_nodes(args.wait)
             except TimeoutError as exc:

@@ -1,0 +1,105 @@
+"""A partition at the transport level: host C (agents 2 and 3) loses its link to the
+switch for 3 s in the middle of a realtime run of Example 1 across three namespaces
+(tests/netns_util.py; the placement of deploy/HOWTO.md: host A leader + coordinator,
+host B agent 1, host C agents 2 and 3), then gets it back.
+
+Set-up as deploy/zenoh: every pair of processes has its own link, dialed by one side
+only (zenoh#2806: peers that dial each other can stay split after a partition), gossip
+on, multicast off; the lease is 1 s here (--cfg), so the loss is detected within about a
+second on the cut-off side. Measured on this machine (see the printout): the coordinator
+logs the loss of agent 2 or 3 within 1 s of the cut or, when Zenoh's transmit side is
+stuck on the dead link (zenoh PR #1896), only when the link comes back; typical run:
+both lost at step 751, both rejoined at step 1085 (3.3 s later), tails 2e-3 / 2e-3 / 6e-3.
+
+Asserted: no process crashes (agents and leader exit 0, the coordinator writes its
+result, nothing prints a traceback), the coordinator detects the loss (liveliness),
+telemetry of every agent resumes after the heal, the agent that was not cut off
+(agent 1) stays converged, and the cut-off agents rejoin (the coordinator's "alive
+again" / rejoin of docs/runtime.md) and reconverge.
+"""
+import json
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import netns_util as nu
+
+ROOT = Path(__file__).resolve().parents[2]
+SCEN = ROOT / "scenarios" / "paper-example-1.toml"
+DURATION = 30.0
+CUT_AT, CUT_FOR = 9.0, 3.0          # wall seconds after launch (start-up ~2 s), seconds down
+
+_why = nu.unavailable()
+pytestmark = pytest.mark.skipif(_why is not None, reason=f"partition tests: {_why}")
+
+
+@pytest.fixture(scope="module")
+def partitioned_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("partition")
+    place = {"coordinator": "A", "leader": "A", "agent-1": "B", "agent-2": "C", "agent-3": "C"}
+    res, npz = tmp / "result.json", tmp / "run.npz"
+    with nu.Testbed(["A", "B", "C"], logdir=tmp / "logs") as net:
+        eps = nu.fleet_endpoints(net, place)
+        z = {n: nu.mesh_flags(eps, n, connect=nu.dial_earlier(eps, n)) +
+             ["--cfg", "transport/link/tx/lease:1000", "--cfg", "transport/link/tx/keep_alive:4"] for n in place}
+        t_launch = time.monotonic()
+        procs = nu.start_fleet(net, SCEN, place, z, fleet=f"pt{uuid.uuid4().hex[:8]}", run_mode="realtime",
+                               coordinator_args=["--duration", str(DURATION), "--result", str(res),
+                                                 "--save", str(npz), "--wait", "20"])
+        time.sleep(max(0.0, t_launch + CUT_AT - time.monotonic()))
+        t_cut = time.monotonic()
+        net.link_down("C")
+        time.sleep(CUT_FOR)
+        net.link_up("C")
+        t_heal = time.monotonic()
+        rcs = net.wait_all(DURATION + 25.0 - (time.monotonic() - t_launch))
+        logs = {n: net.log(n) for n in procs}
+        summary = net.logs()
+    doc = json.loads(res.read_text()) if res.exists() else None
+    data = dict(np.load(npz)) if npz.exists() else None
+    out = dict(rcs=rcs, logs=logs, summary=summary, doc=doc, data=data, t_cut=t_cut - t_launch,
+               t_heal=t_heal - t_launch)
+    if doc:
+        print("\npartition of host C:", {a: (r["max_abs_e_tail"], r["steps"], r["stale"]) for a, r in
+                                         doc["agents"].items()}, "died", doc["died"])
+        print(logs["coordinator"].strip())
+    return out
+
+
+def test_partition_no_process_crashes_and_the_coordinator_detects_the_loss(partitioned_run):
+    r = partitioned_run
+    rcs, doc = r["rcs"], r["doc"]
+    assert all(rcs[n] == 0 for n in ("leader", "agent-1", "agent-2", "agent-3")), (rcs, r["summary"])
+    # the coordinator exits 1 when it saw a node die (docs/runtime.md), 0 otherwise; both are orderly
+    assert rcs["coordinator"] in (0, 1) and doc is not None, (rcs, r["summary"])
+    assert not any("Traceback" in text for text in r["logs"].values()), r["summary"]
+    lost = [i for i in (2, 3) if f"agent {i} lost" in r["logs"]["coordinator"]]
+    assert lost, f"the coordinator did not report the loss of agent 2 or 3:\n{r['logs']['coordinator']}"
+    assert "agent 1 lost" not in r["logs"]["coordinator"] and "leader lost" not in r["logs"]["coordinator"]
+
+
+def test_partition_telemetry_resumes_after_the_heal_and_agent_1_stays_converged(partitioned_run):
+    doc, data = partitioned_run["doc"], partitioned_run["data"]
+    assert doc is not None and data is not None, partitioned_run["summary"]
+    K = doc["steps"]
+    tail = slice(int(0.9 * K), K)
+    for i in (1, 2, 3):
+        e = data[f"e_{i}"]
+        seen = ~np.isnan(e[tail, 0])
+        # the last 3 s are 15 s after the heal: every agent's telemetry reaches the coordinator again
+        assert seen.mean() >= 0.9, (i, seen.mean())
+    # agent 1 hears the leader in every graph and nobody on host C in g2, g3; without
+    # the partition its tail is 1.5e-3 (simulate, 30 s); losing agent 2 in g1 may slow it
+    assert doc["agents"]["1"]["max_abs_e_tail"] <= 0.01, doc["agents"]["1"]
+
+
+def test_partition_the_cut_off_agents_reconverge_after_the_heal(partitioned_run):
+    doc = partitioned_run["doc"]
+    assert doc is not None, partitioned_run["summary"]
+    for i in ("2", "3"):
+        # simulate without the partition: tail 1.8e-3 / 3.6e-3 at 30 s; 18 s after the heal
+        # (one g0 interval among them) a reconverging agent is well below 0.05
+        assert doc["agents"][i]["max_abs_e_tail"] <= 0.05, (i, doc["agents"][i])
