@@ -94,6 +94,19 @@ def stop_all(children: list[Child], grace: float = 1.5) -> None:
             c.p.wait()
 
 
+def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
+    """summary.json and the figures next to the recording and the trajectories."""
+    from coordinator.cliutil import write_atomic
+    write_atomic(out / "summary.json", json.dumps(res, indent=1))
+    figs = []
+    if Path(args.save).exists():
+        from coordinator.run_outputs import write_figures
+        figs = write_figures(fd, args.save, out / "outputs.png")
+    if not quiet:
+        print(f"outputs in {out}/: summary.json, {Path(args.rrd).name} (open with `rerun {args.rrd}`), "
+              f"{Path(args.save).name}" + "".join(f", {f.name}" for f in figs))
+
+
 def main(argv: list[str]) -> int:
     p = parser("cornet run", "run a whole fleet of processes on loopback over Zenoh")
     p.add_argument("scenario", help="scenario TOML file")
@@ -111,6 +124,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--timeout", type=float, default=5.0, help="lockstep dead-neighbour timeout in seconds")
     p.add_argument("--stale", type=int, default=2, help="realtime staleness bound in steps")
     p.add_argument("--save", metavar="FILE.npz", help="save the trajectories gathered from telemetry")
+    p.add_argument("--out", metavar="DIR", help="write run.rrd, summary.json, trajectories.npz and figures into DIR "
+                   "(default without --json: runs/<run id>/; with --json only what --out/--rrd/--save ask for)")
     p.add_argument("--peer", action="append", default=[], metavar="ENDPOINT",
                    help="also connect every child to this Zenoh endpoint (a monitor or test session)")
     p.add_argument("--logs", metavar="DIR", help="keep the children's stdout/stderr in DIR")
@@ -133,6 +148,12 @@ def _run(args) -> int:
     fd = design_fleet(sc)
     run_id = f"{sc.name}-{uuid.uuid4().hex[:8]}"
     K = int(round(sc.duration / sc.dt))
+    # what a run leaves behind (a user's first contact: summary, recording and figures)
+    out = Path(args.out) if args.out else (None if args.json else Path("runs") / run_id)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        args.rrd = args.rrd or str(out / "run.rrd")
+        args.save = args.save or str(out / "trajectories.npz")
     fleet = args.fleet or f"run{uuid.uuid4().hex[:8]}"
     tmp = tempfile.TemporaryDirectory(prefix="cornet-run-")
     work = Path(tmp.name)
@@ -149,7 +170,9 @@ def _run(args) -> int:
     cfg = [f"transport/link/tx/lease:{args.lease}"] if args.lease else []
 
     def zargs(idx: int) -> list[str]:
-        return zenoh_argv(listen=[ends[idx]], connect=[e for j, e in enumerate(ends) if j != idx] + args.peer,
+        # full mesh, each pair dialed by one side only (the later process dials the earlier):
+        # two peers dialing each other can stay split after a partition (zenoh issue #2806)
+        return zenoh_argv(listen=[ends[idx]], connect=[e for j, e in enumerate(ends) if j < idx] + args.peer,
                           cfg=cfg) + ["--fleet", fleet, "--run-mode", args.mode]
 
     overrides = []
@@ -245,6 +268,8 @@ def _run(args) -> int:
         res["failed"] = failed
         from coordinator.switcher import summary_table
         print(json.dumps(res, indent=1) if args.json else summary_table(res))
+        if out is not None:
+            _write_outputs(fd, res, out, args, quiet=args.json)
         if failed or res["died"]:
             print(f"cornet run: children failed or died: {failed or res['died']}", file=sys.stderr)
             return 1
