@@ -37,11 +37,6 @@ from shared.faults import FaultPlan, parse_faults
 from shared.keys import FleetKeys
 
 
-def faults_key(keys: FleetKeys) -> str:
-    """Injector -> coordinator: what was done when (not on the control path)."""
-    return f"{keys.root}/faults"
-
-
 def load_fault_file(path: str, agent_ids, dt: float) -> FaultPlan:
     try:
         doc = tomllib.loads(Path(path).read_text())
@@ -146,7 +141,7 @@ class FaultInjector:
         self.genuine: dict[int, list[bytes]] = {}
         self._stop = threading.Event()
         self._down: set[int] = set()              # agents a kill / pause fault has taken down
-        self._pub = session.declare_publisher(faults_key(keys))
+        self._pub = session.declare_publisher(keys.faults)
         self._subs = [session.declare_subscriber(keys.progress_all, self._on_progress),
                       session.declare_subscriber(keys.clock, self._on_clock)]
         self._out_pubs = {}

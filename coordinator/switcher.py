@@ -60,17 +60,6 @@ def load_fleet(scenario, bundle_dir: str | None):
     return SimpleNamespace(scenario=scenario, agents=agents, leader=leader, schedule=SwitchSchedule(scenario))
 
 
-def assignments(schedule: SwitchSchedule, ids, K: int) -> dict[int, list[tuple[int, str, tuple]]]:
-    """Per agent, the steps at which its in-neighbour set changes (step 0 always)."""
-    out = {i: [] for i in ids}
-    for s, g in schedule.switch_steps(K):
-        for i in ids:
-            nb = schedule.neighbours_in_graph(g, i)
-            if not out[i] or out[i][-1][2] != nb:
-                out[i].append((s, g, nb))
-    return out
-
-
 class Coordinator:
     def __init__(self, session, keys: FleetKeys, fleet, K: int, mode: str, window: int = 32,
                  timeout: float = 5.0, stale: int = 2, lookahead: int | None = None, recorder=None,
@@ -94,7 +83,7 @@ class Coordinator:
         self.reports: dict[int, dict] = {}
         self.invalid = 0
         self.late_switches = 0
-        from coordinator.faults import faults_key, occurrences, plan_assignments
+        from coordinator.faults import occurrences, plan_assignments
         self.faults = faults if faults else None
         self.plan = plan_assignments(fleet.schedule, self.ids, K, self.faults)
         # fault bookkeeping: planned boundaries (logged as the fleet passes them), what the
@@ -133,7 +122,7 @@ class Coordinator:
             session.liveliness().declare_subscriber(
                 keys.alive_all, lambda smp: q.put((T_LV, str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT)),
                 history=True),
-            session.declare_subscriber(faults_key(keys), cb(T_FAULT)),
+            session.declare_subscriber(keys.faults, cb(T_FAULT)),
         ]
         self._bundles = {i: to_bytes(A[i]) for i in self.ids}
         self._bundles[LEADER_ID] = to_bytes(fleet.leader)
@@ -605,13 +594,13 @@ def summary_table(res: dict) -> str:
     lines = [f"{res['scenario']}: {res['mode']} run, {res['steps']} steps of {res['dt']:g} s "
              f"({res['steps_per_s'] or 0:.0f} steps/s)",
              f"{'agent':>6} {'final |e|':>11} {'tail |e|':>11} {'conv t':>8} {'steps':>7} {'recv':>8} "
-             f"{'invalid':>8} {'stale':>7} {'overruns':>9}"]
+             f"{'invalid':>8} {'stale':>7} {'late':>6} {'overruns':>9}"]
     for aid, r in res["agents"].items():
         fe = "-" if r["final_abs_e"] is None else f"{r['final_abs_e']:.3e}"
         te = "-" if r["max_abs_e_tail"] is None else f"{r['max_abs_e_tail']:.3e}"
         ct = "-" if r["convergence_time"] is None else f"{r['convergence_time']:.2f}"
         lines.append(f"{aid:>6} {fe:>11} {te:>11} {ct:>8} {r['steps']:>7} {r['received']:>8} "
-                     f"{r['invalid']:>8} {r['stale']:>7} {r['overruns']:>9}")
+                     f"{r['invalid']:>8} {r['stale']:>7} {r.get('late', 0):>6} {r['overruns']:>9}")
     lines.append(f"leader: {res['leader']['steps']} steps, {res['leader']['overruns']} overruns; "
                  f"late switches {res['late_switches']}")
     if res["died"]:
@@ -700,6 +689,15 @@ def main(argv: list[str]) -> int:
     if args.result:
         Path(args.result).write_text(json.dumps(res, indent=1))
     print(json.dumps(res, indent=1) if args.json else summary_table(res))
+    # a node whose telemetry never arrived did not run (e.g. no link to it): fail loudly
+    silent = [int(i) for i, a in res["agents"].items() if a["steps"] == 0 and int(i) not in res["lost_by_fault"]]
+    if res["leader"]["steps"] == 0:
+        silent.insert(0, 0)
+    if silent:
+        print(f"cornet coordinator: no telemetry at all from node(s) {silent} (0 = leader): they did not run or "
+              f"cannot reach the coordinator; check the Zenoh endpoints (every pair of processes needs a direct "
+              f"link, docs/runtime.md)", file=sys.stderr)
+        return 1
     return 1 if res["died"] else 0
 
 

@@ -64,6 +64,11 @@ class FleetKeys:
         return f"{self.root}/*/**/edges"
 
     @property
+    def faults(self) -> str:
+        """Fault injector -> coordinator: what it enacted and when (kill, pause, inject)."""
+        return f"{self.root}/faults"
+
+    @property
     def clock(self) -> str:
         """Coordinator -> all: lockstep grant (highest step that may run) and start / stop."""
         return f"{self.root}/clock"
