@@ -489,10 +489,7 @@ class AgentNode(Node):
     def _admissible(self, count: int) -> int:
         """An emulated design has observer matrices for prepared in-degrees only: if absent
         edges leave a degree that was not prepared, drop every edge for the step."""
-        if count == len(self.cur) or (self.b.own_ref == "residual" and len(self.b.degrees) == 1):
-            return count
-        d = float(self.weights[:count].sum())
-        if np.any(np.abs(self.b.degrees - d) <= 1e-12 * max(1.0, d)):
+        if count == len(self.cur) or self.b.prepared(float(self.weights[:count].sum())):
             return count
         self.c.stale += count
         return 0
@@ -570,16 +567,7 @@ class AgentNode(Node):
                 self.c.stale += 1
                 if j in self.dead:
                     self.c.absent_dead += 1
-        return self._admissible_rt(count)
-
-    def _admissible_rt(self, count: int) -> int:
-        if count == len(self.cur) or (self.b.own_ref == "residual" and len(self.b.degrees) == 1):
-            return count
-        d = float(self.weights[:count].sum())
-        if np.any(np.abs(self.b.degrees - d) <= 1e-12 * max(1.0, d)):
-            return count
-        self.c.stale += count
-        return 0
+        return self._admissible(count)
 
     def run_realtime(self, K: int, stale: int, k0: int = 0) -> None:
         step, plant, kid = self.step, self.plant, self.id

@@ -81,6 +81,13 @@ class AgentBundle:
     def nz(self) -> int:
         return self.Phi.shape[1]
 
+    def prepared(self, degree: float) -> bool:
+        """Whether observer matrices exist for this in-degree (the exact design's one set
+        serves every degree; an emulated design has one set per prepared degree)."""
+        if len(self.degrees) == 1 and self.own_ref == "residual":
+            return True
+        return bool(np.any(np.abs(self.degrees - degree) <= 1e-12 * max(1.0, abs(degree))))
+
     def mode_of(self, degree: float) -> int:
         """Index of the prepared matrices for an in-degree (exact design: always 0)."""
         if len(self.degrees) == 1 and self.own_ref == "residual":
