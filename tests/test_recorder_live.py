@@ -1,0 +1,36 @@
+"""A live viewer: `cornet run --connect URL` streams the coordinator's recording and each
+agent's own entities (`cornet agent --rerun URL --run-id ID`) into one recording."""
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from test_recorder import ROOT, free_port, read_rrd, rerun_binary, wait_for_port
+
+# the viewer saves without a footer when interrupted (its own format); the reader scans it
+pytestmark = pytest.mark.filterwarnings("ignore:RRD file has no footer")
+
+
+def test_run_connect_merges_recorder_and_agent_side_entities(tmp_path):
+    port = free_port()
+    out = tmp_path / "viewer.rrd"
+    viewer = subprocess.Popen([str(rerun_binary()), "--port", str(port), "--save", str(out)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        wait_for_port(port)
+        r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", "scenarios/paper-example-2.toml",
+                            "--duration", "3", "--json", "--connect", f"rerun+http://127.0.0.1:{port}/proxy"],
+                           cwd=ROOT, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+    finally:
+        viewer.send_signal(signal.SIGINT)
+        try:
+            viewer.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            viewer.kill()
+    got = read_rrd(out)
+    steps = 300
+    for i in (1, 2, 3):
+        assert sorted(got[f"agents/{i}/e"]) == list(range(steps))          # the recorder's, from telemetry
+        assert len(got[f"agents/{i}/agent/r"]) > 0                         # the agent's own logger
