@@ -34,3 +34,23 @@ def test_run_connect_merges_recorder_and_agent_side_entities(tmp_path):
     for i in (1, 2, 3):
         assert sorted(got[f"agents/{i}/e"]) == list(range(steps))          # the recorder's, from telemetry
         assert len(got[f"agents/{i}/agent/r"]) > 0                         # the agent's own logger
+
+
+def test_run_stopped_with_sigterm_leaves_a_complete_recording(tmp_path):
+    import time
+    from test_recorder import verify
+    rrd = tmp_path / "run.rrd"
+    p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "run", "scenarios/paper-example-1.toml",
+                          "--mode", "realtime", "--duration", "60", "--json", "--rrd", str(rrd)],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(6)                       # start-up and a few hundred realtime steps
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode != 0                # interrupted, and says so
+    verify(rrd)
+    got = read_rrd(rrd)
+    assert len(got["agents/1/e"]) > 50
