@@ -408,6 +408,7 @@ class AgentNode(Node):
         the observer keeps its state; neighbour values of steps < J are never used."""
         for _ in range(J - k):
             self.plant.actuate(self.step.u)
+            self.step.predict()        # the observer's model keeps time too (u held)
         self.joined = J
         self.lo = max(self.lo, J - self.delay)
         self.done = J - 1
@@ -598,7 +599,8 @@ class AgentNode(Node):
                     self._advance_rt(prev, stale, slot_steps)
                     prev = -1
                 for _ in range(late):
-                    plant.actuate(step.u)   # the plant keeps physical time, u held
+                    plant.actuate(step.u)   # the plant keeps physical time, u held,
+                    step.predict()          # and so does the observer's model (no catch-up)
                 self.c.overruns += late
                 k += late
                 continue

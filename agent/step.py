@@ -81,6 +81,21 @@ class AgentStep:
         np.matmul(b.Gd[mode], nu, out=self._acc); np.add(zn, self._acc, out=zn)
         self.z, self._z_next = zn, self.z
 
+    def predict(self) -> None:
+        """A step the agent could not execute (an overrun, a pause): propagate its model
+        alone, z+ = Phi_open z + Gamma_open u with the held u, no measurement, no message.
+        For the exact design this is the sampled plant and exosystems themselves, so the
+        estimate error is what it was; without it the estimate would stand still while
+        plant and exosystems move on. Not a catch-up: nothing is published or received."""
+        b = self.bundle
+        if b.Phi_open is None:
+            return
+        zn = self._z_next
+        np.matmul(b.Phi_open, self.z, out=zn)
+        np.matmul(b.Gamma_open, self.u, out=self._acc)
+        np.add(zn, self._acc, out=zn)
+        self.z, self._z_next = zn, self.z
+
     # ------------------------------------------------------------------ helpers
     def _set_mode(self, degree: float) -> None:
         self._mode = self.bundle.mode_of(degree)

@@ -56,6 +56,10 @@ class AgentBundle:
     # telemetry only (never on the control path): xbar = W [x; w; x0], xbar_hat = E z
     W: np.ndarray
     E: np.ndarray
+    # the observer's model alone, z+ = Phi_open z + Gamma_open u: used for steps the agent
+    # could not execute (realtime overruns, a pause), with u held as the plant has it
+    Phi_open: np.ndarray | None = None
+    Gamma_open: np.ndarray | None = None
 
     @property
     def n(self) -> int:

@@ -88,10 +88,12 @@ def emulate_bundle(sc: Scenario, a: AgentSpec, co: ContinuousObserver) -> AgentB
         Phi, Psi = zoh(M, np.eye(M.shape[0]), dt)
         Phis.append(Phi); Gams.append(Psi @ co.Bc); Gss.append(Psi @ co.Ks); Gds.append(Psi @ co.Kz)
     Ad, Bd, Sd = plant_matrices(a, dt)
+    Phi_open, Gamma_open = zoh(co.Ac, co.Bc, dt)          # the continuous observer's model alone
     return AgentBundle(agent_id=a.id, dt=dt, delay=sc.delay, discretization="emulate", own_ref="output",
                        Ad=Ad, Bd=Bd, Sd=Sd, Cs=a.Cs, Cw=a.Cw, Cd=a.Cd, Ds=a.Ds, Dw=a.Dw, D0=sc.leader.D,
                        x_init=a.x_init, w_init=a.w_init, degrees=degrees, Phi=np.array(Phis), Gamma=np.array(Gams),
-                       Gs=np.array(Gss), Gd=np.array(Gds), Ku=co.Ku, Hd=co.Hd, W=co.W, E=co.E)
+                       Gs=np.array(Gss), Gd=np.array(Gds), Ku=co.Ku, Hd=co.Hd, W=co.W, E=co.E,
+                       Phi_open=Phi_open, Gamma_open=Gamma_open)
 
 
 def exact_design(sc: Scenario, a: AgentSpec, F_cont: np.ndarray) -> tuple[AgentBundle, SampledDesign]:
@@ -125,7 +127,8 @@ def exact_design(sc: Scenario, a: AgentSpec, F_cont: np.ndarray) -> tuple[AgentB
     bundle = AgentBundle(agent_id=a.id, dt=dt, delay=sc.delay, discretization="exact", own_ref="residual",
                          Ad=Ad_plant, Bd=Bd_plant, Sd=Sd, Cs=a.Cs, Cw=a.Cw, Cd=a.Cd, Ds=a.Ds, Dw=a.Dw, D0=L.D,
                          x_init=a.x_init, w_init=a.w_init, degrees=np.array([0.0]), Phi=Phi[None], Gamma=Bbd[None],
-                         Gs=Gs[None], Gd=Gd_used[None], Ku=Ku, Hd=Cd_b, W=red.W, E=np.eye(N))
+                         Gs=Gs[None], Gd=Gd_used[None], Ku=Ku, Hd=Cd_b, W=red.W, E=np.eye(N),
+                         Phi_open=Abd, Gamma_open=Bbd)
     if not is_schur(Ad + Bd @ Fd):       # discrete_feedback guarantees it; keep the promise checked
         raise DesignError(f"{who}: no F_d makes A_d + B_d F_d Schur")
     return bundle, SampledDesign(Fd=Fd, Pid=Pid, Gammad=Gamd, Gs=Gs, Gd=Gd, Vu=Vu, regulator_residual=reg_res)

@@ -84,3 +84,29 @@ def test_same_step_innovation_without_delay():
     st.observe(0, np.zeros(1), np.array([5.0]))
     st.advance(1, w, r)
     assert st.z[0] == pytest.approx(8.0)
+
+
+def test_predicting_skipped_steps_keeps_the_estimate_error_on_the_model():
+    """An agent that misses steps (overrun, pause) propagates its model with u held: the
+    estimate error then evolves by the exact sampled model, e+ = Abar_d e, instead of
+    opening a gap the network must close (the plant and exosystems moved on meanwhile)."""
+    import scipy.linalg as sla
+    from agent.plant import LeaderStep, SimulatedPlant
+    fd = _fleet(1, 0.01, 0)
+    res = simulate(fd, steps=8000)                             # converged: estimate error ~1e-9
+    b = fd.agents[2]
+    st = AgentStep(b)
+    st.z[:] = res.z[2][-1]
+    pl = SimulatedPlant(b)
+    pl.x[:] = res.x[2][-1]; pl.w[:] = res.w[2][-1]
+    ld = LeaderStep(fd.leader)
+    ld.x0[:] = res.x0[-1]
+    st.observe(0, np.zeros(b.p1), np.zeros(b.p2))            # u = Ku z, as in the loop
+    err = lambda: b.W @ np.concatenate([pl.x, pl.w, ld.x0]) - b.E @ st.z
+    e0 = err()
+    n = 100                                                    # a 1 s pause at dt = 10 ms
+    for _ in range(n):
+        pl.actuate(st.u); st.predict(); ld.advance()
+    np.testing.assert_allclose(err(), np.linalg.matrix_power(b.Phi_open, n) @ e0, atol=1e-9)
+    # without the prediction the observer would stand still: a gap of the size of the motion
+    assert np.linalg.norm(b.W @ np.concatenate([pl.x, pl.w, ld.x0]) - b.E @ res.z[2][-1]) > 10 * np.linalg.norm(err())
