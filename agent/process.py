@@ -11,7 +11,7 @@ lockstep: waits for exactly the values of step m (and for the coordinator's gran
 never runs more than a window ahead of the slowest node); a neighbour that is dead
 (liveliness token gone) or silent for `timeout` s is an absent edge for that step.
 realtime: absolute deadlines t0 + k dt on time.monotonic(); a step whose deadline has
-passed is skipped (counted as an overrun, plant held at u), the advance of step k runs
+passed is skipped (counted as an overrun; plant and observer model propagated with u held), the advance of step k runs
 at the start of period k + 1 with r_j of the newest step m' in [m - stale, m] that has
 arrived, paired with the agent's own value of the same step m'; no such value -> absent
 edge (counted as stale).
@@ -405,7 +405,7 @@ class AgentNode(Node):
 
     def _jump(self, k: int, J: int) -> None:
         """Rejoin at step J > k (after a pause): the plant keeps physical time with u held,
-        the observer keeps its state; neighbour values of steps < J are never used."""
+        the observer's model is propagated with it; neighbour values of steps < J are never used."""
         for _ in range(J - k):
             self.plant.actuate(self.step.u)
             self.step.predict()        # the observer's model keeps time too (u held)
