@@ -28,10 +28,11 @@ class LeaderNode(Node):
     def __init__(self, session, keys, bundle: LeaderBundle, run_mode: str):
         super().__init__(session, keys, LEADER_ID, run_mode)
         self.leader = LeaderStep(bundle)
+        self.tel = wire.TelemetryBatch(wire.TELEM_LEADER, LEADER_ID, (bundle.A0d.shape[0],), self.pub_tel.put)
 
     def run_lockstep(self, K: int, timeout: float) -> None:
         ld = self.leader
-        put_out, put_tel = self.pub_out.put, self.pub_tel.put
+        put_out, tel = self.pub_out.put, self.tel.add
         k = 0
         while k < K:
             if self.grant < k and not self.wait_grant(k, 3 * timeout):
@@ -46,7 +47,7 @@ class LeaderNode(Node):
                     continue
             y = ld.output()
             put_out(wire.encode_out(0, k, y, None))
-            put_tel(wire.encode_telem_leader(k, ld.x0))
+            tel(k, ld.x0)
             ld.advance()
             self.done = k
             if (k & 7) == 7:
@@ -56,7 +57,7 @@ class LeaderNode(Node):
 
     def run_realtime(self, K: int) -> None:
         ld = self.leader
-        put_out, put_tel = self.pub_out.put, self.pub_tel.put
+        put_out, tel = self.pub_out.put, self.tel.add
         t0, dt = self.realtime_clock()
         mono = time.monotonic
         k = 0
@@ -78,7 +79,7 @@ class LeaderNode(Node):
                 continue
             y = ld.output()
             put_out(wire.encode_out(0, k, y, None))
-            put_tel(wire.encode_telem_leader(k, ld.x0))
+            tel(k, ld.x0)
             ld.advance()
             self.done = k
             if (k & 15) == 15:
@@ -103,10 +104,13 @@ def main(argv: list[str]) -> int:
             print(f"cornet leader: {exc}", file=sys.stderr)
             return 3
         info = node.start_info
-        if node.lockstep:
-            node.run_lockstep(int(info["steps"]), float(info["timeout"]))
-        else:
-            node.run_realtime(int(info["steps"]))
+        try:
+            if node.lockstep:
+                node.run_lockstep(int(info["steps"]), float(info["timeout"]))
+            else:
+                node.run_realtime(int(info["steps"]))
+        finally:
+            node.tel.flush()
         node.finish(float(info.get("linger", 10.0)))
     return 0
 

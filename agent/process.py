@@ -288,6 +288,8 @@ class AgentNode(Node):
         self.ckpt_path: str | None = None         # checkpoint file (written atomically)
         self.ckpt_every = 25
         nmax = 64
+        self.tel = wire.TelemetryBatch(wire.TELEM_AGENT, self.id, (b.n, b.q, b.m, b.nz, b.p1, b.p2, b.p2),
+                                       self.pub_tel.put)
         self.weights = np.zeros(nmax)
         self.r_nb = np.zeros((nmax, b.p2))
         self._tmp = np.zeros(b.p2)
@@ -498,8 +500,8 @@ class AgentNode(Node):
     def run_lockstep(self, K: int, timeout: float, k0: int = 0) -> None:
         step, plant, kid = self.step, self.plant, self.id
         ys, yd = self.y_s, self.y_d
-        enc_out, enc_tel = wire.encode_out, wire.encode_telem_agent
-        put_out, put_tel = self.pub_out.put, self.pub_tel.put
+        enc_out, tel = wire.encode_out, self.tel.add
+        put_out = self.pub_out.put
         delay, ckpt = self.delay, self.ckpt_every if self.ckpt_path else 0
         self.joined = k0
         self.lo = max(self.lo, k0 - delay)
@@ -517,7 +519,7 @@ class AgentNode(Node):
             step.observe(k, ys, yd)
             self.check_finite(k)
             put_out(enc_out(kid, k, yd, step.yhat))
-            put_tel(enc_tel(kid, k, plant.x, plant.w, step.u, step.z, ys, yd, step.yhat))
+            tel(k, plant.x, plant.w, step.u, step.z, ys, yd, step.yhat)
             m = k - delay
             count = 0
             if m >= 0:
@@ -573,8 +575,8 @@ class AgentNode(Node):
     def run_realtime(self, K: int, stale: int, k0: int = 0) -> None:
         step, plant, kid = self.step, self.plant, self.id
         ys, yd = self.y_s, self.y_d
-        enc_out, enc_tel = wire.encode_out, wire.encode_telem_agent
-        put_out, put_tel = self.pub_out.put, self.pub_tel.put
+        enc_out, tel = wire.encode_out, self.tel.add
+        put_out = self.pub_out.put
         delay, H = self.delay, self.H
         residual = self.b.own_ref == "residual"
         t0, dt = self.realtime_clock()
@@ -614,7 +616,7 @@ class AgentNode(Node):
             self.own_steps[k % H] = k
             self.own_vals[k % H] = step.r if residual else yd
             put_out(enc_out(kid, k, yd, step.yhat))
-            put_tel(enc_tel(kid, k, plant.x, plant.w, step.u, step.z, ys, yd, step.yhat))
+            tel(k, plant.x, plant.w, step.u, step.z, ys, yd, step.yhat)
             plant.actuate(step.u)
             prev = k
             self.done = k
@@ -731,6 +733,7 @@ def main(argv: list[str]) -> int:
             print(f"cornet agent {args.id}: error: {exc}", file=sys.stderr, flush=True)
             return 4         # the token goes with the session: neighbours drop the edge at once
         finally:
+            node.tel.flush()           # the last rows of telemetry, also after a failure
             if node.log is not None:
                 node.log.close()
         node.finish(float(info.get("linger", 10.0)))

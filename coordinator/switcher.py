@@ -247,25 +247,28 @@ class Coordinator:
             self.invalid += 1
 
     def _telemetry(self, nid: int, data: bytes) -> None:
+        """A batch of telemetry rows (shared/wire.py: TelemetryBatch), stored by step."""
         if nid == LEADER_ID:
-            msg = wire.decode(data, wire.TELEM_LEADER, 0)
-            k = msg[3]
-            if not 0 <= k < self.K:
+            steps, rows = wire.decode_telemetry(data, wire.TELEM_LEADER, 0, self.X0.shape[1])
+            if steps[-1] >= self.K:
                 raise wire.Invalid("step")
-            self.X0[k] = wire.vector(msg[4], self.X0.shape[1], "x0")
-            self.have[0][k] = True
-            if self.rec is not None:
-                self.rec.add_leader_sample(k, self.X0[k])
+            for k, x0 in zip(steps.tolist(), rows):
+                self.X0[k] = x0
+                self.have[0][k] = True
+                if self.rec is not None:
+                    self.rec.add_leader_sample(k, x0)
             return
-        msg = wire.decode(data, wire.TELEM_AGENT, nid)
-        k = msg[3]
-        if not 0 <= k < self.K:
+        dims = self.dims[nid]
+        steps, rows = wire.decode_telemetry(data, wire.TELEM_AGENT, nid, sum(dims))
+        if steps[-1] >= self.K:
             raise wire.Invalid("step")
-        v = [wire.vector(b, n) for b, n in zip(msg[4:], self.dims[nid])]
-        self.X[nid][k], self.W[nid][k], self.U[nid][k], self.Z[nid][k] = v[0], v[1], v[2], v[3]
-        self.have[nid][k] = True
-        if self.rec is not None:
-            self.rec.add_agent_sample(nid, k, *v)
+        cuts = np.cumsum(dims)[:-1]
+        for k, row in zip(steps.tolist(), rows):
+            v = np.split(row, cuts)
+            self.X[nid][k], self.W[nid][k], self.U[nid][k], self.Z[nid][k] = v[0], v[1], v[2], v[3]
+            self.have[nid][k] = True
+            if self.rec is not None:
+                self.rec.add_agent_sample(nid, k, *v)
 
     def event(self, text: str, level: str = "INFO") -> None:
         print(f"cornet coordinator: {text}", file=sys.stderr, flush=True)

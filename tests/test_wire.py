@@ -7,6 +7,8 @@ import msgpack
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
+import pytest
+
 from shared import wire
 
 P2 = 2
@@ -102,3 +104,35 @@ def test_assignment_round_trip_and_rejects_bad_weights():
         wire.decode_assign(wire.encode(wire.ASSIGN, 5, 0, "g", []))   # not signed by the coordinator
     except wire.Invalid as exc:
         assert exc.reason == "sender"
+
+
+def test_telemetry_batch_round_trip_and_refusals():
+    import msgpack
+    sent = []
+    tb = wire.TelemetryBatch(wire.TELEM_AGENT, 3, (2, 1), sent.append, size=4)
+    for k in range(6):
+        tb.add(k, np.array([k, 2.0 * k]), np.array([-k]))
+    assert len(sent) == 1                                   # one message per 4 rows
+    tb.flush()
+    assert len(sent) == 2                                   # the partial batch on flush
+    steps, rows = wire.decode_telemetry(sent[0], wire.TELEM_AGENT, 3, 3)
+    assert steps.tolist() == [0, 1, 2, 3]
+    assert rows.tolist() == [[0, 0, 0], [1, 2, -1], [2, 4, -2], [3, 6, -3]]
+    steps, rows = wire.decode_telemetry(sent[1], wire.TELEM_AGENT, 3, 3)
+    assert steps.tolist() == [4, 5]
+    with pytest.raises(wire.Invalid) as e:                  # a forged sender
+        wire.decode_telemetry(sent[0], wire.TELEM_AGENT, 2, 3)
+    assert e.value.reason == "sender"
+    with pytest.raises(wire.Invalid) as e:                  # rows of the wrong width
+        wire.decode_telemetry(sent[0], wire.TELEM_AGENT, 3, 4)
+    assert e.value.reason == "dims"
+    bad = msgpack.packb([wire.WIRE_VERSION, wire.TELEM_AGENT, 3, 1, np.array([1, 0], "<i8").tobytes(),
+                         np.zeros(6).tobytes()], use_bin_type=True)
+    with pytest.raises(wire.Invalid) as e:                  # steps out of order
+        wire.decode_telemetry(bad, wire.TELEM_AGENT, 3, 3)
+    assert e.value.reason == "step"
+    nan = msgpack.packb([wire.WIRE_VERSION, wire.TELEM_AGENT, 3, 0, np.array([0], "<i8").tobytes(),
+                         np.array([1.0, np.nan, 0.0]).tobytes()], use_bin_type=True)
+    with pytest.raises(wire.Invalid) as e:
+        wire.decode_telemetry(nan, wire.TELEM_AGENT, 3, 3)
+    assert e.value.reason == "nonfinite"
