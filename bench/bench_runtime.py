@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from shared.toml_out import dumps  # noqa: E402
+from shared.wire import TELEMETRY_BATCH  # noqa: E402
 
 
 def cornet_run(scenario: str, *extra: str) -> dict:
@@ -152,14 +153,16 @@ def main() -> int:
     print(f"cores: {os.cpu_count()}")
     d1 = cornet_run("scenarios/paper-example-1.toml", "--duration", dur1)
     print(f"lockstep Example 1 ({d1['steps']} steps): {d1['steps_per_s']:.0f} steps/s (goal >= 2000)\n"
-          f"  limit: 5 Python processes on {os.cpu_count()} cores; per step each agent does 2 puts, "
-          f"waits for its in-neighbours (one zenoh hop, ~35 us one way) and the coordinator decodes 4 telemetry samples")
+          f"  limit: 5 Python processes on {os.cpu_count()} cores; per step each agent does one put of its output "
+          f"(telemetry goes in batches of {TELEMETRY_BATCH} steps) and waits for its in-neighbours (one zenoh hop, "
+          f"~35 us one way); the math of a step is ~25 us")
     with tempfile.TemporaryDirectory() as td:
         sc20 = fleet_20(Path(td) / "fleet20.toml")
         d20 = cornet_run(str(sc20), "--duration", "10" if a.quick else "20")
     print(f"lockstep 20-agent fleet ({d20['steps']} steps): {d20['steps_per_s']:.0f} steps/s (goal >= 500)\n"
-          f"  limit: 22 processes share {os.cpu_count()} cores (the step is CPU-bound in the interpreter: "
-          f"msgpack + zenoh put + numpy small-matrix calls); the coordinator decodes 21 telemetry samples per step")
+          f"  limit: 22 processes share {os.cpu_count()} cores; per agent-step the math is ~25 us and a put a few us, "
+          f"the rest is wake-ups and GIL hand-offs from zenoh's callback threads (telemetry is batched, "
+          f"{TELEMETRY_BATCH} steps a message; per-step telemetry ran at 418-533 steps/s here)")
     for rate in (100.0, 1000.0):
         j = jitter(rate, 5.0 if a.quick else 10.0)
         print(f"realtime {rate:.0f} Hz wake-up lateness: p50 {j['p50_us']:.0f} us, p99 {j['p99_us']:.0f} us, "
