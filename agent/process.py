@@ -281,6 +281,7 @@ class AgentNode(Node):
         self.tokens: dict[tuple[int, int], object] = {}   # (src, switch step) -> token
         self.pending: list[tuple[int, str, tuple]] = []   # assignments not yet in force
         self.cur: tuple[tuple[int, float], ...] = ()
+        self.cur_rings: tuple = ()            # the rings of self.cur, resolved once per assignment
         self.cur_graph = ""
         self.dead: set[int] = set()
         self.absent_before: dict[int, int] = {}   # rejoined neighbour j: no value of steps < J
@@ -303,6 +304,7 @@ class AgentNode(Node):
         self.H = H
         for j in list(self.rings):
             self.rings[j] = NeighbourRing(H, self.p2, self.rings[j].first_needed)
+        self.cur_rings = tuple(self.rings.get(j) for j, _ in self.cur)
         if self.run_mode == "realtime":
             self.own_steps = np.full(H, -1, dtype=np.int64)
             self.own_vals = np.zeros((H, self.p2))
@@ -441,6 +443,7 @@ class AgentNode(Node):
         while self.pending and self.pending[0][0] <= m:
             s, graph, nbrs = self.pending.pop(0)
             self.cur, self.cur_graph = nbrs, graph
+            self.cur_rings = tuple(self.rings.get(j) for j, _ in nbrs)   # no lookup per step
             for j, _ in nbrs:
                 tok = self.tokens.pop((j, s), None)
                 if tok is not None:
@@ -463,8 +466,9 @@ class AgentNode(Node):
         t_end = None
         while True:
             missing = False
-            for j, _ in self.cur:
-                if j not in self.dead and m >= self.absent_before.get(j, 0) and not self.rings[j].has(m):
+            for (j, _), ring in zip(self.cur, self.cur_rings):
+                if (ring is not None and not ring.has(m) and j not in self.dead
+                        and m >= self.absent_before.get(j, 0)):
                     missing = True
                     break
             if not missing or self.rejoin_to is not None:
@@ -477,9 +481,8 @@ class AgentNode(Node):
                 break
             self.pump(min(0.05, t_end - now))
         count = 0
-        for j, a in self.cur:
-            ring = self.rings[j]
-            if ring.has(m):
+        for (j, a), ring in zip(self.cur, self.cur_rings):
+            if ring is not None and ring.has(m):
                 self.weights[count] = a
                 self.r_nb[count] = ring.vals[m % ring.H]
                 count += 1
@@ -546,10 +549,9 @@ class AgentNode(Node):
         own_m_step = self._own_slot_step
         own_used = self.own_vals[own_m_step % self.H] if own_m_step >= 0 else None
         count = 0
-        for j, a in self.cur:
-            ring = self.rings[j]
+        for (j, a), ring in zip(self.cur, self.cur_rings):
             used = False
-            if j not in self.dead and own_used is not None:
+            if ring is not None and j not in self.dead and own_used is not None:
                 for mm in range(m, m - stale - 1, -1):
                     if mm < 0:
                         break
