@@ -27,7 +27,7 @@ from shared.keys import FleetKeys
 from shared.scenario import load_scenario
 from coordinator.simulate import simulate
 
-DURATION = 400.0          # 40,000 lockstep steps: ~25 s of wall time, the fuzzing runs inside it
+DURATION = 1200.0         # 120,000 lockstep steps: ~40 s at ~3,000 steps/s; the fuzzing (~15-25 s) runs inside it
 NODES = (0, 1, 2, 3)
 
 
