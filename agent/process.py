@@ -31,7 +31,7 @@ import numpy as np
 import zenoh
 
 from shared import wire
-from shared.bundle import AgentBundle, LeaderBundle, from_bytes
+from shared.bundle import AgentBundle, from_bytes
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys, parse_alive, parse_edge_token
 from agent.zenoh_io import add_zenoh_args, make_config

@@ -83,7 +83,7 @@ def eps_sweep(fd: FleetDesign, grid=None) -> dict:
                      "emulate_rate": e.decay_rate, "emulate_converges": e.converges})
 
     def ranges(key):
-        out, start = [], None
+        out, start, prev = [], None, None
         for r in rows + [{"eps": None, key: False}]:
             if r[key] and start is None:
                 start = r["eps"]

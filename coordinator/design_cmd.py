@@ -48,7 +48,7 @@ def render(doc: dict) -> str:
             L.append(f"  removed redundant modes: {a['removed_modes']}")
         if "sampled" in a:
             s = a["sampled"]
-            L.append(f"  sampled design: F_d =")
+            L.append("  sampled design: F_d =")
             L.append(fmt_matrix(s["Fd"]))
             L.append(f"  ({s['y_s_unobservable_dim']} state(s) of xbar not seen by y_s are corrected over the network)")
         L.append("")

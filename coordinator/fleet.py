@@ -18,7 +18,6 @@ own Zenoh session in the mesh. A child killed by the plan is not a failure.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import socket
 import subprocess
@@ -31,7 +30,6 @@ from pathlib import Path
 from agent.zenoh_io import zenoh_argv
 from coordinator.cliutil import add_time_overrides, load_with_overrides, parser
 from shared.bundle import to_bytes
-from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 
 

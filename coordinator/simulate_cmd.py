@@ -1,7 +1,6 @@
 """`cornet simulate SCENARIO [--dt DT] [--duration T] [--plot FILE.png] [--json] [--rrd FILE]`"""
 from __future__ import annotations
 
-import sys
 import time
 
 from shared.design import design_fleet

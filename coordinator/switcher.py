@@ -520,7 +520,7 @@ class Coordinator:
                                     ", not seen lost by liveliness")
                                  + (f"; rejoined at step {rj[0]}" if rj else ("; did not come back" if en is None
                                                                              else "; not back in step"))
-                                 + f"; edges absent at its neighbours (dead or rejoining): "
+                                 + "; edges absent at its neighbours (dead or rejoining): "
                                  + str(sum(r.get("absent_dead", 0) for r in agents.values())))
             elif f.kind == "inject":
                 bad = {}

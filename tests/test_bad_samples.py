@@ -3,7 +3,6 @@
 and dropped, and the run goes on unharmed: its trajectories still equal the simulation
 to 1e-12 (so no bad sample was ever used)."""
 import json
-import socket
 import subprocess
 import sys
 import threading
@@ -15,6 +14,7 @@ import numpy as np
 import zenoh
 
 from shared import wire
+from zenoh_util import listening_peer
 from shared.design import design_fleet
 from shared.keys import FleetKeys
 from shared.scenario import load_scenario
@@ -24,22 +24,10 @@ ROOT = Path(__file__).resolve().parents[1]
 SCEN = "scenarios/paper-example-1.toml"
 
 
-def _port():
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def test_bad_samples_are_counted_and_dropped_while_the_run_goes_on(tmp_path):
     fleet = "rogue-test"
     keys = FleetKeys(fleet)
-    ep = f"tcp/127.0.0.1:{_port()}"
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("listen/endpoints", f'["{ep}"]')
-    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf, ep = listening_peer()
     npz = tmp_path / "run.npz"
     with zenoh.open(conf) as rogue:
         progress = {"k": -1}

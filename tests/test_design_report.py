@@ -7,7 +7,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from scenario_util import example_doc, example_path, modified, write
+from scenario_util import example_doc, example_path, modified
 from shared.design import choose_design, design_fleet
 from shared.errors import ScenarioError
 from shared.scenario import load_scenario, parse_scenario

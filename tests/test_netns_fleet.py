@@ -19,7 +19,6 @@ queryable across the namespaces.
 """
 import json
 import subprocess
-import sys
 import time
 import uuid
 from pathlib import Path

@@ -23,6 +23,7 @@ from rerun.chunk import RrdReader  # noqa: E402
 
 from agent.plant import tracking_error  # noqa: E402
 from coordinator.recorder import AgentSideLogger, FleetRecorder  # noqa: E402
+from zenoh_util import free_port  # noqa: F401 (also used by test_recorder_live)
 from shared.bundle import AgentBundle, LeaderBundle  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,12 +35,6 @@ def rerun_binary() -> Path:
     pass signals on to it)."""
     import rerun_cli
     return Path(rerun_cli.__file__).with_name("rerun")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_for_port(port: int, timeout: float = 15.0) -> None:

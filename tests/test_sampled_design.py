@@ -90,7 +90,6 @@ def test_predicting_skipped_steps_keeps_the_estimate_error_on_the_model():
     """An agent that misses steps (overrun, pause) propagates its model with u held: the
     estimate error then evolves by the exact sampled model, e+ = Abar_d e, instead of
     opening a gap the network must close (the plant and exosystems moved on meanwhile)."""
-    import scipy.linalg as sla
     from agent.plant import LeaderStep, SimulatedPlant
     fd = _fleet(1, 0.01, 0)
     res = simulate(fd, steps=8000)                             # converged: estimate error ~1e-9

@@ -9,10 +9,8 @@ still needs, forged by somebody else (samples are not authenticated, docs/faults
 generator never sends such a payload (`_harmless` filters the rare hit), everything else
 goes out."""
 import json
-import socket
 import subprocess
 import sys
-import threading
 import time
 
 import msgpack
@@ -20,6 +18,7 @@ import numpy as np
 import zenoh
 from hypothesis import HealthCheck, given, settings, strategies as st
 
+from zenoh_util import listening_peer
 from scenario_util import ROOT, example_path
 from shared import wire
 from shared.design import design_fleet
@@ -29,14 +28,6 @@ from coordinator.simulate import simulate
 
 DURATION = 1200.0         # 120,000 lockstep steps: ~40 s at ~3,000 steps/s; the fuzzing (~15-25 s) runs inside it
 NODES = (0, 1, 2, 3)
-
-
-def _port():
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 msgpack_values = st.recursive(
@@ -86,11 +77,7 @@ def _harmless(data: bytes, node: int, now: int) -> bool:
 def test_agents_survive_ten_thousand_fuzzed_payloads_with_correct_results(tmp_path):
     fleet = "fuzz-test"
     keys = FleetKeys(fleet)
-    ep = f"tcp/127.0.0.1:{_port()}"
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("listen/endpoints", f'["{ep}"]')
-    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf, ep = listening_peer()
     npz = tmp_path / "run.npz"
     sent = {"n": 0, "skipped": 0}
     with zenoh.open(conf) as rogue:

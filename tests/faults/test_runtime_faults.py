@@ -11,7 +11,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
 
 from scenario_util import ROOT, example_path
 from shared.design import design_fleet
