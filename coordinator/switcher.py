@@ -93,6 +93,10 @@ class Coordinator:
                                   for a, b in occurrences(f, K) for ev in ("start", "end")
                                   if ev == "start" or (b is not None and b < K))
         self.next_mark = 0
+        # lockstep: planned restarts (agent, kill step, restart step) the fleet waits for
+        self.restarts = [(f.agent, a, b) for f in (self.faults.of_kind("kill") if self.faults else [])
+                         if f.restart_after is not None for a, b in occurrences(f, K) if b is not None and b < K]
+        self._held_since: dict[int, float | None] = {}   # restart step -> when the fleet got there
         self.injected: list[dict] = []              # injector events
         self.lost: dict[int, list] = {}             # node -> [(wall t, last step)] losses
         self.back: dict[int, list] = {}             # node -> [(wall t, rejoin step J)]
@@ -307,6 +311,27 @@ class Coordinator:
                 first = s
         return first
 
+    def restart_hold(self, g: int, frontier: int) -> int:
+        """Lockstep: while a killed agent with a planned restart is down, grant no step past
+        the restart step, so the fleet waits for it there instead of running on without it
+        (the injector restarts it once the fleet has reached that step; it rejoins at the
+        next). If it is not back within 3 x --timeout s of the fleet arriving, go on."""
+        now = time.monotonic()
+        for agent, a, b in self.restarts:
+            if agent not in self.died or frontier > b or self.grant + 1 < a:
+                continue
+            if frontier >= b:
+                t = self._held_since.setdefault(b, now)
+                if t is None:                      # released already
+                    continue
+                if now - t > 3 * self.timeout:
+                    self._held_since[b] = None
+                    self.event(f"agent {agent} not back {3 * self.timeout:g} s after its planned restart at "
+                               f"step {b}: the fleet goes on without it", "WARN")
+                    continue
+            g = min(g, b)
+        return g
+
     # ------------------------------------------------------------------ rejoin
     def rejoin(self, n: int) -> None:
         """Node n is alive again after it was lost (restarted, or resumed after a pause): it
@@ -387,6 +412,7 @@ class Coordinator:
             s = self.first_unconfirmed()
             if s is not None:
                 g = min(g, s - 1)
+            g = self.restart_hold(g, frontier)
             if g > self.grant:
                 if t_start is None and g >= 0:
                     t_start = time.monotonic()
