@@ -373,39 +373,50 @@ class AgentNode(Node):
             raise NonFinite(f"agent {self.id}: own state became non-finite at step {k} "
                             f"(observer z or plant x; the design diverges at this dt/eps); stopping")
 
-    def write_checkpoint(self, k: int) -> None:
-        """Plant state after step k (x[k+1], w[k+1]) and u[k]: tmp file, then rename (atomic)."""
+    def write_checkpoint(self, k: int, z_step: int) -> None:
+        """Plant state after step k (x[k+1], w[k+1]), u[k], and the observer state z of step
+        z_step (k + 1 once step k's advance is done, k while it is pending): tmp file, then
+        rename (atomic)."""
         import msgpack
         import os
         pl = self.plant
         tmp = self.ckpt_path + ".tmp"
         with open(tmp, "wb") as fh:
-            fh.write(msgpack.packb([1, k, pl.x.tobytes(), pl.w.tobytes(), self.step.u.tobytes()]))
+            fh.write(msgpack.packb([2, k, pl.x.tobytes(), pl.w.tobytes(), self.step.u.tobytes(),
+                                    self.step.z.tobytes(), z_step]))
         os.replace(tmp, self.ckpt_path)
 
     def restore(self, k0: int) -> str:
         """A restarted agent: the simulated plant from the checkpoint, carried to step k0 with
-        the checkpointed u held (the plant kept running while the process was down); the
-        observer starts afresh (z = 0). Without a checkpoint: x_init carried with u = 0."""
+        the checkpointed u held (the plant kept running while the process was down), and the
+        observer state of the checkpoint predicted to step k0 with the same u (its model and
+        the plant move together, so the estimate error is the checkpoint's, propagated). An
+        unreadable or missing checkpoint: plant from x_init carried with u = 0, observer afresh."""
         import msgpack
-        pl, b = self.plant, self.b
-        k_c, u = -1, np.zeros(b.m)
-        what = "no checkpoint: plant from x_init"
+        pl, b, st = self.plant, self.b, self.step
+        k_c, u, z, z_step = -1, np.zeros(b.m), None, None
+        what = "no checkpoint: plant from x_init, observer afresh"
         if self.ckpt_path and Path(self.ckpt_path).exists():
             try:
-                v, k_c, x, w, ub = msgpack.unpackb(Path(self.ckpt_path).read_bytes())
-                x, w, u = (np.frombuffer(a, "<f8").copy() for a in (x, w, ub))
-                if v != 1 or x.shape != pl.x.shape or w.shape != pl.w.shape or u.shape != (b.m,):
+                v, k_c, x, w, ub, zb, z_step = msgpack.unpackb(Path(self.ckpt_path).read_bytes())
+                x, w, u, z = (np.frombuffer(a, "<f8").copy() for a in (x, w, ub, zb))
+                if (v != 2 or x.shape != pl.x.shape or w.shape != pl.w.shape or u.shape != (b.m,)
+                        or z.shape != st.z.shape or not isinstance(z_step, int)):
                     raise ValueError("shape")
                 np.copyto(pl.x, x)
                 np.copyto(pl.w, w)
-                what = f"plant from the checkpoint of step {k_c}"
+                what = f"plant and observer from the checkpoint of step {k_c}"
             except Exception as exc:
-                k_c, u = -1, np.zeros(b.m)
-                what = f"checkpoint unreadable ({exc}): plant from x_init"
+                k_c, u, z = -1, np.zeros(b.m), None
+                what = f"checkpoint unreadable ({exc}): plant from x_init, observer afresh"
         for _ in range(max(0, k0 - (k_c + 1))):
             pl.actuate(u)
-        return f"{what}, carried to step {k0} with u held; observer started afresh"
+        if z is not None:
+            np.copyto(st.z, z)
+            np.copyto(st.u, u)
+            for _ in range(max(0, k0 - z_step)):
+                st.predict()
+        return f"{what}, carried to step {k0} with u held"
 
     def _jump(self, k: int, J: int) -> None:
         """Rejoin at step J > k (after a pause): the plant keeps physical time with u held,
@@ -537,7 +548,7 @@ class AgentNode(Node):
             if self.log is not None:
                 self._log_step(k, count)
             if ckpt and k % ckpt == 0:
-                self.write_checkpoint(k)
+                self.write_checkpoint(k, k + 1)      # after the advance: z[k+1]
             if (k & 7) == 7:
                 self.pump(0)
                 self.progress(force=True)
@@ -623,7 +634,7 @@ class AgentNode(Node):
             prev = k
             self.done = k
             if ckpt and k % ckpt == 0:
-                self.write_checkpoint(k)
+                self.write_checkpoint(k, k)          # the advance of step k is still pending: z[k]
             if (k & 15) == 15:
                 self.progress(force=True)
             k += 1

@@ -93,10 +93,11 @@ class Coordinator:
                                   for a, b in occurrences(f, K) for ev in ("start", "end")
                                   if ev == "start" or (b is not None and b < K))
         self.next_mark = 0
-        # lockstep: planned restarts (agent, kill step, restart step) the fleet waits for
-        self.restarts = [(f.agent, a, b) for f in (self.faults.of_kind("kill") if self.faults else [])
-                         if f.restart_after is not None for a, b in occurrences(f, K) if b is not None and b < K]
-        self._held_since: dict[int, float | None] = {}   # restart step -> when the fleet got there
+        # lockstep: kill / pause occurrences (fault, n-th occurrence, start step, end step) at
+        # whose steps the fleet waits, so that they happen where the plan says
+        self.holds = [(f, n, a, b) for f in (self.faults.of_kind("kill", "pause") if self.faults else [])
+                      for n, (a, b) in enumerate(occurrences(f, K))]
+        self._held_since: dict[tuple, float | None] = {}   # hold -> when the fleet got there
         self.injected: list[dict] = []              # injector events
         self.lost: dict[int, list] = {}             # node -> [(wall t, last step)] losses
         self.back: dict[int, list] = {}             # node -> [(wall t, rejoin step J)]
@@ -311,26 +312,36 @@ class Coordinator:
                 first = s
         return first
 
-    def restart_hold(self, g: int, frontier: int) -> int:
-        """Lockstep: while a killed agent with a planned restart is down, grant no step past
-        the restart step, so the fleet waits for it there instead of running on without it
-        (the injector restarts it once the fleet has reached that step; it rejoins at the
-        next). If it is not back within 3 x --timeout s of the fleet arriving, go on."""
-        now = time.monotonic()
-        for agent, a, b in self.restarts:
-            if agent not in self.died or frontier > b or self.grant + 1 < a:
-                continue
-            if frontier >= b:
-                t = self._held_since.setdefault(b, now)
-                if t is None:                      # released already
+    def fault_hold(self, g: int, frontier: int) -> int:
+        """Lockstep runs faster than an injector can act, so a kill or pause happens where the
+        plan says only if the fleet waits for it: grant nothing past a fault's start step until
+        the injector reports it enacted, and (kill with restart_after, pause) nothing past its
+        end step until the agent is back; it rejoins at the next step. A hold the fleet has
+        waited at for 3 x --timeout s is released (WARN), so nothing hangs."""
+        for f, n, a, b in self.holds:
+            started = sum(1 for d in self.injected if d.get("i") == f.index and d.get("ev") == "start") > n
+            if not started:
+                if self._waited_out(("start", f.index, n), frontier >= a, f"fault {f.index + 1} to start at step {a}"):
                     continue
-                if now - t > 3 * self.timeout:
-                    self._held_since[b] = None
-                    self.event(f"agent {agent} not back {3 * self.timeout:g} s after its planned restart at "
-                               f"step {b}: the fleet goes on without it", "WARN")
+                g = min(g, a)
+            elif b is not None and b < self.K and f.agent in self.died and frontier <= b:
+                if self._waited_out(("end", f.index, n), frontier >= b, f"agent {f.agent} back at step {b}"):
                     continue
-            g = min(g, b)
+                g = min(g, b)
         return g
+
+    def _waited_out(self, key: tuple, arrived: bool, what: str) -> bool:
+        if not arrived:
+            return False
+        now = time.monotonic()
+        t = self._held_since.setdefault(key, now)
+        if t is None:
+            return True
+        if now - t > 3 * self.timeout:
+            self._held_since[key] = None
+            self.event(f"waited {3 * self.timeout:g} s for {what}: the fleet goes on", "WARN")
+            return True
+        return False
 
     # ------------------------------------------------------------------ rejoin
     def rejoin(self, n: int) -> None:
@@ -412,7 +423,7 @@ class Coordinator:
             s = self.first_unconfirmed()
             if s is not None:
                 g = min(g, s - 1)
-            g = self.restart_hold(g, frontier)
+            g = self.fault_hold(g, frontier)
             if g > self.grant:
                 if t_start is None and g >= 0:
                     t_start = time.monotonic()
