@@ -49,10 +49,11 @@ ALL_BAD = ["random", "truncated", "oversized", "bad_version", "wrong_dim", "nan"
 def test_lockstep_drop_link_and_inject_equal_the_simulation_of_the_experienced_signal(tmp_path):
     faults = [{"kind": "drop_link", "from": 2, "to": 1, "start": 3.0, "end": 6.0},
               {"kind": "drop_link", "from": 0, "to": 1, "start": 8.0, "end": 9.0, "every": 4.0},
-              {"kind": "inject", "agent": 2, "start": 1.0, "end": 15.0, "rate": 300, "payloads": ALL_BAD}]
-    r, doc, got = _run(tmp_path, faults, "--duration", "20")
+              # rate is per wall-clock second; a lockstep run covers the 34 s window in ~1-1.5 s
+              {"kind": "inject", "agent": 2, "start": 1.0, "end": 35.0, "rate": 600, "payloads": ALL_BAD}]
+    r, doc, got = _run(tmp_path, faults, "--duration", "40")
     assert r.returncode == 0, r.stderr
-    sc = load_scenario(example_path(1)).with_overrides(duration=20.0)
+    sc = load_scenario(example_path(1)).with_overrides(duration=40.0)
     fd = design_fleet(sc)
     sim = simulate(fd, faults=parse_faults(faults, sc.agent_ids, sc.dt))
     # bit-exact code path and the drop announced as an assignment: 1e-12 as in test_runtime_lockstep
