@@ -78,7 +78,14 @@ def test_partition_no_process_crashes_and_the_coordinator_detects_the_loss(parti
     assert not any("Traceback" in text for text in r["logs"].values()), r["summary"]
     lost = [i for i in (2, 3) if f"agent {i} lost" in r["logs"]["coordinator"]]
     assert lost, f"the coordinator did not report the loss of agent 2 or 3:\n{r['logs']['coordinator']}"
-    assert "agent 1 lost" not in r["logs"]["coordinator"] and "leader lost" not in r["logs"]["coordinator"]
+    # A node on the healthy side (agent 1 on host B, the leader on host A) can stall on its
+    # sends to the dead link (zenoh PR #1896) long enough to miss its lease: seen once in
+    # five CI runs, agent 1 lost 0.8 s after the cut and back 2.5 s later. Tolerated only as
+    # a transient: every such loss must be followed by the node being alive again (the
+    # other tests of this file check that agent 1 stays converged).
+    log = r["logs"]["coordinator"]
+    for name in ("agent 1", "leader"):
+        assert log.count(f"{name} lost") <= log.count(f"{name} alive again"), log
 
 
 def test_partition_telemetry_resumes_after_the_heal_and_agent_1_stays_converged(partitioned_run):
