@@ -30,9 +30,16 @@ class LeaderNode(Node):
         self.leader = LeaderStep(bundle)
         self.tel = wire.TelemetryBatch(wire.TELEM_LEADER, LEADER_ID, (bundle.A0d.shape[0],), self.pub_tel.put)
 
+    def _execute(self, k: int) -> None:
+        """Step k of the leader: publish y_d0[k] (and its telemetry), advance x0."""
+        ld = self.leader
+        self.pub_out.put(wire.encode_out(0, k, ld.output(), None))
+        self.tel.add(k, ld.x0)
+        ld.advance()
+        self.done = k
+
     def run_lockstep(self, K: int, timeout: float) -> None:
         ld = self.leader
-        put_out, tel = self.pub_out.put, self.tel.add
         k = 0
         while k < K:
             if self.grant < k and not self.wait_grant(k, 3 * timeout):
@@ -45,11 +52,7 @@ class LeaderNode(Node):
                     k, self.done = J, J - 1
                     self.c.rejoins += 1
                     continue
-            y = ld.output()
-            put_out(wire.encode_out(0, k, y, None))
-            tel(k, ld.x0)
-            ld.advance()
-            self.done = k
+            self._execute(k)
             if (k & 7) == 7:
                 self.pump(0)
                 self.progress(force=True)
@@ -57,7 +60,6 @@ class LeaderNode(Node):
 
     def run_realtime(self, K: int) -> None:
         ld = self.leader
-        put_out, tel = self.pub_out.put, self.tel.add
         t0, dt = self.realtime_clock()
         mono = time.monotonic
         k = 0
@@ -77,11 +79,7 @@ class LeaderNode(Node):
                 self.c.overruns += late
                 k += late
                 continue
-            y = ld.output()
-            put_out(wire.encode_out(0, k, y, None))
-            tel(k, ld.x0)
-            ld.advance()
-            self.done = k
+            self._execute(k)
             if (k & 15) == 15:
                 self.progress(force=True)
             k += 1

@@ -85,23 +85,23 @@ class AgentBundle:
     def nz(self) -> int:
         return self.Phi.shape[1]
 
+    def _matching(self, degree: float) -> np.ndarray:
+        return np.flatnonzero(np.abs(self.degrees - degree) <= 1e-12 * max(1.0, abs(degree)))
+
     def prepared(self, degree: float) -> bool:
         """Whether observer matrices exist for this in-degree (the exact design's one set
         serves every degree; an emulated design has one set per prepared degree)."""
-        if len(self.degrees) == 1 and self.own_ref == "residual":
-            return True
-        return bool(np.any(np.abs(self.degrees - degree) <= 1e-12 * max(1.0, abs(degree))))
+        return (len(self.degrees) == 1 and self.own_ref == "residual") or self._matching(degree).size > 0
 
     def mode_of(self, degree: float) -> int:
         """Index of the prepared matrices for an in-degree (exact design: always 0)."""
         if len(self.degrees) == 1 and self.own_ref == "residual":
             return 0
-        hit = np.flatnonzero(np.abs(self.degrees - degree) <= 1e-12 * max(1.0, abs(degree)))
+        hit = self._matching(degree)
         if hit.size == 0:
             raise KeyError(f"agent {self.agent_id}: no observer matrices prepared for in-degree {degree:g}; "
                            f"prepared: {self.degrees.tolist()}")
         return int(hit[0])
-
 
 @dataclass
 class LeaderBundle:
