@@ -3,13 +3,12 @@
 Per step k it publishes (k, y_d0) on cornet/<fleet>/leader/out and (k, x0) on the
 telemetry key. lockstep: step k runs once the coordinator grants it; realtime: at the
 absolute deadline t0 + k dt (time.monotonic()), a passed deadline is skipped and counted
-as an overrun (the exosystem keeps physical time). Same loop discipline as the agents.
+as an overrun (the exosystem keeps physical time). The loop is the agents' (agent/loop.py).
 """
 from __future__ import annotations
 
 import argparse
 import sys
-import time
 
 import zenoh
 
@@ -18,7 +17,8 @@ from shared.bundle import LeaderBundle
 from shared.errors import ScenarioError
 from shared.keys import LEADER_ID, FleetKeys
 from agent.plant import LeaderStep
-from agent.process import Node, add_node_args, fetch_bundle, load_bundle_file
+from agent import loop
+from agent.node import Node, add_node_args, fetch_bundle, load_bundle_file
 from agent.zenoh_io import make_config
 
 
@@ -38,51 +38,22 @@ class LeaderNode(Node):
         ld.advance()
         self.done = k
 
+    def _jump(self, k: int, J: int) -> None:
+        """Resumed after the fleet went on: the exosystem keeps its time."""
+        for _ in range(J - k):
+            self.leader.advance()
+        self.done = J - 1
+        self.c.rejoins += 1
+
+    def _skip(self, late: int) -> None:
+        for _ in range(late):
+            self.leader.advance()
+
     def run_lockstep(self, K: int, timeout: float) -> None:
-        ld = self.leader
-        k = 0
-        while k < K:
-            if self.grant < k and not self.wait_grant(k, 3 * timeout):
-                return
-            if self.rejoin_to is not None:     # resumed after the fleet went on: keep its time
-                J, self.rejoin_to = self.rejoin_to, None
-                if J > k:
-                    for _ in range(J - k):
-                        ld.advance()
-                    k, self.done = J, J - 1
-                    self.c.rejoins += 1
-                    continue
-            self._execute(k)
-            if (k & 7) == 7:
-                self.pump(0)
-                self.progress(force=True)
-            k += 1
+        loop.run_lockstep(self, K, timeout, self._execute, self._jump)
 
     def run_realtime(self, K: int) -> None:
-        ld = self.leader
-        t0, dt = self.realtime_clock()
-        mono = time.monotonic
-        k = 0
-        while k < K:
-            deadline = t0 + k * dt
-            now = mono()
-            while now < deadline:
-                self.pump(deadline - now)
-                now = mono()
-            if self.stopped:
-                break
-            self.rejoin_to = None       # realtime: the clock says where we are
-            if now > deadline + dt:
-                late = min(int((now - deadline) / dt), K - k)
-                for _ in range(late):
-                    ld.advance()
-                self.c.overruns += late
-                k += late
-                continue
-            self._execute(k)
-            if (k & 15) == 15:
-                self.progress(force=True)
-            k += 1
+        loop.run_realtime(self, K, self._execute, self._skip)
 
 
 def main(argv: list[str]) -> int:

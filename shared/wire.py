@@ -13,6 +13,7 @@ receivers count invalid samples by reason and drop them.
 from __future__ import annotations
 
 import math
+from typing import Any, NamedTuple
 
 import msgpack
 import numpy as np
@@ -178,6 +179,34 @@ def decode_assign(data: bytes) -> tuple[int, str, tuple[tuple[int, float], ...]]
             raise Invalid("decode", f"assignment entry {e!r}")
         out.append((e[0], float(e[1])))
     return msg[3], graph, tuple(out)
+
+
+class Clock(NamedTuple):
+    """A CLOCK message from the coordinator: `cmd` ("grant" | "start" | "stop" | "rejoin")
+    at step `step` (a grant: the last step granted), with its argument `arg`."""
+    step: int
+    cmd: Any
+    arg: Any
+
+
+class Progress(NamedTuple):
+    """A PROGRESS or REPORT message: `sender`'s last completed `step` and its counters."""
+    sender: int
+    step: int
+    counters: dict
+
+
+def decode_clock(data: bytes) -> Clock:
+    """A CLOCK sample (sender: the coordinator). Raises Invalid."""
+    msg = decode(data, CLOCK, -1)
+    return Clock(msg[3], msg[4], msg[5])
+
+
+def decode_progress(data: bytes, sender: int | None = None, kind: int = PROGRESS) -> Progress:
+    """A PROGRESS (or, with kind=REPORT, a REPORT) sample; the counters must be a dict
+    with str keys. Raises Invalid."""
+    msg = decode(data, kind, sender)
+    return Progress(msg[2], msg[3], counters_dict(msg[4]))
 
 
 def counters_dict(obj) -> dict:

@@ -1,0 +1,242 @@
+"""What the agent and the leader processes share: the Zenoh session, one inbox, the
+coordinator's clock (start, grant, stop, rejoin), liveliness, the source side of the
+readiness barrier (edge tokens seen) and progress reports; fetching a bundle.
+
+Callbacks only queue; the node's own loop handles the inbox. Every inbox item has one
+layout, (tag, arg, data): T_OUT (src node, payload), T_ASSIGN (0, payload), T_CLOCK
+(0, payload), T_LV (put?, key expression).
+"""
+from __future__ import annotations
+
+import argparse
+import queue
+import time
+from pathlib import Path
+
+import zenoh
+
+from shared import wire
+from shared.bundle import from_bytes
+from shared.errors import ScenarioError
+from shared.keys import FleetKeys, parse_alive, parse_edge_token
+from agent.counters import Counters
+from agent.zenoh_io import add_zenoh_args
+
+T_OUT, T_ASSIGN, T_CLOCK, T_LV = range(4)
+PROGRESS_EVERY = 0.02        # s between two unforced PROGRESS messages
+DEFAULT_WAIT = 30.0          # s to wait for the coordinator (bundle, start, rejoin)
+
+
+class Node:
+    """Session, inbox, clock messages, liveliness and progress of one node (see module doc)."""
+
+    role = "agent"
+
+    def __init__(self, session: zenoh.Session, keys: FleetKeys, node_id: int, run_mode: str):
+        self.s = session
+        self.keys = keys
+        self.id = node_id
+        self.run_mode = run_mode
+        self.lockstep = run_mode == "lockstep"
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.c = Counters()
+        self.grant = -1
+        self.started = False
+        self.stopped = False
+        self.start_info: dict = {}
+        self.alive_nodes: set[int] = set()
+        self.coordinator_alive = False
+        self.out_edges: set[tuple[int, int]] = set()   # (dst, switch step) tokens seen
+        self.done = -1                                  # last completed step
+        self.rejoin_to: int | None = None               # coordinator: "continue at step J"
+        self._last_progress = 0.0
+        cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
+        self.cc = cc
+        q = self.inbox
+        # subscribers first, liveliness token last: whoever sees the token knows these
+        # subscriptions are registered (declarations travel in order on a link)
+        self._subs = [
+            session.declare_subscriber(keys.clock, lambda smp: q.put((T_CLOCK, 0, smp.payload.to_bytes()))),
+            session.liveliness().declare_subscriber(
+                keys.alive_all, lambda smp: q.put((T_LV, smp.kind == zenoh.SampleKind.PUT, str(smp.key_expr))),
+                history=True),
+        ]
+        self.pub_out = session.declare_publisher(keys.out(node_id), congestion_control=cc,
+                                                 express=not self.lockstep)
+        self.pub_tel = session.declare_publisher(keys.telemetry(node_id), congestion_control=cc)
+        self.pub_progress = session.declare_publisher(keys.progress(node_id))
+
+    def declare_alive(self) -> None:
+        self.token = self.s.liveliness().declare_token(self.keys.alive(self.role, self.id))
+
+    # ------------------------------------------------------------------ messages
+    def handle(self, item) -> None:
+        tag, arg, data = item
+        if tag == T_OUT:
+            self.on_out(arg, data)
+        elif tag == T_CLOCK:
+            try:
+                self.on_clock(wire.decode_clock(data))
+            except wire.Invalid as exc:
+                self.c.bad(exc.reason)
+        elif tag == T_LV:
+            self.on_liveliness(arg, data)
+        elif tag == T_ASSIGN:
+            self.on_assign(data)
+
+    def on_clock(self, msg: wire.Clock) -> None:
+        cmd, val = msg.cmd, msg.arg
+        if cmd == "grant":
+            if msg.step > self.grant:
+                self.grant = msg.step
+        elif cmd == "start" and isinstance(val, dict) and not self.started:
+            self.start_info = val
+            self.started = True
+        elif cmd == "stop":
+            self.stopped = True
+        elif cmd == "rejoin" and isinstance(val, dict):
+            n, J = val.get("agent"), val.get("step")
+            if type(n) is not int or type(J) is not int:
+                self.c.bad("decode")
+            elif n == self.id:
+                if not self.started:
+                    self.start_info = val
+                    self.started = True
+                if J > self.done + 1:
+                    self.rejoin_to = J
+            else:
+                self.on_rejoin(n, J)
+
+    def on_liveliness(self, put: bool, key: str) -> None:
+        e = parse_edge_token(key)
+        if e is not None:
+            src, dst, s = e
+            if src == self.id:
+                (self.out_edges.add if put else self.out_edges.discard)((dst, s))
+            return
+        a = parse_alive(key)
+        if a is not None:
+            role, nid = a
+            if role == "coordinator":
+                self.coordinator_alive = put
+            else:
+                (self.alive_nodes.add if put else self.alive_nodes.discard)(nid)
+                (self.on_alive if put else self.on_dead)(nid)
+
+    def on_out(self, src: int, data: bytes) -> None: ...
+    def on_assign(self, data: bytes) -> None: ...
+    def on_dead(self, nid: int) -> None: ...
+    def on_alive(self, nid: int) -> None: ...
+    def on_rejoin(self, nid: int, step: int) -> None: ...
+
+    def pump(self, timeout: float) -> bool:
+        """Handle one inbox item, waiting at most `timeout` s; then everything queued."""
+        try:
+            item = self.inbox.get(timeout=max(timeout, 0.0)) if timeout > 0 else self.inbox.get_nowait()
+        except queue.Empty:
+            return False
+        self.handle(item)
+        while True:
+            try:
+                item = self.inbox.get_nowait()
+            except queue.Empty:
+                return True
+            self.handle(item)
+
+    def _body(self) -> dict:
+        body = self.c.as_dict()
+        body["edges"] = sorted(self.out_edges)
+        return body
+
+    def progress(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if force or now - self._last_progress > PROGRESS_EVERY:
+            self._last_progress = now
+            self.pub_progress.put(wire.encode(wire.PROGRESS, self.id, self.done, self._body()))
+
+    def _wait_until(self, ready, wait: float, what: str) -> None:
+        deadline = time.monotonic() + wait
+        while not ready():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{self.role} {self.id}: no {what} from the coordinator within {wait:g} s")
+            self.pump(0.02)
+            self.progress()
+
+    def wait_rejoin(self, wait: float) -> None:
+        """A restarted node: wait for the coordinator's "rejoin" (step J and the start info)."""
+        self._wait_until(lambda: self.rejoin_to is not None, wait, "rejoin")
+
+    def wait_start(self, wait: float) -> None:
+        self._wait_until(lambda: self.started, wait, "start")
+
+    def wait_grant(self, k: int, timeout: float) -> bool:
+        """Lockstep: block until the coordinator grants step k. False on stop / lost coordinator."""
+        t_last = time.monotonic()
+        self.progress(force=True)
+        while self.grant < k:
+            # the coordinator's token may go and come back (this node was paused and lost
+            # its links): give up only after `timeout` s without a grant
+            if self.stopped:
+                return False
+            if self.rejoin_to is not None:
+                return True
+            g = self.grant
+            self.pump(0.02)
+            self.progress()
+            now = time.monotonic()
+            if self.grant != g:
+                t_last = now
+            elif now - t_last > timeout:
+                return False
+        return True
+
+    def finish(self, wait: float) -> None:
+        body = self._body()
+        self.progress(force=True)
+        pub = self.s.declare_publisher(self.keys.report(self.id))
+        deadline = time.monotonic() + wait
+        last = 0.0
+        while not self.stopped and time.monotonic() < deadline and self.coordinator_alive:
+            if time.monotonic() - last > 0.2:     # repeated until the coordinator says stop
+                pub.put(wire.encode(wire.REPORT, self.id, self.done, body))
+                last = time.monotonic()
+            self.pump(0.05)
+
+    def realtime_clock(self):
+        """(t0 on time.monotonic(), dt) from the start message (wall epoch, NTP across hosts)."""
+        t0_wall = float(self.start_info["t0"])
+        return time.monotonic() + (t0_wall - time.time()), float(self.start_info["dt"])
+
+
+# --------------------------------------------------------------------------- bundles
+def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float):
+    """Ask the coordinator's queryable for a bundle, retrying until `wait` s have passed."""
+    deadline = time.monotonic() + wait
+    while True:
+        for reply in session.get(keys.bundle(node), timeout=1.0):
+            if reply.ok is not None:
+                try:
+                    return from_bytes(reply.ok.payload.to_bytes())
+                except Exception as exc:
+                    raise ScenarioError(f"bundle from {keys.bundle(node)} does not decode: {exc}") from None
+        if time.monotonic() > deadline:
+            raise ScenarioError(f"no bundle at {keys.bundle(node)} within {wait:g} s: is the coordinator "
+                                f"of fleet {keys.fleet!r} running and reachable?")
+        time.sleep(0.1)
+
+
+def load_bundle_file(path: str):
+    try:
+        return from_bytes(Path(path).read_bytes())
+    except FileNotFoundError:
+        raise ScenarioError(f"bundle file not found: {path}") from None
+    except Exception as exc:
+        raise ScenarioError(f"bundle file {path} does not decode: {exc}") from None
+
+
+def add_node_args(p: argparse.ArgumentParser) -> None:
+    add_zenoh_args(p)
+    p.add_argument("--bundle", metavar="FILE", help="bundle file (cornet design --bundle DIR); "
+                   "default: ask the coordinator's queryable cornet/<fleet>/bundle/...")
+    p.add_argument("--wait", type=float, default=DEFAULT_WAIT,
+                   help=f"seconds to wait for the coordinator (default {DEFAULT_WAIT:g})")
