@@ -67,8 +67,17 @@ class LeaderStep:
 
 
 def tracking_error(b: AgentBundle, x: np.ndarray, w: np.ndarray, x0: np.ndarray) -> np.ndarray:
-    """e_i = Ds x + Dw w + D0 x0 (recorder and simulator side; agents never see x0)."""
+    """e_i = Ds x + Dw w + D0 x0 of one step (recorder and simulator side; agents never see x0)."""
     e = b.Ds @ x + b.D0 @ x0
     if b.q:
         e = e + b.Dw @ w
+    return e
+
+
+def tracking_error_rows(Ds: np.ndarray, Dw: np.ndarray, D0: np.ndarray, X: np.ndarray, W: np.ndarray,
+                        X0: np.ndarray) -> np.ndarray:
+    """e_i = Ds x + Dw w + D0 x0 of many steps at once, one step a row of X, W, X0."""
+    e = X @ Ds.T + X0 @ D0.T
+    if W.shape[1]:          # q = 0: no offset exosystem
+        e += W @ Dw.T
     return e

@@ -323,7 +323,7 @@ def main(argv: list[str]) -> int:
                   file=sys.stderr)
             return 2
         if args.rerun:     # imported only here: without --rerun the agent never loads rerun
-            from coordinator.recorder import AgentSideLogger
+            from agent.rerun_log import AgentSideLogger
             node.log = AgentSideLogger(args.id, args.run_id or f"{args.fleet}", args.rerun, dt=float(info["dt"]))
         k0 = 0
         if args.rejoin:

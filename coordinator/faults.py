@@ -1,40 +1,20 @@
-"""The fault injector of `cornet run --faults FILE` (docs/faults.md).
+"""Fault plans on the coordinator's side (docs/faults.md): loading a plan, its occurrences,
+the assignments it changes, and the coordinator's fault bookkeeping (`FaultBook`).
 
-The fault plan itself (format, experienced signal) is shared/faults.py. Who enacts what:
-
-    drop_link   the coordinator: the dropped edge is left out of the receiver's assignments,
-                announced ahead like a switch, so the receiver undeclares its subscription
-                exactly from step `start` (deterministic in lockstep) - `plan_assignments`
-    kill        this injector (in the `cornet run` process, which owns the children):
-                SIGKILL when the agent has completed step `start`; the agent is started
-                again with --rejoin once the fleet has reached step `end` (restart_after)
-    pause       SIGSTOP at `start`, SIGCONT once the fleet has reached `end`
-    inject      this injector's own Zenoh session is the rogue: bad samples on the agent's
-                output key at `rate` per second while the fault is active (`bad_payloads`)
-    partition   transport level, needs network namespaces (deploy/, tests/faults/test_partition.py)
-
-The injector tells the coordinator what it did, when (wall clock), on the key
-cornet/<fleet>/faults (msgpack map); the coordinator logs it, times the liveliness
-detection against it and puts it in the run summary. Steps are taken from the nodes'
-PROGRESS (lockstep) or from the run's epoch (realtime).
+The fault plan format and the experienced signal are shared/faults.py; who enacts what
+(the injector of `cornet run`) is coordinator/injector.py.
 """
 from __future__ import annotations
 
-import os
-import random
-import signal
-import threading
 import time
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
-import msgpack
-import numpy as np
-
-from shared import wire
 from shared.errors import ScenarioError
 from shared.faults import FaultPlan, parse_faults
-from shared.keys import FleetKeys
+
+HOLD_TIMEOUTS = 3      # lockstep: a fault hold is released after this many --timeout
 
 
 def load_fault_file(path: str, agent_ids, dt: float) -> FaultPlan:
@@ -84,207 +64,92 @@ def plan_assignments(schedule, ids, K: int, plan: FaultPlan | None):
     return out
 
 
-# --------------------------------------------------------------------------- bad samples
-def bad_payloads(kind: str, node: int, k: int, p2: int, rng: random.Random, genuine: list[bytes]) -> list[bytes]:
-    """Samples of one bad kind on node `node`'s output key near step k. Duplicated,
-    reordered and stale ones replay genuine samples (captured from the key): the receiver
-    must drop them by step index, never use them twice or out of order."""
-    y = np.array([rng.uniform(-1, 1) for _ in range(p2)])
-    yh = None if node == 0 else np.array([rng.uniform(-1, 1) for _ in range(p2)])
-    if kind == "random":
-        return [rng.randbytes(rng.randint(0, 64))]
-    if kind == "truncated":
-        b = wire.encode_out(node, k + 1, y, yh)
-        return [b[:rng.randint(1, len(b) - 1)]]
-    if kind == "oversized":
-        return [msgpack.packb([wire.WIRE_VERSION, wire.OUT, node, k + 1, b"\0" * 200_000, b""]),
-                msgpack.packb([wire.WIRE_VERSION, wire.OUT, node, k + 1] + [1.0] * 10_000)]
-    if kind == "bad_version":
-        b = [wire.WIRE_VERSION + 1, wire.OUT, node, k + 1, y.tobytes(), b"" if yh is None else yh.tobytes()]
-        return [msgpack.packb(b)]
-    if kind == "wrong_dim":
-        return [wire.encode_out(node, k + 1, np.zeros(p2 + 1), None if node == 0 else np.zeros(p2 + 1))]
-    if kind in ("nan", "inf"):
-        bad = np.full(p2, np.nan if kind == "nan" else np.inf)
-        return [wire.encode_out(node, k + 1, bad, yh)]
-    if kind == "forged_sender":
-        return [wire.encode_out(node + 100, k + 1, y, yh)]
-    if kind == "duplicate":
-        return genuine[-1:]
-    if kind == "reordered":
-        return genuine[-3:-1][::-1]
-    if kind == "stale":
-        return genuine[:1]
-    raise ValueError(kind)
+def load_plan(sc, path: str | None) -> FaultPlan:
+    """The scenario's [[fault]] tables followed by those of the --faults FILE."""
+    plan = parse_faults(list(sc.faults), sc.agent_ids, sc.dt, source=f"{sc.name}: [[fault]]") if sc.faults \
+        else FaultPlan()
+    if path:
+        more = load_fault_file(path, sc.agent_ids, sc.dt)
+        n = len(plan.faults)
+        plan = FaultPlan(plan.faults + [replace(f, index=n + j) for j, f in enumerate(more.faults)])
+    return plan
 
 
-# --------------------------------------------------------------------------- injector
-class FaultInjector:
-    """Enacts kill / pause / inject faults of a plan on the children of `cornet run`.
+# --------------------------------------------------------------------------- bookkeeping
+class FaultBook:
+    """What the coordinator keeps about the faults of a run: the planned boundaries (logged
+    as the fleet passes them), the lockstep holds, what the injector reports it did (wall
+    clock), and the liveliness losses and rejoins of nodes. `event(text, level)` logs."""
 
-    `procs` maps agent id -> object with .p (Popen); `restart(aid)` starts the agent again
-    (with --rejoin) and returns the new object. Runs in a thread; `stop()` resumes any
-    paused child so that the fleet can be stopped."""
+    def __init__(self, plan: FaultPlan | None, K: int, timeout: float, event):
+        self.plan = plan if plan else None
+        self.K, self.timeout, self.event = K, timeout, event
+        faults = self.plan.faults if self.plan else []
+        self.marks = sorted((a if ev == "start" else b, ev == "start", f.index, ev)
+                            for f in faults for a, b in occurrences(f, K) for ev in ("start", "end")
+                            if ev == "start" or (b is not None and b < K))
+        self.next_mark = 0
+        # lockstep: kill / pause occurrences (fault, n-th occurrence, start step, end step) at
+        # whose steps the fleet waits, so that they happen where the plan says
+        self.holds = [(f, n, a, b) for f in (self.plan.of_kind("kill", "pause") if self.plan else [])
+                      for n, (a, b) in enumerate(occurrences(f, K))]
+        self._held_since: dict[tuple, float | None] = {}   # hold -> when the fleet got there
+        self.injected: list[dict] = []              # injector events
+        self.lost: dict[int, list] = {}             # node -> [(wall t, last step)] losses
+        self.back: dict[int, list] = {}             # node -> [(wall t, rejoin step J)]
+        self.rejoined_at: dict[int, list] = {}      # node -> [(wall t, step)] first progress >= J
 
-    def __init__(self, session, keys: FleetKeys, plan: FaultPlan, K: int, ids, p2: int, procs: dict,
-                 restart, mode: str, seed: int = 0):
-        self.s, self.keys, self.plan, self.K, self.ids, self.p2 = session, keys, plan, K, list(ids), p2
-        self.procs, self.restart_fn, self.mode = procs, restart, mode
-        self.rng = random.Random(seed)
-        self.progress = {n: -1 for n in [0] + self.ids}
-        self.t0: float | None = None
-        self.dt: float | None = None
-        self.expected_exit: set[int] = set()      # pids we killed on purpose
-        self.paused: set[int] = set()
-        self.log: list[dict] = []
-        self.sent = 0
-        self.genuine: dict[int, list[bytes]] = {}
-        self._stop = threading.Event()
-        self._down: set[int] = set()              # agents a kill / pause fault has taken down
-        self._pub = session.declare_publisher(keys.faults)
-        self._subs = [session.declare_subscriber(keys.progress_all, self._on_progress),
-                      session.declare_subscriber(keys.clock, self._on_clock)]
-        self._out_pubs = {}
-        for f in plan.of_kind("inject"):
-            a = f.agent
-            if a not in self._out_pubs:
-                self._out_pubs[a] = session.declare_publisher(keys.out(a))
-                self.genuine[a] = []
-                self._subs.append(session.declare_subscriber(keys.out(a), self._keeper(a)))
-        self._th = threading.Thread(target=self._run, name="fault-injector", daemon=True)
+    @property
+    def planned_losses(self) -> set[int]:
+        """Agents a kill / pause of the plan takes down: lost for good is expected of them."""
+        return {f.agent for f in (self.plan.of_kind("kill", "pause") if self.plan else [])}
 
-    # ------------------------------------------------------------------ inputs
-    def _keeper(self, a: int):
-        buf = self.genuine[a]
+    def injector_event(self, doc: dict) -> str:
+        """Record what the injector reports; the text to log."""
+        self.injected.append(doc)
+        faults = self.plan.faults if self.plan else []
+        f = faults[doc["i"]] if 0 <= doc["i"] < len(faults) else None
+        what = f.describe() if f else f"fault {doc['i']}"
+        return (f"injector: fault {doc['i'] + 1} ({what}) {doc.get('ev')} at step {doc.get('k')}"
+                + (f": {doc['text']}" if doc.get("text") else ""))
 
-        def cb(smp):
-            b = smp.payload.to_bytes()
-            try:     # keep only genuine samples of the agent (ours are bad)
-                if wire.decode(b, wire.OUT, a):
-                    buf.append(b)
-                    if len(buf) > 64:
-                        del buf[:32]
-            except wire.Invalid:
-                pass
-        return cb
+    def due(self, k: int) -> list:
+        """The planned boundaries the fleet has reached at step k, each once: (step, fault, ev)."""
+        out = []
+        while self.next_mark < len(self.marks) and self.marks[self.next_mark][0] <= k:
+            step, _, idx, ev = self.marks[self.next_mark]
+            self.next_mark += 1
+            out.append((step, self.plan.faults[idx], ev))
+        return out
 
-    def _on_progress(self, smp):
-        parts = str(smp.key_expr).split("/")
-        try:
-            msg = wire.decode(smp.payload.to_bytes(), wire.PROGRESS)
-        except wire.Invalid:
-            return
-        n = msg[2]
-        if n in self.progress and (parts[2] == "leader") == (n == 0):
-            self.progress[n] = max(self.progress[n], msg[3])
+    def hold(self, frontier: int, died) -> int | None:
+        """Lockstep runs faster than an injector can act, so a kill or pause happens where the
+        plan says only if the fleet waits for it: grant nothing past a fault's start step until
+        the injector reports it enacted, and (kill with restart_after, pause) nothing past its
+        end step until the agent is back; it rejoins at the next step. A hold the fleet has
+        waited at for 3 x --timeout s is released (WARN), so nothing hangs. None: no hold."""
+        g = None
+        for f, n, a, b in self.holds:
+            started = sum(1 for d in self.injected if d.get("i") == f.index and d.get("ev") == "start") > n
+            if not started:
+                if self._waited_out(("start", f.index, n), frontier >= a, f"fault {f.index + 1} to start at step {a}"):
+                    continue
+                g = a if g is None else min(g, a)
+            elif b is not None and b < self.K and f.agent in died and frontier <= b:
+                if self._waited_out(("end", f.index, n), frontier >= b, f"agent {f.agent} back at step {b}"):
+                    continue
+                g = b if g is None else min(g, b)
+        return g
 
-    def _on_clock(self, smp):
-        try:
-            msg = wire.decode(smp.payload.to_bytes(), wire.CLOCK, -1)
-        except wire.Invalid:
-            return
-        if msg[4] == "start" and isinstance(msg[5], dict) and msg[5].get("t0") and self.t0 is None:
-            self.t0, self.dt = float(msg[5]["t0"]), float(msg[5]["dt"])
-
-    # ------------------------------------------------------------------ step
-    def step_of(self, agent: int | None = None) -> int:
-        """Where the fleet is: realtime from the epoch, lockstep from PROGRESS (of `agent`
-        when given, else the least over the nodes that are not down by a fault)."""
-        if self.mode == "realtime":
-            return -1 if self.t0 is None else int((time.time() - self.t0) / self.dt)
-        if agent is not None:
-            return self.progress[agent]
-        down = {f.agent for f in self.plan.of_kind("kill", "pause") if f.agent in self._down}
-        vals = [v for n, v in self.progress.items() if n not in down]
-        return min(vals) if vals else -1
-
-    def _emit(self, f, ev: str, k: int, **extra) -> None:
-        doc = {"i": f.index, "ev": ev, "t": time.time(), "k": int(k), **extra}
-        self.log.append(doc)
-        try:
-            self._pub.put(msgpack.packb(doc))
-        except Exception:
-            pass
-
-    # ------------------------------------------------------------------ loop
-    def start(self) -> None:
-        self._th.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._th.join(2.0)
-        for pid in list(self.paused):
-            try:
-                os.kill(pid, signal.SIGCONT)
-            except ProcessLookupError:
-                pass
-        self.paused.clear()
-
-    def _run(self) -> None:
-        todo = []      # (step, order, fault, "start"|"end", occurrence end)
-        for f in self.plan.faults:
-            if f.kind not in ("kill", "pause", "inject"):
-                continue
-            for a, b in occurrences(f, self.K):
-                todo.append((a, 0, f, "start"))
-                if b is not None and b < self.K:
-                    todo.append((b, 1, f, "end"))
-        todo.sort(key=lambda t: (t[0], t[1]))
-        active_inject: list = []
-        next_inject = 0.0
-        while not self._stop.is_set():
-            while todo:
-                k_at, _, f, ev = todo[0]
-                # a fault starts when its agent has done the step; ends when the fleet has
-                k = self.step_of(f.agent if ev == "start" else None)
-                if k < k_at:
-                    break
-                todo.pop(0)
-                try:
-                    self._enact(f, ev, k, active_inject)
-                except Exception as exc:     # never let the injector take the run down
-                    self._emit(f, "error", k, text=f"{type(exc).__name__}: {exc}")
-            now = time.monotonic()
-            if active_inject and now >= next_inject:
-                rate = max(f.rate for f in active_inject)
-                for f in active_inject:
-                    k = max(self.step_of(f.agent), 0)
-                    kind = f.payloads[self.rng.randrange(len(f.payloads))]
-                    for b in bad_payloads(kind, f.agent, k, self.p2, self.rng, self.genuine[f.agent]):
-                        self._out_pubs[f.agent].put(b)
-                        self.sent += 1
-                next_inject = now + 1.0 / rate
-            self._stop.wait(0.002 if active_inject else 0.005)
-
-    def _enact(self, f, ev: str, k: int, active_inject: list) -> None:
-        if f.kind == "inject":
-            if ev == "start":
-                active_inject.append(f)
-            elif f in active_inject:
-                active_inject.remove(f)
-            self._emit(f, ev, k, sent=self.sent)
-            return
-        ch = self.procs[f.agent]
-        pid = ch.p.pid
-        if f.kind == "kill":
-            if ev == "start":
-                self._emit(f, "start", k, pid=pid)
-                self.expected_exit.add(pid)
-                self._down.add(f.agent)
-                os.kill(pid, signal.SIGKILL)
-            elif f.restart_after is not None or f.end is not None:
-                new = self.restart_fn(f.agent)
-                self.procs[f.agent] = new
-                self._down.discard(f.agent)
-                self._emit(f, "end", k, pid=new.p.pid, text="restarted with --rejoin")
-        else:   # pause
-            if ev == "start":
-                self._emit(f, "start", k, pid=pid)
-                self._down.add(f.agent)
-                self.paused.add(pid)
-                os.kill(pid, signal.SIGSTOP)
-            else:
-                os.kill(pid, signal.SIGCONT)
-                self.paused.discard(pid)
-                self._down.discard(f.agent)
-                self._emit(f, "end", k, pid=pid)
+    def _waited_out(self, key: tuple, arrived: bool, what: str) -> bool:
+        if not arrived:
+            return False
+        now = time.monotonic()
+        t = self._held_since.setdefault(key, now)
+        if t is None:
+            return True
+        if now - t > HOLD_TIMEOUTS * self.timeout:
+            self._held_since[key] = None
+            self.event(f"waited {HOLD_TIMEOUTS * self.timeout:g} s for {what}: the fleet goes on", "WARN")
+            return True
+        return False

@@ -12,7 +12,7 @@ when recording).
 
 With a fault plan (`--faults FILE` and/or the scenario's [[fault]]), the coordinator
 enacts the link drops and logs every fault; kill, pause and inject faults are enacted by
-`coordinator.faults.FaultInjector` in this process (it owns the children), through its
+`coordinator.injector.FaultInjector` in this process (it owns the children), through its
 own Zenoh session in the mesh. A child killed by the plan is not a failure.
 """
 from __future__ import annotations
@@ -29,6 +29,7 @@ from pathlib import Path
 
 from agent.zenoh_io import zenoh_argv
 from coordinator.cliutil import add_time_overrides, load_with_overrides, parser
+from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
 from shared.bundle import to_bytes
 from shared.keys import FleetKeys
 
@@ -118,9 +119,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--bundles", choices=("file", "zenoh"), default="file",
                    help="hand agents their bundle as a file (default) or through the coordinator's queryable")
     p.add_argument("--fleet", default=None, help="fleet name (default: a fresh one per run)")
-    p.add_argument("--window", type=int, default=32, help="lockstep grant window in steps")
-    p.add_argument("--timeout", type=float, default=5.0, help="lockstep dead-neighbour timeout in seconds")
-    p.add_argument("--stale", type=int, default=2, help="realtime staleness bound in steps")
+    p.add_argument("--window", type=int, default=DEFAULT_WINDOW, help="lockstep grant window in steps")
+    p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT, help="lockstep dead-neighbour timeout in seconds")
+    p.add_argument("--stale", type=int, default=DEFAULT_STALE, help="realtime staleness bound in steps")
     p.add_argument("--save", metavar="FILE.npz", help="save the trajectories gathered from telemetry")
     p.add_argument("--out", metavar="DIR", help="write run.rrd, summary.json, trajectories.npz and figures into DIR "
                    "(default without --json: runs/<run id>/; with --json only what --out/--rrd/--save ask for)")
@@ -140,7 +141,7 @@ def main(argv: list[str]) -> int:
 def _run(args) -> int:
 
     sc = load_with_overrides(args.scenario, args)
-    from coordinator.switcher import load_plan
+    from coordinator.faults import load_plan
     plan = load_plan(sc, args.faults)          # checked here, before anything starts
     from shared.design import design_fleet
     fd = design_fleet(sc)
@@ -219,7 +220,7 @@ def _run(args) -> int:
             procs[aid] = Child(f"agent-{aid}", agent_argv[aid], logdir)
             children.append(procs[aid])
         if active:
-            from coordinator.faults import FaultInjector
+            from coordinator.injector import FaultInjector
             restarts = {}
 
             def restart(aid):
@@ -264,7 +265,7 @@ def _run(args) -> int:
         if injector is not None:
             res["injector"] = {"events": injector.log, "bad_samples_sent": injector.sent}
         res["failed"] = failed
-        from coordinator.switcher import summary_table
+        from coordinator.results import summary_table
         print(json.dumps(res, indent=1) if args.json else summary_table(res))
         if out is not None:
             _write_outputs(fd, res, out, args, quiet=args.json)

@@ -14,6 +14,7 @@ import scipy.linalg as sla
 
 from shared.certificate import _layout, continuous_generator, exo_layout, step_matrix
 from shared.design import FleetDesign
+from agent.plant import tracking_error_rows
 
 
 def _state0(fd: FleetDesign, bundles, delay):
@@ -89,9 +90,7 @@ def simulate_fused(fd: FleetDesign, steps: int | None = None) -> dict:
     X0 = S[:, x0_off:x0_off + n0]
     for i, b in enumerate(bundles):
         x = S[:, offs[i]:offs[i] + b.n]
-        e = x @ b.Ds.T + X0 @ b.D0.T
-        if b.q:
-            e += S[:, w_offs[i]:w_offs[i] + b.q] @ b.Dw.T
+        e = tracking_error_rows(b.Ds, b.Dw, b.D0, x, S[:, w_offs[i]:w_offs[i] + b.q], X0)
         out["e"][ids[i]] = e
     return out
 
@@ -144,9 +143,8 @@ def errors_from_states(fd: FleetDesign, S: np.ndarray, layout) -> dict:
     X0 = S[:, x0_off:]
     out = {}
     for i, a in enumerate(sc.agents):
-        e = S[:, offs[i]:offs[i] + a.n] @ a.Ds.T + X0 @ sc.leader.D.T
-        if a.q:
-            e += S[:, w_offs[i]:w_offs[i] + a.q] @ a.Dw.T
+        e = tracking_error_rows(a.Ds, a.Dw, sc.leader.D, S[:, offs[i]:offs[i] + a.n],
+                                S[:, w_offs[i]:w_offs[i] + a.q], X0)
         out[a.id] = e
     return out
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.plant import LeaderStep, SimulatedPlant
+from agent.plant import LeaderStep, SimulatedPlant, tracking_error, tracking_error_rows
 from agent.step import AgentStep
 from shared.design import FleetDesign, design_fleet
 from shared.faults import removed_edges
@@ -128,10 +128,7 @@ def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress:
                 st.advance(0, w_buf, r_buf)
         for a, (i, st, pl) in enumerate(zip(ids, agents, plants)):
             b = B[i]
-            e = b.Ds @ pl.x + b.D0 @ leader.x0
-            if b.q:
-                e += b.Dw @ pl.w
-            res.e[i][k] = e
+            res.e[i][k] = tracking_error(b, pl.x, pl.w, leader.x0)
             res.u[i][k] = st.u; res.y_d[i][k] = yd[a]; res.yhat[i][k] = st.yhat
             if keep_states:
                 res.x[i][k] = pl.x; res.w[i][k] = pl.w; res.y_s[i][k] = ys[a]
@@ -160,9 +157,8 @@ def inter_sample_ripple(fd: FleetDesign, res: SimResult, tail_fraction: float = 
             Ad, Bd = zoh(a.A, a.B, tau)
             A0t = sla.expm(sc.leader.A * tau)
             x = res.x[a.id][k0:] @ Ad.T + res.u[a.id][k0:] @ Bd.T
-            e = x @ b.Ds.T + res.x0[k0:] @ A0t.T @ b.D0.T
-            if a.q:
-                e += res.w[a.id][k0:] @ sla.expm(a.S * tau).T @ b.Dw.T
+            W = res.w[a.id][k0:] @ sla.expm(a.S * tau).T if a.q else res.w[a.id][k0:]
+            e = tracking_error_rows(b.Ds, b.Dw, b.D0, x, W, res.x0[k0:] @ A0t.T)
             worst = max(worst, float(np.max(np.abs(e))))
     return worst
 

@@ -4,7 +4,7 @@ It follows the scenario's switching signal and tells each agent its in-neighbour
 of time; it serves every node its bundle (queryable cornet/<fleet>/bundle/...); it paces
 a lockstep run (grant window) and starts a realtime one (common epoch); and it collects
 the ground-truth telemetry, joins it by step and computes e_i = Ds x + Dw w + D0 x0
-(agent.plant.tracking_error). The protocol is in docs/runtime.md:
+(coordinator/telemetry.py). The protocol is in docs/runtime.md:
 
     barrier   wait for the liveliness token of the leader and of every agent
     announce  ASSIGN (s, graph, neighbours) to agent i before step s; agent i subscribes
@@ -28,17 +28,19 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import msgpack
-import numpy as np
 import zenoh
 
 from shared import wire
+from shared.besteffort import best_effort
 from shared.bundle import AgentBundle, LeaderBundle, from_bytes, to_bytes
 from shared.errors import ScenarioError
-from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, parse_alive
-from shared.metrics import error_metrics
+from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_of_key, parse_alive
 from shared.switching import SwitchSchedule
-from agent.plant import tracking_error
 from agent.zenoh_io import add_zenoh_args, make_config
+from coordinator.faults import FaultBook, load_plan, plan_assignments
+from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_limit, ring_length
+from coordinator.results import run_results, summary_table
+from coordinator.telemetry import TelemetryStore
 
 T_PROGRESS, T_REPORT, T_TELEM, T_LV, T_FAULT = range(5)
 
@@ -61,14 +63,14 @@ def load_fleet(scenario, bundle_dir: str | None):
 
 
 class Coordinator:
-    def __init__(self, session, keys: FleetKeys, fleet, K: int, mode: str, window: int = 32,
-                 timeout: float = 5.0, stale: int = 2, lookahead: int | None = None, recorder=None,
-                 faults=None):
+    def __init__(self, session, keys: FleetKeys, fleet, K: int, mode: str, window: int = DEFAULT_WINDOW,
+                 timeout: float = DEFAULT_TIMEOUT, stale: int = DEFAULT_STALE, lookahead: int | None = None,
+                 recorder=None, faults=None):
         self.s, self.keys, self.fleet, self.K, self.mode = session, keys, fleet, K, mode
         sc = fleet.scenario
         self.sc, self.dt, self.ids = sc, sc.dt, list(sc.agent_ids)
         self.window, self.timeout, self.stale = window, timeout, stale
-        self.ring = 2 * window + stale + 16
+        self.ring = ring_length(window, stale)
         self.lookahead = lookahead if lookahead is not None else (window if mode == "lockstep"
                                                                    else max(20, int(round(0.2 / sc.dt))))
         self.rec = recorder
@@ -83,41 +85,18 @@ class Coordinator:
         self.reports: dict[int, dict] = {}
         self.invalid = 0
         self.late_switches = 0
-        from coordinator.faults import occurrences, plan_assignments
         self.faults = faults if faults else None
         self.plan = plan_assignments(fleet.schedule, self.ids, K, self.faults)
-        # fault bookkeeping: planned boundaries (logged as the fleet passes them), what the
-        # injector reports it did (wall clock), liveliness losses and rejoins
-        self.fault_marks = sorted((a if ev == "start" else b, ev == "start", f.index, ev)
-                                  for f in (self.faults.faults if self.faults else [])
-                                  for a, b in occurrences(f, K) for ev in ("start", "end")
-                                  if ev == "start" or (b is not None and b < K))
-        self.next_mark = 0
-        # lockstep: kill / pause occurrences (fault, n-th occurrence, start step, end step) at
-        # whose steps the fleet waits, so that they happen where the plan says
-        self.holds = [(f, n, a, b) for f in (self.faults.of_kind("kill", "pause") if self.faults else [])
-                      for n, (a, b) in enumerate(occurrences(f, K))]
-        self._held_since: dict[tuple, float | None] = {}   # hold -> when the fleet got there
-        self.injected: list[dict] = []              # injector events
-        self.lost: dict[int, list] = {}             # node -> [(wall t, last step)] losses
-        self.back: dict[int, list] = {}             # node -> [(wall t, rejoin step J)]
+        self.book = FaultBook(self.faults, K, timeout, self.event)
         self.rejoining: dict[int, int] = {}         # node -> J, until it reports step >= J
-        self.rejoined_at: dict[int, list] = {}      # node -> [(wall t, step)] first progress >= J
         self._last_rejoin_msg = 0.0
         self._realtime_k = 0
         self.todo = sorted((s, i, g, nb) for i in self.ids for (s, g, nb) in self.plan[i])
         self.announced: list[tuple[int, int, str, tuple]] = []
         self.next_todo = 0
         self.confirmed: set[tuple[int, int]] = set()
-        # telemetry, joined by step at the end
+        self.tel = TelemetryStore(fleet, K, recorder)       # joined by step at the end
         A = fleet.agents
-        self.X = {i: np.full((K, A[i].n), np.nan) for i in self.ids}
-        self.W = {i: np.full((K, A[i].q), np.nan) for i in self.ids}
-        self.U = {i: np.full((K, A[i].m), np.nan) for i in self.ids}
-        self.Z = {i: np.full((K, A[i].nz), np.nan) for i in self.ids}
-        self.X0 = np.full((K, fleet.leader.A0d.shape[0]), np.nan)
-        self.have = {n: np.zeros(K, bool) for n in self.nodes}
-        self.dims = {i: (A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2, A[i].p2) for i in self.ids}
         q = self.inbox
         cb = lambda tag: (lambda smp: q.put((tag, str(smp.key_expr), smp.payload.to_bytes())))
         self._subs = [
@@ -167,24 +146,6 @@ class Coordinator:
             except queue.Empty:
                 return
 
-    def _node_of(self, key: str) -> int | None:
-        parts = key.split("/")
-        if len(parts) >= 4 and parts[2] == "leader":
-            return LEADER_ID
-        if len(parts) >= 5 and parts[2] == "agent":
-            try:
-                return int(parts[3])
-            except ValueError:
-                return None
-        if len(parts) >= 4 and parts[2] == "telemetry":
-            if parts[3] == "leader":
-                return LEADER_ID
-            try:
-                return int(parts[4])
-            except (ValueError, IndexError):
-                return None
-        return None
-
     def _handle(self, item) -> None:
         tag, key, data = item
         if tag == T_LV:
@@ -206,7 +167,7 @@ class Coordinator:
                 self.alive.discard(nid)
                 if nid not in self.reports:
                     self.died.append(nid)
-                    self.lost.setdefault(nid, []).append((time.time(), self.progress.get(nid, -1)))
+                    self.book.lost.setdefault(nid, []).append((time.time(), self.progress.get(nid, -1)))
                     self.rejoining.pop(nid, None)
                     self.event(f"{name} lost (liveliness token gone) after step {self.progress.get(nid, -1)}",
                                "ERROR")
@@ -219,69 +180,39 @@ class Coordinator:
             except Exception:
                 self.invalid += 1
                 return
-            self.injected.append(doc)
-            f = self.faults.faults[doc["i"]] if self.faults and 0 <= doc["i"] < len(self.faults.faults) else None
-            what = f.describe() if f else f"fault {doc['i']}"
-            self.event(f"injector: fault {doc['i'] + 1} ({what}) {doc.get('ev')} at step {doc.get('k')}"
-                       + (f": {doc['text']}" if doc.get("text") else ""), "WARN")
+            self.event(self.book.injector_event(doc), "WARN")
             return
-        nid = self._node_of(key)
+        nid = node_of_key(key)
         if nid is None or nid not in self.progress:
             self.invalid += 1
             return
         try:
             if tag == T_TELEM:
-                self._telemetry(nid, data)
+                self.tel.add(nid, data)
             elif tag == T_PROGRESS:
-                msg = wire.decode(data, wire.PROGRESS, nid)
-                body = wire.counters_dict(msg[4])
-                self.progress[nid] = max(self.progress[nid], msg[3])
+                msg = wire.decode_progress(data, nid)
+                body = msg.counters
+                self.progress[nid] = max(self.progress[nid], msg.step)
                 self.counters[nid] = body
                 J = self.rejoining.get(nid)
-                if J is not None and msg[3] >= J - 1 and nid in self.alive:
+                if J is not None and msg.step >= J - 1 and nid in self.alive:
                     del self.rejoining[nid]
-                    self.rejoined_at.setdefault(nid, []).append((time.time(), msg[3]))
+                    self.book.rejoined_at.setdefault(nid, []).append((time.time(), msg.step))
                     self.event(f"{'leader' if nid == 0 else f'agent {nid}'} is back in step with the fleet "
-                               f"(at step {msg[3]})")
+                               f"(at step {msg.step})")
                 self.edges[nid] = {(int(d), int(s)) for d, s in body.get("edges", [])}
             elif tag == T_REPORT:
-                msg = wire.decode(data, wire.REPORT, nid)
-                self.reports[nid] = wire.counters_dict(msg[4])
-                self.progress[nid] = max(self.progress[nid], msg[3])
+                msg = wire.decode_progress(data, nid, wire.REPORT)
+                self.reports[nid] = msg.counters
+                self.progress[nid] = max(self.progress[nid], msg.step)
         except (wire.Invalid, TypeError, ValueError):
             self.invalid += 1
-
-    def _telemetry(self, nid: int, data: bytes) -> None:
-        """A batch of telemetry rows (shared/wire.py: TelemetryBatch), stored by step."""
-        if nid == LEADER_ID:
-            steps, rows = wire.decode_telemetry(data, wire.TELEM_LEADER, 0, self.X0.shape[1])
-            if steps[-1] >= self.K:
-                raise wire.Invalid("step")
-            for k, x0 in zip(steps.tolist(), rows):
-                self.X0[k] = x0
-                self.have[0][k] = True
-                if self.rec is not None:
-                    self.rec.add_leader_sample(k, x0)
-            return
-        dims = self.dims[nid]
-        steps, rows = wire.decode_telemetry(data, wire.TELEM_AGENT, nid, sum(dims))
-        if steps[-1] >= self.K:
-            raise wire.Invalid("step")
-        cuts = np.cumsum(dims)[:-1]
-        for k, row in zip(steps.tolist(), rows):
-            v = np.split(row, cuts)
-            self.X[nid][k], self.W[nid][k], self.U[nid][k], self.Z[nid][k] = v[0], v[1], v[2], v[3]
-            self.have[nid][k] = True
-            if self.rec is not None:
-                self.rec.add_agent_sample(nid, k, *v)
 
     def event(self, text: str, level: str = "INFO") -> None:
         print(f"cornet coordinator: {text}", file=sys.stderr, flush=True)
         if self.rec is not None:
-            try:
-                self.rec.event(max(0, min(self.progress.values())), text, level)
-            except Exception:
-                pass
+            best_effort("logging an event to the recording", self.rec.event,
+                        max(0, min(self.progress.values())), text, level)
 
     # ------------------------------------------------------------------ barrier
     def wait_nodes(self, wait: float) -> None:
@@ -312,37 +243,6 @@ class Coordinator:
                 first = s
         return first
 
-    def fault_hold(self, g: int, frontier: int) -> int:
-        """Lockstep runs faster than an injector can act, so a kill or pause happens where the
-        plan says only if the fleet waits for it: grant nothing past a fault's start step until
-        the injector reports it enacted, and (kill with restart_after, pause) nothing past its
-        end step until the agent is back; it rejoins at the next step. A hold the fleet has
-        waited at for 3 x --timeout s is released (WARN), so nothing hangs."""
-        for f, n, a, b in self.holds:
-            started = sum(1 for d in self.injected if d.get("i") == f.index and d.get("ev") == "start") > n
-            if not started:
-                if self._waited_out(("start", f.index, n), frontier >= a, f"fault {f.index + 1} to start at step {a}"):
-                    continue
-                g = min(g, a)
-            elif b is not None and b < self.K and f.agent in self.died and frontier <= b:
-                if self._waited_out(("end", f.index, n), frontier >= b, f"agent {f.agent} back at step {b}"):
-                    continue
-                g = min(g, b)
-        return g
-
-    def _waited_out(self, key: tuple, arrived: bool, what: str) -> bool:
-        if not arrived:
-            return False
-        now = time.monotonic()
-        t = self._held_since.setdefault(key, now)
-        if t is None:
-            return True
-        if now - t > 3 * self.timeout:
-            self._held_since[key] = None
-            self.event(f"waited {3 * self.timeout:g} s for {what}: the fleet goes on", "WARN")
-            return True
-        return False
-
     # ------------------------------------------------------------------ rejoin
     def rejoin(self, n: int) -> None:
         """Node n is alive again after it was lost (restarted, or resumed after a pause): it
@@ -352,7 +252,7 @@ class Coordinator:
         granted; the other nodes treat n as absent for steps < J."""
         J = self.grant + 1 if self.mode == "lockstep" else self._realtime_k + self.lookahead
         self.died.remove(n)
-        self.back.setdefault(n, []).append((time.time(), J))
+        self.book.back.setdefault(n, []).append((time.time(), J))
         self.rejoining[n] = J
         self.progress[n] = max(self.progress[n], J - 1)
         for i in self.ids:
@@ -384,17 +284,12 @@ class Coordinator:
 
     def fault_events(self, k: int) -> None:
         """Log each planned fault boundary once the fleet has reached it (summary + recording)."""
-        while self.next_mark < len(self.fault_marks) and self.fault_marks[self.next_mark][0] <= k:
-            step, _, idx, ev = self.fault_marks[self.next_mark]
-            self.next_mark += 1
-            f = self.faults.faults[idx]
-            self.event(f"fault {idx + 1} {'starts' if ev == 'start' else 'ends'} at step {step}: {f.describe()}",
+        for step, f, ev in self.book.due(k):
+            self.event(f"fault {f.index + 1} {'starts' if ev == 'start' else 'ends'} at step {step}: {f.describe()}",
                        "WARN" if ev == "start" else "INFO")
             if self.rec is not None and f.kind in ("drop_link", "partition", "kill", "pause"):
-                try:
-                    self.rec.topology(step, self.fleet.schedule.graph_at(step), self.experienced_edges(step))
-                except Exception:
-                    pass
+                best_effort("logging the experienced topology to the recording", self.rec.topology,
+                            step, self.fleet.schedule.graph_at(step), self.experienced_edges(step))
 
     def publish_clock(self, cmd: str, k: int, arg=None) -> None:
         self.pub_clock.put(wire.encode(wire.CLOCK, COORDINATOR_ID, k, cmd, arg))
@@ -419,11 +314,8 @@ class Coordinator:
             self.announce_until(frontier + self.window + self.lookahead)
             self.fault_events(frontier)
             self.send_rejoin()
-            g = min(frontier + self.window, self.K - 1)
-            s = self.first_unconfirmed()
-            if s is not None:
-                g = min(g, s - 1)
-            g = self.fault_hold(g, frontier)
+            g = grant_limit(frontier, self.window, self.K, self.first_unconfirmed(),
+                            self.book.hold(frontier, self.died))
             if g > self.grant:
                 if t_start is None and g >= 0:
                     t_start = time.monotonic()
@@ -489,175 +381,10 @@ class Coordinator:
 
     # ------------------------------------------------------------------ results
     def results(self, wall: float) -> dict:
-        fl = self.fleet
-        agents = {}
-        tot = {"invalid": 0, "stale": 0, "late": 0, "overruns": 0}
-        for i in self.ids:
-            b = fl.agents[i]
-            e = np.full((self.K, b.Ds.shape[0]), np.nan)
-            both = self.have[i] & self.have[0]
-            for k in np.flatnonzero(both):
-                e[k] = tracking_error(b, self.X[i][k], self.W[i][k], self.X0[k])
-            self._e = getattr(self, "_e", {})
-            self._e[i] = e
-            u = self.U[i][both] if both.any() else np.zeros((0, b.m))
-            row = error_metrics(self.dt, e, u)
-            c = self.reports.get(i) or self.counters.get(i) or {}
-            for key in ("received", "invalid", "stale", "late", "overruns", "timeouts", "absent_dead", "rejoins"):
-                row[key] = int(c.get(key, 0))
-            row["invalid_by_reason"] = c.get("invalid_by_reason", {})
-            for key in tot:
-                tot[key] += row[key]
-            agents[str(i)] = row
-        lc = self.reports.get(0) or self.counters.get(0) or {}
-        tot["overruns"] += int(lc.get("overruns", 0))
-        # a node lost to a kill / pause fault of the plan and not back is expected, not a failure
-        planned = {f.agent for f in (self.faults.of_kind("kill", "pause") if self.faults else [])}
-        extra = {}
-        if self.faults:
-            extra = {"faults": self.fault_report(agents), "theory": self.theory()}
-        return {**extra,"scenario": self.sc.name, "mode": self.mode, "dt": self.dt, "duration": self.K * self.dt,
-                "steps": self.K, "agents": agents,
-                "leader": {"steps": int(self.have[0].sum()), "overruns": int(lc.get("overruns", 0))},
-                "steps_per_s": (self.K / wall) if wall > 0 else None, "wall_s": wall,
-                "invalid": tot["invalid"], "stale": tot["stale"], "late": tot["late"], "overruns": tot["overruns"],
-                "late_switches": self.late_switches, "coordinator_invalid": self.invalid,
-                "died": sorted(n for n in self.died if n not in planned),
-                "lost_by_fault": sorted(n for n in self.died if n in planned)}
-
-    def fault_report(self, agents: dict) -> list[dict]:
-        """Per fault: what was planned, when it was enacted (injector), when liveliness
-        detected it, when the node was back in step, and its effect."""
-        out = []
-        t_of = lambda i, ev: next((d for d in self.injected if d.get("i") == i and d.get("ev") == ev), None)
-        for f in self.faults.faults:
-            st, en = t_of(f.index, "start"), t_of(f.index, "end")
-            row = {"index": f.index, "kind": f.kind, "description": f.describe(), "start_step": f.start,
-                   "end_step": f.end, "every": f.every, "enacted_step": st and st.get("k"),
-                   "detected_at": None, "recovered_at": None, "effect": ""}
-            if f.kind == "drop_link":
-                row["detected_at"] = 0.0
-                row["effect"] = (f"edge {f.src} -> {f.dst} absent from step {f.start}"
-                                 + (f" to {f.end}" if f.end is not None else " for good")
-                                 + (f", every {f.every} steps" if f.every else "")
-                                 + " (announced ahead as an assignment; the receiver's subscription removed)")
-                if f.end is not None:
-                    row["recovered_at"] = 0.0
-            elif f.kind in ("kill", "pause") and st is not None:
-                lost = [t for t, _ in self.lost.get(f.agent, []) if t >= st["t"] - 0.05]
-                if lost:
-                    row["detected_at"] = round(lost[0] - st["t"], 4)
-                back = [(t, k) for t, k in self.rejoined_at.get(f.agent, []) if en is not None and t >= en["t"]]
-                rj = [J for t, J in self.back.get(f.agent, []) if en is not None and t >= en["t"]]
-                if back:
-                    row["recovered_at"] = round(back[0][0] - en["t"], 4)
-                a = agents.get(str(f.agent), {})
-                row["effect"] = (f"agent {f.agent} {'killed' if f.kind == 'kill' else 'paused'} at step {st.get('k')}"
-                                 + (f", lost by liveliness after {row['detected_at']:.3f} s" if lost else
-                                    ", not seen lost by liveliness")
-                                 + (f"; rejoined at step {rj[0]}" if rj else ("; did not come back" if en is None
-                                                                             else "; not back in step"))
-                                 + "; edges absent at its neighbours (dead or rejoining): "
-                                 + str(sum(r.get("absent_dead", 0) for r in agents.values())))
-            elif f.kind == "inject":
-                bad = {}
-                for r in agents.values():
-                    for k, v in r.get("invalid_by_reason", {}).items():
-                        bad[k] = bad.get(k, 0) + v
-                sent = en.get("sent") if en else None
-                row["detected_at"] = 0.0 if bad else None
-                row["recovered_at"] = 0.0 if en else None
-                row["effect"] = (f"bad samples on agent {f.agent}'s output key"
-                                 + (f" ({sent} sent)" if sent is not None else "")
-                                 + f"; dropped by the receivers, by reason: {bad}")
-            elif f.kind == "partition":
-                row["effect"] = "transport-level; enacted by the network-namespace tooling, not by cornet run"
-            out.append(row)
-        return out
-
-    def theory(self) -> dict:
-        """experienced_certificate of the plan vs. the measured run: converging when, for
-        every agent, max |e_i| over the last switching period of the run is below half its
-        max over the period before (or below 1e-6). Whole periods, because |e| need not
-        decrease within one (an empty graph lets it grow)."""
-        try:
-            from coordinator.certify import experienced_certificate
-            fd = self.fleet
-            if not hasattr(fd, "dwell"):          # bundles from a directory: design for the theory
-                from shared.design import design_fleet
-                fd = design_fleet(self.sc)
-            cert = experienced_certificate(fd, self.faults, self.K)
-        except Exception as exc:
-            cert = {"exact": False, "reason": f"{type(exc).__name__}: {exc}"}
-        K = self.K
-        P = self.fleet.schedule.period_steps if self.fleet.schedule.repeat else K // 10
-        W = max(1, min(P, K // 2))
-        a, b = K - 2 * W, K - W
-        measured, windows = True, {}
-        for i in self.ids:
-            e = self._e[i]
-            prev = float(np.nanmax(np.abs(e[a:b]))) if np.isfinite(e[a:b]).any() else float("nan")
-            tail = float(np.nanmax(np.abs(e[b:]))) if np.isfinite(e[b:]).any() else float("nan")
-            ok = (tail <= 1e-6) or (tail <= 0.5 * prev)
-            windows[str(i)] = {"max_abs_e_prev_window": prev, "max_abs_e_tail": tail, "converging": bool(ok)}
-            measured = measured and bool(ok)
-        pred = cert.get("converges")
-        return {"predicted_converges": pred, "measured_converges": measured,
-                "agree": None if pred is None else bool(pred) == measured, "certificate": {
-                    k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in cert.items()},
-                "per_agent": windows}
+        return run_results(self, wall)
 
     def save(self, path: str) -> None:
-        arrays = {"x0": self.X0}
-        for i in self.ids:
-            arrays[f"e_{i}"] = self._e[i]
-            arrays[f"x_{i}"], arrays[f"w_{i}"] = self.X[i], self.W[i]
-            arrays[f"u_{i}"], arrays[f"z_{i}"] = self.U[i], self.Z[i]
-        np.savez(path, **arrays)
-
-
-def load_plan(sc, path: str | None):
-    """The scenario's [[fault]] tables followed by those of the --faults FILE."""
-    from shared.faults import FaultPlan, parse_faults
-    from coordinator.faults import load_fault_file
-    plan = parse_faults(list(sc.faults), sc.agent_ids, sc.dt, source=f"{sc.name}: [[fault]]") if sc.faults \
-        else FaultPlan()
-    if path:
-        more = load_fault_file(path, sc.agent_ids, sc.dt)
-        n = len(plan.faults)
-        from dataclasses import replace
-        plan = FaultPlan(plan.faults + [replace(f, index=n + j) for j, f in enumerate(more.faults)])
-    return plan
-
-
-def summary_table(res: dict) -> str:
-    lines = [f"{res['scenario']}: {res['mode']} run, {res['steps']} steps of {res['dt']:g} s "
-             f"({res['steps_per_s'] or 0:.0f} steps/s)",
-             f"{'agent':>6} {'final |e|':>11} {'tail |e|':>11} {'conv t':>8} {'steps':>7} {'recv':>8} "
-             f"{'invalid':>8} {'stale':>7} {'late':>6} {'overruns':>9}"]
-    for aid, r in res["agents"].items():
-        fe = "-" if r["final_abs_e"] is None else f"{r['final_abs_e']:.3e}"
-        te = "-" if r["max_abs_e_tail"] is None else f"{r['max_abs_e_tail']:.3e}"
-        ct = "-" if r["convergence_time"] is None else f"{r['convergence_time']:.2f}"
-        lines.append(f"{aid:>6} {fe:>11} {te:>11} {ct:>8} {r['steps']:>7} {r['received']:>8} "
-                     f"{r['invalid']:>8} {r['stale']:>7} {r.get('late', 0):>6} {r['overruns']:>9}")
-    lines.append(f"leader: {res['leader']['steps']} steps, {res['leader']['overruns']} overruns; "
-                 f"late switches {res['late_switches']}")
-    if res["died"]:
-        lines.append(f"DIED: {res['died']} (0 = leader)")
-    if res.get("lost_by_fault"):
-        lines.append(f"lost to the fault plan and not back: {res['lost_by_fault']}")
-    fmt = lambda v: "-" if v is None else f"{v:.3f} s"
-    for f in res.get("faults", []):
-        lines.append(f"fault {f['index'] + 1}: {f['description']}; detected {fmt(f['detected_at'])}, "
-                     f"recovered {fmt(f['recovered_at'])}: {f['effect']}")
-    th = res.get("theory")
-    if th:
-        pc, mc = th["predicted_converges"], th["measured_converges"]
-        verdict = "AGREE" if th["agree"] else ("DISAGREE" if th["agree"] is not None else "no prediction")
-        lines.append(f"theory: the experienced signal {'converges' if pc else 'does not converge' if pc is not None else '?'}"
-                     f" (certificate); measured: {'converging' if mc else 'NOT converging'}: {verdict}")
-    return "\n".join(lines)
+        self.tel.save(path)
 
 
 def open_recorder(fleet, run_id: str, rrd=None, connect=None, serve=False):
@@ -680,10 +407,12 @@ def main(argv: list[str]) -> int:
     add_zenoh_args(p)
     p.add_argument("--bundle-dir", metavar="DIR", help="serve the bundles of DIR (cornet design --bundle DIR) "
                    "instead of designing here")
-    p.add_argument("--window", type=int, default=32, help="lockstep grant window in steps (default 32)")
-    p.add_argument("--timeout", type=float, default=5.0, help="lockstep: seconds a silent neighbour is waited "
-                   "for before its edge is absent for the step (default 5)")
-    p.add_argument("--stale", type=int, default=2, help="realtime staleness bound in steps (default 2)")
+    p.add_argument("--window", type=int, default=DEFAULT_WINDOW,
+                   help=f"lockstep grant window in steps (default {DEFAULT_WINDOW})")
+    p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT, help="lockstep: seconds a silent neighbour is "
+                   f"waited for before its edge is absent for the step (default {DEFAULT_TIMEOUT:g})")
+    p.add_argument("--stale", type=int, default=DEFAULT_STALE,
+                   help=f"realtime staleness bound in steps (default {DEFAULT_STALE})")
     p.add_argument("--wait", type=float, default=30.0, help="seconds to wait for every node to be alive")
     p.add_argument("--result", metavar="FILE", help="write the result document (JSON) to FILE")
     p.add_argument("--save", metavar="FILE.npz", help="save e, x, w, u, z per agent and x0 (from telemetry)")

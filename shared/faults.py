@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import ScenarioError
+from .scenario import node_index
 
 KINDS = ("drop_link", "partition", "kill", "pause", "inject")
 PAYLOADS = ("random", "truncated", "oversized", "bad_version", "wrong_dim", "nan", "inf", "forged_sender",
@@ -180,7 +181,7 @@ def experienced_adjacency(adjacency: np.ndarray, ids: list[int], removed: set) -
     if not removed:
         return adjacency
     A = adjacency.copy()
-    index = {0: 0, **{aid: j + 1 for j, aid in enumerate(ids)}}
+    index = node_index(ids)
     for src, dst in removed:
         if dst == "*":
             A[:, index[src]] = 0.0

@@ -130,3 +130,25 @@ def parse_edge_token(key: str) -> tuple[int, int, int] | None:
         return int(parts[3]), int(parts[4]), int(parts[5])
     except ValueError:
         return None
+
+
+def node_of_key(key: str) -> int | None:
+    """The node a data key belongs to: 'cornet/<fleet>/leader/...' -> 0,
+    'cornet/<fleet>/agent/<id>/...' -> id, 'cornet/<fleet>/telemetry/leader' -> 0,
+    'cornet/<fleet>/telemetry/agent/<id>' -> id; None for anything else."""
+    parts = str(key).split("/")
+    if len(parts) >= 4 and parts[2] == "leader":
+        return LEADER_ID
+    if len(parts) >= 5 and parts[2] == "agent":
+        try:
+            return int(parts[3])
+        except ValueError:
+            return None
+    if len(parts) >= 4 and parts[2] == "telemetry":
+        if parts[3] == "leader":
+            return LEADER_ID
+        try:
+            return int(parts[4])
+        except (ValueError, IndexError):
+            return None
+    return None

@@ -69,7 +69,7 @@ def leader_bundle(L: LeaderSpec, dt: float) -> LeaderBundle:
 def possible_degrees(sc: Scenario, agent_id: int) -> np.ndarray:
     """Every in-degree agent i can see: subset sums of each graph's in-edge weights
     (a fault can remove any subset of the active in-edges)."""
-    idx = {aid: j + 1 for j, aid in enumerate(sc.agent_ids)}[agent_id]
+    idx = sc.node_index[agent_id]
     out = {0.0}
     for g in sc.graphs.values():
         w = [float(v) for v in g.adjacency[idx] if v > 0]

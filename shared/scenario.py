@@ -104,6 +104,11 @@ class Scenario:
         return [a.id for a in self.agents]
 
     @property
+    def node_index(self) -> dict[int, int]:
+        """Node id -> its row / column of every adjacency matrix (`node_index`)."""
+        return node_index(self.agent_ids)
+
+    @property
     def p1(self) -> int:
         return self.agents[0].Cs.shape[0]
 
@@ -337,13 +342,19 @@ def _parse_agent(doc: dict, k: int, leader: LeaderSpec) -> AgentSpec:
                      F=F, Ka=Ka, Ks=Ks)
 
 
+def node_index(ids: list[int]) -> dict[int, int]:
+    """Node id -> row / column of an adjacency matrix: the leader (id 0) is 0, the agents
+    follow in scenario order (1..N). The one definition of the node order."""
+    return {0: 0, **{aid: j + 1 for j, aid in enumerate(ids)}}
+
+
 def _parse_graph(doc: dict, k: int, ids: list[int]) -> GraphSpec:
     if not isinstance(doc, dict) or "name" not in doc or not isinstance(doc["name"], str):
         raise ScenarioError(f"[[graph]] number {k + 1}: missing string key 'name'")
     name = doc["name"]
     w = f"graph {name!r}"
     N = len(ids) + 1
-    index = {0: 0, **{aid: j + 1 for j, aid in enumerate(ids)}}
+    index = node_index(ids)
     has_e, has_a = "edges" in doc, "adjacency" in doc
     if has_e == has_a:
         raise ScenarioError(f"{w}: give exactly one of 'edges' or 'adjacency'")

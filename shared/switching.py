@@ -25,7 +25,7 @@ class SwitchSchedule:
     def __init__(self, sc: Scenario):
         self.dt = sc.dt
         self.ids = sc.agent_ids
-        self.index = {0: 0, **{aid: j + 1 for j, aid in enumerate(self.ids)}}
+        self.index = sc.node_index
         self.graphs = sc.graphs
         segs, start = [], 0
         for name, d in sc.switching.sequence:

@@ -22,7 +22,8 @@ pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402
 
 from agent.plant import tracking_error  # noqa: E402
-from coordinator.recorder import AgentSideLogger, FleetRecorder  # noqa: E402
+from agent.rerun_log import AgentSideLogger  # noqa: E402
+from coordinator.recorder import FleetRecorder  # noqa: E402
 from zenoh_util import free_port  # noqa: F401 (also used by test_recorder_live)
 from shared.bundle import AgentBundle, LeaderBundle  # noqa: E402
 
