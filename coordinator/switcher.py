@@ -37,6 +37,7 @@ from shared.errors import ScenarioError
 from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_of_key, parse_alive
 from shared.switching import SwitchSchedule
 from agent.zenoh_io import add_zenoh_args, make_config
+from coordinator.announce import Announcements
 from coordinator.faults import FaultBook, load_plan, plan_assignments
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_limit, ring_length
 from coordinator.results import run_results, summary_table
@@ -91,10 +92,7 @@ class Coordinator:
         self.rejoining: dict[int, int] = {}         # node -> J, until it reports step >= J
         self._last_rejoin_msg = 0.0
         self._realtime_k = 0
-        self.todo = sorted((s, i, g, nb) for i in self.ids for (s, g, nb) in self.plan[i])
-        self.announced: list[tuple[int, int, str, tuple]] = []
-        self.next_todo = 0
-        self.confirmed: set[tuple[int, int]] = set()
+        self.ann = Announcements(self.plan, self.ids, self._send_assign)
         self.tel = TelemetryStore(fleet, K, recorder)       # joined by step at the end
         A = fleet.agents
         q = self.inbox
@@ -223,25 +221,11 @@ class Coordinator:
                 raise TimeoutError(f"nodes {missing} (0 = leader) not alive after {wait:g} s")
             self.pump(0.05)
 
-    def announce_until(self, s_max: int) -> None:
-        while self.next_todo < len(self.todo) and self.todo[self.next_todo][0] <= s_max:
-            s, i, g, nb = self.todo[self.next_todo]
-            self.next_todo += 1
-            self.pub_assign[i].put(wire.encode(wire.ASSIGN, COORDINATOR_ID, s, g, [[j, a] for j, a in nb]))
-            self.announced.append((s, i, g, nb))
+    def _send_assign(self, i: int, s: int, graph: str, nbrs: tuple) -> None:
+        self.pub_assign[i].put(wire.encode(wire.ASSIGN, COORDINATOR_ID, s, graph, [[j, a] for j, a in nbrs]))
 
     def first_unconfirmed(self) -> int | None:
-        """Earliest announced switch step whose new edges are not all routable yet."""
-        first = None
-        for s, i, g, nb in self.announced:
-            if (s, i) in self.confirmed or (first is not None and s >= first):
-                continue
-            ok = all(j not in self.alive or (i, s) in self.edges[j] for j, _ in nb) or i not in self.alive
-            if ok:
-                self.confirmed.add((s, i))
-            else:
-                first = s
-        return first
+        return self.ann.first_unconfirmed(self.alive, self.edges)
 
     # ------------------------------------------------------------------ rejoin
     def rejoin(self, n: int) -> None:
@@ -255,22 +239,7 @@ class Coordinator:
         self.book.back.setdefault(n, []).append((time.time(), J))
         self.rejoining[n] = J
         self.progress[n] = max(self.progress[n], J - 1)
-        for i in self.ids:
-            ent = [e for e in self.plan[i] if e[0] <= J]
-            if not ent:
-                continue
-            s0, g, nb = ent[-1]
-            if i != n and all(j != n for j, _ in nb):
-                continue
-            self.pub_assign[i].put(wire.encode(wire.ASSIGN, COORDINATOR_ID, J, g, [[j, a] for j, a in nb]))
-            self.announced.append((J, i, g, nb))
-            if i == n:       # and what is announced for later
-                for (s, ii, gg, nbb) in self.announced:
-                    if ii == n and s > J:
-                        self.pub_assign[n].put(wire.encode(wire.ASSIGN, COORDINATOR_ID, s, gg,
-                                                           [[j, a] for j, a in nbb]))
-        # later switches whose edges from n were confirmed while n was gone: confirm again
-        self.confirmed -= {(s, i) for (s, i, g, nb) in self.announced if s > J and any(j == n for j, _ in nb)}
+        self.ann.rejoin(n, J)
         self.send_rejoin(force=True)
         self.event(f"{'leader' if n == 0 else f'agent {n}'} alive again: rejoins at step {J}")
 
@@ -302,7 +271,7 @@ class Coordinator:
     _t0_wall = None
 
     def run_lockstep(self) -> float:
-        self.announce_until(self.lookahead)
+        self.ann.until(self.lookahead)
         self.publish_clock("start", 0, self.start_info())
         t_start = None
         last_start = time.monotonic()
@@ -311,7 +280,7 @@ class Coordinator:
             if not live and all(n in self.reports or n in self.died for n in self.nodes):
                 break
             frontier = min((self.progress[n] for n in live), default=self.K)
-            self.announce_until(frontier + self.window + self.lookahead)
+            self.ann.until(frontier + self.window + self.lookahead)
             self.fault_events(frontier)
             self.send_rejoin()
             g = grant_limit(frontier, self.window, self.K, self.first_unconfirmed(),
@@ -331,7 +300,7 @@ class Coordinator:
         return time.monotonic() - (t_start or time.monotonic())
 
     def run_realtime(self, lead: float = 0.5) -> float:
-        self.announce_until(self.lookahead)
+        self.ann.until(self.lookahead)
         t_conf = time.monotonic() + 10.0
         while self.first_unconfirmed() is not None and time.monotonic() < t_conf:
             self.pump(0.01)
@@ -349,15 +318,13 @@ class Coordinator:
             if now >= t0 + k * dt and k < K:
                 k = min(K, int((now - t0) / dt) + 1)
                 self._realtime_k = k
-                self.announce_until(k + self.lookahead)
+                self.ann.until(k + self.lookahead)
                 self.fault_events(k)
                 s = self.first_unconfirmed()
                 while s is not None and s <= k:
                     self.late_switches += 1
                     self.event(f"switch at step {s} reached before its edges were confirmed", "WARN")
-                    for a in self.announced:
-                        if a[0] == s:
-                            self.confirmed.add((a[0], a[1]))
+                    self.ann.give_up(s)
                     s = self.first_unconfirmed()
             self.send_rejoin()
             if k < 1 and now - last_start > 0.1:

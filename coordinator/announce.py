@@ -1,0 +1,71 @@
+"""The coordinator's announcements: which assignment (s, graph, neighbours) goes to which
+agent when, what has been announced, and which switches the readiness barrier confirmed.
+
+An assignment in force from step s is announced ahead of s (`until`); agent i then
+subscribes to each new in-neighbour j and declares the edge token (j, i, s); j reports the
+tokens it sees in its PROGRESS. A switch (s, i) is confirmed once every live source of it
+has reported (i, s), or i itself is not alive (`first_unconfirmed`, docs/runtime.md).
+"""
+from __future__ import annotations
+
+Assignment = tuple[int, int, str, tuple]       # (first step s, agent i, graph, ((j, a_ij), ...))
+
+
+class Announcements:
+    """`plan[i]`: agent i's [(s, graph, neighbours)] (coordinator.faults.plan_assignments);
+    `send(i, s, graph, neighbours)` publishes one ASSIGN."""
+
+    def __init__(self, plan: dict, ids, send):
+        self.plan, self.send = plan, send
+        self.todo: list[Assignment] = sorted((s, i, g, nb) for i in ids for (s, g, nb) in plan[i])
+        self.next_todo = 0
+        self.announced: list[Assignment] = []
+        self.confirmed: set[tuple[int, int]] = set()
+
+    def _announce(self, s: int, i: int, g: str, nb: tuple) -> None:
+        self.send(i, s, g, nb)
+        self.announced.append((s, i, g, nb))
+
+    def until(self, s_max: int) -> None:
+        """Announce every planned assignment whose first step is <= s_max, in step order."""
+        while self.next_todo < len(self.todo) and self.todo[self.next_todo][0] <= s_max:
+            self._announce(*self.todo[self.next_todo])
+            self.next_todo += 1
+
+    def first_unconfirmed(self, alive: set, edges: dict) -> int | None:
+        """Earliest announced switch step whose new edges are not all routable yet; `edges[j]`:
+        the (dst, s) tokens source j reported."""
+        first = None
+        for s, i, g, nb in self.announced:
+            if (s, i) in self.confirmed or (first is not None and s >= first):
+                continue
+            ok = all(j not in alive or (i, s) in edges[j] for j, _ in nb) or i not in alive
+            if ok:
+                self.confirmed.add((s, i))
+            else:
+                first = s
+        return first
+
+    def give_up(self, s: int) -> None:
+        """Realtime: switch step s was reached unconfirmed: count it as confirmed and go on."""
+        for a in self.announced:
+            if a[0] == s:
+                self.confirmed.add((a[0], a[1]))
+
+    def rejoin(self, n: int, J: int) -> None:
+        """Node n continues at step J: it and every agent hearing it get their assignment in
+        force at J again (and n what is announced for later), so the barrier re-confirms the
+        edges touching n; later switches confirmed while n was gone are confirmed again."""
+        for i in self.plan:
+            ent = [e for e in self.plan[i] if e[0] <= J]
+            if not ent:
+                continue
+            s0, g, nb = ent[-1]
+            if i != n and all(j != n for j, _ in nb):
+                continue
+            self._announce(J, i, g, nb)
+            if i == n:       # and what is announced for later
+                for (s, ii, gg, nbb) in self.announced:
+                    if ii == n and s > J:
+                        self.send(n, s, gg, nbb)
+        self.confirmed -= {(s, i) for (s, i, g, nb) in self.announced if s > J and any(j == n for j, _ in nb)}
