@@ -2,9 +2,11 @@
 coordinator's clock (start, grant, stop, rejoin), liveliness, the source side of the
 readiness barrier (edge tokens seen) and progress reports; fetching a bundle.
 
-Callbacks only queue; the node's own loop handles the inbox. Every inbox item has one
-layout, (tag, arg, data): T_OUT (src node, payload), T_ASSIGN (0, payload), T_CLOCK
-(0, payload), T_LV (put?, key expression).
+Callbacks only queue; the node's own loop handles the inbox. Every inbox item, here and
+in the coordinator, has one layout, (tag, source, data): source is where it came from (the
+sending node's id, or the key expression), data the payload (liveliness: True for a put,
+False for a delete). T_OUT (src node, payload), T_ASSIGN (0, payload), T_CLOCK (0, payload),
+T_LV (key expression, put?).
 """
 from __future__ import annotations
 
@@ -44,21 +46,19 @@ class Node:
         self.started = False
         self.stopped = False
         self.start_info: dict = {}
-        self.alive_nodes: set[int] = set()
         self.coordinator_alive = False
         self.out_edges: set[tuple[int, int]] = set()   # (dst, switch step) tokens seen
         self.done = -1                                  # last completed step
         self.rejoin_to: int | None = None               # coordinator: "continue at step J"
         self._last_progress = 0.0
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
-        self.cc = cc
         q = self.inbox
         # subscribers first, liveliness token last: whoever sees the token knows these
         # subscriptions are registered (declarations travel in order on a link)
         self._subs = [
             session.declare_subscriber(keys.clock, lambda smp: q.put((T_CLOCK, 0, smp.payload.to_bytes()))),
             session.liveliness().declare_subscriber(
-                keys.alive_all, lambda smp: q.put((T_LV, smp.kind == zenoh.SampleKind.PUT, str(smp.key_expr))),
+                keys.alive_all, lambda smp: q.put((T_LV, str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT)),
                 history=True),
         ]
         self.pub_out = session.declare_publisher(keys.out(node_id), congestion_control=cc,
@@ -71,16 +71,16 @@ class Node:
 
     # ------------------------------------------------------------------ messages
     def handle(self, item) -> None:
-        tag, arg, data = item
+        tag, src, data = item
         if tag == T_OUT:
-            self.on_out(arg, data)
+            self.on_out(src, data)
         elif tag == T_CLOCK:
             try:
                 self.on_clock(wire.decode_clock(data))
             except wire.Invalid as exc:
                 self.c.bad(exc.reason)
         elif tag == T_LV:
-            self.on_liveliness(arg, data)
+            self.on_liveliness(src, data)
         elif tag == T_ASSIGN:
             self.on_assign(data)
 
@@ -107,7 +107,7 @@ class Node:
             else:
                 self.on_rejoin(n, J)
 
-    def on_liveliness(self, put: bool, key: str) -> None:
+    def on_liveliness(self, key: str, put: bool) -> None:
         e = parse_edge_token(key)
         if e is not None:
             src, dst, s = e
@@ -120,7 +120,6 @@ class Node:
             if role == "coordinator":
                 self.coordinator_alive = put
             else:
-                (self.alive_nodes.add if put else self.alive_nodes.discard)(nid)
                 (self.on_alive if put else self.on_dead)(nid)
 
     def on_out(self, src: int, data: bytes) -> None: ...

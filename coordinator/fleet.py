@@ -50,8 +50,9 @@ def _die_with_parent():
     try:   # Linux: the child gets SIGTERM if cornet run dies (no orphans)
         import ctypes
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
-    except Exception:
-        pass
+    except Exception as exc:   # not Linux, or no prctl: children may outlive a killed parent
+        print(f"cornet run: cannot tie the child to its parent ({exc}); kill it by hand if cornet run dies",
+              file=sys.stderr)
 
 
 class Child:

@@ -47,10 +47,6 @@ class FleetKeys:
         """Neighbour assignments for one agent, published by the coordinator."""
         return f"{self.root}/agent/{agent}/assign"
 
-    def edges(self, node: int) -> str:
-        """A source node's confirmed out-edges (readiness barrier), read by the coordinator."""
-        return f"{self._node(node)}/edges"
-
     def progress(self, node: int) -> str:
         """Last completed step of a node (lockstep flow control) and its counters."""
         return f"{self._node(node)}/progress"
@@ -58,10 +54,6 @@ class FleetKeys:
     @property
     def progress_all(self) -> str:
         return f"{self.root}/*/**/progress"
-
-    @property
-    def edges_all(self) -> str:
-        return f"{self.root}/*/**/edges"
 
     @property
     def faults(self) -> str:
