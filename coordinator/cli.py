@@ -16,7 +16,7 @@ COMMANDS = {
     "run": ("coordinator.fleet", "main", "run a whole fleet of processes on loopback over Zenoh"),
     "leader": ("agent.leader_process", "main", "run the leader (group exosystem) process"),
     "agent": ("agent.process", "main", "run one agent process"),
-    "coordinator": ("coordinator.switcher", "main", "run the switching coordinator process"),
+    "coordinator": ("coordinator.coordinator_cmd", "main", "run the switching coordinator process"),
 }
 
 

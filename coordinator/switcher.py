@@ -1,4 +1,5 @@
-"""`cornet coordinator SCENARIO`: the switching coordinator of a fleet, its own process.
+"""The switching coordinator of a fleet, its own process (`cornet coordinator SCENARIO`,
+options and `main` in coordinator/coordinator_cmd.py).
 
 It follows the scenario's switching signal and tells each agent its in-neighbours, ahead
 of time; it serves every node its bundle (queryable cornet/<fleet>/bundle/...); it paces
@@ -19,11 +20,9 @@ the ground-truth telemetry, joins it by step and computes e_i = Ds x + Dw w + D0
 """
 from __future__ import annotations
 
-import json
 import queue
 import sys
 import time
-import uuid
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -36,11 +35,10 @@ from shared.bundle import AgentBundle, LeaderBundle, from_bytes, to_bytes
 from shared.errors import ScenarioError
 from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_of_key, parse_alive
 from shared.switching import SwitchSchedule
-from agent.zenoh_io import add_zenoh_args, make_config
 from coordinator.announce import Announcements
-from coordinator.faults import FaultBook, load_plan, plan_assignments
+from coordinator.faults import FaultBook, plan_assignments
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_limit, ring_length
-from coordinator.results import run_results, summary_table
+from coordinator.results import run_results
 from coordinator.telemetry import TelemetryStore
 
 T_PROGRESS, T_REPORT, T_TELEM, T_LV, T_FAULT = range(5)
@@ -352,90 +350,3 @@ class Coordinator:
 
     def save(self, path: str) -> None:
         self.tel.save(path)
-
-
-def open_recorder(fleet, run_id: str, rrd=None, connect=None, serve=False):
-    """The Rerun recorder (coordinator/recorder.py) when a sink is asked for; else None."""
-    if not (rrd or connect or serve):
-        return None
-    try:
-        from coordinator.recorder import FleetRecorder
-    except ImportError as exc:
-        print(f"cornet: recorder unavailable ({exc}); running without it", file=sys.stderr)
-        return None
-    return FleetRecorder(fleet, run_id, rrd=rrd, connect=connect, serve=serve)
-
-
-def main(argv: list[str]) -> int:
-    from coordinator.cliutil import add_time_overrides, load_with_overrides, parser
-    p = parser("cornet coordinator", "run the switching coordinator of a fleet")
-    p.add_argument("scenario", help="scenario TOML file")
-    add_time_overrides(p)
-    add_zenoh_args(p)
-    p.add_argument("--bundle-dir", metavar="DIR", help="serve the bundles of DIR (cornet design --bundle DIR) "
-                   "instead of designing here")
-    p.add_argument("--window", type=int, default=DEFAULT_WINDOW,
-                   help=f"lockstep grant window in steps (default {DEFAULT_WINDOW})")
-    p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT, help="lockstep: seconds a silent neighbour is "
-                   f"waited for before its edge is absent for the step (default {DEFAULT_TIMEOUT:g})")
-    p.add_argument("--stale", type=int, default=DEFAULT_STALE,
-                   help=f"realtime staleness bound in steps (default {DEFAULT_STALE})")
-    p.add_argument("--wait", type=float, default=30.0, help="seconds to wait for every node to be alive")
-    p.add_argument("--result", metavar="FILE", help="write the result document (JSON) to FILE")
-    p.add_argument("--save", metavar="FILE.npz", help="save e, x, w, u, z per agent and x0 (from telemetry)")
-    p.add_argument("--json", action="store_true", help="print the result document instead of the table")
-    p.add_argument("--run-id", default=None, help="Rerun recording id (default: random)")
-    p.add_argument("--rrd", metavar="FILE", help="record telemetry to a Rerun .rrd file")
-    p.add_argument("--rerun-connect", metavar="URL", help="stream telemetry to a Rerun viewer")
-    p.add_argument("--rerun-serve", action="store_true", help="serve the recording over gRPC")
-    p.add_argument("--faults", metavar="FILE", help="fault plan ([[fault]] tables, docs/faults.md), in addition "
-                   "to the scenario's [[fault]]; the coordinator enacts drop_link and logs every fault")
-    args = p.parse_args(argv)
-    if args.window < 2:
-        raise ScenarioError(f"--window {args.window}: must be at least 2 steps")
-    if args.stale < 0:
-        raise ScenarioError(f"--stale {args.stale}: must be >= 0")
-    sc = load_with_overrides(args.scenario, args)
-    fleet = load_fleet(sc, args.bundle_dir)
-    K = int(round(sc.duration / sc.dt))
-    keys = FleetKeys(args.fleet)
-    plan = load_plan(sc, args.faults)
-    from coordinator.recorder import stop_on_signals
-    rec = open_recorder(fleet, args.run_id or uuid.uuid4().hex[:12], args.rrd, args.rerun_connect, args.rerun_serve)
-    try:
-        # SIGTERM as SIGINT: KeyboardInterrupt, so the finally below completes the .rrd
-        with stop_on_signals(), zenoh.open(make_config(args)) as session:
-            co = Coordinator(session, keys, fleet, K, args.run_mode, window=args.window, timeout=args.timeout,
-                             stale=args.stale, recorder=rec, faults=plan)
-            for f in plan.faults:
-                co.event(f"fault plan: {f.describe()}")
-            try:
-                co.wait_nodes(args.wait)
-            except TimeoutError as exc:
-                print(f"cornet coordinator: {exc}", file=sys.stderr)
-                return 3
-            wall = co.run_lockstep() if args.run_mode == "lockstep" else co.run_realtime()
-            co.stop()
-            res = co.results(wall)
-            if args.save:
-                co.save(args.save)
-    finally:
-        if rec is not None:
-            rec.close()
-    if args.result:
-        Path(args.result).write_text(json.dumps(res, indent=1))
-    print(json.dumps(res, indent=1) if args.json else summary_table(res))
-    # a node whose telemetry never arrived did not run (e.g. no link to it): fail loudly
-    silent = [int(i) for i, a in res["agents"].items() if a["steps"] == 0 and int(i) not in res["lost_by_fault"]]
-    if res["leader"]["steps"] == 0:
-        silent.insert(0, 0)
-    if silent:
-        print(f"cornet coordinator: no telemetry at all from node(s) {silent} (0 = leader): they did not run or "
-              f"cannot reach the coordinator; check the Zenoh endpoints (every pair of processes needs a direct "
-              f"link, docs/runtime.md)", file=sys.stderr)
-        return 1
-    return 1 if res["died"] else 0
-
-
-if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
