@@ -5,7 +5,7 @@ readiness barrier (edge tokens seen) and progress reports; fetching a bundle.
 Callbacks only queue; the node's own loop handles the inbox. Every inbox item, here and
 in the coordinator, has one layout, (tag, source, data): source is where it came from (the
 sending node's id, or the key expression), data the payload (liveliness: True for a put,
-False for a delete). T_OUT (src node, payload), T_ASSIGN (0, payload), T_CLOCK (0, payload),
+False for a delete). T_OUT (src node, payload), T_ASSIGN (agent id, payload), T_CLOCK (0, payload),
 T_LV (key expression, put?).
 """
 from __future__ import annotations
@@ -34,13 +34,15 @@ class Node:
 
     role = "agent"
 
-    def __init__(self, session: zenoh.Session, keys: FleetKeys, node_id: int, run_mode: str):
+    def __init__(self, session: zenoh.Session, keys: FleetKeys, node_id: int, run_mode: str, host=None):
         self.s = session
         self.keys = keys
         self.id = node_id
         self.run_mode = run_mode
         self.lockstep = run_mode == "lockstep"
-        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.host = host          # agent/host.py: one session, inbox and clock for several agents
+        self.inbox: queue.SimpleQueue = host.inbox if host is not None else queue.SimpleQueue()
+        self.handle_item = host.dispatch if host is not None else self.handle
         self.c = Counters()
         self.grant = -1
         self.started = False
@@ -55,7 +57,7 @@ class Node:
         q = self.inbox
         # subscribers first, liveliness token last: whoever sees the token knows these
         # subscriptions are registered (declarations travel in order on a link)
-        self._subs = [
+        self._subs = [] if host is not None else [      # a host subscribes once for all its agents
             session.declare_subscriber(keys.clock, lambda smp: q.put((T_CLOCK, 0, smp.payload.to_bytes()))),
             session.liveliness().declare_subscriber(
                 keys.alive_all, lambda smp: q.put((T_LV, str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT)),
@@ -134,13 +136,14 @@ class Node:
             item = self.inbox.get(timeout=max(timeout, 0.0)) if timeout > 0 else self.inbox.get_nowait()
         except queue.Empty:
             return False
-        self.handle(item)
+        handle = self.handle_item
+        handle(item)
         while True:
             try:
                 item = self.inbox.get_nowait()
             except queue.Empty:
                 return True
-            self.handle(item)
+            handle(item)
 
     def _body(self) -> dict:
         body = self.c.as_dict()
@@ -168,10 +171,13 @@ class Node:
     def wait_start(self, wait: float) -> None:
         self._wait_until(lambda: self.started, wait, "start")
 
-    def wait_grant(self, k: int, timeout: float) -> bool:
-        """Lockstep: block until the coordinator grants step k. False on stop / lost coordinator."""
+    def wait_grant(self, k: int, timeout: float, peers=()) -> bool:
+        """Lockstep: block until the coordinator grants step k. False on stop / lost coordinator.
+        `peers`: the other agents of a host (one inbox), whose progress is reported meanwhile."""
         t_last = time.monotonic()
         self.progress(force=True)
+        for p in peers:
+            p.progress(force=True)
         while self.grant < k:
             # the coordinator's token may go and come back (this node was paused and lost
             # its links): give up only after `timeout` s without a grant
@@ -182,6 +188,8 @@ class Node:
             g = self.grant
             self.pump(0.02)
             self.progress()
+            for p in peers:
+                p.progress()
             now = time.monotonic()
             if self.grant != g:
                 t_last = now
@@ -208,8 +216,9 @@ class Node:
 
 
 # --------------------------------------------------------------------------- bundles
-def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float):
-    """Ask the coordinator's queryable for a bundle, retrying until `wait` s have passed."""
+def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float, missing_ok: bool = False):
+    """Ask the coordinator's queryable for a bundle, retrying until `wait` s have passed
+    (then an error, or None with `missing_ok`)."""
     deadline = time.monotonic() + wait
     while True:
         for reply in session.get(keys.bundle(node), timeout=1.0):
@@ -219,6 +228,8 @@ def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float
                 except Exception as exc:
                     raise ScenarioError(f"bundle from {keys.bundle(node)} does not decode: {exc}") from None
         if time.monotonic() > deadline:
+            if missing_ok:
+                return None
             raise ScenarioError(f"no bundle at {keys.bundle(node)} within {wait:g} s: is the coordinator "
                                 f"of fleet {keys.fleet!r} running and reachable?")
         time.sleep(0.1)

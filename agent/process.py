@@ -54,8 +54,8 @@ class AgentNode(Node):
 
     role = "agent"
 
-    def __init__(self, session, keys, bundle: AgentBundle, run_mode: str):
-        super().__init__(session, keys, bundle.agent_id, run_mode)
+    def __init__(self, session, keys, bundle: AgentBundle, run_mode: str, host=None):
+        super().__init__(session, keys, bundle.agent_id, run_mode, host)
         b = bundle
         self.b = b
         self.step = AgentStep(b)
@@ -78,21 +78,33 @@ class AgentNode(Node):
         self._residual = b.own_ref == "residual"
         self._stale = 0
         self._timeout = 0.0
-        q = self.inbox
+        q, me = self.inbox, self.id
         self._subs.append(session.declare_subscriber(keys.assign(self.id),
-                                                     lambda smp: q.put((T_ASSIGN, 0, smp.payload.to_bytes()))))
+                                                     lambda smp: q.put((T_ASSIGN, me, smp.payload.to_bytes()))))
 
     def set_window(self, H: int) -> None:
         self.nt.set_window(H)
 
     # ------------------------------------------------------------------ Zenoh side of the table
     def _subscribe(self, j: int) -> None:
+        if self.host is not None:          # the host holds one subscription per source
+            self.host.subscribe(self, j)
+            return
         q = self.inbox
         self.nb_subs[j] = self.s.declare_subscriber(
             self.keys.out(j), lambda smp, j=j: q.put((T_OUT, j, smp.payload.to_bytes())))
 
     def _unsubscribe(self, j: int) -> None:
+        if self.host is not None:
+            self.host.unsubscribe(self, j)
+            return
         self.nb_subs.pop(j).undeclare()
+
+    def send_out(self, data: bytes) -> None:
+        """Publish OUT; a host also hands it in memory to its own agents hearing this one."""
+        self.pub_out.put(data)
+        if self.host is not None:
+            self.host.deliver(self.id, data)
 
     def _confirm(self, j: int, s: int) -> None:
         self.tokens[(j, s)] = self.s.liveliness().declare_token(self.keys.edge_token(j, self.id, s))
@@ -189,13 +201,23 @@ class AgentNode(Node):
         return nt.take_lockstep(m)
 
     def _execute_lockstep(self, k: int) -> None:
-        step, plant, nt = self.step, self.plant, self.nt
+        self.publish_lockstep(k)
+        self.complete_lockstep(k)
+
+    def publish_lockstep(self, k: int) -> None:
+        """First half of lockstep step k: measure, observe, publish OUT(k) and telemetry."""
+        step, plant = self.step, self.plant
         ys, yd = self.y_s, self.y_d
         plant.measure(ys, yd)
         step.observe(k, ys, yd)
         self.check_finite(k)
-        self.pub_out.put(wire.encode_out(self.id, k, yd, step.yhat))
+        self.send_out(wire.encode_out(self.id, k, yd, step.yhat))
         self.tel.add(k, plant.x, plant.w, step.u, step.z, ys, yd, step.yhat)
+
+    def complete_lockstep(self, k: int) -> None:
+        """Second half: collect r_j[k - delay], advance, actuate (a host runs every agent's
+        first half before any second half, so co-hosted values are there without waiting)."""
+        step, plant, nt = self.step, self.plant, self.nt
         m = k - self.delay
         count = 0
         if m >= 0:
@@ -225,10 +247,13 @@ class AgentNode(Node):
         if self.log is not None:
             self.log.text(J, f"rejoined at step {J} (skipped {J - k} steps, u held)")
 
-    def run_lockstep(self, K: int, timeout: float, k0: int = 0) -> None:
+    def begin_lockstep(self, timeout: float, k0: int = 0) -> None:
         self._timeout = timeout
         self.nt.joined = k0
         self.nt.lo = max(self.nt.lo, k0 - self.delay)
+
+    def run_lockstep(self, K: int, timeout: float, k0: int = 0) -> None:
+        self.begin_lockstep(timeout, k0)
         loop.run_lockstep(self, K, timeout, self._execute_lockstep, self._jump, k0)
 
     # ------------------------------------------------------------------ realtime
@@ -242,7 +267,7 @@ class AgentNode(Node):
         self.check_finite(k)
         self._slot_steps[k % (self.delay + 1)] = k
         self.nt.record_own(k, step.r if self._residual else yd)
-        self.pub_out.put(wire.encode_out(self.id, k, yd, step.yhat))
+        self.send_out(wire.encode_out(self.id, k, yd, step.yhat))
         self.tel.add(k, plant.x, plant.w, step.u, step.z, ys, yd, step.yhat)
         plant.actuate(step.u)
         self._prev = k
@@ -277,13 +302,39 @@ class AgentNode(Node):
         if self.log is not None:
             self._log_step(kp, count)
 
-    def run_realtime(self, K: int, stale: int, k0: int = 0) -> None:
+    def begin_realtime(self, stale: int, k0: int = 0) -> None:
         self._stale = stale
         self._prev = -1
         self._slot_steps.fill(-1)
         self.nt.own_slot_step = -1
         self.nt.joined = k0
+
+    def run_realtime(self, K: int, stale: int, k0: int = 0) -> None:
+        self.begin_realtime(stale, k0)
         loop.run_realtime(self, K, self._execute_realtime, self._skip_realtime, self._settle_realtime, k0)
+
+
+def prepare_run(node: AgentNode, run_mode: str, rejoin: bool, rerun: str | None = None,
+                run_id: str = "") -> int:
+    """After the start (or rejoin) message: ring length, mode check, the agent's own Rerun
+    logger, and for a restarted agent its restored state. Returns the first step k0."""
+    info = node.start_info
+    node.set_window(int(info["ring"]))
+    if info.get("mode", run_mode) != run_mode:
+        raise ScenarioError(f"agent {node.id}: the coordinator runs {info.get('mode')}, this agent {run_mode}")
+    if rerun:     # imported only here: without --rerun the agent never loads rerun
+        from agent.rerun_log import AgentSideLogger
+        node.log = AgentSideLogger(node.id, run_id, rerun, dt=float(info["dt"]))
+    k0 = 0
+    if rejoin:
+        k0, node.rejoin_to = node.rejoin_to, None
+        if not node.lockstep:      # realtime: start at the step the clock is at
+            t0, dt = node.realtime_clock()
+            k0 = max(k0, int((time.monotonic() - t0) / dt) + 1)
+        what = node.restore(k0)
+        node.c.rejoins += 1
+        print(f"cornet agent {node.id}: rejoins at step {k0}: {what}", file=sys.stderr, flush=True)
+    return k0
 
 
 def main(argv: list[str]) -> int:
@@ -317,23 +368,7 @@ def main(argv: list[str]) -> int:
             return 3
         info = node.start_info
         K = int(info["steps"])
-        node.set_window(int(info["ring"]))
-        if info.get("mode", args.run_mode) != args.run_mode:
-            print(f"cornet agent {args.id}: coordinator runs {info.get('mode')}, this agent {args.run_mode}",
-                  file=sys.stderr)
-            return 2
-        if args.rerun:     # imported only here: without --rerun the agent never loads rerun
-            from agent.rerun_log import AgentSideLogger
-            node.log = AgentSideLogger(args.id, args.run_id or f"{args.fleet}", args.rerun, dt=float(info["dt"]))
-        k0 = 0
-        if args.rejoin:
-            k0, node.rejoin_to = node.rejoin_to, None
-            if not node.lockstep:      # realtime: start at the step the clock is at
-                t0, dt = node.realtime_clock()
-                k0 = max(k0, int((time.monotonic() - t0) / dt) + 1)
-            what = node.restore(k0)
-            node.c.rejoins += 1
-            print(f"cornet agent {args.id}: rejoins at step {k0}: {what}", file=sys.stderr, flush=True)
+        k0 = prepare_run(node, args.run_mode, args.rejoin, args.rerun, args.run_id or args.fleet)
         try:
             if node.lockstep:
                 node.run_lockstep(K, float(info["timeout"]), k0)

@@ -16,6 +16,8 @@ COMMANDS = {
     "run": ("coordinator.fleet", "main", "run a whole fleet of processes on loopback over Zenoh"),
     "leader": ("agent.leader_process", "main", "run the leader (group exosystem) process"),
     "agent": ("agent.process", "main", "run one agent process"),
+    "host": ("agent.host", "main", "run several agents in one process (one Zenoh session)"),
+    "router": ("coordinator.router_cmd", "main", "run a Zenoh router (no application logic)"),
     "coordinator": ("coordinator.coordinator_cmd", "main", "run the switching coordinator process"),
 }
 

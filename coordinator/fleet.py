@@ -27,9 +27,11 @@ import time
 import uuid
 from pathlib import Path
 
-from agent.zenoh_io import zenoh_argv
 from coordinator.cliutil import add_time_overrides, load_with_overrides, parser
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
+from coordinator.topology import TOPOLOGIES, Topology, agent_groups
+from agent.host import format_agent_list
+from shared.errors import ScenarioError
 from shared.bundle import to_bytes
 from shared.keys import FleetKeys
 
@@ -75,6 +77,20 @@ class Child:
     def close(self):
         self.out.close()
         self.err.close()
+
+
+class SharedProcs(dict):
+    """agent id -> its process, for the fault injector: the agents of a host share one, so
+    a restarted host (set for one of its agents) is the process of all of them."""
+
+    def __init__(self, proc_of: dict[int, int], by_first: dict):
+        super().__init__({aid: by_first[first] for aid, first in proc_of.items()})
+        self._proc_of = proc_of
+
+    def __setitem__(self, aid, child) -> None:
+        for other, first in self._proc_of.items():
+            if first == self._proc_of[aid]:
+                super().__setitem__(other, child)
 
 
 def stop_all(children: list[Child], grace: float = 1.5) -> None:
@@ -133,7 +149,15 @@ def main(argv: list[str]) -> int:
     p.add_argument("--lease", type=int, metavar="MS", help="Zenoh transport lease of every process in ms "
                    "(transport/link/tx/lease; default Zenoh's 10000): a paused peer is lost within it")
     p.add_argument("--fault-seed", type=int, default=0, help="seed of the injector's bad samples")
+    p.add_argument("--agents-per-process", type=int, default=1, metavar="N",
+                   help="agents per process (`cornet host`, one Zenoh session each; default 1: `cornet agent`)")
+    p.add_argument("--topology", choices=TOPOLOGIES, default="mesh", help="mesh: every process linked to every "
+                   "other (default); routed: --hosts K routers, each process a client of its group's router")
+    p.add_argument("--hosts", type=int, default=None, metavar="K", help="routed: number of routers (simulated "
+                   "hosts) the agent processes are split over (default 1)")
     args = p.parse_args(argv)
+    if args.hosts is not None and args.topology != "routed":
+        raise ScenarioError("--hosts K is for --topology routed")
     from coordinator.recorder import stop_on_signals
     with stop_on_signals():      # SIGTERM like Ctrl-C: forwarded to the children, who are waited for
         return _run(args)
@@ -164,16 +188,18 @@ def _run(args) -> int:
     (work / "leader.bundle").write_bytes(to_bytes(fd.leader))
 
     active = plan.of_kind("kill", "pause", "inject")
-    names = ["coordinator", "leader"] + [f"agent-{i}" for i in sc.agent_ids] + (["injector"] if active else [])
-    ports = free_ports(len(names))
-    ends = [f"tcp/127.0.0.1:{port}" for port in ports]
+    groups = agent_groups(sc.agent_ids, args.agents_per_process)
+    hosted = args.agents_per_process > 1
+    proc_names = [f"host-{format_agent_list(g)}" if hosted else f"agent-{g[0]}" for g in groups]
+    names = ["coordinator", "leader"] + proc_names + (["injector"] if active else [])
     cfg = [f"transport/link/tx/lease:{args.lease}"] if args.lease else []
+    if args.topology == "routed":
+        topo = Topology.routed(len(names), len(groups), free_ports(args.hosts or 1), args.peer, cfg)
+    else:
+        topo = Topology.mesh(free_ports(len(names)), args.peer, cfg)
 
     def zargs(idx: int) -> list[str]:
-        # full mesh, each pair dialed by one side only (the later process dials the earlier):
-        # two peers dialing each other can stay split after a partition (zenoh issue #2806)
-        return zenoh_argv(listen=[ends[idx]], connect=[e for j, e in enumerate(ends) if j < idx] + args.peer,
-                          cfg=cfg) + ["--fleet", fleet, "--run-mode", args.mode]
+        return topo.flags[idx] + ["--fleet", fleet, "--run-mode", args.mode]
 
     overrides = []
     for key in ("dt", "duration", "delay", "discretization"):
@@ -196,13 +222,19 @@ def _run(args) -> int:
         co_argv += ["--rerun-serve"]
     children: list[Child] = []
     bundle_arg = lambda name: [] if args.bundles == "zenoh" else ["--bundle", str(work / f"{name}.bundle")]
-    agent_argv = {}
-    for j, aid in enumerate(sc.agent_ids):
-        agent_argv[aid] = ["agent", "--id", str(aid), *zargs(2 + j), *bundle_arg(f"agent-{aid}")]
-        if plan.of_kind("kill"):
-            agent_argv[aid] += ["--checkpoint", str(work / f"agent-{aid}.ckpt")]
+    agent_argv = {}      # first agent of each process -> its argv
+    for j, g in enumerate(groups):
+        if hosted:
+            a = ["host", "--agents", format_agent_list(g), *zargs(2 + j)]
+            a += [] if args.bundles == "zenoh" else ["--bundle-dir", str(work)]
+            a += ["--checkpoint-dir", str(work)] if plan.of_kind("kill") else []
+        else:
+            a = ["agent", "--id", str(g[0]), *zargs(2 + j), *bundle_arg(f"agent-{g[0]}")]
+            a += ["--checkpoint", str(work / f"agent-{g[0]}.ckpt")] if plan.of_kind("kill") else []
         if args.connect:     # the agents log their own entities into the same recording
-            agent_argv[aid] += ["--rerun", args.connect, "--run-id", run_id]
+            a += ["--rerun", args.connect, "--run-id", run_id]
+        agent_argv[g[0]] = a
+    proc_of = {aid: g[0] for g in groups for aid in g}     # agent -> first agent of its process
     t_launch = time.monotonic()
     injector = session = None
     try:
@@ -213,32 +245,41 @@ def _run(args) -> int:
             zp = _parser("injector", "")
             add_zenoh_args(zp)
             session = zenoh.open(make_config(zp.parse_args(zargs(len(names) - 1))))
+        for r, rargv in enumerate(topo.routers):     # routers first: every process attaches to one
+            children.append(Child(f"router-{r}", ["router", *rargv], logdir))
+        routers = list(children)
         children.append(Child("coordinator", co_argv, logdir))
-        children[0].grace = 10.0 if (args.rrd or args.connect or args.serve) else 1.5
+        co = children[-1]
+        co.grace = 10.0 if (args.rrd or args.connect or args.serve) else 1.5
         children.append(Child("leader", ["leader", *zargs(1), *bundle_arg("leader")], logdir))
         procs = {}
-        for aid in sc.agent_ids:
-            procs[aid] = Child(f"agent-{aid}", agent_argv[aid], logdir)
-            children.append(procs[aid])
+        for j, g in enumerate(groups):
+            procs[g[0]] = Child(proc_names[j], agent_argv[g[0]], logdir)
+            children.append(procs[g[0]])
+        procs = SharedProcs(proc_of, procs)     # a host's agents share its process
         if active:
             from coordinator.injector import FaultInjector
             restarts = {}
 
             def restart(aid):
-                restarts[aid] = restarts.get(aid, 0) + 1
-                c = Child(f"agent-{aid}-restart{restarts[aid]}", agent_argv[aid] + ["--rejoin"], logdir)
+                first = proc_of[aid]
+                restarts[first] = restarts.get(first, 0) + 1
+                name = proc_names[[g[0] for g in groups].index(first)]
+                c = Child(f"{name}-restart{restarts[first]}", agent_argv[first] + ["--rejoin"], logdir)
                 children.append(c)
                 return c
             injector = FaultInjector(session, FleetKeys(fleet), plan, K, sc.agent_ids, fd.leader.C0.shape[0],
-                                     procs, restart, args.mode, seed=args.fault_seed)
+                                     procs, restart, args.mode, seed=args.fault_seed,
+                                     cohosted={aid: set(g) for g in groups for aid in g})
             injector.start()
         budget = 60.0 + (K * sc.dt if args.mode == "realtime" else K / 200.0)
         budget += sum(10.0 for f in plan.faults if f.kind in ("kill", "pause"))
         failed: dict[str, int] = {}
-        co = children[0]
         expected = (lambda c: injector is not None and c.p.pid in injector.expected_exit)
         while co.p.poll() is None:
-            for c in children[1:]:
+            for c in children:
+                if c is co:
+                    continue
                 rc = c.p.poll()
                 if rc not in (None, 0) and c.name not in failed and not expected(c):
                     failed[c.name] = rc
@@ -249,7 +290,9 @@ def _run(args) -> int:
                 return 1
             time.sleep(0.05)
         deadline = time.monotonic() + 3.0
-        for c in children[1:]:
+        for c in children:
+            if c is co or c in routers:       # routers run until they are stopped
+                continue
             try:
                 rc = c.p.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:

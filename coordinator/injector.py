@@ -79,9 +79,11 @@ class FaultInjector:
     paused child so that the fleet can be stopped."""
 
     def __init__(self, session, keys: FleetKeys, plan: FaultPlan, K: int, ids, p2: int, procs: dict,
-                 restart, mode: str, seed: int = 0):
+                 restart, mode: str, seed: int = 0, cohosted=None):
         self.s, self.keys, self.plan, self.K, self.ids, self.p2 = session, keys, plan, K, list(ids), p2
         self.procs, self.restart_fn, self.mode = procs, restart, mode
+        # agent -> the agents of its process (cornet host): a kill or pause takes all of them down
+        self.cohosted = cohosted or {}
         self.rng = random.Random(seed)
         self.progress = {n: -1 for n in [0] + self.ids}
         self.t0: float | None = None
@@ -145,8 +147,7 @@ class FaultInjector:
             return -1 if self.t0 is None else int((time.time() - self.t0) / self.dt)
         if agent is not None:
             return self.progress[agent]
-        down = {f.agent for f in self.plan.of_kind("kill", "pause") if f.agent in self._down}
-        vals = [v for n, v in self.progress.items() if n not in down]
+        vals = [v for n, v in self.progress.items() if n not in self._down]
         return min(vals) if vals else -1
 
     def _emit(self, f, ev: str, k: int, **extra) -> None:
@@ -218,21 +219,21 @@ class FaultInjector:
             if ev == "start":
                 self._emit(f, "start", k, pid=pid)
                 self.expected_exit.add(pid)
-                self._down.add(f.agent)
+                self._down.update(self.cohosted.get(f.agent, {f.agent}))
                 os.kill(pid, signal.SIGKILL)
             elif f.restart_after is not None or f.end is not None:
                 new = self.restart_fn(f.agent)
                 self.procs[f.agent] = new
-                self._down.discard(f.agent)
+                self._down.difference_update(self.cohosted.get(f.agent, {f.agent}))
                 self._emit(f, "end", k, pid=new.p.pid, text="restarted with --rejoin")
         else:   # pause
             if ev == "start":
                 self._emit(f, "start", k, pid=pid)
-                self._down.add(f.agent)
+                self._down.update(self.cohosted.get(f.agent, {f.agent}))
                 self.paused.add(pid)
                 os.kill(pid, signal.SIGSTOP)
             else:
                 os.kill(pid, signal.SIGCONT)
                 self.paused.discard(pid)
-                self._down.discard(f.agent)
+                self._down.difference_update(self.cohosted.get(f.agent, {f.agent}))
                 self._emit(f, "end", k, pid=pid)

@@ -31,3 +31,18 @@ def modified(n: int, fn) -> dict:
     doc = copy.deepcopy(example_doc(n))
     fn(doc)
     return doc
+
+
+def generated_fleet(n: int, period: float = 2.0) -> dict:
+    """n agents, Example 1's three plant types in turn; two graphs switched every `period`
+    s: a chain from the leader (0 -> 1 -> 2 -> ... -> n) and a star (the leader to every
+    agent). The benches' fleet (bench/bench_runtime.py, bench/bench_scale.py)."""
+    doc = copy.deepcopy(example_doc(1))
+    types = doc["agent"]
+    doc["agent"] = [dict(types[(i - 1) % len(types)], id=i) for i in range(1, n + 1)]
+    doc["name"] = f"generated-{n}"
+    doc["graph"] = [{"name": "chain", "edges": [[0, 1]] + [[i, i + 1] for i in range(1, n)]},
+                    {"name": "star", "edges": [[0, i] for i in range(1, n + 1)]}]
+    doc["switching"] = {"sequence": [["chain", period], ["star", period]]}
+    doc.pop("fault", None)
+    return doc

@@ -1,0 +1,351 @@
+"""`cornet host --agents LIST`: several agents in one process, one Zenoh session.
+
+Each hosted agent is an `AgentNode` (agent/process.py) with its own keys, publishers,
+liveliness token and edge tokens, so the coordinator and remote agents cannot tell it from
+a lone `cornet agent`. What the host shares among them:
+
+- one inbox and one dispatcher (items keep the layout (tag, source, data); OUT samples go
+  to every hosted agent subscribed to the source, ASSIGN to its agent, CLOCK and
+  liveliness to all), one clock subscriber and one liveliness subscriber;
+- one subscriber per *remote* source (`allowed_origin=REMOTE`), however many hosted
+  agents hear it;
+- values between co-hosted agents travel in memory: the encoded OUT sample is handed to
+  each co-hosted reader's `NeighbourTable.receive` as it is published (the same bytes,
+  so validation, old / ahead / duplicate, stale and admissibility apply unchanged); a
+  reader is handed only what it is subscribed to, as Zenoh would;
+- the loop. Lockstep: all agents at the same step k run their first half (measure,
+  observe, publish) before any runs its second half (collect r_j[k - delay], advance), so
+  co-hosted values never wait; agents at different steps (a rejoin at different J) run the
+  lowest step first. Realtime: one deadline t0 + k dt for all (agent/loop.py).
+
+The result equals `cornet simulate` bit for bit in lockstep: every agent runs the same
+AgentStep on the same values in the same summation order; only the transport differs.
+"""
+from __future__ import annotations
+
+import argparse
+import queue
+import sys
+import time
+from pathlib import Path
+
+import zenoh
+
+from shared import wire
+from shared.bundle import AgentBundle
+from shared.errors import ScenarioError
+from shared.keys import FleetKeys
+from agent import loop
+from agent.counters import Counters
+from agent.node import T_ASSIGN, T_CLOCK, T_LV, T_OUT, add_node_args, fetch_bundle, load_bundle_file
+from agent.process import AgentNode, NonFinite, prepare_run
+from agent.zenoh_io import make_config
+
+
+def parse_agent_list(text: str) -> list[int]:
+    """"1,2,5-9" -> [1, 2, 5, 6, 7, 8, 9] (in the order given). An agent listed twice, an
+    empty item, a reversed range or a non-positive id is a ScenarioError naming it."""
+    out: list[int] = []
+    for item in text.split(","):
+        item = item.strip()
+        lo, sep, hi = item.partition("-")
+        try:
+            a, b = (int(lo), int(hi)) if sep else (int(item), int(item))
+        except ValueError:
+            raise ScenarioError(f"--agents {text!r}: {item!r} is not an id or a range A-B") from None
+        if a < 1 or b < a:
+            raise ScenarioError(f"--agents {text!r}: {item!r} is not a range of agent ids >= 1")
+        for i in range(a, b + 1):
+            if i in out:
+                raise ScenarioError(f"--agents {text!r}: agent {i} is listed twice")
+            out.append(i)
+    return out
+
+
+def format_agent_list(ids) -> str:
+    """The inverse of parse_agent_list, with runs as ranges: [1, 2, 3, 7] -> "1-3,7"."""
+    ids = list(ids)
+    parts, i = [], 0
+    while i < len(ids):
+        j = i
+        while j + 1 < len(ids) and ids[j + 1] == ids[j] + 1:
+            j += 1
+        parts.append(str(ids[i]) if j == i else f"{ids[i]}-{ids[j]}")
+        i = j + 1
+    return ",".join(parts)
+
+
+class AgentHost:
+    """The shared session side of several AgentNodes (see the module doc)."""
+
+    def __init__(self, session: zenoh.Session, keys: FleetKeys, bundles: list[AgentBundle], run_mode: str):
+        self.s, self.keys = session, keys
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.readers: dict[int, list[AgentNode]] = {}      # source -> hosted agents subscribed to it
+        self._remote: dict[int, object] = {}               # remote source -> its one subscriber
+        q = self.inbox
+        self._subs = [
+            session.declare_subscriber(keys.clock, lambda smp: q.put((T_CLOCK, 0, smp.payload.to_bytes()))),
+            session.liveliness().declare_subscriber(
+                keys.alive_all, lambda smp: q.put((T_LV, str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT)),
+                history=True),
+        ]
+        self.local = {b.agent_id for b in bundles}
+        self.nodes: dict[int, AgentNode] = {}
+        for b in bundles:
+            self.nodes[b.agent_id] = AgentNode(session, keys, b, run_mode, host=self)
+        self.all = list(self.nodes.values())
+
+    # ------------------------------------------------------------------ routing
+    def dispatch(self, item) -> None:
+        tag, src, data = item
+        if tag == T_OUT:
+            for n in self.readers.get(src, ()):
+                n.on_out(src, data)
+        elif tag == T_ASSIGN:
+            self.nodes[src].on_assign(data)
+        elif tag == T_CLOCK:
+            try:
+                msg = wire.decode_clock(data)
+            except wire.Invalid as exc:
+                for n in self.all:
+                    n.c.bad(exc.reason)
+                return
+            for n in self.all:
+                n.on_clock(msg)
+        elif tag == T_LV:
+            for n in self.all:
+                n.on_liveliness(src, data)
+
+    def subscribe(self, node: AgentNode, j: int) -> None:
+        self.readers.setdefault(j, []).append(node)
+        if j not in self.local and j not in self._remote:
+            q = self.inbox
+            self._remote[j] = self.s.declare_subscriber(
+                self.keys.out(j), lambda smp, j=j: q.put((T_OUT, j, smp.payload.to_bytes())),
+                allowed_origin=zenoh.Locality.REMOTE)     # co-hosted sources come in memory
+
+    def unsubscribe(self, node: AgentNode, j: int) -> None:
+        r = self.readers.get(j, [])
+        if node in r:
+            r.remove(node)
+        if not r and j in self._remote:
+            self._remote.pop(j).undeclare()
+
+    def deliver(self, src: int, data: bytes) -> None:
+        """A hosted agent published OUT: its co-hosted readers get the same bytes now."""
+        for n in self.readers.get(src, ()):
+            n.on_out(src, data)
+
+    def drop(self, node: AgentNode) -> None:
+        """A hosted agent stops (its own state non-finite): its tokens go, as its process would."""
+        for tok in list(node.tokens.values()):
+            tok.undeclare()
+        node.tokens.clear()
+        node.token.undeclare()
+        for r in self.readers.values():
+            if node in r:
+                r.remove(node)
+
+    # ------------------------------------------------------------------ waiting
+    def wait(self, rejoin: bool, wait: float) -> None:
+        for n in self.all:   # one inbox: the first wait handles everybody's clock too
+            n.wait_rejoin(wait) if rejoin else n.wait_start(wait)
+
+    # ------------------------------------------------------------------ lockstep
+    def run_lockstep(self, K: int, timeout: float, k0: dict[int, int]) -> dict[int, int]:
+        """Every hosted agent from its k0 to K - 1; the lowest step first, each step as two
+        halves (publish for all, then collect and advance for all). Returns {agent: status}."""
+        status = {}
+        for n in self.all:
+            n.begin_lockstep(timeout, k0[n.id])
+        k = {n.id: k0[n.id] for n in self.all}
+        active = [n for n in self.all if k[n.id] < K]
+        gtimeout = loop.GRANT_TIMEOUTS * timeout
+        while active:
+            km = min(k[n.id] for n in active)
+            batch = [n for n in active if k[n.id] == km]
+            lead = batch[0]
+            if lead.grant < km and not lead.wait_grant(km, gtimeout, peers=[n for n in active if n is not lead]):
+                break                                        # stop, or the coordinator is lost
+            run = []
+            for n in batch:
+                if n.rejoin_to is not None:                  # paused and the fleet went on
+                    J, n.rejoin_to = n.rejoin_to, None
+                    if J > km:
+                        n._jump(km, J)
+                        k[n.id] = J
+                        continue
+                run.append(n)
+            for n in list(run):
+                try:
+                    n.publish_lockstep(km)
+                except NonFinite as exc:
+                    self._fail(n, exc, status, active, run)
+            for n in run:
+                n.complete_lockstep(km)
+                k[n.id] = km + 1
+            if (km & 7) == 7 and self.all:
+                self.all[0].pump(0)
+                for n in run:
+                    n.progress(force=True)
+            active = [n for n in active if k[n.id] < K]
+        return status
+
+    def _fail(self, n: AgentNode, exc: Exception, status: dict, *lists) -> None:
+        print(f"cornet host: agent {n.id}: error: {exc}", file=sys.stderr, flush=True)
+        status[n.id] = 4
+        n.tel.flush()
+        self.drop(n)
+        self.all.remove(n)
+        for lst in lists:
+            if n in lst:
+                lst.remove(n)
+
+    # ------------------------------------------------------------------ realtime
+    def run_realtime(self, K: int, stale: int, k0: dict[int, int]) -> dict[int, int]:
+        """One deadline t0 + k dt for every hosted agent (agent/loop.py), from the latest k0."""
+        for n in self.all:
+            n.begin_realtime(stale, k0[n.id])
+        status: dict[int, int] = {}
+        group = _Group(self)
+
+        def execute(k):
+            for n in list(self.all):
+                try:
+                    n._execute_realtime(k)
+                except NonFinite as exc:
+                    self._fail(n, exc, status)
+
+        def skip(late):
+            for n in self.all:
+                n._skip_realtime(late)
+                n.c.overruns += late
+
+        def settle():
+            for n in self.all:
+                n._settle_realtime()
+        if self.all:
+            loop.run_realtime(group, K, execute, skip, settle, max(k0.values()))
+        return status
+
+    # ------------------------------------------------------------------ end
+    def finish(self, wait: float) -> None:
+        """REPORT of every hosted agent, repeated until the coordinator says stop."""
+        pubs = [(n, n.s.declare_publisher(n.keys.report(n.id)), n._body()) for n in self.all]
+        for n in self.all:
+            n.progress(force=True)
+        deadline = time.monotonic() + wait
+        last = 0.0
+        lead = self.all[0] if self.all else None
+        while lead is not None and not lead.stopped and time.monotonic() < deadline and lead.coordinator_alive:
+            if time.monotonic() - last > 0.2:
+                for n, pub, body in pubs:
+                    pub.put(wire.encode(wire.REPORT, n.id, n.done, body))
+                last = time.monotonic()
+            lead.pump(0.05)
+
+
+class _Group:
+    """What agent/loop.run_realtime asks of a node, for all agents of a host at once."""
+
+    def __init__(self, host: AgentHost):
+        self.h = host
+        self.c = Counters()          # overruns are counted per agent by the host's skip()
+
+    @property
+    def stopped(self) -> bool:
+        return any(n.stopped for n in self.h.all) or not self.h.all
+
+    @property
+    def rejoin_to(self):
+        return None
+
+    @rejoin_to.setter
+    def rejoin_to(self, value) -> None:
+        for n in self.h.all:
+            n.rejoin_to = value
+
+    def realtime_clock(self):
+        return self.h.all[0].realtime_clock()
+
+    def pump(self, timeout: float) -> bool:
+        return self.h.all[0].pump(timeout) if self.h.all else False
+
+    def progress(self, force: bool = False) -> None:
+        for n in self.h.all:
+            n.progress(force)
+
+
+def _bundles(session, keys: FleetKeys, ids: list[int], bundle_dir: str | None, wait: float) -> list[AgentBundle]:
+    """Each agent's bundle, from DIR/agent-<id>.bundle or the coordinator's queryable. An id
+    the fleet does not know is an error naming it."""
+    out = []
+    for i in ids:
+        if bundle_dir:
+            path = Path(bundle_dir) / f"agent-{i}.bundle"
+            if not path.exists():
+                raise ScenarioError(f"--agents: agent {i} is not in the fleet (no {path})")
+            b = load_bundle_file(str(path))
+        else:
+            # once the coordinator has answered for one agent, it answers at once for any:
+            # no reply then means the fleet has no such agent
+            b = fetch_bundle(session, keys, i, wait if not out else 2.0, missing_ok=bool(out))
+            if b is None:
+                raise ScenarioError(f"--agents: agent {i} is not in fleet {keys.fleet!r} (the coordinator "
+                                    f"serves no bundle for it)")
+        if not isinstance(b, AgentBundle) or b.agent_id != i:
+            raise ScenarioError(f"bundle for agent {i} is not agent {i}'s")
+        out.append(b)
+    return out
+
+
+def main(argv: list[str]) -> int:
+    from coordinator.cliutil import parser
+    p = parser("cornet host", "run several agents in one process (one Zenoh session)")
+    p.add_argument("--agents", required=True, metavar="LIST", help="agent ids, e.g. 1,2,5-9")
+    add_node_args(p)
+    p.add_argument("--bundle-dir", metavar="DIR", help="bundles DIR/agent-<id>.bundle (cornet design --bundle "
+                   "DIR); default: ask the coordinator's queryable")
+    p.add_argument("--checkpoint-dir", metavar="DIR", help="write each agent's plant state to "
+                   "DIR/agent-<id>.ckpt every 25 steps; with --rejoin, restore it")
+    p.add_argument("--rejoin", action="store_true", help="this process restarts a dead host: every agent waits "
+                   "for the coordinator's rejoin step (docs/faults.md)")
+    p.add_argument("--rerun", metavar="URL", help="log each agent's own entities to a Rerun viewer URL or FILE.rrd")
+    p.add_argument("--run-id", default=None, help="Rerun recording id of the run (with --rerun)")
+    args = p.parse_args(argv)
+    if args.bundle:
+        raise ScenarioError("cornet host takes --bundle-dir DIR (one bundle per agent), not --bundle")
+    ids = parse_agent_list(args.agents)
+    keys = FleetKeys(args.fleet)
+    with zenoh.open(make_config(args)) as session:
+        host = AgentHost(session, keys, _bundles(session, keys, ids, args.bundle_dir, args.wait), args.run_mode)
+        for n in host.all:
+            if args.checkpoint_dir:
+                n.ckpt_path = str(Path(args.checkpoint_dir) / f"agent-{n.id}.ckpt")
+            n.declare_alive()
+        try:
+            host.wait(args.rejoin, args.wait)
+        except TimeoutError as exc:
+            print(f"cornet host: {exc}", file=sys.stderr)
+            return 3
+        info = host.all[0].start_info
+        K = int(info["steps"])
+        k0 = {n.id: prepare_run(n, args.run_mode, args.rejoin, args.rerun, args.run_id or args.fleet)
+              for n in host.all}
+        try:
+            if host.all[0].lockstep:
+                status = host.run_lockstep(K, float(info["timeout"]), k0)
+            else:
+                status = host.run_realtime(K, int(info["stale"]), k0)
+        finally:
+            for n in host.all:
+                n.tel.flush()
+                if n.log is not None:
+                    n.log.close()
+        host.finish(float(info.get("linger", 10.0)))
+    return max(status.values(), default=0)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
