@@ -39,7 +39,7 @@ from agent import loop
 from agent.counters import Counters
 from agent.node import T_ASSIGN, T_CLOCK, T_LV, T_OUT, add_node_args, fetch_bundle, load_bundle_file
 from agent.process import AgentNode, NonFinite, prepare_run
-from agent.zenoh_io import make_config
+from agent.zenoh_io import make_config, open_session
 
 
 def parse_agent_list(text: str) -> list[int]:
@@ -318,7 +318,7 @@ def main(argv: list[str]) -> int:
         raise ScenarioError("cornet host takes --bundle-dir DIR (one bundle per agent), not --bundle")
     ids = parse_agent_list(args.agents)
     keys = FleetKeys(args.fleet)
-    with zenoh.open(make_config(args)) as session:
+    with open_session(make_config(args)) as session:
         host = AgentHost(session, keys, _bundles(session, keys, ids, args.bundle_dir, args.wait), args.run_mode)
         for n in host.all:
             if args.checkpoint_dir:

@@ -18,6 +18,7 @@ import zenoh
 from shared.errors import ScenarioError
 
 RUN_MODES = ("lockstep", "realtime")
+CLIENT_CONNECT_WAIT = 30.0      # s a client waits in open() for its router
 
 
 def add_zenoh_args(p: argparse.ArgumentParser) -> None:
@@ -58,6 +59,10 @@ def make_config(args: argparse.Namespace) -> zenoh.Config:
         # for what this process actually needs), and retry connections quickly
         if conf.get_json("open/return_conditions/connect_scouted") == "null":
             conf.insert_json5("open/return_conditions/connect_scouted", "false")
+        # a client waits in open() for its router (started at the same time, or restarting)
+        # instead of failing at once; afterwards it reconnects by itself (connect/retry)
+        if args.mode == "client" and conf.get_json("connect/timeout_ms") == "null":
+            conf.insert_json5("connect/timeout_ms", str(int(CLIENT_CONNECT_WAIT * 1000)))
         if conf.get_json("connect/retry") == "null":
             conf.insert_json5("connect/retry", "{period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2}")
     except zenoh.ZError as exc:
@@ -88,3 +93,14 @@ def zenoh_argv(mode: str = "peer", connect=(), listen=(), config: str | None = N
     for c in cfg:
         out += ["--cfg", c]
     return out
+
+
+def open_session(conf: zenoh.Config) -> zenoh.Session:
+    """zenoh.open, a failure (an endpoint that cannot be bound, a router not reachable)
+    as one message naming it (ScenarioError: exit status 2), zenoh's source locations cut."""
+    import re
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as exc:
+        why = re.sub(r"\s*at /\S+?:\d+\.?", "", str(exc)).strip()
+        raise ScenarioError(f"cannot open the zenoh session: {why}") from None

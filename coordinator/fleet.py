@@ -29,7 +29,7 @@ from pathlib import Path
 
 from coordinator.cliutil import add_time_overrides, load_with_overrides, parser
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
-from coordinator.topology import TOPOLOGIES, Topology, agent_groups
+from coordinator.topology import TOPOLOGIES, Topology, agent_groups, check_hosts
 from agent.host import format_agent_list
 from shared.errors import ScenarioError
 from shared.bundle import to_bytes
@@ -166,6 +166,9 @@ def main(argv: list[str]) -> int:
 def _run(args) -> int:
 
     sc = load_with_overrides(args.scenario, args)
+    groups = agent_groups(sc.agent_ids, args.agents_per_process)
+    if args.topology == "routed":
+        check_hosts(args.hosts or 1, len(groups))      # before anything is designed or started
     from coordinator.faults import load_plan
     plan = load_plan(sc, args.faults)          # checked here, before anything starts
     from shared.design import design_fleet
@@ -188,7 +191,6 @@ def _run(args) -> int:
     (work / "leader.bundle").write_bytes(to_bytes(fd.leader))
 
     active = plan.of_kind("kill", "pause", "inject")
-    groups = agent_groups(sc.agent_ids, args.agents_per_process)
     hosted = args.agents_per_process > 1
     proc_names = [f"host-{format_agent_list(g)}" if hosted else f"agent-{g[0]}" for g in groups]
     names = ["coordinator", "leader"] + proc_names + (["injector"] if active else [])

@@ -8,14 +8,11 @@ to its host's router as a client and routers dial each other.
 """
 from __future__ import annotations
 
-import re
 import signal
 import sys
 import threading
 
-import zenoh
-
-from agent.zenoh_io import add_zenoh_args, make_config
+from agent.zenoh_io import add_zenoh_args, make_config, open_session
 from shared.errors import ScenarioError
 
 
@@ -30,11 +27,10 @@ def main(argv: list[str]) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     try:
-        session = zenoh.open(conf)
-    except zenoh.ZError as exc:
+        session = open_session(conf)
+    except ScenarioError as exc:
         what = ", ".join(args.listen) or "its configured endpoints"
-        why = re.sub(r" at /\S+?:\d+\.?", "", str(exc))      # zenoh's source locations
-        raise ScenarioError(f"cannot start the router listening on {what}: {why}") from None
+        raise ScenarioError(f"cannot start the router listening on {what}: {exc}") from None
     with session:
         print(f"cornet router: {session.zid()} listening on {', '.join(args.listen) or 'the configured endpoints'}",
               file=sys.stderr, flush=True)

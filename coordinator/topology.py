@@ -33,6 +33,14 @@ def agent_groups(ids, per_process: int) -> list[list[int]]:
     return [ids[i:i + per_process] for i in range(0, len(ids), per_process)]
 
 
+def check_hosts(K: int, n_agent_procs: int) -> None:
+    if K < 1:
+        raise ScenarioError(f"--hosts {K}: must be at least 1")
+    if K > n_agent_procs:
+        raise ScenarioError(f"--hosts {K} is larger than the number of agent processes ({n_agent_procs}; "
+                            f"--agents-per-process sets how many agents share one)")
+
+
 def split(n: int, k: int) -> list[int]:
     """Group index of each of n items, k contiguous groups whose sizes differ by at most one."""
     base, extra = divmod(n, k)
@@ -66,11 +74,7 @@ class Topology:
     @staticmethod
     def routed(n_procs: int, n_agent_procs: int, router_ports: list[int], peer=(), cfg=()) -> "Topology":
         K = len(router_ports)
-        if K < 1:
-            raise ScenarioError(f"--hosts {K}: must be at least 1")
-        if K > n_agent_procs:
-            raise ScenarioError(f"--hosts {K} is larger than the number of agent processes ({n_agent_procs}; "
-                                f"--agents-per-process sets how many agents share one)")
+        check_hosts(K, n_agent_procs)
         ends = [endpoint(p) for p in router_ports]
         routers = [zenoh_argv(mode="router", listen=[ends[g]], connect=ends[:g] + (list(peer) if g == 0 else []),
                               cfg=cfg) for g in range(K)]
