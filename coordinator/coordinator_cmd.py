@@ -81,6 +81,7 @@ def main(argv: list[str]) -> int:
             wall = co.run_lockstep() if args.run_mode == "lockstep" else co.run_realtime()
             co.stop()
             res = co.results(wall)
+            res["first_step_wall"] = co.first_grant_wall if args.run_mode == "lockstep" else co._t0_wall
             if args.save:
                 co.save(args.save)
     finally:

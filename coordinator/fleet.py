@@ -237,7 +237,7 @@ def _run(args) -> int:
             a += ["--rerun", args.connect, "--run-id", run_id]
         agent_argv[g[0]] = a
     proc_of = {aid: g[0] for g in groups for aid in g}     # agent -> first agent of its process
-    t_launch = time.monotonic()
+    t_launch, t_launch_wall = time.monotonic(), time.time()
     injector = session = None
     try:
         if active:
@@ -308,6 +308,8 @@ def _run(args) -> int:
             return 1
         res = json.loads(result_path.read_text())
         res["wall_total_s"] = time.monotonic() - t_launch
+        first = res.pop("first_step_wall", None)
+        res["launch_to_first_step_s"] = None if first is None else first - t_launch_wall
         if injector is not None:
             res["injector"] = {"events": injector.log, "bad_samples_sent": injector.sent}
         res["failed"] = failed

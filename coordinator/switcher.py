@@ -267,6 +267,7 @@ class Coordinator:
 
     # ------------------------------------------------------------------ runs
     _t0_wall = None
+    first_grant_wall = None
 
     def run_lockstep(self) -> float:
         self.ann.until(self.lookahead)
@@ -286,6 +287,7 @@ class Coordinator:
             if g > self.grant:
                 if t_start is None and g >= 0:
                     t_start = time.monotonic()
+                    self.first_grant_wall = time.time()      # cornet run: launch to first step
                 self.grant = g
                 self.publish_clock("grant", g)
             now = time.monotonic()

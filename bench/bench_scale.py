@@ -1,0 +1,177 @@
+"""Fleet scale figures (not a test): python bench/bench_scale.py [--sizes 10,50,100,200] [--realtime]
+
+For N generated agents (Example 1's plant types; chain / star switched every 2 s, as the
+20-agent bench) and three shapes of the same fleet, side by side in one run:
+
+    mesh      one process per agent (`cornet agent`), a full mesh of links
+    hosts     hosts of 25 agents (`cornet host`), a full mesh of the hosts
+    routed    hosts of 25 behind min(4, hosts) routers (`--topology routed --hosts 4`)
+
+it measures lockstep steps/s (the coordinator's, first grant to the end), launch to the
+first step (`cornet run` start to the coordinator's first grant) and the peak total RSS of
+every process of the fleet (sampled from /proc every 0.2 s). With --realtime it also runs
+100 agents in hosts of 25 behind 4 routers at 100 Hz for 60 s and counts overruns.
+Writes bench/scale.png (the growth curves) and prints a markdown table for docs/runtime.md.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+from scenario_util import generated_fleet  # noqa: E402
+from shared.toml_out import dumps  # noqa: E402
+
+HOST = 25
+SHAPES = {
+    "mesh": lambda n: [],
+    "hosts": lambda n: ["--agents-per-process", str(HOST)],
+    "routed": lambda n: ["--agents-per-process", str(HOST), "--topology", "routed",
+                         "--hosts", str(min(4, -(-n // HOST)))],
+}
+
+
+def _tree(pid: int) -> list[int]:
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        try:
+            for t in os.listdir(f"/proc/{p}/task"):
+                todo += [int(c) for c in Path(f"/proc/{p}/task/{t}/children").read_text().split()]
+        except OSError:
+            continue
+    return out
+
+
+def _rss(pids) -> int:
+    total = 0
+    for p in pids:
+        try:
+            for line in Path(f"/proc/{p}/status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    total += int(line.split()[1]) * 1024
+        except OSError:
+            continue
+    return total
+
+
+def run(scenario: Path, extra: list[str], timeout: float) -> dict:
+    """One `cornet run --json`: its result document plus the peak RSS of the whole tree."""
+    p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "run", str(scenario), "--json", *extra],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    peak, t_end = 0, time.monotonic() + timeout
+    while p.poll() is None:
+        peak = max(peak, _rss(_tree(p.pid)))
+        if time.monotonic() > t_end:
+            p.terminate()
+            p.communicate(timeout=30)
+            return {"error": f"no result within {timeout:.0f} s"}
+        time.sleep(0.2)
+    out, err = p.communicate()
+    if p.returncode != 0 or not out.strip():
+        return {"error": (err.strip().splitlines() or ["?"])[-1][:120]}
+    doc = json.loads(out)
+    doc["rss_peak"] = peak
+    return doc
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sizes", default="10,50,100,200")
+    ap.add_argument("--duration", type=float, default=10.0, help="scenario seconds per run (100 steps/s)")
+    ap.add_argument("--mesh-max", type=int, default=200, help="largest N run with one process per agent")
+    ap.add_argument("--timeout", type=float, default=400.0, help="seconds per run before it counts as failed")
+    ap.add_argument("--realtime", action="store_true", help="also 100 agents realtime at 100 Hz for 60 s")
+    ap.add_argument("--json", metavar="FILE", help="write every figure to FILE")
+    args = ap.parse_args()
+    sizes = [int(s) for s in args.sizes.split(",")]
+    tmp = Path(tempfile.mkdtemp(prefix="cornet-scale-"))
+    rows = []
+    print(f"load average before: {os.getloadavg()}", flush=True)
+    for n in sizes:
+        scen = tmp / f"fleet-{n}.toml"
+        scen.write_text(dumps(generated_fleet(n)))
+        for shape, extra in SHAPES.items():
+            if shape == "mesh" and n > args.mesh_max:
+                rows.append({"n": n, "shape": shape, "error": f"not run (--mesh-max {args.mesh_max})"})
+                continue
+            doc = run(scen, ["--duration", str(args.duration), *extra(n)], args.timeout)
+            row = {"n": n, "shape": shape, "procs": (n if shape == "mesh" else -(-n // HOST))}
+            if "error" in doc:
+                row["error"] = doc["error"]
+            else:
+                row.update(steps_per_s=doc["steps_per_s"], launch_s=doc.get("launch_to_first_step_s"),
+                           rss_mb=doc["rss_peak"] / 2**20, stale=doc["stale"], died=doc["died"])
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    rt = None
+    if args.realtime:
+        scen = tmp / "fleet-100.toml"
+        scen.write_text(dumps(generated_fleet(100)))
+        doc = run(scen, ["--mode", "realtime", "--duration", "60", *SHAPES["routed"](100)], 300)
+        if "error" not in doc:
+            over = sum(a["overruns"] for a in doc["agents"].values()) + doc["leader"].get("overruns", 0)
+            rt = {"overruns": over, "steps": 101 * doc["steps"], "rate": over / (101 * doc["steps"]),
+                  "late": doc.get("late"), "stale": doc["stale"], "rss_mb": doc["rss_peak"] / 2**20}
+        else:
+            rt = doc
+        print(json.dumps({"realtime_100": rt}), flush=True)
+    print(f"load average after: {os.getloadavg()}")
+    print("\n| N | shape | processes | lockstep steps/s | launch to first step (s) | total RSS (MB) |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        if "error" in r:
+            print(f"| {r['n']} | {r['shape']} | {r.get('procs', '')} | {r['error']} | | |")
+        else:
+            print(f"| {r['n']} | {r['shape']} | {r['procs']} | {r['steps_per_s']:.0f} | {r['launch_s']:.1f} | "
+                  f"{r['rss_mb']:.0f} |")
+    ok = {(r["n"], r["shape"]): r for r in rows if "error" not in r}
+    hs = sorted(n for (n, s) in ok if s == "hosts")
+    if len(hs) >= 2:
+        a, b = hs[-2], hs[-1]
+        print(f"\nmarginal RSS per co-hosted agent (hosts, N {a} -> {b}): "
+              f"{(ok[(b, 'hosts')]['rss_mb'] - ok[(a, 'hosts')]['rss_mb']) / (b - a):.2f} MB")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"rows": rows, "realtime_100": rt}, indent=1))
+    plot(rows, ROOT / "bench" / "scale.png")
+    return 0
+
+
+def plot(rows, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(1, 3, figsize=(13, 3.8))
+    for shape, mark in (("mesh", "o-"), ("hosts", "s-"), ("routed", "^-")):
+        pts = [r for r in rows if r["shape"] == shape and "error" not in r]
+        if not pts:
+            continue
+        n = [r["n"] for r in pts]
+        ax[0].plot(n, [r["steps_per_s"] for r in pts], mark, label=shape)
+        ax[1].plot(n, [r["launch_s"] for r in pts], mark, label=shape)
+        ax[2].plot(n, [r["rss_mb"] for r in pts], mark, label=shape)
+    for a, title in zip(ax, ("lockstep steps/s", "launch to first step (s)", "total RSS (MB)")):
+        a.set_xlabel("agents N")
+        a.set_title(title)
+        a.grid(True, alpha=0.3)
+        a.set_xscale("log")
+        a.set_yscale("log")
+    ax[0].legend()
+    fig.suptitle("cornet fleets on one 2-core machine: one process per agent (mesh) vs hosts of 25")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
