@@ -333,6 +333,8 @@ def main(argv: list[str]) -> int:
         K = int(info["steps"])
         k0 = {n.id: prepare_run(n, args.run_mode, args.rejoin, args.rerun, args.run_id or args.fleet)
               for n in host.all}
+        print(f"cornet host: agents {format_agent_list(ids)} {'rejoin' if args.rejoin else 'start'} "
+              f"({args.run_mode}, {K} steps)", file=sys.stderr, flush=True)
         try:
             if host.all[0].lockstep:
                 status = host.run_lockstep(K, float(info["timeout"]), k0)
