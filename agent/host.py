@@ -23,7 +23,6 @@ AgentStep on the same values in the same summation order; only the transport dif
 """
 from __future__ import annotations
 
-import argparse
 import queue
 import sys
 import time

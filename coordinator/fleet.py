@@ -28,6 +28,7 @@ import uuid
 from pathlib import Path
 
 from coordinator.cliutil import add_time_overrides, load_with_overrides, parser
+from coordinator.status import FleetStatus, on_terminal
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
 from coordinator.topology import TOPOLOGIES, Topology, agent_groups, check_hosts
 from agent.host import format_agent_list
@@ -193,7 +194,9 @@ def _run(args) -> int:
     active = plan.of_kind("kill", "pause", "inject")
     hosted = args.agents_per_process > 1
     proc_names = [f"host-{format_agent_list(g)}" if hosted else f"agent-{g[0]}" for g in groups]
-    names = ["coordinator", "leader"] + proc_names + (["injector"] if active else [])
+    show = on_terminal(args.json)           # live status (coordinator/status.py): a terminal, no --json
+    # the launcher's own session (fault injector, live status) is one more node of the mesh
+    names = ["coordinator", "leader"] + proc_names + (["launcher"] if active or show else [])
     cfg = [f"transport/link/tx/lease:{args.lease}"] if args.lease else []
     if args.topology == "routed":
         topo = Topology.routed(len(names), len(groups), free_ports(args.hosts or 1), args.peer, cfg)
@@ -238,18 +241,17 @@ def _run(args) -> int:
         agent_argv[g[0]] = a
     proc_of = {aid: g[0] for g in groups for aid in g}     # agent -> first agent of its process
     t_launch, t_launch_wall = time.monotonic(), time.time()
-    injector = session = None
+    injector = session = status = None
     try:
-        if active:
-            import zenoh
-            from agent.zenoh_io import add_zenoh_args, make_config
-            from coordinator.cliutil import parser as _parser
-            zp = _parser("injector", "")
-            add_zenoh_args(zp)
-            session = zenoh.open(make_config(zp.parse_args(zargs(len(names) - 1))))
         for r, rargv in enumerate(topo.routers):     # routers first: every process attaches to one
             children.append(Child(f"router-{r}", ["router", *rargv], logdir))
         routers = list(children)
+        if active or show:
+            from agent.zenoh_io import add_zenoh_args, make_config, open_session
+            from coordinator.cliutil import parser as _parser
+            zp = _parser("launcher", "")
+            add_zenoh_args(zp)
+            session = open_session(make_config(zp.parse_args(zargs(len(names) - 1))))
         children.append(Child("coordinator", co_argv, logdir))
         co = children[-1]
         co.grace = 10.0 if (args.rrd or args.connect or args.serve) else 1.5
@@ -259,6 +261,8 @@ def _run(args) -> int:
             procs[g[0]] = Child(proc_names[j], agent_argv[g[0]], logdir)
             children.append(procs[g[0]])
         procs = SharedProcs(proc_of, procs)     # a host's agents share its process
+        if show:
+            status = FleetStatus(session, FleetKeys(fleet), fd, K)
         if active:
             from coordinator.injector import FaultInjector
             restarts = {}
@@ -290,7 +294,11 @@ def _run(args) -> int:
                 print(f"cornet run: no result after {budget:.0f} s; stopping the fleet", file=sys.stderr)
                 stop_all(children)
                 return 1
+            if status is not None:
+                status.refresh()
             time.sleep(0.05)
+        if status is not None:
+            status.close()
         deadline = time.monotonic() + 3.0
         for c in children:
             if c is co or c in routers:       # routers run until they are stopped
@@ -329,6 +337,8 @@ def _run(args) -> int:
         if injector is not None:
             injector.stop()
         stop_all(children, grace=0.5)
+        if status is not None:
+            status.close()
         if session is not None:
             session.close()
         for c in children:

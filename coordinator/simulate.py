@@ -12,7 +12,6 @@ whole network with one matrix per graph instead (faster; equal to rounding).
 """
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -95,7 +94,9 @@ def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress:
         seg_nb[s.graph] = [[(node[j], wgt) for j, wgt in fd.schedule.neighbours_in_graph(s.graph, i)] for i in ids]
     segs = fd.schedule.segments
     seg_of_step = np.array([fd.schedule.segment_index(k) for k in range(steps)], dtype=np.int64)
-    bar = _Progress(steps) if progress else None
+    if progress:
+        from coordinator.status import StepBar
+    bar = StepBar(steps, "simulating") if progress else None
     _id = (lambda j: 0 if j < 0 else ids[j])
     for k in range(steps):
         slot = k % slots
@@ -161,27 +162,3 @@ def inter_sample_ripple(fd: FleetDesign, res: SimResult, tail_fraction: float = 
             e = tracking_error_rows(b.Ds, b.Dw, b.D0, x, W, res.x0[k0:] @ A0t.T)
             worst = max(worst, float(np.max(np.abs(e))))
     return worst
-
-
-class _Progress:
-    """A progress bar, drawn only when stdout is a terminal (never in --json mode, pipes
-    or CI logs), and erased before the summary is printed."""
-
-    def __init__(self, total: int):
-        self.total, self.last = total, -1
-        self.on = sys.stdout.isatty()
-
-    def update(self, k: int):
-        if not self.on:
-            return
-        pct = int(100 * k / self.total)
-        if pct != self.last:
-            self.last = pct
-            bar = "#" * (pct // 4)
-            sys.stdout.write(f"\r  simulating [{bar:<25}] {pct:3d}%")
-            sys.stdout.flush()
-
-    def close(self):
-        if self.on:
-            sys.stdout.write("\r" + " " * 50 + "\r")
-            sys.stdout.flush()

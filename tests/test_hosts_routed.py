@@ -136,11 +136,12 @@ def _wait_progress(endpoint, fleet, node, step, timeout):
         except wire.Invalid:
             return
     with zenoh.open(conf) as s:
-        _sub = s.declare_subscriber(FleetKeys(fleet).progress(node), on_progress)
+        sub = s.declare_subscriber(FleetKeys(fleet).progress(node), on_progress)
         deadline = time.monotonic() + timeout
         while seen[0] < step:
             assert time.monotonic() < deadline, f"node {node} did not reach step {step} in {timeout} s"
             time.sleep(0.01)
+        sub.undeclare()
 
 
 def test_router_killed_and_restarted_its_group_reconnects_and_the_lockstep_run_resumes(tmp_path):
