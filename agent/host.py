@@ -10,9 +10,11 @@ a lone `cornet agent`. What the host shares among them:
 - one subscriber per *remote* source (`allowed_origin=REMOTE`), however many hosted
   agents hear it;
 - values between co-hosted agents travel in memory: the encoded OUT sample is handed to
-  each co-hosted reader's `NeighbourTable.receive` as it is published (the same bytes,
-  so validation, old / ahead / duplicate, stale and admissibility apply unchanged); a
-  reader is handed only what it is subscribed to, as Zenoh would;
+  the co-hosted readers as it is published; every sample (in memory or remote) is decoded
+  and validated once (`wire.decode_out`, the same function a lone agent uses) and then
+  each reader's table applies its own rules (`NeighbourTable.receive_decoded`: old /
+  ahead / duplicate; stale and admissibility at collection), so every receive rule
+  applies unchanged; a reader is handed only what it is subscribed to, as Zenoh would;
 - the loop. Lockstep: all agents at the same step k run their first half (measure,
   observe, publish) before any runs its second half (collect r_j[k - delay], advance), so
   co-hosted values never wait; agents at different steps (a rejoin at different J) run the
@@ -28,6 +30,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import zenoh
 
 from shared import wire
@@ -82,6 +85,7 @@ class AgentHost:
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.readers: dict[int, list[AgentNode]] = {}      # source -> hosted agents subscribed to it
         self._remote: dict[int, object] = {}               # remote source -> its one subscriber
+        self._buf: dict[int, np.ndarray] = {}               # p2 -> decode buffer (no allocation per sample)
         q = self.inbox
         self._subs = [
             session.declare_subscriber(keys.clock, lambda smp: q.put((T_CLOCK, 0, smp.payload.to_bytes()))),
@@ -99,8 +103,7 @@ class AgentHost:
     def dispatch(self, item) -> None:
         tag, src, data = item
         if tag == T_OUT:
-            for n in self.readers.get(src, ()):
-                n.on_out(src, data)
+            self.deliver(src, data)
         elif tag == T_ASSIGN:
             self.nodes[src].on_assign(data)
         elif tag == T_CLOCK:
@@ -132,9 +135,30 @@ class AgentHost:
             self._remote.pop(j).undeclare()
 
     def deliver(self, src: int, data: bytes) -> None:
-        """A hosted agent published OUT: its co-hosted readers get the same bytes now."""
-        for n in self.readers.get(src, ()):
-            n.on_out(src, data)
+        """An OUT sample of `src` (remote, or a hosted agent publishing now) to every hosted
+        agent subscribed to it: decoded and validated once per output width p2, then each
+        reader's table applies its own rules (old, ahead, duplicate) and counters."""
+        readers = self.readers.get(src)
+        if not readers:
+            return
+        done: dict[int, tuple] = {}
+        for n in readers:
+            p2 = n.nt.p2
+            got = done.get(p2)
+            if got is None:
+                buf = self._buf.get(p2)
+                if buf is None:
+                    buf = self._buf[p2] = np.zeros(p2)
+                try:
+                    got = (wire.decode_out(data, src, p2, buf), buf)
+                except wire.Invalid as exc:
+                    got = (None, exc.reason)
+                done[p2] = got
+            k, v = got
+            if k is None:
+                n.c.bad(v)
+            else:
+                n.nt.receive_decoded(src, k, v)
 
     def drop(self, node: AgentNode) -> None:
         """A hosted agent stops (its own state non-finite): its tokens go, as its process would."""

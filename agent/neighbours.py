@@ -98,6 +98,17 @@ class NeighbourTable:
         except wire.Invalid as exc:
             self.c.bad(exc.reason)
             return False
+        return self._store(ring, k, self._tmp)
+
+    def receive_decoded(self, src: int, k: int, value: np.ndarray) -> bool:
+        """An OUT sample of node `src` already decoded and validated by wire.decode_out for
+        this table's p2 (a host decodes once for all its agents): the same rules as receive."""
+        ring = self.rings.get(src)
+        if ring is None:
+            return False
+        return self._store(ring, k, value)
+
+    def _store(self, ring: NeighbourRing, k: int, value: np.ndarray) -> bool:
         if k < self.lo:
             if k >= ring.first_needed:        # needed once, and too late (or replayed)
                 self.c.bad("old_step")
@@ -110,7 +121,7 @@ class NeighbourTable:
             self.c.bad("duplicate")
             return False
         ring.steps[slot] = k
-        ring.vals[slot] = self._tmp
+        ring.vals[slot] = value
         self.c.received += 1
         return True
 

@@ -162,3 +162,23 @@ def test_set_window_rebuilds_rings_and_keeps_first_needed(H):
     t.set_window(H)
     assert t.rings[2].H == H and not t.rings[2].has(1) and t.rings[6].first_needed == 30
     assert t.cur_rings == (t.rings[2],)
+
+
+def test_receive_decoded_applies_the_same_rules_as_receive():
+    # a host decodes a sample once for all its agents (agent/host.py): the table rules after
+    # the decode (window, duplicate, ahead, old step, no ring) must be receive's, sample by sample
+    samples = [(2, 3, [1.0, 2.0], [0.25, 0.5]), (2, 3, [9.0, 9.0], [0.0, 0.0]), (2, 7, [0, 0], [0, 0]),
+               (2, 8, [0, 0], [0, 0]), (7, 5, [0, 0], [0, 0]), (0, 4, [0.5, 0.5], None)]
+    a, ca = table()
+    b, cb = table()
+    buf = np.zeros(P2)
+    for lo in (0, 5):
+        a.lo = b.lo = lo
+        for src, k, yd, yhat in samples:
+            data = out(src, k, yd, yhat)
+            got_b = b.receive_decoded(src, wire.decode_out(data, src, P2, buf), buf)
+            assert a.receive(src, data) == got_b, (lo, src, k)
+    assert ca.as_dict() == cb.as_dict() and ca.received == 4      # 3, 7, leader 4; then 8 (lo 5)
+    for j in (0, 2):
+        np.testing.assert_array_equal(a.rings[j].steps, b.rings[j].steps)
+        np.testing.assert_array_equal(a.rings[j].vals, b.rings[j].vals)
