@@ -23,8 +23,8 @@ CLIENT_CONNECT_WAIT = 30.0      # s a client waits in open() for its router
 
 def add_zenoh_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("zenoh")
-    g.add_argument("-m", "--mode", choices=("peer", "client", "router"), default="peer",
-                   help="zenoh session mode (default: peer)")
+    g.add_argument("-m", "--mode", choices=("peer", "client", "router"), default=None,
+                   help="zenoh session mode (default: the config file's, else peer)")
     g.add_argument("-e", "--connect", action="append", default=[], metavar="ENDPOINT",
                    help="endpoint to connect to, e.g. tcp/10.0.0.1:7447 (repeatable)")
     g.add_argument("-l", "--listen", action="append", default=[], metavar="ENDPOINT",
@@ -48,7 +48,11 @@ def make_config(args: argparse.Namespace) -> zenoh.Config:
     except Exception as exc:
         raise ScenarioError(f"cannot load zenoh config {path}: {exc}") from None
     try:
-        conf.insert_json5("mode", json.dumps(args.mode))
+        if args.mode is not None or conf.get_json("mode") in ("null", ""):
+            args.mode = args.mode or "peer"
+            conf.insert_json5("mode", json.dumps(args.mode))
+        else:
+            args.mode = json.loads(conf.get_json("mode"))
         if args.connect:
             conf.insert_json5("connect/endpoints", json.dumps(args.connect))
         if args.listen:

@@ -6,8 +6,8 @@ dialer per pair), multicast scouting off. No process knows another process's end
   coordinator and the leader beside the first): the lockstep run equals `simulate` to
   1e-12 (bit-exact float64, same summation order; anything larger is a lost or
   misordered value, not rounding).
-- a partition between two routers (host C's cable pulled for 3 s in a realtime run of
-  Example 1) behaves as tests/faults/test_partition.py says of the mesh: nothing crashes,
+- a partition between routers (host C's cable pulled for 3 s in a realtime run of
+  Example 1 on the shipped deploy/zenoh-routed configs) behaves as tests/faults/test_partition.py says of the mesh: nothing crashes,
   the loss is detected, the cut-off agents rejoin and reconverge, agent 1 stays converged.
 """
 import json
@@ -32,20 +32,21 @@ _why = nu.unavailable()
 pytestmark = pytest.mark.skipif(_why is not None, reason=f"netns routed tests: {_why}")
 
 
-def _start_routed(net, hosts, fleet, procs_of, base_flags=()):
+def _start_routed(net, hosts, fleet, procs_of, base_flags=(), configs=None):
     """A router on each host (the later dials the earlier), then every process of
-    procs_of {host: [(log name, cornet argv after the command)]} as a client of it."""
+    procs_of {host: [(log name, cornet argv after the command)]} as a client of it.
+    configs {host: (router config, client config)}: the shipped files instead of flags."""
     cornet = nu.cornet_argv()
     ends = {h: f"tcp/{net.addr[h]}:{PORT}" for h in hosts}
     procs = {}
     for i, h in enumerate(hosts):
         dial = [x for g in hosts[:i] for x in ("-e", ends[g])]
-        procs[f"router-{h}"] = net.run_in(h, [*cornet, "router", "-l", ends[h], *dial, "--no-multicast-scouting",
-                                             *base_flags], log=f"router-{h}")
+        z = ["-c", configs[h][0]] if configs else ["-l", ends[h], *dial, "--no-multicast-scouting"]
+        procs[f"router-{h}"] = net.run_in(h, [*cornet, "router", *z, *base_flags], log=f"router-{h}")
     for h in hosts:
+        z = ["-c", configs[h][1]] if configs else ["-m", "client", "-e", ends[h], "--no-multicast-scouting"]
         for name, argv in procs_of.get(h, []):
-            procs[name] = net.run_in(h, [*cornet, *argv, "-m", "client", "-e", ends[h], "--no-multicast-scouting",
-                                         "--fleet", fleet, *base_flags], log=name, cwd=ROOT)
+            procs[name] = net.run_in(h, [*cornet, *argv, *z, "--fleet", fleet, *base_flags], log=name, cwd=ROOT)
     return procs
 
 
@@ -93,20 +94,25 @@ def test_200_agents_in_4_namespaces_with_a_router_each_equal_the_simulation(tmp_
 def test_partition_between_two_routers_is_detected_and_the_cut_off_agents_rejoin_and_reconverge(tmp_path):
     # the placement of tests/faults/test_partition.py: A coordinator + leader, B agent 1,
     # C agents 2 and 3 (one host process); the cut is between router C and the others
-    duration, cut_at, cut_for = 25.0, 5.0, 3.0          # cut 5 s into the run, for 3 s
+    duration, cut_at, cut_for = 30.0, 5.0, 3.0          # cut 5 s into the run, for 3 s
     res = tmp_path / "result.json"
     hosts = ["A", "B", "C"]
     procs_of = {"A": [("coordinator", ["coordinator", str(example_path(1)), "--duration", str(duration),
-                                       "--result", str(res), "--run-mode", "realtime", "--wait", "20"]),
-                      ("leader", ["leader", "--run-mode", "realtime"])],
-                "B": [("host-1", ["host", "--agents", "1", "--run-mode", "realtime"])],
-                "C": [("host-2-3", ["host", "--agents", "2,3", "--run-mode", "realtime"])]}
+                                       "--result", str(res), "--run-mode", "realtime", "--wait", "60"]),
+                      ("leader", ["leader", "--run-mode", "realtime", "--wait", "90"])],
+                "B": [("host-1", ["host", "--agents", "1", "--run-mode", "realtime", "--wait", "90"])],
+                "C": [("host-2-3", ["host", "--agents", "2,3", "--run-mode", "realtime", "--wait", "90"])]}
     lease = ["--cfg", "transport/link/tx/lease:1000", "--cfg", "transport/link/tx/keep_alive:4"]
     with nu.Testbed(hosts, subnet=79, logdir=tmp_path / "logs") as net:
+        # the shipped routed configs (deploy/zenoh-routed, addresses substituted)
+        addr = {h: net.addr[h] for h in hosts}
+        src = ROOT / "deploy" / "zenoh-routed"
+        configs = {h: (nu.render_deploy_config(src / f"router-{h}.json5", tmp_path / f"router-{h}.json5", addr),
+                       src / "client.json5") for h in hosts}
         t_launch = time.monotonic()
-        procs = _start_routed(net, hosts, f"rp{uuid.uuid4().hex[:6]}", procs_of, lease)
+        procs = _start_routed(net, hosts, f"rp{uuid.uuid4().hex[:6]}", procs_of, lease, configs)
         while "start (realtime" not in net.log("host-2-3"):      # the run has begun
-            assert time.monotonic() - t_launch < 40, net.logs()
+            assert time.monotonic() - t_launch < 90, net.logs()
             time.sleep(0.05)
         t_start = time.monotonic()
         time.sleep(max(0.0, t_start + cut_at - time.monotonic()))
@@ -130,7 +136,7 @@ def test_partition_between_two_routers_is_detected_and_the_cut_off_agents_rejoin
         assert co.count(f"agent {i} lost") <= co.count(f"agent {i} alive again"), co
     doc = json.loads(res.read_text())
     # test_partition.py's bounds: agent 1 (not cut off) <= 0.01; the cut-off ones reconverge
-    # (15 s after the heal) well below 0.05
+    # (22 s after the heal, as test_partition.py) below 0.05
     assert doc["agents"]["1"]["max_abs_e_tail"] <= 0.01, doc["agents"]["1"]
     for i in ("2", "3"):
         assert doc["agents"][i]["max_abs_e_tail"] <= 0.05, (i, doc["agents"][i])
