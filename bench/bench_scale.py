@@ -10,7 +10,8 @@ For N generated agents (Example 1's plant types; chain / star switched every 2 s
 it measures lockstep steps/s (the coordinator's, first grant to the end), launch to the
 first step (`cornet run` start to the coordinator's first grant) and the peak total RSS of
 every process of the fleet (sampled from /proc every 0.2 s). With --realtime it also runs
-100 agents in hosts of 25 behind 4 routers at 100 Hz for 60 s and counts overruns.
+100 agents in hosts of 25 behind 4 routers at 100 Hz for 60 s and counts overruns; with
+--cost N, N agents in one host against `simulate` of the same fleet (the math alone).
 Writes bench/scale.png (the growth curves) and prints a markdown table for docs/runtime.md.
 """
 from __future__ import annotations
@@ -67,18 +68,21 @@ def _rss(pids) -> int:
 
 def run(scenario: Path, extra: list[str], timeout: float) -> dict:
     """One `cornet run --json`: its result document plus the peak RSS of the whole tree."""
+    # output to files, not pipes: a 200-agent result document is larger than a pipe's buffer
+    out_f, err_f = tempfile.TemporaryFile("w+"), tempfile.TemporaryFile("w+")
     p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "run", str(scenario), "--json", *extra],
-                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+                         cwd=ROOT, stdout=out_f, stderr=err_f, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
     peak, t_end = 0, time.monotonic() + timeout
     while p.poll() is None:
         peak = max(peak, _rss(_tree(p.pid)))
         if time.monotonic() > t_end:
             p.terminate()
-            p.communicate(timeout=30)
+            p.wait(timeout=30)
             return {"error": f"no result within {timeout:.0f} s"}
         time.sleep(0.2)
-    out, err = p.communicate()
+    out_f.seek(0)
+    err_f.seek(0)
+    out, err = out_f.read(), err_f.read()
     if p.returncode != 0 or not out.strip():
         return {"error": (err.strip().splitlines() or ["?"])[-1][:120]}
     doc = json.loads(out)
@@ -94,6 +98,8 @@ def main() -> int:
     ap.add_argument("--timeout", type=float, default=400.0, help="seconds per run before it counts as failed")
     ap.add_argument("--realtime", action="store_true", help="also 100 agents realtime at 100 Hz for 60 s")
     ap.add_argument("--json", metavar="FILE", help="write every figure to FILE")
+    ap.add_argument("--cost", type=int, default=0, metavar="N", help="also N agents in ONE host vs `simulate` "
+                    "of the same fleet in this process (the math alone): steps/s side by side")
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
     tmp = Path(tempfile.mkdtemp(prefix="cornet-scale-"))
@@ -115,6 +121,22 @@ def main() -> int:
                            rss_mb=doc["rss_peak"] / 2**20, stale=doc["stale"], died=doc["died"])
             rows.append(row)
             print(json.dumps(row), flush=True)
+    cost = None
+    if args.cost:       # co-hosted per-step cost vs the math alone, side by side
+        n = args.cost
+        scen = tmp / f"fleet-{n}.toml"
+        scen.write_text(dumps(generated_fleet(n)))
+        from coordinator.simulate import simulate
+        from shared.design import design_fleet
+        from shared.scenario import load_scenario
+        fd = design_fleet(load_scenario(scen).with_overrides(duration=args.duration))
+        t = time.perf_counter()
+        simulate(fd, keep_states=False)
+        sim_rate = fd.scenario.duration / fd.scenario.dt / (time.perf_counter() - t)
+        doc = run(scen, ["--duration", str(args.duration), "--agents-per-process", str(n)], args.timeout)
+        cost = {"n": n, "simulate_steps_per_s": sim_rate, "host_steps_per_s": doc.get("steps_per_s"),
+                "ratio": (doc["steps_per_s"] / sim_rate) if doc.get("steps_per_s") else None}
+        print(json.dumps({"cost": cost}), flush=True)
     rt = None
     if args.realtime:
         scen = tmp / "fleet-100.toml"
@@ -143,7 +165,7 @@ def main() -> int:
         print(f"\nmarginal RSS per co-hosted agent (hosts, N {a} -> {b}): "
               f"{(ok[(b, 'hosts')]['rss_mb'] - ok[(a, 'hosts')]['rss_mb']) / (b - a):.2f} MB")
     if args.json:
-        Path(args.json).write_text(json.dumps({"rows": rows, "realtime_100": rt}, indent=1))
+        Path(args.json).write_text(json.dumps({"rows": rows, "realtime_100": rt, "cost": cost}, indent=1))
     plot(rows, ROOT / "bench" / "scale.png")
     return 0
 

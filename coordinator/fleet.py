@@ -278,7 +278,7 @@ def _run(args) -> int:
                                      procs, restart, args.mode, seed=args.fault_seed,
                                      cohosted={aid: set(g) for g in groups for aid in g})
             injector.start()
-        budget = 60.0 + (K * sc.dt if args.mode == "realtime" else K / 200.0)
+        budget = 60.0 + (K * sc.dt if args.mode == "realtime" else K / 200.0) + 0.5 * len(names)   # start-up
         budget += sum(10.0 for f in plan.faults if f.kind in ("kill", "pause"))
         failed: dict[str, int] = {}
         expected = (lambda c: injector is not None and c.p.pid in injector.expected_exit)
