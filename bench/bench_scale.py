@@ -100,7 +100,11 @@ def main() -> int:
     ap.add_argument("--json", metavar="FILE", help="write every figure to FILE")
     ap.add_argument("--cost", type=int, default=0, metavar="N", help="also N agents in ONE host vs `simulate` "
                     "of the same fleet in this process (the math alone): steps/s side by side")
+    ap.add_argument("--replot", metavar="FILE", help="only redraw bench/scale.png from a --json FILE")
     args = ap.parse_args()
+    if args.replot:
+        plot(json.loads(Path(args.replot).read_text())["rows"], ROOT / "bench" / "scale.png")
+        return 0
     sizes = [int(s) for s in args.sizes.split(",")]
     tmp = Path(tempfile.mkdtemp(prefix="cornet-scale-"))
     rows = []
@@ -174,7 +178,7 @@ def plot(rows, path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(1, 3, figsize=(13, 3.8))
+    fig, ax = plt.subplots(1, 3, figsize=(16, 3.8))
     for shape, mark in (("mesh", "o-"), ("hosts", "s-"), ("routed", "^-")):
         pts = [r for r in rows if r["shape"] == shape and "error" not in r]
         if not pts:
@@ -190,8 +194,13 @@ def plot(rows, path: Path) -> None:
         a.set_xscale("log")
         a.set_yscale("log")
     ax[0].legend()
+    # what limits each shape (docs/runtime.md, "Scale"), and the points that did not complete
+    failed = [f"{r['shape']} N={r['n']}: {r['error'][:40].strip()}" for r in rows if "error" in r]
+    notes = ["limits: CPU of 2 shared cores (every shape);", "mesh: n^2 links, 1 process + session per agent;",
+             "routed: one more relay hop per remote value"] + (["not completed:"] + failed if failed else [])
+    ax[2].text(1.03, 0.98, "\n".join(notes), transform=ax[2].transAxes, va="top", fontsize=7)
     fig.suptitle("cornet fleets on one 2-core machine: one process per agent (mesh) vs hosts of 25")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 0.86, 1))
     fig.savefig(path, dpi=110)
 
 
