@@ -1,4 +1,41 @@
+"""Suite-wide rules.
+
+- ``tests/`` is on sys.path (helpers: netns_util, zenoh_util, scenario_util).
+- A test marked ``netns`` needs root and ``ip netns`` (tests/netns_util.py). Where they
+  are missing it is skipped with the reason, unless ``CORNET_REQUIRE_NETNS=1`` (set by
+  ``.ci/run``): then it fails, so a green CI run means the multi-host tests ran.
+"""
+import functools
+import os
 import sys
 from pathlib import Path
 
+import pytest
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+REQUIRE_NETNS = "CORNET_REQUIRE_NETNS"
+
+
+@functools.cache
+def _netns_unavailable() -> str | None:
+    import netns_util
+    return netns_util.unavailable()
+
+
+def netns_verdict(why: str | None, required: bool) -> tuple[str, str] | None:
+    """What to do with a netns test: None (run it), ("skip", reason) or ("fail", reason)."""
+    if why is None:
+        return None
+    if required:
+        return "fail", f"network-namespace test cannot run ({why}) and {REQUIRE_NETNS}=1 requires it"
+    return "skip", f"network-namespace test: {why} (set {REQUIRE_NETNS}=1 to make this a failure)"
+
+
+def pytest_runtest_setup(item):
+    if item.get_closest_marker("netns") is None:
+        return
+    verdict = netns_verdict(_netns_unavailable(), os.environ.get(REQUIRE_NETNS) == "1")
+    if verdict is not None:
+        what, reason = verdict
+        (pytest.fail if what == "fail" else pytest.skip)(reason)

@@ -35,8 +35,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SCEN = ROOT / "scenarios" / "paper-example-1.toml"
 TOL = 1e-12
 
-_why = nu.unavailable()
-pytestmark = pytest.mark.skipif(_why is not None, reason=f"netns fleet tests: {_why}")
+# skipped without root / ip netns, a failure then under CORNET_REQUIRE_NETNS=1 (tests/conftest.py)
+pytestmark = [pytest.mark.netns, pytest.mark.slow]
 
 
 @pytest.fixture(scope="module")

@@ -18,13 +18,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-pytest.importorskip("rerun")
-from rerun.chunk import RrdReader  # noqa: E402
+from rerun.chunk import RrdReader  # a required dependency (pyproject.toml): imported plainly
 
-from agent.plant import tracking_error  # noqa: E402
-from coordinator.recorder import AgentSideLogger, FleetRecorder  # noqa: E402
+from agent.plant import tracking_error
+from coordinator.recorder import AgentSideLogger, FleetRecorder
 from zenoh_util import free_port  # noqa: F401 (also used by test_recorder_live)
-from shared.bundle import AgentBundle, LeaderBundle  # noqa: E402
+from shared.bundle import AgentBundle, LeaderBundle
 
 ROOT = Path(__file__).resolve().parents[1]
 RERUN = Path(sys.executable).with_name("rerun")
@@ -318,7 +317,7 @@ def test_rrd_is_complete_after_signal_midway(tmp_path, sig):
 def test_paper_example_1_recording_equals_the_simulation(tmp_path):
     """A recording of Example 1 fed step by step holds what the reference simulator
     computes: y_d and u bit for bit, e (computed by the recorder) to rounding."""
-    design = pytest.importorskip("shared.design")
+    from shared import design
     from coordinator.record_sim import feed_simulation
     from coordinator.simulate import simulate
     from shared.scenario import load_scenario

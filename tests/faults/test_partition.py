@@ -32,8 +32,8 @@ SCEN = ROOT / "scenarios" / "paper-example-1.toml"
 DURATION = 30.0
 CUT_AT, CUT_FOR = 9.0, 3.0          # wall seconds after launch (start-up ~2 s), seconds down
 
-_why = nu.unavailable()
-pytestmark = pytest.mark.skipif(_why is not None, reason=f"partition tests: {_why}")
+# skipped without root / ip netns, a failure then under CORNET_REQUIRE_NETNS=1 (tests/conftest.py)
+pytestmark = [pytest.mark.netns, pytest.mark.slow]
 
 
 @pytest.fixture(scope="module")
