@@ -94,16 +94,12 @@ def test_assignment_round_trip_and_rejects_bad_weights():
     data = wire.encode(wire.ASSIGN, -1, 600, "g2", [[j, a] for j, a in nb])
     assert wire.decode_assign(data) == (600, "g2", nb)
     for bad in ([[1, -1.0]], [[1, math.nan]], [["a", 1.0]], [[1]]):
-        try:
+        with pytest.raises(wire.Invalid) as exc:
             wire.decode_assign(wire.encode(wire.ASSIGN, -1, 0, "g", bad))
-        except wire.Invalid as exc:
-            assert exc.reason == "decode"
-        else:
-            raise AssertionError(bad)
-    try:
+        assert exc.value.reason == "decode", bad
+    with pytest.raises(wire.Invalid) as exc:
         wire.decode_assign(wire.encode(wire.ASSIGN, 5, 0, "g", []))   # not signed by the coordinator
-    except wire.Invalid as exc:
-        assert exc.reason == "sender"
+    assert exc.value.reason == "sender"
 
 
 def test_telemetry_batch_round_trip_and_refusals():
