@@ -11,9 +11,9 @@ ways are shown to work here:
   substituted), loaded with `-c FILE` and through $ZENOH_CONFIG;
 - gossip scouting alone: every process dials only the coordinator.
 
-Lockstep runs are compared with `coordinator.simulate.simulate` to 1e-12: the processes
-run the simulator's code on bit-exact float64 (docs/runtime.md), so a larger difference
-means a lost or misordered message, not rounding. The bundles come from
+Lockstep runs are compared with `coordinator.simulate.simulate` for exact equality: the
+processes run the simulator's code on bit-exact float64 (docs/runtime.md), so any
+difference means a lost or misordered message, not rounding. The bundles come from
 `cornet design --bundle DIR` (files) and, for some nodes, from the coordinator's
 queryable across the namespaces.
 """
@@ -33,7 +33,6 @@ from shared.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCEN = ROOT / "scenarios" / "paper-example-1.toml"
-TOL = 1e-12
 
 # skipped without root / ip netns, a failure then under CORNET_REQUIRE_NETNS=1 (tests/conftest.py)
 pytestmark = [pytest.mark.netns, pytest.mark.slow]
@@ -65,7 +64,8 @@ def _assert_equals_simulation(npz, sim, ids):
     for i in ids:
         for name, ref in (("e", sim.e[i]), ("x", sim.x[i]), ("u", sim.u[i]), ("z", sim.z[i])):
             assert not np.isnan(got[f"{name}_{i}"]).any(), f"agent {i}: {name} has steps without telemetry"
-            assert np.max(np.abs(got[f"{name}_{i}"] - ref)) <= TOL, f"agent {i}: {name} differs from simulate"
+            d = np.max(np.abs(got[f"{name}_{i}"] - ref))
+            assert np.array_equal(got[f"{name}_{i}"], ref), f"agent {i}: {name} differs from simulate by {d:.3g}"
 
 
 def test_lockstep_fleet_in_five_namespaces_with_full_mesh_flags_equals_simulation(bundles, tmp_path):

@@ -3,7 +3,7 @@
 Every process runs the same AgentStep / SimulatedPlant / LeaderStep code as the
 simulator, sums the neighbour terms in the same order (leader first, then by the
 schedule's order) and gets bit-exact float64 over the wire, so the trajectories are
-identical; the assertion allows 1e-12 (the issue's bound), not more. 13 s of scenario
+identical: the assertion is exact array equality (README: "bit for bit"). 13 s of scenario
 time covers the switches at 6 s and 12 s (the period is g1 6 s, g2 6 s, g3 6 s, g0 2 s).
 """
 import json
@@ -22,7 +22,6 @@ from shared.scenario import load_scenario
 from coordinator.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
-TOL = 1e-12
 
 
 def cornet(*args, timeout=90):
@@ -37,7 +36,8 @@ def _compare(scenario, npz, **over):
     for i in sc.agent_ids:
         for name, ref in (("e", sim.e[i]), ("x", sim.x[i]), ("u", sim.u[i]), ("z", sim.z[i])):
             assert not np.isnan(got[f"{name}_{i}"]).any(), f"agent {i}: {name} has steps without telemetry"
-            assert np.max(np.abs(got[f"{name}_{i}"] - ref)) <= TOL, f"agent {i}: {name} differs"
+            d = np.max(np.abs(got[f"{name}_{i}"] - ref))
+            assert np.array_equal(got[f"{name}_{i}"], ref), f"agent {i}: {name} differs from simulate by {d:.3g}"
     return sc
 
 

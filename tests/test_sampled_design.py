@@ -21,21 +21,29 @@ def _fleet(n, dt, delay, disc="exact"):
 @pytest.mark.parametrize("n", [1, 2, 3])
 @pytest.mark.parametrize("delay", [0, 1])
 def test_exact_regulation_at_the_samples_dt_10ms(n, delay):
-    """The per-agent path (the code the agents run) over 200 s: round-off at the samples."""
+    """The per-agent path (the code the agents run) over 200 s: round-off at the samples.
+    Measured max |e_i| over [180, 200] s: 7.4e-13 / 5.7e-13 (Ex. 1, delay 0 / 1), 3.0e-14 /
+    2.9e-14 (Ex. 2), 1.9e-13 / 1.9e-13 (Ex. 3). The bound 5e-12 is 7x the largest: the floor
+    is round-off of O(10) values through these maps, and another BLAS (summation order)
+    moves it by a small factor, never by orders of magnitude; an O(dt) regulation error
+    (the emulated design's 7e-3 on Ex. 2) is 1e9 times larger."""
     fd = _fleet(n, 0.01, delay)
     res = simulate(fd, keep_states=False)
-    assert res.max_abs_e_over(180.0) < 1e-10
+    assert res.max_abs_e_over(180.0) < 5e-12
     assert discrete_certificate(fd).rho < 1
 
 
 @pytest.mark.parametrize("n", [1, 2, 3])
 @pytest.mark.parametrize("delay", [0, 1])
 def test_exact_regulation_at_the_samples_dt_1ms(n, delay):
-    """200,000 steps: the fused path (tested equal to the per-agent path) keeps CI fast."""
+    """200,000 steps: the fused path (tested equal to the per-agent path) keeps CI fast.
+    Measured max |e_i| over [180, 200] s: 4.8e-12 / 3.7e-12 (Ex. 1, delay 0 / 1), 1.1e-13 /
+    1.3e-13 (Ex. 2), 5.1e-13 / 5.1e-13 (Ex. 3); bound 2e-11, 4x the largest (as above; ten
+    times the steps of the 10 ms test accumulate more round-off)."""
     fd = _fleet(n, 0.001, delay)
     run = simulate_fused(fd)
     tail = run["t"] >= 180.0
-    assert max(np.abs(e[tail]).max() for e in run["e"].values()) < 1e-10
+    assert max(np.abs(e[tail]).max() for e in run["e"].values()) < 2e-11
     assert discrete_certificate(fd).rho < 1
 
 
@@ -48,10 +56,32 @@ def test_empty_graph_does_not_grow_the_error(n):
     assert empty_graph_growth(fd, "continuous") > 0.5 or n == 2     # the continuous design grows (+0.7/s on Ex. 1)
 
 
-@pytest.mark.parametrize("n,goal", [(1, 0.90), (2, 0.90), (3, 0.79)])
-def test_converges_with_long_empty_graph_intervals(n, goal):
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_exact_design_tolerates_the_empty_graph_for_99_9_percent_of_each_period(n):
+    """README / docs/design.md: the exact design converges with the empty graph taking
+    >= 99.9 % of each 20 s period. critical_empty_share starts its bisection by certifying
+    0.999 itself (the monodromy is exact, no tolerance) and returns 0.999 when that holds."""
     fd = _fleet(n, 0.01, 0)
-    assert critical_empty_share(fd, "exact", tol=0.02) >= goal
+    assert critical_empty_share(fd, "exact") == 0.999
+
+
+@pytest.mark.parametrize("n,share", [(1, 0.261), (2, 0.999), (3, 0.402)])
+def test_continuous_design_tolerates_this_empty_share(n, share):
+    """README: the continuous design tolerates 26 %, >= 99.9 %, 40 % empty time. Bisection
+    to tol = 0.005 of the exact certificate: the result is within 0.005 below the true
+    share; measured 0.2615 / 0.999 / 0.402."""
+    fd = _fleet(n, 0.01, 0)
+    got = critical_empty_share(fd, "continuous")
+    assert share - 0.006 <= got <= share + 0.006, got
+
+
+@pytest.mark.parametrize("dt", [0.01, 0.001])
+def test_continuous_design_emulated_at_the_step_diverges_on_example_1(dt):
+    """README: the continuous design run at 10 ms diverges on Example 1 (docs/design.md: also
+    at 1 ms). The monodromy of the emulated fixed-step maps: measured rho 1e304 (10 ms),
+    2.8e76 (1 ms); rho > 1e6 means |e| grows a millionfold per 20 s period."""
+    sc = load_scenario(example_path(1)).with_overrides(dt=dt, discretization="emulate")
+    assert discrete_certificate(design_fleet(sc)).rho > 1e6
 
 
 def _scalar_bundle(delay):

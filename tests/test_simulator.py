@@ -54,13 +54,17 @@ def _per_period_rate(t, e, P, p0, p1):
 @pytest.mark.parametrize("n", [1, 2, 3])
 def test_certificate_decay_rate_matches_a_long_simulation(fleets, n):
     """Slope of log(max |e| per period) over periods 1-4 (before round-off, ~1e-12, is
-    reached) against ln(rho)/period of the monodromy: within 10 %."""
+    reached) against ln(rho)/period of the monodromy: within 1 % (README's claim).
+    Measured: 0.68 % (Ex. 1: -0.2647 vs -0.2629 /s), 0.29 %, 0.14 %. Both sides are
+    deterministic (no round-off at |e| ~ 1e-1 .. 1e-5), so the margin only has to cover
+    the fit itself, which uses the same four periods every time; a slope over a window that
+    reaches into round-off (periods 1-5) differs by up to 4 % (not claimed)."""
     fd = fleets[n]
     cert = discrete_certificate(fd)
     run = simulate_fused(fd)
     measured = _per_period_rate(run["t"], run["e"], fd.scenario.switching.period, 1, 5)
     assert cert.converges
-    assert abs(measured - cert.decay_rate) < 0.1 * abs(cert.decay_rate)
+    assert abs(measured - cert.decay_rate) < 0.01 * abs(cert.decay_rate), (measured, cert.decay_rate)
 
 
 def test_example1_eps_verdicts_and_simulation_agree(fleets):
