@@ -9,6 +9,7 @@ from shared.scenario import load_scenario
 from coordinator.certify import continuous_certificate, discrete_certificate
 from coordinator.reference import continuous_ode, continuous_reference, simulate_fused
 from coordinator.simulate import simulate
+from paper_closed_loop import PaperClosedLoop
 from test_design_bad_input import cornet
 
 
@@ -35,14 +36,49 @@ def test_continuous_reference_regulates(fleets, n):
     assert max(np.abs(e[tail]).max() for e in ref["e"].values()) < 1e-8
 
 
+def _paper_loop_radau(fd, T, t_eval):
+    """The closed loop of the paper's equations (tests/paper_closed_loop.py) by Radau,
+    restarted at each switching instant of the scenario's sequence."""
+    from scipy.integrate import solve_ivp
+    sc = fd.scenario
+    loop = PaperClosedLoop(fd)
+    s = loop.state0()
+    S = np.zeros((t_eval.size, loop.N))
+    t0 = 0.0
+    for g, d in sc.switching.sequence * int(np.ceil(T / sc.switching.period)):
+        t1 = min(t0 + d, T)
+        adj = sc.graphs[g].adjacency
+        J = loop.jacobian(adj)         # the paper's right-hand side applied to the unit vectors
+        y = np.random.default_rng(0).normal(size=loop.N)
+        assert np.allclose(J @ y, loop.rhs(y, adj), rtol=1e-12, atol=1e-9 * np.abs(J).max())   # it is linear
+        sel = np.flatnonzero((t_eval >= t0) & (t_eval < t1))
+        pts = np.append(t_eval[sel], t1)
+        sol = solve_ivp(lambda t, y: J @ y, (t0, t1), s, method="Radau", t_eval=pts, jac=J,
+                        rtol=1e-10, atol=1e-12)
+        assert sol.success, sol.message
+        S[sel] = sol.y[:, :-1].T
+        s, t0 = sol.y[:, -1], t1
+        if t0 >= T:
+            break
+    return loop.errors(S)
+
+
 @pytest.mark.parametrize("n", [1, 2, 3])
-def test_continuous_reference_agrees_with_radau(fleets, n):
+def test_continuous_reference_agrees_with_the_paper_equations_integrated_by_radau(fleets, n):
+    """coordinator.reference (expm of the project's generator) against the right-hand side
+    written from the paper's equations in the test (unified, Case I, Case II on Examples 1,
+    2, 3), integrated by Radau at rtol 1e-10. 1e-6 on |e| <= ~25: Radau's global error on
+    the high-gain loop (eps^-nbar = 1.6e4 on Ex. 1) is ~1e-8 here; the continuous
+    reference's expm products are exact to ~1e-9."""
     fd = fleets[n]
     T = 8.0                        # covers the g1 -> g2 switch at 6 s; Radau is slow on the high-gain loop
     ref = continuous_reference(fd, T, 0.01)
-    ode = continuous_ode(fd, T, ref["t"], method="Radau", rtol=1e-10, atol=1e-12)
+    sel = ref["t"] < T
+    paper = _paper_loop_radau(fd, T, ref["t"][sel])
     for i in ref["e"]:
-        assert np.max(np.abs(ref["e"][i] - ode["e"][i])) < 1e-6
+        d = np.max(np.abs(ref["e"][i][sel] - paper[i]))
+        print(f"example {n} agent {i}: max |e_ref - e_paper| = {d:.2e}")
+        assert d < 1e-6, (i, d)
 
 
 def _per_period_rate(t, e, P, p0, p1):

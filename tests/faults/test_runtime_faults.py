@@ -7,6 +7,7 @@ The lease is 500 ms (`--lease 500`, Zenoh's transport/link/tx/lease) so that a p
 agent is lost in about half a second. Each run bounds its own time (subprocess timeout);
 `cornet run` kills its children on every exit path."""
 import json
+import re
 import subprocess
 import sys
 
@@ -28,10 +29,36 @@ def _run(tmp_path, faults, *extra, timeout=150):
     plan.write_text(dumps({"fault": faults}))
     npz = tmp_path / "run.npz"
     r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", SCEN, "--faults", str(plan), "--json",
-                        "--lease", "500", "--save", str(npz), *extra], cwd=ROOT, capture_output=True, text=True,
-                       timeout=timeout)
+                        "--lease", "500", "--save", str(npz), "--logs", str(tmp_path / "logs"), *extra], cwd=ROOT,
+                       capture_output=True, text=True, timeout=timeout)
     assert r.stdout, r.stderr
     return r, json.loads(r.stdout), np.load(npz)
+
+
+def _log(tmp_path, name):
+    p = tmp_path / "logs" / f"{name}.err"
+    return p.read_text(errors="replace") if p.exists() else ""
+
+
+def _fault_free_tail(duration, last_steps=None):
+    """max |e_i| of the simulation without faults: over the last 10 % of the run (the run
+    document's max_abs_e_tail), or over the last `last_steps` steps."""
+    sc = load_scenario(example_path(1)).with_overrides(duration=duration)
+    sim = simulate(design_fleet(sc))
+    n = last_steps or max(1, int(round(duration / sc.dt)) // 10)
+    return {str(i): float(np.abs(sim.e[i][-n:]).max()) for i in sc.agent_ids}
+
+
+def _assert_detection_times(kill, pause):
+    """A SIGKILLed agent's sockets close at once: its token goes in milliseconds (measured
+    0.007-0.01 s), far below the lease; a detection at or above the lease would mean the
+    closed socket went unnoticed. A paused agent keeps its sockets open and is lost when the
+    500 ms lease expires (measured 0.45-0.50 s): not before half a lease, and at most 1 s
+    after it (Zenoh checks the lease every keep-alive, lease/4 = 125 ms; the rest is slack
+    for a coordinator starved of CPU on two shared cores). Without the --lease option the
+    default lease (10 s) would fail this bound."""
+    assert kill["detected_at"] is not None and kill["detected_at"] < LEASE, kill
+    assert pause["detected_at"] is not None and LEASE / 2 <= pause["detected_at"] <= LEASE + 1.0, pause
 
 
 def _reasons(doc):
@@ -74,15 +101,27 @@ def test_lockstep_kill_restart_and_pause_are_detected_and_the_agents_rejoin_and_
     assert r.returncode == 0, r.stderr
     assert doc["failed"] == {} and doc["died"] == [] and doc["lost_by_fault"] == []
     kill, pause = doc["faults"]
-    assert kill["detected_at"] is not None and kill["detected_at"] < LEASE      # socket closed: at once
-    assert pause["detected_at"] is not None and pause["detected_at"] < LEASE + 0.3   # the lease
+    # docs/faults.md: lockstep holds the fleet so that kills and pauses happen at their
+    # planned steps (kill at 5 s = step 500, pause at 12 s = step 1200), and the agent
+    # rejoins at the step after the fault's end (600 -> 601, 1300 -> 1301)
+    assert kill["enacted_step"] == 500 and pause["enacted_step"] == 1200, (kill, pause)
+    assert "rejoined at step 601;" in kill["effect"] and "rejoined at step 1301;" in pause["effect"], (kill, pause)
+    _assert_detection_times(kill, pause)
     assert kill["recovered_at"] is not None and pause["recovered_at"] is not None
     assert doc["agents"]["2"]["rejoins"] >= 1 and doc["agents"]["3"]["rejoins"] >= 1
     assert sum(a["absent_dead"] for a in doc["agents"].values()) > 0       # absent edges, counted
-    # reconverged: the restarted observer starts afresh, 45 s later |e| is back near 0
-    # (fault-free tail over the same window: ~1e-5 to 1e-4)
+    # the restarted agent restored plant and observer from its checkpoint (written every 25
+    # steps: the last one at most 25 steps before the kill) and predicted them to step 601
+    m = re.search(r"rejoins at step (\d+): plant and observer from the checkpoint of step (\d+)",
+                  _log(tmp_path, "agent-2-restart1"))
+    assert m and int(m.group(1)) == 601 and 475 <= int(m.group(2)) <= 500, _log(tmp_path, "agent-2-restart1")
+    # docs/faults.md: back at the fault-free error level. Measured tails (last 6 s):
+    # 7.5e-7 / 5.2e-6 / 4.7e-6 against the fault-free 6.7e-7 / 4.7e-6 / 4.4e-6 (ratio
+    # 1.07-1.12): the checkpoint's estimate error, propagated by the model, is all the
+    # fault leaves. Factor 2 covers the checkpoint step (up to 25 steps before the kill).
+    free = _fault_free_tail(60.0)
     for aid, a in doc["agents"].items():
-        assert a["max_abs_e_tail"] < 1e-2, (aid, a["max_abs_e_tail"])
+        assert a["max_abs_e_tail"] <= 2 * free[aid], (aid, a["max_abs_e_tail"], free[aid])
     th = doc["theory"]
     assert th["predicted_converges"] and th["measured_converges"] and th["agree"]
 
@@ -114,18 +153,22 @@ def test_realtime_fault_of_every_kind_survived_counted_detected_and_reconverged(
     assert r.returncode == 0, r.stderr
     assert doc["failed"] == {} and doc["died"] == []
     kill, pause, inject, drop = doc["faults"]
-    assert kill["detected_at"] < LEASE and pause["detected_at"] < LEASE + 0.3
+    # realtime: the injector acts once the run's clock (epoch) reaches the planned step
+    for f, k in ((kill, 200), (pause, 500), (inject, 100)):
+        assert f["enacted_step"] is not None and f["enacted_step"] >= k, (f, _log(tmp_path, "coordinator"))
+    _assert_detection_times(kill, pause)
     assert kill["recovered_at"] is not None and pause["recovered_at"] is not None
     reasons = _reasons(doc)
     for reason in ("decode", "version", "dims", "nonfinite", "sender"):
         assert reasons.get(reason, 0) > 0, reasons
     assert reasons.get("old_step", 0) + reasons.get("duplicate", 0) > 0, reasons   # replays dropped
     assert sum(a["absent_dead"] for a in doc["agents"].values()) > 0
+    # back at the fault-free level 15 s after the last fault: max |e_i| over the last 2.5 s
+    # against the simulation without faults (1.7e-3 / 7.2e-3 / 1.3e-2). Measured with the
+    # faults: 2.5e-3 / 1.3e-2 / 1.5e-2 (ratio 1.1-1.8); factor 3 for the overruns a loaded
+    # machine adds (each one a step of held u).
+    free = _fault_free_tail(25.0, last_steps=250)
     for aid in ("1", "2", "3"):
-        e = np.abs(got[f"e_{aid}"])
-        after = e[1000:]           # from 10 s, after every fault
-        peak = np.nanmax(after[:500])
-        # the fleet decays |e| ~10x per 10 s on this example: 15 s after the faults the
-        # last 2.5 s must be well below the level just after them
-        assert np.nanmax(e[-250:]) <= 0.2 * peak, (aid, np.nanmax(e[-250:]), peak)
+        tail = np.nanmax(np.abs(got[f"e_{aid}"][-250:]))
+        assert tail <= 3 * free[aid], (aid, tail, free[aid])
     assert doc["theory"]["agree"] is True
