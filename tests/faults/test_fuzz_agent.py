@@ -2,7 +2,7 @@
 hypothesis-generated payloads (random bytes, random msgpack structures, mutated valid
 messages) on the output keys the agents listen to, while a lockstep fleet runs. Every
 agent keeps running and its results stay correct: the run equals the simulation to
-1e-12, so no fuzzed payload was ever used.
+exactly (bit for bit), so no fuzzed payload was ever used.
 
 The one thing no receiver can tell from a genuine sample is a well-formed OUT of a step it
 still needs, forged by somebody else (samples are not authenticated, docs/faults.md); the
@@ -127,5 +127,5 @@ def test_agents_survive_ten_thousand_fuzzed_payloads_with_correct_results(tmp_pa
     sc = load_scenario(example_path(1)).with_overrides(duration=DURATION)
     sim = simulate(design_fleet(sc), keep_states=False)
     got = np.load(npz)
-    for i in sc.agent_ids:       # bit-exact code path: 1e-12 as in test_runtime_lockstep
-        assert np.max(np.abs(got[f"e_{i}"] - sim.e[i])) <= 1e-12, i
+    for i in sc.agent_ids:       # bit-exact code path: exactly equal, as in test_runtime_lockstep
+        assert np.array_equal(got[f"e_{i}"], sim.e[i]), (i, np.max(np.abs(got[f"e_{i}"] - sim.e[i])))

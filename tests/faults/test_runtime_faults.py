@@ -83,9 +83,10 @@ def test_lockstep_drop_link_and_inject_equal_the_simulation_of_the_experienced_s
     sc = load_scenario(example_path(1)).with_overrides(duration=40.0)
     fd = design_fleet(sc)
     sim = simulate(fd, faults=parse_faults(faults, sc.agent_ids, sc.dt))
-    # bit-exact code path and the drop announced as an assignment: 1e-12 as in test_runtime_lockstep
+    # bit-exact code path and the drop announced as an assignment: exactly equal, as in
+    # test_runtime_lockstep (a used bad sample or a drop a step off would show at once)
     for i in sc.agent_ids:
-        assert np.max(np.abs(got[f"e_{i}"] - sim.e[i])) <= 1e-12, i
+        assert np.array_equal(got[f"e_{i}"], sim.e[i]), (i, np.max(np.abs(got[f"e_{i}"] - sim.e[i])))
     reasons = _reasons(doc)
     for reason in ("decode", "version", "dims", "nonfinite", "sender", "old_step"):
         assert reasons.get(reason, 0) > 0, reasons
@@ -163,12 +164,14 @@ def test_realtime_fault_of_every_kind_survived_counted_detected_and_reconverged(
         assert reasons.get(reason, 0) > 0, reasons
     assert reasons.get("old_step", 0) + reasons.get("duplicate", 0) > 0, reasons   # replays dropped
     assert sum(a["absent_dead"] for a in doc["agents"].values()) > 0
-    # back at the fault-free level 15 s after the last fault: max |e_i| over the last 2.5 s
-    # against the simulation without faults (1.7e-3 / 7.2e-3 / 1.3e-2). Measured with the
-    # faults: 2.5e-3 / 1.3e-2 / 1.5e-2 (ratio 1.1-1.8); factor 3 for the overruns a loaded
-    # machine adds (each one a step of held u).
-    free = _fault_free_tail(25.0, last_steps=250)
+    # Reconverging, not "back at the fault-free level": realtime is not deterministic, and
+    # on this loaded machine the last 2.5 s were measured at 1.1-1.9x the fault-free level
+    # (simulation: 1.7e-3 / 7.2e-3 / 1.3e-2) with ~100 overruns, 2-3.4x with ~1,000 and up
+    # to 33x once. What holds in every run: the last 2.5 s are well below the level just
+    # after the faults (10-15 s); the fault-free ratio is 0.009-0.07, with faults measured
+    # 0.02-0.06, so 0.2 leaves a margin of 3 and still fails a fleet that stopped converging.
     for aid in ("1", "2", "3"):
-        tail = np.nanmax(np.abs(got[f"e_{aid}"][-250:]))
-        assert tail <= 3 * free[aid], (aid, tail, free[aid])
+        e = np.abs(got[f"e_{aid}"])
+        peak, tail = np.nanmax(e[1000:1500]), np.nanmax(e[-250:])
+        assert tail <= 0.2 * peak, (aid, tail, peak)
     assert doc["theory"]["agree"] is True
