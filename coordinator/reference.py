@@ -198,14 +198,14 @@ def continuous_ode(fd: FleetDesign, T: float, t_eval: np.ndarray, method: str = 
     S = np.zeros((t_eval.size, s.size))
     for t0, t1, g in switching_intervals(fd, T):
         G = gens[g]
-        sel = np.flatnonzero((t_eval >= t0 - 1e-12) & (t_eval <= t1 + 1e-12))
+        # the grid points in [t0, t1), then t1 itself: the state there starts the next
+        # interval, whether or not a grid point falls on it (or in the interval at all)
+        sel = np.flatnonzero((t_eval >= t0 - 1e-12) & (t_eval < t1 - 1e-12))
         sol = solve_ivp(lambda t, y: G @ y, (t0, t1), s, method=method, rtol=rtol, atol=atol,
-                        t_eval=t_eval[sel] if sel.size else None, jac=lambda t, y: G)
+                        t_eval=np.append(t_eval[sel], t1), jac=lambda t, y: G)
         if not sol.success:
             raise RuntimeError(sol.message)
-        if sel.size:
-            S[sel] = sol.y.T
-        s = sol.y[:, -1] if not sel.size or abs(t_eval[sel[-1]] - t1) > 1e-12 else sol.y[:, -1]
-        if sel.size == 0 or abs(sol.t[-1] - t1) > 1e-12:
-            s = solve_ivp(lambda t, y: G @ y, (t0, t1), s, method=method, rtol=rtol, atol=atol, jac=lambda t, y: G).y[:, -1]
+        S[sel] = sol.y[:, :-1].T
+        s = sol.y[:, -1]
+    S[t_eval >= T - 1e-12] = s
     return {"t": t_eval, "e": errors_from_states(fd, S, layout)}

@@ -49,7 +49,10 @@ def test_mixing_direction_is_removed(tmp_path):
     fd = design_fleet(sc)
     red = fd.continuous[1].reduction
     assert red.mixing and len(red.removed) == 1 and abs(red.removed[0]) < 1e-9
-    np.testing.assert_allclose(red.X @ np.ones(1 + 2)[:1].reshape(1, 1) if False else red.X[:, :1], [[1.0]], atol=1e-9)
+    # e = [w; x0] (x0 two states): the removed direction [x; w; x0] = [1; 1; 0; 0] is [X v; v]
+    # with v = [1, 0, 0], so X = [[1, 0, 0]] (xbar1 = x - w), and W maps it to zero
+    np.testing.assert_allclose(red.X, [[1.0, 0.0, 0.0]], atol=1e-9)
+    np.testing.assert_allclose(red.W @ np.array([1.0, 1.0, 0.0, 0.0]), np.zeros(red.W.shape[0]), atol=1e-9)
     assert any("mixing plant and exosystem" in w for w in fd.warnings)
     res = simulate(fd)
     assert res.max_abs_e_over(50.0) < 1e-8

@@ -81,6 +81,20 @@ def test_continuous_reference_agrees_with_the_paper_equations_integrated_by_rada
         assert d < 1e-6, (i, d)
 
 
+def test_ode_cross_check_on_a_grid_that_misses_switching_intervals(fleets):
+    """continuous_ode on a coarse grid: (0, 6) s ends between grid points, (6, 12) s holds
+    none, (12, 14) s ends on one. Each interval must start from the state at the previous
+    switching instant; it must equal the exact (expm) reference at those points. Example 2
+    (mild gains): Radau at rtol 1e-10 agrees with expm to ~1e-11 on it; 1e-8 leaves 1000x,
+    while re-integrating an interval from a wrong state is off by O(1)."""
+    fd = fleets[2]
+    ref = continuous_reference(fd, 14.0, 0.01)
+    idx = np.array([0, 300, 1300, 1400])
+    ode = continuous_ode(fd, 14.0, ref["t"][idx], method="Radau", rtol=1e-10, atol=1e-12)
+    for i in ref["e"]:
+        np.testing.assert_allclose(ode["e"][i], ref["e"][i][idx], rtol=0, atol=1e-8)
+
+
 def _per_period_rate(t, e, P, p0, p1):
     mags = np.max(np.stack([np.max(np.abs(v), axis=1) for v in e.values()]), axis=0)
     peaks = [mags[(t >= k * P) & (t < (k + 1) * P)].max() for k in range(p0, p1)]

@@ -1,7 +1,7 @@
 """Property-based fuzzing of live agents: a rogue Zenoh session sends more than 10,000
 hypothesis-generated payloads (random bytes, random msgpack structures, mutated valid
 messages) on the output keys the agents listen to, while a lockstep fleet runs. Every
-agent keeps running and its results stay correct: the run equals the simulation to
+agent keeps running and its results stay correct: the run equals the simulation
 exactly (bit for bit), so no fuzzed payload was ever used.
 
 The one thing no receiver can tell from a genuine sample is a well-formed OUT of a step it
