@@ -139,3 +139,48 @@ def test_predicting_skipped_steps_keeps_the_estimate_error_on_the_model():
     np.testing.assert_allclose(err(), np.linalg.matrix_power(b.Phi_open, n) @ e0, atol=1e-9)
     # without the prediction the observer would stand still: a gap of the size of the motion
     assert np.linalg.norm(b.W @ np.concatenate([pl.x, pl.w, ld.x0]) - b.E @ res.z[2][-1]) > 10 * np.linalg.norm(err())
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+@pytest.mark.parametrize("dt", [0.01, 0.001])
+def test_zoh_equals_scipy_cont2discrete(n, dt):
+    """shared.linalg.zoh against scipy.signal.cont2discrete (method "zoh") for every plant
+    (A_i, B_i) and every reduced model (Abar_i, Bbar_i) the exact design discretises, and the
+    bundles' Ad, Bd. Both are expm of [[A, B], [0, 0]] dt computed independently: agreement
+    to a few ulps of entries of size <= ~1 (1e-13)."""
+    from scipy.signal import cont2discrete
+    from shared.linalg import zoh
+    fd = _fleet(n, dt, 0)
+    for a in fd.scenario.agents:
+        red = fd.continuous[a.id].reduction
+        for A, B in ((a.A, a.B), (red.Abar, red.Bbar)):
+            Ad, Bd = zoh(A, B, dt)
+            Ad_ref, Bd_ref, *_ = cont2discrete((A, B, np.eye(A.shape[0]), np.zeros_like(B)), dt, method="zoh")
+            np.testing.assert_allclose(Ad, Ad_ref, rtol=0, atol=1e-13)
+            np.testing.assert_allclose(Bd, Bd_ref, rtol=0, atol=1e-13)
+        Ad_ref, Bd_ref, *_ = cont2discrete((a.A, a.B, np.eye(a.n), np.zeros_like(a.B)), dt, method="zoh")
+        np.testing.assert_allclose(fd.agents[a.id].Ad, Ad_ref, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(fd.agents[a.id].Bd, Bd_ref, rtol=0, atol=1e-13)
+
+
+def test_simulated_plant_equals_the_continuous_plant_under_held_u():
+    """The ground-truth plant the agents step (agent 2 of Example 1, unstable: eigenvalue +1)
+    driven by the simulator's own u for 300 steps (3 s, across the transient), against
+    x' = A x + B u integrated by solve_ivp (DOP853, rtol 1e-12) with u held over each step.
+    |x| reaches 14 here; measured max difference 8.7e-13 (the integrator's error): 1e-9
+    is a margin of 1000, while an Euler step is off by 0.46 (measured)."""
+    from scipy.integrate import solve_ivp
+    from agent.plant import SimulatedPlant
+    fd = _fleet(1, 0.01, 0)
+    steps = 300
+    res = simulate(fd, steps=steps)
+    a, b = fd.scenario.agents[1], fd.agents[2]
+    plant = SimulatedPlant(b)
+    x = np.array(a.x_init, float)
+    for k in range(steps - 1):
+        u = res.u[2][k]
+        plant.actuate(u)
+        sol = solve_ivp(lambda t, y: a.A @ y + a.B @ u, (0.0, b.dt), x, method="DOP853", rtol=1e-12, atol=1e-14)
+        x = sol.y[:, -1]
+        np.testing.assert_allclose(plant.x, x, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(res.x[2][k + 1], x, rtol=0, atol=1e-9)
