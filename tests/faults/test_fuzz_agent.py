@@ -5,13 +5,15 @@ agent keeps running and its results stay correct: the run equals the simulation
 exactly (bit for bit), so no fuzzed payload was ever used.
 
 The one thing no receiver can tell from a genuine sample is a well-formed OUT of a step it
-still needs, forged by somebody else (samples are not authenticated, docs/faults.md); the
-generator never sends such a payload (`_harmless` filters the rare hit), everything else
-goes out."""
+still needs, forged by somebody else (samples are not authenticated, docs/faults.md); such
+payloads are filtered out by a structural check written from the wire format
+(`well_formed_out`, independent of the decoder under test), counted and bounded;
+everything else goes out."""
 import json
 import subprocess
 import sys
 import time
+import uuid
 
 import msgpack
 import numpy as np
@@ -26,7 +28,7 @@ from shared.keys import FleetKeys
 from shared.scenario import load_scenario
 from coordinator.simulate import simulate
 
-DURATION = 1200.0         # 120,000 lockstep steps: ~40 s at ~3,000 steps/s; the fuzzing (~15-25 s) runs inside it
+DURATION = 300.0          # 30,000 lockstep steps: ~10 s at ~3,000 steps/s (twice this ran 31 s at load 11); sending ~1-3 s
 NODES = (0, 1, 2, 3)
 
 
@@ -65,21 +67,58 @@ def mutated(draw):
     return node, bytes(b)
 
 
-def _harmless(data: bytes, node: int, now: int) -> bool:
-    """False for a well-formed OUT of a step the receivers may still need (a forgery)."""
+def well_formed_out(data: bytes, node: int, p2: int = 1) -> int | None:
+    """The step of `data` if it is a well-formed OUT of `node`, else None. Written from the
+    wire format of docs/runtime.md with msgpack alone, not with the decoder under test:
+    an array of six, version 1, kind OUT, sender = node, integer step >= 0 (ints, not
+    bools), y_d a bin of p2 little-endian float64, yhat the same (b"" for the leader), all
+    finite."""
     try:
-        k = wire.decode_out(data, node, 1, np.zeros(1))
-    except wire.Invalid:
-        return True
-    return k < now - 64
+        msg = msgpack.unpackb(data, raw=False)
+    except (ValueError, TypeError, msgpack.ExtraData, msgpack.FormatError, msgpack.StackError,
+            RecursionError, UnicodeDecodeError):
+        return None                              # not msgpack at all: cannot be a forgery
+    if not isinstance(msg, list) or len(msg) != 6:
+        return None
+    v, kind, sender, k, yd, yh = msg
+    if any(type(x) is not int for x in (v, kind, sender, k)) or (v, kind, sender) != (1, 1, node) or k < 0:
+        return None
+    want_yh = 0 if node == 0 else 8 * p2
+    if not (isinstance(yd, bytes) and len(yd) == 8 * p2 and isinstance(yh, bytes) and len(yh) == want_yh):
+        return None
+    return k if np.isfinite(np.frombuffer(yd + yh, "<f8")).all() else None
+
+
+def _generate_payloads() -> list[tuple[int, bytes]]:
+    """3,500 hypothesis examples of three payloads each, generated before the fleet starts
+    (generation is the slow part, 15-25 s; sending them takes a few seconds, so the run
+    no longer races the fuzzer)."""
+    out = []
+
+    @settings(max_examples=3500, deadline=None, database=None, derandomize=True,
+              suppress_health_check=list(HealthCheck))
+    @given(node=st.sampled_from(NODES), raw=st.binary(max_size=256), structure=msgpack_values, mut=mutated())
+    def fuzz(node, raw, structure, mut):
+        out.extend([(node, raw), (node, msgpack.packb(structure, use_bin_type=True)), mut])
+
+    fuzz()
+    return out
 
 
 def test_agents_survive_ten_thousand_fuzzed_payloads_with_correct_results(tmp_path):
-    fleet = "fuzz-test"
+    t0 = time.monotonic()
+    payloads = _generate_payloads()
+    t_gen = time.monotonic() - t0
+    # Which payloads are well-formed OUTs at all (steps 0..50 of `mutated` or a field
+    # replaced by chance): sent only while their step is long passed (< now - 64, below
+    # every receiver's ring), since a well-formed OUT of a step still needed cannot be told
+    # from a genuine one (docs/faults.md). Counted, and the count bounded below.
+    steps = [well_formed_out(data, node) for node, data in payloads]
+    fleet = f"fuzz-{uuid.uuid4().hex[:8]}"
     keys = FleetKeys(fleet)
     conf, ep = listening_peer()
     npz = tmp_path / "run.npz"
-    sent = {"n": 0, "skipped": 0}
+    sent = {"n": 0, "filtered": 0, "well_formed_sent": 0, "decoder_disagrees": 0}
     with zenoh.open(conf) as rogue:
         now = {"k": -1}
         sub = rogue.declare_subscriber(keys.telemetry(0), lambda s: now.__setitem__(
@@ -94,33 +133,42 @@ def test_agents_survive_ten_thousand_fuzzed_payloads_with_correct_results(tmp_pa
             while now["k"] < 200 and time.monotonic() < t_end:
                 time.sleep(0.01)
             assert now["k"] >= 200, "the fleet did not start"
-
-            def send(node, data):
-                if _harmless(data, node, now["k"]):
-                    pubs[node].put(data)
-                    sent["n"] += 1
-                else:
-                    sent["skipped"] += 1
-
-            @settings(max_examples=3500, deadline=None, database=None, derandomize=True,
-                      suppress_health_check=list(HealthCheck))
-            @given(node=st.sampled_from(NODES), raw=st.binary(max_size=256), structure=msgpack_values,
-                   mut=mutated())
-            def fuzz(node, raw, structure, mut):
-                send(node, raw)
-                send(node, msgpack.packb(structure, use_bin_type=True))
-                send(*mut)
-
-            fuzz()
+            for j, ((node, data), k) in enumerate(zip(payloads, steps)):
+                # the decoder under test must reject whatever the structural check calls
+                # malformed (else a payload it would use could slip through the filter)
+                try:
+                    wire.decode_out(data, node, 1, np.zeros(1))
+                    accepted = True
+                except wire.Invalid:
+                    accepted = False
+                sent["decoder_disagrees"] += accepted != (k is not None)
+                if k is not None and k >= now["k"] - 64:
+                    sent["filtered"] += 1
+                    continue
+                pubs[node].put(data)
+                sent["n"] += 1
+                sent["well_formed_sent"] += k is not None
+                if j % 50 == 49:
+                    time.sleep(0.005)          # ~5,000 payloads/s: the rate the agents were fuzzed at before
             assert proc.poll() is None, "the run ended before the fuzzing did: every payload must hit a live fleet"
-            out, err = proc.communicate(timeout=120)
+            t_sent = time.monotonic() - t0 - t_gen
+            out, err = proc.communicate(timeout=180)
         finally:
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
         del sub
+    print(f"\nfuzz: {sent} of {len(payloads)}; generated in {t_gen:.1f} s, fleet start + sending {t_sent:.1f} s, "
+          f"run done {time.monotonic() - t0 - t_gen:.1f} s after")
     assert proc.returncode == 0, err
-    assert sent["n"] >= 10_000, sent
+    assert sent["decoder_disagrees"] == 0, sent
+    # Measured: 239 of the 10,500 payloads well-formed OUTs (mutations that kept a valid
+    # message of steps 0..50), all of steps long passed, so all sent; 0 filtered. A filtered
+    # one needs a replaced step field to land within 64 steps of the fleet's or ahead of it:
+    # at most 1 % may be, so the fuzz still sends 99 % of what hypothesis generated, and
+    # well-formed old samples (the receivers' old_step path) must reach the agents.
+    assert sent["filtered"] <= 0.01 * len(payloads) and sent["n"] + sent["filtered"] == len(payloads), sent
+    assert sent["n"] >= 10_000 and sent["well_formed_sent"] >= 100, sent
     doc = json.loads(out)
     assert all(a["steps"] == doc["steps"] for a in doc["agents"].values()), "an agent stopped"
     assert doc["invalid"] > 1000, doc["invalid"]

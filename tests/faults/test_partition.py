@@ -9,13 +9,14 @@ on, multicast off; the lease is 1 s here (--cfg), so the loss is detected within
 second on the cut-off side. Measured on this machine (see the printout): the coordinator
 logs the loss of agent 2 or 3 within 1 s of the cut or, when Zenoh's transmit side is
 stuck on the dead link (zenoh PR #1896), only when the link comes back; typical run:
-both lost at step 751, both rejoined at step 1085 (3.3 s later), tails 2e-3 / 2e-3 / 6e-3.
+both lost at step 751, both rejoined at step 1085 (3.3 s later), tails 2e-3 / 2e-3 / 6e-3
+(this session: 2.6e-3 / 3.7e-3 / 5.6e-3 and 1.6e-3 / 1.5e-3 / 4.3e-3).
 
 Asserted: no process crashes (agents and leader exit 0, the coordinator writes its
 result, nothing prints a traceback), the coordinator detects the loss (liveliness),
 telemetry of every agent resumes after the heal, the agent that was not cut off
 (agent 1) stays converged, and the cut-off agents rejoin (the coordinator's "alive
-again" / rejoin of docs/runtime.md) and reconverge.
+again" / rejoin of docs/runtime.md) and reconverge: every tail within 5x the fault-free one.
 """
 import json
 import time
@@ -34,6 +35,24 @@ CUT_AT, CUT_FOR = 9.0, 3.0          # wall seconds after launch (start-up ~2 s),
 
 # skipped without root / ip netns, a failure then under CORNET_REQUIRE_NETNS=1 (tests/conftest.py)
 pytestmark = [pytest.mark.netns, pytest.mark.slow]
+
+
+# The tails (max |e_i| over the last 3 s) against the same run without the partition
+# (simulate, 30 s: 1.5e-3 / 1.8e-3 / 3.6e-3). Measured in three runs: at most 1.8x / 2.1x /
+# 1.6x of those (2.6e-3 / 3.7e-3 / 5.6e-3 the worst). Realtime on two shared cores adds
+# overruns (held u) that a quiet machine does not have: FACTOR = 5 leaves a margin of 2.4
+# and still fails an agent that did not reconverge (bounds 7e-3 .. 1.8e-2; the transient peaks at 2 .. 22).
+FACTOR = 5.0
+
+
+def _fault_free_tails() -> dict[str, float]:
+    from coordinator.simulate import simulate
+    from shared.design import design_fleet
+    from shared.metrics import error_metrics
+    from shared.scenario import load_scenario
+    sc = load_scenario(SCEN).with_overrides(duration=DURATION)
+    sim = simulate(design_fleet(sc))
+    return {str(i): error_metrics(sc.dt, sim.e[i], sim.u[i])["max_abs_e_tail"] for i in sc.agent_ids}
 
 
 @pytest.fixture(scope="module")
@@ -78,6 +97,8 @@ def test_partition_no_process_crashes_and_the_coordinator_detects_the_loss(parti
     assert not any("Traceback" in text for text in r["logs"].values()), r["summary"]
     lost = [i for i in (2, 3) if f"agent {i} lost" in r["logs"]["coordinator"]]
     assert lost, f"the coordinator did not report the loss of agent 2 or 3:\n{r['logs']['coordinator']}"
+    for i in lost:       # ... and each one it lost rejoins (docs/runtime.md)
+        assert f"agent {i} alive again: rejoins at step" in r["logs"]["coordinator"], r["logs"]["coordinator"]
     # A node on the healthy side (agent 1 on host B, the leader on host A) can stall on its
     # sends to the dead link (zenoh PR #1896) long enough to miss its lease: seen once in
     # five CI runs, agent 1 lost 0.8 s after the cut and back 2.5 s later. Tolerated only as
@@ -98,15 +119,16 @@ def test_partition_telemetry_resumes_after_the_heal_and_agent_1_stays_converged(
         seen = ~np.isnan(e[tail, 0])
         # the last 3 s are 15 s after the heal: every agent's telemetry reaches the coordinator again
         assert seen.mean() >= 0.9, (i, seen.mean())
-    # agent 1 hears the leader in every graph and nobody on host C in g2, g3; without
-    # the partition its tail is 1.5e-3 (simulate, 30 s); losing agent 2 in g1 may slow it
-    assert doc["agents"]["1"]["max_abs_e_tail"] <= 0.01, doc["agents"]["1"]
+    # agent 1 hears the leader in every graph and nobody on host C in g2, g3; losing agent 2
+    # in g1 may slow it. Bound: FACTOR x its fault-free tail (below)
+    free = _fault_free_tails()
+    assert doc["agents"]["1"]["max_abs_e_tail"] <= FACTOR * free["1"], (doc["agents"]["1"], free)
 
 
 def test_partition_the_cut_off_agents_reconverge_after_the_heal(partitioned_run):
     doc = partitioned_run["doc"]
     assert doc is not None, partitioned_run["summary"]
+    free = _fault_free_tails()
     for i in ("2", "3"):
-        # simulate without the partition: tail 1.8e-3 / 3.6e-3 at 30 s; 18 s after the heal
-        # (one g0 interval among them) a reconverging agent is well below 0.05
-        assert doc["agents"][i]["max_abs_e_tail"] <= 0.05, (i, doc["agents"][i])
+        # 18 s after the heal (one g0 interval among them): within FACTOR x the fault-free tail
+        assert doc["agents"][i]["max_abs_e_tail"] <= FACTOR * free[i], (i, doc["agents"][i], free)
