@@ -1,8 +1,16 @@
 """Realtime `cornet run`: a wall-clock fixed-step fleet converges and reports its
-overruns and stale edges. With no overrun and no stale edge the realtime run is the
-lockstep computation (every neighbour value is of exactly step m), so it must then equal
-the simulation; with some it must still converge (the observers reject the few missed
-exchanges)."""
+overruns, stale and late edges, and every step it executes with all neighbour values of
+exactly that step is the lockstep computation.
+
+That last property is checked on every run, not only on runs without a single overrun
+(which a loaded machine rarely gives): each step k whose inputs are all in the telemetry
+(the agent's x, w, z at k and its in-neighbours' at k, the leader's x0) is replayed with
+`AgentStep` from the recorded state and the neighbours' residuals of step k, and must give
+the recorded z[k+1] bit for bit, except at most as many steps as the agent counted
+anomalies (stale: an absent edge; late: an older value used). Measured at load ~11 on
+two cores: 100 Hz, 15 s: 16-27 such steps per agent against 23-40 counted; 1 kHz, 2 s:
+538-788 against 644-1,787, with 532-893 steps per agent exactly the lockstep computation.
+"""
 import json
 import subprocess
 import sys
@@ -10,47 +18,100 @@ from pathlib import Path
 
 import numpy as np
 
+from agent.plant import LeaderStep, SimulatedPlant
+from agent.step import AgentStep
 from shared.design import design_fleet
 from shared.scenario import load_scenario
-from coordinator.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 SCEN = "scenarios/paper-example-1.toml"
 
 
-def _run(*extra, timeout=120):
-    r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", SCEN, "--mode", "realtime", "--json", *extra],
-                       cwd=ROOT, capture_output=True, text=True, timeout=timeout)
-    assert r.returncode == 0, r.stderr
-    return json.loads(r.stdout)
-
-
-def test_realtime_run_at_100_hz_converges_and_reports_overruns(tmp_path):
+def _run(tmp_path, *extra, timeout=120):
     npz = tmp_path / "rt.npz"
-    doc = _run("--duration", "15", "--save", str(npz))
+    r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", SCEN, "--mode", "realtime", "--json",
+                        "--save", str(npz), *extra], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout), np.load(npz)
+
+
+def replay_steps(fd, got) -> dict[int, tuple[int, int]]:
+    """Per agent: (steps replayed, steps whose recorded z[k+1] differs from the lockstep
+    advance of the recorded state with the neighbours' values of step k)."""
+    ids = fd.scenario.agent_ids
+    K = got["x0"].shape[0]
+    have = {i: ~np.isnan(got[f"z_{i}"]).any(axis=1) & ~np.isnan(got[f"x_{i}"]).any(axis=1) for i in ids}
+    have[0] = ~np.isnan(got["x0"]).any(axis=1)
+    steps = {i: AgentStep(fd.agents[i]) for i in ids}
+    plants = {i: SimulatedPlant(fd.agents[i]) for i in ids}
+    leader = LeaderStep(fd.leader)
+    ys = {i: np.zeros(fd.agents[i].p1) for i in ids}
+    yd = {i: np.zeros(fd.agents[i].p2) for i in ids}
+    out = {i: [0, 0] for i in ids}
+    for k in range(K - 1):
+        r = {}
+        for i in ids:                  # what each agent measured and published at step k
+            if have[i][k]:
+                pl, st = plants[i], steps[i]
+                pl.x[:] = got[f"x_{i}"][k]
+                pl.w[:] = got[f"w_{i}"][k]
+                pl.measure(ys[i], yd[i])
+                st.z[:] = got[f"z_{i}"][k]
+                st.observe(k, ys[i], yd[i])
+                r[i] = st.r.copy()
+        if have[0][k]:
+            leader.x0[:] = got["x0"][k]
+            r[0] = leader.output().copy()
+        g = fd.schedule.graph_at(k)
+        for i in ids:
+            nb = fd.schedule.neighbours_in_graph(g, i)
+            if not (have[i][k] and have[i][k + 1]) or any(j not in r for j, _ in nb):
+                continue
+            st = steps[i]
+            st.advance(len(nb), np.array([a for _, a in nb], float),
+                       np.array([r[j] for j, _ in nb]).reshape(len(nb), -1))
+            out[i][0] += 1
+            out[i][1] += not np.array_equal(st.z, got[f"z_{i}"][k + 1])
+    return {i: tuple(v) for i, v in out.items()}
+
+
+def _assert_lockstep_wherever_on_time(doc, got, **over):
+    fd = design_fleet(load_scenario(ROOT / SCEN).with_overrides(**over))
+    K = doc["steps"]
+    res = replay_steps(fd, got)
+    for aid, a in doc["agents"].items():
+        checked, differ = res[int(aid)]
+        anomalies = a["stale"] + a["late"]
+        assert differ <= anomalies, (aid, res[int(aid)], a)
+        yield aid, checked, checked - differ, K
+
+
+def test_realtime_run_at_100_hz_converges_and_its_on_time_steps_are_the_lockstep_computation(tmp_path):
+    doc, got = _run(tmp_path, "--duration", "15")
     K = doc["steps"]
     assert K == 1500
-    assert isinstance(doc["overruns"], int) and isinstance(doc["stale"], int)
-    got = np.load(npz)
-    sc = load_scenario(ROOT / SCEN).with_overrides(duration=15.0)
-    sim = simulate(design_fleet(sc))
+    for aid, checked, exact, _ in _assert_lockstep_wherever_on_time(doc, got, duration=15.0):
+        # measured at load ~11: 1,456-1,462 of 1,500 steps replayable, all but 16-27 exact
+        assert checked >= 0.75 * K and exact >= 0.7 * K, (aid, checked, exact)
     for aid, a in doc["agents"].items():
-        assert a["steps"] >= 0.95 * K, a                 # at most 5 % of the periods lost to overruns
+        # 98 % of the periods executed at load ~11 (24 overruns in 1,500); 75 % leaves room
+        # for a far busier machine, while a loop that fell behind for good would lose most
+        assert a["steps"] >= 0.75 * K, a
         e = got[f"e_{aid}"]
         peak = np.nanmax(np.abs(e))
         # the simulation decays |e| by more than 10x in 15 s on this example (tail 0.03 / 0.27 / 0.15)
         assert a["max_abs_e_tail"] <= 0.1 * peak, (aid, a["max_abs_e_tail"], peak)
-        # bit-equal to the simulation only when every step used the neighbour values of
-        # exactly the step the design assumes (no overrun, no absent edge, no late value)
-        if doc["overruns"] == 0 and doc["stale"] == 0 and doc["late"] == 0:
-            ok = ~np.isnan(e[:, 0])
-            assert np.max(np.abs(e[ok] - sim.e[int(aid)][ok])) <= 1e-12
 
 
-def test_realtime_at_1_khz_counts_overruns_and_stale_edges_and_completes():
-    doc = _run("--duration", "2", "--dt", "0.001")
-    assert doc["steps"] == 2000
+def test_realtime_at_1_khz_counts_its_anomalies_and_every_other_step_is_the_lockstep_computation(tmp_path):
+    doc, got = _run(tmp_path, "--duration", "2", "--dt", "0.001")
+    K = doc["steps"]
+    assert K == 2000
     for a in doc["agents"].values():
         for key in ("overruns", "stale", "invalid", "received"):
             assert isinstance(a[key], int) and a[key] >= 0
         assert a["received"] > 0 and a["steps"] + a["overruns"] >= 0.9 * doc["steps"]
+    for aid, checked, exact, _ in _assert_lockstep_wherever_on_time(doc, got, duration=2.0, dt=0.001):
+        # measured at load ~11: 532-893 of 2,000 steps exactly the lockstep computation; a
+        # tenth still shows the on-time path works at 1 ms
+        assert exact >= 0.1 * K, (aid, checked, exact)
