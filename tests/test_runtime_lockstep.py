@@ -95,16 +95,21 @@ def _start_long_run(duration="2000", run_for=2.0):
     return p, kids
 
 
-def test_ctrl_c_stops_every_child_within_two_seconds():
+def test_ctrl_c_stops_every_child_within_its_grace_period():
+    """`cornet run` passes SIGINT on and SIGKILLs a child still there after a 1.5 s grace
+    (coordinator/fleet.py stop_all): every child is gone when it exits. Measured at load
+    11-22: 0.74-1.04 s. The bound is the grace plus 1.5 s for a loaded 2-core machine
+    (scheduling `cornet run` itself, delivering SIGKILL, reaping); a child that ignored
+    the signals and survived would fail the liveness check whatever the time."""
     p, kids = _start_long_run()
     try:
         t = time.monotonic()
         p.send_signal(signal.SIGINT)
-        p.wait(timeout=5)
-        while any(_alive(k) for k in kids) and time.monotonic() - t < 2.0:
-            time.sleep(0.05)
+        p.wait(timeout=10)
+        took = time.monotonic() - t
         assert not any(_alive(k) for k in kids), "children survive Ctrl-C"
-        assert time.monotonic() - t <= 2.0 + 0.2      # 0.2 s: this test's own polling
+        print(f"Ctrl-C: every child gone {took:.2f} s after the signal")
+        assert took <= 1.5 + 1.5, took
         assert p.returncode == 130
     finally:
         p.kill()
