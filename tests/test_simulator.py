@@ -131,6 +131,28 @@ def test_example1_eps_verdicts_and_simulation_agree(fleets):
         assert (late < 1e-3 * early) if converges else (late > 10 * early)
 
 
+def test_example1_eps_sweep_and_the_papers_dwell_time_bound(fleets):
+    """docs/design.md: on the grid 0.05, 0.10, ..., 1.0 the continuous design of Example 1
+    converges exactly for eps <= 0.45; eps = 0.5 diverges at +0.139 /s, eps = 0.2 converges
+    at -0.301 /s; the paper's sufficient condition needs T^c/T^d >= kappa* = 1.0e6 and
+    eps < 1.5e-4, against T^c/T^d = 9 (README: 1e5 times too conservative). The rates are
+    ln(rho)/period of exact monodromies (measured +0.13916, -0.30098): 5e-4 is rounding
+    of the printed three decimals; kappa* (1.00423e6) and the eps bound (1.5184e-4) to the
+    printed two digits (1 %, 2 %)."""
+    from coordinator.certify import eps_sweep
+    sc = fleets[1].scenario
+    grid = np.round(np.arange(0.05, 1.0001, 0.05), 4)
+    verdicts = {float(e): continuous_certificate(design_fleet(sc.with_overrides(eps=float(e)))).converges
+                for e in grid}
+    assert verdicts == {e: e <= 0.45 for e in verdicts}
+    rows = {r["eps"]: r for r in eps_sweep(fleets[1], grid=[0.2, 0.5])["grid"]}
+    assert rows[0.5]["continuous_rate"] == pytest.approx(0.139, abs=5e-4) and not rows[0.5]["continuous_converges"]
+    assert rows[0.2]["continuous_rate"] == pytest.approx(-0.301, abs=5e-4) and rows[0.2]["continuous_converges"]
+    dw = fleets[1].dwell
+    assert dw["kappa_star"] == pytest.approx(1.0e6, rel=0.01) and dw["eps_bound"] == pytest.approx(1.5e-4, rel=0.02)
+    assert dw["Tc_over_Td"] == 9.0 and dw["kappa_star"] / dw["Tc_over_Td"] > 1e5 and not dw["sufficient_condition_holds"]
+
+
 def test_simulate_json_document(tmp_path):
     import json
     rc, out, err = cornet("simulate", example_path(2), "--duration", "40", "--json")
