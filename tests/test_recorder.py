@@ -21,7 +21,8 @@ import pytest
 from rerun.chunk import RrdReader  # a required dependency (pyproject.toml): imported plainly
 
 from agent.plant import tracking_error
-from coordinator.recorder import AgentSideLogger, FleetRecorder
+from agent.rerun_log import AgentSideLogger
+from coordinator.recorder import FleetRecorder
 from zenoh_util import free_port  # noqa: F401 (also used by test_recorder_live)
 from shared.bundle import AgentBundle, LeaderBundle
 
