@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from agent.plant import LeaderStep, SimulatedPlant
 from agent.step import AgentStep
@@ -87,6 +88,7 @@ def _assert_lockstep_wherever_on_time(doc, got, **over):
         yield aid, checked, checked - differ, K
 
 
+@pytest.mark.slow
 def test_realtime_run_at_100_hz_converges_and_its_on_time_steps_are_the_lockstep_computation(tmp_path):
     doc, got = _run(tmp_path, "--duration", "15")
     K = doc["steps"]

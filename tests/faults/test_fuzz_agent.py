@@ -17,6 +17,7 @@ import uuid
 
 import msgpack
 import numpy as np
+import pytest
 import zenoh
 from hypothesis import HealthCheck, given, settings, strategies as st
 
@@ -105,6 +106,7 @@ def _generate_payloads() -> list[tuple[int, bytes]]:
     return out
 
 
+@pytest.mark.slow
 def test_agents_survive_ten_thousand_fuzzed_payloads_with_correct_results(tmp_path):
     t0 = time.monotonic()
     payloads = _generate_payloads()

@@ -12,6 +12,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from scenario_util import ROOT, example_path
 from shared.design import design_fleet
@@ -143,6 +144,7 @@ def test_lockstep_follower_cut_off_for_good_is_predicted_and_seen_not_to_converg
         text=True, timeout=30).stdout
 
 
+@pytest.mark.slow
 def test_realtime_fault_of_every_kind_survived_counted_detected_and_reconverged(tmp_path):
     # agent 1 is killed (its plant is marginally stable: held u for the ~1.5 s outage keeps it
     # bounded; agent 2's unstable plant would need a longer run to reconverge)
