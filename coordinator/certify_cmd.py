@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from shared.design import design_fleet
+from shared.limits import check_certificate_size
 
 from .certify import (continuous_certificate, critical_empty_share, discrete_certificate, empty_graph_growth,
                       eps_sweep, require_periodic)
@@ -19,6 +20,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
     sc = load_with_overrides(args.scenario, args)
+    check_certificate_size(sc)
     fd = design_fleet(sc)
     require_periodic(fd)
     cont = continuous_certificate(fd)

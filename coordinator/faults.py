@@ -25,7 +25,6 @@ import random
 import signal
 import threading
 import time
-import tomllib
 from pathlib import Path
 
 import msgpack
@@ -38,12 +37,8 @@ from shared.keys import FleetKeys
 
 
 def load_fault_file(path: str, agent_ids, dt: float) -> FaultPlan:
-    try:
-        doc = tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"fault plan not found: {path}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"fault plan {path}: {exc}") from None
+    from shared.reader import read_toml
+    doc = read_toml(path, "fault plan")       # size, UTF-8, TOML syntax with the line
     extra = set(doc) - {"fault"}
     if extra:
         raise ScenarioError(f"fault plan {path}: unknown top-level key(s) {sorted(extra)}; expected [[fault]] tables")

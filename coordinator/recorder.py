@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import atexit
 import contextlib
+import os
 import signal
 import socket
 import sys
@@ -38,6 +39,8 @@ from typing import Iterator
 import numpy as np
 
 from shared.errors import ScenarioError
+from shared.names import run_id as make_run_id
+from shared.names import safe_name
 
 APPLICATION_ID = "cornet"
 DEFAULT_GRPC_PORT = 9876
@@ -127,6 +130,55 @@ class _AgentBuffer:
         self.late = np.zeros((0, off))
 
 
+class _Fanout:
+    """The RecordingStream calls the recorder makes, sent to each of several streams (the
+    rotated file's and the live sinks')."""
+
+    def __init__(self, streams: list):
+        self.streams = list(streams)
+
+    def __getattr__(self, name):
+        def call(*args, **kw):
+            for st in self.streams:
+                getattr(st, name)(*args, **kw)
+        return call
+
+
+class _Rotation:
+    """When the recorder's .rrd file is due to be replaced by the next one: by size (the
+    file's size on disk) or by the run's time (k * dt past the next multiple of `seconds`)."""
+
+    def __init__(self, rrd: str, max_bytes: int | None, seconds: float | None):
+        self.rrd = str(rrd)
+        self.max_bytes, self.seconds = max_bytes, seconds
+        self.index = 0
+        self.t_next = seconds if seconds else None
+        self.on = bool(max_bytes or seconds)
+
+    def path(self) -> str:
+        if not self.on:
+            return self.rrd
+        stem, ext = os.path.splitext(self.rrd)
+        return f"{stem}-{self.index:04d}{ext or '.rrd'}"
+
+    def due(self, current: str, t: float) -> bool:
+        if not self.on:
+            return False
+        if self.t_next is not None and t >= self.t_next:
+            return True
+        if self.max_bytes:
+            try:
+                return os.path.getsize(current) >= self.max_bytes
+            except OSError:
+                return False
+        return False
+
+    def advance(self, t: float) -> None:
+        self.index += 1
+        if self.seconds:
+            self.t_next = (int(t // self.seconds) + 1) * self.seconds
+
+
 class FleetRecorder:
     """Write one Rerun recording of a fleet run (application id ``cornet``, recording id
     `run_id`) to any of: an .rrd file, a live viewer, a gRPC server a viewer connects to later.
@@ -157,6 +209,16 @@ class FleetRecorder:
         samples per agent may wait for their leader sample; past it the oldest waiting sample
         is dropped (its e is not recorded) and counted in `dropped`. Default 4 * batch_steps,
         at least 2000.
+    record_every
+        Decimation: only samples of steps k with k % record_every == 0 are recorded
+        (keyword only). Topology and events are always recorded, at their own steps.
+    rotate_bytes, rotate_seconds
+        Rotation of the .rrd file (keyword only): a new file once the current one has reached
+        `rotate_bytes`, or once the run's time (k * dt) has passed the next multiple of
+        `rotate_seconds`, checked at every batch sent. Files are named ``<stem>-0000.rrd``,
+        ``<stem>-0001.rrd``, ... (`files`), each a complete recording of its own (footer,
+        blueprint, entity names, the topology in force) with the same recording id, so that
+        ``rerun run-*.rrd`` shows the whole run as one. Live sinks are not rotated.
 
     Notes
     -----
@@ -167,16 +229,15 @@ class FleetRecorder:
 
     def __init__(self, fleet, run_id: str, rrd: str | None = None, connect: str | None = None,
                  serve: bool = False, batch_steps: int = 500, *, serve_port: int = DEFAULT_GRPC_PORT,
-                 max_pending_steps: int | None = None):
+                 max_pending_steps: int | None = None, record_every: int = 1,
+                 rotate_bytes: int | None = None, rotate_seconds: float | None = None):
         if not (rrd or connect or serve):
             raise ScenarioError("recorder: no sink; give at least one of --rrd FILE, --connect URL, --serve")
-        if isinstance(batch_steps, bool) or not isinstance(batch_steps, int) or batch_steps < 1:
-            raise ScenarioError(f"recorder: batch_steps = {batch_steps!r} must be a positive integer")
-        if connect is not None and not connect.startswith(("rerun://", "rerun+http://", "rerun+https://")):
-            raise ScenarioError(f"recorder: --connect {connect!r} is not a Rerun URL like {DEFAULT_CONNECT_URL}")
+        check_recording_options(batch_steps=batch_steps, record_every=record_every, rotate_bytes=rotate_bytes,
+                                rotate_seconds=rotate_seconds, serve_port=serve_port, connect=connect)
         rr, _ = _rerun()
         self._rr = rr
-        self.run_id = str(run_id)
+        self.run_id = safe_name(str(run_id))          # the recording id never carries '/', NUL, ...
         self.dt = float(fleet.scenario.dt)
         self.agent_ids = [int(i) for i in fleet.scenario.agent_ids]
         self.batch_steps = batch_steps
@@ -192,34 +253,83 @@ class FleetRecorder:
         self._lock = threading.Lock()
         self._closed = False
         self.serve_url: str | None = None
-
-        rec = rr.RecordingStream(APPLICATION_ID, recording_id=self.run_id)
-        # only the `step` and `sim_time` timelines; no wall-clock log_time/log_tick columns
-        rec.set_log_tick_enabled(False)
-        rec.set_log_time_enabled(False)
-        sinks = []
+        self.record_every = record_every
+        self._name = f"{fleet.scenario.name} ({self.run_id})"
+        self._blueprint = default_blueprint(self.agent_ids)
+        self._last_topology: tuple | None = None
+        self.files: list[str] = []                # the .rrd files written (several when rotated)
+        self._rotation = _Rotation(rrd, rotate_bytes, rotate_seconds) if rrd else None
+        self._file: object | None = None          # the RecordingStream of the file sink
+        streams = []
         if rrd:
-            sinks.append(rr.FileSink(str(rrd)))
+            self._file = self._open_file(self._rotation.path())
+            streams.append(self._file)
+        sinks = []
         if connect:
             sinks.append(rr.GrpcSink(connect))
         if serve:
             server = rr.GrpcServerSink(port=int(serve_port))
             sinks.append(server)
             self.serve_url = server.uri
-        rec.set_sinks(*sinks, default_blueprint=default_blueprint(self.agent_ids))
+        if sinks:
+            live = self._new_stream()
+            live.set_sinks(*sinks, default_blueprint=self._blueprint)
+            live.send_recording_name(self._name)
+            streams.append(live)
         if self.serve_url:
             host = socket.gethostname()
             print(f"cornet recorder: serving run {self.run_id} at {self.serve_url}; open it with "
                   f"`rerun {self.serve_url.replace('0.0.0.0', host)}`", file=sys.stderr, flush=True)
-        self._rec = rec
-        rec.send_recording_name(f"{fleet.scenario.name} ({self.run_id})")
+        self._rec = _Fanout(streams)
+        self._streams = streams
         self._log_static_names()
         atexit.register(self.close)
+
+    # ------------------------------------------------------------------ streams and rotation
+    def _new_stream(self):
+        rec = self._rr.RecordingStream(APPLICATION_ID, recording_id=self.run_id)
+        # only the `step` and `sim_time` timelines; no wall-clock log_time/log_tick columns
+        rec.set_log_tick_enabled(False)
+        rec.set_log_time_enabled(False)
+        return rec
+
+    def _open_file(self, path: str):
+        rec = self._new_stream()
+        rec.set_sinks(self._rr.FileSink(path), default_blueprint=self._blueprint)
+        rec.send_recording_name(self._name)
+        self.files.append(path)
+        return rec
+
+    def _maybe_rotate(self, last_k: int) -> None:
+        """After a batch (lock held): start the next .rrd file when the current one is due.
+        The new file gets the static entity names and the topology in force, so that it is
+        complete on its own."""
+        rot = self._rotation
+        if rot is None or not rot.on:
+            return
+        if rot.max_bytes:
+            self._file.flush()                    # the size on disk, not what is still queued
+        if not rot.due(self.files[-1], last_k * self.dt):
+            return
+        old = self._file
+        old.flush()
+        old.disconnect()                          # footer: the finished file verifies on its own
+        rot.advance(last_k * self.dt)
+        new = self._open_file(rot.path())
+        self._streams[self._streams.index(old)] = new
+        self._file = new
+        self._rec = _Fanout(self._streams)
+        self._log_static_names(only=new)
+        if self._last_topology is not None:
+            k, graph, edges = self._last_topology
+            self._log_topology(max(k, 0), graph, edges, to=new, note=" (in force when this file starts)")
 
     # ------------------------------------------------------------------ samples
     def add_agent_sample(self, agent_id: int, k: int, x, w, u, z, y_s, y_d, yhat) -> None:
         """Ground truth (x, w) and the agent's own values (u, z, y_s, y_d, yhat) of step k.
         y_s is not recorded (the agent's measurement; its information is in x and w)."""
+        if k % self.record_every:
+            return                                # decimated: only every record_every-th step
         with self._guard():
             if self._closed:
                 return
@@ -239,6 +349,8 @@ class FleetRecorder:
 
     def add_leader_sample(self, k: int, x0) -> None:
         """The group exosystem state x0 of step k (ground truth; leader/y = C0 x0)."""
+        if k % self.record_every:
+            return
         with self._guard():
             if self._closed:
                 return
@@ -260,6 +372,14 @@ class FleetRecorder:
         """The communication graph from step k on: (parent, child, weight), node 0 = leader.
         Logged as GraphNodes + directed GraphEdges under `topology`, and as a text entry
         (with the weights) under `events`; call it at every switch and every link fault."""
+        with self._guard():
+            if self._closed:
+                return
+            if self._last_topology is None or k >= self._last_topology[0]:
+                self._last_topology = (k, graph, list(edges))
+            self._log_topology(k, graph, edges, to=self._rec)
+
+    def _log_topology(self, k: int, graph: str, edges, to, note: str = "") -> None:
         rr = self._rr
         nodes = [0] + self.agent_ids
         nodes += sorted({v for e in edges for v in e[:2]} - set(nodes))
@@ -268,13 +388,11 @@ class FleetRecorder:
         ang = np.pi + 2 * np.pi * np.arange(len(nodes)) / len(nodes)
         pos = np.stack([120 * np.cos(ang), -120 * np.sin(ang)], axis=1)
         desc = ", ".join(f"{p}->{c}" + ("" if float(wt) == 1.0 else f" ({float(wt):g})") for p, c, wt in edges)
-        with self._guard():
-            if self._closed:
-                return
-            self._at(k)
-            self._rec.log("topology", rr.GraphNodes([str(v) for v in nodes], labels=labels, positions=pos),
-                          rr.GraphEdges([(str(p), str(c)) for p, c, _ in edges], graph_type="directed"))
-            self._rec.log("events", rr.TextLog(f"k={k}: topology {graph}: {desc or 'no edges'}", level="INFO"))
+        to.set_time("step", sequence=int(k))
+        to.set_time("sim_time", duration=np.timedelta64(int(round(k * self.dt * 1e9)), "ns"))
+        to.log("topology", rr.GraphNodes([str(v) for v in nodes], labels=labels, positions=pos),
+               rr.GraphEdges([(str(p), str(c)) for p, c, _ in edges], graph_type="directed"))
+        to.log("events", rr.TextLog(f"k={k}: topology {graph}: {desc or 'no edges'}{note}", level="INFO"))
 
     def event(self, k: int, text: str, level: str = "INFO") -> None:
         """A text entry under `events` at step k (switches, faults, detections)."""
@@ -292,8 +410,8 @@ class FleetRecorder:
         self._rec.set_time("sim_time", duration=np.timedelta64(int(round(k * self.dt * 1e9)), "ns"))
 
     # ------------------------------------------------------------------ output
-    def _log_static_names(self) -> None:
-        rr, rec = self._rr, self._rec
+    def _log_static_names(self, only=None) -> None:
+        rr, rec = self._rr, (only if only is not None else self._rec)
         rec.log("leader/y", rr.SeriesLines(names=_names("y_d0", self.C0.shape[0])), static=True)
         for i, a in self._agents.items():
             p = a.paths
@@ -314,6 +432,15 @@ class FleetRecorder:
         """Send every buffer as columns and empty them (lock held). Arrays handed to rerun
         are fresh copies: pyarrow may wrap numpy memory without copying it."""
         rr, dt = self._rr, self.dt
+        ks = [int(a.ks[:a.count].max()) for a in self._agents.values() if a.count]
+        if self._nl:
+            ks.append(int(self._l_k[:self._nl].max()))
+        last_k = max(ks, default=-1)
+        self._send_buffers(rr, dt)
+        if last_k >= 0:
+            self._maybe_rotate(last_k)
+
+    def _send_buffers(self, rr, dt) -> None:
         if self._nl:
             ks = self._l_k[:self._nl].copy()
             self._columns("leader/y", _time_columns(rr, ks, dt), self._l_x0[:self._nl] @ self.C0.T)
@@ -466,10 +593,57 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    "agents logging with the same id merge into the same recording")
     g.add_argument("--batch-steps", metavar="N", type=int, default=500,
                    help="steps per send_columns batch (default 500)")
+    add_decimation_arguments(g)
+
+
+def add_decimation_arguments(g) -> None:
+    """--record-every, --rotate-mb, --rotate-seconds (the recording of `cornet run`,
+    `cornet simulate` and `cornet coordinator`)."""
+    g.add_argument("--record-every", metavar="N", type=int, default=1,
+                   help="record the samples of every N-th step only (topology and events: always); default 1")
+    g.add_argument("--rotate-mb", metavar="MB", type=float, default=None,
+                   help="start a new .rrd file (FILE-0000.rrd, FILE-0001.rrd, ...) once the current one has MB MiB")
+    g.add_argument("--rotate-seconds", metavar="S", type=float, default=None,
+                   help="start a new .rrd file every S seconds of the run's time")
+
+
+def _rotate_bytes_of(args) -> int | None:
+    mb = getattr(args, "rotate_mb", None)
+    return None if mb is None else int(mb * 2 ** 20)
+
+
+def check_recording_options(batch_steps: int = 500, record_every: int = 1, rotate_bytes: int | None = None,
+                            rotate_seconds: float | None = None, serve_port: int = DEFAULT_GRPC_PORT,
+                            connect: str | None = None) -> None:
+    """The recording options, checked before any work (one ScenarioError each)."""
+    import math
+    if isinstance(batch_steps, bool) or not isinstance(batch_steps, int) or not 1 <= batch_steps <= 10 ** 6:
+        raise ScenarioError(f"--batch-steps {batch_steps!r}: expected an integer from 1 to 1000000")
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or not 1 <= record_every <= 10 ** 9:
+        raise ScenarioError(f"--record-every {record_every!r}: expected an integer from 1 to 1000000000")
+    if rotate_bytes is not None and not (isinstance(rotate_bytes, int) and rotate_bytes >= 2 ** 16):
+        raise ScenarioError(f"--rotate-mb: {rotate_bytes!r} bytes is too small; at least 0.0625 MiB (64 KiB)")
+    if rotate_seconds is not None and not (math.isfinite(rotate_seconds) and rotate_seconds > 0):
+        raise ScenarioError(f"--rotate-seconds {rotate_seconds!r}: expected a positive finite number of seconds")
+    if isinstance(serve_port, bool) or not isinstance(serve_port, int) or not 0 <= serve_port <= 65535:
+        raise ScenarioError(f"--serve-port {serve_port!r}: expected a TCP port from 0 to 65535")
+    if connect is not None and not connect.startswith(("rerun://", "rerun+http://", "rerun+https://")):
+        raise ScenarioError(f"--connect {connect!r} is not a Rerun URL like {DEFAULT_CONNECT_URL}")
+
+
+def check_arguments(args: argparse.Namespace) -> None:
+    """The options of `add_arguments`, checked before any work."""
+    mb = getattr(args, "rotate_mb", None)
+    if mb is not None and not (mb == mb and 0 < mb < float("inf")):
+        raise ScenarioError(f"--rotate-mb {mb!r}: expected a positive finite number of MiB")
+    check_recording_options(batch_steps=args.batch_steps, record_every=getattr(args, "record_every", 1),
+                            rotate_bytes=_rotate_bytes_of(args), rotate_seconds=getattr(args, "rotate_seconds", None),
+                            serve_port=args.serve_port, connect=args.connect)
 
 
 def new_run_id(name: str = "run") -> str:
-    return f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}"
+    """A fresh run id for a scenario name (through shared.names: never a path)."""
+    return make_run_id(name, f"{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}")
 
 
 def from_args(fleet, args: argparse.Namespace, run_id: str | None = None) -> FleetRecorder | None:
@@ -478,7 +652,9 @@ def from_args(fleet, args: argparse.Namespace, run_id: str | None = None) -> Fle
         return None
     rid = run_id or args.run_id or new_run_id(fleet.scenario.name)
     return FleetRecorder(fleet, rid, rrd=args.rrd, connect=args.connect, serve=args.serve,
-                         batch_steps=args.batch_steps, serve_port=args.serve_port)
+                         batch_steps=args.batch_steps, serve_port=args.serve_port,
+                         record_every=getattr(args, "record_every", 1), rotate_bytes=_rotate_bytes_of(args),
+                         rotate_seconds=getattr(args, "rotate_seconds", None))
 
 
 # --------------------------------------------------------------------------- agent side
@@ -505,7 +681,7 @@ class AgentSideLogger:
         self.dt = None if dt is None else float(dt)     # None: no sim_time, `step` only
         self.batch_steps = int(batch_steps)
         self.base = f"agents/{self.agent_id}/agent"
-        rec = rr.RecordingStream(APPLICATION_ID, recording_id=str(run_id), send_properties=False)
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=safe_name(str(run_id)), send_properties=False)
         rec.set_log_tick_enabled(False)
         rec.set_log_time_enabled(False)
         if url.startswith(("rerun://", "rerun+http://", "rerun+https://")):

@@ -4,6 +4,7 @@ from __future__ import annotations
 import time
 
 from shared.design import design_fleet
+from shared.limits import check_memory
 
 from . import recorder
 from .cliutil import add_time_overrides, dumps, load_with_overrides, parser
@@ -19,6 +20,8 @@ def main(argv: list[str]) -> int:
     recorder.add_arguments(p)          # the same recording options as `cornet run`
     args = p.parse_args(argv)
     sc = load_with_overrides(args.scenario, args)
+    check_memory(sc, sc.steps, "cornet simulate", hint="; shorten --duration")   # before any work
+    recorder.check_arguments(args)
     fd = design_fleet(sc)
     t0 = time.perf_counter()
     res = simulate(fd, progress=not args.json)

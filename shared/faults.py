@@ -17,12 +17,15 @@ can evaluate - that is the theory check of a fault plan.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .errors import ScenarioError
+from .limits import MAX_FAULTS, MAX_STEPS
+from .reader import describe, is_finite_number
+
+MAX_RATE = 10_000.0      # bad samples per second of an inject fault
 
 KINDS = ("drop_link", "partition", "kill", "pause", "inject")
 PAYLOADS = ("random", "truncated", "oversized", "bad_version", "wrong_dim", "nan", "inf", "forged_sender",
@@ -78,31 +81,42 @@ def _time(doc: dict, key: str, dt: float, where: str, required: bool) -> int | N
     skey = f"{key}_step"
     if skey in doc:
         v = doc[skey]
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise ScenarioError(f"{where}: {skey} = {v!r} must be a non-negative integer")
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= MAX_STEPS:
+            raise ScenarioError(f"{where}: {skey} = {describe(v)} must be an integer from 0 to {MAX_STEPS:.0e}")
         return v
     if key in doc:
-        v = doc[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-            raise ScenarioError(f"{where}: {key} = {v!r} must be a non-negative number of seconds")
-        return int(round(v / dt))
+        return _seconds_to_steps(doc[key], key, dt, where)
     if required:
         raise ScenarioError(f"{where}: missing {key} (seconds) or {skey}")
     return None
 
 
+def _seconds_to_steps(v, key: str, dt: float, where: str) -> int:
+    """A non-negative number of seconds as steps of dt, bounded (no float overflow)."""
+    if not is_finite_number(v) or v < 0:
+        raise ScenarioError(f"{where}: {key} = {describe(v)} must be a non-negative finite number of seconds")
+    steps = v / dt
+    if not steps <= MAX_STEPS:
+        raise ScenarioError(f"{where}: {key} = {v:g} s is {steps:.3g} steps of {dt:g} s, beyond the limit of "
+                            f"{MAX_STEPS:.0e} steps" + ("; leave `end` out for a fault that lasts for good"
+                                                         if key == "end" else ""))
+    return int(round(steps))
+
+
 def parse_faults(items: list, agent_ids: list[int], dt: float, source: str = "fault plan") -> FaultPlan:
     if not isinstance(items, list):
-        raise ScenarioError(f"{source}: [[fault]] must be an array of tables")
+        raise ScenarioError(f"{source}: [[fault]] must be an array of tables; found {describe(items)}")
+    if len(items) > MAX_FAULTS:
+        raise ScenarioError(f"{source}: {len(items)} faults; cornet's limit is {MAX_FAULTS}")
     nodes = set(agent_ids) | {0}
     out = []
     for n, doc in enumerate(items):
         where = f"{source}: fault {n + 1}"
         if not isinstance(doc, dict):
-            raise ScenarioError(f"{where} must be a table")
+            raise ScenarioError(f"{where} must be a table; found {describe(doc)}")
         kind = doc.get("kind")
-        if kind not in KINDS:
-            raise ScenarioError(f"{where}: kind = {kind!r} is not one of {list(KINDS)}")
+        if not isinstance(kind, str) or kind not in KINDS:
+            raise ScenarioError(f"{where}: kind = {describe(kind)} is not one of {list(KINDS)}")
         start = _time(doc, "start", dt, where, True)
         end = _time(doc, "end", dt, where, False)
         if end is not None and end <= start:
@@ -116,7 +130,7 @@ def parse_faults(items: list, agent_ids: list[int], dt: float, source: str = "fa
             v = doc.get(key)
             ok = (nodes if allow_leader else set(agent_ids))
             if isinstance(v, bool) or not isinstance(v, int) or v not in ok:
-                raise ScenarioError(f"{where}: {key} = {v!r} must be one of {sorted(ok)}")
+                raise ScenarioError(f"{where}: {key} = {describe(v)} must be one of {sorted(ok)}")
             return v
         if kind == "drop_link":
             kw["src"] = agent_key("from", allow_leader=True)
@@ -126,7 +140,7 @@ def parse_faults(items: list, agent_ids: list[int], dt: float, source: str = "fa
         elif kind == "partition":
             groups = doc.get("hosts")
             if (not isinstance(groups, list) or len(groups) < 2
-                    or not all(isinstance(g, list) and g and all(isinstance(x, int) and x in nodes for x in g) for g in groups)):
+                    or not all(isinstance(g, list) and g and all(isinstance(x, int) and not isinstance(x, bool) and x in nodes for x in g) for g in groups)):
                 raise ScenarioError(f"{where}: hosts must be two or more lists of node ids from {sorted(nodes)}")
             flat = [x for g in groups for x in g]
             if len(flat) != len(set(flat)):
@@ -137,20 +151,20 @@ def parse_faults(items: list, agent_ids: list[int], dt: float, source: str = "fa
             if kind == "kill":
                 r = doc.get("restart_after")
                 if r is not None:
-                    if isinstance(r, bool) or not isinstance(r, (int, float)) or r < 0:
-                        raise ScenarioError(f"{where}: restart_after = {r!r} must be a non-negative number of seconds")
-                    kw["restart_after"] = int(round(r / dt))
+                    kw["restart_after"] = _seconds_to_steps(r, "restart_after", dt, where)
                 if end is None and r is not None:
                     kw["end"] = start + kw["restart_after"]
             if kind == "inject":
                 pl = doc.get("payloads", list(PAYLOADS))
-                bad = [p for p in pl if p not in PAYLOADS] if isinstance(pl, list) else [pl]
-                if bad:
-                    raise ScenarioError(f"{where}: unknown payload kind(s) {bad}; known: {list(PAYLOADS)}")
+                bad = [p for p in pl if not isinstance(p, str) or p not in PAYLOADS] if isinstance(pl, list) else [pl]
+                if bad or not pl:
+                    raise ScenarioError(f"{where}: payloads = {describe(pl)}: unknown or no payload kind(s) "
+                                        f"{describe(bad)}; known: {list(PAYLOADS)}")
                 kw["payloads"] = tuple(pl)
                 rate = doc.get("rate", 50.0)
-                if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0:
-                    raise ScenarioError(f"{where}: rate = {rate!r} must be a positive number of samples per second")
+                if not is_finite_number(rate) or not 0 < rate <= MAX_RATE:
+                    raise ScenarioError(f"{where}: rate = {describe(rate)} must be a number of samples per second "
+                                        f"in (0, {MAX_RATE:g}]")
                 kw["rate"] = float(rate)
         out.append(Fault(**kw))
     return FaultPlan(out)

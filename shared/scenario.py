@@ -7,8 +7,6 @@ that names the agent, the matrix and what was found.
 """
 from __future__ import annotations
 
-import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -16,6 +14,11 @@ from typing import Any
 import numpy as np
 
 from .errors import ScenarioError
+from .limits import (MAX_AGENTS, MAX_DIM, MAX_GRAPHS, MAX_PERIOD_STEPS, MAX_SEQUENCE, check_dim,
+                     run_steps)
+from .reader import describe, is_finite_number, read_toml, typed
+
+MAX_AGENT_ID = 2 ** 31 - 1
 
 DESIGNS = ("auto", "unified", "case1", "case2")
 DISCRETIZATIONS = ("exact", "emulate")
@@ -108,6 +111,11 @@ class Scenario:
         return self.agents[0].Cs.shape[0]
 
     @property
+    def steps(self) -> int:
+        """Steps of a run, round(duration / dt): at least one (checked when loaded)."""
+        return run_steps(self.duration, self.dt)
+
+    @property
     def p2(self) -> int:
         return self.leader.C.shape[0]
 
@@ -124,16 +132,7 @@ class Scenario:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and check a scenario file. Raises ScenarioError naming what is wrong."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(f"scenario file not found: {p}") from None
-    except OSError as exc:
-        raise ScenarioError(f"cannot read scenario file {p}: {exc.strerror}") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+    doc = read_toml(p, "scenario file")      # size, UTF-8 and TOML syntax (with the line), shared/reader.py
     return parse_scenario(doc, source=str(p))
 
 
@@ -143,9 +142,11 @@ def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
     if unknown:
         raise ScenarioError(f"{source}: unknown top-level key(s) {unknown}; known keys are {sorted(known)}")
     name = _get(doc, "name", str, "the scenario")
+    if len(name) > 1000:
+        raise ScenarioError(f"{source}: name is {len(name)} characters long; at most 1000")
     design = doc.get("design", "auto")
-    if design not in DESIGNS:
-        raise ScenarioError(f"design = {design!r} is not one of {list(DESIGNS)}")
+    if not isinstance(design, str) or design not in DESIGNS:
+        raise ScenarioError(f"design = {describe(design)} is not one of {list(DESIGNS)}")
 
     obs = _table(doc, "observer")
     eps = _number(obs, "eps", "[observer]")
@@ -156,16 +157,18 @@ def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
     dt = _number(tim, "dt", "[time]")
     duration = _number(tim, "duration", "[time]")
     discretization = tim.get("discretization", "exact")
-    if discretization not in DISCRETIZATIONS:
-        raise ScenarioError(f"[time] discretization = {discretization!r} is not one of {list(DISCRETIZATIONS)}")
+    if not isinstance(discretization, str) or discretization not in DISCRETIZATIONS:
+        raise ScenarioError(f"[time] discretization = {describe(discretization)} is not one of {list(DISCRETIZATIONS)}")
     delay = tim.get("delay", 0)
     if not isinstance(delay, int) or isinstance(delay, bool) or delay not in (0, 1):
-        raise ScenarioError(f"[time] delay = {delay!r}: must be 0 (same-step exchange) or 1 (one step of message delay)")
+        raise ScenarioError(f"[time] delay = {describe(delay)}: must be 0 (same-step exchange) or 1 (one step of message delay)")
 
     leader = _parse_leader(_table(doc, "leader"))
     agent_docs = doc.get("agent")
     if not isinstance(agent_docs, list) or not agent_docs:
         raise ScenarioError("missing [[agent]] tables: a scenario needs at least one agent")
+    if len(agent_docs) > MAX_AGENTS:
+        raise ScenarioError(f"{len(agent_docs)} [[agent]] tables; cornet's limit is {MAX_AGENTS} (docs/scenario.md, Limits)")
     agents = tuple(_parse_agent(a, k, leader) for k, a in enumerate(agent_docs))
     ids = [a.id for a in agents]
     dup = sorted({i for i in ids if ids.count(i) > 1})
@@ -178,6 +181,8 @@ def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
     graph_docs = doc.get("graph")
     if not isinstance(graph_docs, list) or not graph_docs:
         raise ScenarioError("missing [[graph]] tables: a scenario needs at least one graph")
+    if len(graph_docs) > MAX_GRAPHS:
+        raise ScenarioError(f"{len(graph_docs)} [[graph]] tables; cornet's limit is {MAX_GRAPHS}")
     graphs: dict[str, GraphSpec] = {}
     for k, g in enumerate(graph_docs):
         spec = _parse_graph(g, k, ids)
@@ -186,7 +191,7 @@ def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
         graphs[spec.name] = spec
 
     switching = _parse_switching(_table(doc, "switching"), graphs)
-    faults = tuple(doc.get("fault", []) or [])
+    faults = tuple(typed(doc, "fault", list, f"{source}: [[fault]]", default=[]))
     sc = Scenario(name=name, design=design, eps=eps, theta=theta, dt=dt, duration=duration,
                   discretization=discretization, delay=delay, leader=leader, agents=agents,
                   graphs=graphs, switching=switching, faults=faults, source=source, raw=doc)
@@ -202,10 +207,15 @@ def _check_observer(eps: float, theta: float) -> None:
 
 
 def _check_time(sc: Scenario) -> None:
-    if not sc.dt > 0:
-        raise ScenarioError(f"[time] dt = {sc.dt:g} must be positive")
-    if not sc.duration > 0:
-        raise ScenarioError(f"[time] duration = {sc.duration:g} must be positive")
+    if not is_finite_number(sc.dt) or not sc.dt > 0:
+        raise ScenarioError(f"[time] dt = {describe(sc.dt)} must be a positive finite number")
+    if not is_finite_number(sc.duration) or not sc.duration > 0:
+        raise ScenarioError(f"[time] duration = {describe(sc.duration)} must be a positive finite number")
+    run_steps(sc.duration, sc.dt)        # at least one step, no overflow
+    period_steps = sc.switching.period / sc.dt
+    if not period_steps <= MAX_PERIOD_STEPS:
+        raise ScenarioError(f"[switching] one period of {sc.switching.period:g} s is {period_steps:.3g} steps of "
+                            f"dt = {sc.dt:g} s; the limit is {MAX_PERIOD_STEPS:,} steps per period")
     for gname, d in sc.switching.sequence:
         steps = d / sc.dt
         if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
@@ -217,17 +227,14 @@ def _check_time(sc: Scenario) -> None:
 def _get(doc: dict, key: str, typ, where: str):
     if key not in doc:
         raise ScenarioError(f"{where}: missing key {key!r}")
-    val = doc[key]
-    if not isinstance(val, typ):
-        raise ScenarioError(f"{where}: {key} = {val!r} must be a {typ.__name__}")
-    return val
+    return typed(doc, key, typ, where)
 
 
 def _table(doc: dict, key: str) -> dict:
     if key not in doc:
         raise ScenarioError(f"missing table [{key}]")
     if not isinstance(doc[key], dict):
-        raise ScenarioError(f"[{key}] must be a table")
+        raise ScenarioError(f"[{key}] must be a table; found {describe(doc[key])}")
     return doc[key]
 
 
@@ -235,27 +242,29 @@ def _number(doc: dict, key: str, where: str) -> float:
     if key not in doc:
         raise ScenarioError(f"{where}: missing key {key!r}")
     v = doc[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ScenarioError(f"{where}: {key} = {v!r} must be a finite number")
+    if not is_finite_number(v):
+        raise ScenarioError(f"{where}: {key} = {describe(v)} must be a finite number")
     return float(v)
 
 
 def _matrix(doc: dict, key: str, where: str, rows: int | None = None, cols: int | None = None,
-            required: bool = True) -> np.ndarray | None:
+            required: bool = True, limit: int = MAX_DIM) -> np.ndarray | None:
     if key not in doc:
         if required:
             raise ScenarioError(f"{where}: missing matrix {key}")
         return None
     v = doc[key]
     if not isinstance(v, list) or not v or not all(isinstance(r, list) for r in v):
-        raise ScenarioError(f"{where}: {key} must be a non-empty list of rows, e.g. [[1, 0], [0, 1]]; got {v!r}")
+        raise ScenarioError(f"{where}: {key} must be a non-empty list of rows, e.g. [[1, 0], [0, 1]]; got {describe(v)}")
+    check_dim(len(v), f"the number of rows of {key}", where, limit)
     widths = {len(r) for r in v}
+    check_dim(max(widths), f"the number of columns of {key}", where, limit)
     if len(widths) != 1 or 0 in widths:
         raise ScenarioError(f"{where}: rows of {key} have different or zero lengths {sorted(widths)}")
     for r_i, r in enumerate(v):
         for c_i, x in enumerate(r):
-            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-                raise ScenarioError(f"{where}: {key}[{r_i}][{c_i}] = {x!r} is not a finite number")
+            if not is_finite_number(x):
+                raise ScenarioError(f"{where}: {key}[{r_i}][{c_i}] = {describe(x)} is not a finite number")
     M = np.array(v, dtype=float)
     if rows is not None and M.shape[0] != rows:
         raise ScenarioError(f"{where}: {key} has {M.shape[0]} rows, expected {rows} (it is {M.shape[0]}x{M.shape[1]})")
@@ -271,12 +280,12 @@ def _vector(doc: dict, key: str, where: str, length: int, default: float | None 
         return np.full(length, default, dtype=float)
     v = doc[key]
     if not isinstance(v, list):
-        raise ScenarioError(f"{where}: {key} must be a list of {length} numbers; got {v!r}")
-    for c_i, x in enumerate(v):
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-            raise ScenarioError(f"{where}: {key}[{c_i}] = {x!r} is not a finite number")
+        raise ScenarioError(f"{where}: {key} must be a list of {length} numbers; got {describe(v)}")
     if len(v) != length:
         raise ScenarioError(f"{where}: {key} has {len(v)} entries, expected {length}")
+    for c_i, x in enumerate(v):
+        if not is_finite_number(x):
+            raise ScenarioError(f"{where}: {key}[{c_i}] = {describe(x)} is not a finite number")
     return np.array(v, dtype=float)
 
 
@@ -302,8 +311,9 @@ def _parse_agent(doc: dict, k: int, leader: LeaderSpec) -> AgentSpec:
     if "id" not in doc:
         raise ScenarioError(f"[[agent]] number {k + 1}: missing key 'id'")
     aid = doc["id"]
-    if isinstance(aid, bool) or not isinstance(aid, int) or aid < 1:
-        raise ScenarioError(f"[[agent]] number {k + 1}: id = {aid!r} must be a positive integer (0 is the leader)")
+    if isinstance(aid, bool) or not isinstance(aid, int) or not 1 <= aid <= MAX_AGENT_ID:
+        raise ScenarioError(f"[[agent]] number {k + 1}: id = {describe(aid)} must be an integer from 1 to "
+                            f"{MAX_AGENT_ID} (0 is the leader)")
     w = f"agent {aid}"
     A = _matrix(doc, "A", w)
     n = _square(A, "A", w)
@@ -348,7 +358,7 @@ def _parse_graph(doc: dict, k: int, ids: list[int]) -> GraphSpec:
     if has_e == has_a:
         raise ScenarioError(f"{w}: give exactly one of 'edges' or 'adjacency'")
     if has_a:
-        Adj = _matrix(doc, "adjacency", w, rows=N, cols=N)
+        Adj = _matrix(doc, "adjacency", w, rows=N, cols=N, limit=MAX_AGENTS + 1)
         if np.any(Adj < 0):
             raise ScenarioError(f"{w}: adjacency has negative entries")
         if np.any(np.diag(Adj) != 0):
@@ -359,6 +369,8 @@ def _parse_graph(doc: dict, k: int, ids: list[int]) -> GraphSpec:
         edges = doc["edges"]
         if not isinstance(edges, list):
             raise ScenarioError(f"{w}: edges must be a list of [parent, child] or [parent, child, weight]")
+        if len(edges) > N * N:
+            raise ScenarioError(f"{w}: {len(edges)} edges, more than the {N * N} pairs of its {N} nodes")
         Adj = np.zeros((N, N))
         for e in edges:
             if (not isinstance(e, list) or len(e) not in (2, 3)
@@ -366,8 +378,8 @@ def _parse_graph(doc: dict, k: int, ids: list[int]) -> GraphSpec:
                 raise ScenarioError(f"{w}: edge {e!r} must be [parent, child] or [parent, child, weight] with integer ids")
             parent, child = e[0], e[1]
             weight = e[2] if len(e) == 3 else 1.0
-            if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not (weight > 0 and math.isfinite(weight)):
-                raise ScenarioError(f"{w}: edge {e!r} has weight {weight!r}; weights must be positive numbers")
+            if not is_finite_number(weight) or not weight > 0:
+                raise ScenarioError(f"{w}: edge {e!r} has weight {describe(weight)}; weights must be positive finite numbers")
             for v in (parent, child):
                 if v not in index:
                     raise ScenarioError(f"{w}: edge {e!r} names node {v}, which is neither the leader 0 nor an agent id {ids}")
@@ -384,15 +396,17 @@ def _parse_switching(doc: dict, graphs: dict[str, GraphSpec]) -> Switching:
     seq = doc.get("sequence")
     if not isinstance(seq, list) or not seq:
         raise ScenarioError(f"{w}: missing sequence = [[graph, duration], ...]")
+    if len(seq) > MAX_SEQUENCE:
+        raise ScenarioError(f"{w}: sequence has {len(seq)} entries; cornet's limit is {MAX_SEQUENCE}")
     out = []
     for item in seq:
         if (not isinstance(item, list) or len(item) != 2 or not isinstance(item[0], str)
                 or isinstance(item[1], bool) or not isinstance(item[1], (int, float))):
-            raise ScenarioError(f"{w}: sequence entry {item!r} must be [graph name, duration]")
+            raise ScenarioError(f"{w}: sequence entry {describe(item)} must be [graph name, duration]")
         gname, d = item
         if gname not in graphs:
             raise ScenarioError(f"{w}: sequence names unknown graph {gname!r}; graphs are {sorted(graphs)}")
-        if not (d > 0 and math.isfinite(d)):
+        if not (is_finite_number(d) and d > 0):
             raise ScenarioError(f"{w}: duration {d!r} of graph {gname!r} must be positive")
         out.append((gname, float(d)))
     repeat = doc.get("repeat", True)
@@ -404,8 +418,8 @@ def _parse_switching(doc: dict, graphs: dict[str, GraphSpec]) -> Switching:
     sw = Switching(sequence=tuple(out), repeat=repeat)
     if "period" in doc:
         period = doc["period"]
-        if isinstance(period, bool) or not isinstance(period, (int, float)):
-            raise ScenarioError(f"{w}: period = {period!r} must be a number")
+        if not is_finite_number(period):
+            raise ScenarioError(f"{w}: period = {describe(period)} must be a finite number")
         if abs(period - sw.period) > 1e-9 * max(1.0, sw.period):
             raise ScenarioError(f"{w}: period = {period:g} but the durations of sequence add up to {sw.period:g}")
     return sw

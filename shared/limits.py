@@ -1,0 +1,118 @@
+"""Resource bounds, checked before any work starts (docs/scenario.md, "Limits").
+
+Sizes are bounded when a scenario is read (`check_sizes`): the design solves Riccati and
+regulator equations of the agent's dimensions, the certificate works with matrices of the
+whole network's dimension, so those are what is bounded. Memory that grows with the run
+length (the trajectories `cornet simulate` keeps, and those the coordinator of
+`cornet run` gathers) is estimated by `trajectory_bytes` and refused by `check_memory`
+with what would fit; the recording itself is streamed to disk and does not count.
+
+The memory limit is ``CORNET_MAX_MEMORY_MB`` (environment) or `DEFAULT_MEMORY_MB`.
+"""
+from __future__ import annotations
+
+import os
+
+from .errors import ScenarioError
+
+MAX_AGENTS = 256
+MAX_DIM = 64                 # n, m, q, p1, p2, r and the leader's n0, each
+MAX_GRAPHS = 1024
+MAX_SEQUENCE = 100_000       # entries of [switching] sequence
+MAX_PERIOD_STEPS = 10_000_000  # steps in one switching period (the schedule keeps one int per step)
+MAX_STEPS = 10 ** 12         # steps of one run (int64- and float-exact; check_memory bounds what is kept)
+MAX_NETWORK_DIM = 3000       # states of the whole closed loop the certificate's dense matrices hold
+MAX_FAULTS = 10_000
+DEFAULT_MEMORY_MB = 2048
+
+
+def memory_limit_bytes() -> int:
+    """CORNET_MAX_MEMORY_MB (a positive number), else DEFAULT_MEMORY_MB."""
+    raw = os.environ.get("CORNET_MAX_MEMORY_MB")
+    if raw is None:
+        return DEFAULT_MEMORY_MB * 2 ** 20
+    try:
+        mb = float(raw)
+        if not mb > 0 or mb != mb or mb == float("inf"):
+            raise ValueError
+    except ValueError:
+        raise ScenarioError(f"CORNET_MAX_MEMORY_MB = {raw!r}: expected a positive number of MiB") from None
+    return int(mb * 2 ** 20)
+
+
+def floats_per_step(sc) -> int:
+    """Floats kept per step of a run: per agent x, w, u, z (z estimated as n + q + n0, the
+    full observer of the unified design), y_s, y_d, yhat, e; and x0, y_d0."""
+    n0, p2 = sc.leader.A.shape[0], sc.leader.C.shape[0]
+    total = n0 + p2
+    for a in sc.agents:
+        n, q, m, p1, r = a.n, a.q, a.m, a.Cs.shape[0], a.Ds.shape[0]
+        total += n + q + m + (n + q + n0) + p1 + 2 * p2 + r
+    return total
+
+
+def trajectory_bytes(sc, steps: int, stride: int = 1) -> int:
+    """Bytes of the float64 trajectories of `steps` steps, keeping every `stride`-th."""
+    kept = -(-int(steps) // int(stride))
+    return kept * floats_per_step(sc) * 8
+
+
+def _fmt_bytes(b: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if b < 1024 or unit == "PiB":
+            return f"{b:.3g} {unit}" if unit != "B" else f"{int(b)} B"
+        b /= 1024
+    return f"{b:.3g} PiB"
+
+
+def check_memory(sc, steps: int, what: str, stride: int = 1, hint: str = "") -> int:
+    """Refuse (ScenarioError) when the trajectories of a run of `steps` steps would exceed
+    the memory limit; the message says how many steps (seconds) would fit. Returns the
+    estimate in bytes."""
+    need = trajectory_bytes(sc, steps, stride)
+    limit = memory_limit_bytes()
+    if need > limit:
+        per = floats_per_step(sc) * 8
+        fit = (limit // per) * stride
+        raise ScenarioError(
+            f"{what}: {steps:,} steps of {sc.dt:g} s ({steps * sc.dt:.6g} s) keep ~{_fmt_bytes(need)} of "
+            f"trajectories ({per} bytes per {'kept ' if stride > 1 else ''}step); the limit is {_fmt_bytes(limit)} "
+            f"(CORNET_MAX_MEMORY_MB): at most {fit:,} steps ({fit * sc.dt:.6g} s) fit{hint}")
+    return need
+
+
+def run_steps(duration: float, dt: float, where: str = "[time]") -> int:
+    """The number of steps of a run, round(duration / dt), checked: at least one step, at most
+    MAX_STEPS (no float overflow on the way)."""
+    ratio = duration / dt
+    if not ratio < MAX_STEPS + 0.5:
+        raise ScenarioError(f"{where} duration = {duration:g} s at dt = {dt:g} s is {ratio:.3g} steps; "
+                            f"the limit is {MAX_STEPS:.0e} steps ({MAX_STEPS * dt:.3g} s at this dt)")
+    steps = int(round(ratio))
+    if steps < 1:
+        raise ScenarioError(f"{where} duration = {duration:g} s is shorter than one step (dt = {dt:g} s): "
+                            f"a run needs at least one step")
+    return steps
+
+
+def check_dim(value: int, name: str, where: str, limit: int = MAX_DIM) -> None:
+    if value > limit:
+        raise ScenarioError(f"{where}: {name} is {value}; cornet's limit is {limit} (docs/scenario.md, Limits)")
+
+
+def network_dim(sc) -> int:
+    """States of the closed loop the certificate builds (shared/certificate.py `_layout`):
+    per agent the plant n and the observer (estimated n + q + n0), and 2 p2 of history
+    with one step of delay."""
+    n0, p2 = sc.leader.A.shape[0], sc.leader.C.shape[0]
+    return sum(2 * a.n + a.q + n0 + (2 * p2 if sc.delay else 0) for a in sc.agents)
+
+
+def check_certificate_size(sc, what: str = "cornet certify") -> int:
+    """Refuse a certificate whose dense matrices would not fit (memory O(D^2), time O(D^3))."""
+    D = network_dim(sc)
+    if D > MAX_NETWORK_DIM:
+        raise ScenarioError(f"{what}: the closed loop of {len(sc.agents)} agents has ~{D} states; the certificate "
+                            f"works with dense {D}x{D} matrices (~{_fmt_bytes(8 * D * D)} each, time ~D^3) and "
+                            f"cornet's limit is {MAX_NETWORK_DIM} states: certify a smaller fleet")
+    return D
