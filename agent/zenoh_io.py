@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 
 import zenoh
 
@@ -39,13 +40,51 @@ def add_zenoh_args(p: argparse.ArgumentParser) -> None:
                    help="lockstep (deterministic, waits for neighbours) or realtime (wall clock)")
 
 
+_RUST_AT = re.compile(r"\s+at /\S+\.rs:\d+\.?")
+_MSG = re.compile(r'msg: "((?:[^"\\]|\\.)*)"')
+_LOC = re.compile(r"line: (\d+), column: (\d+)")
+_PEST = re.compile(r"-->\s*(\d+):(\d+).*?=\s*(.+)$", re.S)
+MAX_CONFIG_BYTES = 1024 * 1024
+
+
+def zenoh_error_text(exc: BaseException) -> str:
+    """A Zenoh error as one short line: the message and its line/column, without the Rust
+    build paths (``at /root/.cargo/...rs:1484``) and debug wrappers (``Json5Err(Message {``)."""
+    raw = _RUST_AT.sub("", str(exc))
+    m = _MSG.search(raw)
+    loc = _LOC.search(raw)
+    if m:
+        text = m.group(1).encode().decode("unicode_escape", errors="replace")
+        text = _RUST_AT.sub("", text)
+    else:
+        text = raw
+    pest = _PEST.search(text)
+    if pest:                      # the JSON5 parser's picture of the error: keep where and what
+        text = f"line {pest.group(1)}, column {pest.group(2)}: {pest.group(3).strip()}"
+        loc = None
+    text = re.sub(r'^Str\("(.*)"\)$', r"\1", text.strip())
+    text = " ".join(text.split())
+    if loc and not text.startswith("line "):
+        text = f"line {loc.group(1)}, column {loc.group(2)}: {text}"
+    return text[:300] or type(exc).__name__
+
+
+def _config_from_file(path: str) -> zenoh.Config:
+    """The JSON5 file, checked as outside data: readable, bounded, UTF-8; a Zenoh error in it
+    as one short line naming the file."""
+    from shared.reader import decode_utf8, read_bytes
+    data = read_bytes(path, "zenoh config", MAX_CONFIG_BYTES)
+    decode_utf8(data, f"zenoh config {path}")
+    try:
+        return zenoh.Config.from_file(path)
+    except zenoh.ZError as exc:
+        raise ScenarioError(f"zenoh config {path}: {zenoh_error_text(exc)}") from None
+
+
 def make_config(args: argparse.Namespace) -> zenoh.Config:
     """Build the session config: file first, then flags, then --cfg (last word wins)."""
     path = args.config or os.environ.get("ZENOH_CONFIG")
-    try:
-        conf = zenoh.Config.from_file(path) if path else zenoh.Config()
-    except Exception as exc:
-        raise ScenarioError(f"cannot load zenoh config {path}: {exc}") from None
+    conf = _config_from_file(path) if path else zenoh.Config()
     try:
         conf.insert_json5("mode", json.dumps(args.mode))
         if args.connect:
@@ -61,7 +100,7 @@ def make_config(args: argparse.Namespace) -> zenoh.Config:
         if conf.get_json("connect/retry") == "null":
             conf.insert_json5("connect/retry", "{period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2}")
     except zenoh.ZError as exc:
-        raise ScenarioError(f"invalid zenoh option: {exc}") from None
+        raise ScenarioError(f"invalid zenoh option (-m/-e/-l): {zenoh_error_text(exc)}") from None
     for item in args.cfg:
         key, sep, value = item.partition(":")
         if not sep or not key:
@@ -69,7 +108,7 @@ def make_config(args: argparse.Namespace) -> zenoh.Config:
         try:
             conf.insert_json5(key, value)
         except zenoh.ZError as exc:
-            raise ScenarioError(f"--cfg {item!r}: {exc}") from None
+            raise ScenarioError(f"--cfg {item!r}: {zenoh_error_text(exc)}") from None
     return conf
 
 

@@ -144,7 +144,8 @@ def _run(args) -> int:
     plan = load_plan(sc, args.faults)          # checked here, before anything starts
     from shared.design import design_fleet
     fd = design_fleet(sc)
-    run_id = f"{sc.name}-{uuid.uuid4().hex[:8]}"
+    from shared.names import run_id as make_run_id
+    run_id = make_run_id(sc.name)             # never a path: safe characters, bounded, hashed
     K = int(round(sc.duration / sc.dt))
     # what a run leaves behind (a user's first contact: summary, recording and figures)
     out = Path(args.out) if args.out else (None if args.json else Path("runs") / run_id)

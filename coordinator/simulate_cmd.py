@@ -20,7 +20,7 @@ def main(argv: list[str]) -> int:
     recorder.add_arguments(p)          # the same recording options as `cornet run`
     args = p.parse_args(argv)
     sc = load_with_overrides(args.scenario, args)
-    check_memory(sc, sc.steps, "cornet simulate", hint="; shorten --duration")   # before any work
+    check_memory(sc, sc.steps, hint="; shorten --duration")   # before any work
     recorder.check_arguments(args)
     fd = design_fleet(sc)
     t0 = time.perf_counter()

@@ -18,7 +18,7 @@ depends on the agent's in-degree d; `degrees` lists the in-degrees prepared).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import MISSING, dataclass, fields
 
 import msgpack
 import numpy as np
@@ -116,12 +116,6 @@ def _pack_array(a: np.ndarray) -> dict:
     return {"__nd__": True, "shape": list(a.shape), "data": a.tobytes()}
 
 
-def _unpack(obj):
-    if isinstance(obj, dict) and obj.get("__nd__"):
-        return np.frombuffer(obj["data"], dtype="<f8").reshape(obj["shape"]).copy()
-    return obj
-
-
 def to_bytes(bundle: AgentBundle | LeaderBundle) -> bytes:
     kind = "agent" if isinstance(bundle, AgentBundle) else "leader"
     body = {}
@@ -131,10 +125,112 @@ def to_bytes(bundle: AgentBundle | LeaderBundle) -> bytes:
     return msgpack.packb({"v": BUNDLE_VERSION, "kind": kind, "body": body}, use_bin_type=True)
 
 
+class BundleError(ValueError):
+    """Bytes that are not a usable bundle; the message says what was expected and found."""
+
+
+MAX_BUNDLE_BYTES = 256 * 1024 * 1024
+
+
+def _unpack_checked(name: str, obj):
+    """An array field: {__nd__, shape, data} with non-negative integer dims whose product
+    matches the data, every value finite."""
+    if not (isinstance(obj, dict) and obj.get("__nd__") is True):
+        raise BundleError(f"field {name}: expected an array, found {type(obj).__name__}")
+    shape, data = obj.get("shape"), obj.get("data")
+    if (not isinstance(shape, list) or len(shape) > 4
+            or not all(isinstance(d, int) and not isinstance(d, bool) and 0 <= d <= 2 ** 31 for d in shape)):
+        raise BundleError(f"field {name}: shape {shape!r} is not a list of up to 4 non-negative integers")
+    if not isinstance(data, bytes):
+        raise BundleError(f"field {name}: data is {type(data).__name__}, expected bytes")
+    count = 1
+    for d in shape:
+        count *= d
+    if count * 8 != len(data):
+        raise BundleError(f"field {name}: shape {shape} needs {count * 8} bytes, found {len(data)}")
+    a = np.frombuffer(data, dtype="<f8").reshape(shape).copy()
+    if not np.isfinite(a).all():
+        raise BundleError(f"field {name}: non-finite values")
+    return a
+
+
+def _shapes(b) -> None:
+    """Dimensions of every matrix consistent with each other (raises BundleError)."""
+    def want(name, shape):
+        v = getattr(b, name)
+        if not isinstance(v, np.ndarray) or v.shape != tuple(shape):
+            got = v.shape if isinstance(v, np.ndarray) else type(v).__name__
+            raise BundleError(f"field {name}: shape {got}, expected {tuple(shape)}")
+    if not (isinstance(b.dt, (int, float)) and not isinstance(b.dt, bool) and np.isfinite(b.dt) and b.dt > 0):
+        raise BundleError(f"dt = {b.dt!r} is not a positive finite number")
+    if isinstance(b, LeaderBundle):
+        if not isinstance(b.A0d, np.ndarray) or b.A0d.ndim != 2:
+            raise BundleError("field A0d: expected a matrix")
+        n0 = b.A0d.shape[0]
+        want("A0d", (n0, n0))
+        if not isinstance(b.C0, np.ndarray) or b.C0.ndim != 2:
+            raise BundleError("field C0: expected a matrix")
+        want("C0", (b.C0.shape[0], n0))
+        want("x_init", (n0,))
+        return
+    if isinstance(b.agent_id, bool) or not isinstance(b.agent_id, int) or b.agent_id < 1:
+        raise BundleError(f"agent_id = {b.agent_id!r} is not a positive integer")
+    if b.delay not in (0, 1) or isinstance(b.delay, bool):
+        raise BundleError(f"delay = {b.delay!r} is not 0 or 1")
+    if b.discretization not in ("exact", "emulate") or b.own_ref not in ("residual", "output"):
+        raise BundleError(f"discretization {b.discretization!r} / own_ref {b.own_ref!r} unknown")
+    for name, nd in (("Ad", 2), ("Bd", 2), ("Sd", 2), ("Cs", 2), ("Cd", 2), ("Ds", 2), ("D0", 2),
+                     ("Phi", 3), ("W", 2), ("degrees", 1)):
+        v = getattr(b, name)
+        if not isinstance(v, np.ndarray) or v.ndim != nd:
+            raise BundleError(f"field {name}: expected an array of {nd} dimension(s)")
+    n, m, q = b.Ad.shape[0], b.Bd.shape[1], b.Sd.shape[0]
+    p1, p2, r = b.Cs.shape[0], b.Cd.shape[0], b.Ds.shape[0]
+    K, nz, n0, nx = b.degrees.shape[0], b.Phi.shape[1], b.D0.shape[1], b.W.shape[0]
+    if K < 1:
+        raise BundleError("field degrees: no in-degree prepared")
+    for name, shape in (("Ad", (n, n)), ("Bd", (n, m)), ("Sd", (q, q)), ("Cs", (p1, n)), ("Cw", (p1, q)),
+                        ("Cd", (p2, n)), ("Ds", (r, n)), ("Dw", (r, q)), ("D0", (r, n0)), ("x_init", (n,)),
+                        ("w_init", (q,)), ("Phi", (K, nz, nz)), ("Gamma", (K, nz, m)), ("Gs", (K, nz, p1)),
+                        ("Gd", (K, nz, p2)), ("Ku", (m, nz)), ("Hd", (p2, nz)), ("W", (nx, n + q + n0)),
+                        ("E", (nx, nz))):
+        want(name, shape)
+    if b.Phi_open is not None or b.Gamma_open is not None:
+        want("Phi_open", (nz, nz))
+        want("Gamma_open", (nz, m))
+
+
 def from_bytes(data: bytes) -> AgentBundle | LeaderBundle:
-    doc = msgpack.unpackb(data, raw=False)
+    """Decode and check a bundle (a file or a queryable reply: outside data). Raises
+    BundleError naming the field and what was expected and found; never another exception."""
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise BundleError(f"expected bytes, found {type(data).__name__}")
+    if len(data) > MAX_BUNDLE_BYTES:
+        raise BundleError(f"{len(data):,} bytes, more than the limit of {MAX_BUNDLE_BYTES:,}")
+    try:
+        doc = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True)
+    except Exception as exc:          # msgpack raises several types on arbitrary bytes
+        raise BundleError(f"not msgpack ({type(exc).__name__}: {str(exc)[:80]})") from None
     if not isinstance(doc, dict) or doc.get("v") != BUNDLE_VERSION:
-        raise ValueError(f"not a cornet bundle of version {BUNDLE_VERSION}")
-    cls = AgentBundle if doc["kind"] == "agent" else LeaderBundle
-    body = {k: _unpack(v) for k, v in doc["body"].items()}
-    return cls(**body)
+        raise BundleError(f"not a cornet bundle of version {BUNDLE_VERSION}")
+    kind = doc.get("kind")
+    if kind not in ("agent", "leader"):
+        raise BundleError(f"kind = {kind!r} is neither 'agent' nor 'leader'")
+    cls = AgentBundle if kind == "agent" else LeaderBundle
+    body = doc.get("body")
+    if not isinstance(body, dict):
+        raise BundleError("no body")
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(str(k) for k in set(body) - known)
+    if unknown:
+        raise BundleError(f"unknown field(s) {unknown[:5]} for a {kind} bundle")
+    required = {f.name for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING}
+    missing = sorted(required - set(body))
+    if missing:
+        raise BundleError(f"missing field(s) {missing[:5]}")
+    out = {}
+    for k, v in body.items():
+        out[k] = _unpack_checked(k, v) if isinstance(v, dict) else v
+    b = cls(**out)
+    _shapes(b)
+    return b

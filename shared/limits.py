@@ -20,7 +20,7 @@ MAX_DIM = 64                 # n, m, q, p1, p2, r and the leader's n0, each
 MAX_GRAPHS = 1024
 MAX_SEQUENCE = 100_000       # entries of [switching] sequence
 MAX_PERIOD_STEPS = 10_000_000  # steps in one switching period (the schedule keeps one int per step)
-MAX_STEPS = 10 ** 12         # steps of one run (int64- and float-exact; check_memory bounds what is kept)
+MAX_STEPS = 10 ** 15         # steps of one run (exact as a float; check_memory bounds what is kept)
 MAX_NETWORK_DIM = 3000       # states of the whole closed loop the certificate's dense matrices hold
 MAX_FAULTS = 10_000
 DEFAULT_MEMORY_MB = 2048
@@ -65,7 +65,7 @@ def _fmt_bytes(b: float) -> str:
     return f"{b:.3g} PiB"
 
 
-def check_memory(sc, steps: int, what: str, stride: int = 1, hint: str = "") -> int:
+def check_memory(sc, steps: int, what: str = "", stride: int = 1, hint: str = "") -> int:
     """Refuse (ScenarioError) when the trajectories of a run of `steps` steps would exceed
     the memory limit; the message says how many steps (seconds) would fit. Returns the
     estimate in bytes."""
@@ -75,7 +75,7 @@ def check_memory(sc, steps: int, what: str, stride: int = 1, hint: str = "") -> 
         per = floats_per_step(sc) * 8
         fit = (limit // per) * stride
         raise ScenarioError(
-            f"{what}: {steps:,} steps of {sc.dt:g} s ({steps * sc.dt:.6g} s) keep ~{_fmt_bytes(need)} of "
+            f"{what}{steps:,} steps of {sc.dt:g} s ({steps * sc.dt:.6g} s) keep ~{_fmt_bytes(need)} of "
             f"trajectories ({per} bytes per {'kept ' if stride > 1 else ''}step); the limit is {_fmt_bytes(limit)} "
             f"(CORNET_MAX_MEMORY_MB): at most {fit:,} steps ({fit * sc.dt:.6g} s) fit{hint}")
     return need
@@ -87,7 +87,7 @@ def run_steps(duration: float, dt: float, where: str = "[time]") -> int:
     ratio = duration / dt
     if not ratio < MAX_STEPS + 0.5:
         raise ScenarioError(f"{where} duration = {duration:g} s at dt = {dt:g} s is {ratio:.3g} steps; "
-                            f"the limit is {MAX_STEPS:.0e} steps ({MAX_STEPS * dt:.3g} s at this dt)")
+                            f"the limit is {MAX_STEPS:.0e} steps: at most {MAX_STEPS * dt:.3g} s fit at this dt")
     steps = int(round(ratio))
     if steps < 1:
         raise ScenarioError(f"{where} duration = {duration:g} s is shorter than one step (dt = {dt:g} s): "
@@ -108,11 +108,11 @@ def network_dim(sc) -> int:
     return sum(2 * a.n + a.q + n0 + (2 * p2 if sc.delay else 0) for a in sc.agents)
 
 
-def check_certificate_size(sc, what: str = "cornet certify") -> int:
+def check_certificate_size(sc, what: str = "") -> int:
     """Refuse a certificate whose dense matrices would not fit (memory O(D^2), time O(D^3))."""
     D = network_dim(sc)
     if D > MAX_NETWORK_DIM:
-        raise ScenarioError(f"{what}: the closed loop of {len(sc.agents)} agents has ~{D} states; the certificate "
+        raise ScenarioError(f"{what}the closed loop of {len(sc.agents)} agents has ~{D} states; the certificate "
                             f"works with dense {D}x{D} matrices (~{_fmt_bytes(8 * D * D)} each, time ~D^3) and "
                             f"cornet's limit is {MAX_NETWORK_DIM} states: certify a smaller fleet")
     return D

@@ -5,7 +5,8 @@ that someone else may have written. Before any of it becomes a directory under `
 a file name, a Rerun recording id or a Zenoh key segment, it goes through `safe_name`:
 
 - only ``A-Z a-z 0-9 . _ -`` are kept; every other run of characters (``/``, ``\\``, NUL,
-  spaces, non-ASCII, ``*``, ``?``, ``$``...) becomes one ``-``;
+  spaces, non-ASCII, ``*``, ``?``, ``$``...) becomes one ``-`` (and so does a run of ``-``
+  and ``.`` around it: ``x/../y`` gives ``x-y``);
 - no leading ``.`` or ``-`` (no hidden files, no ``..``, nothing read as an option), no
   trailing ``.`` or ``-``;
 - at most `max_len` characters;
@@ -53,6 +54,7 @@ def safe_name(text: str, max_len: int = MAX_NAME, fallback: str = "unnamed") -> 
     if max_len < 16:
         raise ValueError(f"max_len = {max_len} is too short for a name with its hash suffix")
     stem = _UNSAFE_RUN.sub("-", text).strip(".-")
+    stem = re.sub(r"[-.]*-[-.]*", "-", stem)       # "/../" -> "-...-" -> "-"
     stem = re.sub(r"\.{2,}", ".", stem)           # no ".." anywhere (a component of its own or not)
     if stem == text and 0 < len(text) <= max_len:
         return text
