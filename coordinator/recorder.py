@@ -27,6 +27,8 @@ from __future__ import annotations
 import argparse
 import atexit
 import contextlib
+import heapq
+import math
 import os
 import signal
 import socket
@@ -146,14 +148,20 @@ class _Fanout:
 
 class _Rotation:
     """When the recorder's .rrd file is due to be replaced by the next one: by size (the
-    file's size on disk) or by the run's time (k * dt past the next multiple of `seconds`)."""
+    file's size on disk, checked after each batch) or by the run's time (the first sample
+    of a step k with k * dt at or past the next multiple of `seconds`)."""
 
-    def __init__(self, rrd: str, max_bytes: int | None, seconds: float | None):
+    def __init__(self, rrd: str, max_bytes: int | None, seconds: float | None, dt: float):
         self.rrd = str(rrd)
-        self.max_bytes, self.seconds = max_bytes, seconds
+        self.max_bytes, self.seconds, self.dt = max_bytes, seconds, dt
         self.index = 0
-        self.t_next = seconds if seconds else None
+        self.k_next = self._boundary(0) if seconds else None
         self.on = bool(max_bytes or seconds)
+
+    def _boundary(self, k: int) -> int:
+        """First step of the time slot after the one step k is in."""
+        slot = int((k * self.dt + 1e-9 * self.seconds) // self.seconds) + 1
+        return int(math.ceil(slot * self.seconds / self.dt - 1e-9))
 
     def path(self) -> str:
         if not self.on:
@@ -161,22 +169,22 @@ class _Rotation:
         stem, ext = os.path.splitext(self.rrd)
         return f"{stem}-{self.index:04d}{ext or '.rrd'}"
 
-    def due(self, current: str, t: float) -> bool:
-        if not self.on:
-            return False
-        if self.t_next is not None and t >= self.t_next:
-            return True
-        if self.max_bytes:
-            try:
-                return os.path.getsize(current) >= self.max_bytes
-            except OSError:
-                return False
-        return False
+    def due_by_time(self, k: int) -> bool:
+        return self.k_next is not None and k >= self.k_next
 
-    def advance(self, t: float) -> None:
+    def due_by_size(self, current: str) -> bool:
+        if not self.max_bytes:
+            return False
+        try:
+            return os.path.getsize(current) >= self.max_bytes
+        except OSError:
+            return False
+
+    def advance(self, k: int) -> None:
+        """The next file starts at step k."""
         self.index += 1
         if self.seconds:
-            self.t_next = (int(t // self.seconds) + 1) * self.seconds
+            self.k_next = self._boundary(k)
 
 
 class FleetRecorder:
@@ -256,9 +264,12 @@ class FleetRecorder:
         self.record_every = record_every
         self._name = f"{fleet.scenario.name} ({self.run_id})"
         self._blueprint = default_blueprint(self.agent_ids)
-        self._last_topology: tuple | None = None
+        self._last_topology: tuple | None = None   # rotation: the topology in force, re-logged in a new file
+        self._topo_pending: list = []             # rotation: (k, seq, graph, edges) not yet reached by the data
+        self._topo_seq = 0
+        self._max_k = -1
         self.files: list[str] = []                # the .rrd files written (several when rotated)
-        self._rotation = _Rotation(rrd, rotate_bytes, rotate_seconds) if rrd else None
+        self._rotation = _Rotation(rrd, rotate_bytes, rotate_seconds, self.dt) if rrd else None
         self._file: object | None = None          # the RecordingStream of the file sink
         streams = []
         if rrd:
@@ -300,21 +311,29 @@ class FleetRecorder:
         self.files.append(path)
         return rec
 
-    def _maybe_rotate(self, last_k: int) -> None:
-        """After a batch (lock held): start the next .rrd file when the current one is due.
-        The new file gets the static entity names and the topology in force, so that it is
-        complete on its own."""
+    def _rotate_by_time(self, k: int) -> None:
+        """Before a sample of step k is buffered (lock held): when k starts a new time slot,
+        send what is buffered to the current file and start the next one at step k."""
+        self._send_buffers(self._rr, self.dt)
+        self._rotate(k)
+
+    def _rotate_by_size(self, last_k: int) -> None:
+        """After a batch (lock held): the next file when the current one has its size."""
         rot = self._rotation
-        if rot is None or not rot.on:
+        if rot is None or not rot.max_bytes:
             return
-        if rot.max_bytes:
-            self._file.flush()                    # the size on disk, not what is still queued
-        if not rot.due(self.files[-1], last_k * self.dt):
-            return
+        self._file.flush()                        # the size on disk, not what is still queued
+        if rot.due_by_size(self.files[-1]):
+            self._rotate(last_k + 1)
+
+    def _rotate(self, k: int) -> None:
+        """Finish the current .rrd and start the next, from step k. The new file gets the
+        static entity names and the topology in force, so that it is complete on its own."""
+        rot = self._rotation
         old = self._file
         old.flush()
         old.disconnect()                          # footer: the finished file verifies on its own
-        rot.advance(last_k * self.dt)
+        rot.advance(k)
         new = self._open_file(rot.path())
         self._streams[self._streams.index(old)] = new
         self._file = new
@@ -322,7 +341,7 @@ class FleetRecorder:
         self._log_static_names(only=new)
         if self._last_topology is not None:
             k, graph, edges = self._last_topology
-            self._log_topology(max(k, 0), graph, edges, to=new, note=" (in force when this file starts)")
+            self._log_topology(k, graph, edges, to=new, note=" (in force when this file starts)")
 
     # ------------------------------------------------------------------ samples
     def add_agent_sample(self, agent_id: int, k: int, x, w, u, z, y_s, y_d, yhat) -> None:
@@ -333,6 +352,7 @@ class FleetRecorder:
         with self._guard():
             if self._closed:
                 return
+            self._seen(k)
             a = self._agents[agent_id]
             i = a.count
             try:
@@ -354,6 +374,7 @@ class FleetRecorder:
         with self._guard():
             if self._closed:
                 return
+            self._seen(k)
             i = self._nl
             row = self._l_x0[i]
             row[:] = x0
@@ -375,9 +396,34 @@ class FleetRecorder:
         with self._guard():
             if self._closed:
                 return
-            if self._last_topology is None or k >= self._last_topology[0]:
-                self._last_topology = (k, graph, list(edges))
+            if self._rotation is not None and self._rotation.on:
+                # rotated files: each switch goes into the file whose steps it falls in,
+                # logged once the data reach it (the coordinator announces them all ahead)
+                heapq.heappush(self._topo_pending, (int(k), self._topo_seq, graph, list(edges)))
+                self._topo_seq += 1
+                self._release_topologies(self._max_k)
+            else:
+                self._log_topology(k, graph, edges, to=self._rec)
+
+    def _release_topologies(self, upto: int) -> None:
+        """Log the pending topologies of steps <= upto (lock held; rotation only)."""
+        pend = self._topo_pending
+        while pend and pend[0][0] <= upto:
+            k, _, graph, edges = heapq.heappop(pend)
+            self._last_topology = (k, graph, edges)
             self._log_topology(k, graph, edges, to=self._rec)
+
+    def _seen(self, k: int) -> None:
+        """A sample of step k is about to be buffered (lock held): rotate by time if k starts
+        a new slot, and release the topologies the data have reached."""
+        if self._rotation is None or not self._rotation.on:
+            return
+        if self._rotation.due_by_time(k):
+            self._release_topologies(k - 1)
+            self._rotate_by_time(k)
+        if k > self._max_k:
+            self._max_k = k
+            self._release_topologies(k)
 
     def _log_topology(self, k: int, graph: str, edges, to, note: str = "") -> None:
         rr = self._rr
@@ -428,7 +474,7 @@ class FleetRecorder:
             return
         self._rec.send_columns(path, indexes=times, columns=self._rr.Scalars.columns(scalars=values))
 
-    def _send(self) -> None:
+    def _send(self, rotate: bool = True) -> None:
         """Send every buffer as columns and empty them (lock held). Arrays handed to rerun
         are fresh copies: pyarrow may wrap numpy memory without copying it."""
         rr, dt = self._rr, self.dt
@@ -437,8 +483,8 @@ class FleetRecorder:
             ks.append(int(self._l_k[:self._nl].max()))
         last_k = max(ks, default=-1)
         self._send_buffers(rr, dt)
-        if last_k >= 0:
-            self._maybe_rotate(last_k)
+        if rotate and last_k >= 0:
+            self._rotate_by_size(last_k)
 
     def _send_buffers(self, rr, dt) -> None:
         if self._nl:
@@ -498,7 +544,8 @@ class FleetRecorder:
                 return
             self._closed = True
             try:
-                self._send()
+                self._send(rotate=False)          # no new (empty) file at the end
+                self._release_topologies(2 ** 62)  # rotation: switches the data never reached
                 unjoined = sum(len(a.late_k) for a in self._agents.values())
                 if unjoined or self.dropped:
                     self._at(max((int(a.late_k.max()) for a in self._agents.values() if len(a.late_k)), default=0))
@@ -621,8 +668,9 @@ def check_recording_options(batch_steps: int = 500, record_every: int = 1, rotat
         raise ScenarioError(f"--batch-steps {batch_steps!r}: expected an integer from 1 to 1000000")
     if isinstance(record_every, bool) or not isinstance(record_every, int) or not 1 <= record_every <= 10 ** 9:
         raise ScenarioError(f"--record-every {record_every!r}: expected an integer from 1 to 1000000000")
-    if rotate_bytes is not None and not (isinstance(rotate_bytes, int) and rotate_bytes >= 2 ** 16):
-        raise ScenarioError(f"--rotate-mb: {rotate_bytes!r} bytes is too small; at least 0.0625 MiB (64 KiB)")
+    if rotate_bytes is not None and not (isinstance(rotate_bytes, int) and rotate_bytes >= 2 ** 18):
+        raise ScenarioError(f"--rotate-mb: {rotate_bytes!r} bytes is too small; at least 0.25 MiB (every file "
+                            f"starts with ~90 KB of blueprint and entity names)")
     if rotate_seconds is not None and not (math.isfinite(rotate_seconds) and rotate_seconds > 0):
         raise ScenarioError(f"--rotate-seconds {rotate_seconds!r}: expected a positive finite number of seconds")
     if isinstance(serve_port, bool) or not isinstance(serve_port, int) or not 0 <= serve_port <= 65535:
