@@ -472,3 +472,29 @@ def test_bad_recording_options_refused_before_work(tmp_path):
     assert_refused(cli("simulate", example_path(1), "--rotate-mb", "nan", "--rrd", tmp_path / "r.rrd"),
                    "--rotate-mb")
     assert not (tmp_path / "r.rrd").exists()
+
+
+# --------------------------------------------------------------------------- every CLI option
+OPTIONS = ["--dt", "--duration", "--delay", "--discretization", "--eps", "--json", "--bundle", "--plot", "--rrd",
+           "--record-every", "--rotate-mb", "--rotate-seconds", "--batch-steps", "--serve-port", "--run-id",
+           "--window", "--timeout", "--stale", "--lease", "--fault-seed", "--faults", "--mode", "--fleet",
+           "--wait", "--cfg", "-m", "-e", "-l", "-c", "--bundles", "--connect", "--bogus"]
+VALUES = st.one_of(st.sampled_from(["nan", "inf", "-inf", "-1", "0", "1e400", "1e308", "abc", "", "10" * 30,
+                                    "../../x", "a\x01b", "Ωμέγα", "2", "0.5", "lockstep"]),
+                   st.text(alphabet=st.characters(blacklist_categories=("Cs",), blacklist_characters="\0"),
+                           max_size=12))
+
+
+@FEW
+@given(cmd=st.sampled_from(["design", "simulate", "certify", "run", "coordinator"]),
+       tokens=st.lists(st.one_of(st.sampled_from(OPTIONS), VALUES), max_size=6))
+def test_every_cli_option_error_is_one_line_exit_2(capsys, tmp_path, cmd, tokens):
+    from coordinator.cli import main
+    if any(t in ("-h", "--help") or t.startswith("--h") for t in tokens):
+        return                                   # help is not an error
+    missing = str(tmp_path / "no-such-scenario.toml")
+    rc = main([cmd, missing, *tokens])
+    err = capsys.readouterr().err
+    assert rc == 2, (rc, err)
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert list(tmp_path.iterdir()) == [], "an error path wrote something"
