@@ -51,10 +51,22 @@ def floats_per_step(sc) -> int:
     return total
 
 
+BYTES_PER_SWITCH = 200       # per node: an announced assignment, a recorder topology entry
+
+
+def switch_count(sc, steps: int) -> int:
+    """Switches of the signal within `steps` steps (every one is announced ahead)."""
+    period = max(1, int(round(sc.switching.period / sc.dt)))
+    if not sc.switching.repeat:
+        return len(sc.switching.sequence)
+    return -(-int(steps) // period) * len(sc.switching.sequence)
+
+
 def trajectory_bytes(sc, steps: int, stride: int = 1) -> int:
-    """Bytes of the float64 trajectories of `steps` steps, keeping every `stride`-th."""
+    """Bytes a run of `steps` steps keeps in memory: the float64 trajectories of every
+    `stride`-th step, plus the switches announced ahead (BYTES_PER_SWITCH per node)."""
     kept = -(-int(steps) // int(stride))
-    return kept * floats_per_step(sc) * 8
+    return kept * floats_per_step(sc) * 8 + switch_count(sc, steps) * BYTES_PER_SWITCH * (len(sc.agents) + 1)
 
 
 def _fmt_bytes(b: float) -> str:
@@ -73,7 +85,8 @@ def check_memory(sc, steps: int, what: str = "", stride: int = 1, hint: str = ""
     limit = memory_limit_bytes()
     if need > limit:
         per = floats_per_step(sc) * 8
-        fit = (limit // per) * stride
+        per_step = per / stride + switch_count(sc, 10 ** 6) * BYTES_PER_SWITCH * (len(sc.agents) + 1) / 10 ** 6
+        fit = int(limit // per_step)
         raise ScenarioError(
             f"{what}{steps:,} steps of {sc.dt:g} s ({steps * sc.dt:.6g} s) keep ~{_fmt_bytes(need)} of "
             f"trajectories ({per} bytes per {'kept ' if stride > 1 else ''}step); the limit is {_fmt_bytes(limit)} "
