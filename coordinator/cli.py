@@ -43,6 +43,12 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as exc:
         print(f"cornet {cmd}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:            # a file that could not be read or written (disk full, permissions)
+        if isinstance(exc, BrokenPipeError):
+            raise
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"cornet {cmd}: error: cannot access{where}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:          # e.g. `cornet design X | head`

@@ -7,7 +7,7 @@ from pathlib import Path
 from shared.bundle import to_bytes
 from shared.design import design_fleet, report
 
-from .cliutil import add_time_overrides, dumps, fmt_matrix, load_with_overrides, parser, write_atomic
+from .cliutil import add_time_overrides, check_writable, dumps, fmt_matrix, load_with_overrides, parser, write_atomic
 
 
 def main(argv: list[str]) -> int:
@@ -17,6 +17,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--bundle", metavar="DIR", help="write agent-<id>.bundle and leader.bundle into DIR")
     add_time_overrides(p)
     args = p.parse_args(argv)
+    check_writable(args.bundle, "--bundle", directory=True)
     sc = load_with_overrides(args.scenario, args)
     fd = design_fleet(sc)
     doc = report(fd)

@@ -306,7 +306,10 @@ class FleetRecorder:
 
     def _open_file(self, path: str):
         rec = self._new_stream()
-        rec.set_sinks(self._rr.FileSink(path), default_blueprint=self._blueprint)
+        try:
+            rec.set_sinks(self._rr.FileSink(path), default_blueprint=self._blueprint)
+        except RuntimeError as exc:               # rerun: "Failed to create file: ..."
+            raise ScenarioError(f"--rrd {path}: {' '.join(str(exc).split())}") from None
         rec.send_recording_name(self._name)
         self.files.append(path)
         return rec
@@ -684,6 +687,8 @@ def check_arguments(args: argparse.Namespace) -> None:
     mb = getattr(args, "rotate_mb", None)
     if mb is not None and not (mb == mb and 0 < mb < float("inf")):
         raise ScenarioError(f"--rotate-mb {mb!r}: expected a positive finite number of MiB")
+    from coordinator.cliutil import check_writable
+    check_writable(args.rrd, "--rrd", parent_exists=True)      # rerun's FileSink creates no directory
     check_recording_options(batch_steps=args.batch_steps, record_every=getattr(args, "record_every", 1),
                             rotate_bytes=_rotate_bytes_of(args), rotate_seconds=getattr(args, "rotate_seconds", None),
                             serve_port=args.serve_port, connect=args.connect)

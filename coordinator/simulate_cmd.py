@@ -7,7 +7,7 @@ from shared.design import design_fleet
 from shared.limits import check_memory
 
 from . import recorder
-from .cliutil import add_time_overrides, dumps, load_with_overrides, parser
+from .cliutil import add_time_overrides, check_writable, dumps, load_with_overrides, parser
 from .simulate import inter_sample_ripple, simulate
 
 
@@ -19,9 +19,10 @@ def main(argv: list[str]) -> int:
     p.add_argument("--json", action="store_true", help="print one JSON document")
     recorder.add_arguments(p)          # the same recording options as `cornet run`
     args = p.parse_args(argv)
+    check_writable(args.plot, "--plot")
+    recorder.check_arguments(args)
     sc = load_with_overrides(args.scenario, args)
     check_memory(sc, sc.steps, hint="; shorten --duration")   # before any work
-    recorder.check_arguments(args)
     fd = design_fleet(sc)
     t0 = time.perf_counter()
     res = simulate(fd, progress=not args.json)

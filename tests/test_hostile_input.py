@@ -498,3 +498,12 @@ def test_every_cli_option_error_is_one_line_exit_2(capsys, tmp_path, cmd, tokens
     assert rc == 2, (rc, err)
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
     assert list(tmp_path.iterdir()) == [], "an error path wrote something"
+
+
+def test_unwritable_outputs_refused_before_work(tmp_path):
+    f = tmp_path / "a-file"
+    f.write_text("x")
+    assert_refused(cli("design", example_path(2), "--bundle", f), "--bundle", "not a directory")
+    assert_refused(cli("simulate", example_path(2), "--plot", tmp_path), "--plot", "is a directory")
+    assert_refused(cli("simulate", example_path(2), "--rrd", tmp_path / "no" / "such" / "x.rrd"), "does not exist")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
