@@ -24,6 +24,7 @@ import numpy as np
 from .errors import ScenarioError
 from .limits import MAX_FAULTS, MAX_STEPS
 from .reader import describe, is_finite_number
+from .scenario import node_index
 
 MAX_RATE = 10_000.0      # bad samples per second of an inject fault
 
@@ -194,7 +195,7 @@ def experienced_adjacency(adjacency: np.ndarray, ids: list[int], removed: set) -
     if not removed:
         return adjacency
     A = adjacency.copy()
-    index = {0: 0, **{aid: j + 1 for j, aid in enumerate(ids)}}
+    index = node_index(ids)
     for src, dst in removed:
         if dst == "*":
             A[:, index[src]] = 0.0

@@ -284,14 +284,14 @@ def test_bundle_file_reader_names_the_file(tmp_path):
 
 # --------------------------------------------------------------------------- checkpoint reader
 def _ckpt():
-    from agent.checkpoint import encode
-    return encode(41, np.arange(3.0), np.ones(1), np.array([0.5]), np.arange(6.0), 42)
+    from agent.checkpoint import Checkpoint, encode
+    return encode(Checkpoint(41, np.arange(3.0), np.ones(1), np.array([0.5]), np.arange(6.0), 42))
 
 
 def _decode_ckpt(data):
     from agent.checkpoint import CheckpointError, decode
     try:
-        return decode(data, 3, 1, 1, 6)
+        return decode(data, {"x": (3,), "w": (1,), "u": (1,), "z": (6,)})
     except CheckpointError as exc:
         raise ScenarioError(str(exc)) from None
 
@@ -317,7 +317,7 @@ def test_checkpoint_reader_one_item_of_another_type(idx, value):
 
 def test_checkpoint_round_trip():
     ck = _decode_ckpt(_ckpt())
-    assert ck.k == 41 and ck.z_step == 42 and np.array_equal(ck.z, np.arange(6.0))
+    assert ck.step == 41 and ck.z_step == 42 and np.array_equal(ck.z, np.arange(6.0))
 
 
 # --------------------------------------------------------------------------- zenoh config and --cfg
