@@ -7,13 +7,13 @@ as an overrun (the exosystem keeps physical time). The loop is the agents' (agen
 """
 from __future__ import annotations
 
-import argparse
 import sys
 
 import zenoh
 
 from shared import wire
 from shared.bundle import LeaderBundle
+from shared.cli_args import OneLineParser
 from shared.errors import ScenarioError
 from shared.keys import LEADER_ID, FleetKeys
 from agent.plant import LeaderStep
@@ -57,7 +57,7 @@ class LeaderNode(Node):
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="cornet leader", description="run the leader (group exosystem) process")
+    p = OneLineParser(prog="cornet leader", description="run the leader (group exosystem) process")
     add_node_args(p)
     args = p.parse_args(argv)
     keys = FleetKeys(args.fleet)

@@ -18,7 +18,9 @@ from pathlib import Path
 import zenoh
 
 from shared import wire
-from shared.bundle import from_bytes
+from shared.bundle import MAX_BUNDLE_BYTES, BundleError, from_bytes
+from shared.reader import read_bytes
+from shared.cli_args import positive_float
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys, parse_alive, parse_edge_token
 from agent.counters import Counters
@@ -216,7 +218,7 @@ def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float
             if reply.ok is not None:
                 try:
                     return from_bytes(reply.ok.payload.to_bytes())
-                except Exception as exc:
+                except BundleError as exc:
                     raise ScenarioError(f"bundle from {keys.bundle(node)} does not decode: {exc}") from None
         if time.monotonic() > deadline:
             raise ScenarioError(f"no bundle at {keys.bundle(node)} within {wait:g} s: is the coordinator "
@@ -225,11 +227,11 @@ def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float
 
 
 def load_bundle_file(path: str):
+    """A bundle file (outside data: size, then shapes and values checked by from_bytes)."""
+    data = read_bytes(path, "bundle file", MAX_BUNDLE_BYTES)
     try:
-        return from_bytes(Path(path).read_bytes())
-    except FileNotFoundError:
-        raise ScenarioError(f"bundle file not found: {path}") from None
-    except Exception as exc:
+        return from_bytes(data)
+    except BundleError as exc:
         raise ScenarioError(f"bundle file {path} does not decode: {exc}") from None
 
 
@@ -237,5 +239,5 @@ def add_node_args(p: argparse.ArgumentParser) -> None:
     add_zenoh_args(p)
     p.add_argument("--bundle", metavar="FILE", help="bundle file (cornet design --bundle DIR); "
                    "default: ask the coordinator's queryable cornet/<fleet>/bundle/...")
-    p.add_argument("--wait", type=float, default=DEFAULT_WAIT,
+    p.add_argument("--wait", type=positive_float, default=DEFAULT_WAIT,
                    help=f"seconds to wait for the coordinator (default {DEFAULT_WAIT:g})")

@@ -23,7 +23,6 @@ The protocol (keys, readiness barrier, grant window) is in docs/runtime.md.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -33,6 +32,7 @@ import zenoh
 
 from shared import wire
 from shared.bundle import AgentBundle
+from shared.cli_args import OneLineParser, int_in
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 from agent import checkpoint, loop
@@ -287,8 +287,8 @@ class AgentNode(Node):
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="cornet agent", description="run one agent process")
-    p.add_argument("--id", type=int, required=True, help="agent id (as in the scenario)")
+    p = OneLineParser(prog="cornet agent", description="run one agent process")
+    p.add_argument("--id", type=int_in(1, 2 ** 31 - 1), required=True, help="agent id (as in the scenario)")
     add_node_args(p)
     p.add_argument("--checkpoint", metavar="FILE", help="write the plant state to FILE every 25 steps "
                    "(atomically: tmp file + rename); with --rejoin, restore it")

@@ -9,50 +9,14 @@ import os
 import tempfile
 from pathlib import Path
 
+from shared.cli_args import OneLineParser, int_in, nonneg_float, positive_float  # noqa: F401 (re-exported)
 from shared.errors import ScenarioError
 from shared.scenario import Scenario, load_scenario
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse that reports bad arguments as a ScenarioError (exit 2, one message)."""
-
-    def error(self, message):
-        # the CLI prefixes "cornet COMMAND: error: "; one line, whatever argparse says
-        raise ScenarioError(" ".join(message.split()))
-
-
 def parser(prog: str, description: str) -> argparse.ArgumentParser:
-    return _Parser(prog=prog, description=description)
-
-
-def _number(text: str, kind, lo, hi, lo_open: bool, what: str):
-    try:
-        v = kind(text)
-    except (TypeError, ValueError):
-        raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
-    if kind is float and not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
-    if (lo is not None and (v <= lo if lo_open else v < lo)) or (hi is not None and v > hi):
-        raise argparse.ArgumentTypeError(f"{text!r} is not {what}")
-    return v
-
-
-def positive_float(text: str) -> float:
-    """argparse type: a finite number > 0."""
-    return _number(text, float, 0.0, None, True, "a positive finite number")
-
-
-def nonneg_float(text: str) -> float:
-    """argparse type: a finite number >= 0."""
-    return _number(text, float, 0.0, None, False, "a non-negative finite number")
-
-
-def int_in(lo: int, hi: int):
-    """argparse type: an integer in [lo, hi]."""
-    def conv(text: str) -> int:
-        return _number(text, int, lo, hi, False, f"an integer from {lo} to {hi}")
-    conv.__name__ = f"integer in [{lo}, {hi}]"
-    return conv
+    """A parser whose errors are one ScenarioError line (shared/cli_args.py)."""
+    return OneLineParser(prog=prog, description=description)
 
 
 def add_time_overrides(p: argparse.ArgumentParser) -> None:

@@ -11,6 +11,8 @@ import zenoh
 
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys
+from shared.limits import check_memory
+from shared.names import safe_name
 from agent.zenoh_io import add_zenoh_args, make_config
 from coordinator.faults import load_plan
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
@@ -18,8 +20,9 @@ from coordinator.results import summary_table
 from coordinator.switcher import Coordinator, load_fleet
 
 
-def open_recorder(fleet, run_id: str, rrd=None, connect=None, serve=False):
-    """The Rerun recorder (coordinator/recorder.py) when a sink is asked for; else None."""
+def open_recorder(fleet, run_id: str, rrd=None, connect=None, serve=False, **long_run):
+    """The Rerun recorder (coordinator/recorder.py) when a sink is asked for; else None.
+    `long_run`: record_every, rotate_bytes, rotate_seconds (docs/rerun.md, long runs)."""
     if not (rrd or connect or serve):
         return None
     try:
@@ -27,24 +30,26 @@ def open_recorder(fleet, run_id: str, rrd=None, connect=None, serve=False):
     except ImportError as exc:
         print(f"cornet: recorder unavailable ({exc}); running without it", file=sys.stderr)
         return None
-    return FleetRecorder(fleet, run_id, rrd=rrd, connect=connect, serve=serve)
+    return FleetRecorder(fleet, run_id, rrd=rrd, connect=connect, serve=serve, **long_run)
 
 
 def main(argv: list[str]) -> int:
-    from coordinator.cliutil import add_time_overrides, load_with_overrides, parser
+    from coordinator.cliutil import (add_time_overrides, check_writable, int_in, load_with_overrides, parser,
+                                     positive_float)
+    from coordinator.recorder import add_decimation_arguments, check_recording_options, rotate_bytes_of
     p = parser("cornet coordinator", "run the switching coordinator of a fleet")
     p.add_argument("scenario", help="scenario TOML file")
     add_time_overrides(p)
     add_zenoh_args(p)
     p.add_argument("--bundle-dir", metavar="DIR", help="serve the bundles of DIR (cornet design --bundle DIR) "
                    "instead of designing here")
-    p.add_argument("--window", type=int, default=DEFAULT_WINDOW,
+    p.add_argument("--window", type=int_in(2, 10 ** 6), default=DEFAULT_WINDOW,
                    help=f"lockstep grant window in steps (default {DEFAULT_WINDOW})")
-    p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT, help="lockstep: seconds a silent neighbour is "
+    p.add_argument("--timeout", type=positive_float, default=DEFAULT_TIMEOUT, help="lockstep: seconds a silent neighbour is "
                    f"waited for before its edge is absent for the step (default {DEFAULT_TIMEOUT:g})")
-    p.add_argument("--stale", type=int, default=DEFAULT_STALE,
+    p.add_argument("--stale", type=int_in(0, 10 ** 6), default=DEFAULT_STALE,
                    help=f"realtime staleness bound in steps (default {DEFAULT_STALE})")
-    p.add_argument("--wait", type=float, default=30.0, help="seconds to wait for every node to be alive")
+    p.add_argument("--wait", type=positive_float, default=30.0, help="seconds to wait for every node to be alive")
     p.add_argument("--result", metavar="FILE", help="write the result document (JSON) to FILE")
     p.add_argument("--save", metavar="FILE.npz", help="save e, x, w, u, z per agent and x0 (from telemetry)")
     p.add_argument("--json", action="store_true", help="print the result document instead of the table")
@@ -54,23 +59,30 @@ def main(argv: list[str]) -> int:
     p.add_argument("--rerun-serve", action="store_true", help="serve the recording over gRPC")
     p.add_argument("--faults", metavar="FILE", help="fault plan ([[fault]] tables, docs/faults.md), in addition "
                    "to the scenario's [[fault]]; the coordinator enacts drop_link and logs every fault")
+    add_decimation_arguments(p)
     args = p.parse_args(argv)
-    if args.window < 2:
-        raise ScenarioError(f"--window {args.window}: must be at least 2 steps")
-    if args.stale < 0:
-        raise ScenarioError(f"--stale {args.stale}: must be >= 0")
-    sc = load_with_overrides(args.scenario, args)
-    fleet = load_fleet(sc, args.bundle_dir)
-    K = int(round(sc.duration / sc.dt))
+    # everything checked before any work: options, output paths, the scenario, memory, the plan
+    long_run = dict(record_every=args.record_every, rotate_bytes=rotate_bytes_of(args),
+                    rotate_seconds=args.rotate_seconds)
+    check_recording_options(connect=args.rerun_connect, **long_run)
+    check_writable(args.result, "--result")
+    check_writable(args.save, "--save")
+    check_writable(args.rrd, "--rrd", parent_exists=True)
     keys = FleetKeys(args.fleet)
+    sc = load_with_overrides(args.scenario, args)
+    K = sc.steps
+    check_memory(sc, K, stride=args.record_every,
+                 hint="; shorten --duration or keep every N-th step with --record-every N")
     plan = load_plan(sc, args.faults)
+    fleet = load_fleet(sc, args.bundle_dir)
     from coordinator.recorder import stop_on_signals
-    rec = open_recorder(fleet, args.run_id or uuid.uuid4().hex[:12], args.rrd, args.rerun_connect, args.rerun_serve)
+    rec = open_recorder(fleet, safe_name(args.run_id) if args.run_id else uuid.uuid4().hex[:12], args.rrd,
+                        args.rerun_connect, args.rerun_serve, **long_run)
     try:
         # SIGTERM as SIGINT: KeyboardInterrupt, so the finally below completes the .rrd
         with stop_on_signals(), zenoh.open(make_config(args)) as session:
             co = Coordinator(session, keys, fleet, K, args.run_mode, window=args.window, timeout=args.timeout,
-                             stale=args.stale, recorder=rec, faults=plan)
+                             stale=args.stale, recorder=rec, faults=plan, record_every=args.record_every)
             for f in plan.faults:
                 co.event(f"fault plan: {f.describe()}")
             try:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from shared.bundle import to_bytes
 from shared.design import design_fleet, report
+from shared.names import bundle_file
 
 from .cliutil import add_time_overrides, check_writable, dumps, fmt_matrix, load_with_overrides, parser, write_atomic
 
@@ -24,8 +25,8 @@ def main(argv: list[str]) -> int:
     if args.bundle:
         out = Path(args.bundle)
         for aid, b in fd.agents.items():
-            write_atomic(out / f"agent-{aid}.bundle", to_bytes(b))
-        write_atomic(out / "leader.bundle", to_bytes(fd.leader))
+            write_atomic(out / bundle_file(aid), to_bytes(b))
+        write_atomic(out / bundle_file(0), to_bytes(fd.leader))
     if args.json:
         print(dumps(doc))
     else:

@@ -28,9 +28,10 @@ import uuid
 from pathlib import Path
 
 from agent.zenoh_io import zenoh_argv
-from coordinator.cliutil import add_time_overrides, load_with_overrides, parser
+from coordinator.cliutil import add_time_overrides, check_writable, int_in, load_with_overrides, parser, positive_float
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
 from shared.bundle import to_bytes
+from shared.names import bundle_file
 from shared.keys import FleetKeys
 
 
@@ -102,8 +103,11 @@ def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
     if Path(args.save).exists():
         from coordinator.run_outputs import write_figures
         figs = write_figures(fd, args.save, out / "outputs.png")
+    rrd = args.rrd
+    if args.rotate_mb is not None or args.rotate_seconds is not None:     # rotated: FILE-0000.rrd, ...
+        rrd = str(Path(rrd).with_name(f"{Path(rrd).stem}-*{Path(rrd).suffix or '.rrd'}"))
     if not quiet:
-        print(f"outputs in {out}/: summary.json, {Path(args.rrd).name} (open with `rerun {args.rrd}`), "
+        print(f"outputs in {out}/: summary.json, {Path(rrd).name} (open with `rerun {rrd}`), "
               f"{Path(args.save).name}" + "".join(f", {f.name}" for f in figs))
 
 
@@ -120,9 +124,10 @@ def main(argv: list[str]) -> int:
     p.add_argument("--bundles", choices=("file", "zenoh"), default="file",
                    help="hand agents their bundle as a file (default) or through the coordinator's queryable")
     p.add_argument("--fleet", default=None, help="fleet name (default: a fresh one per run)")
-    p.add_argument("--window", type=int, default=DEFAULT_WINDOW, help="lockstep grant window in steps")
-    p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT, help="lockstep dead-neighbour timeout in seconds")
-    p.add_argument("--stale", type=int, default=DEFAULT_STALE, help="realtime staleness bound in steps")
+    p.add_argument("--window", type=int_in(2, 10 ** 6), default=DEFAULT_WINDOW, help="lockstep grant window in steps")
+    p.add_argument("--timeout", type=positive_float, default=DEFAULT_TIMEOUT,
+                   help="lockstep dead-neighbour timeout in seconds")
+    p.add_argument("--stale", type=int_in(0, 10 ** 6), default=DEFAULT_STALE, help="realtime staleness bound in steps")
     p.add_argument("--save", metavar="FILE.npz", help="save the trajectories gathered from telemetry")
     p.add_argument("--out", metavar="DIR", help="write run.rrd, summary.json, trajectories.npz and figures into DIR "
                    "(default without --json: runs/<run id>/; with --json only what --out/--rrd/--save ask for)")
@@ -130,25 +135,44 @@ def main(argv: list[str]) -> int:
                    help="also connect every child to this Zenoh endpoint (a monitor or test session)")
     p.add_argument("--logs", metavar="DIR", help="keep the children's stdout/stderr in DIR")
     p.add_argument("--faults", metavar="FILE", help="fault plan: [[fault]] tables (docs/faults.md)")
-    p.add_argument("--lease", type=int, metavar="MS", help="Zenoh transport lease of every process in ms "
+    p.add_argument("--lease", type=int_in(1, 10 ** 9), metavar="MS", help="Zenoh transport lease of every process in ms "
                    "(transport/link/tx/lease; default Zenoh's 10000): a paused peer is lost within it")
-    p.add_argument("--fault-seed", type=int, default=0, help="seed of the injector's bad samples")
+    p.add_argument("--fault-seed", type=int_in(0, 2 ** 63 - 1), default=0, help="seed of the injector's bad samples")
+    from coordinator.recorder import add_decimation_arguments
+    add_decimation_arguments(p.add_argument_group("long runs (recording and trajectories)"))
     args = p.parse_args(argv)
     from coordinator.recorder import stop_on_signals
     with stop_on_signals():      # SIGTERM like Ctrl-C: forwarded to the children, who are waited for
         return _run(args)
 
 
-def _run(args) -> int:
+def _check_options(args) -> None:
+    """Every option and output path, before anything is designed, written or started."""
+    from coordinator.recorder import check_recording_options, rotate_bytes_of
+    from shared.keys import check_fleet
+    check_recording_options(record_every=args.record_every, rotate_bytes=rotate_bytes_of(args),
+                            rotate_seconds=args.rotate_seconds, connect=args.connect)
+    if args.fleet is not None:
+        check_fleet(args.fleet)
+    check_writable(args.out, "--out", directory=True)
+    check_writable(args.logs, "--logs", directory=True)
+    check_writable(args.save, "--save")
+    check_writable(args.rrd, "--rrd", parent_exists=args.out is None)   # --out creates the directory
 
+
+def _run(args) -> int:
+    _check_options(args)
     sc = load_with_overrides(args.scenario, args)
+    from shared.limits import check_memory
+    check_memory(sc, sc.steps, stride=args.record_every,        # the coordinator's trajectories
+                 hint="; shorten --duration or keep every N-th step with --record-every N")
     from coordinator.faults import load_plan
     plan = load_plan(sc, args.faults)          # checked here, before anything starts
     from shared.design import design_fleet
     fd = design_fleet(sc)
     from shared.names import run_id as make_run_id
     run_id = make_run_id(sc.name)             # never a path: safe characters, bounded, hashed
-    K = int(round(sc.duration / sc.dt))
+    K = sc.steps
     # what a run leaves behind (a user's first contact: summary, recording and figures)
     out = Path(args.out) if args.out else (None if args.json else Path("runs") / run_id)
     if out is not None:
@@ -161,8 +185,8 @@ def _run(args) -> int:
     logdir = Path(args.logs) if args.logs else work
     logdir.mkdir(parents=True, exist_ok=True)
     for aid, b in fd.agents.items():
-        (work / f"agent-{aid}.bundle").write_bytes(to_bytes(b))
-    (work / "leader.bundle").write_bytes(to_bytes(fd.leader))
+        (work / bundle_file(aid)).write_bytes(to_bytes(b))
+    (work / bundle_file(0)).write_bytes(to_bytes(fd.leader))
 
     active = plan.of_kind("kill", "pause", "inject")
     names = ["coordinator", "leader"] + [f"agent-{i}" for i in sc.agent_ids] + (["injector"] if active else [])
@@ -184,7 +208,11 @@ def _run(args) -> int:
     result_path = work / "result.json"
     co_argv = ["coordinator", args.scenario, *overrides, *zargs(0), "--bundle-dir", str(work),
                "--window", str(args.window), "--timeout", str(args.timeout), "--stale", str(args.stale),
-               "--result", str(result_path), "--run-id", run_id]
+               "--result", str(result_path), "--run-id", run_id, "--record-every", str(args.record_every)]
+    if args.rotate_mb is not None:
+        co_argv += ["--rotate-mb", repr(args.rotate_mb)]
+    if args.rotate_seconds is not None:
+        co_argv += ["--rotate-seconds", repr(args.rotate_seconds)]
     if args.faults:
         co_argv += ["--faults", args.faults]
     if args.save:
@@ -196,10 +224,10 @@ def _run(args) -> int:
     if args.serve:
         co_argv += ["--rerun-serve"]
     children: list[Child] = []
-    bundle_arg = lambda name: [] if args.bundles == "zenoh" else ["--bundle", str(work / f"{name}.bundle")]
+    bundle_arg = lambda node: [] if args.bundles == "zenoh" else ["--bundle", str(work / bundle_file(node))]
     agent_argv = {}
     for j, aid in enumerate(sc.agent_ids):
-        agent_argv[aid] = ["agent", "--id", str(aid), *zargs(2 + j), *bundle_arg(f"agent-{aid}")]
+        agent_argv[aid] = ["agent", "--id", str(aid), *zargs(2 + j), *bundle_arg(aid)]
         if plan.of_kind("kill"):
             agent_argv[aid] += ["--checkpoint", str(work / f"agent-{aid}.ckpt")]
         if args.connect:     # the agents log their own entities into the same recording
@@ -216,7 +244,7 @@ def _run(args) -> int:
             session = zenoh.open(make_config(zp.parse_args(zargs(len(names) - 1))))
         children.append(Child("coordinator", co_argv, logdir))
         children[0].grace = 10.0 if (args.rrd or args.connect or args.serve) else 1.5
-        children.append(Child("leader", ["leader", *zargs(1), *bundle_arg("leader")], logdir))
+        children.append(Child("leader", ["leader", *zargs(1), *bundle_arg(0)], logdir))
         procs = {}
         for aid in sc.agent_ids:
             procs[aid] = Child(f"agent-{aid}", agent_argv[aid], logdir)

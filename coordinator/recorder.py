@@ -636,9 +636,15 @@ def add_decimation_arguments(g) -> None:
                    help="start a new .rrd file every S seconds of the run's time")
 
 
-def _rotate_bytes_of(args) -> int | None:
+def rotate_bytes_of(args) -> int | None:
+    """--rotate-mb as bytes (None when not given); a value that is not a positive finite
+    number of MiB is a ScenarioError."""
     mb = getattr(args, "rotate_mb", None)
-    return None if mb is None else int(mb * 2 ** 20)
+    if mb is None:
+        return None
+    if not (mb == mb and 0 < mb < float("inf")):
+        raise ScenarioError(f"--rotate-mb {mb!r}: expected a positive finite number of MiB")
+    return int(mb * 2 ** 20)
 
 
 def check_recording_options(batch_steps: int = 500, record_every: int = 1, rotate_bytes: int | None = None,
@@ -663,13 +669,10 @@ def check_recording_options(batch_steps: int = 500, record_every: int = 1, rotat
 
 def check_arguments(args: argparse.Namespace) -> None:
     """The options of `add_arguments`, checked before any work."""
-    mb = getattr(args, "rotate_mb", None)
-    if mb is not None and not (mb == mb and 0 < mb < float("inf")):
-        raise ScenarioError(f"--rotate-mb {mb!r}: expected a positive finite number of MiB")
     from coordinator.cliutil import check_writable
     check_writable(args.rrd, "--rrd", parent_exists=True)      # rerun's FileSink creates no directory
     check_recording_options(batch_steps=args.batch_steps, record_every=getattr(args, "record_every", 1),
-                            rotate_bytes=_rotate_bytes_of(args), rotate_seconds=getattr(args, "rotate_seconds", None),
+                            rotate_bytes=rotate_bytes_of(args), rotate_seconds=getattr(args, "rotate_seconds", None),
                             serve_port=args.serve_port, connect=args.connect)
 
 
@@ -685,7 +688,7 @@ def from_args(fleet, args: argparse.Namespace, run_id: str | None = None) -> Fle
     rid = run_id or args.run_id or new_run_id(fleet.scenario.name)
     return FleetRecorder(fleet, rid, rrd=args.rrd, connect=args.connect, serve=args.serve,
                          batch_steps=args.batch_steps, serve_port=args.serve_port,
-                         record_every=getattr(args, "record_every", 1), rotate_bytes=_rotate_bytes_of(args),
+                         record_every=getattr(args, "record_every", 1), rotate_bytes=rotate_bytes_of(args),
                          rotate_seconds=getattr(args, "rotate_seconds", None))
 
 

@@ -20,7 +20,8 @@ def run_results(co, wall: float) -> dict:
         b = fl.agents[i]
         both = tel.both(i)
         u = tel.U[i][both] if both.any() else np.zeros((0, b.m))
-        row = error_metrics(co.dt, E[i], u)
+        row = error_metrics(tel.row_dt, E[i], u)      # every kept row (--record-every)
+        row["steps"] = int((tel.have[i] & tel.have[0]).sum())     # every step, kept or not
         c = co.reports.get(i) or co.counters.get(i) or {}
         for key in ("received", "invalid", "stale", "late", "overruns", "timeouts", "absent_dead", "rejoins"):
             row[key] = int(c.get(key, 0))
@@ -114,11 +115,13 @@ def theory(co, E: dict) -> dict:
     P = co.fleet.schedule.period_steps if co.fleet.schedule.repeat else K // 10
     W = max(1, min(P, K // 2))
     a, b = K - 2 * W, K - W
+    prev_rows, tail_rows = co.tel.rows(a, b), co.tel.rows(b, K)      # kept rows (--record-every)
     measured, windows = True, {}
     for i in co.ids:
         e = E[i]
-        prev = float(np.nanmax(np.abs(e[a:b]))) if np.isfinite(e[a:b]).any() else float("nan")
-        tail = float(np.nanmax(np.abs(e[b:]))) if np.isfinite(e[b:]).any() else float("nan")
+        ep, et = e[prev_rows], e[tail_rows]
+        prev = float(np.nanmax(np.abs(ep))) if np.isfinite(ep).any() else float("nan")
+        tail = float(np.nanmax(np.abs(et))) if np.isfinite(et).any() else float("nan")
         ok = (tail <= 1e-6) or (tail <= 0.5 * prev)
         windows[str(i)] = {"max_abs_e_prev_window": prev, "max_abs_e_tail": tail, "converging": bool(ok)}
         measured = measured and bool(ok)

@@ -14,13 +14,15 @@ def result_from_saved(fd, npz_path: str | Path) -> SimResult:
     """A SimResult view of the .npz the coordinator saves (e, x, w, u, z per agent, x0)."""
     sc = fd.scenario
     data = np.load(npz_path)
-    steps = data["x0"].shape[0]
-    res = SimResult(scenario=sc.name, dt=sc.dt, steps=steps, ids=sc.agent_ids, t=np.arange(steps) * sc.dt)
+    rows = data["x0"].shape[0]
+    every = int(data["every"]) if "every" in data.files else 1      # --record-every N: one row per N steps
+    res = SimResult(scenario=sc.name, dt=sc.dt * every, steps=rows, ids=sc.agent_ids,
+                    t=np.arange(rows) * sc.dt * every)
     for i in sc.agent_ids:
         res.e[i], res.x[i], res.w[i] = data[f"e_{i}"], data[f"x_{i}"], data[f"w_{i}"]
         res.u[i], res.z[i] = data[f"u_{i}"], data[f"z_{i}"]
     res.x0 = data["x0"]
-    res.graph = [fd.schedule.graph_at(k) for k in range(steps)]
+    res.graph = [fd.schedule.graph_at(r * every) for r in range(rows)]
     return res
 
 

@@ -31,7 +31,9 @@ import zenoh
 
 from shared import wire
 from shared.besteffort import best_effort
-from shared.bundle import AgentBundle, LeaderBundle, from_bytes, to_bytes
+from shared.bundle import MAX_BUNDLE_BYTES, AgentBundle, BundleError, LeaderBundle, from_bytes, to_bytes
+from shared.names import bundle_file
+from shared.reader import read_bytes
 from shared.errors import ScenarioError
 from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_of_key, parse_alive
 from shared.switching import SwitchSchedule
@@ -51,11 +53,16 @@ def load_fleet(scenario, bundle_dir: str | None):
         from shared.design import design_fleet
         return design_fleet(scenario)
     d = Path(bundle_dir)
-    try:
-        agents = {i: from_bytes((d / f"agent-{i}.bundle").read_bytes()) for i in scenario.agent_ids}
-        leader = from_bytes((d / "leader.bundle").read_bytes())
-    except FileNotFoundError as exc:
-        raise ScenarioError(f"bundle directory {d}: missing {Path(exc.filename).name}") from None
+
+    def read(node: int):
+        path = d / bundle_file(node)
+        data = read_bytes(path, "bundle file", MAX_BUNDLE_BYTES)
+        try:
+            return from_bytes(data)
+        except BundleError as exc:
+            raise ScenarioError(f"bundle file {path} does not decode: {exc}") from None
+    agents = {i: read(i) for i in scenario.agent_ids}
+    leader = read(LEADER_ID)
     if not all(isinstance(b, AgentBundle) for b in agents.values()) or not isinstance(leader, LeaderBundle):
         raise ScenarioError(f"bundle directory {d}: wrong bundle kinds")
     return SimpleNamespace(scenario=scenario, agents=agents, leader=leader, schedule=SwitchSchedule(scenario))
@@ -64,7 +71,7 @@ def load_fleet(scenario, bundle_dir: str | None):
 class Coordinator:
     def __init__(self, session, keys: FleetKeys, fleet, K: int, mode: str, window: int = DEFAULT_WINDOW,
                  timeout: float = DEFAULT_TIMEOUT, stale: int = DEFAULT_STALE, lookahead: int | None = None,
-                 recorder=None, faults=None):
+                 recorder=None, faults=None, record_every: int = 1):
         self.s, self.keys, self.fleet, self.K, self.mode = session, keys, fleet, K, mode
         sc = fleet.scenario
         self.sc, self.dt, self.ids = sc, sc.dt, list(sc.agent_ids)
@@ -91,7 +98,7 @@ class Coordinator:
         self._last_rejoin_msg = 0.0
         self._realtime_k = 0
         self.ann = Announcements(self.plan, self.ids, self._send_assign)
-        self.tel = TelemetryStore(fleet, K, recorder)       # joined by step at the end
+        self.tel = TelemetryStore(fleet, K, recorder, every=record_every)   # joined by step at the end
         A = fleet.agents
         q = self.inbox
         cb = lambda tag: (lambda smp: q.put((tag, str(smp.key_expr), smp.payload.to_bytes())))
