@@ -13,6 +13,7 @@ import contextlib
 import numpy as np
 
 from shared.errors import ScenarioError
+from shared.names import safe_name
 
 APPLICATION_ID = "cornet"
 DEFAULT_GRPC_PORT = 9876
@@ -60,7 +61,7 @@ class AgentSideLogger:
         self.dt = None if dt is None else float(dt)     # None: no sim_time, `step` only
         self.batch_steps = int(batch_steps)
         self.base = f"agents/{self.agent_id}/agent"
-        rec = rr.RecordingStream(APPLICATION_ID, recording_id=str(run_id), send_properties=False)
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=safe_name(str(run_id)), send_properties=False)
         rec.set_log_tick_enabled(False)
         rec.set_log_time_enabled(False)
         if url.startswith(("rerun://", "rerun+http://", "rerun+https://")):

@@ -9,24 +9,19 @@ import os
 import tempfile
 from pathlib import Path
 
+from shared.cli_args import OneLineParser, int_in, nonneg_float, positive_float  # noqa: F401 (re-exported)
 from shared.errors import ScenarioError
 from shared.scenario import Scenario, load_scenario
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse that reports bad arguments as a ScenarioError (exit 2, one message)."""
-
-    def error(self, message):
-        raise ScenarioError(f"{self.prog}: {message}")
-
-
 def parser(prog: str, description: str) -> argparse.ArgumentParser:
-    return _Parser(prog=prog, description=description)
+    """A parser whose errors are one ScenarioError line (shared/cli_args.py)."""
+    return OneLineParser(prog=prog, description=description)
 
 
 def add_time_overrides(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--dt", type=float, help="fixed step in seconds (overrides [time] dt)")
-    p.add_argument("--duration", type=float, help="run length in seconds (overrides [time] duration)")
+    p.add_argument("--dt", type=positive_float, help="fixed step in seconds (overrides [time] dt)")
+    p.add_argument("--duration", type=positive_float, help="run length in seconds (overrides [time] duration)")
     p.add_argument("--delay", type=int, choices=(0, 1), help="steps of message delay (overrides [time] delay)")
     p.add_argument("--discretization", choices=("exact", "emulate"), help="overrides [time] discretization")
 
@@ -41,6 +36,35 @@ def load_with_overrides(path: str, args) -> Scenario:
                 raise ScenarioError(f"--{key} = {v} must be a finite number")
             kw[key] = v
     return sc.with_overrides(**kw) if kw else sc
+
+
+def check_writable(path: str | Path | None, what: str, directory: bool = False, parent_exists: bool = False) -> None:
+    """Before any work: `path` can be written as a file (or, `directory`, as a directory)
+    without creating anything now. The nearest existing ancestor must be a writable
+    directory (`parent_exists`: the parent itself, for writers that do not create it),
+    and the path itself must not exist as the other kind."""
+    if path is None:
+        return
+    p = Path(path)
+    if str(path) == "" or "\0" in str(path):
+        raise ScenarioError(f"{what} {str(path)!r}: not a usable path")
+    if p.exists():
+        if directory and not p.is_dir():
+            raise ScenarioError(f"{what} {p}: exists and is not a directory")
+        if not directory and p.is_dir():
+            raise ScenarioError(f"{what} {p}: is a directory, expected a file name")
+        target = p if directory else p.parent
+    else:
+        target = p.parent
+    anc = target if str(target) else Path(".")
+    if parent_exists and not anc.is_dir():
+        raise ScenarioError(f"{what} {p}: directory {anc} does not exist")
+    while not anc.exists():
+        anc = anc.parent
+    if not anc.is_dir():
+        raise ScenarioError(f"{what} {p}: {anc} is not a directory")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise ScenarioError(f"{what} {p}: {anc} is not writable")
 
 
 def write_atomic(path: str | Path, data: bytes | str) -> None:

@@ -6,8 +6,9 @@ from pathlib import Path
 
 from shared.bundle import to_bytes
 from shared.design import design_fleet, report
+from shared.names import bundle_file
 
-from .cliutil import add_time_overrides, dumps, fmt_matrix, load_with_overrides, parser, write_atomic
+from .cliutil import add_time_overrides, check_writable, dumps, fmt_matrix, load_with_overrides, parser, write_atomic
 
 
 def main(argv: list[str]) -> int:
@@ -17,14 +18,15 @@ def main(argv: list[str]) -> int:
     p.add_argument("--bundle", metavar="DIR", help="write agent-<id>.bundle and leader.bundle into DIR")
     add_time_overrides(p)
     args = p.parse_args(argv)
+    check_writable(args.bundle, "--bundle", directory=True)
     sc = load_with_overrides(args.scenario, args)
     fd = design_fleet(sc)
     doc = report(fd)
     if args.bundle:
         out = Path(args.bundle)
         for aid, b in fd.agents.items():
-            write_atomic(out / f"agent-{aid}.bundle", to_bytes(b))
-        write_atomic(out / "leader.bundle", to_bytes(fd.leader))
+            write_atomic(out / bundle_file(aid), to_bytes(b))
+        write_atomic(out / bundle_file(0), to_bytes(fd.leader))
     if args.json:
         print(dumps(doc))
     else:
