@@ -78,7 +78,7 @@ class AgentStep:
         np.matmul(b.Phi[mode], self.z, out=zn)
         np.matmul(b.Gamma[mode], self.u, out=self._acc); np.add(zn, self._acc, out=zn)
         np.matmul(b.Gs[mode], self._ys_cur, out=self._acc); np.add(zn, self._acc, out=zn)
-        np.matmul(b.Gd[mode], nu, out=self._acc); np.add(zn, self._acc, out=zn)
+        np.matmul(self._Gd, nu, out=self._acc); np.add(zn, self._acc, out=zn)
         self.z, self._z_next = zn, self.z
 
     def predict(self) -> None:
@@ -99,6 +99,7 @@ class AgentStep:
     # ------------------------------------------------------------------ helpers
     def _set_mode(self, degree: float) -> None:
         self._mode = self.bundle.mode_of(degree)
+        self._Gd = self.bundle.network_gain(degree)      # Gd, or Gd / degree (normalised)
         self._degree = degree
 
     def estimate(self) -> np.ndarray:

@@ -15,6 +15,12 @@ where `own` is r_i (``own_ref = "residual"``, exact discrete design: the innovat
 paper's zeta_i - zetahat_i) or y_di (``own_ref = "output"``, emulation of the continuous
 design: the agent's own -d*Kd*Hd z self-term is integrated exactly inside Phi[d], so Phi
 depends on the agent's in-degree d; `degrees` lists the in-degrees prepared).
+
+``innovation = "normalised"`` (the exact design): the gain applied to nu is Gd / d, d the
+in-degree of step m (the sum of the weights of the neighbours actually heard), so the agent
+corrects towards the weighted *average* of its neighbours and the gain designed for one
+unit-weight neighbour holds for any weights and for every in-degree faults can leave
+(docs/design.md, "Edge weights"). ``"raw"`` (emulation of the paper's design): Gd itself.
 """
 from __future__ import annotations
 
@@ -23,7 +29,8 @@ from dataclasses import dataclass, fields
 import msgpack
 import numpy as np
 
-BUNDLE_VERSION = 1
+BUNDLE_VERSION = 2
+INNOVATIONS = ("raw", "normalised")
 
 
 @dataclass
@@ -60,6 +67,7 @@ class AgentBundle:
     # could not execute (realtime overruns, a pause), with u held as the plant has it
     Phi_open: np.ndarray | None = None
     Gamma_open: np.ndarray | None = None
+    innovation: str = "raw"      # "raw": Gd nu | "normalised": (Gd / d) nu, d = in-degree
 
     @property
     def n(self) -> int:
@@ -103,6 +111,15 @@ class AgentBundle:
                            f"prepared: {self.degrees.tolist()}")
         return int(hit[0])
 
+    def network_gain(self, degree: float) -> np.ndarray:
+        """The matrix applied to the raw innovation nu = sum_j a_ij (own - r_j) at in-degree
+        `degree`: Gd[mode] (raw) or Gd[mode] / degree (normalised; degree 0 has no nu)."""
+        G = self.Gd[self.mode_of(degree)]
+        if self.innovation == "normalised" and degree > 0:
+            return G / degree
+        return G
+
+
 @dataclass
 class LeaderBundle:
     dt: float
@@ -133,8 +150,10 @@ def to_bytes(bundle: AgentBundle | LeaderBundle) -> bytes:
 
 def from_bytes(data: bytes) -> AgentBundle | LeaderBundle:
     doc = msgpack.unpackb(data, raw=False)
-    if not isinstance(doc, dict) or doc.get("v") != BUNDLE_VERSION:
-        raise ValueError(f"not a cornet bundle of version {BUNDLE_VERSION}")
+    if not isinstance(doc, dict) or doc.get("v") not in (1, BUNDLE_VERSION):
+        raise ValueError(f"not a cornet bundle of version 1 or {BUNDLE_VERSION}")
     cls = AgentBundle if doc["kind"] == "agent" else LeaderBundle
     body = {k: _unpack(v) for k, v in doc["body"].items()}
+    if body.get("innovation", "raw") not in INNOVATIONS:       # version 1 has no such field: raw
+        raise ValueError(f"bundle innovation = {body['innovation']!r} is not one of {list(INNOVATIONS)}")
     return cls(**body)

@@ -66,7 +66,7 @@ def step_matrix(bundles: list[AgentBundle], adjacency: np.ndarray, delay: int, l
         mode = b.mode_of(d)
         xo, zo = offs[i], offs[i] + b.n
         xs, zs = slice(xo, xo + b.n), slice(zo, zo + b.nz)
-        Phi, Gam, Gs, Gd = b.Phi[mode], b.Gamma[mode], b.Gs[mode], b.Gd[mode]
+        Phi, Gam, Gs, Gd = b.Phi[mode], b.Gamma[mode], b.Gs[mode], b.network_gain(d)
         M[xs, xs] += b.Ad
         M[xs, zs] += b.Bd @ b.Ku
         M[zs, zs] += Phi + Gam @ b.Ku
