@@ -20,6 +20,7 @@ def main(argv: list[str]) -> int:
     args = p.parse_args(argv)
     sc = load_with_overrides(args.scenario, args)
     fd = design_fleet(sc)
+    sc = fd.scenario                       # with eps and theta resolved when the file leaves them to the design
     require_periodic(fd)
     cont = continuous_certificate(fd)
     fixed = {d: discrete_certificate(fd, d) for d in ("exact", "emulate")}

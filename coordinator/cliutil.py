@@ -31,6 +31,11 @@ def add_time_overrides(p: argparse.ArgumentParser) -> None:
     p.add_argument("--discretization", choices=("exact", "emulate"), help="overrides [time] discretization")
 
 
+def add_force(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--force", action="store_true",
+                   help="run a design certified not to converge anyway (for study)")
+
+
 def load_with_overrides(path: str, args) -> Scenario:
     sc = load_scenario(path)
     kw = {}

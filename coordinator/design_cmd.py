@@ -1,13 +1,14 @@
-"""`cornet design SCENARIO [--json] [--bundle DIR]`: design and report; optionally write
-each agent's bundle (what `cornet agent --bundle FILE` runs)."""
+"""`cornet design SCENARIO [--json] [--bundle DIR] [--force]`: design and report; optionally
+write each agent's bundle (what `cornet agent --bundle FILE` runs). A design whose executed
+fixed-step system is certified not to converge is refused (exit 2) unless --force."""
 from __future__ import annotations
 
 from pathlib import Path
 
 from shared.bundle import to_bytes
-from shared.design import design_fleet, report
+from shared.design import design_fleet, report, require_convergent
 
-from .cliutil import add_time_overrides, dumps, fmt_matrix, load_with_overrides, parser, write_atomic
+from .cliutil import add_force, add_time_overrides, dumps, fmt_matrix, load_with_overrides, parser, write_atomic
 
 
 def main(argv: list[str]) -> int:
@@ -16,9 +17,12 @@ def main(argv: list[str]) -> int:
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.add_argument("--bundle", metavar="DIR", help="write agent-<id>.bundle and leader.bundle into DIR")
     add_time_overrides(p)
+    add_force(p)
     args = p.parse_args(argv)
     sc = load_with_overrides(args.scenario, args)
     fd = design_fleet(sc)
+    if not args.force:
+        require_convergent(fd)
     doc = report(fd)
     if args.bundle:
         out = Path(args.bundle)
@@ -37,7 +41,11 @@ def main(argv: list[str]) -> int:
 def render(doc: dict) -> str:
     L = [f"scenario {doc['scenario']}: design {doc['design']}  ({doc['design_reason']})",
          f"eps = {doc['eps']:g}, theta = {doc['theta']:g}, dt = {doc['dt']:g} s, "
-         f"discretization = {doc['discretization']}, delay = {doc['delay']}", ""]
+         f"discretization = {doc['discretization']}, delay = {doc['delay']}"]
+    for key, ch in doc["observer_choices"].items():
+        if ch["chosen"]:
+            L.append(f"  {key} = {ch['value']:.4g} chosen: {ch['reason']}")
+    L.append("")
     for aid, a in doc["agents"].items():
         L.append(f"agent {aid}")
         for key in ("F", "Pi", "Gamma", "Ka", "Ks"):

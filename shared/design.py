@@ -12,12 +12,18 @@ import numpy as np
 
 from . import checks as ck
 from .bundle import AgentBundle, LeaderBundle
+from .certificate import Certificate, continuous_monodromy, discrete_monodromy
 from .errors import DesignError
 from .linalg import unobservable_modes
 from .observers import ContinuousObserver, case1, case2, unified
 from .sampled import SampledDesign, emulate_bundle, exact_design, leader_bundle
 from .scenario import Scenario
 from .switching import SwitchSchedule
+
+# [observer] values chosen when absent (or "auto"); docs/design.md, "eps and theta"
+THETA_MARGIN = 0.5                                          # theta = THETA_MARGIN * its bound
+EPS_TIE = 0.01                                              # rates within 1 % tie: largest eps
+EPS_GRID = tuple(float(e) for e in np.round(np.arange(0.05, 1.0001, 0.05), 4))   # eps candidates
 
 
 @dataclass
@@ -34,6 +40,8 @@ class FleetDesign:
     checks: list
     dwell: dict
     warnings: list = field(default_factory=list)
+    certificate: Certificate | None = None  # of the executed fixed-step system on the switching signal
+    choices: dict = field(default_factory=dict)   # "eps", "theta": value, whether chosen, why
 
     def bundles(self, discretization: str | None = None) -> dict[int, AgentBundle]:
         """Bundles for either discretisation (the scenario's by default)."""
@@ -93,28 +101,31 @@ def design_fleet(sc: Scenario) -> FleetDesign:
     min_re = min(v["min_re_eig_L"] for v in connected.values())
     bound = min_re if design == "unified" else 0.5 * min_re
     bound_txt = "min Re eig(L_k)" if design == "unified" else "min Re eig(L_k) / 2"
+    choices = {}
+    if sc.theta is None:
+        theta = THETA_MARGIN * bound
+        choices["theta"] = {"value": theta, "chosen": True,
+                            "reason": f"{THETA_MARGIN:g} x its bound {bound_txt} = {bound:.4g} over the connected "
+                                      f"graphs {sorted(connected)} ({design})"}
+        sc = sc.with_overrides(theta=theta)
+    else:
+        choices["theta"] = {"value": sc.theta, "chosen": False, "reason": "[observer] theta in the scenario"}
     theta_ok = sc.theta < bound
     checks.append(ck.check("theta below its bound", theta_ok,
                            f"theta = {sc.theta:g} must be < {bound_txt} = {bound:.4g} over the connected graphs "
                            f"{sorted(connected)} ({design})", theta=sc.theta, bound=bound))
     if not theta_ok:
         raise DesignError(f"[observer] theta = {sc.theta:g} is outside its bound for design {design}: it must be "
-                          f"< {bound_txt} = {bound:.4g} (smallest over the connected graphs {sorted(connected)})")
-    n0 = L.A.shape[0]
-    nbar_u = n0 + max(a.n + a.q for a in sc.agents)
-    nbar_2 = n0 + max(a.n for a in sc.agents)
-    cont: dict[int, ContinuousObserver] = {}
-    warnings: list[str] = []
-    for a in sc.agents:
-        with _numerics(f"agent {a.id}", f"the {design} design"):
-            if design == "unified":
-                co = unified(a, L, sc.eps, sc.theta, nbar_u)
-            elif design == "case1":
-                co = case1(a, L, sc.eps, sc.theta)
-            else:
-                co = case2(a, L, sc.eps, sc.theta, nbar_2)
-        cont[a.id] = co
-        warnings += co.warnings
+                          f"< {bound_txt} = {bound:.4g} (smallest over the connected graphs {sorted(connected)}); "
+                          f"omit theta (or theta = \"auto\") to have it chosen")
+    if sc.eps is None:
+        eps, why = choose_eps(sc, design)
+        choices["eps"] = {"value": eps, "chosen": True, **why}
+        sc = sc.with_overrides(eps=eps)
+    else:
+        choices["eps"] = {"value": sc.eps, "chosen": False, "reason": "[observer] eps in the scenario"}
+    cont = _continuous_designs(sc, design)
+    warnings: list[str] = [w for co in cont.values() for w in co.warnings]
     P = next(iter(cont.values())).P          # the same for every agent (A, C, Theta are common)
     ev = np.linalg.eigvalsh(P)
     dwell = ck.dwell_time_quantities(sc, graphs, float(ev.max()), float(ev.min()), design)
@@ -127,10 +138,108 @@ def design_fleet(sc: Scenario) -> FleetDesign:
     bundles, sampled = _bundles(sc, sc.discretization, cont)
     if sc.discretization == "emulate":
         sampled = {}
+    with _numerics("the fleet", "the certificate of the executed fixed-step system"):
+        cert = executed_certificate(sc, bundles)
+    checks.append(_certificate_check(sc, cert))
     # sampled design warnings are the same reductions; keep one copy
     return FleetDesign(scenario=sc, design=design, design_reason=reason, continuous=cont, sampled=sampled,
                        agents=bundles, leader=leader_bundle(L, sc.dt), schedule=SwitchSchedule(sc),
-                       graphs=graphs, checks=checks, dwell=dwell, warnings=warnings)
+                       graphs=graphs, checks=checks, dwell=dwell, warnings=warnings, certificate=cert,
+                       choices=choices)
+
+
+def _continuous_designs(sc: Scenario, design: str) -> dict[int, ContinuousObserver]:
+    """Every agent's continuous observer and controller for the scenario's eps and theta."""
+    L = sc.leader
+    n0 = L.A.shape[0]
+    nbar_u = n0 + max(a.n + a.q for a in sc.agents)
+    nbar_2 = n0 + max(a.n for a in sc.agents)
+    cont = {}
+    for a in sc.agents:
+        with _numerics(f"agent {a.id}", f"the {design} design"):
+            if design == "unified":
+                cont[a.id] = unified(a, L, sc.eps, sc.theta, nbar_u)
+            elif design == "case1":
+                cont[a.id] = case1(a, L, sc.eps, sc.theta)
+            else:
+                cont[a.id] = case2(a, L, sc.eps, sc.theta, nbar_2)
+    return cont
+
+
+def signal_segments(sc: Scenario) -> tuple[list[tuple[str, float]], bool]:
+    """(graph, duration) pairs whose product decides convergence, and whether they are one
+    period of a periodic signal. A one-shot signal (repeat = false) keeps its last graph for
+    ever after a finite transient, so that graph alone decides (duration: one step)."""
+    sw = sc.switching
+    if sw.repeat:
+        return list(sw.sequence), True
+    return [(sw.sequence[-1][0], sc.dt)], False
+
+
+def executed_certificate(sc: Scenario, bundles: dict[int, AgentBundle]) -> Certificate:
+    """Monodromy of the fixed-step maps the agents execute (shared/certificate.py), over one
+    period of the scenario's switching signal (or its last graph, for a one-shot signal)."""
+    segs, _ = signal_segments(sc)
+    steps = [(sc.graphs[g].adjacency, max(1, int(round(d / sc.dt)))) for g, d in segs]
+    return discrete_monodromy([bundles[i] for i in sc.agent_ids], steps, sc.dt, sc.delay)
+
+
+def _certificate_check(sc: Scenario, cert: Certificate) -> dict:
+    _, periodic = signal_segments(sc)
+    over = (f"over one {cert.period:g} s period of the switching signal" if periodic
+            else f"under the last graph {sc.switching.sequence[-1][0]!r}, which the one-shot signal keeps")
+    verdict = "converges" if cert.converges else "does not converge"
+    return ck.check(f"executed fixed-step system certified ({sc.discretization}, dt = {sc.dt:g} s, delay {sc.delay})",
+                    cert.converges, f"monodromy {over}: rho = {cert.rho:.4g}, decay rate {cert.decay_rate:+.4g} /s: "
+                                    f"{verdict}", rho=cert.rho, decay_rate=cert.decay_rate, periodic=periodic)
+
+
+def require_convergent(fd: FleetDesign) -> None:
+    """Refuse (DesignError, exit 2) a design whose executed system is certified not to
+    converge, naming the system, rho, the decay rate and what to change."""
+    c, sc = fd.certificate, fd.scenario
+    if c is None or c.converges:
+        return
+    if sc.discretization == "emulate":
+        change = ("use discretization = \"exact\" (the sampled-data design) or a smaller dt or eps: the emulated "
+                  "high-gain observer is a stiff explicit coupling at this step")
+    else:
+        change = ("give the graphs with a spanning tree more of each period (the agents' unseen modes grow while no "
+                  "information reaches them), or check that every agent is reached by the leader in the signal")
+    _, periodic = signal_segments(sc)
+    over = f"over one {c.period:g} s period" if periodic else f"under the last graph {sc.switching.sequence[-1][0]!r}"
+    raise DesignError(f"the executed fixed-step design ({sc.discretization}, dt = {sc.dt:g} s, delay {sc.delay}) is "
+                      f"certified not to converge on the switching signal: monodromy {over} rho = {c.rho:.4g}, "
+                      f"decay rate {c.decay_rate:+.4g} /s; {change}; --force runs it anyway")
+
+
+def choose_eps(sc: Scenario, design: str) -> tuple[float, dict]:
+    """eps of EPS_GRID with the best certified decay rate of the continuous design (the
+    monodromy of `cornet certify --eps-sweep`) on the scenario's switching signal."""
+    segs, _ = signal_segments(sc)
+    if not sc.switching.repeat:
+        segs = [(segs[0][0], 1.0)]
+    adj = [(sc.graphs[g].adjacency, d) for g, d in segs]
+    plants = [(a.A, a.B, a.Cs, a.Cd) for a in sc.agents]
+    rates = []
+    for eps in EPS_GRID:
+        cont = _continuous_designs(sc.with_overrides(eps=eps), design)
+        with _numerics("the fleet", f"the continuous certificate at eps = {eps:g}"):
+            c = continuous_monodromy([cont[i] for i in sc.agent_ids], plants, adj)
+        rates.append(c.decay_rate)
+    # ties (the slowest mode is often the plant's own A + B F, whatever eps): within 1 % of
+    # the best rate, the largest eps, i.e. the lowest observer gain
+    top = min(rates)
+    k = max(j for j, r in enumerate(rates) if r <= top + EPS_TIE * abs(top))
+    best, rate = EPS_GRID[k], rates[k]
+    grid = f"eps in {EPS_GRID[0]:g}..{EPS_GRID[-1]:g} step {EPS_GRID[1] - EPS_GRID[0]:g}"
+    if rate < 0:
+        reason = f"the best certified decay rate of the continuous design, {rate:+.4g} /s, over {grid}"
+    else:
+        reason = (f"no eps of {grid} makes the continuous design converge; the least growth, {rate:+.4g} /s "
+                  f"(the executed {sc.discretization} design is certified on its own)")
+    return best, {"reason": reason, "continuous_decay_rate": rate,
+                  "sweep": [{"eps": e, "continuous_decay_rate": r} for e, r in zip(EPS_GRID, rates)]}
 
 
 def _m(M: np.ndarray) -> list:
@@ -156,7 +265,8 @@ def report(fd: FleetDesign) -> dict:
                             "y_s_unobservable_dim": int(s.Vu.shape[1]), "regulator_residual": s.regulator_residual}
         agents[str(a.id)] = d
     return {"scenario": sc.name, "design": fd.design, "design_reason": fd.design_reason, "eps": sc.eps,
-            "theta": sc.theta, "dt": sc.dt, "discretization": sc.discretization, "delay": sc.delay,
+            "theta": sc.theta, "observer_choices": fd.choices,
+            "certificate": None if fd.certificate is None else fd.certificate.as_dict(), "dt": sc.dt, "discretization": sc.discretization, "delay": sc.delay,
             "agents": agents,
             "graphs": {k: {"spanning_tree": v["spanning_tree"], "min_re_eig_L": v["min_re_eig_L"]}
                        for k, v in fd.graphs.items()},

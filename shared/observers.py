@@ -88,7 +88,26 @@ def high_gain_scaling(eps: float, p: int, k: int) -> np.ndarray:
 
 def riccati(A: np.ndarray, C: np.ndarray, Theta: np.ndarray, who: str) -> tuple[np.ndarray, float]:
     """P = P^T > 0 with A P + P A^T - 2 P C^T Theta C P + I = 0 (eq:P-full, eq:P-special1/2),
-    the CARE of the dual pair with R = (2 Theta)^{-1} (Theta diagonal, so R is exact)."""
+    the CARE of the dual pair with R = (2 Theta)^{-1} (Theta diagonal, so R is exact).
+
+    P does not depend on eps (only the gain S(eps) P C^T does) and is common to every agent,
+    so solutions are remembered by their inputs: the eps choice designs the fleet for every
+    eps of its grid (`shared.design.choose_eps`) without solving the same equation again."""
+    key = (A.shape, C.shape, A.tobytes(), C.tobytes(), Theta.tobytes())
+    hit = _RICCATI_MEMO.get(key)
+    if hit is not None:
+        return hit[0].copy(), hit[1]
+    P, res = _riccati(A, C, Theta, who)
+    if len(_RICCATI_MEMO) >= 64:
+        _RICCATI_MEMO.clear()
+    _RICCATI_MEMO[key] = (P.copy(), res)
+    return P, res
+
+
+_RICCATI_MEMO: dict = {}
+
+
+def _riccati(A: np.ndarray, C: np.ndarray, Theta: np.ndarray, who: str) -> tuple[np.ndarray, float]:
     R = np.diag(1.0 / (2.0 * np.diag(Theta)))
     try:
         P = sla.solve_continuous_are(A.T, C.T, np.eye(A.shape[0]), R)

@@ -85,8 +85,8 @@ class Switching:
 class Scenario:
     name: str
     design: str
-    eps: float
-    theta: float
+    eps: float | None            # None: chosen by the design (absent or "auto" in [observer])
+    theta: float | None
     dt: float
     duration: float
     discretization: str
@@ -147,9 +147,12 @@ def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
     if design not in DESIGNS:
         raise ScenarioError(f"design = {design!r} is not one of {list(DESIGNS)}")
 
-    obs = _table(doc, "observer")
-    eps = _number(obs, "eps", "[observer]")
-    theta = _number(obs, "theta", "[observer]")
+    obs = _table(doc, "observer") if "observer" in doc else {}
+    unknown_obs = sorted(set(obs) - {"eps", "theta"})
+    if unknown_obs:
+        raise ScenarioError(f"[observer]: unknown key(s) {unknown_obs}; known keys are ['eps', 'theta']")
+    eps = _number_or_auto(obs, "eps", "[observer]")
+    theta = _number_or_auto(obs, "theta", "[observer]")
     _check_observer(eps, theta)
 
     tim = _table(doc, "time")
@@ -194,11 +197,21 @@ def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
     return sc
 
 
-def _check_observer(eps: float, theta: float) -> None:
-    if not (0.0 < eps <= 1.0):
+def _check_observer(eps: float | None, theta: float | None) -> None:
+    if eps is not None and not (0.0 < eps <= 1.0):
         raise ScenarioError(f"[observer] eps = {eps:g} is outside (0, 1]")
-    if not theta > 0.0:
+    if theta is not None and not theta > 0.0:
         raise ScenarioError(f"[observer] theta = {theta:g} must be positive")
+
+
+def _number_or_auto(doc: dict, key: str, where: str) -> float | None:
+    """A number, or None when the key is absent or "auto" (the design chooses it)."""
+    if key not in doc or doc[key] == "auto":
+        return None
+    v = doc[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ScenarioError(f'{where}: {key} = {v!r} must be a finite number or "auto"')
+    return float(v)
 
 
 def _check_time(sc: Scenario) -> None:

@@ -36,8 +36,8 @@ def test_unknown_graph_name(tmp_path):
 
 
 def test_missing_key(tmp_path):
-    def f(d): del d["observer"]["eps"]
-    assert_user_error(tmp_path, modified(1, f), "[observer]", "missing key 'eps'")
+    def f(d): del d["time"]["dt"]
+    assert_user_error(tmp_path, modified(1, f), "[time]", "missing key 'dt'")
 
 
 def test_non_numeric_entry(tmp_path):
