@@ -9,6 +9,8 @@
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.linalg as sla
 
@@ -41,9 +43,10 @@ def _powers(M: np.ndarray, B: int) -> np.ndarray:
     return out.reshape(B * M.shape[0], M.shape[1])
 
 
-def _propagate(stack: np.ndarray, s: np.ndarray, n: int, out: np.ndarray, k: int, B: int) -> np.ndarray:
+def _propagate(stack: np.ndarray, s: np.ndarray, n: int, out: np.ndarray, k: int, B: int) -> tuple[np.ndarray, int]:
     """Write s_{k+1} .. s_{k+n} = M^j s into out (rows k+1 ..) with one matmul per B steps;
-    returns the last state. stack = _powers(M, B)."""
+    returns the last state and the number of steps written, which is less than n when a
+    block holds a non-finite state (propagation stops after that block). stack = _powers(M, B)."""
     N = s.size
     done = 0
     while done < n:
@@ -52,11 +55,26 @@ def _propagate(stack: np.ndarray, s: np.ndarray, n: int, out: np.ndarray, k: int
         out[k + 1 + done: k + 1 + done + m] = blk
         s = blk[-1]
         done += m
-    return s
+        if not np.isfinite(blk).all():
+            break
+    return s, done
 
 
-def simulate_fused(fd: FleetDesign, steps: int | None = None) -> dict:
-    """Returns {"t", "e": {id: (steps, pe)}} of the fixed-step system."""
+@dataclass
+class FusedLayout:
+    """Where each agent's x, z, w and the leader's x0 sit in the fused state (see
+    shared.certificate.step_matrix with leader=...)."""
+    offs: list
+    w_offs: list
+    x0_off: int
+
+
+def fused_states(fd: FleetDesign, steps: int | None = None) -> tuple[np.ndarray, FusedLayout]:
+    """The whole network's state s[k], k = 0 .. steps - 1, of the fixed-step system the
+    runtime executes, one matrix-vector product per step (block powers of each graph's map).
+    At the first non-finite state propagation stops: the rows from the first block that holds
+    one are returned (the caller finds the first non-finite row; numpy's overflow warnings
+    are the caller's to silence)."""
     sc = fd.scenario
     steps = int(round(sc.duration / sc.dt)) if steps is None else steps
     ids = sc.agent_ids
@@ -64,7 +82,6 @@ def simulate_fused(fd: FleetDesign, steps: int | None = None) -> dict:
     delay = sc.delay
     s, offs, w_offs, x0_off = _state0(fd, bundles, delay)
     mats = {g: step_matrix(bundles, g_spec.adjacency, delay, leader=fd.leader) for g, g_spec in sc.graphs.items()}
-    n0 = fd.leader.A0d.shape[0]
     S = np.zeros((steps + 1, s.size))
     sched = fd.schedule
     S[0] = s
@@ -82,17 +99,28 @@ def simulate_fused(fd: FleetDesign, steps: int | None = None) -> dict:
             n += 1
         if g not in stacks:
             stacks[g] = _powers(mats[g], BLOCK)
-        s = _propagate(stacks[g], s, n, S, k, BLOCK)
-        k += n
-    S = S[:steps]
-    out = {"t": np.arange(steps) * sc.dt, "e": {}}
-    X0 = S[:, x0_off:x0_off + n0]
-    for i, b in enumerate(bundles):
-        x = S[:, offs[i]:offs[i] + b.n]
+        s, done = _propagate(stacks[g], s, n, S, k, BLOCK)
+        k += done
+        if done < n:
+            break
+    return S[:min(k + 1, steps)], FusedLayout(offs=offs, w_offs=w_offs, x0_off=x0_off)
+
+
+def simulate_fused(fd: FleetDesign, steps: int | None = None) -> dict:
+    """Returns {"t", "e": {id: (steps, pe)}} of the fixed-step system."""
+    sc = fd.scenario
+    S, lay = fused_states(fd, steps)
+    ids = sc.agent_ids
+    n0 = fd.leader.A0d.shape[0]
+    out = {"t": np.arange(len(S)) * sc.dt, "e": {}}
+    X0 = S[:, lay.x0_off:lay.x0_off + n0]
+    for i, aid in enumerate(ids):
+        b = fd.agents[aid]
+        x = S[:, lay.offs[i]:lay.offs[i] + b.n]
         e = x @ b.Ds.T + X0 @ b.D0.T
         if b.q:
-            e += S[:, w_offs[i]:w_offs[i] + b.q] @ b.Dw.T
-        out["e"][ids[i]] = e
+            e += S[:, lay.w_offs[i]:lay.w_offs[i] + b.q] @ b.Dw.T
+        out["e"][aid] = e
     return out
 
 

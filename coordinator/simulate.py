@@ -7,8 +7,14 @@ the agent processes, in the same order per step:
     every agent: advance with its in-neighbours' values of step m = k - delay
     every plant: actuate u[k]; the leader advances
 
-so a lockstep distributed run equals it bit for bit. `simulate_fused` propagates the
-whole network with one matrix per graph instead (faster; equal to rounding).
+so a lockstep distributed run equals it bit for bit (`simulate`, `cornet simulate
+--agent-path`). `simulate_network` (the default of `cornet simulate`) propagates the whole
+network with one matrix per graph instead (coordinator/reference.py::fused_states, ~100x
+faster, equal to rounding) and returns the same `SimResult`.
+
+Both stop at the first non-finite state (a design run with --force that diverges): the
+result holds the steps before it and `stopped` says which agent, which quantity and which
+step. numpy's overflow warnings are silenced inside; the non-finite state is found instead.
 """
 from __future__ import annotations
 
@@ -44,6 +50,18 @@ class SimResult:
     x0: np.ndarray | None = None
     y0: np.ndarray | None = None
     graph: list = field(default_factory=list)    # graph name of each step
+    path: str = "agent"                          # "agent" (AgentStep per agent) | "fused"
+    stopped: dict | None = None                  # first non-finite state: step, t, agent, quantity
+
+    def truncate(self, k: int) -> None:
+        """Keep steps 0 .. k - 1 only."""
+        self.steps = k
+        self.t = self.t[:k]
+        for d in (self.e, self.u, self.x, self.w, self.z, self.y_d, self.yhat, self.y_s):
+            for i in d:
+                d[i] = d[i][:k]
+        self.x0, self.y0 = self.x0[:k], self.y0[:k]
+        self.graph = self.graph[:k]
 
     def metrics(self) -> dict:
         return {str(i): error_metrics(self.dt, self.e[i], self.u[i]) for i in self.ids}
@@ -59,9 +77,19 @@ def _fleet(target) -> FleetDesign:
 
 def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress: bool = False,
              keep_states: bool = True, faults=None) -> SimResult:
-    """`faults` (a shared.faults.FaultPlan): run the signal the plan leaves the fleet with -
-    edges of dropped links, partitions and dead or paused senders are absent at those steps
-    (the topological effect only; process restarts are the runtime's business)."""
+    """The per-agent path. `faults` (a shared.faults.FaultPlan): run the signal the plan
+    leaves the fleet with - edges of dropped links, partitions and dead or paused senders are
+    absent at those steps (the topological effect only; process restarts are the runtime's
+    business). Stops at the first non-finite state (of x, w, z, e or u per agent; of e and u
+    only when keep_states is False), checked every CHECK_EVERY steps on what was recorded."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _simulate(target, steps, progress, keep_states, faults)
+
+
+CHECK_EVERY = 256        # steps between finiteness checks of the per-agent path (exact: rows are kept)
+
+
+def _simulate(target, steps, progress, keep_states, faults) -> SimResult:
     fd = _fleet(target)
     sc = fd.scenario
     steps = int(round(sc.duration / sc.dt)) if steps is None else int(steps)
@@ -94,8 +122,9 @@ def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress:
     for s in fd.schedule.segments:
         seg_nb[s.graph] = [[(node[j], wgt) for j, wgt in fd.schedule.neighbours_in_graph(s.graph, i)] for i in ids]
     segs = fd.schedule.segments
-    seg_of_step = np.array([fd.schedule.segment_index(k) for k in range(steps)], dtype=np.int64)
+    seg_of_step = segment_of_steps(fd, steps)
     bar = _Progress(steps) if progress else None
+    checked = 0
     _id = (lambda j: 0 if j < 0 else ids[j])
     for k in range(steps):
         slot = k % slots
@@ -139,10 +168,86 @@ def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress:
         leader.advance()
         if bar is not None:
             bar.update(k + 1)
+        if (k + 1) % CHECK_EVERY == 0 or k + 1 == steps:
+            bad = first_non_finite(res, checked, k + 1)
+            checked = k + 1
+            if bad is not None:
+                res.graph = [segs[g].graph for g in seg_of_step]
+                res.stopped = bad
+                res.truncate(bad["step"])
+                break
     if bar is not None:
         bar.close()
-    res.graph = [segs[g].graph for g in seg_of_step]
+    if res.stopped is None:
+        res.graph = [segs[g].graph for g in seg_of_step]
     return res
+
+
+def first_non_finite(res: SimResult, k0: int, k1: int) -> dict | None:
+    """The first step in [k0, k1) at which some agent's recorded x, w, z, e or u is not
+    finite, with the agent and the quantity; None if all are finite."""
+    first = None
+    for i in res.ids:
+        for name in ("x", "w", "z", "e", "u"):
+            arr = getattr(res, name).get(i)
+            if arr is None or not arr.shape[1]:
+                continue
+            rows = np.flatnonzero(~np.isfinite(arr[k0:k1]).all(axis=1))
+            if rows.size and (first is None or k0 + rows[0] < first[0]):
+                first = (k0 + int(rows[0]), i, name)
+    if first is None:
+        return None
+    k, i, name = first
+    return {"step": k, "t": k * res.dt, "agent": i, "quantity": name}
+
+
+def simulate_network(target: Scenario | FleetDesign, steps: int | None = None) -> SimResult:
+    """The fused path: the same fixed-step system as `simulate` (the bundles' maps as one
+    matrix per graph, coordinator/reference.py::fused_states), every recorded quantity
+    derived from the states afterwards. Equal to the per-agent path to rounding (another
+    summation order); no fault plan (use `simulate`)."""
+    from .reference import BLOCK, fused_states
+    fd = _fleet(target)
+    sc = fd.scenario
+    steps = int(round(sc.duration / sc.dt)) if steps is None else int(steps)
+    ids = sc.agent_ids
+    with np.errstate(over="ignore", invalid="ignore"):
+        S, lay = fused_states(fd, steps)
+        k = len(S)
+        res = SimResult(scenario=sc.name, dt=sc.dt, steps=k, ids=ids, t=np.arange(k) * sc.dt, path="fused")
+        n0 = fd.leader.A0d.shape[0]
+        res.x0 = S[:, lay.x0_off:lay.x0_off + n0]
+        res.y0 = res.x0 @ fd.leader.C0.T
+        for j, i in enumerate(ids):
+            b = fd.agents[i]
+            x = S[:, lay.offs[j]:lay.offs[j] + b.n]
+            z = S[:, lay.offs[j] + b.n:lay.offs[j] + b.n + b.nz]
+            w = S[:, lay.w_offs[j]:lay.w_offs[j] + b.q]
+            res.x[i], res.z[i], res.w[i] = x, z, w
+            res.u[i] = z @ b.Ku.T
+            res.yhat[i] = z @ b.Hd.T
+            res.y_d[i] = x @ b.Cd.T
+            res.y_s[i] = x @ b.Cs.T + (w @ b.Cw.T if b.q else 0.0)
+            res.e[i] = x @ b.Ds.T + res.x0 @ b.D0.T + (w @ b.Dw.T if b.q else 0.0)
+        names = [s.graph for s in fd.schedule.segments]
+        res.graph = [names[g] for g in segment_of_steps(fd, k)]
+        # fused_states stops after the first block of powers that holds a non-finite state
+        bad = first_non_finite(res, max(0, k - 2 * BLOCK), k)
+    if bad is not None:
+        res.stopped = bad
+        res.truncate(bad["step"])
+    return res
+
+
+def segment_of_steps(fd: FleetDesign, steps: int) -> np.ndarray:
+    """Index into fd.schedule.segments of the graph active at each step 0 .. steps - 1
+    (vectorised SwitchSchedule.segment_index)."""
+    sch = fd.schedule
+    per = np.repeat(np.arange(len(sch.segments)), [s.steps for s in sch.segments])
+    k = np.arange(steps)
+    if sch.repeat:
+        return per[k % sch.period_steps]
+    return np.where(k < sch.period_steps, per[np.minimum(k, sch.period_steps - 1)], len(sch.segments) - 1)
 
 
 def inter_sample_ripple(fd: FleetDesign, res: SimResult, tail_fraction: float = 0.1, points: int = 8) -> float:

@@ -1,13 +1,25 @@
-"""`cornet simulate SCENARIO [--dt DT] [--duration T] [--plot FILE.png] [--json] [--rrd FILE]`"""
+"""`cornet simulate SCENARIO [--dt DT] [--duration T] [--plot FILE.png] [--json] [--rrd FILE]
+[--agent-path] [--force]`
+
+The fused whole-network path by default (one matrix per graph; equal to the per-agent path
+to rounding); `--agent-path` drives every agent's own `AgentStep`, bit for bit what a lockstep
+run executes. A design certified not to converge is refused (exit 2) unless --force; a run
+that diverges stops at the first non-finite value with one message and exit status 3.
+"""
 from __future__ import annotations
 
+import sys
 import time
 
-from shared.design import design_fleet
+import numpy as np
+
+from shared.design import certificate_doc, design_fleet, require_convergent
 
 from . import recorder
-from .cliutil import add_time_overrides, dumps, load_with_overrides, parser
-from .simulate import inter_sample_ripple, simulate
+from .cliutil import add_force, add_time_overrides, dumps, load_with_overrides, parser
+from .simulate import inter_sample_ripple, simulate, simulate_network
+
+DIVERGED = 3          # exit status of a simulation stopped at a non-finite state
 
 
 def main(argv: list[str]) -> int:
@@ -16,37 +28,63 @@ def main(argv: list[str]) -> int:
     add_time_overrides(p)
     p.add_argument("--plot", metavar="FILE.png", help="write output, error and log-error figures")
     p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.add_argument("--agent-path", action="store_true",
+                   help="drive every agent's own step function (bit for bit a lockstep run) instead of the "
+                        "fused whole-network path")
+    add_force(p)
     recorder.add_arguments(p)          # the same recording options as `cornet run`
     args = p.parse_args(argv)
     sc = load_with_overrides(args.scenario, args)
     fd = design_fleet(sc)
+    sc = fd.scenario
+    if not args.force:
+        require_convergent(fd)
     t0 = time.perf_counter()
-    res = simulate(fd, progress=not args.json)
+    res = simulate(fd, progress=not args.json) if args.agent_path else simulate_network(fd)
     wall = time.perf_counter() - t0
-    doc = {"scenario": sc.name, "dt": sc.dt, "duration": sc.duration, "steps": res.steps,
-           "discretization": sc.discretization, "delay": sc.delay, "agents": res.metrics(),
-           "inter_sample_ripple": inter_sample_ripple(fd, res), "wall_time_s": wall}
-    rec = recorder.from_args(fd, args, run_id=args.run_id or recorder.new_run_id(f"sim-{sc.name}"))
-    if rec is not None:
-        from .record_sim import record_simulation
-        record_simulation(fd, res, rec)
-    figs = []
-    if args.plot:
-        from .plots import save_figures
-        figs = [str(f) for f in save_figures(fd, res, args.plot)]
-        doc["figures"] = figs
+    with np.errstate(over="ignore", invalid="ignore"):      # a stopped run's last values may be huge
+        doc = {"scenario": sc.name, "dt": sc.dt, "duration": sc.duration, "steps": res.steps, "path": res.path,
+               "discretization": sc.discretization, "delay": sc.delay, "eps": sc.eps, "theta": sc.theta,
+               "observer_choices": fd.choices, "certificate": certificate_doc(fd),
+               "agents": res.metrics(), "inter_sample_ripple": inter_sample_ripple(fd, res), "wall_time_s": wall,
+               "diverged": None}
+        if res.stopped is not None:
+            doc["diverged"] = {**res.stopped, "message": diverged_message(fd, res)}
+        rec = recorder.from_args(fd, args, run_id=args.run_id or recorder.new_run_id(f"sim-{sc.name}"))
+        if rec is not None:
+            from .record_sim import record_simulation
+            record_simulation(fd, res, rec)
+        figs = []
+        if args.plot:
+            from .plots import save_figures
+            figs = [str(f) for f in save_figures(fd, res, args.plot)]
+            doc["figures"] = figs
+    if res.stopped is not None:
+        print(f"cornet simulate: {doc['diverged']['message']}", file=sys.stderr)
     if args.json:
         print(dumps(doc))
-        return 0
-    print(f"{sc.name}: {res.steps} steps of {sc.dt:g} s ({sc.discretization}, delay {sc.delay}) in {wall:.2f} s "
-          f"({res.steps / wall:,.0f} steps/s)")
+        return DIVERGED if res.stopped is not None else 0
+    print(f"{sc.name}: {res.steps} steps of {sc.dt:g} s ({sc.discretization}, delay {sc.delay}, {res.path} path) "
+          f"in {wall:.2f} s ({res.steps / max(wall, 1e-9):,.0f} steps/s)")
+    for key, ch in fd.choices.items():
+        if ch["chosen"]:
+            print(f"  {key} = {ch['value']:.4g} chosen: {ch['reason']}")
     print(f"  {'agent':>5}  {'max|e| last 10%':>16}  {'converged (|e|<1e-3) at':>24}  {'peak |u|':>9}")
     for aid, m in doc["agents"].items():
         ct = "never" if m["convergence_time"] is None else f"{m['convergence_time']:.2f} s"
-        print(f"  {aid:>5}  {m['max_abs_e_tail']:16.3e}  {ct:>24}  {m['peak_abs_u']:9.3f}")
+        print(f"  {aid:>5}  {m['max_abs_e_tail']:16.3e}  {ct:>24}  {m['peak_abs_u']:9.4g}")
     print(f"  inter-sample ripple (max |e| between samples, last 10%): {doc['inter_sample_ripple']:.3e}")
     for f in figs:
         print(f"  figure: {f}")
     if args.rrd:
         print(f"  recording: {args.rrd}")
-    return 0
+    return DIVERGED if res.stopped is not None else 0
+
+
+def diverged_message(fd, res) -> str:
+    """One sentence: which agent, which quantity, which step, and the certificate's verdict."""
+    s, c = res.stopped, fd.certificate
+    verdict = "converges" if c.converges else "does not converge"
+    return (f"the simulation diverged: agent {s['agent']}'s {s['quantity']} is not finite at step {s['step']} "
+            f"(t = {s['t']:.4g} s); stopped there. The certificate of the executed design: rho = {c.rho:.4g}, "
+            f"decay rate {c.decay_rate:+.4g} /s ({verdict})")

@@ -194,6 +194,15 @@ def _certificate_check(sc: Scenario, cert: Certificate) -> dict:
                                     f"{verdict}", rho=cert.rho, decay_rate=cert.decay_rate, periodic=periodic)
 
 
+def certificate_doc(fd: FleetDesign) -> dict | None:
+    """The executed system's certificate as JSON: rho, period, decay rate, verdict."""
+    c = fd.certificate
+    if c is None:
+        return None
+    return {"rho": c.rho, "period": c.period, "decay_rate": c.decay_rate, "converges": c.converges,
+            "periodic": signal_segments(fd.scenario)[1]}
+
+
 def require_convergent(fd: FleetDesign) -> None:
     """Refuse (DesignError, exit 2) a design whose executed system is certified not to
     converge, naming the system, rho, the decay rate and what to change."""
@@ -266,7 +275,7 @@ def report(fd: FleetDesign) -> dict:
         agents[str(a.id)] = d
     return {"scenario": sc.name, "design": fd.design, "design_reason": fd.design_reason, "eps": sc.eps,
             "theta": sc.theta, "observer_choices": fd.choices,
-            "certificate": None if fd.certificate is None else fd.certificate.as_dict(), "dt": sc.dt, "discretization": sc.discretization, "delay": sc.delay,
+            "certificate": certificate_doc(fd), "dt": sc.dt, "discretization": sc.discretization, "delay": sc.delay,
             "agents": agents,
             "graphs": {k: {"spanning_tree": v["spanning_tree"], "min_re_eig_L": v["min_re_eig_L"]}
                        for k, v in fd.graphs.items()},
