@@ -2,11 +2,20 @@
 when used, so `cornet agent` loads numpy, msgpack and zenoh and nothing heavier.
 
 A user's mistake (`ScenarioError`) becomes one clear message on stderr and exit status 2.
+
+BLAS runs single-threaded unless the user says otherwise (OPENBLAS_NUM_THREADS, inherited by
+the processes a fleet launches): cornet's matrices are small (tens of rows), where OpenBLAS's
+threads only add hand-offs; on a loaded 2-core machine a 6x6 expm took 1.7 ms with them and
+0.02 ms without (docs/design.md, "Simulator").
 """
 from __future__ import annotations
 
 import importlib
+import os
 import sys
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")          # before numpy is first imported (by a command module)
 
 # command -> (module, function, one-line help); function(argv: list[str]) -> int
 COMMANDS = {

@@ -92,11 +92,17 @@ def fused_states(fd: FleetDesign, steps: int | None = None) -> tuple[np.ndarray,
         k += 1
         S[k] = s
     stacks = {}
+    seg = segment_of_steps(sched, steps)
+    names = [sg.graph for sg in sched.segments]
+    # runs of equal graphs of step m = k - delay: the innovation's graph (segments may repeat a graph)
+    graph_of_m = np.array([names.index(names[j]) for j in range(len(names))])[seg]
+    cuts = np.flatnonzero(np.diff(graph_of_m)) + 1
+    run_end = np.append(cuts, steps)                 # exclusive end (in m) of the run holding each m
     while k < steps:
-        g = sched.graph_at(k - delay)
-        n = 1
-        while k + n < steps and sched.graph_at(k + n - delay) == g:
-            n += 1
+        m = k - delay
+        g = names[seg[m]]
+        end = run_end[np.searchsorted(run_end, m, side="right")]
+        n = min(end - m, steps - k)
         if g not in stacks:
             stacks[g] = _powers(mats[g], BLOCK)
         s, done = _propagate(stacks[g], s, n, S, k, BLOCK)
@@ -104,6 +110,16 @@ def fused_states(fd: FleetDesign, steps: int | None = None) -> tuple[np.ndarray,
         if done < n:
             break
     return S[:min(k + 1, steps)], FusedLayout(offs=offs, w_offs=w_offs, x0_off=x0_off)
+
+
+def segment_of_steps(sched, steps: int) -> np.ndarray:
+    """Index into sched.segments (a SwitchSchedule) of the graph active at each step
+    0 .. steps - 1: SwitchSchedule.segment_index, vectorised."""
+    per = np.repeat(np.arange(len(sched.segments)), [s.steps for s in sched.segments])
+    k = np.arange(steps)
+    if sched.repeat:
+        return per[k % sched.period_steps]
+    return np.where(k < sched.period_steps, per[np.minimum(k, sched.period_steps - 1)], len(sched.segments) - 1)
 
 
 def simulate_fused(fd: FleetDesign, steps: int | None = None) -> dict:

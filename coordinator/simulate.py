@@ -30,6 +30,8 @@ from shared.faults import removed_edges
 from shared.metrics import error_metrics
 from shared.scenario import Scenario
 
+from .reference import BLOCK, fused_states, segment_of_steps
+
 
 
 @dataclass
@@ -122,7 +124,7 @@ def _simulate(target, steps, progress, keep_states, faults) -> SimResult:
     for s in fd.schedule.segments:
         seg_nb[s.graph] = [[(node[j], wgt) for j, wgt in fd.schedule.neighbours_in_graph(s.graph, i)] for i in ids]
     segs = fd.schedule.segments
-    seg_of_step = segment_of_steps(fd, steps)
+    seg_of_step = segment_of_steps(fd.schedule, steps)
     bar = _Progress(steps) if progress else None
     checked = 0
     _id = (lambda j: 0 if j < 0 else ids[j])
@@ -206,7 +208,6 @@ def simulate_network(target: Scenario | FleetDesign, steps: int | None = None) -
     matrix per graph, coordinator/reference.py::fused_states), every recorded quantity
     derived from the states afterwards. Equal to the per-agent path to rounding (another
     summation order); no fault plan (use `simulate`)."""
-    from .reference import BLOCK, fused_states
     fd = _fleet(target)
     sc = fd.scenario
     steps = int(round(sc.duration / sc.dt)) if steps is None else int(steps)
@@ -230,24 +231,13 @@ def simulate_network(target: Scenario | FleetDesign, steps: int | None = None) -
             res.y_s[i] = x @ b.Cs.T + (w @ b.Cw.T if b.q else 0.0)
             res.e[i] = x @ b.Ds.T + res.x0 @ b.D0.T + (w @ b.Dw.T if b.q else 0.0)
         names = [s.graph for s in fd.schedule.segments]
-        res.graph = [names[g] for g in segment_of_steps(fd, k)]
+        res.graph = [names[g] for g in segment_of_steps(fd.schedule, k)]
         # fused_states stops after the first block of powers that holds a non-finite state
         bad = first_non_finite(res, max(0, k - 2 * BLOCK), k)
     if bad is not None:
         res.stopped = bad
         res.truncate(bad["step"])
     return res
-
-
-def segment_of_steps(fd: FleetDesign, steps: int) -> np.ndarray:
-    """Index into fd.schedule.segments of the graph active at each step 0 .. steps - 1
-    (vectorised SwitchSchedule.segment_index)."""
-    sch = fd.schedule
-    per = np.repeat(np.arange(len(sch.segments)), [s.steps for s in sch.segments])
-    k = np.arange(steps)
-    if sch.repeat:
-        return per[k % sch.period_steps]
-    return np.where(k < sch.period_steps, per[np.minimum(k, sch.period_steps - 1)], len(sch.segments) - 1)
 
 
 def inter_sample_ripple(fd: FleetDesign, res: SimResult, tail_fraction: float = 0.1, points: int = 8) -> float:
