@@ -29,6 +29,8 @@ def tail_error(fd) -> float:
     with np.errstate(all="ignore"):
         run = simulate_fused(fd)
     sel = run["t"] >= 180.0
+    if not sel.any():                  # the run stopped at a non-finite state before 180 s
+        return float("inf")
     v = max(np.abs(e[sel]).max() for e in run["e"].values())
     return float(v) if np.isfinite(v) else float("inf")
 
