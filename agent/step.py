@@ -10,7 +10,8 @@ Per step k (see shared/bundle.py for the equations):
     advance(count, w, r)   -> z[k+1] from the neighbour values of step m = k - delay
 
 Arrays are preallocated; a step performs no allocation and no dictionary lookup (the
-observer mode is looked up only when the in-degree changes, i.e. at a switch or fault).
+observer mode and the network gain - Gd, or Gd / d for a bundle whose innovation is
+"normalised" - are looked up only when the in-degree d changes, i.e. at a switch or fault).
 """
 from __future__ import annotations
 

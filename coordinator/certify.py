@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from shared.certificate import Certificate, continuous_monodromy, discrete_monodromy
-from shared.design import FleetDesign, design_fleet
+from shared.design import EPS_GRID, FleetDesign, design_fleet
 from shared.errors import ScenarioError
 
 
@@ -73,7 +73,7 @@ def critical_empty_share(fd: FleetDesign, which: str, tol: float = 0.005) -> flo
 
 def eps_sweep(fd: FleetDesign, grid=None) -> dict:
     sc = fd.scenario
-    grid = np.round(np.arange(0.05, 1.0001, 0.05), 4) if grid is None else grid
+    grid = EPS_GRID if grid is None else grid
     rows = []
     for eps in grid:
         f2 = design_fleet(sc.with_overrides(eps=float(eps)))
