@@ -22,6 +22,7 @@ from .switching import SwitchSchedule
 
 # [observer] values chosen when absent (or "auto"); docs/design.md, "eps and theta"
 THETA_MARGIN = 0.5                                          # theta = THETA_MARGIN * its bound
+NETWORK_WEIGHTS = (1e-4, 1e-2, 1e2, 1e4)     # tried (exact design) when the unit weight does not converge
 EPS_TIE = 0.01                                              # rates within 1 % tie: largest eps
 EPS_GRID = tuple(float(e) for e in np.round(np.arange(0.05, 1.0001, 0.05), 4))   # eps candidates
 
@@ -48,7 +49,8 @@ class FleetDesign:
         disc = discretization or self.scenario.discretization
         if disc == self.scenario.discretization:
             return self.agents
-        return _bundles(self.scenario, disc, self.continuous)[0]
+        return _bundles(self.scenario, disc, self.continuous, self.choices["network_weight"]["value"]
+                        if disc == "exact" else 1.0)[0]
 
 
 def choose_design(sc: Scenario) -> tuple[str, str]:
@@ -61,12 +63,12 @@ def choose_design(sc: Scenario) -> tuple[str, str]:
     return "unified", "auto: neither every (A_i, C_si) nor every (A_i, C_di) is observable, so the unified observer"
 
 
-def _bundles(sc: Scenario, disc: str, cont: dict[int, ContinuousObserver]):
+def _bundles(sc: Scenario, disc: str, cont: dict[int, ContinuousObserver], network_weight: float = 1.0):
     bundles, sampled = {}, {}
     for a in sc.agents:
         with _numerics(f"agent {a.id}", f"the {disc} fixed-step design"):
             if disc == "exact":
-                bundles[a.id], sampled[a.id] = exact_design(sc, a, cont[a.id].F)
+                bundles[a.id], sampled[a.id] = exact_design(sc, a, cont[a.id].F, network_weight)
             else:
                 bundles[a.id] = emulate_bundle(sc, a, cont[a.id])
     return bundles, sampled
@@ -140,12 +142,38 @@ def design_fleet(sc: Scenario) -> FleetDesign:
         sampled = {}
     with _numerics("the fleet", "the certificate of the executed fixed-step system"):
         cert = executed_certificate(sc, bundles)
+    choices["network_weight"] = {"value": 1.0, "chosen": False,
+                                 "reason": "unit weights of the network gain's Riccati equation (default)"}
+    if not cert.converges and sc.discretization == "exact":
+        found = _search_network_weight(sc, cont, cert)
+        if found is not None:
+            w, bundles, sampled, best = found
+            choices["network_weight"] = {
+                "value": w, "chosen": True,
+                "reason": f"with unit weights the executed system is certified not to converge (rho = {cert.rho:.3g}, "
+                          f"decay rate {cert.decay_rate:+.3g} /s); of the weights {[1.0, *NETWORK_WEIGHTS]} of the "
+                          f"network gain's Riccati equation, {w:g} gives the best certified decay, "
+                          f"{best.decay_rate:+.3g} /s"}
+            cert = best
     checks.append(_certificate_check(sc, cert))
     # sampled design warnings are the same reductions; keep one copy
     return FleetDesign(scenario=sc, design=design, design_reason=reason, continuous=cont, sampled=sampled,
                        agents=bundles, leader=leader_bundle(L, sc.dt), schedule=SwitchSchedule(sc),
                        graphs=graphs, checks=checks, dwell=dwell, warnings=warnings, certificate=cert,
                        choices=choices)
+
+
+def _search_network_weight(sc: Scenario, cont, unit: Certificate):
+    """(weight, bundles, sampled, certificate) of NETWORK_WEIGHTS with the best certified
+    decay rate, if it converges; None otherwise (the unit weight's refusal stands)."""
+    best = None
+    for w in NETWORK_WEIGHTS:
+        b, smp = _bundles(sc, "exact", cont, w)
+        with _numerics("the fleet", "the certificate of the executed fixed-step system"):
+            c = executed_certificate(sc, b)
+        if c.converges and (best is None or c.decay_rate < best[3].decay_rate):
+            best = (w, b, smp, c)
+    return best
 
 
 def _continuous_designs(sc: Scenario, design: str) -> dict[int, ContinuousObserver]:
@@ -214,7 +242,8 @@ def require_convergent(fd: FleetDesign) -> None:
                   "high-gain observer is a stiff explicit coupling at this step")
     else:
         change = ("give the graphs with a spanning tree more of each period (the agents' unseen modes grow while no "
-                  "information reaches them), or check that every agent is reached by the leader in the signal")
+                  "information reaches them), or check that every agent is reached by the leader in the signal "
+                  f"(no weight of the network gain's Riccati equation in {[1.0, *NETWORK_WEIGHTS]} converges either)")
     _, periodic = signal_segments(sc)
     over = f"over one {c.period:g} s period" if periodic else f"under the last graph {sc.switching.sequence[-1][0]!r}"
     raise DesignError(f"the executed fixed-step design ({sc.discretization}, dt = {sc.dt:g} s, delay {sc.delay}) is "

@@ -96,7 +96,12 @@ def emulate_bundle(sc: Scenario, a: AgentSpec, co: ContinuousObserver) -> AgentB
                        Phi_open=Phi_open, Gamma_open=Gamma_open)
 
 
-def exact_design(sc: Scenario, a: AgentSpec, F_cont: np.ndarray) -> tuple[AgentBundle, SampledDesign]:
+def exact_design(sc: Scenario, a: AgentSpec, F_cont: np.ndarray,
+                 network_weight: float = 1.0) -> tuple[AgentBundle, SampledDesign]:
+    """The exact sampled-data design of agent `a` (module docstring). `network_weight`
+    multiplies the process-noise weight of the network gain's Riccati equation (Q = w q dt I):
+    above 1 a faster, below 1 a gentler correction from the neighbours (shared.design searches
+    it only when the unit weight's executed system is certified not to converge)."""
     dt, L = sc.dt, sc.leader
     who = f"agent {a.id} (sampled design)"
     red = unified_reduction(a, L)
@@ -117,7 +122,8 @@ def exact_design(sc: Scenario, a: AgentSpec, F_cont: np.ndarray) -> tuple[AgentB
         Gs = Vo @ Go
     Gd = np.zeros((N, Cd_b.shape[0]))
     if Vu.shape[1]:
-        Hu = kalman_predictor_gain(Vu.T @ Abd @ Vu, Cd_b @ Vu, NETWORK_Q * dt, NETWORK_R / dt, who=who)
+        Hu = kalman_predictor_gain(Vu.T @ Abd @ Vu, Cd_b @ Vu, network_weight * NETWORK_Q * dt, NETWORK_R / dt,
+                                    who=who)
         Gd = Vu @ Hu
     Phi = Abd - Gs @ Cs_b
     Gd_used = Phi @ Gd if sc.delay == 1 else Gd

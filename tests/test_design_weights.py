@@ -180,3 +180,37 @@ def test_fused_result_equals_per_agent_result(n, delay):
             np.testing.assert_allclose(getattr(b, q)[i], getattr(a, q)[i], atol=1e-10, err_msg=q)
     np.testing.assert_allclose(b.x0, a.x0, atol=1e-12)
     np.testing.assert_allclose(b.y0, a.y0, atol=1e-12)
+
+
+def unstable_unseen(lam: float, empty: float, duration: float = 200.0) -> dict:
+    """Example 1 with agent 2's unseen plant mode made unstable (eigenvalue lam, invisible to
+    its y_s) and the empty graph taking `empty` seconds of every 20 s period."""
+    def f(d):
+        d["agent"][1]["A"] = [[1, 0], [0, lam]]
+        del d["agent"][1]["F"]
+        c = round((20.0 - empty) / 3, 6)
+        d["switching"] = {"sequence": [["g1", c], ["g2", c], ["g3", c], ["g0", empty]]}
+        d["time"]["duration"] = duration
+    return modified(1, f)
+
+
+def test_network_gain_weight_searched_when_the_unit_weight_cannot_converge():
+    """Unseen mode +0.6 /s, 8.6 s empty per period: the unit-weight network gain is certified
+    not to converge, weight 100 converges (rho ~0.28 per period); the design says so and a
+    600 s run falls from ~65 to the round-off floor (~1e-10 of the transient's size)."""
+    fd = design_fleet(parse_scenario(unstable_unseen(0.6, 8.6, 600.0)))
+    ch = fd.choices["network_weight"]
+    assert ch["chosen"] and ch["value"] == 100.0 and "certified not to converge" in ch["reason"]
+    assert fd.certificate.converges and fd.certificate.rho < 0.5
+    res = simulate_network(fd)
+    assert res.max_abs_e_over(0.0, 20.0) > 10.0 and res.max_abs_e_over(580.0) < 1e-9
+
+
+def test_exact_design_that_no_network_gain_saves_is_refused(tmp_path):
+    """Unseen mode +0.8 /s, 9.2 s empty per period: no weight converges; cornet design refuses
+    with exit 2 and the numbers (rho ~10 per period)."""
+    rc, out, err = cornet("design", write(tmp_path, unstable_unseen(0.8, 9.2)))
+    assert rc == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+    for needle in ("exact, dt = 0.01 s, delay 0", "rho = 10", "decay rate +0.1", "no weight of the network gain",
+                   "spanning tree more of each period"):
+        assert needle in err, (needle, err)
