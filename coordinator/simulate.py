@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.plant import LeaderStep, SimulatedPlant
+from agent.plant import LeaderStep, SimulatedPlant, tracking_error, tracking_error_rows
 from agent.step import AgentStep
 from shared.design import FleetDesign, design_fleet
 from shared.faults import removed_edges
@@ -159,10 +159,7 @@ def _simulate(target, steps, progress, keep_states, faults) -> SimResult:
                 st.advance(0, w_buf, r_buf)
         for a, (i, st, pl) in enumerate(zip(ids, agents, plants)):
             b = B[i]
-            e = b.Ds @ pl.x + b.D0 @ leader.x0
-            if b.q:
-                e += b.Dw @ pl.w
-            res.e[i][k] = e
+            res.e[i][k] = tracking_error(b, pl.x, pl.w, leader.x0)
             res.u[i][k] = st.u; res.y_d[i][k] = yd[a]; res.yhat[i][k] = st.yhat
             if keep_states:
                 res.x[i][k] = pl.x; res.w[i][k] = pl.w; res.y_s[i][k] = ys[a]
@@ -229,7 +226,7 @@ def simulate_network(target: Scenario | FleetDesign, steps: int | None = None) -
             res.yhat[i] = z @ b.Hd.T
             res.y_d[i] = x @ b.Cd.T
             res.y_s[i] = x @ b.Cs.T + (w @ b.Cw.T if b.q else 0.0)
-            res.e[i] = x @ b.Ds.T + res.x0 @ b.D0.T + (w @ b.Dw.T if b.q else 0.0)
+            res.e[i] = tracking_error_rows(b.Ds, b.Dw, b.D0, x, w, res.x0)
         names = [s.graph for s in fd.schedule.segments]
         res.graph = [names[g] for g in segment_of_steps(fd.schedule, k)]
         # fused_states stops after the first block of powers that holds a non-finite state
@@ -255,9 +252,8 @@ def inter_sample_ripple(fd: FleetDesign, res: SimResult, tail_fraction: float = 
             Ad, Bd = zoh(a.A, a.B, tau)
             A0t = sla.expm(sc.leader.A * tau)
             x = res.x[a.id][k0:] @ Ad.T + res.u[a.id][k0:] @ Bd.T
-            e = x @ b.Ds.T + res.x0[k0:] @ A0t.T @ b.D0.T
-            if a.q:
-                e += res.w[a.id][k0:] @ sla.expm(a.S * tau).T @ b.Dw.T
+            W = res.w[a.id][k0:] @ sla.expm(a.S * tau).T if a.q else res.w[a.id][k0:]
+            e = tracking_error_rows(b.Ds, b.Dw, b.D0, x, W, res.x0[k0:] @ A0t.T)
             worst = max(worst, float(np.max(np.abs(e))))
     return worst
 

@@ -47,10 +47,6 @@ class FleetKeys:
         """Neighbour assignments for one agent, published by the coordinator."""
         return f"{self.root}/agent/{agent}/assign"
 
-    def edges(self, node: int) -> str:
-        """A source node's confirmed out-edges (readiness barrier), read by the coordinator."""
-        return f"{self._node(node)}/edges"
-
     def progress(self, node: int) -> str:
         """Last completed step of a node (lockstep flow control) and its counters."""
         return f"{self._node(node)}/progress"
@@ -58,10 +54,6 @@ class FleetKeys:
     @property
     def progress_all(self) -> str:
         return f"{self.root}/*/**/progress"
-
-    @property
-    def edges_all(self) -> str:
-        return f"{self.root}/*/**/edges"
 
     @property
     def faults(self) -> str:
@@ -130,3 +122,25 @@ def parse_edge_token(key: str) -> tuple[int, int, int] | None:
         return int(parts[3]), int(parts[4]), int(parts[5])
     except ValueError:
         return None
+
+
+def node_of_key(key: str) -> int | None:
+    """The node a data key belongs to: 'cornet/<fleet>/leader/...' -> 0,
+    'cornet/<fleet>/agent/<id>/...' -> id, 'cornet/<fleet>/telemetry/leader' -> 0,
+    'cornet/<fleet>/telemetry/agent/<id>' -> id; None for anything else."""
+    parts = str(key).split("/")
+    if len(parts) >= 4 and parts[2] == "leader":
+        return LEADER_ID
+    if len(parts) >= 5 and parts[2] == "agent":
+        try:
+            return int(parts[3])
+        except ValueError:
+            return None
+    if len(parts) >= 4 and parts[2] == "telemetry":
+        if parts[3] == "leader":
+            return LEADER_ID
+        try:
+            return int(parts[4])
+        except (ValueError, IndexError):
+            return None
+    return None
