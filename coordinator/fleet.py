@@ -28,7 +28,7 @@ import uuid
 from pathlib import Path
 
 from agent.zenoh_io import zenoh_argv
-from coordinator.cliutil import add_time_overrides, load_with_overrides, parser
+from coordinator.cliutil import add_force, add_time_overrides, load_with_overrides, parser
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
 from shared.bundle import to_bytes
 from shared.keys import FleetKeys
@@ -133,6 +133,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--lease", type=int, metavar="MS", help="Zenoh transport lease of every process in ms "
                    "(transport/link/tx/lease; default Zenoh's 10000): a paused peer is lost within it")
     p.add_argument("--fault-seed", type=int, default=0, help="seed of the injector's bad samples")
+    add_force(p)
     args = p.parse_args(argv)
     from coordinator.recorder import stop_on_signals
     with stop_on_signals():      # SIGTERM like Ctrl-C: forwarded to the children, who are waited for
@@ -144,8 +145,10 @@ def _run(args) -> int:
     sc = load_with_overrides(args.scenario, args)
     from coordinator.faults import load_plan
     plan = load_plan(sc, args.faults)          # checked here, before anything starts
-    from shared.design import design_fleet
+    from shared.design import design_fleet, require_convergent
     fd = design_fleet(sc)
+    if not args.force:
+        require_convergent(fd)          # before anything starts: exit 2 with the certificate's numbers
     run_id = f"{sc.name}-{uuid.uuid4().hex[:8]}"
     K = int(round(sc.duration / sc.dt))
     # what a run leaves behind (a user's first contact: summary, recording and figures)

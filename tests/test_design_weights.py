@@ -139,10 +139,11 @@ def test_scenario_without_observer_is_designed_and_converges(tmp_path):
 
 
 def test_design_certified_not_to_converge_is_refused(tmp_path):
-    """Example 1 emulated at 10 ms diverges (rho ~1e304): design and simulate refuse with
-    exit 2 and one message naming the system, rho, the decay rate and what to change."""
-    for cmd in ("design", "simulate"):
-        rc, out, err = cornet(cmd, example_path(1), "--discretization", "emulate")
+    """Example 1 emulated at 10 ms diverges (rho ~1e304): design, simulate and run refuse with
+    exit 2 and one message naming the system, rho, the decay rate and what to change (run:
+    before any process starts)."""
+    for cmd in ("design", "simulate", "run"):
+        rc, out, err = cornet(cmd, example_path(1), "--discretization", "emulate", "--json")
         assert rc == 2, (cmd, rc, err)
         assert err.count("\n") == 1 and "Traceback" not in err, err
         for needle in ("emulate, dt = 0.01 s", "rho = 1.0", "decay rate +", 'discretization = "exact"', "--force"):
