@@ -215,3 +215,21 @@ def test_exact_design_that_no_network_gain_saves_is_refused(tmp_path):
     for needle in ("exact, dt = 0.01 s, delay 0", "rho = 10", "decay rate +0.1", "no weight of the network gain",
                    "spanning tree more of each period"):
         assert needle in err, (needle, err)
+
+
+def test_recording_and_figures_on_either_path(tmp_path):
+    """--rrd and --plot work on the fused path and on --agent-path, and both report the same
+    metrics (to rounding: max |e| over the tail of a 10 s run agrees to 1e-9 relative)."""
+    docs = {}
+    for name, extra in (("fused", []), ("agent", ["--agent-path"])):
+        rrd, png = tmp_path / f"{name}.rrd", tmp_path / f"{name}.png"
+        rc, out, err = cornet("simulate", example_path(2), "--duration", "10", "--json", "--rrd", rrd, "--plot", png,
+                              *extra)
+        assert rc == 0, err
+        docs[name] = json.loads(out)
+        assert docs[name]["path"] == name and rrd.stat().st_size > 10_000
+        for p in (png, tmp_path / f"{name}-error.png", tmp_path / f"{name}-logerror.png"):
+            assert p.stat().st_size > 10_000
+    for i, m in docs["fused"]["agents"].items():
+        ref = docs["agent"]["agents"][i]["max_abs_e_tail"]
+        assert abs(m["max_abs_e_tail"] - ref) <= 1e-9 * ref
