@@ -22,6 +22,7 @@ def main(argv: list[str]) -> int:
     sc = load_with_overrides(args.scenario, args)
     check_certificate_size(sc)
     fd = design_fleet(sc)
+    sc = fd.scenario                       # with eps and theta resolved when the file leaves them to the design
     require_periodic(fd)
     cont = continuous_certificate(fd)
     fixed = {d: discrete_certificate(fd, d) for d in ("exact", "emulate")}

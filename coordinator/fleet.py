@@ -28,7 +28,7 @@ import uuid
 from pathlib import Path
 
 from agent.zenoh_io import zenoh_argv
-from coordinator.cliutil import add_time_overrides, check_writable, int_in, load_with_overrides, parser, positive_float
+from coordinator.cliutil import add_force, add_time_overrides, check_writable, int_in, load_with_overrides, parser, positive_float
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
 from shared.bundle import to_bytes
 from shared.names import bundle_file
@@ -138,6 +138,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--lease", type=int_in(1, 10 ** 9), metavar="MS", help="Zenoh transport lease of every process in ms "
                    "(transport/link/tx/lease; default Zenoh's 10000): a paused peer is lost within it")
     p.add_argument("--fault-seed", type=int_in(0, 2 ** 63 - 1), default=0, help="seed of the injector's bad samples")
+    add_force(p)
     from coordinator.recorder import add_decimation_arguments
     add_decimation_arguments(p.add_argument_group("long runs (recording and trajectories)"))
     args = p.parse_args(argv)
@@ -168,8 +169,10 @@ def _run(args) -> int:
                  hint="; shorten --duration or keep every N-th step with --record-every N")
     from coordinator.faults import load_plan
     plan = load_plan(sc, args.faults)          # checked here, before anything starts
-    from shared.design import design_fleet
+    from shared.design import design_fleet, require_convergent
     fd = design_fleet(sc)
+    if not args.force:
+        require_convergent(fd)          # before anything starts: exit 2 with the certificate's numbers
     from shared.names import run_id as make_run_id
     run_id = make_run_id(sc.name)             # never a path: safe characters, bounded, hashed
     K = sc.steps

@@ -9,6 +9,8 @@
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.linalg as sla
 
@@ -42,9 +44,10 @@ def _powers(M: np.ndarray, B: int) -> np.ndarray:
     return out.reshape(B * M.shape[0], M.shape[1])
 
 
-def _propagate(stack: np.ndarray, s: np.ndarray, n: int, out: np.ndarray, k: int, B: int) -> np.ndarray:
+def _propagate(stack: np.ndarray, s: np.ndarray, n: int, out: np.ndarray, k: int, B: int) -> tuple[np.ndarray, int]:
     """Write s_{k+1} .. s_{k+n} = M^j s into out (rows k+1 ..) with one matmul per B steps;
-    returns the last state. stack = _powers(M, B)."""
+    returns the last state and the number of steps written, which is less than n when a
+    block holds a non-finite state (propagation stops after that block). stack = _powers(M, B)."""
     N = s.size
     done = 0
     while done < n:
@@ -53,11 +56,26 @@ def _propagate(stack: np.ndarray, s: np.ndarray, n: int, out: np.ndarray, k: int
         out[k + 1 + done: k + 1 + done + m] = blk
         s = blk[-1]
         done += m
-    return s
+        if not np.isfinite(blk).all():
+            break
+    return s, done
 
 
-def simulate_fused(fd: FleetDesign, steps: int | None = None) -> dict:
-    """Returns {"t", "e": {id: (steps, pe)}} of the fixed-step system."""
+@dataclass
+class FusedLayout:
+    """Where each agent's x, z, w and the leader's x0 sit in the fused state (see
+    shared.certificate.step_matrix with leader=...)."""
+    offs: list
+    w_offs: list
+    x0_off: int
+
+
+def fused_states(fd: FleetDesign, steps: int | None = None) -> tuple[np.ndarray, FusedLayout]:
+    """The whole network's state s[k], k = 0 .. steps - 1, of the fixed-step system the
+    runtime executes, one matrix-vector product per step (block powers of each graph's map).
+    At the first non-finite state propagation stops: the rows from the first block that holds
+    one are returned (the caller finds the first non-finite row; numpy's overflow warnings
+    are the caller's to silence)."""
     sc = fd.scenario
     steps = int(round(sc.duration / sc.dt)) if steps is None else steps
     ids = sc.agent_ids
@@ -65,7 +83,6 @@ def simulate_fused(fd: FleetDesign, steps: int | None = None) -> dict:
     delay = sc.delay
     s, offs, w_offs, x0_off = _state0(fd, bundles, delay)
     mats = {g: step_matrix(bundles, g_spec.adjacency, delay, leader=fd.leader) for g, g_spec in sc.graphs.items()}
-    n0 = fd.leader.A0d.shape[0]
     S = np.zeros((steps + 1, s.size))
     sched = fd.schedule
     S[0] = s
@@ -76,22 +93,48 @@ def simulate_fused(fd: FleetDesign, steps: int | None = None) -> dict:
         k += 1
         S[k] = s
     stacks = {}
+    seg = segment_of_steps(sched, steps)
+    names = [sg.graph for sg in sched.segments]
+    # runs of equal graphs of step m = k - delay: the innovation's graph (segments may repeat a graph)
+    graph_of_m = np.array([names.index(names[j]) for j in range(len(names))])[seg]
+    cuts = np.flatnonzero(np.diff(graph_of_m)) + 1
+    run_end = np.append(cuts, steps)                 # exclusive end (in m) of the run holding each m
     while k < steps:
-        g = sched.graph_at(k - delay)
-        n = 1
-        while k + n < steps and sched.graph_at(k + n - delay) == g:
-            n += 1
+        m = k - delay
+        g = names[seg[m]]
+        end = run_end[np.searchsorted(run_end, m, side="right")]
+        n = min(end - m, steps - k)
         if g not in stacks:
             stacks[g] = _powers(mats[g], BLOCK)
-        s = _propagate(stacks[g], s, n, S, k, BLOCK)
-        k += n
-    S = S[:steps]
-    out = {"t": np.arange(steps) * sc.dt, "e": {}}
-    X0 = S[:, x0_off:x0_off + n0]
-    for i, b in enumerate(bundles):
-        x = S[:, offs[i]:offs[i] + b.n]
-        e = tracking_error_rows(b.Ds, b.Dw, b.D0, x, S[:, w_offs[i]:w_offs[i] + b.q], X0)
-        out["e"][ids[i]] = e
+        s, done = _propagate(stacks[g], s, n, S, k, BLOCK)
+        k += done
+        if done < n:
+            break
+    return S[:min(k + 1, steps)], FusedLayout(offs=offs, w_offs=w_offs, x0_off=x0_off)
+
+
+def segment_of_steps(sched, steps: int) -> np.ndarray:
+    """Index into sched.segments (a SwitchSchedule) of the graph active at each step
+    0 .. steps - 1: SwitchSchedule.segment_index, vectorised."""
+    per = np.repeat(np.arange(len(sched.segments)), [s.steps for s in sched.segments])
+    k = np.arange(steps)
+    if sched.repeat:
+        return per[k % sched.period_steps]
+    return np.where(k < sched.period_steps, per[np.minimum(k, sched.period_steps - 1)], len(sched.segments) - 1)
+
+
+def simulate_fused(fd: FleetDesign, steps: int | None = None) -> dict:
+    """Returns {"t", "e": {id: (steps, pe)}} of the fixed-step system."""
+    sc = fd.scenario
+    S, lay = fused_states(fd, steps)
+    ids = sc.agent_ids
+    n0 = fd.leader.A0d.shape[0]
+    out = {"t": np.arange(len(S)) * sc.dt, "e": {}}
+    X0 = S[:, lay.x0_off:lay.x0_off + n0]
+    for i, aid in enumerate(ids):
+        b = fd.agents[aid]
+        x = S[:, lay.offs[i]:lay.offs[i] + b.n]
+        out["e"][aid] = tracking_error_rows(b.Ds, b.Dw, b.D0, x, S[:, lay.w_offs[i]:lay.w_offs[i] + b.q], X0)
     return out
 
 
