@@ -152,18 +152,31 @@ def errors_from_states(fd: FleetDesign, S: np.ndarray, layout) -> dict:
 
 
 def switching_intervals(fd: FleetDesign, T: float):
-    """[(t0, t1, graph)] covering [0, T]."""
+    """[(t0, t1, graph)] covering [0, T]: a periodic sequence in its own seconds, the other
+    kinds from the schedule's intervals on the dt grid."""
+    sw = fd.scenario.switching
+    if sw.kind == "periodic":
+        return _periodic_intervals(sw, T)
+    dt = fd.scenario.dt
+    steps = int(np.ceil(T / dt - 1e-9))
+    out, k = [], 0
+    for g, n in fd.schedule.intervals(steps):
+        out.append((k * dt, min((k + n) * dt, T), g))
+        k += n
+    return out
+
+
+def _periodic_intervals(sw, T: float):
     out, t = [], 0.0
-    seq = fd.scenario.switching.sequence
     while t < T - 1e-12:
-        for g, d in seq:
+        for g, d in sw.sequence:
             t1 = min(t + d, T)
             out.append((t, t1, g))
             t = t1
             if t >= T - 1e-12:
                 break
-        if not fd.scenario.switching.repeat and t < T - 1e-12:
-            out.append((t, T, seq[-1][0]))
+        if not sw.repeat and t < T - 1e-12:
+            out.append((t, T, sw.sequence[-1][0]))
             t = T
     return out
 

@@ -90,11 +90,10 @@ def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress:
             res.y_s[i] = np.zeros((steps, b.p1))
     res.x0 = np.zeros((steps, fd.leader.A0d.shape[0])); res.y0 = np.zeros((steps, p2))
     # neighbour tables per schedule segment, resolved once (no lookups inside the step loop)
-    seg_nb = {}
-    for s in fd.schedule.segments:
-        seg_nb[s.graph] = [[(node[j], wgt) for j, wgt in fd.schedule.neighbours_in_graph(s.graph, i)] for i in ids]
-    segs = fd.schedule.segments
+    seg_nb = {g: [[(node[j], wgt) for j, wgt in fd.schedule.neighbours_in_graph(g, i)] for i in ids]
+              for g in sc.graphs}
     seg_of_step = np.array([fd.schedule.segment_index(k) for k in range(steps)], dtype=np.int64)
+    segs = fd.schedule.segments          # after segment_index: a drawn signal is extended to `steps`
     bar = _Progress(steps) if progress else None
     _id = (lambda j: 0 if j < 0 else ids[j])
     for k in range(steps):

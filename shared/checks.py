@@ -125,10 +125,9 @@ def dwell_time_quantities(sc: Scenario, graphs: dict, lam_max_P: float, lam_min_
     th = sc.theta
     gain = max(th, 1.0) if design == "unified" else th
     kappa_star = (alpha + 4 * gain * lam_max_P ** 2) / (1 - alpha)
-    Tc = sum(d for gname, d in sc.switching.sequence if graphs[gname]["spanning_tree"])
-    Td = sum(d for gname, d in sc.switching.sequence if not graphs[gname]["spanning_tree"])
+    from .switching import lemma3_times
+    Tc, Td, tau_d = lemma3_times(sc, {g: v["spanning_tree"] for g, v in graphs.items()})
     ratio = float("inf") if Td == 0 else Tc / Td
-    tau_d = min(d for _, d in sc.switching.sequence)
     # P_k: P_k(-L_k + beta_k I) + (.)^T P_k = -I on connected graphs (beta_k = theta), I on the others
     ratios = []
     Pks = []

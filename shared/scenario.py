@@ -70,15 +70,51 @@ class GraphSpec:
     adjacency: np.ndarray
 
 
+KINDS = ("periodic", "random", "markov", "trace", "live")
+
+
 @dataclass(frozen=True)
 class Switching:
-    """A periodic switching signal: `sequence` of (graph name, duration) repeated."""
-    sequence: tuple[tuple[str, float], ...]
+    """The switching signal sigma, one of five kinds (docs/scenario.md):
+
+    - ``periodic``: `sequence` of (graph name, duration) repeated (or played once, `repeat`);
+    - ``random``: each interval a graph drawn from `graphs` (probabilities `weights`) with a
+      dwell drawn uniformly on the dt grid from `dwell` = (min, max) seconds, generator `seed`;
+    - ``markov``: the graph follows the row-stochastic `P` over `graphs` from `initial`,
+      dwell as for random;
+    - ``trace``: the recorded signal `trace` = ((start time, graph), ...), read from `file`;
+    - ``live``: `initial` until an operator switches, never sooner than `dwell_min` after
+      the previous switch.
+    """
+    sequence: tuple[tuple[str, float], ...] = ()
     repeat: bool = True          # False: play the sequence once, then keep its last graph
+    kind: str = "periodic"
+    graphs: tuple[str, ...] = ()
+    dwell: tuple[float, float] = (0.0, 0.0)
+    weights: tuple[float, ...] = ()
+    P: tuple[tuple[float, ...], ...] = ()
+    initial: str = ""
+    seed: int = 0
+    trace: tuple[tuple[float, str], ...] = ()
+    file: str = ""
+    dwell_min: float = 0.0
+
+    @property
+    def periodic(self) -> bool:
+        return self.kind == "periodic" and self.repeat
 
     @property
     def period(self) -> float:
+        """Length of one period of a periodic sequence (0 for the other kinds)."""
         return float(sum(d for _, d in self.sequence))
+
+    def used_graphs(self) -> tuple[str, ...]:
+        """The graphs a signal of this kind can activate."""
+        if self.kind == "periodic":
+            return tuple(dict.fromkeys(g for g, _ in self.sequence))
+        if self.kind == "trace":
+            return tuple(dict.fromkeys(g for _, g in self.trace))
+        return self.graphs
 
 
 @dataclass(frozen=True)
@@ -185,7 +221,7 @@ def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
             raise ScenarioError(f"graph name {spec.name!r} appears more than once")
         graphs[spec.name] = spec
 
-    switching = _parse_switching(_table(doc, "switching"), graphs)
+    switching = _parse_switching(_table(doc, "switching"), graphs, source)
     faults = tuple(doc.get("fault", []) or [])
     sc = Scenario(name=name, design=design, eps=eps, theta=theta, dt=dt, duration=duration,
                   discretization=discretization, delay=delay, leader=leader, agents=agents,
@@ -206,12 +242,26 @@ def _check_time(sc: Scenario) -> None:
         raise ScenarioError(f"[time] dt = {sc.dt:g} must be positive")
     if not sc.duration > 0:
         raise ScenarioError(f"[time] duration = {sc.duration:g} must be positive")
-    for gname, d in sc.switching.sequence:
-        steps = d / sc.dt
-        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
-            raise ScenarioError(
-                f"dt = {sc.dt:g} s does not divide the switching duration {d:g} s of graph {gname!r} "
-                f"({steps:.6g} steps); choose a dt that divides every duration")
+    _check_switching_grid(sc.switching, sc.dt)
+
+
+def _check_switching_grid(sw: Switching, dt: float) -> None:
+    """Every duration, dwell bound and trace time of the switching signal on the dt grid."""
+    def on_grid(x: float, what: str) -> None:
+        steps = x / dt
+        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps) or round(steps) < 1:
+            raise ScenarioError(f"dt = {dt:g} s does not divide the {what} {x:g} s ({steps:.6g} steps); "
+                                f"choose a dt that divides every duration")
+    for gname, d in sw.sequence:
+        on_grid(d, f"switching duration of graph {gname!r}")
+    if sw.kind in ("random", "markov"):
+        on_grid(sw.dwell[0], "[switching] dwell minimum")
+        on_grid(sw.dwell[1], "[switching] dwell maximum")
+    if sw.kind == "live":
+        on_grid(sw.dwell_min, "[switching] dwell_min")
+    if sw.kind == "trace":
+        from .trace import check_on_grid
+        check_on_grid(sw.trace, dt, f"[switching] trace {sw.file}")
 
 
 def _get(doc: dict, key: str, typ, where: str):
@@ -379,7 +429,100 @@ def _parse_graph(doc: dict, k: int, ids: list[int]) -> GraphSpec:
     return GraphSpec(name=name, adjacency=Adj)
 
 
-def _parse_switching(doc: dict, graphs: dict[str, GraphSpec]) -> Switching:
+def _parse_switching(doc: dict, graphs: dict[str, GraphSpec], source: str = "<scenario>") -> Switching:
+    w = "[switching]"
+    kind = doc.get("kind", "periodic")
+    if kind not in KINDS:
+        raise ScenarioError(f"{w}: kind = {kind!r} is not one of {list(KINDS)}")
+    allowed = {"periodic": {"sequence", "period", "repeat"},
+               "random": {"graphs", "dwell", "weights", "seed"},
+               "markov": {"graphs", "P", "dwell", "initial", "seed"},
+               "trace": {"file"},
+               "live": {"initial", "dwell_min"}}[kind]
+    unknown = sorted(set(doc) - allowed - {"kind"})
+    if unknown:
+        raise ScenarioError(f"{w}: unknown key(s) {unknown} for kind = {kind!r}; its keys are {sorted(allowed)}")
+    if kind == "periodic":
+        return _parse_periodic(doc, graphs)
+    if kind == "trace":
+        from .trace import read_trace
+        f = doc.get("file")
+        if not isinstance(f, str) or not f:
+            raise ScenarioError(f"{w}: kind = \"trace\" needs file = \"PATH.csv\" (rows time,graph)")
+        path = Path(f)
+        if not path.is_absolute() and source not in ("", "<scenario>"):
+            path = Path(source).parent / path
+        return Switching(kind="trace", trace=read_trace(path, graphs), file=str(path))
+    if kind == "live":
+        initial = _graph_name(doc, "initial", graphs, w)
+        dmin = _number(doc, "dwell_min", w) if "dwell_min" in doc else 0.0
+        if dmin < 0:
+            raise ScenarioError(f"{w}: dwell_min = {dmin:g} must be >= 0")
+        return Switching(kind="live", initial=initial, dwell_min=dmin)
+    names = doc.get("graphs")
+    if not isinstance(names, list) or not names or not all(isinstance(g, str) for g in names):
+        raise ScenarioError(f"{w}: kind = {kind!r} needs graphs = [\"name\", ...]; got {names!r}")
+    for g in names:
+        if g not in graphs:
+            raise ScenarioError(f"{w}: graphs names unknown graph {g!r}; graphs are {sorted(graphs)}")
+    if len(set(names)) != len(names):
+        raise ScenarioError(f"{w}: graphs = {names} names a graph more than once")
+    dwell = _dwell(doc.get("dwell"), w, required=True)
+    seed = doc.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ScenarioError(f"{w}: seed = {seed!r} must be a non-negative integer")
+    if kind == "random":
+        if "weights" in doc:
+            wts = _vector(doc, "weights", w, len(names))
+            if np.any(wts < 0) or not wts.sum() > 0:
+                raise ScenarioError(f"{w}: weights = {wts.tolist()} must be >= 0 and not all zero")
+            wts = wts / wts.sum()
+        else:
+            wts = np.full(len(names), 1.0 / len(names))
+        return Switching(kind="random", graphs=tuple(names), dwell=dwell, weights=tuple(float(x) for x in wts),
+                         seed=seed)
+    P = _matrix(doc, "P", w, rows=len(names), cols=len(names))
+    if np.any(P < 0):
+        bad = np.argwhere(P < 0)[0]
+        raise ScenarioError(f"{w}: P[{bad[0]}][{bad[1]}] = {P[tuple(bad)]:g} is negative; P must be row-stochastic")
+    sums = P.sum(axis=1)
+    for r, sr in enumerate(sums):
+        if abs(sr - 1.0) > 1e-9:
+            raise ScenarioError(f"{w}: row {r} of P (graph {names[r]!r}) sums to {sr:.12g}, not 1; "
+                                f"P must be row-stochastic (rows: the current graph, columns: the next)")
+    initial = _graph_name(doc, "initial", graphs, w) if "initial" in doc else names[0]
+    if initial not in names:
+        raise ScenarioError(f"{w}: initial = {initial!r} is not one of graphs = {names}")
+    return Switching(kind="markov", graphs=tuple(names), dwell=dwell, P=tuple(tuple(float(x) for x in r) for r in P),
+                     initial=initial, seed=seed)
+
+
+def _graph_name(doc: dict, key: str, graphs: dict, where: str) -> str:
+    g = doc.get(key)
+    if not isinstance(g, str):
+        raise ScenarioError(f"{where}: missing or non-string {key} = {g!r}; it names a graph")
+    if g not in graphs:
+        raise ScenarioError(f"{where}: {key} = {g!r} is an unknown graph; graphs are {sorted(graphs)}")
+    return g
+
+
+def _dwell(v, where: str, required: bool) -> tuple[float, float]:
+    """dwell = seconds or [min, max] seconds."""
+    if v is None:
+        raise ScenarioError(f"{where}: missing dwell = [min, max] (seconds)")
+    vals = v if isinstance(v, list) else [v, v]
+    if (len(vals) != 2 or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x)
+                              for x in vals)):
+        raise ScenarioError(f"{where}: dwell = {v!r} must be a number of seconds or [min, max]")
+    lo, hi = float(vals[0]), float(vals[1])
+    if not lo > 0:
+        raise ScenarioError(f"{where}: dwell minimum {lo:g} s must be positive")
+    if lo > hi:
+        raise ScenarioError(f"{where}: dwell = [{lo:g}, {hi:g}]: the minimum exceeds the maximum")
+    return (lo, hi)
+
+
+def _parse_periodic(doc: dict, graphs: dict[str, GraphSpec]) -> Switching:
     w = "[switching]"
     seq = doc.get("sequence")
     if not isinstance(seq, list) or not seq:
@@ -398,9 +541,6 @@ def _parse_switching(doc: dict, graphs: dict[str, GraphSpec]) -> Switching:
     repeat = doc.get("repeat", True)
     if not isinstance(repeat, bool):
         raise ScenarioError(f"{w}: repeat = {repeat!r} must be true or false")
-    unknown = sorted(set(doc) - {"sequence", "period", "repeat"})
-    if unknown:
-        raise ScenarioError(f"{w}: unknown key(s) {unknown}")
     sw = Switching(sequence=tuple(out), repeat=repeat)
     if "period" in doc:
         period = doc["period"]
