@@ -10,6 +10,17 @@ slowest mode. The matrices are built from the *bundles* - the maps the agents ex
 the certificate speaks about the implemented system, not an idealisation of it.
 
 `continuous_monodromy` does the same for the paper's continuous design (expm per interval).
+
+Block structure. Agent i's rows of M involve agent j only when j is an in-neighbour of i.
+Order the agents by the strongly connected components of the union (over the graphs of
+the signal) of the follower-to-follower edges, condensed in topological order: every M_g
+is then block lower triangular with one diagonal block per component, so is every product
+of them, and the spectrum of a product is the union of the spectra of the products of the
+diagonal blocks. A diagonal block is the component's own closed loop, with every edge from
+outside it (leader included) an input: `block_adjacency` folds those weights into the
+leader column, which keeps each agent's in-degree (its own term d Gd) and drops the input.
+A 200-agent chain/star fleet is 200 blocks of one agent each, and agents of one plant type
+with one in-degree pattern have the same block: each distinct block is computed once.
 """
 from __future__ import annotations
 
@@ -125,23 +136,110 @@ def _rho(M: np.ndarray) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(M)))) if M.size else 0.0
 
 
+# ------------------------------------------------------------------ block structure
+def components(adjacencies, n: int) -> list[list[int]]:
+    """Strongly connected components (agent indices 0..n-1, bundle order) of the union of
+    the follower-to-follower edges of `adjacencies` ((n+1)x(n+1), node 0 the leader)."""
+    from scipy.sparse.csgraph import connected_components
+    U = np.zeros((n, n), dtype=bool)
+    for A in adjacencies:
+        U |= np.asarray(A)[1:, 1:] > 0
+    k, lab = connected_components(U, directed=True, connection="strong")
+    return [list(np.flatnonzero(lab == c)) for c in range(k)]
+
+
+def block_adjacency(adjacency: np.ndarray, members: list[int]) -> np.ndarray:
+    """(m+1)x(m+1) adjacency of a component: its internal edges, and every edge from
+    outside it (leader or other agents) folded into the leader column (an input)."""
+    A = np.asarray(adjacency)
+    idx = [j + 1 for j in members]
+    sub = np.zeros((len(members) + 1, len(members) + 1))
+    sub[1:, 1:] = A[np.ix_(idx, idx)]
+    sub[1:, 0] = A[idx].sum(axis=1) - sub[1:, 1:].sum(axis=1)
+    return sub
+
+
+class BlockFamily:
+    """The step maps of one diagonal block under each graph: maps[key] (key: the graph)."""
+
+    def __init__(self, members: list[int], maps: dict):
+        self.members = members
+        self.maps = maps
+        self.size = next(iter(maps.values())).shape[0] if maps else 0
+
+    def signature(self) -> bytes:
+        return b"".join(k.encode() + v.tobytes() for k, v in sorted(self.maps.items()))
+
+
+def block_families(named_adjacencies: dict, n: int, build) -> list[BlockFamily]:
+    """One BlockFamily per distinct diagonal block: build(members, sub_adjacency) -> map.
+    Blocks equal in every graph (same plant type, same in-degree pattern) are kept once."""
+    comps = components(named_adjacencies.values(), n)
+    seen, out = set(), []
+    for members in comps:
+        fam = BlockFamily(members, {g: build(members, block_adjacency(A, members))
+                                    for g, A in named_adjacencies.items()})
+        sig = fam.signature()
+        if sig not in seen:
+            seen.add(sig)
+            out.append(fam)
+    return out
+
+
+def discrete_families(bundles: list[AgentBundle], named_adjacencies: dict, delay: int) -> list[BlockFamily]:
+    """Diagonal blocks of the executed fixed-step maps `step_matrix` (the bundles' maps)."""
+    return block_families(named_adjacencies, len(bundles),
+                          lambda mem, sub: step_matrix([bundles[i] for i in mem], sub, delay))
+
+
+def continuous_families(cos, plants, named_adjacencies: dict, dt: float) -> list[BlockFamily]:
+    """Diagonal blocks of the continuous design sampled at dt: expm(G_g dt) (exact)."""
+    return block_families(named_adjacencies, len(cos),
+                          lambda mem, sub: sla.expm(continuous_generator([cos[i] for i in mem],
+                                                                         [plants[i] for i in mem], sub) * dt))
+
+
+def log_rho_product(maps: dict, segments: list[tuple[str, int]], cache: dict | None = None) -> float:
+    """ln rho(M_{g_last}^{k_last} ... M_{g_1}^{k_1}) of one block, with repeated squaring per
+    interval and normalisation (no overflow); powers cached by (graph, k)."""
+    cache = {} if cache is None else cache
+    Mono, log_scale = None, 0.0
+    for g, k in segments:
+        if (g, k) not in cache:
+            cache[(g, k)] = _scaled_power(maps[g], k)
+        Mk, lk = cache[(g, k)]
+        Mono = Mk if Mono is None else Mk @ Mono
+        Mono, l2 = _normalise(Mono)
+        log_scale += lk + l2
+    r = _rho(Mono)
+    return float(np.log(r) + log_scale) if r > 0 else -np.inf
+
+
+def _named(segments):
+    """[(adjacency, steps)] -> ({key: adjacency}, [(key, steps)])."""
+    named, seq = {}, []
+    for adj, steps in segments:
+        key = np.asarray(adj, dtype=float).tobytes().hex()
+        named.setdefault(key, np.asarray(adj, dtype=float))
+        seq.append((key, steps))
+    return named, seq
+
+
+def _block_certificate(fams: list[BlockFamily], seq, period: float) -> Certificate:
+    log_rho = max(log_rho_product(f.maps, seq) for f in fams)
+    per_graph = {}
+    for key in dict.fromkeys(k for k, _ in seq):
+        per_graph[bytes.fromhex(key)] = max(_rho(f.maps[key]) for f in fams)
+    return _certificate_log(log_rho, period, per_graph)
+
+
 def discrete_monodromy(bundles: list[AgentBundle], segments: list[tuple[np.ndarray, int]], dt: float,
                        delay: int) -> Certificate:
-    """segments: (adjacency, steps) in order over one period."""
-    mats, per_graph = {}, {}
-    Mono, log_scale = None, 0.0
-    for adj, steps in segments:
-        key = adj.tobytes()
-        if key not in mats:
-            mats[key] = step_matrix(bundles, adj, delay)
-        Mk, lk = _scaled_power(mats[key], steps)
-        Mono = Mk if Mono is None else Mk @ Mono
-        log_scale += lk
-        Mono, l2 = _normalise(Mono)
-        log_scale += l2
-        per_graph[key] = _rho(mats[key])
-    period = dt * sum(s for _, s in segments)
-    return _certificate(Mono, log_scale, period, per_graph)
+    """segments: (adjacency, steps) in order over one period. Exact: rho of the monodromy
+    is the largest rho of its diagonal blocks' monodromies (module docstring)."""
+    named, seq = _named(segments)
+    fams = discrete_families(bundles, named, delay)
+    return _block_certificate(fams, seq, dt * sum(s for _, s in segments))
 
 
 def _normalise(M: np.ndarray) -> tuple[np.ndarray, float]:
@@ -169,6 +267,10 @@ def _scaled_power(M: np.ndarray, k: int) -> tuple[np.ndarray, float]:
 def _certificate(Mono: np.ndarray, log_scale: float, period: float, per_graph: dict) -> Certificate:
     r = _rho(Mono)
     log_rho = (np.log(r) + log_scale) if r > 0 else -np.inf
+    return _certificate_log(log_rho, period, per_graph)
+
+
+def _certificate_log(log_rho: float, period: float, per_graph: dict) -> Certificate:
     rho = float(np.exp(min(log_rho, 700.0)))
     rate = float(max(log_rho, -1e6) / period)
     # rho = 1 to rounding (a neutrally stable mode nobody corrects, e.g. a follower cut off
@@ -201,17 +303,31 @@ def continuous_generator(cos, plants, adjacency: np.ndarray) -> np.ndarray:
 
 
 def continuous_monodromy(cos, plants, segments: list[tuple[np.ndarray, float]]) -> Certificate:
-    Mono, log_scale, per_graph = None, 0.0, {}
-    for adj, T in segments:
-        G = continuous_generator(cos, plants, adj)
-        # expm over a long interval can overflow when the interval is unstable: split it
-        pieces = max(1, int(np.ceil(T * max(1.0, np.max(np.abs(np.linalg.eigvals(G).real))) / 50.0)))
-        step, lk = _normalise(sla.expm(G * (T / pieces)))
-        Mk, lp = _scaled_power(step, pieces)
-        Mono = Mk if Mono is None else Mk @ Mono
-        log_scale += lp + pieces * lk
-        Mono, l2 = _normalise(Mono)
-        log_scale += l2
-        per_graph[adj.tobytes()] = float(np.max(np.linalg.eigvals(G).real))
-    period = sum(T for _, T in segments)
-    return _certificate(Mono, log_scale, period, per_graph)
+    """The continuous design's monodromy over one period of (adjacency, seconds), exact
+    (expm per interval, split where the interval is unstable), block by block."""
+    named, seq = _named(segments)
+    comps = components(named.values(), len(cos))
+    log_rho, per_graph, seen = -np.inf, {}, {}
+    for members in comps:
+        gens = {key: continuous_generator([cos[i] for i in members], [plants[i] for i in members],
+                                          block_adjacency(A, members)) for key, A in named.items()}
+        sig = b"".join(k.encode() + G.tobytes() for k, G in sorted(gens.items()))
+        if sig in seen:
+            continue
+        seen[sig] = True
+        Mono, log_scale = None, 0.0
+        for key, T in seq:
+            G = gens[key]
+            pieces = max(1, int(np.ceil(T * max(1.0, np.max(np.abs(np.linalg.eigvals(G).real))) / 50.0)))
+            step, lk = _normalise(sla.expm(G * (T / pieces)))
+            Mk, lp = _scaled_power(step, pieces)
+            Mono = Mk if Mono is None else Mk @ Mono
+            log_scale += lp + pieces * lk
+            Mono, l2 = _normalise(Mono)
+            log_scale += l2
+        r = _rho(Mono)
+        log_rho = max(log_rho, float(np.log(r) + log_scale) if r > 0 else -np.inf)
+        for key, G in gens.items():
+            b = bytes.fromhex(key)
+            per_graph[b] = max(per_graph.get(b, -np.inf), float(np.max(np.linalg.eigvals(G).real)))
+    return _certificate_log(log_rho, sum(T for _, T in segments), per_graph)

@@ -18,15 +18,25 @@ from __future__ import annotations
 import numpy as np
 
 
-def _best_edges(W, T, r):
-    """n x n matrix of max over the choices of each edge of (w - r t); -inf: no edge."""
+def _pack(W, T):
+    """Padded arrays (n, n, K) of the choices; missing ones -inf cost, zero time."""
     n = len(W)
-    out = np.full((n, n), -np.inf)
+    K = max([len(W[i][j]) for i in range(n) for j in range(n) if W[i][j] is not None] or [1])
+    Wp = np.full((n, n, K), -np.inf)
+    Tp = np.zeros((n, n, K))
     for i in range(n):
         for j in range(n):
             if W[i][j] is not None and len(W[i][j]):
-                out[i, j] = float(np.max(W[i][j] - r * T[i][j]))
-    return out
+                m = len(W[i][j])
+                Wp[i, j, :m] = W[i][j]
+                Tp[i, j, :m] = T[i][j]
+    return Wp, Tp
+
+
+def _best_edges(W, T, r):
+    """n x n matrix of max over the choices of each edge of (w - r t); -inf: no edge."""
+    Wp, Tp = W if isinstance(W, tuple) else _pack(W, T)
+    return np.max(Wp - r * Tp, axis=2)
 
 
 def has_positive_cycle(D: np.ndarray, tol: float = 0.0) -> bool:
@@ -56,9 +66,10 @@ def max_cycle_ratio(W, T, iters: int = 60) -> float | None:
     # every cycle's ratio lies between the smallest and the largest edge ratio
     lo = float(min(np.min(x) for x in ratios)) - 1e-9
     hi = float(max(np.max(x) for x in ratios)) + 1e-9
+    packed = _pack(W, T)
     for _ in range(iters):
         mid = 0.5 * (lo + hi)
-        if has_positive_cycle(_best_edges(W, T, mid)):
+        if has_positive_cycle(_best_edges(packed, None, mid)):
             lo = mid
         else:
             hi = mid

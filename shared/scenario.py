@@ -247,13 +247,13 @@ def _check_time(sc: Scenario) -> None:
 
 def _check_switching_grid(sw: Switching, dt: float) -> None:
     """Every duration, dwell bound and trace time of the switching signal on the dt grid."""
-    def on_grid(x: float, what: str) -> None:
+    def on_grid(x: float, what: str, tail: str = "") -> None:
         steps = x / dt
         if abs(steps - round(steps)) > 1e-9 * max(1.0, steps) or round(steps) < 1:
-            raise ScenarioError(f"dt = {dt:g} s does not divide the {what} {x:g} s ({steps:.6g} steps); "
+            raise ScenarioError(f"dt = {dt:g} s does not divide the {what} {x:g} s{tail} ({steps:.6g} steps); "
                                 f"choose a dt that divides every duration")
     for gname, d in sw.sequence:
-        on_grid(d, f"switching duration of graph {gname!r}")
+        on_grid(d, f"switching duration", f" of graph {gname!r}")
     if sw.kind in ("random", "markov"):
         on_grid(sw.dwell[0], "[switching] dwell minimum")
         on_grid(sw.dwell[1], "[switching] dwell maximum")

@@ -1,0 +1,206 @@
+"""Certificates for a whole class of switching signals (shared.switching.SignalClass).
+
+Three numbers per system (the executed fixed-step maps, or the continuous design sampled
+exactly at dt), each computed on the diagonal blocks of shared.certificate (the growth
+rate of a block-triangular product is the largest growth rate of its diagonal blocks):
+
+- `worst_case_bound`: a certified upper bound on the growth rate (1/s) of *every* signal
+  of the class. Method (multiple quadratic Lyapunov functions, evaluated exactly over a
+  dwell): for each graph g a metric ||v||_g = ||L_g v||, P_g = L_g^T L_g solving the
+  Lyapunov equation of M_g (scaled by its spectral radius when M_g is not stable). An
+  interval of k steps of graph h after one of g multiplies the norm by at most
+  c(g, h, k) = ||L_h M_h^k L_g^-1||_2 (computed, not bounded); the product over a signal
+  in the metric of its first to its last graph is at most the product of these factors,
+  and the metrics are equivalent norms, so the growth rate of the signal is at most
+  sum ln c / sum k dt over its intervals. Its supremum over the class is the maximum
+  cycle ratio of the graph (graphs, admissible (g, h, k)) - shared.cycle_ratio - with the
+  empty-graph share constraint by Lagrange duality. Intervals longer than 2 kmin are
+  covered by pieces of kmin .. 2 kmin - 1 steps (submultiplicativity), so an unbounded
+  dwell costs kmin values of k. Up to floating-point rounding of the norms (a margin of
+  1e-9 is added to every ln c) the bound is rigorous; how tight it is depends on the
+  metrics and is measured against `worst_case_lower` (docs/design.md).
+- `worst_case_lower`: the largest growth rate found among periodic members of the class
+  (cycles of up to `max_len` intervals, dwells from a grid), exact (the monodromy's
+  spectral radius). Above 0: the class has a diverging member, returned as the
+  counterexample; the true worst rate lies in [lower, bound].
+- `sampled_exponent`: the top Lyapunov exponent of random members (random and markov
+  kinds), one per seed, with a 95 % Student-t interval over the seeds.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import scipy.linalg as sla
+
+from .certificate import BlockFamily, _normalise, _rho, _scaled_power, log_rho_product
+from .cycle_ratio import max_cycle_ratio_constrained
+from .switching import SignalClass
+
+MARGIN = 1e-9           # added to every ln c: rounding of the computed norms
+
+
+def _lyapunov(M: np.ndarray) -> np.ndarray:
+    """P solving (M/g)^T P (M/g) - P = -I, g = 1 when M is stable, else slightly above
+    rho(M); the residual of the solve is checked."""
+    n = M.shape[0]
+    r = _rho(M)
+    g = 1.0 if r < 1 - 1e-6 else r * (1 + 1e-3) + 1e-9
+    A = M / g
+    P = sla.solve_discrete_lyapunov(A.T, np.eye(n))
+    P = 0.5 * (P + P.T)
+    res = np.linalg.norm(A.T @ P @ A - P + np.eye(n)) / max(1.0, np.linalg.norm(P))
+    if not res < 1e-6:
+        raise FloatingPointError(f"Lyapunov solve residual {res:.2e} for a block step map")
+    return P / np.max(np.linalg.eigvalsh(P))
+
+
+def _factor(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(L, L^-1) with P = L^T L."""
+    L = np.linalg.cholesky(0.5 * (P + P.T)).T
+    return L, sla.solve_triangular(L, np.eye(P.shape[0]))
+
+
+def candidate_metrics(maps: list[np.ndarray], kmin: int, connected: list[bool]) -> dict:
+    """Families of metrics (one P per graph) to evaluate; each gives a valid bound, the
+    smallest is kept. "per-graph": the Lyapunov function of each step map; "dwell": of
+    each map over kmin steps; "common" and "common-dwell": one metric for every graph, the
+    sum of the connected graphs' (transitions cost nothing, each graph must contract)."""
+    per = [_lyapunov(M) for M in maps]
+    dw = []
+    for M in maps:
+        R, lr = _scaled_power(M, kmin)
+        dw.append(_lyapunov(R * np.exp(min(lr, 700.0))))
+    conn = [i for i, c in enumerate(connected) if c] or list(range(len(maps)))
+    common = sum(per[i] for i in conn)
+    common_dw = sum(dw[i] for i in conn)
+    return {"per-graph": per, "dwell": dw, "common": [common] * len(maps), "common-dwell": [common_dw] * len(maps)}
+
+
+def _power_norms(M: np.ndarray, ks: np.ndarray, L_to: np.ndarray, Linv_from: np.ndarray) -> np.ndarray:
+    """ln ||L_to M^k Linv_f||_2 for every k in ks (consecutive) and every f (Linv_from
+    stacked (F, n, n)): shape (F, K)."""
+    out = np.empty((Linv_from.shape[0], len(ks)))
+    R, lr = _scaled_power(M, int(ks[0]))
+    B, lb = _normalise(M)
+    for c, k in enumerate(ks):
+        if c:
+            R, l2 = _normalise(B @ R)
+            lr += lb + l2
+        sv = np.linalg.svd((L_to @ R) @ Linv_from, compute_uv=False)
+        out[:, c] = np.log(sv[:, 0]) + lr
+    return out
+
+
+def bound_with_metrics(maps: list[np.ndarray], Ps: list[np.ndarray], cls: SignalClass) -> float | None:
+    """The growth-rate bound of the module docstring for one family of metrics."""
+    facs = [_factor(P) for P in Ps]
+    ks, cont = cls.dwell_choices()
+    n = len(maps)
+    W = [[None] * n for _ in range(n)]
+    T = [[None] * n for _ in range(n)]
+    E = [[None] * n for _ in range(n)]
+    t = ks * cls.dt
+    for b in range(n):
+        srcs = [a for a in range(n) if cls.edge_allowed(a, b, cont)]
+        if not srcs:
+            continue
+        logs = _power_norms(maps[b], ks, facs[b][0], np.stack([facs[a][1] for a in srcs]))
+        for row, a in enumerate(srcs):
+            W[a][b] = logs[row] + MARGIN
+            T[a][b] = t
+            E[a][b] = t if cls.empty[b] else np.zeros_like(t)
+    return max_cycle_ratio_constrained(W, T, E, cls.max_empty_share)[0]
+
+
+def worst_case_bound(fam: BlockFamily, cls: SignalClass) -> dict:
+    """Certified upper bound on the growth rate of one block over the class (module
+    docstring): the smallest over the candidate metric families."""
+    maps = [fam.maps[g] for g in cls.graphs]
+    best, how = None, None
+    for name, Ps in candidate_metrics(maps, cls.kmin, [not e for e in cls.empty]).items():
+        try:
+            r = bound_with_metrics(maps, Ps, cls)
+        except (np.linalg.LinAlgError, FloatingPointError):
+            continue                      # a metric that cannot be factored: its bound is not needed
+        if r is not None and (best is None or r < best):
+            best, how = r, name
+    return {"rate_bound": best, "metric": how}
+
+
+def _dwell_grid(cls: SignalClass, count: int = 4) -> list[int]:
+    if cls.kmax is None:
+        return sorted({cls.kmin * m for m in (1, 2, 4, 8)[:count]})
+    return sorted({int(round(x)) for x in np.linspace(cls.kmin, cls.kmax, count)})
+
+
+def periodic_members(cls: SignalClass, max_len: int = 3, dwells: list[int] | None = None):
+    """Admissible periodic signals: cycles (g_1, k_1) .. (g_L, k_L), L <= max_len, each
+    transition (cyclically) allowed, empty share of the cycle within the class's bound."""
+    dw = _dwell_grid(cls) if dwells is None else dwells
+    n = len(cls.graphs)
+    share = cls.max_empty_share
+    for L in range(1, max_len + 1):
+        for gs in itertools.product(range(n), repeat=L):
+            if gs[0] != min(gs):              # rotations of one cycle: start at its smallest graph
+                continue
+            if not all(cls.transitions[gs[i]][gs[(i + 1) % L]] for i in range(L)):
+                continue
+            for kk in itertools.product(dw, repeat=L):
+                tot = sum(kk)
+                emp = sum(k for g, k in zip(gs, kk) if cls.empty[g])
+                if share is not None and emp > share * tot + 1e-12:
+                    continue
+                yield [(cls.graphs[g], k) for g, k in zip(gs, kk)]
+
+
+def worst_case_lower(fams: list[BlockFamily], cls: SignalClass, max_len: int = 3,
+                     dwells: list[int] | None = None) -> dict:
+    """The worst periodic member found: {"rate", "signal": [(graph, steps)]}. Exact rates."""
+    best, arg = -np.inf, None
+    caches = [dict() for _ in fams]
+    for sig in periodic_members(cls, max_len, dwells):
+        period = sum(k for _, k in sig) * cls.dt
+        r = max(log_rho_product(f.maps, sig, c) for f, c in zip(fams, caches)) / period
+        if r > best:
+            best, arg = r, sig
+    return {"rate": float(best) if arg is not None else None, "signal": arg}
+
+
+def sampled_exponent(fams: list[BlockFamily], signals: list[list[tuple[str, int]]], dt: float) -> dict:
+    """Top Lyapunov exponent of each signal (intervals (graph, steps) covering 2T), from
+    the growth of the product's norm between T and 2T: (ln||Pi_2T|| - ln||Pi_T||) / T
+    cancels the transient constant of ln||Pi_t|| ~ ln C + lambda t. Mean and 95 % t interval."""
+    rates = []
+    caches = [dict() for _ in fams]
+    for sig in signals:
+        total = sum(k for _, k in sig)
+        half = total // 2
+        worst = -np.inf
+        for f, cache in zip(fams, caches):
+            R, lr, done, at_half = None, 0.0, 0, None
+            for g, k in sig:
+                # split an interval at the half point
+                parts = [(g, k)] if not (done < half < done + k) else [(g, half - done), (g, done + k - half)]
+                for gg, kk in parts:
+                    if (gg, kk) not in cache:
+                        cache[(gg, kk)] = _scaled_power(f.maps[gg], kk)
+                    Mk, lk = cache[(gg, kk)]
+                    R = Mk if R is None else Mk @ R
+                    R, l2 = _normalise(R)
+                    lr += lk + l2
+                    done += kk
+                    if done == half:
+                        at_half = np.log(np.linalg.norm(R, 2)) + lr
+            end = np.log(np.linalg.norm(R, 2)) + lr
+            worst = max(worst, (end - at_half) / ((total - half) * dt))
+        rates.append(float(worst))
+    n = len(rates)
+    mean = float(np.mean(rates))
+    if n > 1:
+        from scipy.stats import t as student
+        half_w = float(student.ppf(0.975, n - 1) * np.std(rates, ddof=1) / math.sqrt(n))
+    else:
+        half_w = float("inf")
+    return {"rate_mean": mean, "rate_ci": [mean - half_w, mean + half_w], "n": n, "rates": rates}
