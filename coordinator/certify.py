@@ -1,6 +1,9 @@
 """Scenario-level certificates: the exact verdicts of the monodromy for the continuous
 design and the fixed-step maps the runtime executes, beside the paper's sufficient
-conditions, and how much empty-graph time each tolerates."""
+conditions, and how much empty-graph time each tolerates; for a class of signals
+(random, markov, live, or "dwell >= tau, empty share <= s") the worst-case bound, the worst
+member found and the sampled Lyapunov exponent (shared.class_certificate); for one
+recorded signal the exact product of its step maps."""
 from __future__ import annotations
 
 import numpy as np
@@ -12,6 +15,9 @@ from shared.errors import ScenarioError
 
 def require_periodic(fd: FleetDesign) -> None:
     sw = fd.scenario.switching
+    if sw.kind != "periodic":
+        raise ScenarioError(f"a periodic certificate needs [switching] kind = \"periodic\", not {sw.kind!r}; "
+                            f"`cornet certify` evaluates the class of a {sw.kind} signal instead")
     if not sw.repeat:
         raise ScenarioError("certify needs a periodic switching signal, but [switching] repeat = false "
                             "(the sequence plays once and then keeps its last graph); the monodromy is defined "
@@ -96,13 +102,14 @@ def eps_sweep(fd: FleetDesign, grid=None) -> dict:
             "emulate_converges_for": ranges("emulate_converges")}
 
 
-def empty_graph_growth(fd: FleetDesign, which: str) -> float:
+def empty_graph_growth(fd: FleetDesign, which: str) -> float | None:
     """Growth rate (1/s) of the closed-loop error while the graph is empty: ln rho(M_empty)/dt
-    for fixed-step maps, max Re eig of the generator for the continuous design."""
+    for fixed-step maps, max Re eig of the generator for the continuous design. None when
+    the scenario has no empty graph (no graph without a spanning tree)."""
     sc = fd.scenario
     empty = [g for g, v in fd.graphs.items() if not v["spanning_tree"]]
     if not empty:
-        return float("nan")
+        return None
     g = empty[0]
     if which == "continuous":
         c = continuous_certificate(fd, [(g, 1.0)])
@@ -164,3 +171,123 @@ def experienced_certificate(fd: FleetDesign, plan, total_steps: int) -> dict:
             "converges": cert.converges, "asymptotic_signal_has_spanning_tree": connected_ever,
             "Tc_over_Td_experienced": (tc / td) if td else float("inf"),
             "kappa_star": fd.dwell["kappa_star"]}
+
+
+# ------------------------------------------------------------------ classes and traces
+SYSTEMS = ("continuous", "exact", "emulate")
+
+
+def families(fd: FleetDesign, which: str, graphs=None):
+    """Diagonal blocks (shared.certificate) of the step maps of `which` system under every
+    graph (or `graphs`): the bundles' maps for "exact"/"emulate", expm(G dt) of the
+    continuous design."""
+    from shared.certificate import continuous_families, discrete_families
+    sc = fd.scenario
+    names = list(sc.graphs) if graphs is None else list(graphs)
+    named = {g: sc.graphs[g].adjacency for g in names}
+    if which == "continuous":
+        return continuous_families([fd.continuous[i] for i in sc.agent_ids],
+                                   [(a.A, a.B, a.Cs, a.Cd) for a in sc.agents], named, sc.dt)
+    bundles = fd.bundles(which)
+    return discrete_families([bundles[i] for i in sc.agent_ids], named, sc.delay)
+
+
+def scenario_class(fd: FleetDesign, dwell_min: float | None = None, empty_share: float | None = None):
+    from shared.switching import signal_class
+    empty = {g: not v["spanning_tree"] for g, v in fd.graphs.items()}
+    return signal_class(fd.scenario, empty, dwell_min=dwell_min, empty_share=empty_share)
+
+
+def sampled_signals(fd: FleetDesign, n: int, steps: int) -> list[list[tuple[str, int]]]:
+    """n signals of the scenario's random or markov kind, seeds seed .. seed + n - 1, as
+    (graph, steps) intervals covering `steps`."""
+    from dataclasses import replace
+
+    from shared.switching import draw_segments
+    sc = fd.scenario
+    out = []
+    for i in range(n):
+        sw = replace(sc.switching, seed=sc.switching.seed + i)
+        sig, total = [], 0
+        for g, k in draw_segments(sw, sc.dt):
+            k = min(k, steps - total)
+            sig.append((g, k))
+            total += k
+            if total >= steps:
+                break
+        out.append(sig)
+    return out
+
+
+def class_certificate(fd: FleetDesign, cls, which: str, samples: int = 0, horizon_steps: int | None = None,
+                      max_len: int = 3) -> dict:
+    """The worst case over the class (bound, worst member found, verdict) and, given
+    samples > 0, the sampled Lyapunov exponent, for one system."""
+    from shared.class_certificate import sampled_exponent, worst_case_bound, worst_case_lower
+    fams = families(fd, which, cls.graphs)
+    bounds = [worst_case_bound(f, cls) for f in fams]
+    ub = [b for b in bounds if b["rate_bound"] is not None]
+    rate_bound = max(b["rate_bound"] for b in ub) if ub else None
+    lower = worst_case_lower(fams, cls, max_len=max_len)
+    tol = 1e-9
+    if lower["rate"] is not None and lower["rate"] > tol:
+        verdict = "diverges"
+    elif rate_bound is not None and rate_bound < -tol:
+        verdict = "converges"
+    else:
+        verdict = "not certified"
+    worst = {"verdict": verdict, "rate_bound": rate_bound, "rate_lower": lower["rate"],
+             "worst_member": [[g, k * cls.dt] for g, k in lower["signal"]] if lower["signal"] else None,
+             "method": "multiple quadratic Lyapunov functions (metrics: "
+                       + ", ".join(sorted({b["metric"] for b in ub})) + ") evaluated exactly over every dwell; "
+                       "max cycle ratio with the empty-share constraint by Lagrange duality; lower: worst periodic "
+                       f"member of up to {max_len} intervals (exact monodromy)",
+             "counterexample": None, "blocks": len(fams)}
+    out = {"worst_case": worst}
+    if samples:
+        steps = horizon_steps or int(round(fd.scenario.duration / fd.scenario.dt))
+        sig = sampled_signals(fd, samples, steps)
+        sm = sampled_exponent(fams, sig, fd.scenario.dt)
+        out["sampled"] = {"rate_mean": sm["rate_mean"], "rate_ci": sm["rate_ci"], "n": sm["n"],
+                          "horizon": steps * fd.scenario.dt}
+    return out
+
+
+def paper_class(fd: FleetDesign, cls) -> dict:
+    """Lemma 3 for the class: T^c/T^d of its worst member (1 - s)/s with s the largest
+    empty share it allows, against kappa*, and eps against the bound of the proof with
+    tau_d its minimum dwell."""
+    dw = fd.dwell
+    s = cls.empty_share_allowed()
+    ratio = float("inf") if s == 0 else (1 - s) / s
+    tau = cls.kmin * cls.dt
+    a = float(dw["a"])
+    eps_bound = dw["alpha"] * tau / (2 * dw["lambda_max_P"] * np.log(a)) if a > 1 else float("inf")
+    holds = bool(ratio >= dw["kappa_star"] and fd.scenario.eps < eps_bound)
+    return {"kappa_star": dw["kappa_star"], "Tc_over_Td": ratio, "eps_bound": float(eps_bound), "tau_d": tau,
+            "holds": holds, "empty_share_allowed_by_lemma3": 1.0 / (1.0 + dw["kappa_star"]),
+            "verdict": "converges" if holds else "not certified"}
+
+
+def intervals_certificate(fd: FleetDesign, intervals: list[tuple[str, int]], which: str) -> dict:
+    """Exact growth of one signal given as (graph, steps) intervals: rho of the product of
+    its step maps (blockwise), ln rho / T (the rate if the signal repeated)."""
+    from shared.certificate import log_rho_product
+    fams = families(fd, which, dict.fromkeys(g for g, _ in intervals))
+    T = sum(k for _, k in intervals) * fd.scenario.dt
+    lr = max(log_rho_product(f.maps, intervals) for f in fams)
+    rate = max(lr, -1e6) / T
+    return {"rho": float(np.exp(min(lr, 700.0))), "decay_rate": float(rate), "horizon": T,
+            "converges": bool(lr < -1e-9)}
+
+
+def repeat_to(signal: list[tuple[str, int]], steps: int) -> list[tuple[int, str]]:
+    """(start step, graph) of a periodic signal repeated to cover `steps`."""
+    out, k = [], 0
+    while k < steps:
+        for g, n in signal:
+            if k >= steps:
+                break
+            out.append((k, g))
+            k += n
+    return out

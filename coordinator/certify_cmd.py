@@ -1,25 +1,154 @@
-"""`cornet certify SCENARIO [--eps-sweep] [--json]`: the monodromy certificate."""
+"""`cornet certify SCENARIO [--eps-sweep] [--margins] [--trace FILE] [--dwell-min S]
+[--empty-share S] [--json]`: the certificate of the switched closed loop.
+
+- a periodic signal: the exact monodromy over one period (continuous design, both
+  fixed-step discretisations), the paper's sufficient condition beside it;
+- a recorded signal (`kind = "trace"` or `--trace FILE`): the exact product of its step maps;
+- a class of signals (`kind` random, markov or live, or `--dwell-min` / `--empty-share`):
+  the worst case over the class (a certified bound, the worst member found, the verdict and
+  a counterexample trace when a member diverges), the sampled Lyapunov exponent of random
+  members, and the paper's Lemma 3 for the same class.
+"""
 from __future__ import annotations
 
 from shared.design import design_fleet
+from shared.errors import ScenarioError
 
-from .certify import (continuous_certificate, critical_empty_share, discrete_certificate, empty_graph_growth,
-                      eps_sweep, require_periodic)
-from .cliutil import add_time_overrides, dumps, load_with_overrides, parser
+from .certify import (class_certificate, continuous_certificate, critical_empty_share, discrete_certificate,
+                      empty_graph_growth, eps_sweep, intervals_certificate, paper_class, repeat_to, require_periodic,
+                      scenario_class)
+from .cliutil import add_time_overrides, dumps, load_with_overrides, parser, write_atomic
 
 
 def main(argv: list[str]) -> int:
-    p = parser("cornet certify", "Monodromy certificate of the switched closed loop over one period.")
+    p = parser("cornet certify", "Certificate of the switched closed loop: one period, one recorded signal, "
+                                 "or a whole class of signals.")
     p.add_argument("scenario")
     add_time_overrides(p)
     p.add_argument("--eps", type=float, help="high-gain parameter (overrides [observer] eps)")
     p.add_argument("--eps-sweep", action="store_true", help="report the eps for which the continuous design converges")
     p.add_argument("--margins", action="store_true",
                    help="also find the largest empty-graph share of a period each mode tolerates (slower)")
+    p.add_argument("--trace", metavar="FILE.csv", help="certify this recorded signal (rows time,graph) exactly")
+    p.add_argument("--dwell-min", type=float, metavar="S",
+                   help="certify the class: any of the scenario's graphs, each for at least S seconds")
+    p.add_argument("--empty-share", type=float, metavar="S",
+                   help="restrict the class to signals whose long-run empty-graph share is at most S (0..1)")
+    p.add_argument("--samples", type=int, default=20, help="random members for the sampled exponent (default 20)")
+    p.add_argument("--counterexample", metavar="FILE.csv",
+                   help="where to write a diverging member (default runs/<id>/counterexample.csv)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
+    if args.empty_share is not None and not 0.0 <= args.empty_share <= 1.0:
+        raise ScenarioError(f"--empty-share = {args.empty_share:g} must be between 0 and 1")
+    if args.dwell_min is not None and not args.dwell_min > 0:
+        raise ScenarioError(f"--dwell-min = {args.dwell_min:g} must be positive (seconds)")
+    if args.samples < 0:
+        raise ScenarioError(f"--samples = {args.samples} must be >= 0")
     sc = load_with_overrides(args.scenario, args)
+    if args.trace:
+        from shared.scenario import Switching
+        from shared.trace import read_trace
+        sc = sc.with_overrides(switching=Switching(kind="trace", trace=read_trace(args.trace, sc.graphs),
+                                                   file=args.trace))
     fd = design_fleet(sc)
+    kind = sc.switching.kind
+    if kind == "trace":
+        return _trace(fd, args)
+    if kind in ("random", "markov", "live") or args.dwell_min is not None or args.empty_share is not None:
+        return _class(fd, args)
+    return _periodic(fd, args)
+
+
+def _fmt_rate(v) -> str:
+    return "none" if v is None else f"{v:+.4f}"
+
+
+def _class(fd, args) -> int:
+    sc = fd.scenario
+    if args.dwell_min is None and sc.switching.kind == "periodic":
+        raise ScenarioError("--empty-share alone needs a class to restrict; give --dwell-min S too "
+                            "(the class: any of the scenario's graphs, each for at least S seconds)")
+    cls = scenario_class(fd, args.dwell_min, args.empty_share)
+    samples = args.samples if (sc.switching.kind in ("random", "markov") and args.dwell_min is None) else 0
+    runtime = sc.discretization
+    res = {w: class_certificate(fd, cls, w, samples=samples) for w in ("continuous", runtime)}
+    ex = res[runtime]
+    worst = dict(ex["worst_case"])
+    if worst["verdict"] == "diverges":
+        path = args.counterexample or _default_path(sc.name)
+        from shared.trace import format_trace
+        steps = int(round(sc.duration / sc.dt))
+        member = [(g, int(round(t / sc.dt))) for g, t in worst["worst_member"]]
+        write_atomic(path, format_trace(repeat_to(member, steps), sc.dt))
+        worst["counterexample"] = str(path)
+    doc = {"scenario": sc.name, "dt": sc.dt, "delay": sc.delay, "design": fd.design, "eps": sc.eps,
+           "runtime_discretization": runtime, "kind": sc.switching.kind, "class": cls.describe(),
+           "worst_case": worst, "sampled": ex.get("sampled"),
+           "continuous": res["continuous"], "paper": paper_class(fd, cls),
+           "empty_graph_growth_rate": {"continuous": empty_graph_growth(fd, "continuous"),
+                                       runtime: empty_graph_growth(fd, runtime)}}
+    if args.json:
+        print(dumps(doc))
+        return 0
+    c = doc["class"]
+    dmax = "unbounded" if c["dwell_max"] is None else f"{c['dwell_max']:g} s"
+    print(f"{sc.name}: design {fd.design}, eps = {sc.eps:g}, dt = {sc.dt:g} s, delay {sc.delay}; class of "
+          f"{sc.switching.kind if args.dwell_min is None else 'dwell-time'} signals over {c['graphs']}, dwell "
+          f"{c['dwell_min']:g} s .. {dmax}, empty-graph share up to {c['empty_share_allowed']:.3g}")
+    print(f"  {'system':<30} {'verdict':<14} {'rate bound':>11} {'worst found':>12} {'sampled (95% CI)':>28}")
+    for name, r in (("continuous design (paper)", res["continuous"]), (f"fixed step, {runtime} (runtime)", ex)):
+        w = r["worst_case"]
+        smp = r.get("sampled")
+        st = (f"{smp['rate_mean']:+.4f} [{smp['rate_ci'][0]:+.4f}, {smp['rate_ci'][1]:+.4f}]" if smp else "-")
+        print(f"  {name:<30} {w['verdict']:<14} {_fmt_rate(w['rate_bound']):>11} {_fmt_rate(w['rate_lower']):>12} "
+              f"{st:>28}")
+    print("  rates in 1/s: the bound holds for every member of the class; 'worst found' is the fastest-growing "
+          "periodic member found")
+    if worst["worst_member"]:
+        print("  worst member found: " + ", ".join(f"{g} {t:g} s" for g, t in worst["worst_member"]) + " (repeated)")
+    if worst["counterexample"]:
+        print(f"  counterexample (diverges; replay with cornet simulate --switching-trace): {worst['counterexample']}")
+    pp = doc["paper"]
+    print(f"  paper's Lemma 3 for this class: T^c/T^d = {pp['Tc_over_Td']:.4g} >= kappa* = {pp['kappa_star']:.4g}? "
+          f"and eps < {pp['eps_bound']:.3g} (tau_d = {pp['tau_d']:g} s)? -> {pp['verdict']}")
+    return 0
+
+
+def _default_path(name: str):
+    from pathlib import Path
+
+    from .recorder import new_run_id
+    return Path("runs") / new_run_id(f"certify-{name}") / "counterexample.csv"
+
+
+def _trace(fd, args) -> int:
+    sc = fd.scenario
+    sw = sc.switching
+    steps = max(int(round(sc.duration / sc.dt)), int(round(sw.trace[-1][0] / sc.dt)) + 1)
+    intervals = fd.schedule.intervals(steps)
+    res = {w: intervals_certificate(fd, intervals, w) for w in ("continuous", "exact", "emulate")}
+    doc = {"scenario": sc.name, "dt": sc.dt, "delay": sc.delay, "design": fd.design, "eps": sc.eps,
+           "trace": sw.file, "intervals": len(intervals), "horizon": steps * sc.dt,
+           "runtime_discretization": sc.discretization, "continuous": res["continuous"],
+           "fixed_step": {d: res[d] for d in ("exact", "emulate")}}
+    if args.json:
+        print(dumps(doc))
+        return 0
+    print(f"{sc.name}: recorded signal {sw.file}, {len(intervals)} intervals over {steps * sc.dt:g} s "
+          f"(dt = {sc.dt:g} s, delay {sc.delay}); exact product of the step maps")
+    print(f"  {'system':<34} {'rho':>11} {'rate (1/s)':>11}  verdict (the signal repeated)")
+    for name, key in (("continuous design (paper)", "continuous"), ("fixed step, exact", "exact"),
+                      ("fixed step, emulate", "emulate")):
+        r = res[key]
+        tag = " (runtime)" if key == sc.discretization else ""
+        print(f"  {name + tag:<34} {r['rho']:11.4g} {r['decay_rate']:11.4f}  "
+              f"{'converges' if r['converges'] else 'DIVERGES'}")
+    return 0
+
+
+def _periodic(fd, args) -> int:
+    sc = fd.scenario
     require_periodic(fd)
     cont = continuous_certificate(fd)
     fixed = {d: discrete_certificate(fd, d) for d in ("exact", "emulate")}
@@ -47,8 +176,11 @@ def main(argv: list[str]) -> int:
     for name, c in rows:
         print(f"  {name:<34} {c.rho:11.4g} {c.decay_rate:17.4f}  {'converges' if c.converges else 'DIVERGES'}")
     g = doc["empty_graph_growth_rate"]
-    print(f"  error growth while the graph is empty (1/s): continuous {g['continuous']:+.3f}, "
-          f"exact {g['exact']:+.3f}, emulate {g['emulate']:+.3f}")
+    if g["continuous"] is None:
+        print("  error growth while the graph is empty: no empty graph (every graph has a spanning tree)")
+    else:
+        print(f"  error growth while the graph is empty (1/s): continuous {g['continuous']:+.3f}, "
+              f"exact {g['exact']:+.3f}, emulate {g['emulate']:+.3f}")
     ps = doc["paper_sufficient_condition"]
     print(f"  paper's sufficient condition: T^c/T^d = {ps['Tc_over_Td']:.4g} >= kappa* = {ps['kappa_star']:.4g}? "
           f"and eps < {ps['eps_bound']:.3g}? -> {'holds' if ps['holds'] else 'does not hold'}; "

@@ -1,0 +1,109 @@
+"""Certificates at scale: `cornet certify` of generated fleets (Example 1's three plant
+types in turn, a chain and a star graph switched every 2 s) at N = 10, 50, 100, 200 agents,
+wall time and peak memory of each run in its own process, beside the dense baseline (one
+product of the whole network's step matrices, what cornet did before the block
+structure), measured side by side in this run.
+
+    PYTHONPATH=$PWD python3 bench/bench_certify.py [--sizes 10,50,100,200] [--baseline-max 100]
+
+Goal (issue 15): N = 200 in <= 10 s and <= 500 MB, no nan in the report.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from shared.toml_out import dumps  # noqa: E402
+
+
+def fleet(n: int, path: Path) -> Path:
+    doc = tomllib.loads((ROOT / "scenarios/paper-example-1.toml").read_text())
+    types = doc["agent"]
+    doc["agent"] = [dict(types[(i - 1) % len(types)], id=i) for i in range(1, n + 1)]
+    doc["name"] = f"generated-{n}"
+    doc["graph"] = [{"name": "chain", "edges": [[0, 1]] + [[i, i + 1] for i in range(1, n)]},
+                    {"name": "star", "edges": [[0, i] for i in range(1, n + 1)]}]
+    doc["switching"] = {"sequence": [["chain", 2.0], ["star", 2.0]]}
+    doc.pop("fault", None)
+    path.write_text(dumps(doc))
+    return path
+
+
+CHILD = r"""
+import json, resource, sys, time, io, contextlib
+t0 = time.perf_counter()
+mode, path = sys.argv[1], sys.argv[2]
+if mode == "cornet":
+    from coordinator.cli import main
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(["certify", path, "--json"])
+    out = buf.getvalue()
+    ok = rc == 0 and "NaN" not in out and "nan" not in out
+    doc = json.loads(out)
+    rate = doc["fixed_step"]["exact"]["decay_rate"]
+else:
+    import numpy as np
+    from shared.scenario import load_scenario
+    from shared.design import design_fleet
+    from shared.certificate import step_matrix, _scaled_power, _normalise, _rho
+    fd = design_fleet(load_scenario(path)); sc = fd.scenario
+    b = [fd.agents[i] for i in sc.agent_ids]
+    mono, ls = None, 0.0
+    for g, d in sc.switching.sequence:
+        Mk, lk = _scaled_power(step_matrix(b, sc.graphs[g].adjacency, sc.delay), int(round(d / sc.dt)))
+        mono = Mk if mono is None else Mk @ mono
+        mono, l2 = _normalise(mono); ls += lk + l2
+    rate = (float(np.log(_rho(mono))) + ls) / sc.switching.period
+    ok = True
+print(json.dumps({"wall": time.perf_counter() - t0, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "ok": ok, "rate": rate}))
+"""
+
+
+def run(mode: str, path: Path) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    out = subprocess.run([sys.executable, "-c", CHILD, mode, str(path)], capture_output=True, text=True, env=env,
+                         timeout=1800)
+    if out.returncode != 0:
+        raise RuntimeError(out.stderr[-2000:])
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sizes", default="10,50,100,200")
+    ap.add_argument("--baseline-max", type=int, default=100, help="largest N for the dense baseline (slow)")
+    args = ap.parse_args()
+    sizes = [int(x) for x in args.sizes.split(",")]
+    print(f"{'N':>4} {'certify s':>10} {'MB':>7} {'no nan':>7} {'rate':>9} | {'dense s':>8} {'MB':>7} {'rate':>9} "
+          f"{'speed-up':>9}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in sizes:
+            p = fleet(n, Path(tmp) / f"f{n}.toml")
+            new = run("cornet", p)
+            line = f"{n:>4} {new['wall']:10.2f} {new['rss_mb']:7.0f} {str(new['ok']):>7} {new['rate']:+9.4f} |"
+            if n <= args.baseline_max:
+                old = run("dense", p)
+                line += f" {old['wall']:8.2f} {old['rss_mb']:7.0f} {old['rate']:+9.4f} {old['wall'] / new['wall']:8.1f}x"
+            else:
+                line += "   (dense baseline skipped: --baseline-max)"
+            print(line, flush=True)
+    print("certify: the whole `cornet certify --json` (design of every agent, continuous and both fixed-step "
+          "monodromies, empty-graph growth); dense: the exact-design monodromy alone, whole-network matrices")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
