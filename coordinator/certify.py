@@ -175,6 +175,7 @@ def experienced_certificate(fd: FleetDesign, plan, total_steps: int) -> dict:
 
 # ------------------------------------------------------------------ classes and traces
 SYSTEMS = ("continuous", "exact", "emulate")
+DIVERGE_TOL = 1e-3          # 1/s
 
 
 def families(fd: FleetDesign, which: str, graphs=None):
@@ -229,10 +230,12 @@ def class_certificate(fd: FleetDesign, cls, which: str, samples: int = 0, horizo
     ub = [b for b in bounds if b["rate_bound"] is not None]
     rate_bound = max(b["rate_bound"] for b in ub) if ub else None
     lower = worst_case_lower(fams, cls, max_len=max_len)
-    tol = 1e-9
-    if lower["rate"] is not None and lower["rate"] > tol:
+    # rates within DIVERGE_TOL of zero are not resolved: a defective eigenvalue on the unit
+    # circle (exosystem modes an observer runs open loop while its graph is empty) is moved
+    # by rounding by ~eps**(1/m), which reads as a rate of order 1e-4 1/s over a few seconds
+    if lower["rate"] is not None and lower["rate"] > DIVERGE_TOL:
         verdict = "diverges"
-    elif rate_bound is not None and rate_bound < -tol:
+    elif rate_bound is not None and rate_bound < -1e-9:
         verdict = "converges"
     else:
         verdict = "not certified"
@@ -242,7 +245,8 @@ def class_certificate(fd: FleetDesign, cls, which: str, samples: int = 0, horizo
                        + ", ".join(sorted({b["metric"] for b in ub})) + ") evaluated exactly over every dwell; "
                        "max cycle ratio with the empty-share constraint by Lagrange duality; lower: worst periodic "
                        f"member of up to {max_len} intervals (exact monodromy)",
-             "counterexample": None, "blocks": len(fams)}
+             "counterexample": None, "blocks": len(fams),
+             "words_of": max((b["words_of"] for b in ub), default=1)}
     out = {"worst_case": worst}
     if samples:
         steps = horizon_steps or int(round(fd.scenario.duration / fd.scenario.dt))

@@ -17,7 +17,7 @@ from shared.errors import ScenarioError
 from .certify import (class_certificate, continuous_certificate, critical_empty_share, discrete_certificate,
                       empty_graph_growth, eps_sweep, intervals_certificate, paper_class, repeat_to, require_periodic,
                       scenario_class)
-from .cliutil import add_time_overrides, dumps, load_with_overrides, parser, write_atomic
+from .cliutil import add_time_overrides, dumps, load_with_overrides, parser, with_switching_trace, write_atomic
 
 
 def main(argv: list[str]) -> int:
@@ -46,11 +46,7 @@ def main(argv: list[str]) -> int:
     if args.samples < 0:
         raise ScenarioError(f"--samples = {args.samples} must be >= 0")
     sc = load_with_overrides(args.scenario, args)
-    if args.trace:
-        from shared.scenario import Switching
-        from shared.trace import read_trace
-        sc = sc.with_overrides(switching=Switching(kind="trace", trace=read_trace(args.trace, sc.graphs),
-                                                   file=args.trace))
+    sc = with_switching_trace(sc, args.trace)
     fd = design_fleet(sc)
     kind = sc.switching.kind
     if kind == "trace":

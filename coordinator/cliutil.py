@@ -43,6 +43,16 @@ def load_with_overrides(path: str, args) -> Scenario:
     return sc.with_overrides(**kw) if kw else sc
 
 
+def with_switching_trace(sc: Scenario, path: str | None) -> Scenario:
+    """The scenario with its switching signal replaced by the recorded one in `path`
+    (rows time,graph), checked against its graphs and dt; unchanged when path is None."""
+    if not path:
+        return sc
+    from shared.scenario import Switching
+    from shared.trace import read_trace
+    return sc.with_overrides(switching=Switching(kind="trace", trace=read_trace(path, sc.graphs), file=str(path)))
+
+
 def write_atomic(path: str | Path, data: bytes | str) -> None:
     """Write to a temporary file in the same directory, then rename over the target."""
     path = Path(path)

@@ -6,7 +6,7 @@ import time
 from shared.design import design_fleet
 
 from . import recorder
-from .cliutil import add_time_overrides, dumps, load_with_overrides, parser
+from .cliutil import add_time_overrides, dumps, load_with_overrides, parser, with_switching_trace, write_atomic
 from .simulate import inter_sample_ripple, simulate
 
 
@@ -16,9 +16,12 @@ def main(argv: list[str]) -> int:
     add_time_overrides(p)
     p.add_argument("--plot", metavar="FILE.png", help="write output, error and log-error figures")
     p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.add_argument("--switching-trace", metavar="FILE.csv",
+                   help="replay this recorded switching signal (rows time,graph; e.g. runs/<id>/switching.csv)")
+    p.add_argument("--switching-out", metavar="FILE.csv", help="write the switching signal simulated, as a trace")
     recorder.add_arguments(p)          # the same recording options as `cornet run`
     args = p.parse_args(argv)
-    sc = load_with_overrides(args.scenario, args)
+    sc = with_switching_trace(load_with_overrides(args.scenario, args), args.switching_trace)
     fd = design_fleet(sc)
     t0 = time.perf_counter()
     res = simulate(fd, progress=not args.json)
@@ -26,6 +29,9 @@ def main(argv: list[str]) -> int:
     doc = {"scenario": sc.name, "dt": sc.dt, "duration": sc.duration, "steps": res.steps,
            "discretization": sc.discretization, "delay": sc.delay, "agents": res.metrics(),
            "inter_sample_ripple": inter_sample_ripple(fd, res), "wall_time_s": wall}
+    if args.switching_out:
+        from shared.trace import format_trace
+        write_atomic(args.switching_out, format_trace(fd.schedule.switch_steps(res.steps), sc.dt))
     rec = recorder.from_args(fd, args, run_id=args.run_id or recorder.new_run_id(f"sim-{sc.name}"))
     if rec is not None:
         from .record_sim import record_simulation

@@ -93,8 +93,10 @@ def _power_norms(M: np.ndarray, ks: np.ndarray, L_to: np.ndarray, Linv_from: np.
     return out
 
 
-def bound_with_metrics(maps: list[np.ndarray], Ps: list[np.ndarray], cls: SignalClass) -> float | None:
-    """The growth-rate bound of the module docstring for one family of metrics."""
+def bound_with_metrics(maps: list[np.ndarray], Ps: list[np.ndarray], cls: SignalClass, m: int = 1) -> float | None:
+    """The growth-rate bound of the module docstring for one family of metrics, with
+    words of m intervals as edges (m > 1: the metric is changed once per m intervals, the
+    product inside a word is exact; the bound tightens as m grows)."""
     facs = [_factor(P) for P in Ps]
     ks, cont = cls.dwell_choices()
     n = len(maps)
@@ -102,31 +104,84 @@ def bound_with_metrics(maps: list[np.ndarray], Ps: list[np.ndarray], cls: Signal
     T = [[None] * n for _ in range(n)]
     E = [[None] * n for _ in range(n)]
     t = ks * cls.dt
-    for b in range(n):
-        srcs = [a for a in range(n) if cls.edge_allowed(a, b, cont)]
-        if not srcs:
-            continue
-        logs = _power_norms(maps[b], ks, facs[b][0], np.stack([facs[a][1] for a in srcs]))
-        for row, a in enumerate(srcs):
-            W[a][b] = logs[row] + MARGIN
-            T[a][b] = t
-            E[a][b] = t if cls.empty[b] else np.zeros_like(t)
+    if m == 1:
+        for b in range(n):
+            srcs = [a for a in range(n) if cls.edge_allowed(a, b, cont)]
+            if not srcs:
+                continue
+            logs = _power_norms(maps[b], ks, facs[b][0], np.stack([facs[a][1] for a in srcs]))
+            for row, a in enumerate(srcs):
+                W[a][b] = logs[row] + MARGIN
+                T[a][b] = t
+                E[a][b] = t if cls.empty[b] else np.zeros_like(t)
+        return max_cycle_ratio_constrained(W, T, E, cls.max_empty_share)[0]
+    # words: every admissible sequence of m (graph, k); products built by extending words
+    powers = {}
+    for g in range(n):
+        R, lr = _scaled_power(maps[g], int(ks[0]))
+        B, lb = _normalise(maps[g])
+        for c, k in enumerate(ks):
+            if c:
+                R, l2 = _normalise(B @ R)
+                lr += lb + l2
+            powers[(g, int(k))] = (R, lr)
+    acc = {(a, b): ([], [], []) for a in range(n) for b in range(n)}
+    for a in range(n):
+        # words starting after graph a: (last graph, product, log scale, time, empty time)
+        words = [(a, None, 0.0, 0.0, 0.0)]
+        for _ in range(m):
+            nxt = []
+            for last, Pr, ls, tt, ee in words:
+                for b in range(n):
+                    if not cls.edge_allowed(last, b, cont):
+                        continue
+                    for k in ks:
+                        R, lr = powers[(b, int(k))]
+                        X, l2 = _normalise(R if Pr is None else R @ Pr)
+                        nxt.append((b, X, ls + lr + l2, tt + k * cls.dt, ee + (k * cls.dt if cls.empty[b] else 0.0)))
+            words = nxt
+        for last, Pr, ls, tt, ee in words:
+            w = np.log(np.linalg.norm(facs[last][0] @ Pr @ facs[a][1], 2)) + ls + MARGIN
+            acc[(a, last)][0].append(w)
+            acc[(a, last)][1].append(tt)
+            acc[(a, last)][2].append(ee)
+    for (a, b), (ws, ts, es) in acc.items():
+        if ws:
+            W[a][b], T[a][b], E[a][b] = np.array(ws), np.array(ts), np.array(es)
     return max_cycle_ratio_constrained(W, T, E, cls.max_empty_share)[0]
 
 
-def worst_case_bound(fam: BlockFamily, cls: SignalClass) -> dict:
+def lift_order(cls: SignalClass, budget: int = 20000) -> int:
+    """The largest number of intervals per word with at most `budget` words in all."""
+    ks, _ = cls.dwell_choices()
+    per = len(cls.graphs) * len(ks)
+    m = 1
+    while len(cls.graphs) * per ** (m + 1) <= budget and m < 6:
+        m += 1
+    return m
+
+
+def worst_case_bound(fam: BlockFamily, cls: SignalClass, budget: int = 20000) -> dict:
     """Certified upper bound on the growth rate of one block over the class (module
-    docstring): the smallest over the candidate metric families."""
+    docstring): the smallest over the candidate metric families, then the best family
+    again with words of as many intervals as `budget` words allow."""
     maps = [fam.maps[g] for g in cls.graphs]
-    best, how = None, None
+    best, how, best_Ps = None, None, None
     for name, Ps in candidate_metrics(maps, cls.kmin, [not e for e in cls.empty]).items():
         try:
             r = bound_with_metrics(maps, Ps, cls)
         except (np.linalg.LinAlgError, FloatingPointError):
-            continue                      # a metric that cannot be factored: its bound is not needed
+            continue                      # a metric that cannot be factored: the others still bound
         if r is not None and (best is None or r < best):
-            best, how = r, name
-    return {"rate_bound": best, "metric": how}
+            best, how, best_Ps = r, name, Ps
+    m = lift_order(cls, budget)
+    if m > 1 and best_Ps is not None:
+        r = bound_with_metrics(maps, best_Ps, cls, m)
+        if r is not None and r < best:
+            best = r
+    else:
+        m = 1
+    return {"rate_bound": best, "metric": how, "words_of": m}
 
 
 def _dwell_grid(cls: SignalClass, count: int = 4) -> list[int]:
