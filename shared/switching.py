@@ -83,7 +83,7 @@ class SwitchSchedule:
         self.kind = sw.kind
         self.switching = sw
         self.ids = sc.agent_ids
-        self.index = {0: 0, **{aid: j + 1 for j, aid in enumerate(self.ids)}}
+        self.index = sc.node_index
         self.graphs = sc.graphs
         self.repeat = sw.periodic
         self._draw = None
