@@ -46,6 +46,15 @@ class Announcements:
                 first = s
         return first
 
+    def replan(self, plan: dict) -> None:
+        """A new plan (a live switch): what is announced stays; every assignment of the new
+        plan after the last announced step is announced from then on. The caller chose the
+        switch step after every announced one, so the two plans agree up to it."""
+        self.plan = plan
+        last = max((a[0] for a in self.announced), default=-1)
+        rest = sorted((s, i, g, nb) for i in plan for (s, g, nb) in plan[i] if s > last)
+        self.todo = self.todo[:self.next_todo] + rest
+
     def give_up(self, s: int) -> None:
         """Realtime: switch step s was reached unconfirmed: count it as confirmed and go on."""
         for a in self.announced:

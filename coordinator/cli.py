@@ -16,6 +16,7 @@ COMMANDS = {
     "run": ("coordinator.fleet", "main", "run a whole fleet of processes on loopback over Zenoh"),
     "leader": ("agent.leader_process", "main", "run the leader (group exosystem) process"),
     "agent": ("agent.process", "main", "run one agent process"),
+    "switch": ("coordinator.switch_cmd", "main", "switch a live fleet to another graph"),
     "coordinator": ("coordinator.coordinator_cmd", "main", "run the switching coordinator process"),
 }
 

@@ -48,6 +48,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--result", metavar="FILE", help="write the result document (JSON) to FILE")
     p.add_argument("--save", metavar="FILE.npz", help="save e, x, w, u, z per agent and x0 (from telemetry)")
     p.add_argument("--json", action="store_true", help="print the result document instead of the table")
+    p.add_argument("--switching-out", metavar="FILE.csv",
+                   help="write the switching signal the fleet experienced (trace rows time,graph)")
     p.add_argument("--run-id", default=None, help="Rerun recording id (default: random)")
     p.add_argument("--rrd", metavar="FILE", help="record telemetry to a Rerun .rrd file")
     p.add_argument("--rerun-connect", metavar="URL", help="stream telemetry to a Rerun viewer")
@@ -88,6 +90,9 @@ def main(argv: list[str]) -> int:
             rec.close()
     if args.result:
         Path(args.result).write_text(json.dumps(res, indent=1))
+    if args.switching_out:
+        from coordinator.fleet import write_switching
+        write_switching(res, sc.dt, Path(args.switching_out))
     print(json.dumps(res, indent=1) if args.json else summary_table(res))
     # a node whose telemetry never arrived did not run (e.g. no link to it): fail loudly
     silent = [int(i) for i, a in res["agents"].items() if a["steps"] == 0 and int(i) not in res["lost_by_fault"]]

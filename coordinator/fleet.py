@@ -98,6 +98,7 @@ def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
     """summary.json and the figures next to the recording and the trajectories."""
     from coordinator.cliutil import write_atomic
     write_atomic(out / "summary.json", json.dumps(res, indent=1))
+    write_switching(res, fd.scenario.dt, out / "switching.csv")
     figs = []
     if Path(args.save).exists():
         from coordinator.run_outputs import write_figures
@@ -105,6 +106,15 @@ def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
     if not quiet:
         print(f"outputs in {out}/: summary.json, {Path(args.rrd).name} (open with `rerun {args.rrd}`), "
               f"{Path(args.save).name}" + "".join(f", {f.name}" for f in figs))
+
+
+def write_switching(res: dict, dt: float, path: Path) -> None:
+    """The signal the run experienced, in the trace format (`cornet simulate --switching-trace`)."""
+    from coordinator.cliutil import write_atomic
+    from shared.trace import format_trace
+    sw = res.get("switching")
+    if sw:
+        write_atomic(path, format_trace([(int(k), g) for k, g in sw["switches"]], dt))
 
 
 def main(argv: list[str]) -> int:

@@ -41,7 +41,7 @@ from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, gr
 from coordinator.results import run_results
 from coordinator.telemetry import TelemetryStore
 
-T_PROGRESS, T_REPORT, T_TELEM, T_LV, T_FAULT = range(5)
+T_PROGRESS, T_REPORT, T_TELEM, T_LV, T_FAULT, T_SWITCH = range(6)
 
 
 def load_fleet(scenario, bundle_dir: str | None):
@@ -103,7 +103,10 @@ class Coordinator:
                 keys.alive_all, lambda smp: q.put((T_LV, str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT)),
                 history=True),
             session.declare_subscriber(keys.faults, cb(T_FAULT)),
+            session.declare_subscriber(keys.switch, cb(T_SWITCH)),
         ]
+        self.pub_decision = session.declare_publisher(keys.switch_decision)
+        self.live_log: list[dict] = []          # every live switch command and what became of it
         self._bundles = {i: to_bytes(A[i]) for i in self.ids}
         self._bundles[LEADER_ID] = to_bytes(fleet.leader)
         self._qs = [session.declare_queryable(keys.bundle(n), self._serve(n)) for n in self.nodes]
@@ -168,6 +171,9 @@ class Coordinator:
                     self.event(f"{name} lost (liveliness token gone) after step {self.progress.get(nid, -1)}",
                                "ERROR")
             return
+        if tag == T_SWITCH:
+            self.live_command(data)
+            return
         if tag == T_FAULT:
             try:
                 doc = msgpack.unpackb(data)
@@ -203,6 +209,53 @@ class Coordinator:
                 self.progress[nid] = max(self.progress[nid], msg.step)
         except (wire.Invalid, TypeError, ValueError):
             self.invalid += 1
+
+    # ------------------------------------------------------------------ live switching
+    def live_command(self, data: bytes) -> None:
+        """A switch command (keys.switch): refused (unknown graph, not a live signal, past
+        the end), or scheduled at the first step that can still be announced ahead and is
+        dwell_min after the previous switch; the plan is re-made from that step, the
+        switch logged and the decision published (keys.switch_decision)."""
+        import json
+
+        from shared.switching import decide_live_switch, parse_switch_command
+        sch = self.fleet.schedule
+        now = self.grant + 1 if self.mode == "lockstep" else self._realtime_k
+        try:
+            graph, cid = parse_switch_command(data)
+        except ValueError as exc:
+            self.invalid += 1
+            self.event(f"live switch command dropped: {exc}", "WARN")
+            return
+        if sch.kind != "live":
+            d = {"graph": graph, "accepted": False, "step": None, "deferred": False, "asked_at": now,
+                 "message": f"refused: this fleet's switching signal is {sch.kind!r}, not live"}
+        else:
+            # announced ahead: after every step already granted (lockstep) or a lookahead
+            # ahead of the clock (realtime), and after everything announced so far
+            base = now if self.mode == "lockstep" else now + self.lookahead
+            announced = max((a[0] for a in self.ann.announced), default=0)
+            d = decide_live_switch(graph, self.sc.graphs, now, max(base, announced + 1), sch.last_switch_step,
+                                   sch.dwell_min_steps, self.K)
+        d["id"] = cid
+        self.live_log.append(d)
+        if d["accepted"]:
+            s, g = d["step"], d["graph"]
+            sch.add_switch(s, g)
+            self.ann.replan(plan_assignments(sch, self.ids, self.K, self.faults))
+            self.plan = self.ann.plan
+            if self.rec is not None:
+                best_effort("logging the live switch to the recording", self.rec.topology, s, g,
+                            self.experienced_edges(s, g))
+        self.event(f"live switch command at step {now}: {d['message']}", "INFO" if d["accepted"] else "WARN")
+        best_effort("publishing a live switch decision", self.pub_decision.put, json.dumps(d))
+
+    def switching_report(self) -> dict:
+        """The signal the fleet experienced (trace rows) and the live commands."""
+        sch = self.fleet.schedule
+        return {"kind": sch.kind, "switches": [[s, g] for s, g in sch.switch_steps(self.K)],
+                "live": self.live_log,
+                "refused": sum(1 for d in self.live_log if not d["accepted"])}
 
     def event(self, text: str, level: str = "INFO") -> None:
         print(f"cornet coordinator: {text}", file=sys.stderr, flush=True)

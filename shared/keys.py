@@ -61,6 +61,17 @@ class FleetKeys:
         return f"{self.root}/faults"
 
     @property
+    def switch(self) -> str:
+        """Operator -> coordinator: switch a live fleet to a graph (payload: the graph name as
+        UTF-8, or JSON {"graph": NAME, "id": ANY}; `cornet switch`)."""
+        return f"{self.root}/switch"
+
+    @property
+    def switch_decision(self) -> str:
+        """Coordinator -> operator: JSON {"id", "graph", "accepted", "step", "deferred", "message"}."""
+        return f"{self.root}/switch/decision"
+
+    @property
     def clock(self) -> str:
         """Coordinator -> all: lockstep grant (highest step that may run) and start / stop."""
         return f"{self.root}/clock"

@@ -76,6 +76,57 @@ def check_live_graph(graph: str, graphs) -> str | None:
     return f"unknown graph {graph!r}; graphs are {sorted(graphs)}"
 
 
+MAX_COMMAND_BYTES = 1024
+
+
+def parse_switch_command(data: bytes) -> tuple[str, object]:
+    """(graph, id) of a live switch command: the graph name as UTF-8 text, or a JSON object
+    {"graph": NAME, "id": ANY}. Raises ValueError naming what is wrong (the caller counts
+    and drops it)."""
+    import json
+    if len(data) > MAX_COMMAND_BYTES:
+        raise ValueError(f"switch command of {len(data)} bytes (at most {MAX_COMMAND_BYTES})")
+    try:
+        text = data.decode("utf-8").strip()
+    except UnicodeDecodeError:
+        raise ValueError("switch command is not UTF-8 text") from None
+    if text.startswith("{"):
+        try:
+            doc = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"switch command is not valid JSON: {exc}") from None
+        if not isinstance(doc, dict) or not isinstance(doc.get("graph"), str):
+            raise ValueError('switch command JSON needs "graph": NAME')
+        graph, cid = doc["graph"].strip(), doc.get("id")
+    else:
+        graph, cid = text, None
+    if not graph or any(c.isspace() for c in graph) or not graph.isprintable():
+        raise ValueError(f"switch command names no graph: {text[:40]!r}")
+    return graph, cid
+
+
+def decide_live_switch(graph: str, graphs, asked_at: int, earliest: int, last_switch: int, dwell_min_steps: int,
+                       total_steps: int) -> dict:
+    """What the coordinator does with a live switch command (a pure rule): refuse an
+    unknown graph or one past the end of the run; else switch at
+    live_switch_step(earliest, last_switch, dwell_min_steps), `earliest` being the first step
+    that can still be announced ahead (so the readiness barrier holds)."""
+    msg = check_live_graph(graph, graphs)
+    if msg:
+        return {"graph": graph, "accepted": False, "step": None, "deferred": False, "asked_at": asked_at,
+                "message": f"refused: {msg}"}
+    s = live_switch_step(earliest, last_switch, dwell_min_steps)
+    if s >= total_steps:
+        return {"graph": graph, "accepted": False, "step": None, "deferred": False, "asked_at": asked_at,
+                "message": f"refused: the dwell time or announcement puts it at step {s}, after the run's "
+                           f"last step {total_steps - 1}"}
+    deferred = s > earliest
+    return {"graph": graph, "accepted": True, "step": s, "deferred": deferred, "asked_at": asked_at,
+            "message": (f"switch to {graph!r} at step {s}" +
+                        (f", deferred to the dwell time ({dwell_min_steps} steps after the switch at step "
+                         f"{last_switch})" if deferred else ""))}
+
+
 class SwitchSchedule:
     def __init__(self, sc: Scenario):
         sw = sc.switching
