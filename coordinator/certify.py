@@ -295,3 +295,63 @@ def repeat_to(signal: list[tuple[str, int]], steps: int) -> list[tuple[int, str]
             out.append((k, g))
             k += n
     return out
+
+
+def measured_decay_rate(dt: float, errors: dict, window: float = 2.0, floor: float = 1e-9) -> float | None:
+    """Decay rate (1/s) of max_i |e_i(t)| measured from a run: least-squares slope of the
+    log of its maximum over consecutive windows, after the first 10 % of the run and
+    before it first reaches `floor` (rounding or the O(dt) steady state). None when fewer
+    than three windows qualify. Steps without telemetry (NaN) are ignored."""
+    E = np.stack([np.nanmax(np.abs(np.asarray(e, dtype=float)), axis=1) if np.asarray(e).ndim == 2
+                  else np.abs(np.asarray(e, dtype=float)) for e in errors.values()])
+    with np.errstate(all="ignore"):
+        r = np.nanmax(E, axis=0)
+    n = max(1, int(round(window / dt)))
+    k0 = int(0.1 * r.size)
+    ts, ls = [], []
+    for a in range(k0, r.size - n + 1, n):
+        seg = r[a:a + n]
+        if not np.isfinite(seg).any():
+            continue
+        m = float(np.nanmax(seg))
+        if not m > floor:
+            break
+        ts.append((a + n / 2) * dt)
+        ls.append(np.log(m))
+    if len(ts) < 3:
+        return None
+    return float(np.polyfit(ts, ls, 1)[0])
+
+
+def run_against_certificate(fd: FleetDesign, errors: dict, switches, samples: int = 10) -> dict:
+    """For the summary of a run with a non-periodic signal: the measured decay rate beside
+    the exact rate of the signal it experienced, the class certificate and the sampled
+    rate, and whether they agree (the measured rate is no faster-growing than the class
+    bound, and decays when the class or the experienced signal is certified to converge)."""
+    sc = fd.scenario
+    steps = int(round(sc.duration / sc.dt))
+    rows = [(int(k), g) for k, g in switches] + [(steps, None)]
+    intervals = [(g, b - a) for (a, g), (b, _) in zip(rows[:-1], rows[1:]) if b > a]
+    runtime = sc.discretization
+    measured = measured_decay_rate(sc.dt, errors)
+    exp = intervals_certificate(fd, intervals, runtime)
+    out = {"measured_rate": measured, "experienced": exp, "class": None}
+    if sc.switching.kind in ("random", "markov", "live"):
+        cls = scenario_class(fd)
+        c = class_certificate(fd, cls, runtime, samples=samples if sc.switching.kind != "live" else 0)
+        out["class"] = {"verdict": c["worst_case"]["verdict"], "rate_bound": c["worst_case"]["rate_bound"],
+                        "rate_lower": c["worst_case"]["rate_lower"], "sampled": c.get("sampled")}
+    agree = None
+    if measured is not None:
+        # 0.05 1/s: the windowed fit of a run's error is not exact (transients, the floor)
+        tol = 0.05
+        agree = True
+        cl = out["class"]
+        if cl and cl["rate_bound"] is not None and measured > cl["rate_bound"] + tol:
+            agree = False
+        if cl and cl["verdict"] == "converges" and measured > tol:
+            agree = False
+        if exp["converges"] and measured > tol:
+            agree = False
+    out["agree"] = agree
+    return out

@@ -108,6 +108,16 @@ def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
               f"{Path(args.save).name}" + "".join(f", {f.name}" for f in figs))
 
 
+def _certificate(fd, res: dict, npz: str) -> dict:
+    """The run against the certificate of its (non-periodic) signal: coordinator/certify.py."""
+    import numpy as np
+
+    from coordinator.certify import run_against_certificate
+    data = np.load(npz)
+    errors = {i: data[f"e_{i}"] for i in fd.scenario.agent_ids}
+    return run_against_certificate(fd, errors, res["switching"]["switches"])
+
+
 def write_switching(res: dict, dt: float, path: Path) -> None:
     """The signal the run experienced, in the trace format (`cornet simulate --switching-trace`)."""
     from coordinator.cliutil import write_atomic
@@ -276,6 +286,8 @@ def _run(args) -> int:
         if injector is not None:
             res["injector"] = {"events": injector.log, "bad_samples_sent": injector.sent}
         res["failed"] = failed
+        if sc.switching.kind != "periodic" and args.save and Path(args.save).exists():
+            res["certificate"] = _certificate(fd, res, args.save)
         from coordinator.results import summary_table
         print(json.dumps(res, indent=1) if args.json else summary_table(res))
         if out is not None:

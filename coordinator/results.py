@@ -151,6 +151,23 @@ def summary_table(res: dict) -> str:
     for f in res.get("faults", []):
         lines.append(f"fault {f['index'] + 1}: {f['description']}; detected {fmt(f['detected_at'])}, "
                      f"recovered {fmt(f['recovered_at'])}: {f['effect']}")
+    cert = res.get("certificate")
+    if cert:
+        f = lambda v: "-" if v is None else f"{v:+.3f}"
+        sw = res.get("switching", {})
+        line = (f"switching: {sw.get('kind')} signal, {len(sw.get('switches', []))} intervals; measured decay rate "
+                f"{f(cert['measured_rate'])} 1/s, experienced signal (exact) {f(cert['experienced']['decay_rate'])}")
+        cl = cert.get("class")
+        if cl:
+            line += f"; class: {cl['verdict']}, bound {f(cl['rate_bound'])}"
+            if cl.get("sampled"):
+                sm = cl["sampled"]
+                line += f", sampled {f(sm['rate_mean'])} [{f(sm['rate_ci'][0])}, {f(sm['rate_ci'][1])}]"
+        line += {True: ": AGREE", False: ": DISAGREE", None: ""}[cert["agree"]]
+        lines.append(line)
+    live = [d for d in res.get("switching", {}).get("live", [])]
+    for d in live:
+        lines.append(f"live switch (asked at step {d['asked_at']}): {d['message']}")
     th = res.get("theory")
     if th:
         pc, mc = th["predicted_converges"], th["measured_converges"]
