@@ -1,0 +1,122 @@
+"""Non-periodic switching in the Zenoh runtime: a lockstep run of a random signal equals
+the simulation bit for bit and writes the signal it experienced, which replays to the same
+run; live switching (`cornet switch` / puts on cornet/<fleet>/switch) in lockstep and in
+realtime defers early commands to the dwell time, refuses unknown graphs and announces
+every switch ahead (no late switch), and a live lockstep run equals the simulation of the
+signal it recorded."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from coordinator.simulate import simulate
+from coordinator.switch_cmd import send_switch
+from shared.design import design_fleet
+from shared.keys import FleetKeys
+from shared.scenario import load_scenario
+from shared.trace import format_trace
+from tests.scenario_util import example_doc, write
+from tests.zenoh_util import listening_peer
+
+ROOT = Path(__file__).resolve().parents[1]
+TOL = 1e-12          # lockstep equals simulate: identical float64 arithmetic in the same order
+
+
+def _scenario(tmp_path, switching: dict, duration: float) -> Path:
+    d = example_doc(1)
+    d["switching"] = switching
+    d["time"]["duration"] = duration
+    return write(tmp_path, d)
+
+
+def _assert_equal_to(sim, npz: Path, ids):
+    got = np.load(npz)
+    for i in ids:
+        for name, ref in (("e", sim.e[i]), ("x", sim.x[i]), ("u", sim.u[i]), ("z", sim.z[i])):
+            assert not np.isnan(got[f"{name}_{i}"]).any(), f"agent {i}: {name} has steps without telemetry"
+            assert np.max(np.abs(got[f"{name}_{i}"] - ref)) <= TOL, f"agent {i}: {name} differs"
+
+
+def _run(*args, timeout=150, **kw):
+    return subprocess.Popen([sys.executable, "-m", "coordinator.cli", "run", *map(str, args)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _finish(proc, timeout=150):
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        raise AssertionError(f"cornet run did not finish in {timeout} s\n{err[-2000:]}")
+    assert proc.returncode == 0, err[-3000:]
+    return json.loads(out)
+
+
+def test_lockstep_random_run_equals_simulation_and_its_trace_replays_it(tmp_path):
+    sw = {"kind": "random", "graphs": ["g1", "g2", "g3", "g0"], "dwell": [0.5, 1.5], "seed": 11}
+    path = _scenario(tmp_path, sw, 8.0)
+    out = tmp_path / "out"
+    doc = _finish(_run(path, "--json", "--out", out))
+    sc = load_scenario(path)
+    fd = design_fleet(sc)
+    sim = simulate(fd)
+    _assert_equal_to(sim, out / "trajectories.npz", sc.agent_ids)
+    # the run wrote exactly the signal simulate generated from the same seed
+    assert (out / "switching.csv").read_text() == format_trace(fd.schedule.switch_steps(800), sc.dt)
+    assert len(doc["switching"]["switches"]) > 4
+    # ... and replaying it reproduces the run
+    replay = simulate(design_fleet(sc.with_overrides(switching=_trace_of(out / "switching.csv", sc))))
+    _assert_equal_to(replay, out / "trajectories.npz", sc.agent_ids)
+    assert doc["certificate"]["agree"] is not False
+
+
+def _trace_of(csv: Path, sc):
+    from shared.scenario import Switching
+    from shared.trace import read_trace
+    return Switching(kind="trace", trace=read_trace(csv, sc.graphs), file=str(csv))
+
+
+def _live_run(tmp_path, mode: str, duration: float, dwell_min: float):
+    path = _scenario(tmp_path, {"kind": "live", "initial": "g1", "dwell_min": dwell_min}, duration)
+    conf, ep = listening_peer()
+    fleet = "live" + os.urandom(4).hex()
+    out = tmp_path / "out"
+    with zenoh.open(conf) as s:
+        proc = _run(path, "--mode", mode, "--fleet", fleet, "--peer", ep, "--json", "--out", out)
+        try:
+            keys = FleetKeys(fleet)
+            decisions = [send_switch(s, keys, g, 60.0) for g in ("g2", "g3", "gX")]
+        finally:
+            doc = _finish(proc)
+    return path, out, doc, decisions
+
+
+def _check_live(decisions, doc, out, dwell_steps: int):
+    g2, g3, gx = decisions
+    assert g2 and g3 and gx, decisions                   # every command answered
+    assert g2["accepted"] and g2["step"] >= dwell_steps  # never sooner than dwell_min after the start
+    # g3 comes right after g2, long before g2's dwell has passed: deferred to exactly it
+    assert g3["accepted"] and g3["deferred"] and g3["step"] == g2["step"] + dwell_steps
+    assert not gx["accepted"] and "unknown graph 'gX'" in gx["message"]
+    assert doc["late_switches"] == 0                     # announced ahead: the barrier held
+    assert doc["switching"]["refused"] == 1
+    rows = (out / "switching.csv").read_text().splitlines()
+    assert rows == ["time,graph", "0.0,g1", f"{g2['step'] / 100:.1f},g2", f"{g3['step'] / 100:.1f},g3"], rows
+
+
+def test_live_switching_in_lockstep_defers_refuses_and_equals_the_simulation_of_its_trace(tmp_path):
+    path, out, doc, dec = _live_run(tmp_path, "lockstep", 40.0, 2.0)
+    _check_live(dec, doc, out, 200)
+    sc = load_scenario(path)
+    sim = simulate(design_fleet(sc.with_overrides(switching=_trace_of(out / "switching.csv", sc))))
+    _assert_equal_to(sim, out / "trajectories.npz", sc.agent_ids)
+
+
+def test_live_switching_in_realtime_defers_refuses_and_announces_ahead(tmp_path):
+    _, out, doc, dec = _live_run(tmp_path, "realtime", 7.0, 2.0)
+    _check_live(dec, doc, out, 200)
