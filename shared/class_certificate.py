@@ -93,10 +93,9 @@ def _power_norms(M: np.ndarray, ks: np.ndarray, L_to: np.ndarray, Linv_from: np.
     return out
 
 
-def bound_with_metrics(maps: list[np.ndarray], Ps: list[np.ndarray], cls: SignalClass, m: int = 1) -> float | None:
-    """The growth-rate bound of the module docstring for one family of metrics, with
-    words of m intervals as edges (m > 1: the metric is changed once per m intervals, the
-    product inside a word is exact; the bound tightens as m grows)."""
+def interval_edges(maps: list[np.ndarray], Ps: list[np.ndarray], cls: SignalClass):
+    """(W, T, E) of the cycle-ratio graph with one interval per edge: W[a][b][c] = ln c(a, b,
+    k_c) + MARGIN, T its duration, E its empty-graph time. Independent of the share bound."""
     facs = [_factor(P) for P in Ps]
     ks, cont = cls.dwell_choices()
     n = len(maps)
@@ -104,17 +103,31 @@ def bound_with_metrics(maps: list[np.ndarray], Ps: list[np.ndarray], cls: Signal
     T = [[None] * n for _ in range(n)]
     E = [[None] * n for _ in range(n)]
     t = ks * cls.dt
+    for b in range(n):
+        srcs = [a for a in range(n) if cls.edge_allowed(a, b, cont)]
+        if not srcs:
+            continue
+        logs = _power_norms(maps[b], ks, facs[b][0], np.stack([facs[a][1] for a in srcs]))
+        for row, a in enumerate(srcs):
+            W[a][b] = logs[row] + MARGIN
+            T[a][b] = t
+            E[a][b] = t if cls.empty[b] else np.zeros_like(t)
+    return W, T, E
+
+
+def bound_with_metrics(maps: list[np.ndarray], Ps: list[np.ndarray], cls: SignalClass, m: int = 1) -> float | None:
+    """The growth-rate bound of the module docstring for one family of metrics, with
+    words of m intervals as edges (m > 1: the metric is changed once per m intervals, the
+    product inside a word is exact; the bound tightens as m grows)."""
     if m == 1:
-        for b in range(n):
-            srcs = [a for a in range(n) if cls.edge_allowed(a, b, cont)]
-            if not srcs:
-                continue
-            logs = _power_norms(maps[b], ks, facs[b][0], np.stack([facs[a][1] for a in srcs]))
-            for row, a in enumerate(srcs):
-                W[a][b] = logs[row] + MARGIN
-                T[a][b] = t
-                E[a][b] = t if cls.empty[b] else np.zeros_like(t)
+        W, T, E = interval_edges(maps, Ps, cls)
         return max_cycle_ratio_constrained(W, T, E, cls.max_empty_share)[0]
+    facs = [_factor(P) for P in Ps]
+    ks, cont = cls.dwell_choices()
+    n = len(maps)
+    W = [[None] * n for _ in range(n)]
+    T = [[None] * n for _ in range(n)]
+    E = [[None] * n for _ in range(n)]
     # words: every admissible sequence of m (graph, k); products built by extending words
     powers = {}
     for g in range(n):
