@@ -70,6 +70,14 @@ def check_writable(path: str | Path | None, what: str, directory: bool = False, 
         raise ScenarioError(f"{what} {p}: {anc} is not a directory")
     if not os.access(anc, os.W_OK | os.X_OK):
         raise ScenarioError(f"{what} {p}: {anc} is not writable")
+def with_switching_trace(sc: Scenario, path: str | None) -> Scenario:
+    """The scenario with its switching signal replaced by the recorded one in `path`
+    (rows time,graph), checked against its graphs and dt; unchanged when path is None."""
+    if not path:
+        return sc
+    from shared.scenario import Switching
+    from shared.trace import read_trace
+    return sc.with_overrides(switching=Switching(kind="trace", trace=read_trace(path, sc.graphs), file=str(path)))
 
 
 def write_atomic(path: str | Path, data: bytes | str) -> None:

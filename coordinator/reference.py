@@ -116,8 +116,12 @@ def fused_states(fd: FleetDesign, steps: int | None = None) -> tuple[np.ndarray,
 def segment_of_steps(sched, steps: int) -> np.ndarray:
     """Index into sched.segments (a SwitchSchedule) of the graph active at each step
     0 .. steps - 1: SwitchSchedule.segment_index, vectorised."""
-    per = np.repeat(np.arange(len(sched.segments)), [s.steps for s in sched.segments])
     k = np.arange(steps)
+    if sched.kind != "periodic":             # drawn, traced or live: the segments up to `steps`
+        sched.segment_index(steps - 1)       # extends a drawn signal that far
+        starts = np.array([s.start for s in sched.segments], dtype=np.int64)
+        return np.searchsorted(starts, k, side="right") - 1
+    per = np.repeat(np.arange(len(sched.segments)), [s.steps for s in sched.segments])
     if sched.repeat:
         return per[k % sched.period_steps]
     return np.where(k < sched.period_steps, per[np.minimum(k, sched.period_steps - 1)], len(sched.segments) - 1)
@@ -193,18 +197,31 @@ def errors_from_states(fd: FleetDesign, S: np.ndarray, layout) -> dict:
 
 
 def switching_intervals(fd: FleetDesign, T: float):
-    """[(t0, t1, graph)] covering [0, T]."""
+    """[(t0, t1, graph)] covering [0, T]: a periodic sequence in its own seconds, the other
+    kinds from the schedule's intervals on the dt grid."""
+    sw = fd.scenario.switching
+    if sw.kind == "periodic":
+        return _periodic_intervals(sw, T)
+    dt = fd.scenario.dt
+    steps = int(np.ceil(T / dt - 1e-9))
+    out, k = [], 0
+    for g, n in fd.schedule.intervals(steps):
+        out.append((k * dt, min((k + n) * dt, T), g))
+        k += n
+    return out
+
+
+def _periodic_intervals(sw, T: float):
     out, t = [], 0.0
-    seq = fd.scenario.switching.sequence
     while t < T - 1e-12:
-        for g, d in seq:
+        for g, d in sw.sequence:
             t1 = min(t + d, T)
             out.append((t, t1, g))
             t = t1
             if t >= T - 1e-12:
                 break
-        if not fd.scenario.switching.repeat and t < T - 1e-12:
-            out.append((t, T, seq[-1][0]))
+        if not sw.repeat and t < T - 1e-12:
+            out.append((t, T, sw.sequence[-1][0]))
             t = T
     return out
 

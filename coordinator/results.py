@@ -42,6 +42,7 @@ def run_results(co, wall: float) -> dict:
             "steps_per_s": (co.K / wall) if wall > 0 else None, "wall_s": wall,
             "invalid": tot["invalid"], "stale": tot["stale"], "late": tot["late"], "overruns": tot["overruns"],
             "late_switches": co.late_switches, "coordinator_invalid": co.invalid,
+            "switching": co.switching_report(),
             "died": sorted(n for n in co.died if n not in planned),
             "lost_by_fault": sorted(n for n in co.died if n in planned)}
 
@@ -153,6 +154,23 @@ def summary_table(res: dict) -> str:
     for f in res.get("faults", []):
         lines.append(f"fault {f['index'] + 1}: {f['description']}; detected {fmt(f['detected_at'])}, "
                      f"recovered {fmt(f['recovered_at'])}: {f['effect']}")
+    cert = res.get("certificate")
+    if cert:
+        f = lambda v: "-" if v is None else f"{v:+.3f}"
+        sw = res.get("switching", {})
+        line = (f"switching: {sw.get('kind')} signal, {len(sw.get('switches', []))} intervals; measured decay rate "
+                f"{f(cert['measured_rate'])} 1/s, experienced signal (exact) {f(cert['experienced']['decay_rate'])}")
+        cl = cert.get("class")
+        if cl:
+            line += f"; class: {cl['verdict']}, bound {f(cl['rate_bound'])}"
+            if cl.get("sampled"):
+                sm = cl["sampled"]
+                line += f", sampled {f(sm['rate_mean'])} [{f(sm['rate_ci'][0])}, {f(sm['rate_ci'][1])}]"
+        line += {True: ": AGREE", False: ": DISAGREE", None: ""}[cert["agree"]]
+        lines.append(line)
+    live = [d for d in res.get("switching", {}).get("live", [])]
+    for d in live:
+        lines.append(f"live switch (asked at step {d['asked_at']}): {d['message']}")
     th = res.get("theory")
     if th:
         pc, mc = th["predicted_converges"], th["measured_converges"]

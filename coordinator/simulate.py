@@ -120,11 +120,10 @@ def _simulate(target, steps, progress, keep_states, faults) -> SimResult:
             res.y_s[i] = np.zeros((steps, b.p1))
     res.x0 = np.zeros((steps, fd.leader.A0d.shape[0])); res.y0 = np.zeros((steps, p2))
     # neighbour tables per schedule segment, resolved once (no lookups inside the step loop)
-    seg_nb = {}
-    for s in fd.schedule.segments:
-        seg_nb[s.graph] = [[(node[j], wgt) for j, wgt in fd.schedule.neighbours_in_graph(s.graph, i)] for i in ids]
-    segs = fd.schedule.segments
-    seg_of_step = segment_of_steps(fd.schedule, steps)
+    seg_nb = {g: [[(node[j], wgt) for j, wgt in fd.schedule.neighbours_in_graph(g, i)] for i in ids]
+              for g in sc.graphs}
+    seg_of_step = np.array([fd.schedule.segment_index(k) for k in range(steps)], dtype=np.int64)
+    segs = fd.schedule.segments          # after segment_index: a drawn signal is extended to `steps`
     bar = _Progress(steps) if progress else None
     checked = 0
     _id = (lambda j: 0 if j < 0 else ids[j])

@@ -17,7 +17,8 @@ from shared.design import certificate_doc, design_fleet, require_convergent
 from shared.limits import check_memory
 
 from . import recorder
-from .cliutil import add_force, add_time_overrides, check_writable, dumps, load_with_overrides, parser
+from .cliutil import (add_force, add_time_overrides, check_writable, dumps, load_with_overrides, parser,
+                      with_switching_trace, write_atomic)
 from .simulate import inter_sample_ripple, simulate, simulate_network
 
 DIVERGED = 3          # exit status of a simulation stopped at a non-finite state
@@ -32,12 +33,16 @@ def main(argv: list[str]) -> int:
     p.add_argument("--agent-path", action="store_true",
                    help="drive every agent's own step function (bit for bit a lockstep run) instead of the "
                         "fused whole-network path")
+    p.add_argument("--switching-trace", metavar="FILE.csv",
+                   help="replay this recorded switching signal (rows time,graph; e.g. runs/<id>/switching.csv)")
+    p.add_argument("--switching-out", metavar="FILE.csv", help="write the switching signal simulated, as a trace")
     add_force(p)
     recorder.add_arguments(p)          # the same recording options as `cornet run`
     args = p.parse_args(argv)
     check_writable(args.plot, "--plot")
+    check_writable(args.switching_out, "--switching-out")
     recorder.check_arguments(args)
-    sc = load_with_overrides(args.scenario, args)
+    sc = with_switching_trace(load_with_overrides(args.scenario, args), args.switching_trace)
     check_memory(sc, sc.steps, hint="; shorten --duration")   # before any work
     fd = design_fleet(sc)
     sc = fd.scenario
@@ -54,6 +59,9 @@ def main(argv: list[str]) -> int:
                "diverged": None}
         if res.stopped is not None:
             doc["diverged"] = {**res.stopped, "message": diverged_message(fd, res)}
+        if args.switching_out:
+            from shared.trace import format_trace
+            write_atomic(args.switching_out, format_trace(fd.schedule.switch_steps(res.steps), sc.dt))
         rec = recorder.from_args(fd, args, run_id=args.run_id or recorder.new_run_id(f"sim-{sc.name}"))
         if rec is not None:
             from .record_sim import record_simulation
