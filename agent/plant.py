@@ -11,6 +11,7 @@ from typing import Protocol
 import numpy as np
 
 from shared.bundle import AgentBundle, LeaderBundle
+from shared.exosystem import advance as _exo_advance, leader_state
 
 
 class Plant(Protocol):
@@ -62,8 +63,13 @@ class LeaderStep:
         return self.y
 
     def advance(self) -> None:
-        np.matmul(self.b.A0d, self.x0, out=self._xn)
+        _exo_advance(self.b.A0d, self.x0, self._xn)
         self.x0, self._xn = self._xn, self.x0
+
+    def restore(self, k: int) -> None:
+        """The exact state of step k from the model and x0(0) (a restarted leader; no
+        checkpoint needed: shared.exosystem.leader_state)."""
+        np.copyto(self.x0, leader_state(self.b.A0d, self.b.x_init, k))
 
 
 def tracking_error(b: AgentBundle, x: np.ndarray, w: np.ndarray, x0: np.ndarray) -> np.ndarray:

@@ -187,6 +187,9 @@ class FleetRecorder:
         self._l_x0 = np.zeros((batch_steps, self.C0.shape[1]))
         self._nl = 0
         self._x0: dict[int, np.ndarray] = {}      # the last max_pending leader states, by step
+        from shared.exosystem import LeaderTrajectory
+        self._leader_model = LeaderTrajectory(fleet.leader.A0d, fleet.leader.x_init)
+        self.leader_computed = 0                  # leader states taken from the model (telemetry missing)
         self.dropped = 0
         self.samples = 0                          # agent + leader samples accepted
         self._lock = threading.Lock()
@@ -319,6 +322,7 @@ class FleetRecorder:
             self._columns("leader/y", _time_columns(rr, ks, dt), self._l_x0[:self._nl] @ self.C0.T)
             self._nl = 0
         x0d = self._x0
+        self._fill_leader_gaps(final=False)
         for a in self._agents.values():
             c, sl = a.count, a.sl
             if c:
@@ -354,6 +358,31 @@ class FleetRecorder:
                 a.late_k, a.late = a.late_k[extra:], a.late[extra:]
                 self.dropped += extra
 
+    def _fill_leader_gaps(self, final: bool) -> int:
+        """The leader's ground truth where its telemetry is missing (lock held): x0[k] from
+        its model and x0(0) (shared.exosystem, bit-identical to the leader process) for the
+        agent rows still waiting for a leader sample - every such row at close (`final`),
+        else the oldest beyond half the pending bound (the leader is down or its samples
+        lost; rows past the bound used to be dropped). Logged as leader samples (leader/y)
+        and joined by the send that follows. Returns how many steps were filled."""
+        ks = set()
+        for a in self._agents.values():
+            lk = a.late_k
+            if final:
+                ks.update(lk.tolist())
+            elif len(lk) > self.max_pending // 2:
+                ks.update(np.sort(lk)[:len(lk) - self.max_pending // 2].tolist())
+        ks = sorted(k for k in ks if k not in self._x0)
+        if not ks:
+            return 0
+        x0s = self._leader_model.states(ks)
+        for k, x0 in zip(ks, x0s):
+            self._x0[k] = x0
+        karr = np.asarray(ks, np.int64)
+        self._columns("leader/y", _time_columns(self._rr, karr, self.dt), x0s @ self.C0.T)
+        self.leader_computed += len(ks)
+        return len(ks)
+
     def flush(self) -> None:
         """Send what is buffered and wait until the sinks have it."""
         with self._guard():
@@ -372,6 +401,12 @@ class FleetRecorder:
             self._closed = True
             try:
                 self._send()
+                self._fill_leader_gaps(final=True)      # the leader's ground truth is known exactly
+                self._send()
+                if self.leader_computed:
+                    self._rec.log("events", self._rr.TextLog(
+                        f"recorder: leader telemetry missing for {self.leader_computed} step(s) (leader down or "
+                        f"samples lost): x0 computed from its model (shared.exosystem)", level="INFO"))
                 unjoined = sum(len(a.late_k) for a in self._agents.values())
                 if unjoined or self.dropped:
                     self._at(max((int(a.late_k.max()) for a in self._agents.values() if len(a.late_k)), default=0))

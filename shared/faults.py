@@ -6,12 +6,17 @@ A plan is a list of `[[fault]]` tables (in the scenario or in a file given with
 
     kind = "drop_link"   from = J, to = I          I stops hearing J (its subscription is removed)
     kind = "partition"   hosts = [[0, 1], [2, 3]]  transport-level split (namespace tests)
-    kind = "kill"        agent = I, restart_after = 5.0   SIGKILL, then restart after the delay
-    kind = "pause"       agent = I                  SIGSTOP at start, SIGCONT at end
-    kind = "inject"      agent = I, payloads = [...], rate = 50   bad samples on I's output key
+    kind = "kill"        node = N, restart_after = 5.0    SIGKILL, then restart after the delay
+    kind = "pause"       node = N                   SIGSTOP at start, SIGCONT at end
+    kind = "inject"      node = N, payloads = [...], rate = 50   bad samples on N's output key
+
+N names a node: "leader", "coordinator" (kill and pause only) or "agent/<i>"; `agent = I`
+is shorthand for node = "agent/I" (`parse_node`).
 
 The *experienced* signal: a dropped link, a partition and a dead or paused sender all remove
-edges (the receiver treats a missing neighbour as an absent edge). `experienced_adjacency`
+edges (the receiver treats a missing neighbour as an absent edge); the leader is node 0, so
+its outage is the edges from node 0 removed. The coordinator is on no edge: its outage
+removes nothing (lockstep time stands still, realtime agents follow what was announced). `experienced_adjacency`
 gives the adjacency each step really uses, which the simulator can run and the certificate
 can evaluate - that is the theory check of a fault plan.
 """
@@ -25,6 +30,7 @@ import numpy as np
 from .errors import ScenarioError
 
 KINDS = ("drop_link", "partition", "kill", "pause", "inject")
+LEADER, COORDINATOR = "leader", "coordinator"
 PAYLOADS = ("random", "truncated", "oversized", "bad_version", "wrong_dim", "nan", "inf", "forged_sender",
             "duplicate", "reordered", "stale")
 
@@ -37,7 +43,8 @@ class Fault:
     every: int | None = None       # repeat period in steps
     src: int | None = None         # drop_link: sender
     dst: int | None = None         # drop_link: receiver
-    agent: int | None = None       # kill / pause / inject
+    agent: int | None = None       # kill / pause / inject: the node id (0 = leader; None = the coordinator)
+    node: str | None = None        # kill / pause / inject: "leader" | "coordinator" | "agent/<i>"
     restart_after: int | None = None
     groups: tuple = ()             # partition: tuple of tuples of node ids
     payloads: tuple = ()
@@ -57,10 +64,52 @@ class Fault:
             return f"drop link {self.src} -> {self.dst}, {span}"
         if self.kind == "partition":
             return f"partition {list(map(list, self.groups))}, {span}"
+        who = node_label(self.node)
         if self.kind == "inject":
-            return f"inject {list(self.payloads)} on agent {self.agent} at {self.rate:g}/s, {span}"
+            return f"inject {list(self.payloads)} on {who} at {self.rate:g}/s, {span}"
         extra = f", restart after {self.restart_after} steps" if self.kind == "kill" and self.restart_after else ""
-        return f"{self.kind} agent {self.agent}, {span}{extra}"
+        return f"{self.kind} {who}, {span}{extra}"
+
+
+def node_name(node_id: int | None) -> str:
+    """The plan's name of a node id: 0 -> "leader", i -> "agent/i", None -> "coordinator"."""
+    return COORDINATOR if node_id is None else LEADER if node_id == 0 else f"agent/{node_id}"
+
+
+def node_label(name: str | None) -> str:
+    """For messages: "agent/2" -> "agent 2"."""
+    return str(name).replace("/", " ")
+
+
+def parse_node(doc: dict, agent_ids: list[int], allow_coordinator: bool, where: str) -> tuple[str, int | None]:
+    """(name, node id) of the node a kill / pause / inject fault names: `node = "leader" |
+    "coordinator" | "agent/<i>"`, or the shorthand `agent = I`. The coordinator has no id
+    (None); the leader is node 0. One clear message for anything else."""
+    has_node, has_agent = "node" in doc, "agent" in doc
+    ok = [LEADER] + ([COORDINATOR] if allow_coordinator else []) + [f"agent/{i}" for i in agent_ids]
+    if has_node and has_agent:
+        raise ScenarioError(f"{where}: give node or agent, not both (node = {doc['node']!r}, agent = {doc['agent']!r})")
+    if has_agent:
+        v = doc["agent"]
+        if isinstance(v, bool) or not isinstance(v, int) or v not in agent_ids:
+            raise ScenarioError(f"{where}: agent = {v!r} must be one of {sorted(agent_ids)} "
+                                f"(or name any node: node = one of {ok})")
+        return f"agent/{v}", v
+    if not has_node:
+        raise ScenarioError(f"{where}: missing node (one of {ok}) or agent (an agent id)")
+    v = doc["node"]
+    if v == LEADER:
+        return LEADER, 0
+    if v == COORDINATOR and allow_coordinator:
+        return COORDINATOR, None
+    if isinstance(v, str) and v.startswith("agent/") and v[6:].isdigit() and int(v[6:]) in agent_ids:
+        return v, int(v[6:])
+    hint = ""
+    if isinstance(v, str) and v.split("/")[0] in ("host", "router"):
+        hint = "; hosts and routers are not nodes of this fleet (partition faults split hosts)"
+    elif v == COORDINATOR:
+        hint = "; the coordinator sends no output samples to inject into"
+    raise ScenarioError(f"{where}: node = {v!r} must be one of {ok}{hint}")
 
 
 @dataclass
@@ -133,7 +182,13 @@ def parse_faults(items: list, agent_ids: list[int], dt: float, source: str = "fa
                 raise ScenarioError(f"{where}: a node appears in two groups of the partition")
             kw["groups"] = tuple(tuple(g) for g in groups)
         elif kind in ("kill", "pause", "inject"):
-            kw["agent"] = agent_key()
+            kw["node"], kw["agent"] = parse_node(doc, list(agent_ids), kind != "inject", where)
+            if kw["node"] == COORDINATOR:
+                if kind == "kill" and doc.get("restart_after") is None:
+                    raise ScenarioError(f"{where}: a kill of the coordinator needs restart_after (seconds): "
+                                        f"nothing else can finish the run; it restarts with --resume")
+                if kind == "pause" and end is None:
+                    raise ScenarioError(f"{where}: a pause of the coordinator needs end (or end_step)")
             if kind == "kill":
                 r = doc.get("restart_after")
                 if r is not None:
@@ -166,7 +221,7 @@ def removed_edges(plan: FaultPlan, k: int) -> set[tuple[int, int]]:
             continue
         if f.kind == "drop_link":
             out.add((f.src, f.dst))
-        elif f.kind in ("kill", "pause"):
+        elif f.kind in ("kill", "pause") and f.agent is not None:     # the coordinator is on no edge
             out.add((f.agent, "*"))
         elif f.kind == "partition":
             for g in f.groups:
@@ -174,6 +229,29 @@ def removed_edges(plan: FaultPlan, k: int) -> set[tuple[int, int]]:
                     if g is not h:
                         out.update((a, b) for a in g for b in h)
     return out
+
+
+def announced_cuts(plan: FaultPlan | None, k: int) -> set[tuple[int, int | str]]:
+    """The edges the coordinator leaves out of step k's assignments, announced ahead like a
+    switch, so that they are absent exactly as planned (lockstep: deterministic): dropped
+    links (sender, receiver), and every edge from the leader (0, "*") while a kill or pause
+    of the leader is active - its outage is the edges from node 0 removed, so the followers
+    neither wait for it nor use it (docs/faults.md). Agents' kills and pauses are not
+    announced: their neighbours see them go by liveliness."""
+    out = set()
+    for f in (plan.faults if plan else ()):
+        if not f.active(k):
+            continue
+        if f.kind == "drop_link":
+            out.add((f.src, f.dst))
+        elif f.kind in ("kill", "pause") and f.agent == 0:
+            out.add((0, "*"))
+    return out
+
+
+def is_cut(cut: set, src: int, dst: int) -> bool:
+    """Whether edge src -> dst is in a set of (sender, receiver | "*") pairs."""
+    return (src, dst) in cut or (src, "*") in cut
 
 
 def experienced_adjacency(adjacency: np.ndarray, ids: list[int], removed: set) -> np.ndarray:

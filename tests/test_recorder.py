@@ -200,9 +200,10 @@ def test_recording_has_run_id_blueprint_timelines_topology_and_events(tmp_path):
     assert any(k == 20 and "link 1->2 down" in t[0] for k, t, _ in texts)
 
 
-def test_pending_samples_are_bounded_and_counted(tmp_path):
-    """Without leader samples the agent samples cannot be joined; the recorder keeps at most
-    max_pending_steps of them per agent, still records y/yhat/u, and says so at close."""
+def test_pending_samples_are_bounded_and_joined_with_the_leader_model_where_its_telemetry_is_missing(tmp_path):
+    """Without leader samples (the leader down) the agent samples wait for at most
+    max_pending_steps per agent; then, and at close, the leader's ground truth comes from its
+    model and x0(0) (shared.exosystem), so e is recorded for every step of every agent."""
     fleet = small_fleet()
     path = tmp_path / "run.rrd"
     rec = FleetRecorder(fleet, "test-run-3", rrd=str(path), batch_steps=50, max_pending_steps=100)
@@ -211,10 +212,16 @@ def test_pending_samples_are_bounded_and_counted(tmp_path):
         rec.add_agent_sample(*args)
         assert all(len(a.late_k) <= 100 for a in rec._agents.values())
     rec.close()
-    assert rec.dropped == 3 * 200
+    assert rec.dropped == 0 and rec.leader_computed == 300
     verify(path)
     got = read_rrd(path)
-    assert len(got["agents/1/y"]) == 300 and "agents/1/e" not in got
+    assert len(got["agents/1/y"]) == 300 and len(got["agents/1/e"]) == 300
+    assert sorted(got["leader/y"]) == list(range(300))
+    x0 = fleet.leader.x_init         # A0d = I in small_fleet: x0[k] = x0(0) for every k
+    for i, k, x, w, _u, _z, _ys, _yd, _yh in samples[::37]:
+        # batched products vs. one sample: a few ulps of O(10) values
+        np.testing.assert_allclose(got[f"agents/{i}/e"][k][0], tracking_error(fleet.agents[i], x, w, x0),
+                                   rtol=0, atol=1e-12)
 
 
 def test_file_and_live_viewer_at_once_get_the_same_data(tmp_path):
