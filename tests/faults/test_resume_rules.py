@@ -1,0 +1,78 @@
+"""The protocol rules of a coordinator taking over a running fleet (coordinator/resume.py),
+of realtime agents past the announced horizon (agent/horizon.py) and of the journal, as
+pure functions: no processes."""
+import msgpack
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from scenario_util import example_path
+from shared.errors import ScenarioError
+from shared.scenario import load_scenario
+from shared.switching import SwitchSchedule
+from agent.horizon import beyond_horizon, due
+from coordinator.faults import plan_assignments
+from coordinator.journal import Journal, read_journal
+from coordinator.resume import lockstep_frontier, next_advance_step, realtime_step, resume_assignments
+
+SC = load_scenario(example_path(1))
+K = 6000
+PLAN = plan_assignments(SwitchSchedule(SC), SC.agent_ids, K, None)
+
+
+def _in_force_at(i, m):
+    return [e for e in PLAN[i] if e[0] <= m][-1]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, K - 1), min_size=3, max_size=3))
+def test_resume_announces_exactly_what_is_in_force_and_everything_after_it(ms):
+    next_m = dict(zip(SC.agent_ids, ms))
+    in_force, todo = resume_assignments(PLAN, next_m)
+    assert len(in_force) == len(SC.agent_ids)          # Example 1: every agent has an entry at step 0
+    for s, i, g, nb in in_force:
+        assert (s, g, nb) == _in_force_at(i, next_m[i])
+    for i in SC.agent_ids:
+        # what a fresh coordinator would announce from m_i on = in force + todo (nothing lost or doubled)
+        mine = [(s, g, nb) for s, ii, g, nb in in_force + todo if ii == i]
+        assert mine == [_in_force_at(i, next_m[i])] + [e for e in PLAN[i] if e[0] > next_m[i]]
+    assert todo == sorted(todo, key=lambda t: (t[0], t[1]))
+
+
+def test_resume_of_an_agent_before_its_first_assignment_announces_it_ahead():
+    plan = {1: [(5, "g", ((0, 1.0),))], 2: [(0, "g", ())]}
+    in_force, todo = resume_assignments(plan, {1: 3, 2: 3})
+    assert in_force == [(0, 2, "g", ())] and todo == [(5, 1, "g", ((0, 1.0),))]
+
+
+def test_next_step_frontier_and_the_realtime_clock():
+    assert next_advance_step(99, 0) == 100 and next_advance_step(99, 2) == 98
+    assert lockstep_frontier({0: 40, 1: 38, 2: 45, 3: 50}, live=[0, 1, 2]) == 38
+    assert lockstep_frontier({}, live=[1]) == -1
+    # t0 = 100 s, dt = 10 ms: at 100.0349 s the deadline of step 3 has passed, step 4 is next
+    assert realtime_step(100.0, 100.0349, 0.01) == 4 and realtime_step(100.0, 99.0, 0.01) == 0
+
+
+def test_a_realtime_agent_follows_what_was_announced_and_holds_it_past_the_horizon():
+    assert due([10, 20, 30], 9) == 0 and due([10, 20, 30], 20) == 2 and due([], 5) == 0
+    assert not beyond_horizon(120, 120) and beyond_horizon(121, 120)
+    assert not beyond_horizon(10**9, None)          # lockstep: no horizon, the grant bounds
+
+
+def test_the_journal_keeps_every_whole_record_and_drops_a_torn_last_one(tmp_path):
+    p = tmp_path / "co.journal"
+    j = Journal(str(p))
+    j.append("start", {"t0": 1.5, "mode": "realtime"})
+    for k in range(100):
+        j.append("tel", k % 4, bytes([k]) * 50)
+    j.close()
+    Journal(str(p), resume=True).append("fault", b"x")          # a resumed coordinator appends
+    with open(p, "ab") as fh:
+        fh.write(msgpack.packb(["tel", 1, b"y" * 500])[:37])     # killed mid-write
+    recs = read_journal(str(p))
+    assert len(recs) == 102 and recs[0] == ["start", {"t0": 1.5, "mode": "realtime"}]
+    assert recs[50] == ["tel", 49 % 4, bytes([49]) * 50] and recs[-1] == ["fault", b"x"]
+    with pytest.raises(ScenarioError, match="not found"):
+        read_journal(str(tmp_path / "none"))
+    (tmp_path / "bad").write_bytes(msgpack.packb(5))
+    with pytest.raises(ScenarioError, match="not a journal record"):
+        read_journal(str(tmp_path / "bad"))
