@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import ScenarioError
+from .scenario import node_index
 
 KINDS = ("drop_link", "partition", "kill", "pause", "inject")
 LEADER, COORDINATOR = "leader", "coordinator"
@@ -258,7 +259,7 @@ def experienced_adjacency(adjacency: np.ndarray, ids: list[int], removed: set) -
     if not removed:
         return adjacency
     A = adjacency.copy()
-    index = {0: 0, **{aid: j + 1 for j, aid in enumerate(ids)}}
+    index = node_index(ids)
     for src, dst in removed:
         if dst == "*":
             A[:, index[src]] = 0.0
