@@ -24,7 +24,7 @@ from agent.zenoh_io import add_zenoh_args
 
 T_OUT, T_ASSIGN, T_CLOCK, T_LV = range(4)
 PROGRESS_EVERY = 0.02        # s between two unforced PROGRESS messages
-DEFAULT_WAIT = 30.0          # s to wait for the coordinator (bundle, start, rejoin)
+DEFAULT_WAIT = 30.0          # s to wait for the coordinator (bundle, start, rejoin; and a lost one)
 
 
 class Node:
@@ -49,6 +49,10 @@ class Node:
         self.out_edges: set[tuple[int, int]] = set()   # (dst, switch step) tokens seen
         self.done = -1                                  # last completed step
         self.rejoin_to: int | None = None               # coordinator: "continue at step J"
+        self.horizon: int | None = None                 # realtime: the schedule is announced through here
+        # a lost coordinator is waited for this long before a lockstep node gives up (--wait):
+        # `cornet coordinator --resume` takes the fleet over meanwhile (docs/faults.md)
+        self.coordinator_wait = DEFAULT_WAIT
         self._last_progress = 0.0
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
         self.cc = cc
@@ -94,6 +98,9 @@ class Node:
             self.started = True
         elif cmd == "stop":
             self.stopped = True
+        elif cmd == "horizon":
+            if self.horizon is None or msg.step > self.horizon:
+                self.horizon = msg.step
         elif cmd == "rejoin" and isinstance(val, dict):
             n, J = val.get("agent"), val.get("step")
             if type(n) is not int or type(J) is not int:
@@ -170,7 +177,9 @@ class Node:
         self._wait_until(lambda: self.started, wait, "start")
 
     def wait_grant(self, k: int, timeout: float) -> bool:
-        """Lockstep: block until the coordinator grants step k. False on stop / lost coordinator."""
+        """Lockstep: block until the coordinator grants step k. False on stop, after `timeout`
+        s without a grant from a coordinator that is alive, or after `coordinator_wait` s
+        (--wait) without one: a lost coordinator may be resumed (docs/faults.md)."""
         t_last = time.monotonic()
         self.progress(force=True)
         while self.grant < k:
@@ -186,20 +195,32 @@ class Node:
             now = time.monotonic()
             if self.grant != g:
                 t_last = now
-            elif now - t_last > timeout:
+            elif now - t_last > (timeout if self.coordinator_alive else max(timeout, self.coordinator_wait)):
                 return False
         return True
 
     def finish(self, wait: float) -> None:
+        """Report (REPORT, repeated) until the coordinator says stop, for at most `wait` s
+        while it is alive; while it is gone, for up to `coordinator_wait` s (a resumed
+        coordinator still needs the report)."""
         body = self._body()
         self.progress(force=True)
         pub = self.s.declare_publisher(self.keys.report(self.id))
-        deadline = time.monotonic() + wait
-        last = 0.0
-        while not self.stopped and time.monotonic() < deadline and self.coordinator_alive:
-            if time.monotonic() - last > 0.2:     # repeated until the coordinator says stop
+        now = time.monotonic()
+        deadline, gone_since, last = now + wait, None, 0.0
+        while not self.stopped:
+            now = time.monotonic()
+            if self.coordinator_alive:
+                gone_since = None
+                if now > deadline:
+                    break
+            else:
+                gone_since = gone_since or now
+                if now - gone_since > self.coordinator_wait:
+                    break
+            if now - last > 0.2:     # repeated until the coordinator says stop
                 pub.put(wire.encode(wire.REPORT, self.id, self.done, body))
-                last = time.monotonic()
+                last = now
             self.pump(0.05)
 
     def realtime_clock(self):

@@ -12,7 +12,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from shared.errors import ScenarioError
-from shared.faults import FaultPlan, parse_faults
+from shared.faults import FaultPlan, announced_cuts, is_cut, parse_faults
 
 HOLD_TIMEOUTS = 3      # lockstep: a fault hold is released after this many --timeout
 
@@ -41,14 +41,21 @@ def occurrences(f, K: int) -> list[tuple[int, int | None]]:
     return out
 
 
+def announced(f) -> bool:
+    """Whether a fault is enacted by the assignments (shared.faults.announced_cuts): a
+    dropped link, and a kill or pause of the leader (its edges left out over the outage)."""
+    return f.kind == "drop_link" or (f.kind in ("kill", "pause") and f.agent == 0)
+
+
 def plan_assignments(schedule, ids, K: int, plan: FaultPlan | None):
     """Per agent, [(s, graph, neighbours)] at every step where its in-neighbour set changes:
-    the switching signal's, with the edges of active drop_link faults left out (a dropped
-    link is an assignment change, announced ahead like a switch)."""
-    drops = plan.of_kind("drop_link") if plan else []
+    the switching signal's, with the edges the plan cuts left out (`announced_cuts`: a
+    dropped link, the leader's edges while it is down) - an assignment change, announced
+    ahead like a switch, so that the cut is exact in lockstep."""
+    cuts = [f for f in (plan.faults if plan else []) if announced(f)]
     steps = {s: g for s, g in schedule.switch_steps(K)}
     cands = set(steps)
-    for f in drops:
+    for f in cuts:
         for a, b in occurrences(f, K):
             cands.add(a)
             if b is not None and b < K:
@@ -56,9 +63,9 @@ def plan_assignments(schedule, ids, K: int, plan: FaultPlan | None):
     out = {i: [] for i in ids}
     for s in sorted(cands):
         g = schedule.graph_at(s)
-        cut = {(f.src, f.dst) for f in drops if f.active(s)}
+        cut = announced_cuts(plan, s)
         for i in ids:
-            nb = tuple((j, a) for j, a in schedule.neighbours_in_graph(g, i) if (j, i) not in cut)
+            nb = tuple((j, a) for j, a in schedule.neighbours_in_graph(g, i) if not is_cut(cut, j, i))
             if not out[i] or out[i][-1][2] != nb:
                 out[i].append((s, g, nb))
     return out
@@ -98,14 +105,19 @@ class FaultBook:
         self.lost: dict[int, list] = {}             # node -> [(wall t, last step)] losses
         self.back: dict[int, list] = {}             # node -> [(wall t, rejoin step J)]
         self.rejoined_at: dict[int, list] = {}      # node -> [(wall t, step)] first progress >= J
+        self.resumed: list[tuple[float, int]] = []  # (wall t, step) a resumed coordinator took over
 
     @property
     def planned_losses(self) -> set[int]:
-        """Agents a kill / pause of the plan takes down: lost for good is expected of them."""
+        """Nodes a kill / pause of the plan takes down (0: the leader): lost is expected of them."""
         return {f.agent for f in (self.plan.of_kind("kill", "pause") if self.plan else [])}
 
-    def injector_event(self, doc: dict) -> str:
-        """Record what the injector reports; the text to log."""
+    def injector_event(self, doc: dict) -> str | None:
+        """Record what the injector reports; the text to log (None: a report already had,
+        as the injector sends its whole log again to a resumed coordinator)."""
+        if any(d.get("i") == doc.get("i") and d.get("ev") == doc.get("ev") and d.get("t") == doc.get("t")
+               for d in self.injected):
+            return None
         self.injected.append(doc)
         faults = self.plan.faults if self.plan else []
         f = faults[doc["i"]] if 0 <= doc["i"] < len(faults) else None
@@ -122,20 +134,33 @@ class FaultBook:
             out.append((step, self.plan.faults[idx], ev))
         return out
 
+    def _reported(self, f, ev: str, n: int) -> bool:
+        """Whether the injector has reported the n-th occurrence of fault f's `ev`."""
+        return sum(1 for d in self.injected if d.get("i") == f.index and d.get("ev") == ev) > n
+
     def hold(self, frontier: int, died) -> int | None:
         """Lockstep runs faster than an injector can act, so a kill or pause happens where the
         plan says only if the fleet waits for it: grant nothing past a fault's start step until
         the injector reports it enacted, and (kill with restart_after, pause) nothing past its
-        end step until the agent is back; it rejoins at the next step. A hold the fleet has
-        waited at for 3 x --timeout s is released (WARN), so nothing hangs. None: no hold."""
+        end step until the agent is back; it rejoins at the next step. The leader's outage is
+        announced (its edges are out of the assignments over [start, end)), so it must be back
+        *at* its end step: nothing past end - 1 until the injector reports the end and the
+        leader is not lost; it rejoins at end exactly. A hold the fleet has waited at for
+        3 x --timeout s is released (WARN), so nothing hangs. None: no hold."""
         g = None
         for f, n, a, b in self.holds:
-            started = sum(1 for d in self.injected if d.get("i") == f.index and d.get("ev") == "start") > n
+            started = self._reported(f, "start", n)
             if not started:
                 if self._waited_out(("start", f.index, n), frontier >= a, f"fault {f.index + 1} to start at step {a}"):
                     continue
                 g = a if g is None else min(g, a)
-            elif b is not None and b < self.K and f.agent in died and frontier <= b:
+            elif f.agent == 0 and b is not None and b < self.K and frontier <= b - 1:
+                if self._reported(f, "end", n) and 0 not in died:
+                    continue
+                if self._waited_out(("end", f.index, n), frontier >= b - 1, f"the leader back at step {b}"):
+                    continue
+                g = b - 1 if g is None else min(g, b - 1)
+            elif f.agent is not None and b is not None and b < self.K and f.agent in died and frontier <= b:
                 if self._waited_out(("end", f.index, n), frontier >= b, f"agent {f.agent} back at step {b}"):
                     continue
                 g = b if g is None else min(g, b)

@@ -7,16 +7,26 @@ and the coordinator's bookkeeping are coordinator/faults.py. Who enacts what:
                 announced ahead like a switch, so the receiver undeclares its subscription
                 exactly from step `start` (deterministic in lockstep) - `plan_assignments`
     kill        this injector (in the `cornet run` process, which owns the children):
-                SIGKILL when the agent has completed step `start`; the agent is started
-                again with --rejoin once the fleet has reached step `end` (restart_after)
+                SIGKILL when the node has completed step `start`; an agent or the leader is
+                started again with --rejoin, the coordinator with --resume, once the fleet
+                has reached step `end` (restart_after)
     pause       SIGSTOP at `start`, SIGCONT once the fleet has reached `end`
+
+    "The fleet has reached step end", lockstep: for an agent, its least PROGRESS over the
+    nodes not down; for the leader, end - 1 (the coordinator holds the fleet there: the
+    leader rejoins at end exactly) and the outage has lasted (end - start) dt of wall time;
+    for the coordinator, (end - start) dt of wall time only - without a coordinator a
+    lockstep fleet stands still. Realtime: the run's epoch, for every node.
     inject      this injector's own Zenoh session is the rogue: bad samples on the agent's
                 output key at `rate` per second while the fault is active (`bad_payloads`)
     partition   transport level, needs network namespaces (deploy/, tests/faults/test_partition.py)
 
 The injector tells the coordinator what it did, when (wall clock), on the key
 cornet/<fleet>/faults (msgpack map); the coordinator logs it, times the liveliness
-detection against it and puts it in the run summary. Steps are taken from the nodes'
+detection against it and puts it in the run summary. It watches the coordinator's
+liveliness token too: its loss and return during a coordinator fault are reported
+("lost", "back"), and a coordinator that appears gets the whole log again (a resumed one
+missed what was sent while it was down; reports are told apart by (fault, event, time)). Steps are taken from the nodes'
 PROGRESS (lockstep) or from the run's epoch (realtime).
 """
 from __future__ import annotations
@@ -29,6 +39,7 @@ import time
 
 import msgpack
 import numpy as np
+import zenoh
 
 from shared import wire
 from shared.faults import FaultPlan
@@ -74,9 +85,10 @@ def bad_payloads(kind: str, node: int, k: int, p2: int, rng: random.Random, genu
 class FaultInjector:
     """Enacts kill / pause / inject faults of a plan on the children of `cornet run`.
 
-    `procs` maps agent id -> object with .p (Popen); `restart(aid)` starts the agent again
-    (with --rejoin) and returns the new object. Runs in a thread; `stop()` resumes any
-    paused child so that the fleet can be stopped."""
+    `procs` maps a node name of the plan ("leader", "coordinator", "agent/<i>") -> object
+    with .p (Popen); `restart(name)` starts the node again (--rejoin; the coordinator
+    --resume) and returns the new object. Runs in a thread; `stop()` resumes any paused
+    child so that the fleet can be stopped."""
 
     def __init__(self, session, keys: FleetKeys, plan: FaultPlan, K: int, ids, p2: int, procs: dict,
                  restart, mode: str, seed: int = 0):
@@ -92,10 +104,15 @@ class FaultInjector:
         self.sent = 0
         self.genuine: dict[int, list[bytes]] = {}
         self._stop = threading.Event()
-        self._down: set[int] = set()              # agents a kill / pause fault has taken down
+        self._down: set[str] = set()              # nodes (plan names) a kill / pause fault has taken down
+        self._started_at: dict[tuple, float] = {}  # (fault, occurrence start) -> wall t of the start
+        self._co_seen: list[tuple[bool, float]] = []   # coordinator token (put?, wall t), from the callback
         self._pub = session.declare_publisher(keys.faults)
         self._subs = [session.declare_subscriber(keys.progress_all, self._on_progress),
-                      session.declare_subscriber(keys.clock, self._on_clock)]
+                      session.declare_subscriber(keys.clock, self._on_clock),
+                      session.liveliness().declare_subscriber(
+                          keys.alive("coordinator"),
+                          lambda smp: self._co_seen.append((smp.kind == zenoh.SampleKind.PUT, time.time())))]
         self._out_pubs = {}
         for f in plan.of_kind("inject"):
             a = f.agent
@@ -134,8 +151,11 @@ class FaultInjector:
             msg = wire.decode_clock(smp.payload.to_bytes())
         except wire.Invalid:
             return
-        if msg.cmd == "start" and isinstance(msg.arg, dict) and msg.arg.get("t0") and self.t0 is None:
-            self.t0, self.dt = float(msg.arg["t0"]), float(msg.arg["dt"])
+        if msg.cmd == "start" and isinstance(msg.arg, dict):
+            if self.dt is None and isinstance(msg.arg.get("dt"), float):
+                self.dt = float(msg.arg["dt"])
+            if msg.arg.get("t0") and self.t0 is None:
+                self.t0, self.dt = float(msg.arg["t0"]), float(msg.arg["dt"])
 
     # ------------------------------------------------------------------ step
     def step_of(self, agent: int | None = None) -> int:
@@ -145,14 +165,36 @@ class FaultInjector:
             return -1 if self.t0 is None else int((time.time() - self.t0) / self.dt)
         if agent is not None:
             return self.progress[agent]
-        down = {f.agent for f in self.plan.of_kind("kill", "pause") if f.agent in self._down}
+        down = {f.agent for f in self.plan.of_kind("kill", "pause") if f.node in self._down}
         vals = [v for n, v in self.progress.items() if n not in down]
         return min(vals) if vals else -1
 
-    def _emit(self, f, ev: str, k: int, **extra) -> None:
-        doc = {"i": f.index, "ev": ev, "t": time.time(), "k": int(k), **extra}
+    def _emit(self, f, ev: str, k: int, t: float | None = None, **extra) -> None:
+        doc = {"i": f.index, "ev": ev, "t": time.time() if t is None else t, "k": int(k), **extra}
         self.log.append(doc)
         best_effort("telling the coordinator of a fault event", self._pub.put, msgpack.packb(doc))
+
+    def end_due(self, f, a: int, b: int) -> bool:
+        """Whether the occurrence [a, b) of kill / pause fault f is over (module doc)."""
+        if self.mode == "realtime" or f.agent not in (0, None):
+            return self.step_of() >= b
+        t = self._started_at.get((f.index, a))
+        lasted = t is not None and self.dt is not None and time.time() - t >= (b - a) * self.dt
+        return lasted and (f.agent is None or self.step_of() >= b - 1)
+
+    def _coordinator_seen(self) -> None:
+        """Report the coordinator's token going / coming back during a coordinator fault;
+        give a coordinator that appears the whole log again."""
+        while self._co_seen:
+            put, t = self._co_seen.pop(0)
+            f = self._co_fault
+            if f is not None:
+                self._emit(f, "back" if put else "lost", self.step_of(), t=t)
+                if put and f.node not in self._down:
+                    self._co_fault = None
+            if put:
+                for doc in list(self.log):
+                    best_effort("sending the fault log again", self._pub.put, msgpack.packb(doc))
 
     # ------------------------------------------------------------------ loop
     def start(self) -> None:
@@ -168,26 +210,35 @@ class FaultInjector:
                 pass
         self.paused.clear()
 
+    _co_fault = None          # the coordinator fault under way: down, or restarted and not seen back
+
     def _run(self) -> None:
-        todo = []      # (step, order, fault, "start"|"end", occurrence end)
+        todo = []      # (step, order, fault, "start"|"end", occurrence start)
         for f in self.plan.faults:
             if f.kind not in ("kill", "pause", "inject"):
                 continue
             for a, b in occurrences(f, self.K):
-                todo.append((a, 0, f, "start"))
+                todo.append((a, 0, f, "start", a))
                 if b is not None and b < self.K:
-                    todo.append((b, 1, f, "end"))
+                    todo.append((b, 1, f, "end", a))
         todo.sort(key=lambda t: (t[0], t[1]))
         active_inject: list = []
         next_inject = 0.0
         while not self._stop.is_set():
+            self._coordinator_seen()
             while todo:
-                k_at, _, f, ev = todo[0]
-                # a fault starts when its agent has done the step; ends when the fleet has
-                k = self.step_of(f.agent if ev == "start" else None)
-                if k < k_at:
+                k_at, _, f, ev, a = todo[0]
+                # a fault starts when its node has done the step; ends when the fleet has
+                # (kill / pause: `end_due`)
+                if ev == "end" and f.kind != "inject":
+                    if not self.end_due(f, a, k_at):
+                        break
+                elif self.step_of(f.agent if ev == "start" else None) < k_at:
                     break
+                k = self.step_of(f.agent if ev == "start" else None)
                 todo.pop(0)
+                if ev == "start":
+                    self._started_at[(f.index, a)] = time.time()
                 try:
                     self._enact(f, ev, k, active_inject)
                 except Exception as exc:     # never let the injector take the run down
@@ -212,27 +263,32 @@ class FaultInjector:
                 active_inject.remove(f)
             self._emit(f, ev, k, sent=self.sent)
             return
-        ch = self.procs[f.agent]
+        ch = self.procs[f.node]
         pid = ch.p.pid
         if f.kind == "kill":
             if ev == "start":
                 self._emit(f, "start", k, pid=pid)
+                if f.agent is None:
+                    self._co_fault = f
                 self.expected_exit.add(pid)
-                self._down.add(f.agent)
+                self._down.add(f.node)
                 os.kill(pid, signal.SIGKILL)
             elif f.restart_after is not None or f.end is not None:
-                new = self.restart_fn(f.agent)
-                self.procs[f.agent] = new
-                self._down.discard(f.agent)
-                self._emit(f, "end", k, pid=new.p.pid, text="restarted with --rejoin")
+                new = self.restart_fn(f.node)
+                self.procs[f.node] = new
+                self._down.discard(f.node)
+                self._emit(f, "end", k, pid=new.p.pid,
+                           text="restarted with --resume" if f.agent is None else "restarted with --rejoin")
         else:   # pause
             if ev == "start":
                 self._emit(f, "start", k, pid=pid)
-                self._down.add(f.agent)
+                if f.agent is None:
+                    self._co_fault = f
+                self._down.add(f.node)
                 self.paused.add(pid)
                 os.kill(pid, signal.SIGSTOP)
             else:
                 os.kill(pid, signal.SIGCONT)
                 self.paused.discard(pid)
-                self._down.discard(f.agent)
+                self._down.discard(f.node)
                 self._emit(f, "end", k, pid=pid)

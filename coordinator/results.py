@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from shared.faults import node_label
 from shared.metrics import error_metrics
 
 
@@ -22,7 +23,7 @@ def run_results(co, wall: float) -> dict:
         u = tel.U[i][both] if both.any() else np.zeros((0, b.m))
         row = error_metrics(co.dt, E[i], u)
         c = co.reports.get(i) or co.counters.get(i) or {}
-        for key in ("received", "invalid", "stale", "late", "overruns", "timeouts", "absent_dead", "rejoins"):
+        for key in ("received", "invalid", "stale", "late", "overruns", "timeouts", "absent_dead", "rejoins", "held"):
             row[key] = int(c.get(key, 0))
         row["invalid_by_reason"] = c.get("invalid_by_reason", {})
         for key in tot:
@@ -37,7 +38,9 @@ def run_results(co, wall: float) -> dict:
         extra = {"faults": fault_report(co.book, agents), "theory": theory(co, E)}
     return {**extra, "scenario": co.sc.name, "mode": co.mode, "dt": co.dt, "duration": co.K * co.dt,
             "steps": co.K, "agents": agents,
-            "leader": {"steps": int(tel.have[0].sum()), "overruns": int(lc.get("overruns", 0))},
+            "leader": {"steps": int(tel.have[0].sum()), "overruns": int(lc.get("overruns", 0)),
+                       "computed_steps": int(tel.computed0.sum())},
+            "resumed": [{"t": t, "step": k} for t, k in co.book.resumed],
             "steps_per_s": (co.K / wall) if wall > 0 else None, "wall_s": wall,
             "invalid": tot["invalid"], "stale": tot["stale"], "late": tot["late"], "overruns": tot["overruns"],
             "late_switches": co.late_switches, "coordinator_invalid": co.invalid,
@@ -63,6 +66,8 @@ def fault_report(book, agents: dict) -> list[dict]:
                              + " (announced ahead as an assignment; the receiver's subscription removed)")
             if f.end is not None:
                 row["recovered_at"] = 0.0
+        elif f.kind in ("kill", "pause") and f.agent is None and st is not None:
+            row.update(_coordinator_row(book, f, st, en))
         elif f.kind in ("kill", "pause") and st is not None:
             lost = [t for t, _ in book.lost.get(f.agent, []) if t >= st["t"] - 0.05]
             if lost:
@@ -72,7 +77,7 @@ def fault_report(book, agents: dict) -> list[dict]:
             if back:
                 row["recovered_at"] = round(back[0][0] - en["t"], 4)
             a = agents.get(str(f.agent), {})
-            row["effect"] = (f"agent {f.agent} {'killed' if f.kind == 'kill' else 'paused'} at step {st.get('k')}"
+            row["effect"] = (f"{node_label(f.node)} {'killed' if f.kind == 'kill' else 'paused'} at step {st.get('k')}"
                              + (f", lost by liveliness after {row['detected_at']:.3f} s" if lost else
                                 ", not seen lost by liveliness")
                              + (f"; rejoined at step {rj[0]}" if rj else ("; did not come back" if en is None
@@ -87,12 +92,33 @@ def fault_report(book, agents: dict) -> list[dict]:
             sent = en.get("sent") if en else None
             row["detected_at"] = 0.0 if bad else None
             row["recovered_at"] = 0.0 if en else None
-            row["effect"] = (f"bad samples on agent {f.agent}'s output key"
+            row["effect"] = (f"bad samples on {node_label(f.node)}'s output key"
                              + (f" ({sent} sent)" if sent is not None else "")
                              + f"; dropped by the receivers, by reason: {bad}")
         elif f.kind == "partition":
             row["effect"] = "transport-level; enacted by the network-namespace tooling, not by cornet run"
         out.append(row)
+    return out
+
+
+def _coordinator_row(book, f, st: dict, en: dict | None) -> dict:
+    """Detection: the injector seeing the coordinator's liveliness token go (as every node
+    does); recovery: from the restart (kill; `--resume`) or SIGCONT (pause) to the
+    coordinator having taken the fleet over again (its first grant or announcement)."""
+    ev = lambda name: [d for d in book.injected if d.get("i") == f.index and d.get("ev") == name]
+    lost, back = ev("lost"), ev("back")
+    out = {"detected_at": round(lost[0]["t"] - st["t"], 4) if lost else None, "recovered_at": None}
+    took = [(t, k) for t, k in book.resumed if en is not None and t >= en["t"]]
+    if took:
+        out["recovered_at"] = round(took[0][0] - en["t"], 4)
+    elif back and en is not None:
+        out["recovered_at"] = round(max(0.0, back[-1]["t"] - en["t"]), 4)
+    out["effect"] = (f"coordinator {'killed' if f.kind == 'kill' else 'paused'} at step {st.get('k')}"
+                     + (f", its token gone after {out['detected_at']:.3f} s" if lost else "")
+                     + (f"; resumed (--resume), took the fleet over at step {took[0][1]}" if took else
+                        "; back" if back else "; not back")
+                     + "; no edge removed (lockstep: the fleet waited; realtime: the agents followed "
+                       "the announced schedule)")
     return out
 
 

@@ -3,7 +3,9 @@
 Every array is allocated at construction (K steps, NaN until the step's row arrives), so
 nothing appears lazily: `add` stores a batch (shared/wire.py TelemetryBatch) and feeds the
 recorder; `tracking_errors` fills e_i[k] = Ds x_i + Dw w_i + D0 x0 (agent.plant.tracking_error)
-for every step whose agent and leader rows are both in.
+for every step whose agent row is in. The leader's row of a step whose telemetry never came
+(the leader down, or its samples lost) is its exact state from its model and x0(0)
+(`fill_leader`, shared/exosystem.py), so e_i covers every step an agent ran.
 """
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ class TelemetryStore:
         self.E = {i: np.full((K, A[i].Ds.shape[0]), np.nan) for i in ids}
         self.X0 = np.full((K, fleet.leader.A0d.shape[0]), np.nan)
         self.have = {n: np.zeros(K, bool) for n in [LEADER_ID] + ids}
+        self.computed0 = np.zeros(K, bool)       # x0 of these steps from the model, not telemetry
         self.dims = {i: (A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2, A[i].p2) for i in ids}
 
     def add(self, nid: int, data: bytes) -> None:
@@ -54,11 +57,27 @@ class TelemetryStore:
                 self.rec.add_agent_sample(nid, k, *v)
 
     def both(self, i: int) -> np.ndarray:
-        """Steps whose rows of agent i and of the leader are both in."""
-        return self.have[i] & self.have[LEADER_ID]
+        """Steps whose rows of agent i and of the leader (telemetry or model) are both in."""
+        return self.have[i] & (self.have[LEADER_ID] | self.computed0)
+
+    def fill_leader(self) -> int:
+        """x0 of every step some agent ran but whose leader telemetry is missing, from the
+        leader's model (bit-identical to what the leader would have sent). Returns the count."""
+        from shared.exosystem import LeaderTrajectory
+        need = np.zeros(self.K, bool)
+        for i in self.ids:
+            need |= self.have[i]
+        need &= ~self.have[LEADER_ID] & ~self.computed0
+        ks = np.flatnonzero(need)
+        if len(ks):
+            L = self.fleet.leader
+            self.X0[ks] = LeaderTrajectory(L.A0d, L.x_init).states(ks)
+            self.computed0[ks] = True
+        return len(ks)
 
     def tracking_errors(self) -> dict[int, np.ndarray]:
-        """e_i by step (NaN where a row is missing), into self.E; returns it."""
+        """e_i by step (NaN where the agent's row is missing), into self.E; returns it."""
+        self.fill_leader()
         for i in self.ids:
             b, e = self.fleet.agents[i], self.E[i]
             for k in np.flatnonzero(self.both(i)):

@@ -24,7 +24,7 @@ OUT = 1            # agent: y_d, yhat | leader: y_d0, b""
 TELEM_AGENT = 2    # a batch of rows [x, w, u, z, y_s, y_d, yhat] (ground truth for the recorder)
 TELEM_LEADER = 3   # a batch of rows [x0]
 ASSIGN = 4         # graph name, [[node, weight], ...] valid for steps m >= step
-CLOCK = 5          # command ("grant" | "start" | "stop"), argument
+CLOCK = 5          # command ("grant" | "start" | "stop" | "rejoin" | "horizon"), argument
 PROGRESS = 6       # counters dict; step = last completed step
 EDGES = 7          # [dst, ...]: agents whose subscriber to the sender's output is confirmed
 REPORT = 8         # final counters dict; step = last completed step
@@ -182,8 +182,9 @@ def decode_assign(data: bytes) -> tuple[int, str, tuple[tuple[int, float], ...]]
 
 
 class Clock(NamedTuple):
-    """A CLOCK message from the coordinator: `cmd` ("grant" | "start" | "stop" | "rejoin")
-    at step `step` (a grant: the last step granted), with its argument `arg`."""
+    """A CLOCK message from the coordinator: `cmd` ("grant" | "start" | "stop" | "rejoin" |
+    "horizon") at step `step` (a grant: the last step granted; a horizon: the realtime
+    schedule is announced through this step), with its argument `arg`."""
     step: int
     cmd: Any
     arg: Any
