@@ -73,6 +73,15 @@ def make_config(args: argparse.Namespace) -> zenoh.Config:
     return conf
 
 
+def with_timestamping(conf: zenoh.Config) -> zenoh.Config:
+    """Timestamps on this session's samples (Zenoh's `timestamping/enabled`), unless the
+    config says otherwise: what an advanced publisher's cache needs (the telemetry of a
+    node, fetched again by a resumed coordinator, docs/faults.md)."""
+    if isinstance(json.loads(conf.get_json("timestamping/enabled") or "null"), (dict, type(None))):
+        conf.insert_json5("timestamping/enabled", "true")
+    return conf
+
+
 def zenoh_argv(mode: str = "peer", connect=(), listen=(), config: str | None = None,
                no_multicast: bool = True, cfg=()) -> list[str]:
     """The inverse of add_zenoh_args, for spawning child processes."""

@@ -2,10 +2,12 @@
 liveliness detection time, the recovery time and max |e_i| after recovery, measured on
 Example 1 with a 500 ms lease.
 
-    python bench/bench_faults.py [--duration 40] [--json]
+    python bench/bench_faults.py [--duration 40] [--json] [--only leader coordinator ...]
 
-detection: from the injector's SIGKILL / SIGSTOP to the coordinator seeing the token go;
-recovery: from the restart / SIGCONT to the node reporting a step >= its rejoin step;
+detection: from the injector's SIGKILL / SIGSTOP to the coordinator seeing the token go
+(the coordinator's own: to the injector seeing its token go, as every node does);
+recovery: from the restart / SIGCONT to the node reporting a step >= its rejoin step (the
+coordinator: to the resumed coordinator having taken the fleet over);
 max |e_i| after recovery: over every agent, the last 10 s of the run (faults end by 10 s).
 """
 from __future__ import annotations
@@ -29,6 +31,10 @@ PLANS = {
     "drop_link 2 -> 1 (2 s)": [{"kind": "drop_link", "from": 2, "to": 1, "start": 5.0, "end": 7.0}],
     "inject (agent 2, 200/s, all kinds, 8 s)": [{"kind": "inject", "agent": 2, "start": 1.0, "end": 9.0,
                                                    "rate": 200}],
+    "kill + restart (leader, 1 s)": [{"kind": "kill", "node": "leader", "start": 2.0, "restart_after": 1.0}],
+    "pause (leader, 1 s)": [{"kind": "pause", "node": "leader", "start": 5.0, "end": 6.0}],
+    "kill + --resume (coordinator, 1 s)": [{"kind": "kill", "node": "coordinator", "start": 3.0,
+                                            "restart_after": 1.0}],
 }
 
 
@@ -53,10 +59,13 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=40.0)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--only", nargs="+", metavar="WORD", help="only the faults whose name contains a WORD")
     args = ap.parse_args()
     rows = []
     for mode in ("lockstep", "realtime"):
         for name, faults in PLANS.items():
+            if args.only and not any(w in name for w in args.only):
+                continue
             doc = run(mode, faults, args.duration)
             f = doc["faults"][0]
             rows.append({"fault": name, "mode": mode, "detected_s": f["detected_at"], "recovered_s": f["recovered_at"],

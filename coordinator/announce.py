@@ -8,6 +8,8 @@ has reported (i, s), or i itself is not alive (`first_unconfirmed`, docs/runtime
 """
 from __future__ import annotations
 
+from coordinator.resume import resume_assignments
+
 Assignment = tuple[int, int, str, tuple]       # (first step s, agent i, graph, ((j, a_ij), ...))
 
 
@@ -69,3 +71,15 @@ class Announcements:
                     if ii == n and s > J:
                         self.send(n, s, gg, nbb)
         self.confirmed -= {(s, i) for (s, i, g, nb) in self.announced if s > J and any(j == n for j, _ in nb)}
+
+    def resume(self, next_m: dict) -> int:
+        """A coordinator taking over a running fleet (`cornet coordinator --resume`): each
+        agent gets the assignment in force at the step of its next advance again, counted
+        confirmed (the fleet is past it), and everything after it is announced ahead as
+        usual (coordinator/resume.py). Returns how many were announced again."""
+        in_force, todo = resume_assignments(self.plan, next_m)
+        for s, i, g, nb in in_force:
+            self._announce(s, i, g, nb)
+            self.confirmed.add((s, i))
+        self.todo, self.next_todo = todo, 0
+        return len(in_force)

@@ -76,3 +76,18 @@ def test_the_journal_keeps_every_whole_record_and_drops_a_torn_last_one(tmp_path
     (tmp_path / "bad").write_bytes(msgpack.packb(5))
     with pytest.raises(ScenarioError, match="not a journal record"):
         read_journal(str(tmp_path / "bad"))
+
+
+def test_announcements_of_a_resumed_coordinator_confirm_what_is_in_force_and_announce_the_rest_ahead():
+    from coordinator.announce import Announcements
+    sent = []
+    ann = Announcements(PLAN, SC.agent_ids, lambda i, s, g, nb: sent.append((s, i, g, nb)))
+    # 7 s into Example 1: g2 since 6 s, g3 from 12 s; entries only where an agent's
+    # neighbours change (agent 3 hears agent 2 in g1, g2 and g3 alike)
+    next_m = {1: 700, 2: 699, 3: 700}
+    assert ann.resume(next_m) == 3
+    assert sorted((s, i, g) for s, i, g, _ in sent) == [(0, 3, "g1"), (600, 1, "g2"), (600, 2, "g2")]
+    assert ann.first_unconfirmed(alive={0, 1, 2, 3}, edges={n: set() for n in range(4)}) is None
+    ann.until(1200)                              # the next switch, announced ahead as usual
+    assert [(s, i, g) for s, i, g, _ in sent[3:]] == [(1200, 2, "g3")]
+    assert ann.first_unconfirmed(alive={0, 1, 2, 3}, edges={n: set() for n in range(4)}) == 1200
