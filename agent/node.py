@@ -26,6 +26,7 @@ from agent.zenoh_io import add_zenoh_args
 
 T_OUT, T_ASSIGN, T_CLOCK, T_LV = range(4)
 PROGRESS_EVERY = 0.02        # s between two unforced PROGRESS messages
+TELEMETRY_CACHE_STEPS = 1 << 14   # steps of telemetry a node keeps for a resumed coordinator
 DEFAULT_WAIT = 30.0          # s to wait for the coordinator (bundle, start, rejoin; and a lost one)
 
 
@@ -67,7 +68,7 @@ class Node:
         ]
         self.pub_out = session.declare_publisher(keys.out(node_id), congestion_control=cc,
                                                  express=not self.lockstep)
-        self.pub_tel = session.declare_publisher(keys.telemetry(node_id), congestion_control=cc)
+        self.pub_tel = telemetry_publisher(session, keys.telemetry(node_id), cc)
         self.pub_progress = session.declare_publisher(keys.progress(node_id))
 
     def declare_alive(self) -> None:
@@ -226,6 +227,24 @@ class Node:
         """(t0 on time.monotonic(), dt) from the start message (wall epoch, NTP across hosts)."""
         t0_wall = float(self.start_info["t0"])
         return time.monotonic() + (t0_wall - time.time()), float(self.start_info["dt"])
+
+
+def telemetry_publisher(session: zenoh.Session, key: str, cc):
+    """The telemetry publisher: a Zenoh advanced publisher whose cache keeps the last
+    TELEMETRY_CACHE_STEPS steps of batches, so that a coordinator started with --resume
+    (whose advanced subscriber asks for history) gets what was sent while no coordinator
+    listened (docs/faults.md). Needs timestamping (agent.zenoh_io.make_config turns it on);
+    a session configured without it gets a plain publisher, and says so."""
+    import zenoh.ext as zext
+    n = -(-TELEMETRY_CACHE_STEPS // wire.TELEMETRY_BATCH)
+    try:
+        return zext.declare_advanced_publisher(session, key, congestion_control=cc,
+                                               cache=zext.CacheConfig(max_samples=n), publisher_detection=True)
+    except zenoh.ZError as exc:
+        import sys
+        print(f"cornet: telemetry without a cache ({exc}); a resumed coordinator misses what it did not hear",
+              file=sys.stderr)
+        return session.declare_publisher(key, congestion_control=cc)
 
 
 # --------------------------------------------------------------------------- bundles

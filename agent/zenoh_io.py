@@ -70,7 +70,7 @@ def make_config(args: argparse.Namespace) -> zenoh.Config:
             conf.insert_json5(key, value)
         except zenoh.ZError as exc:
             raise ScenarioError(f"--cfg {item!r}: {exc}") from None
-    return conf
+    return with_timestamping(conf)
 
 
 def with_timestamping(conf: zenoh.Config) -> zenoh.Config:

@@ -33,12 +33,15 @@ class TelemetryStore:
         self.dims = {i: (A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2, A[i].p2) for i in ids}
 
     def add(self, nid: int, data: bytes) -> None:
-        """A batch of telemetry rows of node `nid`, stored by step. Raises wire.Invalid."""
+        """A batch of telemetry rows of node `nid`, stored by step; a row of a step already
+        stored is skipped (the same batch again: journal, cache). Raises wire.Invalid."""
         if nid == LEADER_ID:
             steps, rows = wire.decode_telemetry(data, wire.TELEM_LEADER, 0, self.X0.shape[1])
             if steps[-1] >= self.K:
                 raise wire.Invalid("step")
             for k, x0 in zip(steps.tolist(), rows):
+                if self.have[0][k]:          # had already (a resumed coordinator: journal + cache)
+                    continue
                 self.X0[k] = x0
                 self.have[0][k] = True
                 if self.rec is not None:
@@ -49,7 +52,10 @@ class TelemetryStore:
         if steps[-1] >= self.K:
             raise wire.Invalid("step")
         cuts = np.cumsum(dims)[:-1]
+        have = self.have[nid]
         for k, row in zip(steps.tolist(), rows):
+            if have[k]:
+                continue
             v = np.split(row, cuts)
             self.X[nid][k], self.W[nid][k], self.U[nid][k], self.Z[nid][k] = v[0], v[1], v[2], v[3]
             self.have[nid][k] = True
