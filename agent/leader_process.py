@@ -4,11 +4,16 @@ Per step k it publishes (k, y_d0) on cornet/<fleet>/leader/out and (k, x0) on th
 telemetry key. lockstep: step k runs once the coordinator grants it; realtime: at the
 absolute deadline t0 + k dt (time.monotonic()), a passed deadline is skipped and counted
 as an overrun (the exosystem keeps physical time). The loop is the agents' (agent/loop.py).
+
+A restarted leader (`cornet leader --rejoin`, after a kill) waits for the coordinator's
+rejoin step J and takes x0[J] exactly from its model and x0(0) (shared/exosystem.py): no
+checkpoint is needed, its state is a function of the step alone (docs/faults.md).
 """
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 import zenoh
 
@@ -45,20 +50,28 @@ class LeaderNode(Node):
         self.done = J - 1
         self.c.rejoins += 1
 
-    def _skip(self, late: int) -> None:
+    def _skip(self, k: int, late: int) -> None:
         for _ in range(late):
             self.leader.advance()
 
-    def run_lockstep(self, K: int, timeout: float) -> None:
-        loop.run_lockstep(self, K, timeout, self._execute, self._jump)
+    def rejoin_at(self, k0: int) -> None:
+        """A restarted leader continues at step k0: x0[k0] from the model, exactly."""
+        self.leader.restore(k0)
+        self.done = k0 - 1
+        self.c.rejoins += 1
 
-    def run_realtime(self, K: int) -> None:
-        loop.run_realtime(self, K, self._execute, self._skip)
+    def run_lockstep(self, K: int, timeout: float, k0: int = 0) -> None:
+        loop.run_lockstep(self, K, timeout, self._execute, self._jump, k0)
+
+    def run_realtime(self, K: int, k0: int = 0) -> None:
+        loop.run_realtime(self, K, self._execute, self._skip, k0=k0)
 
 
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="cornet leader", description="run the leader (group exosystem) process")
     add_node_args(p)
+    p.add_argument("--rejoin", action="store_true", help="this process restarts a dead leader: wait for the "
+                   "coordinator's rejoin step J, take x0[J] from the model and go on (docs/faults.md)")
     args = p.parse_args(argv)
     keys = FleetKeys(args.fleet)
     with zenoh.open(make_config(args)) as session:
@@ -66,18 +79,28 @@ def main(argv: list[str]) -> int:
         if not isinstance(bundle, LeaderBundle):
             raise ScenarioError("the bundle is not a leader bundle")
         node = LeaderNode(session, keys, bundle, args.run_mode)
+        node.coordinator_wait = args.wait
         node.declare_alive()
         try:
-            node.wait_start(args.wait)
+            node.wait_rejoin(args.wait) if args.rejoin else node.wait_start(args.wait)
         except TimeoutError as exc:
             print(f"cornet leader: {exc}", file=sys.stderr)
             return 3
         info = node.start_info
+        k0 = 0
+        if args.rejoin:
+            node.wait_routes(float(info["timeout"]))
+            k0, node.rejoin_to = node.rejoin_to, None
+            if not node.lockstep:      # realtime: start at the step the clock is at
+                t0, dt = node.realtime_clock()
+                k0 = max(k0, int((time.monotonic() - t0) / dt) + 1)
+            node.rejoin_at(k0)
+            print(f"cornet leader: rejoins at step {k0}: x0 from the model", file=sys.stderr, flush=True)
         try:
             if node.lockstep:
-                node.run_lockstep(int(info["steps"]), float(info["timeout"]))
+                node.run_lockstep(int(info["steps"]), float(info["timeout"]), k0)
             else:
-                node.run_realtime(int(info["steps"]))
+                node.run_realtime(int(info["steps"]), k0)
         finally:
             node.tel.flush()
         node.finish(float(info.get("linger", 10.0)))

@@ -5,7 +5,8 @@ scheduler knows steps and deadlines, the simulators know dynamics). A node provi
 
     execute(k)      run step k (publish, update, done = k)
     jump(k, J)      lockstep: continue at step J > k (the fleet went on while it was paused)
-    skip(n)         realtime: n periods have passed unexecuted (plant and models keep time, u held)
+    skip(k, n)      realtime: the n periods from step k have passed unexecuted (plant and models
+                    keep time, u held)
     settle()        realtime: once the loop ends (the advance still pending)
 
 lockstep: step k runs once the coordinator has granted it (`Node.wait_grant`); a rejoin
@@ -55,7 +56,7 @@ def run_realtime(node, K: int, execute, skip, settle=None, k0: int = 0) -> None:
         node.rejoin_to = None      # realtime: the clock, not the coordinator, says where we are
         if now > deadline + dt:    # overrun: skip every step whose period has passed
             late = min(int((now - deadline) / dt), K - k)
-            skip(late)
+            skip(k, late)
             node.c.overruns += late
             k += late
             continue

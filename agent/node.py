@@ -173,6 +173,20 @@ class Node:
         """A restarted node: wait for the coordinator's "rejoin" (step J and the start info)."""
         self._wait_until(lambda: self.rejoin_to is not None, wait, "rejoin")
 
+    def wait_routes(self, wait: float) -> bool:
+        """A restarted node, before its rejoin step: wait (at most `wait` s) until its output
+        has a route to a subscriber (Zenoh matching status). Its edge tokens may have been
+        seen through another peer's liveliness history before the receivers' links to the
+        new process are up; a sample published then is lost, and a lockstep receiver would
+        wait it out and count the edge absent. True once matched."""
+        deadline = time.monotonic() + wait
+        while not self.pub_out.matching_status.matching:
+            if time.monotonic() > deadline:
+                return False
+            self.pump(0.01)
+            self.progress()
+        return True
+
     def wait_start(self, wait: float) -> None:
         self._wait_until(lambda: self.started, wait, "start")
 

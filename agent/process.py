@@ -36,6 +36,7 @@ from shared.bundle import AgentBundle
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 from agent import checkpoint, loop
+from agent.horizon import beyond_horizon
 from agent.neighbours import NeighbourTable
 from agent.node import T_ASSIGN, T_OUT, Node, add_node_args, fetch_bundle, load_bundle_file
 from agent.plant import SimulatedPlant
@@ -250,13 +251,20 @@ class AgentNode(Node):
         if self.ckpt_path and k % self.ckpt_every == 0:
             self.write_checkpoint(k, k)          # the advance of step k is still pending: z[k]
 
-    def _skip_realtime(self, late: int) -> None:
+    def _skip_realtime(self, k: int, late: int) -> None:
+        """Periods that passed unexecuted: the plant keeps physical time with u held, and so
+        does the observer's model (no catch-up); their telemetry rows are sent all the same
+        (the plant lived through them), so the recording covers every step."""
         if self._prev >= 0:
             self._advance_rt(self._prev)
             self._prev = -1
-        for _ in range(late):
-            self.plant.actuate(self.step.u)   # the plant keeps physical time, u held,
-            self.step.predict()               # and so does the observer's model (no catch-up)
+        plant, step, ys, yd = self.plant, self.step, self.y_s, self.y_d
+        for j in range(late):
+            plant.measure(ys, yd)
+            self.tel.add(k + j, plant.x, plant.w, step.u, step.z, ys, yd, step.yhat)
+            plant.actuate(step.u)
+            step.predict()
+        self.done = k + late - 1
 
     def _settle_realtime(self) -> None:
         if self._prev >= 0:
@@ -269,6 +277,8 @@ class AgentNode(Node):
         if m >= 0:
             if nt.pending and nt.pending[0][0] <= m:
                 nt.apply_assignments(m)
+            if beyond_horizon(m, self.horizon):    # the coordinator is gone: assignment held
+                self.c.held += 1
             nt.own_slot_step = int(self._slot_steps[m % (self.delay + 1)])
             if nt.cur and m >= nt.joined:
                 count = nt.take_realtime(m, self._stale)
@@ -309,6 +319,7 @@ def main(argv: list[str]) -> int:
             raise ScenarioError(f"bundle is not agent {args.id}'s")
         node = AgentNode(session, keys, bundle, args.run_mode)
         node.ckpt_path = args.checkpoint
+        node.coordinator_wait = args.wait
         node.declare_alive()
         try:
             node.wait_rejoin(args.wait) if args.rejoin else node.wait_start(args.wait)

@@ -13,6 +13,7 @@ from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 from agent.zenoh_io import add_zenoh_args, make_config
 from coordinator.faults import load_plan
+from coordinator.journal import Journal, read_journal
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
 from coordinator.results import summary_table
 from coordinator.switcher import Coordinator, load_fleet
@@ -54,7 +55,14 @@ def main(argv: list[str]) -> int:
     p.add_argument("--rerun-serve", action="store_true", help="serve the recording over gRPC")
     p.add_argument("--faults", metavar="FILE", help="fault plan ([[fault]] tables, docs/faults.md), in addition "
                    "to the scenario's [[fault]]; the coordinator enacts drop_link and logs every fault")
+    p.add_argument("--journal", metavar="FILE", help="journal what a coordinator started with --resume needs "
+                   "(the epoch, telemetry, fault reports, losses and rejoins) to FILE, appended as it comes")
+    p.add_argument("--resume", action="store_true", help="take over a running fleet whose coordinator died: read "
+                   "--journal FILE, learn each node's step from PROGRESS, announce what is in force again and "
+                   "continue the schedule (docs/faults.md)")
     args = p.parse_args(argv)
+    if args.resume and not args.journal:
+        raise ScenarioError("--resume needs --journal FILE (the journal the coordinator before wrote)")
     if args.window < 2:
         raise ScenarioError(f"--window {args.window}: must be at least 2 steps")
     if args.stale < 0:
@@ -64,20 +72,29 @@ def main(argv: list[str]) -> int:
     K = int(round(sc.duration / sc.dt))
     keys = FleetKeys(args.fleet)
     plan = load_plan(sc, args.faults)
+    records = read_journal(args.journal) if args.resume else []
+    journal = Journal(args.journal, resume=args.resume) if args.journal else None
     from coordinator.recorder import stop_on_signals
     rec = open_recorder(fleet, args.run_id or uuid.uuid4().hex[:12], args.rrd, args.rerun_connect, args.rerun_serve)
     try:
         # SIGTERM as SIGINT: KeyboardInterrupt, so the finally below completes the .rrd
         with stop_on_signals(), zenoh.open(make_config(args)) as session:
             co = Coordinator(session, keys, fleet, K, args.run_mode, window=args.window, timeout=args.timeout,
-                             stale=args.stale, recorder=rec, faults=plan)
-            for f in plan.faults:
-                co.event(f"fault plan: {f.describe()}")
-            try:
-                co.wait_nodes(args.wait)
-            except TimeoutError as exc:
-                print(f"cornet coordinator: {exc}", file=sys.stderr)
-                return 3
+                             stale=args.stale, recorder=rec, faults=plan, journal=journal)
+            if args.resume:
+                co._t0_wall = co.replay(records)
+                if args.run_mode == "realtime" and co._t0_wall is None:
+                    raise ScenarioError(f"--resume: journal {args.journal} has no realtime epoch (the run "
+                                        f"had not started)")
+                co.take_over(args.wait)
+            else:
+                for f in plan.faults:
+                    co.event(f"fault plan: {f.describe()}")
+                try:
+                    co.wait_nodes(args.wait)
+                except TimeoutError as exc:
+                    print(f"cornet coordinator: {exc}", file=sys.stderr)
+                    return 3
             wall = co.run_lockstep() if args.run_mode == "lockstep" else co.run_realtime()
             co.stop()
             res = co.results(wall)
@@ -86,6 +103,8 @@ def main(argv: list[str]) -> int:
     finally:
         if rec is not None:
             rec.close()
+        if journal is not None:
+            journal.close()
     if args.result:
         Path(args.result).write_text(json.dumps(res, indent=1))
     print(json.dumps(res, indent=1) if args.json else summary_table(res))

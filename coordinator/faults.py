@@ -107,6 +107,17 @@ class FaultBook:
         self.rejoined_at: dict[int, list] = {}      # node -> [(wall t, step)] first progress >= J
         self.resumed: list[tuple[float, int]] = []  # (wall t, step) a resumed coordinator took over
 
+    journal = None                                  # coordinator.journal.Journal: notes go there too
+
+    def note(self, what: str, node: int, t: float, step: int, record: bool = True) -> None:
+        """Node `node` "lost" (after its last step), "back" (rejoins at step J) or "rejoined"
+        (back in step with the fleet) at wall time t; journaled (a resumed coordinator's
+        fault report covers what happened before it)."""
+        {"lost": self.lost, "back": self.back, "rejoined": self.rejoined_at}[what].setdefault(node, []).append(
+            (t, step))
+        if record and self.journal is not None:
+            self.journal.append("node", {"ev": what, "node": node, "t": t, "step": step})
+
     @property
     def planned_losses(self) -> set[int]:
         """Nodes a kill / pause of the plan takes down (0: the leader): lost is expected of them."""

@@ -194,6 +194,8 @@ def _run(args) -> int:
         co_argv += ["--rerun-connect", args.connect]
     if args.serve:
         co_argv += ["--rerun-serve"]
+    if any(f.agent is None for f in plan.of_kind("kill", "pause")):
+        co_argv += ["--journal", str(work / "coordinator.journal")]    # what --resume takes over from
     children: list[Child] = []
     bundle_arg = lambda name: [] if args.bundles == "zenoh" else ["--bundle", str(work / f"{name}.bundle")]
     agent_argv = {}
@@ -213,20 +215,32 @@ def _run(args) -> int:
             zp = _parser("injector", "")
             add_zenoh_args(zp)
             session = zenoh.open(make_config(zp.parse_args(zargs(len(names) - 1))))
-        children.append(Child("coordinator", co_argv, logdir))
-        children[0].grace = 10.0 if (args.rrd or args.connect or args.serve) else 1.5
-        children.append(Child("leader", ["leader", *zargs(1), *bundle_arg("leader")], logdir))
-        procs = {}
+        co_grace = 10.0 if (args.rrd or args.connect or args.serve) else 1.5
+        leader_argv = ["leader", *zargs(1), *bundle_arg("leader")]
+        # every node by its name in the fault plan; procs[name] is its current process
+        procs = {"coordinator": Child("coordinator", co_argv, logdir)}
+        procs["coordinator"].grace = co_grace
+        procs["leader"] = Child("leader", leader_argv, logdir)
+        children.extend([procs["coordinator"], procs["leader"]])
         for aid in sc.agent_ids:
-            procs[aid] = Child(f"agent-{aid}", agent_argv[aid], logdir)
-            children.append(procs[aid])
+            procs[f"agent/{aid}"] = Child(f"agent-{aid}", agent_argv[aid], logdir)
+            children.append(procs[f"agent/{aid}"])
         if active:
             from coordinator.injector import FaultInjector
             restarts = {}
 
-            def restart(aid):
-                restarts[aid] = restarts.get(aid, 0) + 1
-                c = Child(f"agent-{aid}-restart{restarts[aid]}", agent_argv[aid] + ["--rejoin"], logdir)
+            def restart(name):
+                """A node killed by the plan, started again: an agent or the leader with --rejoin,
+                the coordinator with --resume (it takes the running fleet over)."""
+                restarts[name] = n = restarts.get(name, 0) + 1
+                if name == "coordinator":
+                    c = Child(f"coordinator-resume{n}", co_argv + ["--resume"], logdir)
+                    c.grace = co_grace
+                elif name == "leader":
+                    c = Child(f"leader-restart{n}", leader_argv + ["--rejoin"], logdir)
+                else:
+                    aid = int(name.split("/")[1])
+                    c = Child(f"agent-{aid}-restart{n}", agent_argv[aid] + ["--rejoin"], logdir)
                 children.append(c)
                 return c
             injector = FaultInjector(session, FleetKeys(fleet), plan, K, sc.agent_ids, fd.leader.C0.shape[0],
@@ -235,10 +249,14 @@ def _run(args) -> int:
         budget = 60.0 + (K * sc.dt if args.mode == "realtime" else K / 200.0)
         budget += sum(10.0 for f in plan.faults if f.kind in ("kill", "pause"))
         failed: dict[str, int] = {}
-        co = children[0]
         expected = (lambda c: injector is not None and c.p.pid in injector.expected_exit)
-        while co.p.poll() is None:
-            for c in children[1:]:
+        # the run lasts as long as its coordinator; one killed by the plan is waited for
+        # until the injector has started its successor (--resume)
+        while procs["coordinator"].p.poll() is None or expected(procs["coordinator"]):
+            co = procs["coordinator"]
+            for c in children:
+                if c is co:
+                    continue
                 rc = c.p.poll()
                 if rc not in (None, 0) and c.name not in failed and not expected(c):
                     failed[c.name] = rc
@@ -248,8 +266,11 @@ def _run(args) -> int:
                 stop_all(children)
                 return 1
             time.sleep(0.05)
+        co = procs["coordinator"]
         deadline = time.monotonic() + 3.0
-        for c in children[1:]:
+        for c in children:
+            if c is co:
+                continue
             try:
                 rc = c.p.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:

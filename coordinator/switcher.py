@@ -15,8 +15,13 @@ the ground-truth telemetry, joins it by step and computes e_i = Ds x + Dw w + D0
               edges are not all confirmed); frontier = min last completed step of the
               live nodes (a node whose token disappears is dropped and reported)
     realtime  start at epoch t0 once the first switches are confirmed; later switches are
-              announced `lookahead` steps ahead; an unconfirmed switch reaching its step is
-              counted (late_switches)
+              announced `lookahead` steps ahead (CLOCK "horizon": announced through here);
+              an unconfirmed switch reaching its step is counted (late_switches)
+    resume    `--resume --journal FILE`: take over a running fleet whose coordinator died
+              (docs/faults.md): what the journal holds (epoch, telemetry, injector reports),
+              the telemetry the nodes' caches still hold, each node's step from PROGRESS;
+              the assignment in force announced again, the schedule continued from there
+              (coordinator/resume.py)
 """
 from __future__ import annotations
 
@@ -28,6 +33,7 @@ from types import SimpleNamespace
 
 import msgpack
 import zenoh
+import zenoh.ext as zext
 
 from shared import wire
 from shared.besteffort import best_effort
@@ -37,11 +43,15 @@ from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_of_key, parse
 from shared.switching import SwitchSchedule
 from coordinator.announce import Announcements
 from coordinator.faults import FaultBook, plan_assignments
+from coordinator.journal import Journal
+from coordinator.resume import lockstep_frontier, next_advance_step, realtime_step
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_limit, ring_length
 from coordinator.results import run_results
 from coordinator.telemetry import TelemetryStore
 
 T_PROGRESS, T_REPORT, T_TELEM, T_LV, T_FAULT = range(5)
+HORIZON_EVERY = 0.1        # s between two realtime CLOCK "horizon" messages
+RESUME_LISTEN = 2.0        # s a resumed coordinator listens for the nodes before it takes over
 
 
 def load_fleet(scenario, bundle_dir: str | None):
@@ -64,8 +74,9 @@ def load_fleet(scenario, bundle_dir: str | None):
 class Coordinator:
     def __init__(self, session, keys: FleetKeys, fleet, K: int, mode: str, window: int = DEFAULT_WINDOW,
                  timeout: float = DEFAULT_TIMEOUT, stale: int = DEFAULT_STALE, lookahead: int | None = None,
-                 recorder=None, faults=None):
+                 recorder=None, faults=None, journal: Journal | None = None):
         self.s, self.keys, self.fleet, self.K, self.mode = session, keys, fleet, K, mode
+        self.journal = journal
         sc = fleet.scenario
         self.sc, self.dt, self.ids = sc, sc.dt, list(sc.agent_ids)
         self.window, self.timeout, self.stale = window, timeout, stale
@@ -87,6 +98,7 @@ class Coordinator:
         self.faults = faults if faults else None
         self.plan = plan_assignments(fleet.schedule, self.ids, K, self.faults)
         self.book = FaultBook(self.faults, K, timeout, self.event)
+        self.book.journal = journal
         self.rejoining: dict[int, int] = {}         # node -> J, until it reports step >= J
         self._last_rejoin_msg = 0.0
         self._realtime_k = 0
@@ -98,7 +110,9 @@ class Coordinator:
         self._subs = [
             session.declare_subscriber(keys.progress_all, cb(T_PROGRESS)),
             session.declare_subscriber(keys.report_all, cb(T_REPORT)),
-            session.declare_subscriber(keys.telemetry_all, cb(T_TELEM)),
+            # history: a resumed coordinator gets what the nodes' caches hold (agent/node.py)
+            zext.declare_advanced_subscriber(session, keys.telemetry_all, cb(T_TELEM),
+                                             history=zext.HistoryConfig(detect_late_publishers=True)),
             session.liveliness().declare_subscriber(
                 keys.alive_all, lambda smp: q.put((T_LV, str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT)),
                 history=True),
@@ -111,6 +125,10 @@ class Coordinator:
         self.pub_assign = {i: session.declare_publisher(keys.assign(i)) for i in self.ids}
         self.token = session.liveliness().declare_token(keys.alive("coordinator"))
         self.grant = -1
+        self.heard: set[int] = set()            # nodes whose PROGRESS arrived
+        self.resuming = False
+        self._t0_wall = None
+        self._last_horizon = 0.0
         if recorder is not None:
             sch = fleet.schedule
             for s, g in sch.switch_steps(K):
@@ -163,7 +181,7 @@ class Coordinator:
                 self.alive.discard(nid)
                 if nid not in self.reports:
                     self.died.append(nid)
-                    self.book.lost.setdefault(nid, []).append((time.time(), self.progress.get(nid, -1)))
+                    self.book.note("lost", nid, time.time(), self.progress.get(nid, -1))
                     self.rejoining.pop(nid, None)
                     self.event(f"{name} lost (liveliness token gone) after step {self.progress.get(nid, -1)}",
                                "ERROR")
@@ -176,7 +194,11 @@ class Coordinator:
             except Exception:
                 self.invalid += 1
                 return
-            self.event(self.book.injector_event(doc), "WARN")
+            if self.journal is not None:
+                self.journal.append("fault", data)
+            text = self.book.injector_event(doc)
+            if text:
+                self.event(text, "WARN")
             return
         nid = node_of_key(key)
         if nid is None or nid not in self.progress:
@@ -185,15 +207,18 @@ class Coordinator:
         try:
             if tag == T_TELEM:
                 self.tel.add(nid, data)
+                if self.journal is not None:
+                    self.journal.append("tel", nid, data)
             elif tag == T_PROGRESS:
                 msg = wire.decode_progress(data, nid)
                 body = msg.counters
+                self.heard.add(nid)
                 self.progress[nid] = max(self.progress[nid], msg.step)
                 self.counters[nid] = body
                 J = self.rejoining.get(nid)
                 if J is not None and msg.step >= J - 1 and nid in self.alive:
                     del self.rejoining[nid]
-                    self.book.rejoined_at.setdefault(nid, []).append((time.time(), msg.step))
+                    self.book.note("rejoined", nid, time.time(), msg.step)
                     self.event(f"{'leader' if nid == 0 else f'agent {nid}'} is back in step with the fleet "
                                f"(at step {msg.step})")
                 self.edges[nid] = {(int(d), int(s)) for d, s in body.get("edges", [])}
@@ -209,6 +234,80 @@ class Coordinator:
         if self.rec is not None:
             best_effort("logging an event to the recording", self.rec.event,
                         max(0, min(self.progress.values())), text, level)
+
+    # ------------------------------------------------------------------ resume
+    def replay(self, records: list) -> float | None:
+        """What the coordinator before this one journaled (coordinator/journal.py): its
+        telemetry (into the store and the recording) and the injector's reports. Returns
+        the realtime epoch t0 it had announced (None in lockstep)."""
+        t0 = None
+        journal, self.journal = self.journal, None      # what is replayed is journaled already
+        for rec in records:
+            kind = rec[0]
+            try:
+                if kind == "start":
+                    if rec[1].get("mode") != self.mode:
+                        raise ScenarioError(f"--resume: the journal is of a {rec[1].get('mode')} run, "
+                                            f"this coordinator runs {self.mode}")
+                    t0 = rec[1].get("t0")
+                elif kind == "tel":
+                    self.tel.add(int(rec[1]), rec[2])
+                elif kind == "fault":
+                    self._handle((T_FAULT, self.keys.faults, rec[1]))
+                elif kind == "node":
+                    d = rec[1]
+                    self.book.note(d["ev"], int(d["node"]), float(d["t"]), int(d["step"]), record=False)
+            except (wire.Invalid, TypeError, ValueError, IndexError, AttributeError, KeyError):
+                self.invalid += 1
+        self.journal = journal
+        return t0
+
+    def take_over(self, wait: float) -> int:
+        """`--resume`: learn where every node is from PROGRESS (listening RESUME_LISTEN s, or
+        until every node is alive and heard, at most `wait` s), announce the assignment in
+        force again and the schedule from there (Announcements.resume). A node not alive by
+        then is lost; it rejoins when its token comes back. Returns the fleet's step
+        (lockstep: the least completed step of the live nodes; realtime: the clock's)."""
+        t_begin = time.monotonic()
+        while True:
+            now = time.monotonic()
+            every = set(self.nodes) <= self.alive and self.alive <= self.heard
+            if every or now - t_begin > wait or (now - t_begin > RESUME_LISTEN and self.alive <= self.heard):
+                break
+            self.pump(0.02)
+        for n in self.nodes:
+            self.seen.add(n)
+            if n not in self.alive and n not in self.died:
+                self.died.append(n)
+                self.book.note("lost", n, time.time(), self.progress[n])
+                self.event(f"resume: {'leader' if n == 0 else f'agent {n}'} is not alive", "ERROR")
+        if self.mode == "realtime":
+            k = realtime_step(self._t0_wall, time.time(), self.dt)
+            self._realtime_k = k
+            # a realtime agent's next advance is where the clock is (its PROGRESS lags up to 16 steps)
+            next_m = {i: max(next_advance_step(self.progress[i], self.fleet.agents[i].delay),
+                             k - 1 - self.fleet.agents[i].delay) for i in self.ids}
+        else:
+            k = lockstep_frontier(self.progress, [n for n in self.nodes if n in self.alive])
+            self.grant = k
+            next_m = {i: next_advance_step(self.progress[i], self.fleet.agents[i].delay) for i in self.ids}
+        n = self.ann.resume(next_m)
+        self.resuming = True
+        self.event(f"resumed: taking the fleet over at step {k} (last steps {self.progress}); "
+                   f"{n} assignment(s) in force announced again")
+        return k
+
+    def _took_over(self, k: int) -> None:
+        if self.resuming:
+            self.resuming = False
+            self.book.resumed.append((time.time(), int(k)))
+
+    def publish_horizon(self, h: int, force: bool = False) -> None:
+        """Realtime: every switch with s <= h has been announced (agent/horizon.py)."""
+        now = time.monotonic()
+        if force or now - self._last_horizon > HORIZON_EVERY:
+            self._last_horizon = now
+            self.publish_clock("horizon", h)
 
     # ------------------------------------------------------------------ barrier
     def wait_nodes(self, wait: float) -> None:
@@ -234,7 +333,7 @@ class Coordinator:
         granted; the other nodes treat n as absent for steps < J."""
         J = self.grant + 1 if self.mode == "lockstep" else self._realtime_k + self.lookahead
         self.died.remove(n)
-        self.book.back.setdefault(n, []).append((time.time(), J))
+        self.book.note("back", n, time.time(), J)
         self.rejoining[n] = J
         self.progress[n] = max(self.progress[n], J - 1)
         self.ann.rejoin(n, J)
@@ -266,10 +365,10 @@ class Coordinator:
                 "stale": self.stale, "t0": t0, "linger": 10.0}
 
     # ------------------------------------------------------------------ runs
-    _t0_wall = None
-
     def run_lockstep(self) -> float:
         self.ann.until(self.lookahead)
+        if self.journal is not None and not self.resuming:
+            self.journal.append("start", {"mode": self.mode, "steps": self.K, "t0": None})
         self.publish_clock("start", 0, self.start_info())
         t_start = None
         last_start = time.monotonic()
@@ -283,11 +382,12 @@ class Coordinator:
             self.send_rejoin()
             g = grant_limit(frontier, self.window, self.K, self.first_unconfirmed(),
                             self.book.hold(frontier, self.died))
-            if g > self.grant:
+            if g > self.grant or (self.resuming and g >= self.grant):
                 if t_start is None and g >= 0:
                     t_start = time.monotonic()
                 self.grant = g
                 self.publish_clock("grant", g)
+                self._took_over(g)
             now = time.monotonic()
             if now - last_start > 0.25:   # repeated: a late subscriber still gets start and grant
                 last_start = now
@@ -298,17 +398,24 @@ class Coordinator:
         return time.monotonic() - (t_start or time.monotonic())
 
     def run_realtime(self, lead: float = 0.5) -> float:
-        self.ann.until(self.lookahead)
-        t_conf = time.monotonic() + 10.0
-        while self.first_unconfirmed() is not None and time.monotonic() < t_conf:
-            self.pump(0.01)
-        t0_wall = time.time() + lead
-        t0 = time.monotonic() + lead
-        self._t0_wall = t0_wall
+        if self.resuming:          # the epoch of the run taken over (from the journal)
+            t0_wall = self._t0_wall
+            t0 = time.monotonic() + (t0_wall - time.time())
+        else:
+            self.ann.until(self.lookahead)
+            t_conf = time.monotonic() + 10.0
+            while self.first_unconfirmed() is not None and time.monotonic() < t_conf:
+                self.pump(0.01)
+            t0_wall = time.time() + lead
+            t0 = time.monotonic() + lead
+            self._t0_wall = t0_wall
+            if self.journal is not None:
+                self.journal.append("start", {"mode": self.mode, "steps": self.K, "t0": t0_wall})
         info = self.start_info(t0_wall)
-        self.publish_clock("start", 0, info)
+        if not self.resuming:
+            self.publish_clock("start", 0, info)
         dt, K = self.dt, self.K
-        k = 0
+        k = self._realtime_k if self.resuming else 0
         end = t0 + K * dt + 10.0
         last_start = time.monotonic()
         while True:
@@ -317,6 +424,8 @@ class Coordinator:
                 k = min(K, int((now - t0) / dt) + 1)
                 self._realtime_k = k
                 self.ann.until(k + self.lookahead)
+                self.publish_horizon(k + self.lookahead, force=self.resuming)
+                self._took_over(k)
                 self.fault_events(k)
                 s = self.first_unconfirmed()
                 while s is not None and s <= k:

@@ -1,0 +1,140 @@
+"""No single point of failure (issue 14): the leader and the coordinator of a live fleet
+(`cornet run --faults`) are killed and restarted, or paused, in lockstep and in realtime.
+Each run completes with exit 0; every agent reconverges (max |e_i| over the last 10 % of the
+run at the fault-free level); the recording is complete (every step of every agent in the
+.rrd and in the summary); in lockstep the run equals `simulate` of the same plan.
+
+The leader's outage is the edges from node 0 removed (announced, so exact in lockstep; its
+ground truth comes from its model where its telemetry is missing); the coordinator's removes
+nothing (lockstep waits for `cornet coordinator --resume`; realtime agents follow what was
+announced). Lease 1 s (a paused node is lost in about a second; the other fault tests use
+500 ms, but a link that flaps under a loaded machine's scheduling delays would break the
+lockstep equality these runs check), pauses 2 s. Each run
+bounds its own time (subprocess timeout); `cornet run` stops its children on every path."""
+import json
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+from scenario_util import ROOT, example_path
+from shared.design import design_fleet
+from shared.faults import parse_faults
+from shared.scenario import load_scenario
+from shared.toml_out import dumps
+from coordinator.simulate import simulate
+
+SCEN = str(example_path(1))
+LEASE = 1.0
+
+
+def _run(tmp_path, faults, mode, duration, timeout):
+    plan = tmp_path / "faults.toml"
+    plan.write_text(dumps({"fault": faults}))
+    npz, rrd = tmp_path / "run.npz", tmp_path / "run.rrd"
+    r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", SCEN, "--faults", str(plan), "--json",
+                        "--lease", "1000", "--mode", mode, "--duration", str(duration), "--save", str(npz),
+                        "--rrd", str(rrd), "--timeout", "2"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=timeout)
+    assert r.stdout, r.stderr[-3000:]
+    return r, json.loads(r.stdout), np.load(npz), rrd
+
+
+def _rrd_counts(path, ids):
+    """Steps of e recorded per agent in the .rrd (read back as in tests/test_recorder.py)."""
+    from test_recorder import read_rrd
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        got = read_rrd(path)
+    return {i: len(got[f"agents/{i}/e"]) for i in ids}, len(got["leader/y"])
+
+
+def _tail(e, frac=0.1):
+    n = len(e)
+    return float(np.nanmax(np.abs(e[n - int(frac * n):])))
+
+
+def _complete(doc, got, rrd, K, ids):
+    """Every step of every agent: in the summary, in the trajectories, in the recording."""
+    for i in ids:
+        assert doc["agents"][str(i)]["steps"] == K, (i, doc["agents"][str(i)]["steps"])
+        assert np.isfinite(got[f"e_{i}"]).all(), i
+    per_agent, leader = _rrd_counts(rrd, ids)
+    assert per_agent == {i: K for i in ids} and leader == K, (per_agent, leader)
+
+
+LOCKSTEP = {
+    "leader_kill": [{"kind": "kill", "node": "leader", "start": 4.0, "restart_after": 1.0}],
+    "leader_pause": [{"kind": "pause", "node": "leader", "start": 4.0, "end": 6.0}],
+    "coordinator_kill": [{"kind": "kill", "node": "coordinator", "start": 4.0, "restart_after": 1.0}],
+}
+
+
+@pytest.mark.parametrize("case", list(LOCKSTEP))
+def test_lockstep_leader_or_coordinator_fault_equals_the_simulation_complete_and_reconverged(tmp_path, case):
+    faults, duration = LOCKSTEP[case], 30.0
+    r, doc, got, rrd = _run(tmp_path, faults, "lockstep", duration, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert doc["failed"] == {} and doc["died"] == [] and doc["lost_by_fault"] == []
+    sc = load_scenario(example_path(1)).with_overrides(duration=duration)
+    fd = design_fleet(sc)
+    K, ids = int(round(duration / sc.dt)), sc.agent_ids
+    sim = simulate(fd, faults=parse_faults(faults, ids, sc.dt), keep_states=False)
+    free = simulate(fd, keep_states=False)
+    # the same code path on the same inputs, the leader's outage announced as the edges from
+    # node 0 removed over exactly [start, end): bit for bit, 1e-12 as in test_runtime_lockstep
+    for i in ids:
+        assert np.max(np.abs(got[f"e_{i}"] - sim.e[i])) <= 1e-12, i
+    _complete(doc, got, rrd, K, ids)
+    # reconverged: a 1 s outage of node 0's edges holds agent 1's leader estimate error
+    # (the exact design propagates it with the model, it does not grow), so convergence is
+    # delayed by at most the outage: ~10^0.1 = 1.26x on this example (|e| decays ~10x per
+    # 10 s); a coordinator outage removes nothing (equal to the fault-free run)
+    for i in ids:
+        assert _tail(sim.e[i]) <= 2.0 * _tail(free.e[i]), (i, _tail(sim.e[i]), _tail(free.e[i]))
+    f = doc["faults"][0]
+    assert f["detected_at"] is not None and f["recovered_at"] is not None, f
+    if case == "leader_kill":       # the socket closes: liveliness within milliseconds
+        assert f["detected_at"] < LEASE and doc["leader"]["computed_steps"] > 0
+    elif case == "leader_pause":    # the lease
+        assert f["detected_at"] < LEASE + 0.5
+    else:
+        assert doc["resumed"] and doc["leader"]["computed_steps"] == 0
+
+
+def test_realtime_leader_kill_pause_and_coordinator_kill_complete_and_reconverge(tmp_path):
+    # one run, the three faults apart from each other, the coordinator's outage (its restart
+    # and start-up: ~2.5 s) clear of the switches at 6 s and 12 s; every fault over by 10 s
+    faults = [{"kind": "kill", "node": "leader", "start": 1.0, "restart_after": 1.0},
+              {"kind": "pause", "node": "leader", "start": 3.0, "end": 5.0},
+              {"kind": "kill", "node": "coordinator", "start": 7.0, "restart_after": 1.0}]
+    duration = 24.0
+    r, doc, got, rrd = _run(tmp_path, faults, "realtime", duration, timeout=duration + 90)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert doc["failed"] == {} and doc["died"] == [] and doc["lost_by_fault"] == []
+    kill, pause, co = doc["faults"]
+    assert kill["detected_at"] < LEASE and pause["detected_at"] < LEASE + 0.5, (kill, pause)
+    assert co["detected_at"] is not None and co["detected_at"] < LEASE, co
+    for f in (kill, pause, co):
+        assert f["recovered_at"] is not None, f
+    assert doc["resumed"] and doc["leader"]["computed_steps"] > 0
+    sc = load_scenario(example_path(1)).with_overrides(duration=duration)
+    K, ids = int(round(duration / sc.dt)), sc.agent_ids
+    _complete(doc, got, rrd, K, ids)
+    # reconverged: against the simulation of the same plan (whose outages are the planned
+    # ones) and the fault-free one. The realtime outages are longer than planned (the
+    # restarted leader's start-up, ~0.3 s, its rejoin a lookahead later, the reconnection
+    # after the pause) and samples may be late: each extra second without the leader's edges
+    # costs ~1.26x on this example (|e| decays ~10x per 10 s), so 2x covers 3 s more than
+    # planned; the plan itself costs ~1.6x (3 s without the leader's edges), hence 3x the
+    # fault-free tail. Measured (1 s pause): 1.02x the plan's simulation, 1.23-1.35x fault-free.
+    sim = simulate(design_fleet(sc), faults=parse_faults(faults, ids, sc.dt), keep_states=False)
+    free = simulate(design_fleet(sc), keep_states=False)
+    for i in ids:
+        tail = _tail(got[f"e_{i}"])
+        assert tail <= 2.0 * _tail(sim.e[i]) and tail <= 3.0 * _tail(free.e[i]), (i, tail, _tail(sim.e[i]))
+    # the coordinator's outage outlasted the announced horizon: the agents held the assignment
+    # in force (no switch in the outage: the same graph), and counted it
+    assert all(doc["agents"][str(i)]["held"] > 0 for i in ids)
