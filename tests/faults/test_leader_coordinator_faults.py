@@ -7,9 +7,7 @@ run at the fault-free level); the recording is complete (every step of every age
 The leader's outage is the edges from node 0 removed (announced, so exact in lockstep; its
 ground truth comes from its model where its telemetry is missing); the coordinator's removes
 nothing (lockstep waits for `cornet coordinator --resume`; realtime agents follow what was
-announced). Lease 1 s (a paused node is lost in about a second; the other fault tests use
-500 ms, but a link that flaps under a loaded machine's scheduling delays would break the
-lockstep equality these runs check), pauses 2 s. Each run
+announced). Lease 500 ms, as in the other fault tests, so that a 1 s pause is detected. Each run
 bounds its own time (subprocess timeout); `cornet run` stops its children on every path."""
 import json
 import subprocess
@@ -27,7 +25,7 @@ from shared.toml_out import dumps
 from coordinator.simulate import simulate
 
 SCEN = str(example_path(1))
-LEASE = 1.0
+LEASE = 0.5
 
 
 def _run(tmp_path, faults, mode, duration, timeout):
@@ -35,7 +33,7 @@ def _run(tmp_path, faults, mode, duration, timeout):
     plan.write_text(dumps({"fault": faults}))
     npz, rrd = tmp_path / "run.npz", tmp_path / "run.rrd"
     r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", SCEN, "--faults", str(plan), "--json",
-                        "--lease", "1000", "--mode", mode, "--duration", str(duration), "--save", str(npz),
+                        "--lease", "500", "--mode", mode, "--duration", str(duration), "--save", str(npz),
                         "--rrd", str(rrd), "--timeout", "2"], cwd=ROOT, capture_output=True, text=True,
                        timeout=timeout)
     assert r.stdout, r.stderr[-3000:]
@@ -67,7 +65,7 @@ def _complete(doc, got, rrd, K, ids):
 
 LOCKSTEP = {
     "leader_kill": [{"kind": "kill", "node": "leader", "start": 4.0, "restart_after": 1.0}],
-    "leader_pause": [{"kind": "pause", "node": "leader", "start": 4.0, "end": 6.0}],
+    "leader_pause": [{"kind": "pause", "node": "leader", "start": 4.0, "end": 5.0}],
     "coordinator_kill": [{"kind": "kill", "node": "coordinator", "start": 4.0, "restart_after": 1.0}],
 }
 
@@ -99,7 +97,7 @@ def test_lockstep_leader_or_coordinator_fault_equals_the_simulation_complete_and
     if case == "leader_kill":       # the socket closes: liveliness within milliseconds
         assert f["detected_at"] < LEASE and doc["leader"]["computed_steps"] > 0
     elif case == "leader_pause":    # the lease
-        assert f["detected_at"] < LEASE + 0.5
+        assert f["detected_at"] < LEASE + 0.3
     else:
         assert doc["resumed"] and doc["leader"]["computed_steps"] == 0
 
@@ -108,14 +106,14 @@ def test_realtime_leader_kill_pause_and_coordinator_kill_complete_and_reconverge
     # one run, the three faults apart from each other, the coordinator's outage (its restart
     # and start-up: ~2.5 s) clear of the switches at 6 s and 12 s; every fault over by 10 s
     faults = [{"kind": "kill", "node": "leader", "start": 1.0, "restart_after": 1.0},
-              {"kind": "pause", "node": "leader", "start": 3.0, "end": 5.0},
+              {"kind": "pause", "node": "leader", "start": 3.0, "end": 4.0},
               {"kind": "kill", "node": "coordinator", "start": 7.0, "restart_after": 1.0}]
     duration = 24.0
     r, doc, got, rrd = _run(tmp_path, faults, "realtime", duration, timeout=duration + 90)
     assert r.returncode == 0, r.stderr[-3000:]
     assert doc["failed"] == {} and doc["died"] == [] and doc["lost_by_fault"] == []
     kill, pause, co = doc["faults"]
-    assert kill["detected_at"] < LEASE and pause["detected_at"] < LEASE + 0.5, (kill, pause)
+    assert kill["detected_at"] < LEASE and pause["detected_at"] < LEASE + 0.3, (kill, pause)
     assert co["detected_at"] is not None and co["detected_at"] < LEASE, co
     for f in (kill, pause, co):
         assert f["recovered_at"] is not None, f
@@ -127,9 +125,9 @@ def test_realtime_leader_kill_pause_and_coordinator_kill_complete_and_reconverge
     # ones) and the fault-free one. The realtime outages are longer than planned (the
     # restarted leader's start-up, ~0.3 s, its rejoin a lookahead later, the reconnection
     # after the pause) and samples may be late: each extra second without the leader's edges
-    # costs ~1.26x on this example (|e| decays ~10x per 10 s), so 2x covers 3 s more than
-    # planned; the plan itself costs ~1.6x (3 s without the leader's edges), hence 3x the
-    # fault-free tail. Measured (1 s pause): 1.02x the plan's simulation, 1.23-1.35x fault-free.
+    # costs ~1.3x on this example, so 2x covers about 2 s more than planned; the plan itself
+    # costs 1.05-1.42x the fault-free tail, hence 3x that. Measured: 1.02x the plan's
+    # simulation, 1.23-1.35x the fault-free one.
     sim = simulate(design_fleet(sc), faults=parse_faults(faults, ids, sc.dt), keep_states=False)
     free = simulate(design_fleet(sc), keep_states=False)
     for i in ids:
