@@ -28,7 +28,8 @@ from agent.zenoh_io import add_zenoh_args
 
 T_OUT, T_ASSIGN, T_CLOCK, T_LV = range(4)
 PROGRESS_EVERY = 0.02        # s between two unforced PROGRESS messages
-DEFAULT_WAIT = 30.0          # s to wait for the coordinator (bundle, start, rejoin)
+TELEMETRY_CACHE_STEPS = 1 << 14   # steps of telemetry a node keeps for a resumed coordinator
+DEFAULT_WAIT = 30.0          # s to wait for the coordinator (bundle, start, rejoin; and a lost one)
 
 
 class Node:
@@ -52,6 +53,10 @@ class Node:
         self.out_edges: set[tuple[int, int]] = set()   # (dst, switch step) tokens seen
         self.done = -1                                  # last completed step
         self.rejoin_to: int | None = None               # coordinator: "continue at step J"
+        self.horizon: int | None = None                 # realtime: the schedule is announced through here
+        # a lost coordinator is waited for this long before a lockstep node gives up (--wait):
+        # `cornet coordinator --resume` takes the fleet over meanwhile (docs/faults.md)
+        self.coordinator_wait = DEFAULT_WAIT
         self._last_progress = 0.0
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
         q = self.inbox
@@ -65,7 +70,7 @@ class Node:
         ]
         self.pub_out = session.declare_publisher(keys.out(node_id), congestion_control=cc,
                                                  express=not self.lockstep)
-        self.pub_tel = session.declare_publisher(keys.telemetry(node_id), congestion_control=cc)
+        self.pub_tel = telemetry_publisher(session, keys.telemetry(node_id), cc)
         self.pub_progress = session.declare_publisher(keys.progress(node_id))
 
     def declare_alive(self) -> None:
@@ -96,6 +101,9 @@ class Node:
             self.started = True
         elif cmd == "stop":
             self.stopped = True
+        elif cmd == "horizon":
+            if self.horizon is None or msg.step > self.horizon:
+                self.horizon = msg.step
         elif cmd == "rejoin" and isinstance(val, dict):
             n, J = val.get("agent"), val.get("step")
             if type(n) is not int or type(J) is not int:
@@ -167,11 +175,27 @@ class Node:
         """A restarted node: wait for the coordinator's "rejoin" (step J and the start info)."""
         self._wait_until(lambda: self.rejoin_to is not None, wait, "rejoin")
 
+    def wait_routes(self, wait: float) -> bool:
+        """A restarted node, before its rejoin step: wait (at most `wait` s) until its output
+        has a route to a subscriber (Zenoh matching status). Its edge tokens may have been
+        seen through another peer's liveliness history before the receivers' links to the
+        new process are up; a sample published then is lost, and a lockstep receiver would
+        wait it out and count the edge absent. True once matched."""
+        deadline = time.monotonic() + wait
+        while not self.pub_out.matching_status.matching:
+            if time.monotonic() > deadline:
+                return False
+            self.pump(0.01)
+            self.progress()
+        return True
+
     def wait_start(self, wait: float) -> None:
         self._wait_until(lambda: self.started, wait, "start")
 
     def wait_grant(self, k: int, timeout: float) -> bool:
-        """Lockstep: block until the coordinator grants step k. False on stop / lost coordinator."""
+        """Lockstep: block until the coordinator grants step k. False on stop, after `timeout`
+        s without a grant from a coordinator that is alive, or after `coordinator_wait` s
+        (--wait) without one: a lost coordinator may be resumed (docs/faults.md)."""
         t_last = time.monotonic()
         self.progress(force=True)
         while self.grant < k:
@@ -187,26 +211,56 @@ class Node:
             now = time.monotonic()
             if self.grant != g:
                 t_last = now
-            elif now - t_last > timeout:
+            elif now - t_last > (timeout if self.coordinator_alive else max(timeout, self.coordinator_wait)):
                 return False
         return True
 
     def finish(self, wait: float) -> None:
+        """Report (REPORT, repeated) until the coordinator says stop, for at most `wait` s
+        while it is alive; while it is gone, for up to `coordinator_wait` s (a resumed
+        coordinator still needs the report)."""
         body = self._body()
         self.progress(force=True)
         pub = self.s.declare_publisher(self.keys.report(self.id))
-        deadline = time.monotonic() + wait
-        last = 0.0
-        while not self.stopped and time.monotonic() < deadline and self.coordinator_alive:
-            if time.monotonic() - last > 0.2:     # repeated until the coordinator says stop
+        now = time.monotonic()
+        deadline, gone_since, last = now + wait, None, 0.0
+        while not self.stopped:
+            now = time.monotonic()
+            if self.coordinator_alive:
+                gone_since = None
+                if now > deadline:
+                    break
+            else:
+                gone_since = gone_since or now
+                if now - gone_since > self.coordinator_wait:
+                    break
+            if now - last > 0.2:     # repeated until the coordinator says stop
                 pub.put(wire.encode(wire.REPORT, self.id, self.done, body))
-                last = time.monotonic()
+                last = now
             self.pump(0.05)
 
     def realtime_clock(self):
         """(t0 on time.monotonic(), dt) from the start message (wall epoch, NTP across hosts)."""
         t0_wall = float(self.start_info["t0"])
         return time.monotonic() + (t0_wall - time.time()), float(self.start_info["dt"])
+
+
+def telemetry_publisher(session: zenoh.Session, key: str, cc):
+    """The telemetry publisher: a Zenoh advanced publisher whose cache keeps the last
+    TELEMETRY_CACHE_STEPS steps of batches, so that a coordinator started with --resume
+    (whose advanced subscriber asks for history) gets what was sent while no coordinator
+    listened (docs/faults.md). Needs timestamping (agent.zenoh_io.make_config turns it on);
+    a session configured without it gets a plain publisher, and says so."""
+    import zenoh.ext as zext
+    n = -(-TELEMETRY_CACHE_STEPS // wire.TELEMETRY_BATCH)
+    try:
+        return zext.declare_advanced_publisher(session, key, congestion_control=cc,
+                                               cache=zext.CacheConfig(max_samples=n), publisher_detection=True)
+    except zenoh.ZError as exc:
+        import sys
+        print(f"cornet: telemetry without a cache ({exc}); a resumed coordinator misses what it did not hear",
+              file=sys.stderr)
+        return session.declare_publisher(key, congestion_control=cc)
 
 
 # --------------------------------------------------------------------------- bundles

@@ -109,6 +109,15 @@ def make_config(args: argparse.Namespace) -> zenoh.Config:
             conf.insert_json5(key, value)
         except zenoh.ZError as exc:
             raise ScenarioError(f"--cfg {item!r}: {zenoh_error_text(exc)}") from None
+    return with_timestamping(conf)
+
+
+def with_timestamping(conf: zenoh.Config) -> zenoh.Config:
+    """Timestamps on this session's samples (Zenoh's `timestamping/enabled`), unless the
+    config says otherwise: what an advanced publisher's cache needs (the telemetry of a
+    node, fetched again by a resumed coordinator, docs/faults.md)."""
+    if isinstance(json.loads(conf.get_json("timestamping/enabled") or "null"), (dict, type(None))):
+        conf.insert_json5("timestamping/enabled", "true")
     return conf
 
 

@@ -15,6 +15,7 @@ from shared.limits import check_memory
 from shared.names import safe_name
 from agent.zenoh_io import add_zenoh_args, make_config
 from coordinator.faults import load_plan
+from coordinator.journal import Journal, read_journal
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
 from coordinator.results import summary_table
 from coordinator.switcher import Coordinator, load_fleet
@@ -62,6 +63,11 @@ def main(argv: list[str]) -> int:
     p.add_argument("--faults", metavar="FILE", help="fault plan ([[fault]] tables, docs/faults.md), in addition "
                    "to the scenario's [[fault]]; the coordinator enacts drop_link and logs every fault")
     add_decimation_arguments(p)
+    p.add_argument("--journal", metavar="FILE", help="journal what a coordinator started with --resume needs "
+                   "(the epoch, telemetry, fault reports, losses and rejoins) to FILE, appended as it comes")
+    p.add_argument("--resume", action="store_true", help="take over a running fleet whose coordinator died: read "
+                   "--journal FILE, learn each node's step from PROGRESS, announce what is in force again and "
+                   "continue the schedule (docs/faults.md)")
     args = p.parse_args(argv)
     # everything checked before any work: options, output paths, the scenario, memory, the plan
     long_run = dict(record_every=args.record_every, rotate_bytes=rotate_bytes_of(args),
@@ -70,6 +76,12 @@ def main(argv: list[str]) -> int:
     check_writable(args.result, "--result")
     check_writable(args.save, "--save")
     check_writable(args.rrd, "--rrd", parent_exists=True)
+    if args.resume and not args.journal:
+        raise ScenarioError("--resume needs --journal FILE (the journal the coordinator before wrote)")
+    if args.window < 2:
+        raise ScenarioError(f"--window {args.window}: must be at least 2 steps")
+    if args.stale < 0:
+        raise ScenarioError(f"--stale {args.stale}: must be >= 0")
     keys = FleetKeys(args.fleet)
     sc = load_with_overrides(args.scenario, args)
     K = sc.steps
@@ -77,6 +89,8 @@ def main(argv: list[str]) -> int:
                  hint="; shorten --duration or keep every N-th step with --record-every N")
     plan = load_plan(sc, args.faults)
     fleet = load_fleet(sc, args.bundle_dir)
+    records = read_journal(args.journal) if args.resume else []
+    journal = Journal(args.journal, resume=args.resume) if args.journal else None
     from coordinator.recorder import stop_on_signals
     rec = open_recorder(fleet, safe_name(args.run_id) if args.run_id else uuid.uuid4().hex[:12], args.rrd,
                         args.rerun_connect, args.rerun_serve, **long_run)
@@ -84,14 +98,22 @@ def main(argv: list[str]) -> int:
         # SIGTERM as SIGINT: KeyboardInterrupt, so the finally below completes the .rrd
         with stop_on_signals(), zenoh.open(make_config(args)) as session:
             co = Coordinator(session, keys, fleet, K, args.run_mode, window=args.window, timeout=args.timeout,
-                             stale=args.stale, recorder=rec, faults=plan, record_every=args.record_every)
-            for f in plan.faults:
-                co.event(f"fault plan: {f.describe()}")
-            try:
-                co.wait_nodes(args.wait)
-            except TimeoutError as exc:
-                print(f"cornet coordinator: {exc}", file=sys.stderr)
-                return 3
+                             stale=args.stale, recorder=rec, faults=plan, record_every=args.record_every,
+                             journal=journal)
+            if args.resume:
+                co._t0_wall = co.replay(records)
+                if args.run_mode == "realtime" and co._t0_wall is None:
+                    raise ScenarioError(f"--resume: journal {args.journal} has no realtime epoch (the run "
+                                        f"had not started)")
+                co.take_over(args.wait)
+            else:
+                for f in plan.faults:
+                    co.event(f"fault plan: {f.describe()}")
+                try:
+                    co.wait_nodes(args.wait)
+                except TimeoutError as exc:
+                    print(f"cornet coordinator: {exc}", file=sys.stderr)
+                    return 3
             wall = co.run_lockstep() if args.run_mode == "lockstep" else co.run_realtime()
             co.stop()
             res = co.results(wall)
@@ -100,6 +122,8 @@ def main(argv: list[str]) -> int:
     finally:
         if rec is not None:
             rec.close()
+        if journal is not None:
+            journal.close()
     if args.result:
         Path(args.result).write_text(json.dumps(res, indent=1))
     if args.switching_out:

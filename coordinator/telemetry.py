@@ -5,7 +5,9 @@ nothing appears lazily. With ``every = N`` (``--record-every N``) only the rows 
 k % N == 0 are kept (row k // N: memory K / N), while `have` still marks every step that
 arrived, so step counts stay exact; `row_dt` is the spacing of the kept rows. `add` stores a batch (shared/wire.py TelemetryBatch) and feeds the
 recorder; `tracking_errors` fills e_i[k] = Ds x_i + Dw w_i + D0 x0 (agent.plant.tracking_error)
-for every step whose agent and leader rows are both in.
+for every step whose agent row is in. The leader's row of a step whose telemetry never came
+(the leader down, or its samples lost) is its exact state from its model and x0(0)
+(`fill_leader`, shared/exosystem.py), so e_i covers every step an agent ran.
 """
 from __future__ import annotations
 
@@ -32,16 +34,20 @@ class TelemetryStore:
         self.E = {i: np.full((R, A[i].Ds.shape[0]), np.nan) for i in ids}
         self.X0 = np.full((R, fleet.leader.A0d.shape[0]), np.nan)
         self.have = {n: np.zeros(K, bool) for n in [LEADER_ID] + ids}
+        self.computed0 = np.zeros(K, bool)       # x0 of these steps from the model, not telemetry
         self.dims = {i: (A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2, A[i].p2) for i in ids}
 
     def add(self, nid: int, data: bytes) -> None:
-        """A batch of telemetry rows of node `nid`, stored by step. Raises wire.Invalid."""
+        """A batch of telemetry rows of node `nid`, stored by step; a row of a step already
+        stored is skipped (the same batch again: journal, cache). Raises wire.Invalid."""
         if nid == LEADER_ID:
             steps, rows = wire.decode_telemetry(data, wire.TELEM_LEADER, 0, self.X0.shape[1])
             if steps[-1] >= self.K:
                 raise wire.Invalid("step")
             N = self.every
             for k, x0 in zip(steps.tolist(), rows):
+                if self.have[0][k]:          # had already (a resumed coordinator: journal + cache)
+                    continue
                 if k % N == 0:
                     self.X0[k // N] = x0
                 self.have[0][k] = True
@@ -54,7 +60,10 @@ class TelemetryStore:
             raise wire.Invalid("step")
         cuts = np.cumsum(dims)[:-1]
         N = self.every
+        have = self.have[nid]
         for k, row in zip(steps.tolist(), rows):
+            if have[k]:
+                continue
             v = np.split(row, cuts)
             if k % N == 0:
                 r = k // N
@@ -64,16 +73,34 @@ class TelemetryStore:
                 self.rec.add_agent_sample(nid, k, *v)
 
     def both(self, i: int) -> np.ndarray:
-        """Kept rows (steps 0, N, 2N, ...) whose rows of agent i and of the leader are both in."""
-        return (self.have[i] & self.have[LEADER_ID])[::self.every]
+        """Kept rows (steps 0, N, 2N, ...) whose rows of agent i and of the leader (telemetry
+        or model) are both in."""
+        return (self.have[i] & (self.have[LEADER_ID] | self.computed0))[::self.every]
 
     def rows(self, a: int, b: int) -> slice:
         """The kept rows of the steps a <= k < b."""
         N = self.every
         return slice(-(-a // N), -(-b // N))
 
+    def fill_leader(self) -> int:
+        """x0 of every step some agent ran but whose leader telemetry is missing, from the
+        leader's model (bit-identical to what the leader would have sent). Returns the count."""
+        from shared.exosystem import LeaderTrajectory
+        need = np.zeros(self.K, bool)
+        for i in self.ids:
+            need |= self.have[i]
+        need &= ~self.have[LEADER_ID] & ~self.computed0
+        ks = np.flatnonzero(need)
+        kept = ks[ks % self.every == 0]
+        if len(kept):
+            L = self.fleet.leader
+            self.X0[kept // self.every] = LeaderTrajectory(L.A0d, L.x_init).states(kept)
+        self.computed0[ks] = True
+        return len(ks)
+
     def tracking_errors(self) -> dict[int, np.ndarray]:
-        """e_i by step (NaN where a row is missing), into self.E; returns it."""
+        """e_i by step (NaN where the agent's row is missing), into self.E; returns it."""
+        self.fill_leader()
         for i in self.ids:
             b, e = self.fleet.agents[i], self.E[i]
             for k in np.flatnonzero(self.both(i)):
