@@ -60,6 +60,21 @@ class AgentBundle:
     # could not execute (realtime overruns, a pause), with u held as the plant has it
     Phi_open: np.ndarray | None = None
     Gamma_open: np.ndarray | None = None
+    # the plant as it is run (shared/plant_options.py, agent/plant.py `PlantEffects`); the
+    # defaults are the model itself. plant_Ad/Bd: the ZOH of the mismatched (A, B), if any
+    plant_Ad: np.ndarray | None = None
+    plant_Bd: np.ndarray | None = None
+    noise_std: float = 0.0
+    noise_seed: int = 0
+    u_max: np.ndarray | None = None
+    u_dist: np.ndarray | None = None
+    adapter: str = "sim"
+    # the same plant sampled at dt / substeps (a realtime plant process: u takes effect
+    # within the period, at the sub-step it arrives in; shared/plant_model.py)
+    substeps: int = 0
+    sub_Ad: np.ndarray | None = None
+    sub_Bd: np.ndarray | None = None
+    sub_Sd: np.ndarray | None = None
 
     @property
     def n(self) -> int:

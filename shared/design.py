@@ -15,6 +15,7 @@ from .bundle import AgentBundle, LeaderBundle
 from .errors import DesignError
 from .linalg import unobservable_modes
 from .observers import ContinuousObserver, case1, case2, unified
+from .plant_model import with_plant
 from .sampled import SampledDesign, emulate_bundle, exact_design, leader_bundle
 from .scenario import Scenario
 from .switching import SwitchSchedule
@@ -61,6 +62,7 @@ def _bundles(sc: Scenario, disc: str, cont: dict[int, ContinuousObserver]):
                 bundles[a.id], sampled[a.id] = exact_design(sc, a, cont[a.id].F)
             else:
                 bundles[a.id] = emulate_bundle(sc, a, cont[a.id])
+            bundles[a.id] = with_plant(bundles[a.id], a, sc.dt)     # the plant as it is run
     return bundles, sampled
 
 

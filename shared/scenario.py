@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ScenarioError
+from .plant_options import PlantOptions, parse_plant, resolve_adapter
 
 DESIGNS = ("auto", "unified", "case1", "case2")
 DISCRETIZATIONS = ("exact", "emulate")
@@ -48,6 +49,7 @@ class AgentSpec:
     F: np.ndarray | None = None
     Ka: np.ndarray | None = None
     Ks: np.ndarray | None = None
+    plant: PlantOptions = PlantOptions()     # [plant] merged with [agent.plant] (shared/plant_options.py)
 
     @property
     def n(self) -> int:
@@ -138,7 +140,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
-    known = {"name", "design", "observer", "time", "leader", "agent", "graph", "switching", "fault"}
+    known = {"name", "design", "observer", "time", "leader", "agent", "graph", "switching", "fault", "plant"}
     unknown = sorted(set(doc) - known)
     if unknown:
         raise ScenarioError(f"{source}: unknown top-level key(s) {unknown}; known keys are {sorted(known)}")
@@ -166,7 +168,8 @@ def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
     agent_docs = doc.get("agent")
     if not isinstance(agent_docs, list) or not agent_docs:
         raise ScenarioError("missing [[agent]] tables: a scenario needs at least one agent")
-    agents = tuple(_parse_agent(a, k, leader) for k, a in enumerate(agent_docs))
+    fleet_plant = parse_plant(doc.get("plant", {}), "[plant]")
+    agents = tuple(_parse_agent(a, k, leader, fleet_plant, source) for k, a in enumerate(agent_docs))
     ids = [a.id for a in agents]
     dup = sorted({i for i in ids if ids.count(i) > 1})
     if dup:
@@ -296,7 +299,8 @@ def _parse_leader(doc: dict) -> LeaderSpec:
     return LeaderSpec(A=A, C=C, D=D, x_init=x)
 
 
-def _parse_agent(doc: dict, k: int, leader: LeaderSpec) -> AgentSpec:
+def _parse_agent(doc: dict, k: int, leader: LeaderSpec, fleet_plant: PlantOptions = PlantOptions(),
+                 source: str = "") -> AgentSpec:
     if not isinstance(doc, dict):
         raise ScenarioError(f"[[agent]] number {k + 1} must be a table")
     if "id" not in doc:
@@ -330,11 +334,14 @@ def _parse_agent(doc: dict, k: int, leader: LeaderSpec) -> AgentSpec:
     F = _matrix(doc, "F", w, rows=m, cols=n, required=False)
     Ka = _matrix(doc, "Ka", w, rows=n + S.shape[0], cols=Cs.shape[0], required=False)
     Ks = _matrix(doc, "Ks", w, rows=S.shape[0], cols=Cs.shape[0], required=False) if S.shape[0] else None
-    unknown = sorted(set(doc) - {"id", "A", "B", "Cs", "Cd", "Ds", "S", "Cw", "Dw", "w_init", "x_init", "F", "Ka", "Ks"})
+    unknown = sorted(set(doc) - {"id", "A", "B", "Cs", "Cd", "Ds", "S", "Cw", "Dw", "w_init", "x_init", "F", "Ka", "Ks",
+                                 "plant"})
     if unknown:
         raise ScenarioError(f"{w}: unknown key(s) {unknown}")
+    plant = parse_plant(doc.get("plant", {}), f"{w}: [agent.plant]", fleet_plant, m=m)
+    plant = resolve_adapter(plant, source, f"{w}: [agent.plant]")
     return AgentSpec(id=aid, A=A, B=B, Cs=Cs, Cd=Cd, Ds=Ds, S=S, Cw=Cw, Dw=Dw, w_init=w0, x_init=x0,
-                     F=F, Ka=Ka, Ks=Ks)
+                     F=F, Ka=Ka, Ks=Ks, plant=plant)
 
 
 def _parse_graph(doc: dict, k: int, ids: list[int]) -> GraphSpec:
