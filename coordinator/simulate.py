@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.plant import LeaderStep, SimulatedPlant
+from agent.adapters import open_plant
+from agent.plant import LeaderStep
 from agent.step import AgentStep
 from shared.design import FleetDesign, design_fleet
 from shared.faults import removed_edges
@@ -69,7 +70,7 @@ def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress:
     delay = sc.delay
     slots = delay + 1
     agents = [AgentStep(fd.agents[i]) for i in ids]
-    plants = [SimulatedPlant(fd.agents[i]) for i in ids]
+    plants = [open_plant(None, fd.agents[i]) for i in ids]   # the scenario's plant (agent/adapters.py)
     leader = LeaderStep(fd.leader)
     node = {0: -1, **{aid: j for j, aid in enumerate(ids)}}
     p2 = fd.leader.C0.shape[0]
@@ -103,7 +104,7 @@ def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress:
         hist_r[slot, 0] = y0
         res.x0[k] = leader.x0; res.y0[k] = y0
         for a, (st, pl) in enumerate(zip(agents, plants)):
-            pl.measure(ys[a], yd[a])
+            pl.measure(k, ys[a], yd[a])
             st.observe(k, ys[a], yd[a])
             hist_r[slot, a + 1] = st.r
             if keep_states:
@@ -128,14 +129,15 @@ def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress:
                 st.advance(0, w_buf, r_buf)
         for a, (i, st, pl) in enumerate(zip(ids, agents, plants)):
             b = B[i]
-            e = b.Ds @ pl.x + b.D0 @ leader.x0
+            x, w = pl.truth()
+            e = b.Ds @ x + b.D0 @ leader.x0
             if b.q:
-                e += b.Dw @ pl.w
+                e += b.Dw @ w
             res.e[i][k] = e
             res.u[i][k] = st.u; res.y_d[i][k] = yd[a]; res.yhat[i][k] = st.yhat
             if keep_states:
-                res.x[i][k] = pl.x; res.w[i][k] = pl.w; res.y_s[i][k] = ys[a]
-            pl.actuate(st.u)
+                res.x[i][k] = x; res.w[i][k] = w; res.y_s[i][k] = ys[a]
+            pl.actuate(k, st.u)
         leader.advance()
         if bar is not None:
             bar.update(k + 1)

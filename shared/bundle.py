@@ -69,6 +69,7 @@ class AgentBundle:
     u_max: np.ndarray | None = None
     u_dist: np.ndarray | None = None
     adapter: str = "sim"
+    integrator: str = ""
     # the same plant sampled at dt / substeps (a realtime plant process: u takes effect
     # within the period, at the sub-step it arrives in; shared/plant_model.py)
     substeps: int = 0

@@ -10,6 +10,7 @@ overrides it key by key for that agent (docs/scenario.md, docs/plants.md):
     input_disturbance  constant vector d added to the saturated input
     adapter            what the agent runs as its plant: "sim" (the exact ZOH model, default),
                        "mujoco:FILE.xml" (agent/mujoco_plant.py) or "MODULE:FACTORY"
+    integrator         MuJoCo adapter: "Euler", "RK4", "implicit", "implicitfast" (default: the MJCF's)
 
 One definition of each effect, used by the simulator, the in-agent plant and the plant
 process alike (agent/plant.py `PlantEffects`):
@@ -34,7 +35,8 @@ import numpy as np
 
 from .errors import ScenarioError
 
-KEYS = ("noise_std", "seed", "u_max", "mismatch", "input_disturbance", "adapter")
+KEYS = ("noise_std", "seed", "u_max", "mismatch", "input_disturbance", "adapter", "integrator")
+MUJOCO_INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")
 NOISE_STREAM, MISMATCH_STREAM = 0, 1
 
 
@@ -46,6 +48,7 @@ class PlantOptions:
     mismatch: float = 0.0
     input_disturbance: tuple[float, ...] | None = None
     adapter: str = "sim"
+    integrator: str = ""          # MuJoCo adapter: overrides the MJCF's <option integrator> ("" keeps it)
 
     def u_max_vector(self, m: int) -> np.ndarray | None:
         if self.u_max is None:
@@ -57,7 +60,7 @@ class PlantOptions:
 
     @property
     def is_nominal(self) -> bool:
-        return self == PlantOptions(adapter=self.adapter)
+        return self == PlantOptions(adapter=self.adapter, integrator=self.integrator)
 
 
 def stream(seed: int, agent_id: int, which: int) -> np.random.Generator:
@@ -118,6 +121,11 @@ def parse_plant(doc, where: str, base: PlantOptions = PlantOptions(), m: int | N
         if not isinstance(a, str) or not a or (a != "sim" and ":" not in a):
             raise ScenarioError(f"{where}: adapter = {a!r} must be \"sim\", \"mujoco:FILE.xml\" or \"MODULE:FACTORY\"")
         kw["adapter"] = a
+    if "integrator" in doc:
+        v = doc["integrator"]
+        if v not in MUJOCO_INTEGRATORS:
+            raise ScenarioError(f"{where}: integrator = {v!r} is not one of {list(MUJOCO_INTEGRATORS)} (MuJoCo adapter)")
+        kw["integrator"] = v
     out = replace(base, **kw)
     if m is not None:
         check_inputs(out, m, where)
