@@ -16,6 +16,7 @@ COMMANDS = {
     "run": ("coordinator.fleet", "main", "run a whole fleet of processes on loopback over Zenoh"),
     "leader": ("agent.leader_process", "main", "run the leader (group exosystem) process"),
     "agent": ("agent.process", "main", "run one agent process"),
+    "plant": ("agent.plant_process", "main", "run one agent's plant as its own process (docs/plants.md)"),
     "coordinator": ("coordinator.switcher", "main", "run the switching coordinator process"),
 }
 

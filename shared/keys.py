@@ -73,6 +73,23 @@ class FleetKeys:
         """Coordinator -> all: lockstep grant (highest step that may run) and start / stop."""
         return f"{self.root}/clock"
 
+    # ---------------------------------------------------------------- plant boundary
+    def plant_meas(self, agent: int) -> str:
+        """Plant process -> agent: (step, y_s, y_d, ground truth for telemetry)."""
+        return f"{self.root}/agent/{agent}/plant/meas"
+
+    def plant_cmd(self, agent: int) -> str:
+        """Agent -> plant process: (step, u)."""
+        return f"{self.root}/agent/{agent}/plant/cmd"
+
+    def plant_stats(self, agent: int) -> str:
+        """Plant process -> launcher at the end of a run: its counters and latency figures."""
+        return f"{self.root}/agent/{agent}/plant/stats"
+
+    def plant_alive(self, agent: int) -> str:
+        """The plant process's liveliness token (not a fleet node: parse_alive ignores it)."""
+        return f"{self.lv_root}/plant/{agent}"
+
     # ---------------------------------------------------------------- recording only
     def telemetry(self, node: int) -> str:
         """Ground truth for the recorder; the control path never subscribes to it."""

@@ -27,8 +27,11 @@ CLOCK = 5          # command ("grant" | "start" | "stop"), argument
 PROGRESS = 6       # counters dict; step = last completed step
 EDGES = 7          # [dst, ...]: agents whose subscriber to the sender's output is confirmed
 REPORT = 8         # final counters dict; step = last completed step
+PLANT_MEAS = 16    # plant process -> agent: y_s, y_d, truth (x then w; b"" when not reported)
+PLANT_CMD = 17     # agent -> plant process: u of the step (step -1, b"": "send your measurement")
 
-KINDS = {OUT: 2, TELEM_AGENT: 2, TELEM_LEADER: 2, ASSIGN: 2, CLOCK: 2, PROGRESS: 1, EDGES: 1, REPORT: 1}
+KINDS = {OUT: 2, TELEM_AGENT: 2, TELEM_LEADER: 2, ASSIGN: 2, CLOCK: 2, PROGRESS: 1, EDGES: 1, REPORT: 1,
+         PLANT_MEAS: 3, PLANT_CMD: 1}
 
 REASONS = ("decode", "version", "kind", "sender", "step", "dims", "nonfinite", "old_step", "ahead", "duplicate")
 
@@ -178,6 +181,48 @@ def decode_assign(data: bytes) -> tuple[int, str, tuple[tuple[int, float], ...]]
             raise Invalid("decode", f"assignment entry {e!r}")
         out.append((e[0], float(e[1])))
     return msg[3], graph, tuple(out)
+
+
+def encode_plant_meas(sender: int, k: int, y_s: np.ndarray, y_d: np.ndarray, truth: np.ndarray | None) -> bytes:
+    return _pack([WIRE_VERSION, PLANT_MEAS, sender, k, y_s.tobytes(), y_d.tobytes(),
+                  b"" if truth is None else truth.tobytes()])
+
+
+def encode_plant_cmd(sender: int, k: int, u: np.ndarray | None) -> bytes:
+    return _pack([WIRE_VERSION, PLANT_CMD, sender, k, b"" if u is None else u.tobytes()])
+
+
+def decode_plant_meas(data: bytes, sender: int, p1: int, p2: int, nt: int,
+                      y_s: np.ndarray, y_d: np.ndarray, truth: np.ndarray) -> tuple[int, bool]:
+    """Validate a plant measurement of agent `sender`'s plant; write y_s (p1,), y_d (p2,)
+    and, when present, the truth (nt,) = [x, w]. Returns (step, truth present). Raises Invalid;
+    nothing is written unless the whole message is valid."""
+    msg = decode(data, PLANT_MEAS, sender)
+    k = msg[3]
+    if k < 0:
+        raise Invalid("step", repr(k))
+    ys = vector(msg[4], p1, "y_s")
+    yd = vector(msg[5], p2, "y_d")
+    has_truth = msg[6] != b""
+    tr = vector(msg[6], nt, "truth") if has_truth else None
+    y_s[:] = ys
+    y_d[:] = yd
+    if has_truth:
+        truth[:] = tr
+    return k, has_truth
+
+
+def decode_plant_cmd(data: bytes, sender: int, m: int, u: np.ndarray) -> int:
+    """Validate a command to agent `sender`'s plant; write u (m,) unless it is the request
+    (step -1, empty body). Returns the step. Raises Invalid."""
+    msg = decode(data, PLANT_CMD, sender)
+    k = msg[3]
+    if k == -1:
+        if msg[4] != b"":
+            raise Invalid("dims", "a measurement request carries no u")
+        return k
+    u[:] = vector(msg[4], m, "u")
+    return k
 
 
 def counters_dict(obj) -> dict:
