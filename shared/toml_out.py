@@ -15,6 +15,8 @@ def _value(v) -> str:
         return json.dumps(v)          # a JSON string literal is a valid TOML basic string
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_value(x) for x in v) + "]"
+    if isinstance(v, dict):           # an inline table: [agent.plant] inside an [[agent]]
+        return "{" + ", ".join(f"{k} = {_value(x)}" for k, x in v.items()) + "}"
     raise TypeError(f"cannot write {type(v).__name__} as TOML")
 
 
