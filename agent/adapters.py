@@ -34,8 +34,6 @@ from shared.errors import ScenarioError
 
 from .plant import SimulatedPlant
 
-ON_PLANT_LOSS = ("hold", "zero")
-
 
 @runtime_checkable
 class PlantAdapter(Protocol):

@@ -70,6 +70,7 @@ class AgentBundle:
     u_dist: np.ndarray | None = None
     adapter: str = "sim"
     integrator: str = ""
+    on_plant_loss: str = "hold"
     # the same plant sampled at dt / substeps (a realtime plant process: u takes effect
     # within the period, at the sub-step it arrives in; shared/plant_model.py)
     substeps: int = 0

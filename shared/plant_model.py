@@ -32,5 +32,5 @@ def with_plant(b: AgentBundle, a: AgentSpec, dt: float) -> AgentBundle:
     sub_Ad, sub_Bd = zoh(A, B, h)
     sub_Sd = sla.expm(a.S * h) if a.q else np.zeros((0, 0))
     return replace(b, noise_std=o.noise_std, noise_seed=o.seed, u_max=o.u_max_vector(a.m),
-                   u_dist=o.disturbance_vector(), adapter=o.adapter, integrator=o.integrator, substeps=SUBSTEPS,
+                   u_dist=o.disturbance_vector(), adapter=o.adapter, integrator=o.integrator, on_plant_loss=o.on_plant_loss, substeps=SUBSTEPS,
                    sub_Ad=sub_Ad, sub_Bd=sub_Bd, sub_Sd=sub_Sd, **kw)

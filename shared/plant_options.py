@@ -11,6 +11,8 @@ overrides it key by key for that agent (docs/scenario.md, docs/plants.md):
     adapter            what the agent runs as its plant: "sim" (the exact ZOH model, default),
                        "mujoco:FILE.xml" (agent/mujoco_plant.py) or "MODULE:FACTORY"
     integrator         MuJoCo adapter: "Euler", "RK4", "implicit", "implicitfast" (default: the MJCF's)
+    on_plant_loss      the agent's safe action when no measurement is fresh enough: "hold" (keep
+                       the last u) or "zero" (u = 0); docs/plants.md
 
 One definition of each effect, used by the simulator, the in-agent plant and the plant
 process alike (agent/plant.py `PlantEffects`):
@@ -35,7 +37,8 @@ import numpy as np
 
 from .errors import ScenarioError
 
-KEYS = ("noise_std", "seed", "u_max", "mismatch", "input_disturbance", "adapter", "integrator")
+KEYS = ("noise_std", "seed", "u_max", "mismatch", "input_disturbance", "adapter", "integrator", "on_plant_loss")
+ON_PLANT_LOSS = ("hold", "zero")
 MUJOCO_INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")
 NOISE_STREAM, MISMATCH_STREAM = 0, 1
 
@@ -49,6 +52,7 @@ class PlantOptions:
     input_disturbance: tuple[float, ...] | None = None
     adapter: str = "sim"
     integrator: str = ""          # MuJoCo adapter: overrides the MJCF's <option integrator> ("" keeps it)
+    on_plant_loss: str = "hold"   # the agent's safe action for a step without a measurement
 
     def u_max_vector(self, m: int) -> np.ndarray | None:
         if self.u_max is None:
@@ -60,7 +64,7 @@ class PlantOptions:
 
     @property
     def is_nominal(self) -> bool:
-        return self == PlantOptions(adapter=self.adapter, integrator=self.integrator)
+        return self == PlantOptions(adapter=self.adapter, integrator=self.integrator, on_plant_loss=self.on_plant_loss)
 
 
 def stream(seed: int, agent_id: int, which: int) -> np.random.Generator:
@@ -126,6 +130,11 @@ def parse_plant(doc, where: str, base: PlantOptions = PlantOptions(), m: int | N
         if v not in MUJOCO_INTEGRATORS:
             raise ScenarioError(f"{where}: integrator = {v!r} is not one of {list(MUJOCO_INTEGRATORS)} (MuJoCo adapter)")
         kw["integrator"] = v
+    if "on_plant_loss" in doc:
+        v = doc["on_plant_loss"]
+        if v not in ON_PLANT_LOSS:
+            raise ScenarioError(f"{where}: on_plant_loss = {v!r} is not one of {list(ON_PLANT_LOSS)}")
+        kw["on_plant_loss"] = v
     out = replace(base, **kw)
     if m is not None:
         check_inputs(out, m, where)
