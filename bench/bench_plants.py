@@ -69,11 +69,16 @@ def mismatch() -> None:
 
 def saturation() -> None:
     free = tail(EX1, duration=DURATION)
-    for frac in (0.5, 0.2, 0.1):
+    for frac in (0.9, 0.5, 0.2):
         lvl = round(frac * free["peak_u"], 3)
         t = tail(EX1, {"u_max": lvl}, duration=DURATION)["tail"]
-        row(f"u_max {lvl:g} ({frac:.0%} of the free peak {free['peak_u']:.2f})", f"{t:.2e}",
+        row(f"Example 1, u_max {lvl:g} ({frac:.0%} of the free peak {free['peak_u']:.2f})", f"{t:.2e}",
             "python bench/bench_plants.py --row saturation")
+    # the sliders need |u| = a sqrt(m^2 + c^2) in steady state (a = 0.5, omega = 1):
+    # 0.559, 1.118, 0.269 for agents 1, 2, 3
+    for lvl in (2.0, 1.0, 0.5):
+        t = tail(SLIDERS, {"u_max": lvl})["tail"]
+        row(f"MuJoCo sliders (RK4), u_max {lvl:g}", f"{t:.2e}", "python bench/bench_plants.py --row saturation")
 
 
 def disturbance() -> None:

@@ -75,9 +75,10 @@ def entity_paths(agent_id: int) -> dict[str, str]:
             "estimate_error_components": f"{base}/estimate_error/components"}
 
 
-def default_blueprint(agent_ids: list[int]):
+def default_blueprint(agent_ids: list[int], bodies: bool = False):
     """Time series per quantity (y, e, u, estimate_error), the topology graph, the event
-    log, and the time panel on `step`."""
+    log, and the time panel on `step`; with `bodies`, a 3D view of the MuJoCo bodies
+    (coordinator/bodies3d.py) beside the plots."""
     _, rrb = _rerun()
     paths = [entity_paths(i) for i in agent_ids]
     y = rrb.TimeSeriesView(name="y: outputs y_d,i and reference y_d0",
@@ -90,10 +91,14 @@ def default_blueprint(agent_ids: list[int]):
     # the recorder's events, and those agents log themselves (AgentSideLogger.text)
     log = rrb.TextLogView(name="events", origin="/",
                           contents=["events"] + [f"agents/{i}/agent/events" for i in agent_ids])
+    side = [graph, log]
+    if bodies:
+        from .bodies3d import ROOT
+        side.insert(0, rrb.Spatial3DView(name="bodies (MuJoCo)", origin=ROOT))
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Grid(y, e, u, est),
-            rrb.Vertical(graph, log, row_shares=[1, 1]),
+            rrb.Vertical(*side, row_shares=[1] * len(side)),
             column_shares=[3, 1],
         ),
         # "following": the cursor stays on the newest step, live and when a file is opened
@@ -183,6 +188,8 @@ class FleetRecorder:
         self.max_pending = int(max_pending_steps or max(4 * batch_steps, 2000))
         self.C0 = np.asarray(fleet.leader.C0, float)
         self._agents = {i: _AgentBuffer(fleet.agents[i], batch_steps) for i in self.agent_ids}
+        from .bodies3d import MujocoBodies
+        self._bodies = MujocoBodies({i: fleet.agents[i] for i in self.agent_ids})
         self._l_k = np.zeros(batch_steps, np.int64)
         self._l_x0 = np.zeros((batch_steps, self.C0.shape[1]))
         self._nl = 0
@@ -206,7 +213,7 @@ class FleetRecorder:
             server = rr.GrpcServerSink(port=int(serve_port))
             sinks.append(server)
             self.serve_url = server.uri
-        rec.set_sinks(*sinks, default_blueprint=default_blueprint(self.agent_ids))
+        rec.set_sinks(*sinks, default_blueprint=default_blueprint(self.agent_ids, bodies=bool(self._bodies)))
         if self.serve_url:
             host = socket.gethostname()
             print(f"cornet recorder: serving run {self.run_id} at {self.serve_url}; open it with "
@@ -214,6 +221,7 @@ class FleetRecorder:
         self._rec = rec
         rec.send_recording_name(f"{fleet.scenario.name} ({self.run_id})")
         self._log_static_names()
+        self._bodies.log_static(rec, rr)
         atexit.register(self.close)
 
     # ------------------------------------------------------------------ samples
@@ -327,6 +335,7 @@ class FleetRecorder:
                 t = _time_columns(rr, ks, dt)
                 for name, ent in (("y_d", "y"), ("yhat", "yhat"), ("u", "u")):
                     self._columns(a.paths[ent], t, rows[:, sl[name]].copy())
+                self._bodies.send(self._rec, rr, a.id, t, rows[:, sl["x"]])
                 if len(a.late_k):
                     ks, rows = np.concatenate([a.late_k, ks]), np.concatenate([a.late, rows])
             elif len(a.late_k):

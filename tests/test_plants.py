@@ -286,3 +286,31 @@ def test_mujoco_model_that_does_not_fit_the_agent_is_refused(tmp_path):
     with pytest.raises(ScenarioError) as ei:
         open_plant(f"mujoco:{tmp_path / 'one-sensor.xml'}", fd.agents[1], AdapterOptions())
     assert "the sensors give 1 value(s); the adapter needs n = 2" in str(ei.value)
+
+
+def test_mujoco_bodies_are_posed_in_the_recording_from_the_plant_state(tmp_path):
+    pytest.importorskip("mujoco")
+    from rerun.chunk import RrdReader
+    from coordinator.recorder import FleetRecorder
+    from coordinator.record_sim import record_simulation
+    from shared.scenario import load_scenario
+    sc = load_scenario(SCEN / "mujoco-sliders.toml").with_overrides(duration=1.0)
+    fd = design_fleet(sc)
+    res = simulate(fd)
+    path = tmp_path / "sliders.rrd"
+    record_simulation(fd, res, FleetRecorder(fd, "sliders-test", rrd=str(path), batch_steps=40))
+    poses, boxes = {}, set()
+    for ch in RrdReader(path).stream():
+        rb = ch.to_record_batch()
+        if ch.entity_path.endswith("/slider") and "Transform3D:translation" in rb.schema.names:
+            for k, t in zip(rb.column("step").to_pylist(), rb.column("Transform3D:translation").to_pylist()):
+                poses[(ch.entity_path, k)] = np.ravel(np.asarray(t, dtype=float))
+        if "Boxes3D:half_sizes" in rb.schema.names:
+            boxes.add(ch.entity_path)
+    assert boxes == {f"/bodies/agent_{i}/slider/geom_0" for i in (1, 2, 3)}
+    # the body's x coordinate is its slide joint's qpos (= x_1 of the agent's state); the lane
+    # offset in y is the MJCF's body pos. Translations are float32 in Rerun: 1e-6 relative.
+    for i, lane in ((1, 0.0), (2, 0.6), (3, 1.2)):
+        for k in (0, 50, 99):
+            t = poses[(f"/bodies/agent_{i}/slider", k)]
+            assert abs(t[0] - res.x[i][k][0]) < 1e-6 and abs(t[1] - lane) < 1e-6
