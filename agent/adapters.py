@@ -52,6 +52,7 @@ class AdapterOptions:
     keys: Any = None                  # shared.keys.FleetKeys of the fleet
     meas_stale: int = 2               # realtime: oldest measurement used, in steps
     timeout: float = 1.0              # lockstep: s to wait for a measurement before the plant is lost
+    startup: float = 30.0             # s to wait for a plant process to appear
     clock: Any = None                 # realtime: (t0 on time.monotonic(), dt)
 
 

@@ -1,6 +1,6 @@
 """`--plant zenoh`: the agent's side of a plant process (agent/plant_process.py).
 
-measure(k):
+measure(k) (the first waits up to `startup` s for the plant's liveliness token):
     lockstep - wait for meas[k]; after RESEND s of silence send the last command again (or
         a request, step -1, before the first): a sample lost or published before this
         subscriber existed costs a retry, never a deadlock. No meas[k] within `timeout` s,
@@ -117,7 +117,19 @@ class ZenohPlant:
             self.older += 1
         return True
 
+    def wait_ready(self, wait: float) -> bool:
+        """Wait (at most `wait` s) until the plant process's liveliness token is seen."""
+        deadline = time.monotonic() + wait
+        while self.alive is not True:
+            now = time.monotonic()
+            if now > deadline:
+                return False
+            self._pump(min(0.05, deadline - now))
+        return True
+
     def _wait_lockstep(self, k: int) -> int:
+        if self.alive is None and not self.wait_ready(float(self.o.startup)):
+            return -1
         if not self.requested:
             self.pub.put(self.last_cmd)          # the request: "send meas of your step"
             self.requested = True

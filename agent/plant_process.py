@@ -10,7 +10,9 @@ lockstep (the plant is driven by its agent, a request/response over pub/sub):
     cmd(k, u) with k the plant's current step: apply u for step k, publish meas[k+1];
     a repeated cmd(k - 1) or a request: publish meas[k] again (the agent resends after a
     silence, so a lost or early sample costs a retry, never a deadlock); the noise of
-    meas[k] is drawn once, so the run equals `cornet simulate` bit for bit.
+    meas[k] is drawn once, so the run equals `cornet simulate` bit for bit. A cmd(k') from
+    ahead (a restarted agent rejoining at k' + 1): the plant first runs steps k..k'-1 with
+    its u held (it kept physical time), then applies it.
 realtime (the plant keeps physical time on its own clock, from the start message's t0):
     at t0 + k dt it samples and publishes meas[k]; a cmd takes effect at the sub-step of
     dt / bundle.substeps in which it arrives (exact ZOH over each sub-step, matrices from
@@ -45,12 +47,13 @@ LAT_CAP = 1 << 20          # latency samples kept (preallocated)
 
 
 class PlantCounters:
-    __slots__ = ("commands", "requests", "repeats", "late", "overruns", "invalid")
+    __slots__ = ("commands", "requests", "repeats", "skipped", "late", "overruns", "invalid")
 
     def __init__(self):
         self.commands = 0       # commands applied
         self.requests = 0       # measurement requests answered
         self.repeats = 0        # measurements published again (a repeated command)
+        self.skipped = 0        # lockstep: steps run with u held because a command came from ahead
         self.late = 0           # realtime: cmd(k) arrived after period k had ended
         self.overruns = 0       # realtime: periods this process could not sample on time
         self.invalid = dict.fromkeys(wire.REASONS, 0)
@@ -59,7 +62,7 @@ class PlantCounters:
         self.invalid[reason] = self.invalid.get(reason, 0) + 1
 
     def as_dict(self) -> dict:
-        return {"commands": self.commands, "requests": self.requests, "repeats": self.repeats,
+        return {"commands": self.commands, "requests": self.requests, "repeats": self.repeats, "skipped": self.skipped,
                 "late": self.late, "overruns": self.overruns, "invalid": sum(self.invalid.values()),
                 "invalid_by_reason": {k: v for k, v in self.invalid.items() if v}}
 
@@ -173,19 +176,27 @@ class PlantServer:
                     self.c.requests += 1
                     self.pub_meas.put(self.last_meas)
                 elif kc == self.k:
-                    plant.actuate(kc, self._u_in)
-                    self.c.commands += 1
-                    self.k += 1
-                    self._publish(self.k, plant)
+                    self._apply(plant, kc)
                 elif kc == self.k - 1:
                     self.c.repeats += 1
                     self.pub_meas.put(self.last_meas)
                 elif kc < self.k:
                     self.c.bad("old_step")
-                else:
-                    self.c.bad("ahead")
+                else:               # the agent went on without us (a rejoin): keep time, u held
+                    while self.k < kc:
+                        plant.actuate(self.k, self.u)
+                        self.c.skipped += 1
+                        self.k += 1
+                    self._apply(plant, kc)
         finally:
             plant.close()
+
+    def _apply(self, plant, kc: int) -> None:
+        self.u[:] = self._u_in
+        plant.actuate(kc, self.u)
+        self.c.commands += 1
+        self.k += 1
+        self._publish(self.k, plant)
 
     # ------------------------------------------------------------------ realtime
     def run_realtime(self, K: int) -> None:
