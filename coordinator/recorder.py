@@ -71,6 +71,7 @@ def entity_paths(agent_id: int) -> dict[str, str]:
     """The entities one agent's telemetry goes to (see docs/rerun.md)."""
     base = f"agents/{agent_id}"
     return {"y": f"{base}/y", "yhat": f"{base}/yhat", "e": f"{base}/e", "u": f"{base}/u",
+            "residual": f"{base}/residual",
             "estimate_error": f"{base}/estimate_error",
             "estimate_error_components": f"{base}/estimate_error/components"}
 
@@ -87,6 +88,7 @@ def default_blueprint(agent_ids: list[int], bodies: bool = False):
     u = rrb.TimeSeriesView(name="u: control inputs", contents=[p["u"] for p in paths])
     est = rrb.TimeSeriesView(name="estimate error |W[x;w;x0] - E z|",
                              contents=[p["estimate_error"] for p in paths])
+    res = rrb.TimeSeriesView(name="r: residuals y_d,i - yhat_i (measured)", contents=[p["residual"] for p in paths])
     graph = rrb.GraphView(name="topology", origin="topology")
     # the recorder's events, and those agents log themselves (AgentSideLogger.text)
     log = rrb.TextLogView(name="events", origin="/",
@@ -97,7 +99,7 @@ def default_blueprint(agent_ids: list[int], bodies: bool = False):
         side.insert(0, rrb.Spatial3DView(name="bodies (MuJoCo)", origin=ROOT))
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Grid(y, e, u, est),
+            rrb.Grid(y, e, u, est, res),
             rrb.Vertical(*side, row_shares=[1] * len(side)),
             column_shares=[3, 1],
         ),
@@ -130,6 +132,8 @@ class _AgentBuffer:
         self.count = 0
         self.late_k = np.zeros(0, np.int64)
         self.late = np.zeros((0, off))
+        self.no_x, self.no_w = np.full(b.n, np.nan), np.full(b.q, np.nan)   # no ground truth
+        self.said_no_truth = False
 
 
 class FleetRecorder:
@@ -227,12 +231,23 @@ class FleetRecorder:
     # ------------------------------------------------------------------ samples
     def add_agent_sample(self, agent_id: int, k: int, x, w, u, z, y_s, y_d, yhat) -> None:
         """Ground truth (x, w) and the agent's own values (u, z, y_s, y_d, yhat) of step k.
-        y_s is not recorded (the agent's measurement; its information is in x and w)."""
+        y_s is not recorded (the agent's measurement; its information is in x and w).
+        x = w = None: the plant reports no ground truth (a hardware adapter): y, yhat, u and
+        the residual are recorded, e_i and the estimate error are not (an event says so once)."""
         with self._guard():
             if self._closed:
                 return
             a = self._agents[agent_id]
             i = a.count
+            if x is None:
+                x, w = a.no_x, a.no_w
+                if not a.said_no_truth:
+                    a.said_no_truth = True
+                    self._at(k)
+                    self._rec.log("events", self._rr.TextLog(
+                        f"k={k}: agent {agent_id}: its plant reports no ground truth; e_{agent_id} and its "
+                        f"estimate error are not available (measured y, yhat, u and residual are recorded)",
+                        level="WARN"))
             try:
                 np.concatenate((x, w, u, z, y_d, yhat), out=a.rows[i])
             except ValueError:
@@ -309,6 +324,7 @@ class FleetRecorder:
             rec.log(p["yhat"], rr.SeriesLines(names=_names(f"yhat_{i}", a.sizes["yhat"])), static=True)
             rec.log(p["e"], rr.SeriesLines(names=_names(f"e_{i}", a.Ds.shape[0])), static=True)
             rec.log(p["u"], rr.SeriesLines(names=_names(f"u_{i}", a.sizes["u"])), static=True)
+            rec.log(p["residual"], rr.SeriesLines(names=_names(f"r_{i}", a.sizes["y_d"])), static=True)
             rec.log(p["estimate_error"], rr.SeriesLines(names=[f"agent {i}"]), static=True)
             rec.log(p["estimate_error_components"],
                     rr.SeriesLines(names=_names(f"xbar_{i}-xbarhat_{i}", a.W.shape[0])), static=True)
@@ -335,6 +351,11 @@ class FleetRecorder:
                 t = _time_columns(rr, ks, dt)
                 for name, ent in (("y_d", "y"), ("yhat", "yhat"), ("u", "u")):
                     self._columns(a.paths[ent], t, rows[:, sl[name]].copy())
+                self._columns(a.paths["residual"], t, rows[:, sl["y_d"]] - rows[:, sl["yhat"]])
+                truth = np.isfinite(rows[:, sl["x"]]).all(axis=1)
+                if a.said_no_truth and not truth.all():      # e_i needs ground truth: drop those rows
+                    ks, rows = ks[truth], rows[truth]
+                    t = _time_columns(rr, ks, dt)
                 self._bodies.send(self._rec, rr, a.id, t, rows[:, sl["x"]])
                 if len(a.late_k):
                     ks, rows = np.concatenate([a.late_k, ks]), np.concatenate([a.late, rows])
