@@ -32,7 +32,8 @@ EX1 = ROOT / "scenarios" / "paper-example-1.toml"
 SLIDERS = ROOT / "scenarios" / "mujoco-sliders.toml"
 
 
-def tail(path: Path, plant: dict | None = None, per_agent: dict | None = None, duration: float | None = None) -> dict:
+def tail(path: Path, plant: dict | None = None, per_agent: dict | None = None, duration: float | None = None,
+         x_init: list | None = None) -> dict:
     doc = tomllib.loads(path.read_text())
     doc = copy.deepcopy(doc)
     if duration:
@@ -40,6 +41,8 @@ def tail(path: Path, plant: dict | None = None, per_agent: dict | None = None, d
     if plant:
         doc["plant"] = plant
     for a in doc["agent"]:
+        if x_init is not None:
+            a["x_init"] = x_init
         if per_agent:
             a.setdefault("plant", {}).update(per_agent)
     res = simulate(design_fleet(parse_scenario(doc, source=str(path))))
@@ -75,10 +78,14 @@ def saturation() -> None:
         row(f"Example 1, u_max {lvl:g} ({frac:.0%} of the free peak {free['peak_u']:.2f})", f"{t:.2e}",
             "python bench/bench_plants.py --row saturation")
     # the sliders need |u| = a sqrt(m^2 + c^2) in steady state (a = 0.5, omega = 1):
-    # 0.559, 1.118, 0.269 for agents 1, 2, 3
-    for lvl in (2.0, 1.0, 0.5):
-        t = tail(SLIDERS, {"u_max": lvl})["tail"]
-        row(f"MuJoCo sliders (RK4), u_max {lvl:g}", f"{t:.2e}", "python bench/bench_plants.py --row saturation")
+    # 0.559, 1.118, 0.269 for agents 1, 2, 3. Started 2 m away, agent 2 asks for 1.45 in
+    # the transient: 1.2 binds only then, 1.0 and 0.5 also in steady state
+    far = [2.0, 0.0]
+    peak = tail(SLIDERS, x_init=far)["peak_u"]
+    for lvl in (1.2, 1.0, 0.5):
+        t = tail(SLIDERS, {"u_max": lvl}, x_init=far)["tail"]
+        row(f"MuJoCo sliders (RK4) from 2 m away, u_max {lvl:g} (free peak {peak:.2f})", f"{t:.2e}",
+            "python bench/bench_plants.py --row saturation")
 
 
 def disturbance() -> None:
