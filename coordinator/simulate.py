@@ -22,7 +22,7 @@ from agent.plant import LeaderStep
 from agent.step import AgentStep
 from shared.design import FleetDesign, design_fleet
 from shared.faults import removed_edges
-from shared.metrics import error_metrics
+from shared.metrics import error_metrics, with_measured
 from shared.scenario import Scenario
 
 
@@ -47,7 +47,8 @@ class SimResult:
     graph: list = field(default_factory=list)    # graph name of each step
 
     def metrics(self) -> dict:
-        return {str(i): error_metrics(self.dt, self.e[i], self.u[i]) for i in self.ids}
+        return {str(i): with_measured(error_metrics(self.dt, self.e[i], self.u[i]), self.y_d[i] - self.yhat[i], self.u[i])
+                for i in self.ids}
 
     def max_abs_e_over(self, t0: float, t1: float | None = None) -> float:
         sel = (self.t >= t0 - 1e-12) & ((self.t <= t1 + 1e-12) if t1 is not None else True)
@@ -82,6 +83,8 @@ def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress:
     r_buf = np.zeros((maxnb, p2))
     res = SimResult(scenario=sc.name, dt=sc.dt, steps=steps, ids=ids, t=np.arange(steps) * sc.dt)
     B = {i: fd.agents[i] for i in ids}
+    nan_x = [np.full(B[i].n, np.nan) for i in ids]
+    nan_w = [np.full(B[i].q, np.nan) for i in ids]
     for i in ids:
         b = B[i]
         res.e[i] = np.zeros((steps, b.Ds.shape[0])); res.u[i] = np.zeros((steps, b.m))
@@ -129,11 +132,16 @@ def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress:
                 st.advance(0, w_buf, r_buf)
         for a, (i, st, pl) in enumerate(zip(ids, agents, plants)):
             b = B[i]
-            x, w = pl.truth()
-            e = b.Ds @ x + b.D0 @ leader.x0
-            if b.q:
-                e += b.Dw @ w
-            res.e[i][k] = e
+            tr = pl.truth()
+            if tr is None:              # the adapter reports no ground truth: no e_i (docs/plants.md)
+                x, w = nan_x[a], nan_w[a]
+                res.e[i][k] = np.nan
+            else:
+                x, w = tr
+                e = b.Ds @ x + b.D0 @ leader.x0
+                if b.q:
+                    e += b.Dw @ w
+                res.e[i][k] = e
             res.u[i][k] = st.u; res.y_d[i][k] = yd[a]; res.yhat[i][k] = st.yhat
             if keep_states:
                 res.x[i][k] = x; res.w[i][k] = w; res.y_s[i][k] = ys[a]
@@ -157,6 +165,8 @@ def inter_sample_ripple(fd: FleetDesign, res: SimResult, tail_fraction: float = 
     worst = 0.0
     for a in sc.agents:
         b = fd.agents[a.id]
+        if np.isnan(res.x[a.id][k0:]).any():      # no ground truth from this agent's plant
+            continue
         for j in range(1, points):
             tau = sc.dt * j / points
             Ad, Bd = zoh(a.A, a.B, tau)

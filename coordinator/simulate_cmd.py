@@ -42,6 +42,10 @@ def main(argv: list[str]) -> int:
           f"({res.steps / wall:,.0f} steps/s)")
     print(f"  {'agent':>5}  {'max|e| last 10%':>16}  {'converged (|e|<1e-3) at':>24}  {'peak |u|':>9}")
     for aid, m in doc["agents"].items():
+        if not m["e_available"]:
+            print(f"  {aid:>5}  {'n/a (no ground truth)':>16}  {'residual tail ' + format(m['max_abs_residual_tail'], '.3e'):>24}"
+                  f"  {m['peak_abs_u']:9.3f}")
+            continue
         ct = "never" if m["convergence_time"] is None else f"{m['convergence_time']:.2f} s"
         print(f"  {aid:>5}  {m['max_abs_e_tail']:16.3e}  {ct:>24}  {m['peak_abs_u']:9.3f}")
     print(f"  inter-sample ripple (max |e| between samples, last 10%): {doc['inter_sample_ripple']:.3e}")

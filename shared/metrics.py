@@ -30,3 +30,21 @@ def error_metrics(dt: float, e: np.ndarray, u: np.ndarray) -> dict:
             "peak_abs_u": float(np.nanmax(np.abs(u))) if u.size and ok.any() else 0.0,
             "final_abs_e": float(mag[last[-1]]) if last.size else None,
             "steps": int(ok.sum())}
+
+
+def with_measured(m: dict, r: np.ndarray, u: np.ndarray) -> dict:
+    """`m` (error_metrics) completed with what is measured, also without ground truth:
+    ``e_available`` (False when no step has e_i: the plant reports no (x, w), docs/plants.md),
+    ``max_abs_residual_tail`` (max |r_i| = |y_d,i - yhat_i| over the last 10 % of the steps with
+    data) and, without e, ``peak_abs_u`` and ``steps`` from the rows of r that have data."""
+    mag = np.max(np.abs(r), axis=1) if r.ndim == 2 and r.shape[1] and len(r) else np.zeros(len(r))
+    ok = ~np.isnan(mag)
+    tail = max(1, len(mag) // 10)
+    vals = mag[-tail:][ok[-tail:]]
+    out = dict(m)
+    out["e_available"] = m["max_abs_e_tail"] is not None
+    out["max_abs_residual_tail"] = float(vals.max()) if vals.size else None
+    if not out["e_available"]:
+        out["steps"] = int(ok.sum())
+        out["peak_abs_u"] = float(np.nanmax(np.abs(u))) if u.size and ok.any() else 0.0
+    return out

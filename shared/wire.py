@@ -29,9 +29,10 @@ EDGES = 7          # [dst, ...]: agents whose subscriber to the sender's output 
 REPORT = 8         # final counters dict; step = last completed step
 PLANT_MEAS = 16    # plant process -> agent: y_s, y_d, truth (x then w; b"" when not reported)
 PLANT_CMD = 17     # agent -> plant process: u of the step (step -1, b"": "send your measurement")
+TELEM_MEASURED = 18  # like TELEM_AGENT without ground truth: rows [u, z, y_s, y_d, yhat] (docs/plants.md)
 
 KINDS = {OUT: 2, TELEM_AGENT: 2, TELEM_LEADER: 2, ASSIGN: 2, CLOCK: 2, PROGRESS: 1, EDGES: 1, REPORT: 1,
-         PLANT_MEAS: 3, PLANT_CMD: 1}
+         PLANT_MEAS: 3, PLANT_CMD: 1, TELEM_MEASURED: 2}
 
 REASONS = ("decode", "version", "kind", "sender", "step", "dims", "nonfinite", "old_step", "ahead", "duplicate")
 
