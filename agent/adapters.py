@@ -9,6 +9,9 @@ called from the agent's loop, once per step, in this order
     truth() -> (x, w) | None       ground truth for telemetry only (None: not available)
     close()
 
+and optionally `hold(k, u)`: period k passed without the agent executing it (an overrun, a
+pause, a rejoin), u held; without it the agent calls actuate(k, u).
+
 Adapters, chosen by `cornet agent --plant SPEC` or the scenario's `[agent.plant] adapter`:
 
     sim              `SimPlant`: the exact ZOH plant in the agent process (the default)

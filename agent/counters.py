@@ -6,7 +6,8 @@ from shared import wire
 
 class Counters:
     """Per-node counters: samples received and dropped (by reason), absent edges, overruns."""
-    __slots__ = ("received", "stale", "late", "overruns", "timeouts", "invalid", "absent_dead", "rejoins")
+    __slots__ = ("received", "stale", "late", "overruns", "timeouts", "invalid", "absent_dead", "rejoins",
+                 "plant_lost")
 
     def __init__(self):
         self.received = 0
@@ -16,6 +17,7 @@ class Counters:
         self.timeouts = 0
         self.absent_dead = 0   # edges absent because the neighbour was dead or not yet rejoined
         self.rejoins = 0       # times this node jumped ahead to rejoin the fleet
+        self.plant_lost = 0    # steps without a measurement: the on_plant_loss action (docs/plants.md)
         self.invalid = dict.fromkeys(wire.REASONS, 0)
 
     def bad(self, reason: str) -> None:
@@ -25,4 +27,4 @@ class Counters:
         return {"received": self.received, "invalid": sum(self.invalid.values()),
                 "invalid_by_reason": {k: v for k, v in self.invalid.items() if v},
                 "stale": self.stale, "late": self.late, "overruns": self.overruns, "timeouts": self.timeouts,
-                "absent_dead": self.absent_dead, "rejoins": self.rejoins}
+                "absent_dead": self.absent_dead, "rejoins": self.rejoins, "plant_lost": self.plant_lost}

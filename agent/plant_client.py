@@ -8,7 +8,8 @@ measure(k) (the first waits up to `startup` s for the plant's liveliness token):
     realtime - wait for meas[k] until WAIT_FRACTION of the period has passed, then use the
         newest measurement of a step in [k - meas_stale, k]; none: False (the agent applies
         its `on_plant_loss` action, docs/plants.md). A measurement older than k is counted.
-actuate(k, u): publish cmd(k, u) (the plant holds it).
+actuate(k, u): publish cmd(k, u) (the plant holds it); hold(k, u): a period passed
+    unexecuted (lockstep: the same as actuate; realtime: nothing, the plant holds u).
 truth(): the plant's (x, w) sent with the measurement used, or None if it sends none.
 
 Bad samples are counted by reason (shared/wire.py) and dropped. numpy, msgpack, zenoh only.
@@ -165,6 +166,12 @@ class ZenohPlant:
     def actuate(self, k: int, u: np.ndarray) -> None:
         self.last_cmd = wire.encode_plant_cmd(self.id, k, u)
         self.pub.put(self.last_cmd)
+
+    def hold(self, k: int, u: np.ndarray) -> None:
+        """Period k passed unexecuted with u held: a lockstep plant is stepped (it is driven
+        by its agent), a realtime one holds u by itself (nothing to send)."""
+        if self.lockstep:
+            self.actuate(k, u)
 
     def truth(self):
         return (self.x, self.w) if self._truth_ok else None

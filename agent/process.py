@@ -9,6 +9,11 @@ clock (agent/node.py). Per step k the agent
     collects the in-neighbours' r_j of step m = k - delay (leader: y_d0), by step index
     advance(count, weights, r_nb); actuates u
 
+The plant is an adapter (agent/adapters.py, `--plant sim|zenoh|mujoco:FILE|MODULE:FACTORY`,
+docs/plants.md). A step without a measurement applies the scenario's `on_plant_loss`
+action (hold or zero u), observes nothing, publishes nothing and is counted (`plant_lost`);
+realtime goes on, lockstep (where the plant is the clock) ends the agent with status 5.
+
 lockstep: waits for exactly the values of step m (and for the coordinator's grant, so it
 never runs more than a window ahead of the slowest node); a neighbour that is dead
 (liveliness token gone) or silent for `timeout` s is an absent edge for that step.
@@ -38,15 +43,23 @@ from shared.keys import FleetKeys
 from agent import checkpoint, loop
 from agent.neighbours import NeighbourTable
 from agent.node import T_ASSIGN, T_OUT, Node, add_node_args, fetch_bundle, load_bundle_file
-from agent.plant import SimulatedPlant
+from agent.adapters import AdapterOptions, SimPlant, open_plant
 from agent.step import AgentStep
 from agent.zenoh_io import make_config
 
 CHECKPOINT_EVERY = 25     # steps between two checkpoints (--checkpoint)
+DEFAULT_MEAS_STALE = 2    # realtime: oldest measurement used, in steps (--meas-stale)
 
 
 class NonFinite(RuntimeError):
     """The agent's own state (observer z or plant x) is no longer finite."""
+
+
+class PlantLost(RuntimeError):
+    """Lockstep: no measurement within the timeout (or the plant's token went)."""
+
+
+PLANT_LOST_EXIT = 5
 
 
 class AgentNode(Node):
@@ -54,12 +67,17 @@ class AgentNode(Node):
 
     role = "agent"
 
-    def __init__(self, session, keys, bundle: AgentBundle, run_mode: str):
+    def __init__(self, session, keys, bundle: AgentBundle, run_mode: str, plant: str | None = None,
+                 meas_stale: int = 2):
         super().__init__(session, keys, bundle.agent_id, run_mode)
         b = bundle
         self.b = b
         self.step = AgentStep(b)
-        self.plant = SimulatedPlant(b)
+        self.plant_options = AdapterOptions(run_mode=run_mode, session=session, keys=keys, meas_stale=meas_stale)
+        self.plant = open_plant(plant, b, self.plant_options)
+        self.sim = self.plant.plant if isinstance(self.plant, SimPlant) else None   # state in this process
+        self._hold = getattr(self.plant, "hold", self.plant.actuate)
+        self._zero_on_loss = b.on_plant_loss == "zero"
         self.delay = int(b.delay)
         self.nb_subs: dict[int, object] = {}      # src -> subscriber
         self.tokens: dict[tuple[int, int], object] = {}   # (src, switch step) -> edge token
@@ -71,6 +89,9 @@ class AgentNode(Node):
         self.ckpt_every = CHECKPOINT_EVERY
         self.tel = wire.TelemetryBatch(wire.TELEM_AGENT, self.id, (b.n, b.q, b.m, b.nz, b.p1, b.p2, b.p2),
                                        self.pub_tel.put)
+        # a plant without ground truth: rows of what is measured and computed only
+        self.tel_m = wire.TelemetryBatch(wire.TELEM_MEASURED, self.id, (b.m, b.nz, b.p1, b.p2, b.p2),
+                                         self.pub_tel.put)
         self.y_s = np.zeros(b.p1)
         self.y_d = np.zeros(b.p2)
         self._slot_steps = np.full(self.delay + 1, -1, dtype=np.int64)  # which step AgentStep's own slot holds
@@ -84,6 +105,13 @@ class AgentNode(Node):
 
     def set_window(self, H: int) -> None:
         self.nt.set_window(H)
+
+    def _body(self) -> dict:
+        body = super()._body()
+        more = getattr(self.plant, "counters", None)     # a plant process's client: its own counts
+        if more is not None:
+            body.update(more())
+        return body
 
     # ------------------------------------------------------------------ Zenoh side of the table
     def _subscribe(self, j: int) -> None:
@@ -128,23 +156,55 @@ class AgentNode(Node):
             self.log.text(max(self.done, 0), f"node {nid} rejoins at step {step}")
 
     # ------------------------------------------------------------------ own state
-    def check_finite(self, k: int) -> None:
-        if not np.isfinite(self.step.z.sum() + self.plant.x.sum()):
+    def check_finite(self, k: int, truth) -> None:
+        x = 0.0 if truth is None else truth[0].sum()
+        if not np.isfinite(self.step.z.sum() + x):
             raise NonFinite(f"agent {self.id}: own state became non-finite at step {k} "
                             f"(observer z or plant x; the design diverges at this dt/eps); stopping")
 
+    def _telemetry(self, k: int, truth) -> None:
+        st = self.step
+        if truth is not None:
+            self.tel.add(k, truth[0], truth[1], st.u, st.z, self.y_s, self.y_d, st.yhat)
+        else:
+            self.tel_m.add(k, st.u, st.z, self.y_s, self.y_d, st.yhat)
+
+    def plant_lost(self, k: int) -> None:
+        """Step k without a measurement: the safe action (docs/plants.md). u is held or set
+        to zero, the observer propagates its model with it (no measurement, as an overrun),
+        the plant is commanded; nothing is published for step k, so the neighbours count
+        this agent's edge stale for it."""
+        st = self.step
+        if self._zero_on_loss:
+            st.u.fill(0.0)
+        st.predict()
+        self.plant.actuate(k, st.u)
+        self.c.plant_lost += 1
+        if self.c.plant_lost == 1:
+            print(f"cornet agent {self.id}: no measurement from the plant for step {k}: "
+                  f"on_plant_loss = {self.b.on_plant_loss!r}", file=sys.stderr, flush=True)
+            if self.log is not None:
+                self.log.text(k, f"plant lost at step {k}: {self.b.on_plant_loss}", "WARN")
+        self.done = k
+
     def write_checkpoint(self, k: int, z_step: int) -> None:
-        """Plant state after step k, u[k], and the observer state z of step z_step."""
-        pl, st = self.plant, self.step
-        checkpoint.write(self.ckpt_path, checkpoint.Checkpoint(k, pl.x, pl.w, st.u, st.z, z_step))
+        """Plant state after step k (the plant in this process only; an outside plant keeps
+        its own), u[k], and the observer state z of step z_step."""
+        st, pl = self.step, self.sim
+        x, w = (pl.x, pl.w) if pl is not None else (np.zeros(0), np.zeros(0))
+        checkpoint.write(self.ckpt_path, checkpoint.Checkpoint(k, x, w, st.u, st.z, z_step))
 
     def restore(self, k0: int) -> str:
         """A restarted agent: the simulated plant from the checkpoint, carried to step k0 with
         the checkpointed u held (the plant kept running while the process was down), and the
         observer state of the checkpoint predicted to step k0 with the same u (its model and
         the plant move together, so the estimate error is the checkpoint's, propagated). An
-        unreadable or missing checkpoint: plant from x_init carried with u = 0, observer afresh."""
-        pl, b, st = self.plant, self.b, self.step
+        unreadable or missing checkpoint: plant from x_init carried with u = 0, observer afresh.
+        A plant outside this process kept its own state: only the observer is restored, and
+        the plant is told the u held up to step k0 (a lockstep plant process catches up)."""
+        if self.sim is None:
+            return self._restore_observer(k0)
+        pl, b, st = self.sim, self.b, self.step
         k_c, u, z, z_step = -1, np.zeros(b.m), None, None
         what = "no checkpoint: plant from x_init, observer afresh"
         if self.ckpt_path and Path(self.ckpt_path).exists():
@@ -166,6 +226,26 @@ class AgentNode(Node):
             for _ in range(max(0, k0 - z_step)):
                 st.predict()
         return f"{what}, carried to step {k0} with u held"
+
+    def _restore_observer(self, k0: int) -> str:
+        b, st = self.b, self.step
+        what = "no checkpoint: observer afresh"
+        u = np.zeros(b.m)
+        if self.ckpt_path and Path(self.ckpt_path).exists():
+            try:
+                ck = checkpoint.read(self.ckpt_path, {"x": (0,), "w": (0,), "u": (b.m,), "z": st.z.shape})
+            except Exception as exc:      # any corruption: said in the rejoin line, run goes on
+                what = f"checkpoint unreadable ({exc}): observer afresh"
+            else:
+                u = ck.u
+                np.copyto(st.z, ck.z)
+                np.copyto(st.u, ck.u)
+                for _ in range(max(0, k0 - ck.z_step)):
+                    st.predict()
+                what = f"observer from the checkpoint of step {ck.step}"
+        if k0 > 0:
+            self._hold(k0 - 1, u)
+        return f"{what} (the plant runs outside this process), predicted to step {k0} with u held"
 
     def _log_step(self, k: int, count: int) -> None:
         self.log.scalar(k, "r", self.step.r)
@@ -191,11 +271,15 @@ class AgentNode(Node):
     def _execute_lockstep(self, k: int) -> None:
         step, plant, nt = self.step, self.plant, self.nt
         ys, yd = self.y_s, self.y_d
-        plant.measure(ys, yd)
+        if not plant.measure(k, ys, yd):
+            self.plant_lost(k)
+            raise PlantLost(f"agent {self.id}: no measurement for step {k} within {self.plant_options.timeout:g} s "
+                            f"(the plant process is gone or silent); safe action {self.b.on_plant_loss!r} commanded")
         step.observe(k, ys, yd)
-        self.check_finite(k)
+        truth = plant.truth()
+        self.check_finite(k, truth)
         self.pub_out.put(wire.encode_out(self.id, k, yd, step.yhat))
-        self.tel.add(k, plant.x, plant.w, step.u, step.z, ys, yd, step.yhat)
+        self._telemetry(k, truth)
         m = k - self.delay
         count = 0
         if m >= 0:
@@ -205,7 +289,7 @@ class AgentNode(Node):
                 count = self.collect_lockstep(m, self._timeout)
             nt.lo = m + 1
         step.advance(count, nt.weights, nt.r_nb)
-        plant.actuate(step.u)
+        plant.actuate(k, step.u)
         self.done = k
         if self.log is not None:
             self._log_step(k, count)
@@ -215,8 +299,8 @@ class AgentNode(Node):
     def _jump(self, k: int, J: int) -> None:
         """Rejoin at step J > k (after a pause): the plant keeps physical time with u held,
         the observer's model is propagated with it; neighbour values of steps < J are never used."""
-        for _ in range(J - k):
-            self.plant.actuate(self.step.u)
+        for kk in range(k, J):
+            self._hold(kk, self.step.u)
             self.step.predict()        # the observer's model keeps time too (u held)
         self.nt.jumped(J, self.delay)
         self.done = J - 1
@@ -237,14 +321,18 @@ class AgentNode(Node):
         ys, yd = self.y_s, self.y_d
         if self._prev >= 0:            # advance of step k-1 at the start of period k
             self._advance_rt(self._prev)
-        plant.measure(ys, yd)
+            self._prev = -1
+        if not plant.measure(k, ys, yd):
+            self.plant_lost(k)         # no measurement fresh enough: the safe action, and on
+            return
         step.observe(k, ys, yd)
-        self.check_finite(k)
+        truth = plant.truth()
+        self.check_finite(k, truth)
         self._slot_steps[k % (self.delay + 1)] = k
         self.nt.record_own(k, step.r if self._residual else yd)
         self.pub_out.put(wire.encode_out(self.id, k, yd, step.yhat))
-        self.tel.add(k, plant.x, plant.w, step.u, step.z, ys, yd, step.yhat)
-        plant.actuate(step.u)
+        self._telemetry(k, truth)
+        plant.actuate(k, step.u)
         self._prev = k
         self.done = k
         if self.ckpt_path and k % self.ckpt_every == 0:
@@ -254,8 +342,8 @@ class AgentNode(Node):
         if self._prev >= 0:
             self._advance_rt(self._prev)
             self._prev = -1
-        for _ in range(late):
-            self.plant.actuate(self.step.u)   # the plant keeps physical time, u held,
+        for kk in range(self.done + 1, self.done + 1 + late):
+            self._hold(kk, self.step.u)       # the plant keeps physical time, u held,
             self.step.predict()               # and so does the observer's model (no catch-up)
 
     def _settle_realtime(self) -> None:
@@ -297,7 +385,15 @@ def main(argv: list[str]) -> int:
     p.add_argument("--rerun", metavar="URL", help="log this agent's own entities (agents/<id>/agent/...) to a "
                    "Rerun viewer URL or FILE.rrd, into the run's recording (--run-id)")
     p.add_argument("--run-id", default=None, help="Rerun recording id of the run (with --rerun)")
+    p.add_argument("--plant", metavar="SPEC", default=None,
+                   help="the plant adapter: sim, zenoh (a `cornet plant` process), mujoco:FILE.xml or MODULE:FACTORY "
+                        "(default: the scenario's [agent.plant] adapter, else sim; docs/plants.md)")
+    p.add_argument("--meas-stale", type=int, default=DEFAULT_MEAS_STALE, metavar="STEPS",
+                   help="realtime: use a measurement at most this many steps old (default "
+                        f"{DEFAULT_MEAS_STALE}); older: the on_plant_loss action")
     args = p.parse_args(argv)
+    if args.meas_stale < 0:
+        raise ScenarioError(f"--meas-stale {args.meas_stale} must be >= 0")
     keys = FleetKeys(args.fleet)
     conf = make_config(args)
     with zenoh.open(conf) as session:
@@ -307,8 +403,13 @@ def main(argv: list[str]) -> int:
             bundle = fetch_bundle(session, keys, args.id, args.wait)
         if not isinstance(bundle, AgentBundle) or bundle.agent_id != args.id:
             raise ScenarioError(f"bundle is not agent {args.id}'s")
-        node = AgentNode(session, keys, bundle, args.run_mode)
+        node = AgentNode(session, keys, bundle, args.run_mode, plant=args.plant, meas_stale=args.meas_stale)
         node.ckpt_path = args.checkpoint
+        ready = getattr(node.plant, "wait_ready", None)
+        if ready is not None and not ready(args.wait):   # a plant process: alive before this agent is
+            print(f"cornet agent {args.id}: no plant process (cornet plant --id {args.id}) within {args.wait:g} s",
+                  file=sys.stderr)
+            return 3
         node.declare_alive()
         try:
             node.wait_rejoin(args.wait) if args.rejoin else node.wait_start(args.wait)
@@ -325,6 +426,9 @@ def main(argv: list[str]) -> int:
         if args.rerun:     # imported only here: without --rerun the agent never loads rerun
             from agent.rerun_log import AgentSideLogger
             node.log = AgentSideLogger(args.id, args.run_id or f"{args.fleet}", args.rerun, dt=float(info["dt"]))
+        node.plant_options.timeout = float(info["timeout"]) if "timeout" in info else node.plant_options.timeout
+        if not node.lockstep:
+            node.plant_options.clock = node.realtime_clock()
         k0 = 0
         if args.rejoin:
             k0, node.rejoin_to = node.rejoin_to, None
@@ -342,8 +446,14 @@ def main(argv: list[str]) -> int:
         except NonFinite as exc:
             print(f"cornet agent {args.id}: error: {exc}", file=sys.stderr, flush=True)
             return 4         # the token goes with the session: neighbours drop the edge at once
+        except PlantLost as exc:
+            print(f"cornet agent {args.id}: error: {exc}", file=sys.stderr, flush=True)
+            node.progress(force=True)
+            return PLANT_LOST_EXIT
         finally:
             node.tel.flush()           # the last rows of telemetry, also after a failure
+            node.tel_m.flush()
+            node.plant.close()
             if node.log is not None:
                 node.log.close()
         node.finish(float(info.get("linger", 10.0)))

@@ -58,7 +58,8 @@ def _die_with_parent():
 class Child:
     def __init__(self, name: str, argv: list[str], logdir: Path):
         self.name = name
-        self.out = open(logdir / f"{name}.out", "wb")
+        self.out_path = logdir / f"{name}.out"
+        self.out = open(self.out_path, "wb")
         self.err_path = logdir / f"{name}.err"
         self.err = open(self.err_path, "wb")
         self.p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", *argv], stdout=self.out,
@@ -92,6 +93,21 @@ def stop_all(children: list[Child], grace: float = 1.5) -> None:
         except subprocess.TimeoutExpired:
             c.p.kill()
             c.p.wait()
+
+
+def _plant_stats(c: Child) -> dict:
+    """A plant process's final JSON line (counters, latency; agent/plant_process.py), or
+    {"lost": True} when it ended without one (killed, crashed)."""
+    c.out.flush()
+    try:
+        lines = (c.out_path.read_text(errors="replace").strip().splitlines())
+        doc = json.loads(lines[-1]) if lines else None
+    except (OSError, ValueError):
+        doc = None
+    if not isinstance(doc, dict):
+        return {"lost": True, "exit_status": c.p.returncode}
+    doc["lost"] = False
+    return doc
 
 
 def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
@@ -133,6 +149,11 @@ def main(argv: list[str]) -> int:
     p.add_argument("--lease", type=int, metavar="MS", help="Zenoh transport lease of every process in ms "
                    "(transport/link/tx/lease; default Zenoh's 10000): a paused peer is lost within it")
     p.add_argument("--fault-seed", type=int, default=0, help="seed of the injector's bad samples")
+    p.add_argument("--plants", choices=("agent", "process"), default="agent",
+                   help="agent: each agent runs its plant (the scenario's adapter) itself; process: one "
+                        "`cornet plant` process per agent, the agents use --plant zenoh (docs/plants.md)")
+    p.add_argument("--meas-stale", type=int, default=None, metavar="STEPS",
+                   help="realtime: the agents use a measurement at most STEPS old (cornet agent --meas-stale)")
     args = p.parse_args(argv)
     from coordinator.recorder import stop_on_signals
     with stop_on_signals():      # SIGTERM like Ctrl-C: forwarded to the children, who are waited for
@@ -164,7 +185,9 @@ def _run(args) -> int:
     (work / "leader.bundle").write_bytes(to_bytes(fd.leader))
 
     active = plan.of_kind("kill", "pause", "inject")
-    names = ["coordinator", "leader"] + [f"agent-{i}" for i in sc.agent_ids] + (["injector"] if active else [])
+    plants = args.plants == "process"
+    names = (["coordinator", "leader"] + [f"agent-{i}" for i in sc.agent_ids]
+             + ([f"plant-{i}" for i in sc.agent_ids] if plants else []) + (["injector"] if active else []))
     ports = free_ports(len(names))
     ends = [f"tcp/127.0.0.1:{port}" for port in ports]
     cfg = [f"transport/link/tx/lease:{args.lease}"] if args.lease else []
@@ -203,6 +226,12 @@ def _run(args) -> int:
             agent_argv[aid] += ["--checkpoint", str(work / f"agent-{aid}.ckpt")]
         if args.connect:     # the agents log their own entities into the same recording
             agent_argv[aid] += ["--rerun", args.connect, "--run-id", run_id]
+        if plants:
+            agent_argv[aid] += ["--plant", "zenoh"]
+        if args.meas_stale is not None:
+            agent_argv[aid] += ["--meas-stale", str(args.meas_stale)]
+    plant_argv = {aid: ["plant", "--id", str(aid), *zargs(2 + len(sc.agent_ids) + j), *bundle_arg(f"agent-{aid}"),
+                        "--json"] for j, aid in enumerate(sc.agent_ids)} if plants else {}
     t_launch = time.monotonic()
     injector = session = None
     try:
@@ -216,6 +245,8 @@ def _run(args) -> int:
         children.append(Child("coordinator", co_argv, logdir))
         children[0].grace = 10.0 if (args.rrd or args.connect or args.serve) else 1.5
         children.append(Child("leader", ["leader", *zargs(1), *bundle_arg("leader")], logdir))
+        plant_procs = {aid: Child(f"plant-{aid}", argv, logdir) for aid, argv in plant_argv.items()}
+        children += plant_procs.values()
         procs = {}
         for aid in sc.agent_ids:
             procs[aid] = Child(f"agent-{aid}", agent_argv[aid], logdir)
@@ -266,6 +297,8 @@ def _run(args) -> int:
         if injector is not None:
             res["injector"] = {"events": injector.log, "bad_samples_sent": injector.sent}
         res["failed"] = failed
+        if plants:
+            res["plants"] = {str(aid): _plant_stats(c) for aid, c in plant_procs.items()}
         from coordinator.results import summary_table
         print(json.dumps(res, indent=1) if args.json else summary_table(res))
         if out is not None:

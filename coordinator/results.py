@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.metrics import error_metrics
+from shared.metrics import error_metrics, with_measured
 
 
 def run_results(co, wall: float) -> dict:
@@ -20,10 +20,12 @@ def run_results(co, wall: float) -> dict:
         b = fl.agents[i]
         both = tel.both(i)
         u = tel.U[i][both] if both.any() else np.zeros((0, b.m))
-        row = error_metrics(co.dt, E[i], u)
+        row = with_measured(error_metrics(co.dt, E[i], u), tel.R[i], tel.U[i])
         c = co.reports.get(i) or co.counters.get(i) or {}
-        for key in ("received", "invalid", "stale", "late", "overruns", "timeouts", "absent_dead", "rejoins"):
+        for key in ("received", "invalid", "stale", "late", "overruns", "timeouts", "absent_dead", "rejoins",
+                    "plant_lost", "plant_older", "plant_resent", "plant_invalid"):
             row[key] = int(c.get(key, 0))
+        row["on_plant_loss"] = getattr(b, "on_plant_loss", "hold")
         row["invalid_by_reason"] = c.get("invalid_by_reason", {})
         for key in tot:
             tot[key] += row[key]
@@ -137,11 +139,31 @@ def summary_table(res: dict) -> str:
     for aid, r in res["agents"].items():
         fe = "-" if r["final_abs_e"] is None else f"{r['final_abs_e']:.3e}"
         te = "-" if r["max_abs_e_tail"] is None else f"{r['max_abs_e_tail']:.3e}"
+        if not r.get("e_available", True):
+            fe, te = "n/a", "n/a"
         ct = "-" if r["convergence_time"] is None else f"{r['convergence_time']:.2f}"
         lines.append(f"{aid:>6} {fe:>11} {te:>11} {ct:>8} {r['steps']:>7} {r['received']:>8} "
                      f"{r['invalid']:>8} {r['stale']:>7} {r.get('late', 0):>6} {r['overruns']:>9}")
     lines.append(f"leader: {res['leader']['steps']} steps, {res['leader']['overruns']} overruns; "
                  f"late switches {res['late_switches']}")
+    for aid, r in res["agents"].items():
+        if not r.get("e_available", True):
+            rt = r.get("max_abs_residual_tail")
+            lines.append(f"agent {aid}: e: n/a (no ground truth from its plant); measured residual |y_d - yhat| "
+                         f"tail {'-' if rt is None else format(rt, '.3e')}")
+        if r.get("plant_lost"):
+            lines.append(f"agent {aid}: PLANT LOST for {r['plant_lost']} step(s): safe action "
+                         f"on_plant_loss = {r['on_plant_loss']!r} (u {'held' if r['on_plant_loss'] == 'hold' else 'zero'})")
+    for pid, pl in sorted(res.get("plants", {}).items()):
+        lat = pl.get("latency", {})
+        if pl.get("lost"):
+            lines.append(f"plant {pid}: lost (its process ended without a report)")
+        elif lat.get("samples"):
+            lines.append(f"plant {pid}: {pl['commands']} commands; sensor-to-actuator latency p50 {lat['p50_ms']:.2f} ms, "
+                         f"p99 {lat['p99_ms']:.2f} ms, max {lat['max_ms']:.2f} ms; late {pl['late']}")
+        else:
+            lines.append(f"plant {pid}: {pl['commands']} commands, {pl['repeats']} repeated, "
+                         f"{pl['invalid']} invalid")
     if res["died"]:
         lines.append(f"DIED: {res['died']} (0 = leader)")
     if res.get("lost_by_fault"):

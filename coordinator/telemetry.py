@@ -1,5 +1,8 @@
 """The coordinator's telemetry store: ground truth by step, and e_i computed from it.
 
+An agent whose plant reports no ground truth sends TELEM_MEASURED rows (u, z, y_s, y_d,
+yhat): its x, w and e_i stay NaN, its measured residual r = y_d - yhat is kept (`R`).
+
 Every array is allocated at construction (K steps, NaN until the step's row arrives), so
 nothing appears lazily: `add` stores a batch (shared/wire.py TelemetryBatch) and feeds the
 recorder; `tracking_errors` fills e_i[k] = Ds x_i + Dw w_i + D0 x0 (agent.plant.tracking_error)
@@ -26,8 +29,11 @@ class TelemetryStore:
         self.Z = {i: np.full((K, A[i].nz), np.nan) for i in ids}
         self.E = {i: np.full((K, A[i].Ds.shape[0]), np.nan) for i in ids}
         self.X0 = np.full((K, fleet.leader.A0d.shape[0]), np.nan)
+        self.R = {i: np.full((K, A[i].p2), np.nan) for i in ids}      # measured residual y_d - yhat
         self.have = {n: np.zeros(K, bool) for n in [LEADER_ID] + ids}
+        self.truth = {i: np.zeros(K, bool) for i in ids}               # the row had ground truth
         self.dims = {i: (A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2, A[i].p2) for i in ids}
+        self.dims_m = {i: (A[i].m, A[i].nz, A[i].p1, A[i].p2, A[i].p2) for i in ids}
 
     def add(self, nid: int, data: bytes) -> None:
         """A batch of telemetry rows of node `nid`, stored by step. Raises wire.Invalid."""
@@ -41,14 +47,22 @@ class TelemetryStore:
                 if self.rec is not None:
                     self.rec.add_leader_sample(k, x0)
             return
-        dims = self.dims[nid]
-        steps, rows = wire.decode_telemetry(data, wire.TELEM_AGENT, nid, sum(dims))
+        measured = wire.decode(data)[1] == wire.TELEM_MEASURED     # no ground truth (docs/plants.md)
+        dims = self.dims_m[nid] if measured else self.dims[nid]
+        steps, rows = wire.decode_telemetry(data, wire.TELEM_MEASURED if measured else wire.TELEM_AGENT,
+                                            nid, sum(dims))
         if steps[-1] >= self.K:
             raise wire.Invalid("step")
         cuts = np.cumsum(dims)[:-1]
         for k, row in zip(steps.tolist(), rows):
             v = np.split(row, cuts)
-            self.X[nid][k], self.W[nid][k], self.U[nid][k], self.Z[nid][k] = v[0], v[1], v[2], v[3]
+            if measured:
+                v = [None, None] + v
+            else:
+                self.X[nid][k], self.W[nid][k] = v[0], v[1]
+                self.truth[nid][k] = True
+            self.U[nid][k], self.Z[nid][k] = v[2], v[3]
+            np.subtract(v[5], v[6], out=self.R[nid][k])
             self.have[nid][k] = True
             if self.rec is not None:
                 self.rec.add_agent_sample(nid, k, *v)
@@ -61,7 +75,7 @@ class TelemetryStore:
         """e_i by step (NaN where a row is missing), into self.E; returns it."""
         for i in self.ids:
             b, e = self.fleet.agents[i], self.E[i]
-            for k in np.flatnonzero(self.both(i)):
+            for k in np.flatnonzero(self.both(i) & self.truth[i]):
                 e[k] = tracking_error(b, self.X[i][k], self.W[i][k], self.X0[k])
         return self.E
 
