@@ -64,6 +64,7 @@ class ZenohPlant:
         self.pub = s.declare_publisher(keys.plant_cmd(self.id), congestion_control=cc, express=not self.lockstep)
         self.last_cmd = wire.encode_plant_cmd(self.id, -1, None)
         self.requested = False
+        self.lost_reason = ""
 
     # ------------------------------------------------------------------ messages
     def _handle(self, item) -> None:
@@ -139,6 +140,8 @@ class ZenohPlant:
         slot = k % self.H
         while self.steps[slot] != k:
             if self.alive is False or now > t_end:
+                self.lost_reason = ("its liveliness token went" if self.alive is False
+                                    else f"silent for {float(self.o.timeout):g} s")
                 return -1
             if now > t_resend:
                 self.pub.put(self.last_cmd)

@@ -273,8 +273,9 @@ class AgentNode(Node):
         ys, yd = self.y_s, self.y_d
         if not plant.measure(k, ys, yd):
             self.plant_lost(k)
-            raise PlantLost(f"agent {self.id}: no measurement for step {k} within {self.plant_options.timeout:g} s "
-                            f"(the plant process is gone or silent); safe action {self.b.on_plant_loss!r} commanded")
+            why = getattr(plant, "lost_reason", "") or f"none within {self.plant_options.timeout:g} s"
+            raise PlantLost(f"agent {self.id}: no measurement for step {k} ({why}); safe action "
+                            f"{self.b.on_plant_loss!r} commanded; leaving the fleet (lockstep: the plant is the clock)")
         step.observe(k, ys, yd)
         truth = plant.truth()
         self.check_finite(k, truth)

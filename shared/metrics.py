@@ -42,7 +42,7 @@ def with_measured(m: dict, r: np.ndarray, u: np.ndarray) -> dict:
     tail = max(1, len(mag) // 10)
     vals = mag[-tail:][ok[-tail:]]
     out = dict(m)
-    out["e_available"] = m["max_abs_e_tail"] is not None
+    out["e_available"] = m["final_abs_e"] is not None          # some step had e_i
     out["max_abs_residual_tail"] = float(vals.max()) if vals.size else None
     if not out["e_available"]:
         out["steps"] = int(ok.sum())
