@@ -26,6 +26,7 @@ COMMANDS = {
     "leader": ("agent.leader_process", "main", "run the leader (group exosystem) process"),
     "agent": ("agent.process", "main", "run one agent process"),
     "switch": ("coordinator.switch_cmd", "main", "switch a live fleet to another graph"),
+    "plant": ("agent.plant_process", "main", "run one agent's plant as its own process (docs/plants.md)"),
     "coordinator": ("coordinator.coordinator_cmd", "main", "run the switching coordinator process"),
 }
 

@@ -59,7 +59,8 @@ def _die_with_parent():
 class Child:
     def __init__(self, name: str, argv: list[str], logdir: Path):
         self.name = name
-        self.out = open(logdir / f"{name}.out", "wb")
+        self.out_path = logdir / f"{name}.out"
+        self.out = open(self.out_path, "wb")
         self.err_path = logdir / f"{name}.err"
         self.err = open(self.err_path, "wb")
         self.p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", *argv], stdout=self.out,
@@ -93,6 +94,21 @@ def stop_all(children: list[Child], grace: float = 1.5) -> None:
         except subprocess.TimeoutExpired:
             c.p.kill()
             c.p.wait()
+
+
+def _plant_stats(c: Child) -> dict:
+    """A plant process's final JSON line (counters, latency; agent/plant_process.py), or
+    {"lost": True} when it ended without one (killed, crashed)."""
+    c.out.flush()
+    try:
+        lines = (c.out_path.read_text(errors="replace").strip().splitlines())
+        doc = json.loads(lines[-1]) if lines else None
+    except (OSError, ValueError):
+        doc = None
+    if not isinstance(doc, dict):
+        return {"lost": True, "exit_status": c.p.returncode}
+    doc["lost"] = False
+    return doc
 
 
 def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
@@ -161,6 +177,11 @@ def main(argv: list[str]) -> int:
     add_force(p)
     from coordinator.recorder import add_decimation_arguments
     add_decimation_arguments(p.add_argument_group("long runs (recording and trajectories)"))
+    p.add_argument("--plants", choices=("agent", "process"), default="agent",
+                   help="agent: each agent runs its plant (the scenario's adapter) itself; process: one "
+                        "`cornet plant` process per agent, the agents use --plant zenoh (docs/plants.md)")
+    p.add_argument("--meas-stale", type=int, default=None, metavar="STEPS",
+                   help="realtime: the agents use a measurement at most STEPS old (cornet agent --meas-stale)")
     args = p.parse_args(argv)
     from coordinator.recorder import stop_on_signals
     with stop_on_signals():      # SIGTERM like Ctrl-C: forwarded to the children, who are waited for
@@ -212,7 +233,9 @@ def _run(args) -> int:
     (work / bundle_file(0)).write_bytes(to_bytes(fd.leader))
 
     active = plan.of_kind("kill", "pause", "inject")
-    names = ["coordinator", "leader"] + [f"agent-{i}" for i in sc.agent_ids] + (["injector"] if active else [])
+    plants = args.plants == "process"
+    names = (["coordinator", "leader"] + [f"agent-{i}" for i in sc.agent_ids]
+             + ([f"plant-{i}" for i in sc.agent_ids] if plants else []) + (["injector"] if active else []))
     ports = free_ports(len(names))
     ends = [f"tcp/127.0.0.1:{port}" for port in ports]
     cfg = [f"transport/link/tx/lease:{args.lease}"] if args.lease else []
@@ -257,6 +280,12 @@ def _run(args) -> int:
             agent_argv[aid] += ["--checkpoint", str(work / f"agent-{aid}.ckpt")]
         if args.connect:     # the agents log their own entities into the same recording
             agent_argv[aid] += ["--rerun", args.connect, "--run-id", run_id]
+        if plants:
+            agent_argv[aid] += ["--plant", "zenoh"]
+        if args.meas_stale is not None:
+            agent_argv[aid] += ["--meas-stale", str(args.meas_stale)]
+    plant_argv = {aid: ["plant", "--id", str(aid), *zargs(2 + len(sc.agent_ids) + j), *bundle_arg(aid),
+                        "--json"] for j, aid in enumerate(sc.agent_ids)} if plants else {}
     t_launch = time.monotonic()
     injector = session = None
     try:
@@ -274,6 +303,8 @@ def _run(args) -> int:
         procs["coordinator"].grace = co_grace
         procs["leader"] = Child("leader", leader_argv, logdir)
         children.extend([procs["coordinator"], procs["leader"]])
+        plant_procs = {aid: Child(f"plant-{aid}", argv, logdir) for aid, argv in plant_argv.items()}
+        children += plant_procs.values()
         for aid in sc.agent_ids:
             procs[f"agent/{aid}"] = Child(f"agent-{aid}", agent_argv[aid], logdir)
             children.append(procs[f"agent/{aid}"])
@@ -341,6 +372,8 @@ def _run(args) -> int:
         res["failed"] = failed
         if sc.switching.kind != "periodic" and args.save and Path(args.save).exists():
             res["certificate"] = _certificate(fd, res, args.save)
+        if plants:
+            res["plants"] = {str(aid): _plant_stats(c) for aid, c in plant_procs.items()}
         from coordinator.results import summary_table
         print(json.dumps(res, indent=1) if args.json else summary_table(res))
         if out is not None:

@@ -57,13 +57,15 @@ def entity_paths(agent_id: int) -> dict[str, str]:
     """The entities one agent's telemetry goes to (see docs/rerun.md)."""
     base = f"agents/{agent_id}"
     return {"y": f"{base}/y", "yhat": f"{base}/yhat", "e": f"{base}/e", "u": f"{base}/u",
+            "residual": f"{base}/residual",
             "estimate_error": f"{base}/estimate_error",
             "estimate_error_components": f"{base}/estimate_error/components"}
 
 
-def default_blueprint(agent_ids: list[int]):
+def default_blueprint(agent_ids: list[int], bodies: bool = False):
     """Time series per quantity (y, e, u, estimate_error), the topology graph, the event
-    log, and the time panel on `step`."""
+    log, and the time panel on `step`; with `bodies`, a 3D view of the MuJoCo bodies
+    (coordinator/bodies3d.py) beside the plots."""
     _, rrb = _rerun()
     paths = [entity_paths(i) for i in agent_ids]
     y = rrb.TimeSeriesView(name="y: outputs y_d,i and reference y_d0",
@@ -72,14 +74,19 @@ def default_blueprint(agent_ids: list[int]):
     u = rrb.TimeSeriesView(name="u: control inputs", contents=[p["u"] for p in paths])
     est = rrb.TimeSeriesView(name="estimate error |W[x;w;x0] - E z|",
                              contents=[p["estimate_error"] for p in paths])
+    res = rrb.TimeSeriesView(name="r: residuals y_d,i - yhat_i (measured)", contents=[p["residual"] for p in paths])
     graph = rrb.GraphView(name="topology", origin="topology")
     # the recorder's events, and those agents log themselves (AgentSideLogger.text)
     log = rrb.TextLogView(name="events", origin="/",
                           contents=["events"] + [f"agents/{i}/agent/events" for i in agent_ids])
+    side = [graph, log]
+    if bodies:
+        from .bodies3d import ROOT
+        side.insert(0, rrb.Spatial3DView(name="bodies (MuJoCo)", origin=ROOT))
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Grid(y, e, u, est),
-            rrb.Vertical(graph, log, row_shares=[1, 1]),
+            rrb.Grid(y, e, u, est, res),
+            rrb.Vertical(*side, row_shares=[1] * len(side)),
             column_shares=[3, 1],
         ),
         # "following": the cursor stays on the newest step, live and when a file is opened
@@ -111,6 +118,8 @@ class _AgentBuffer:
         self.count = 0
         self.late_k = np.zeros(0, np.int64)
         self.late = np.zeros((0, off))
+        self.no_x, self.no_w = np.full(b.n, np.nan), np.full(b.q, np.nan)   # no ground truth
+        self.said_no_truth = False
 
 
 class _Fanout:
@@ -233,6 +242,8 @@ class FleetRecorder:
         self.max_pending = int(max_pending_steps or max(4 * batch_steps, 2000))
         self.C0 = np.asarray(fleet.leader.C0, float)
         self._agents = {i: _AgentBuffer(fleet.agents[i], batch_steps) for i in self.agent_ids}
+        from .bodies3d import MujocoBodies
+        self._bodies = MujocoBodies({i: fleet.agents[i] for i in self.agent_ids})
         self._l_k = np.zeros(batch_steps, np.int64)
         self._l_x0 = np.zeros((batch_steps, self.C0.shape[1]))
         self._nl = 0
@@ -247,7 +258,7 @@ class FleetRecorder:
         self.serve_url: str | None = None
         self.record_every = record_every
         self._name = f"{fleet.scenario.name} ({self.run_id})"
-        self._blueprint = default_blueprint(self.agent_ids)
+        self._blueprint = default_blueprint(self.agent_ids, bodies=bool(self._bodies))
         self._last_topology: tuple | None = None   # rotation: the topology in force, re-logged in a new file
         self._topo_pending: list = []             # rotation: (k, seq, graph, edges) not yet reached by the data
         self._topo_seq = 0
@@ -278,6 +289,7 @@ class FleetRecorder:
         self._rec = _Fanout(streams)
         self._streams = streams
         self._log_static_names()
+        self._bodies.log_static(self._rec, self._rr)
         atexit.register(self.close)
 
     # ------------------------------------------------------------------ streams and rotation
@@ -326,6 +338,7 @@ class FleetRecorder:
         self._file = new
         self._rec = _Fanout(self._streams)
         self._log_static_names(only=new)
+        self._bodies.log_static(new, self._rr)
         if self._last_topology is not None:
             k, graph, edges = self._last_topology
             self._log_topology(k, graph, edges, to=new, note=" (in force when this file starts)")
@@ -333,7 +346,9 @@ class FleetRecorder:
     # ------------------------------------------------------------------ samples
     def add_agent_sample(self, agent_id: int, k: int, x, w, u, z, y_s, y_d, yhat) -> None:
         """Ground truth (x, w) and the agent's own values (u, z, y_s, y_d, yhat) of step k.
-        y_s is not recorded (the agent's measurement; its information is in x and w)."""
+        y_s is not recorded (the agent's measurement; its information is in x and w).
+        x = w = None: the plant reports no ground truth (a hardware adapter): y, yhat, u and
+        the residual are recorded, e_i and the estimate error are not (an event says so once)."""
         if k % self.record_every:
             return                                # decimated: only every record_every-th step
         with self._guard():
@@ -342,6 +357,15 @@ class FleetRecorder:
             self._seen(k)
             a = self._agents[agent_id]
             i = a.count
+            if x is None:
+                x, w = a.no_x, a.no_w
+                if not a.said_no_truth:
+                    a.said_no_truth = True
+                    self._at(k)
+                    self._rec.log("events", self._rr.TextLog(
+                        f"k={k}: agent {agent_id}: its plant reports no ground truth; e_{agent_id} and its "
+                        f"estimate error are not available (measured y, yhat, u and residual are recorded)",
+                        level="WARN"))
             try:
                 np.concatenate((x, w, u, z, y_d, yhat), out=a.rows[i])
             except ValueError:
@@ -452,6 +476,7 @@ class FleetRecorder:
             rec.log(p["yhat"], rr.SeriesLines(names=_names(f"yhat_{i}", a.sizes["yhat"])), static=True)
             rec.log(p["e"], rr.SeriesLines(names=_names(f"e_{i}", a.Ds.shape[0])), static=True)
             rec.log(p["u"], rr.SeriesLines(names=_names(f"u_{i}", a.sizes["u"])), static=True)
+            rec.log(p["residual"], rr.SeriesLines(names=_names(f"r_{i}", a.sizes["y_d"])), static=True)
             rec.log(p["estimate_error"], rr.SeriesLines(names=[f"agent {i}"]), static=True)
             rec.log(p["estimate_error_components"],
                     rr.SeriesLines(names=_names(f"xbar_{i}-xbarhat_{i}", a.W.shape[0])), static=True)
@@ -488,6 +513,12 @@ class FleetRecorder:
                 t = _time_columns(rr, ks, dt)
                 for name, ent in (("y_d", "y"), ("yhat", "yhat"), ("u", "u")):
                     self._columns(a.paths[ent], t, rows[:, sl[name]].copy())
+                self._columns(a.paths["residual"], t, rows[:, sl["y_d"]] - rows[:, sl["yhat"]])
+                truth = np.isfinite(rows[:, sl["x"]]).all(axis=1)
+                if a.said_no_truth and not truth.all():      # e_i needs ground truth: drop those rows
+                    ks, rows = ks[truth], rows[truth]
+                    t = _time_columns(rr, ks, dt)
+                self._bodies.send(self._rec, rr, a.id, t, rows[:, sl["x"]])
                 if len(a.late_k):
                     ks, rows = np.concatenate([a.late_k, ks]), np.concatenate([a.late, rows])
             elif len(a.late_k):

@@ -23,11 +23,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.plant import LeaderStep, SimulatedPlant, tracking_error, tracking_error_rows
+from agent.adapters import open_plant
+from agent.plant import LeaderStep, tracking_error, tracking_error_rows
 from agent.step import AgentStep
 from shared.design import FleetDesign, design_fleet
 from shared.faults import removed_edges
-from shared.metrics import error_metrics
+from shared.metrics import error_metrics, with_measured
 from shared.scenario import Scenario
 
 from .reference import BLOCK, fused_states, segment_of_steps
@@ -66,7 +67,8 @@ class SimResult:
         self.graph = self.graph[:k]
 
     def metrics(self) -> dict:
-        return {str(i): error_metrics(self.dt, self.e[i], self.u[i]) for i in self.ids}
+        return {str(i): with_measured(error_metrics(self.dt, self.e[i], self.u[i]), self.y_d[i] - self.yhat[i], self.u[i])
+                for i in self.ids}
 
     def max_abs_e_over(self, t0: float, t1: float | None = None) -> float:
         sel = (self.t >= t0 - 1e-12) & ((self.t <= t1 + 1e-12) if t1 is not None else True)
@@ -99,7 +101,7 @@ def _simulate(target, steps, progress, keep_states, faults) -> SimResult:
     delay = sc.delay
     slots = delay + 1
     agents = [AgentStep(fd.agents[i]) for i in ids]
-    plants = [SimulatedPlant(fd.agents[i]) for i in ids]
+    plants = [open_plant(None, fd.agents[i]) for i in ids]   # the scenario's plant (agent/adapters.py)
     leader = LeaderStep(fd.leader)
     node = {0: -1, **{aid: j for j, aid in enumerate(ids)}}
     p2 = fd.leader.C0.shape[0]
@@ -111,6 +113,8 @@ def _simulate(target, steps, progress, keep_states, faults) -> SimResult:
     r_buf = np.zeros((maxnb, p2))
     res = SimResult(scenario=sc.name, dt=sc.dt, steps=steps, ids=ids, t=np.arange(steps) * sc.dt)
     B = {i: fd.agents[i] for i in ids}
+    nan_x = [np.full(B[i].n, np.nan) for i in ids]
+    nan_w = [np.full(B[i].q, np.nan) for i in ids]
     for i in ids:
         b = B[i]
         res.e[i] = np.zeros((steps, b.Ds.shape[0])); res.u[i] = np.zeros((steps, b.m))
@@ -133,7 +137,7 @@ def _simulate(target, steps, progress, keep_states, faults) -> SimResult:
         hist_r[slot, 0] = y0
         res.x0[k] = leader.x0; res.y0[k] = y0
         for a, (st, pl) in enumerate(zip(agents, plants)):
-            pl.measure(ys[a], yd[a])
+            pl.measure(k, ys[a], yd[a])
             st.observe(k, ys[a], yd[a])
             hist_r[slot, a + 1] = st.r
             if keep_states:
@@ -158,11 +162,17 @@ def _simulate(target, steps, progress, keep_states, faults) -> SimResult:
                 st.advance(0, w_buf, r_buf)
         for a, (i, st, pl) in enumerate(zip(ids, agents, plants)):
             b = B[i]
-            res.e[i][k] = tracking_error(b, pl.x, pl.w, leader.x0)
+            tr = pl.truth()
+            if tr is None:              # the adapter reports no ground truth: no e_i (docs/plants.md)
+                x, w = nan_x[a], nan_w[a]
+                res.e[i][k] = np.nan
+            else:
+                x, w = tr
+                res.e[i][k] = tracking_error(b, x, w, leader.x0)
             res.u[i][k] = st.u; res.y_d[i][k] = yd[a]; res.yhat[i][k] = st.yhat
             if keep_states:
-                res.x[i][k] = pl.x; res.w[i][k] = pl.w; res.y_s[i][k] = ys[a]
-            pl.actuate(st.u)
+                res.x[i][k] = x; res.w[i][k] = w; res.y_s[i][k] = ys[a]
+            pl.actuate(k, st.u)
         leader.advance()
         if bar is not None:
             bar.update(k + 1)
@@ -246,6 +256,8 @@ def inter_sample_ripple(fd: FleetDesign, res: SimResult, tail_fraction: float = 
     worst = 0.0
     for a in sc.agents:
         b = fd.agents[a.id]
+        if np.isnan(res.x[a.id][k0:]).any():      # no ground truth from this agent's plant
+            continue
         for j in range(1, points):
             tau = sc.dt * j / points
             Ad, Bd = zoh(a.A, a.B, tau)

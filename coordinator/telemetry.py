@@ -1,5 +1,8 @@
 """The coordinator's telemetry store: ground truth by step, and e_i computed from it.
 
+An agent whose plant reports no ground truth sends TELEM_MEASURED rows (u, z, y_s, y_d,
+yhat): its x, w and e_i stay NaN, its measured residual r = y_d - yhat is kept (`R`).
+
 Every array is allocated at construction (K steps, NaN until the step's row arrives), so
 nothing appears lazily. With ``every = N`` (``--record-every N``) only the rows of steps
 k % N == 0 are kept (row k // N: memory K / N), while `have` still marks every step that
@@ -26,16 +29,19 @@ class TelemetryStore:
         self.fleet, self.K, self.ids, self.rec = fleet, K, ids, recorder
         self.every = int(every)
         self.row_dt = float(fleet.scenario.dt) * self.every
-        R = -(-K // self.every)                   # kept rows: steps 0, N, 2N, ...
-        self.X = {i: np.full((R, A[i].n), np.nan) for i in ids}
-        self.W = {i: np.full((R, A[i].q), np.nan) for i in ids}
-        self.U = {i: np.full((R, A[i].m), np.nan) for i in ids}
-        self.Z = {i: np.full((R, A[i].nz), np.nan) for i in ids}
-        self.E = {i: np.full((R, A[i].Ds.shape[0]), np.nan) for i in ids}
-        self.X0 = np.full((R, fleet.leader.A0d.shape[0]), np.nan)
+        nr = -(-K // self.every)                  # kept rows: steps 0, N, 2N, ...
+        self.X = {i: np.full((nr, A[i].n), np.nan) for i in ids}
+        self.W = {i: np.full((nr, A[i].q), np.nan) for i in ids}
+        self.U = {i: np.full((nr, A[i].m), np.nan) for i in ids}
+        self.Z = {i: np.full((nr, A[i].nz), np.nan) for i in ids}
+        self.E = {i: np.full((nr, A[i].Ds.shape[0]), np.nan) for i in ids}
+        self.X0 = np.full((nr, fleet.leader.A0d.shape[0]), np.nan)
+        self.R = {i: np.full((nr, A[i].p2), np.nan) for i in ids}      # measured residual y_d - yhat
         self.have = {n: np.zeros(K, bool) for n in [LEADER_ID] + ids}
         self.computed0 = np.zeros(K, bool)       # x0 of these steps from the model, not telemetry
+        self.truth = {i: np.zeros(nr, bool) for i in ids}              # the kept row had ground truth
         self.dims = {i: (A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2, A[i].p2) for i in ids}
+        self.dims_m = {i: (A[i].m, A[i].nz, A[i].p1, A[i].p2, A[i].p2) for i in ids}
 
     def add(self, nid: int, data: bytes) -> None:
         """A batch of telemetry rows of node `nid`, stored by step; a row of a step already
@@ -54,8 +60,10 @@ class TelemetryStore:
                 if self.rec is not None:
                     self.rec.add_leader_sample(k, x0)
             return
-        dims = self.dims[nid]
-        steps, rows = wire.decode_telemetry(data, wire.TELEM_AGENT, nid, sum(dims))
+        measured = wire.decode(data)[1] == wire.TELEM_MEASURED     # no ground truth (docs/plants.md)
+        dims = self.dims_m[nid] if measured else self.dims[nid]
+        steps, rows = wire.decode_telemetry(data, wire.TELEM_MEASURED if measured else wire.TELEM_AGENT,
+                                            nid, sum(dims))
         if steps[-1] >= self.K:
             raise wire.Invalid("step")
         cuts = np.cumsum(dims)[:-1]
@@ -65,9 +73,15 @@ class TelemetryStore:
             if have[k]:
                 continue
             v = np.split(row, cuts)
+            if measured:
+                v = [None, None] + v
             if k % N == 0:
                 r = k // N
-                self.X[nid][r], self.W[nid][r], self.U[nid][r], self.Z[nid][r] = v[0], v[1], v[2], v[3]
+                if not measured:
+                    self.X[nid][r], self.W[nid][r] = v[0], v[1]
+                    self.truth[nid][r] = True
+                self.U[nid][r], self.Z[nid][r] = v[2], v[3]
+                np.subtract(v[5], v[6], out=self.R[nid][r])
             self.have[nid][k] = True
             if self.rec is not None:
                 self.rec.add_agent_sample(nid, k, *v)
@@ -103,7 +117,7 @@ class TelemetryStore:
         self.fill_leader()
         for i in self.ids:
             b, e = self.fleet.agents[i], self.E[i]
-            for k in np.flatnonzero(self.both(i)):
+            for k in np.flatnonzero(self.both(i) & self.truth[i]):
                 e[k] = tracking_error(b, self.X[i][k], self.W[i][k], self.X0[k])
         return self.E
 

@@ -19,6 +19,7 @@ from .limits import (MAX_AGENTS, MAX_DIM, MAX_GRAPHS, MAX_PERIOD_STEPS, MAX_SEQU
 from .reader import describe, is_finite_number, read_toml, typed
 
 MAX_AGENT_ID = 2 ** 31 - 1
+from .plant_options import PlantOptions, parse_plant, resolve_adapter
 
 DESIGNS = ("auto", "unified", "case1", "case2")
 DISCRETIZATIONS = ("exact", "emulate")
@@ -51,6 +52,7 @@ class AgentSpec:
     F: np.ndarray | None = None
     Ka: np.ndarray | None = None
     Ks: np.ndarray | None = None
+    plant: PlantOptions = PlantOptions()     # [plant] merged with [agent.plant] (shared/plant_options.py)
 
     @property
     def n(self) -> int:
@@ -178,7 +180,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
-    known = {"name", "design", "observer", "time", "leader", "agent", "graph", "switching", "fault"}
+    known = {"name", "design", "observer", "time", "leader", "agent", "graph", "switching", "fault", "plant"}
     unknown = sorted(set(doc) - known)
     if unknown:
         raise ScenarioError(f"{source}: unknown top-level key(s) {unknown}; known keys are {sorted(known)}")
@@ -213,7 +215,8 @@ def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
         raise ScenarioError("missing [[agent]] tables: a scenario needs at least one agent")
     if len(agent_docs) > MAX_AGENTS:
         raise ScenarioError(f"{len(agent_docs)} [[agent]] tables; cornet's limit is {MAX_AGENTS} (docs/scenario.md, Limits)")
-    agents = tuple(_parse_agent(a, k, leader) for k, a in enumerate(agent_docs))
+    fleet_plant = parse_plant(doc.get("plant", {}), "[plant]")
+    agents = tuple(_parse_agent(a, k, leader, fleet_plant, source) for k, a in enumerate(agent_docs))
     ids = [a.id for a in agents]
     dup = sorted({i for i in ids if ids.count(i) > 1})
     if dup:
@@ -373,7 +376,8 @@ def _parse_leader(doc: dict) -> LeaderSpec:
     return LeaderSpec(A=A, C=C, D=D, x_init=x)
 
 
-def _parse_agent(doc: dict, k: int, leader: LeaderSpec) -> AgentSpec:
+def _parse_agent(doc: dict, k: int, leader: LeaderSpec, fleet_plant: PlantOptions = PlantOptions(),
+                 source: str = "") -> AgentSpec:
     if not isinstance(doc, dict):
         raise ScenarioError(f"[[agent]] number {k + 1} must be a table")
     if "id" not in doc:
@@ -408,11 +412,14 @@ def _parse_agent(doc: dict, k: int, leader: LeaderSpec) -> AgentSpec:
     F = _matrix(doc, "F", w, rows=m, cols=n, required=False)
     Ka = _matrix(doc, "Ka", w, rows=n + S.shape[0], cols=Cs.shape[0], required=False)
     Ks = _matrix(doc, "Ks", w, rows=S.shape[0], cols=Cs.shape[0], required=False) if S.shape[0] else None
-    unknown = sorted(set(doc) - {"id", "A", "B", "Cs", "Cd", "Ds", "S", "Cw", "Dw", "w_init", "x_init", "F", "Ka", "Ks"})
+    unknown = sorted(set(doc) - {"id", "A", "B", "Cs", "Cd", "Ds", "S", "Cw", "Dw", "w_init", "x_init", "F", "Ka", "Ks",
+                                 "plant"})
     if unknown:
         raise ScenarioError(f"{w}: unknown key(s) {unknown}")
+    plant = parse_plant(doc.get("plant", {}), f"{w}: [agent.plant]", fleet_plant, m=m)
+    plant = resolve_adapter(plant, source, f"{w}: [agent.plant]")
     return AgentSpec(id=aid, A=A, B=B, Cs=Cs, Cd=Cd, Ds=Ds, S=S, Cw=Cw, Dw=Dw, w_init=w0, x_init=x0,
-                     F=F, Ka=Ka, Ks=Ks)
+                     F=F, Ka=Ka, Ks=Ks, plant=plant)
 
 
 def node_index(ids: list[int]) -> dict[int, int]:
