@@ -17,6 +17,8 @@ COMMANDS = {
     "leader": ("agent.leader_process", "main", "run the leader (group exosystem) process"),
     "agent": ("agent.process", "main", "run one agent process"),
     "coordinator": ("coordinator.switcher", "main", "run the switching coordinator process"),
+    "pki": ("coordinator.pki_cmd", "main", "a fleet CA and node certificates for a trusted fleet"),
+    "configs": ("coordinator.configs_cmd", "main", "every process's Zenoh config of a secure fleet on real hosts"),
 }
 
 

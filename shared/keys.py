@@ -100,6 +100,10 @@ class FleetKeys:
         """One token per process: @cornet_lv/<fleet>/<role>/<id> (coordinator: .../coordinator/0)."""
         return f"{self.lv_root}/{role}/{0 if node is None else node}"
 
+    def edge_token_of(self, dst: int) -> str:
+        """Every edge token a receiver `dst` may declare (any source, any switch step)."""
+        return f"{self.lv_root}/edge/*/{dst}/*"
+
     @property
     def alive_all(self) -> str:
         return f"{self.lv_root}/**"

@@ -27,10 +27,14 @@ CLOCK = 5          # command ("grant" | "start" | "stop"), argument
 PROGRESS = 6       # counters dict; step = last completed step
 EDGES = 7          # [dst, ...]: agents whose subscriber to the sender's output is confirmed
 REPORT = 8         # final counters dict; step = last completed step
+SIGNED = 9         # inner message (bin), seq, signature (bin): shared/signing.py; step = the inner step
 
-KINDS = {OUT: 2, TELEM_AGENT: 2, TELEM_LEADER: 2, ASSIGN: 2, CLOCK: 2, PROGRESS: 1, EDGES: 1, REPORT: 1}
+KINDS = {OUT: 2, TELEM_AGENT: 2, TELEM_LEADER: 2, ASSIGN: 2, CLOCK: 2, PROGRESS: 1, EDGES: 1, REPORT: 1,
+         SIGNED: 3}
 
-REASONS = ("decode", "version", "kind", "sender", "step", "dims", "nonfinite", "old_step", "ahead", "duplicate")
+# "unsigned", "signature", "replay": a secure fleet's control messages (shared/signing.py)
+REASONS = ("decode", "version", "kind", "sender", "step", "dims", "nonfinite", "old_step", "ahead", "duplicate",
+           "unsigned", "signature", "replay")
 
 _F8 = np.dtype("<f8")
 _I8 = np.dtype("<i8")

@@ -1,0 +1,149 @@
+"""`cornet configs SCENARIO --hosts HOSTS.toml --pki DIR --out DIR`: every process's Zenoh
+config (JSON5) of a trusted fleet on real hosts, from one file saying which process runs
+on which host (deploy/secure/hosts.toml is an example):
+
+    fleet = "example1"
+    pki_path = "/etc/cornet/pki"        # where each host keeps ca.crt and its nodes' files
+    [hosts.A]
+    address = "192.0.2.1"
+    [processes]
+    coordinator = { host = "A", port = 7447 }
+    "agent/1" = { host = "B", port = 7451 }
+    "observer/viewer" = { host = "A" }  # an observer dials every process, listens on nothing
+
+Every certificate in --pki is checked first (issued by the CA, for this fleet and node, in
+date, its key present and matching): a bad one is one message naming the file, exit 2,
+nothing written. Then OUT/<node>.json5 for each process (node '/' written '-').
+"""
+from __future__ import annotations
+
+import ipaddress
+import re
+import tomllib
+from pathlib import Path
+
+from coordinator.cliutil import load_with_overrides, parser, write_atomic
+from coordinator.secure_config import process_config, render, tls_files
+from shared.errors import ScenarioError
+from shared.keys import check_fleet
+from shared.policy import check_node, common_name, layout_of
+
+_HOST_RE = re.compile(r"^[A-Za-z0-9]([A-Za-z0-9\-.]*[A-Za-z0-9])?$")
+
+
+def load_hosts(path: str) -> dict:
+    """HOSTS.toml -> {"fleet", "pki_path", "processes": {node: (host, address, port|None)}}."""
+    try:
+        doc = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: hosts file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not TOML: {exc}") from None
+    fleet = doc.get("fleet")
+    if not isinstance(fleet, str):
+        raise ScenarioError(f"{path}: fleet = \"NAME\" is required")
+    check_fleet(fleet)
+    pki_path = doc.get("pki_path", "/etc/cornet/pki")
+    if not isinstance(pki_path, str) or not pki_path.startswith("/"):
+        raise ScenarioError(f"{path}: pki_path = {pki_path!r} must be an absolute path")
+    hosts = doc.get("hosts")
+    if not isinstance(hosts, dict) or not hosts:
+        raise ScenarioError(f"{path}: [hosts.NAME] tables with an address are required")
+    addr = {}
+    for h, t in hosts.items():
+        a = t.get("address") if isinstance(t, dict) else None
+        if not isinstance(a, str):
+            raise ScenarioError(f"{path}: [hosts.{h}] needs address = \"IP or DNS name\"")
+        try:
+            ipaddress.ip_address(a)
+        except ValueError:
+            if not _HOST_RE.match(a):
+                raise ScenarioError(f"{path}: [hosts.{h}] address {a!r} is neither an IP address nor a host name") \
+                    from None
+        addr[h] = f"[{a}]" if ":" in a else a
+    procs = doc.get("processes")
+    if not isinstance(procs, dict) or not procs:
+        raise ScenarioError(f"{path}: a [processes] table is required (node = {{ host = ..., port = ... }})")
+    out, used = {}, set()
+    for node, t in procs.items():
+        try:
+            check_node(node)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{path}: [processes] {exc}") from None
+        if not isinstance(t, dict) or t.get("host") not in addr:
+            raise ScenarioError(f"{path}: [processes] {node!r} needs host = one of {sorted(addr)}")
+        port = t.get("port")
+        observer = node.startswith(("observer/", "host/"))
+        if port is None and not observer:
+            raise ScenarioError(f"{path}: [processes] {node!r} needs a port (it listens)")
+        if port is not None:
+            if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
+                raise ScenarioError(f"{path}: [processes] {node!r} port {port!r} must be 1..65535")
+            if (t["host"], port) in used:
+                raise ScenarioError(f"{path}: [processes] {node!r}: port {port} of host {t['host']} is taken")
+            used.add((t["host"], port))
+        out[node] = (t["host"], addr[t["host"]], port)
+    return {"fleet": fleet, "pki_path": pki_path, "processes": out}
+
+
+def plan_configs(sc, hosts: dict, pki_dir: str) -> dict[str, str]:
+    """{file name: JSON5 text} for every process; checks every certificate first."""
+    from coordinator import pki
+    fleet, procs = hosts["fleet"], hosts["processes"]
+    need = {"coordinator", "leader"} | {f"agent/{i}" for i in sc.agent_ids}
+    missing = sorted(need - set(procs))
+    if missing:
+        raise ScenarioError(f"the hosts file places no process for {missing} (scenario {sc.name!r})")
+    extra = sorted(n for n in procs if n.startswith("agent/") and n not in need)
+    if extra:
+        raise ScenarioError(f"the hosts file places {extra}, which scenario {sc.name!r} does not have "
+                            f"(agents {list(sc.agent_ids)})")
+    if any(n.startswith("router/") for n in procs):
+        raise ScenarioError("routers in the hosts file are not supported yet: the secure fleet is a peer mesh")
+    for node in procs:               # every file checked before anything is written
+        pki.load_node(pki_dir, node, fleet)
+    observers = tuple(n.split("/", 1)[1] for n in procs if n.startswith("observer/"))
+    hostnodes = tuple(n.split("/", 1)[1] for n in procs if n.startswith("host/"))
+    layout = layout_of(sc, fleet, observers=observers, hosts=hostnodes)
+    listeners = [n for n in layout.nodes if procs.get(n, (None, None, None))[2] is not None]
+    ep = {n: f"tls/{procs[n][1]}:{procs[n][2]}" for n in listeners}
+    files = {}
+    for node in layout.nodes:
+        if node not in procs:
+            continue
+        host, _, port = procs[node]
+        rank = listeners.index(node) if node in listeners else len(listeners)
+        connect = [ep[n] for n in listeners[:rank]]
+        listen = [f"tls/{procs[node][1]}:{port}"] if port is not None else []
+        doc = process_config(layout, node, listen, connect, tls_files(hosts["pki_path"], node))
+        stem = node.replace("/", "-")
+        header = (f"cornet fleet {fleet!r}: {node} on host {host} ({common_name(fleet, node)}).\n"
+                  f"Generated by `cornet configs {sc.source or sc.name}`: do not edit, regenerate.\n"
+                  f"TLS with mutual authentication against {hosts['pki_path']}/ca.crt; access control default\n"
+                  "deny, every permission bound to a peer's certificate common name (docs/security.md).\n"
+                  + ("Links: " + ", ".join(connect) + " (dialed by this process)" if connect else
+                     "Links: dialed by the processes after it") + ".\n" + DIAL_ORDER_NOTE)
+        files[f"{stem}.json5"] = render(doc, header)
+    return files
+
+
+DIAL_ORDER_NOTE = ("Each pair is dialed by one side only (coordinator, leader, agents in order; "
+                   "observers dial everyone).")
+
+
+def main(argv: list[str]) -> int:
+    p = parser("cornet configs", "every process's Zenoh config of a secure fleet on real hosts")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--hosts", required=True, metavar="HOSTS.toml", help="which process runs on which host")
+    p.add_argument("--pki", required=True, metavar="DIR", help="the fleet's CA and node certificates (cornet pki)")
+    p.add_argument("--out", required=True, metavar="DIR", help="where to write <node>.json5")
+    args = p.parse_args(argv)
+    sc = load_with_overrides(args.scenario, args)
+    files = plan_configs(sc, load_hosts(args.hosts), args.pki)
+    out = Path(args.out)
+    for name, text in files.items():
+        write_atomic(out / name, text)
+    print(f"{len(files)} configs in {out}/: " + ", ".join(files))
+    return 0

@@ -1,0 +1,104 @@
+"""Control messages signed end to end: ASSIGN and CLOCK carry the coordinator's Ed25519
+signature, verified by every receiver against the coordinator's CA-issued certificate,
+so that neither a router nor a compromised member can rewire the graph or move the clock
+(docs/security.md). Pure functions and two small stateful holders; no I/O.
+
+Envelope (shared/wire.py kind SIGNED):
+
+    [version, SIGNED, sender, step, inner, seq, signature]
+
+`inner` is the unchanged message (an ASSIGN or CLOCK as the plain fleet sends it, so the
+existing decoders read it), `step` repeats the inner step (for logs), and the signature
+covers
+
+    b"cornet-sig/1\\0" || key expression || b"\\0" || seq (8 bytes, big endian) || inner
+
+Binding the key expression stops a signed assignment for agent 2 from being replayed on
+agent 1's key (the ASSIGN body does not name its receiver), and the fleet name is in the
+key. `seq` is strictly increasing per signer (`Signer`: the wall clock in ns, or one more
+than the last): a receiver keeps the last `seq` it accepted per key and rejects anything not
+newer, so a replayed message is refused; a coordinator restarted later signs with larger
+numbers and is accepted. Rejections are `wire.Invalid` with reason "unsigned" (a plain
+message where a signed one is required), "signature" (bad signature, wrong signer, or an
+envelope that does not decode) or "replay" (not newer than the last accepted).
+"""
+from __future__ import annotations
+
+import time
+
+from cryptography.exceptions import InvalidSignature
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
+
+from . import wire
+
+_DOMAIN = b"cornet-sig/1\0"
+SIG_LEN = 64
+
+
+def signed_bytes(key: str, seq: int, inner: bytes) -> bytes:
+    """The bytes a signature covers (module doc)."""
+    return b"".join((_DOMAIN, key.encode(), b"\0", int(seq).to_bytes(8, "big"), inner))
+
+
+def seal(private_key: Ed25519PrivateKey, key: str, seq: int, inner: bytes, sender: int, step: int) -> bytes:
+    """The SIGNED envelope of `inner`, to be put on `key`."""
+    sig = private_key.sign(signed_bytes(key, seq, inner))
+    return wire.encode(wire.SIGNED, sender, step, inner, int(seq), sig)
+
+
+def open_envelope(data: bytes, key: str, public_key: Ed25519PublicKey, sender: int) -> tuple[bytes, int]:
+    """Verify a SIGNED envelope received on `key` from `sender`: (inner bytes, seq).
+    Raises wire.Invalid ("unsigned", "signature"); replay is the caller's (`Verifier`)."""
+    msg = wire.decode(data)
+    if msg[1] != wire.SIGNED:
+        raise wire.Invalid("unsigned", f"kind {msg[1]} on {key}")
+    if msg[2] != sender:
+        raise wire.Invalid("signature", f"signer {msg[2]} (expected {sender})")
+    inner, seq, sig = msg[4], msg[5], msg[6]
+    if (not isinstance(inner, bytes) or type(seq) is not int or not 0 <= seq < 2**63
+            or not isinstance(sig, bytes) or len(sig) != SIG_LEN):
+        raise wire.Invalid("signature", "envelope fields")
+    try:
+        public_key.verify(sig, signed_bytes(key, seq, inner))
+    except InvalidSignature:
+        raise wire.Invalid("signature", f"does not verify for {key}") from None
+    return inner, seq
+
+
+def fresh(seq: int, last: int) -> bool:
+    """Replay rule: a sequence number is accepted only if newer than the last accepted."""
+    return seq > last
+
+
+class Signer:
+    """The coordinator's side: seals messages with strictly increasing sequence numbers
+    (`clock` in ns; one more than the last when the clock has not moved)."""
+
+    def __init__(self, private_key: Ed25519PrivateKey, sender: int, clock=time.time_ns):
+        self.key, self.sender, self.clock = private_key, sender, clock
+        self.last = 0
+
+    def next_seq(self) -> int:
+        self.last = max(self.last + 1, int(self.clock()))
+        return self.last
+
+    def seal(self, key: str, inner: bytes) -> bytes:
+        step = wire.decode(inner)[3]
+        return seal(self.key, key, self.next_seq(), inner, self.sender, step)
+
+
+class Verifier:
+    """A receiver's side: the last accepted sequence number per key expression."""
+
+    def __init__(self, public_key: Ed25519PublicKey, sender: int):
+        self.public_key, self.sender = public_key, sender
+        self.last: dict[str, int] = {}
+
+    def open(self, key: str, data: bytes) -> bytes:
+        """The inner message of a valid, fresh envelope on `key`; raises wire.Invalid."""
+        inner, seq = open_envelope(data, key, self.public_key, self.sender)
+        last = self.last.get(key, 0)
+        if not fresh(seq, last):
+            raise wire.Invalid("replay", f"seq {seq} <= last accepted {last} on {key}")
+        self.last[key] = seq
+        return inner
