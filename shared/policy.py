@@ -28,8 +28,8 @@ Roles (node names of coordinator/pki.py):
 
 A process's Zenoh ACL (`acl_config`) is default deny, one subject per peer common name,
 and for each peer R: ingress = what R emits (R's put, token, queries, ...) plus R's
-declarations of what it may receive; egress = what this process emits, to peers that can
-receive that kind of message at all. So a member can only put on its own keys, declare its
+declarations of what it may receive; egress = samples on the keys R may receive, and this
+process's own declarations and tokens to peers that can receive them at all. So a member can only put on its own keys, declare its
 own tokens and subscribe to what its role may hear, whatever its own config says: every
 honest receiver enforces it. Zenoh 1.x peers do not relay, so the subject of a message is
 its origin; through a router it is the router, and the router enforces the origin's rules.
@@ -170,13 +170,14 @@ def _ingress(r: Capabilities) -> list[tuple[tuple[str, ...], tuple[str, ...]]]:
 
 
 def _egress(me: Capabilities, r: Capabilities) -> list[tuple[tuple[str, ...], tuple[str, ...]]]:
-    """What we send to a peer with capabilities r: our own emissions, to a peer that may
-    receive that kind of message at all (an observer gets no tokens, no assignments)."""
-    return [(("put",), me.put if r.sub else ()), (("declare_subscriber",), me.sub if r.put else ()),
+    """What we send to a peer with capabilities r: samples only on keys r may subscribe to
+    (an observer gets telemetry, never an assignment or the clock), our declarations and
+    tokens to a peer that may receive that kind of message at all."""
+    return [(("put",), r.sub if me.put else ()), (("declare_subscriber",), me.sub if r.put else ()),
             (("liveliness_token",), me.token if r.lv_sub else ()),
             (("declare_liveliness_subscriber", "liveliness_query"), me.lv_sub if r.token else ()),
             (("query",), me.query if r.queryable else ()),
-            (("declare_queryable", "reply"), me.queryable if r.query else ())]
+            (("declare_queryable",), me.queryable if r.query else ()), (("reply",), r.query if me.queryable else ())]
 
 
 def acl_config(layout: FleetLayout, node: str, peers: tuple[str, ...] | None = None) -> dict:

@@ -1,0 +1,103 @@
+"""Signed control messages (shared/signing.py): a valid envelope opens to exactly the inner
+message; a forged, re-targeted, re-signed-by-someone-else or replayed one is rejected with
+its reason; nothing but `wire.Invalid` escapes, whatever the bytes."""
+import msgpack
+import pytest
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+from hypothesis import given, settings, strategies as st
+
+from shared import signing, wire
+from shared.keys import COORDINATOR_ID, FleetKeys
+
+K = FleetKeys("f")
+CO = Ed25519PrivateKey.generate()
+EVIL = Ed25519PrivateKey.generate()
+
+
+def _assign(step=40, graph="G1", nbrs=((0, 1.0), (2, 0.5))):
+    return wire.encode(wire.ASSIGN, COORDINATOR_ID, step, graph, [[j, a] for j, a in nbrs])
+
+
+def _signer(key=CO):
+    t = iter(range(1000, 10**6, 10))
+    return signing.Signer(key, COORDINATOR_ID, clock=lambda: next(t))
+
+
+def test_valid_envelope_opens_to_the_inner_message_that_old_decoders_read():
+    inner = _assign()
+    env = _signer().seal(K.assign(1), inner)
+    v = signing.Verifier(CO.public_key(), COORDINATOR_ID)
+    got = v.open(K.assign(1), env)
+    assert got == inner
+    assert wire.decode_assign(got) == (40, "G1", ((0, 1.0), (2, 0.5)))
+    assert wire.decode(env)[3] == 40            # the header repeats the inner step
+
+
+def test_a_plain_message_is_rejected_as_unsigned():
+    v = signing.Verifier(CO.public_key(), COORDINATOR_ID)
+    with pytest.raises(wire.Invalid) as e:
+        v.open(K.clock, wire.encode(wire.CLOCK, COORDINATOR_ID, 10, "grant", 10))
+    assert e.value.reason == "unsigned"
+
+
+def test_signature_of_another_key_or_for_another_receiver_is_rejected():
+    v = signing.Verifier(CO.public_key(), COORDINATOR_ID)
+    forged = _signer(EVIL).seal(K.assign(1), _assign(graph="EVIL"))
+    with pytest.raises(wire.Invalid) as e:
+        v.open(K.assign(1), forged)
+    assert e.value.reason == "signature"
+    # a genuine assignment for agent 2, replayed on agent 1's key: the key is signed
+    for_2 = _signer().seal(K.assign(2), _assign())
+    with pytest.raises(wire.Invalid) as e:
+        v.open(K.assign(1), for_2)
+    assert e.value.reason == "signature"
+
+
+def test_a_tampered_inner_message_is_rejected():
+    env = msgpack.unpackb(_signer().seal(K.clock, wire.encode(wire.CLOCK, COORDINATOR_ID, 10, "grant", 10)))
+    env[4] = wire.encode(wire.CLOCK, COORDINATOR_ID, 10, "grant", 10**6)    # grant far ahead
+    with pytest.raises(wire.Invalid) as e:
+        signing.Verifier(CO.public_key(), COORDINATOR_ID).open(K.clock, msgpack.packb(env, use_bin_type=True))
+    assert e.value.reason == "signature"
+
+
+def test_replayed_or_reordered_envelope_is_rejected_and_a_newer_one_accepted():
+    s = _signer()
+    a, b = s.seal(K.clock, wire.encode(wire.CLOCK, -1, 1, "grant", 1)), s.seal(K.clock, wire.encode(wire.CLOCK, -1, 2, "grant", 2))
+    v = signing.Verifier(CO.public_key(), COORDINATOR_ID)
+    v.open(K.clock, a)
+    with pytest.raises(wire.Invalid) as e:
+        v.open(K.clock, a)
+    assert e.value.reason == "replay"
+    v.open(K.clock, b)
+    with pytest.raises(wire.Invalid) as e:
+        v.open(K.clock, a)                       # older than the last accepted
+    assert e.value.reason == "replay"
+    # each key keeps its own bound: assign(1) after clock is not a replay
+    v.open(K.assign(1), s.seal(K.assign(1), _assign()))
+
+
+def test_signer_sequence_is_strictly_increasing_even_with_a_stopped_clock():
+    s = signing.Signer(CO, COORDINATOR_ID, clock=lambda: 5)
+    seqs = [s.next_seq() for _ in range(5)]
+    assert seqs == [5, 6, 7, 8, 9]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=200))
+def test_verifier_never_raises_anything_but_invalid(data):
+    v = signing.Verifier(CO.public_key(), COORDINATOR_ID)
+    try:
+        v.open(K.clock, data)
+    except wire.Invalid as exc:
+        assert exc.reason in wire.REASONS
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.one_of(st.none(), st.integers(-2**63, 2**64 - 1), st.binary(max_size=80), st.text(max_size=4)),
+                min_size=3, max_size=3))
+def test_structured_garbage_envelope_is_invalid_not_a_crash(body):
+    data = msgpack.packb([wire.WIRE_VERSION, wire.SIGNED, COORDINATOR_ID, 1, *body], use_bin_type=True)
+    with pytest.raises(wire.Invalid) as e:
+        signing.Verifier(CO.public_key(), COORDINATOR_ID).open(K.clock, data)
+    assert e.value.reason in ("signature", "decode", "kind")
