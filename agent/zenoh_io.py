@@ -4,7 +4,8 @@
     -m/--mode peer|client|router   -e/--connect ENDPOINT   -l/--listen ENDPOINT
     -c/--config FILE (JSON5; else $ZENOH_CONFIG)   --no-multicast-scouting   --cfg KEY:VALUE
 
-plus cornet's own `--fleet NAME` and `--run-mode lockstep|realtime`. Imports zenoh and the
+plus cornet's own `--fleet NAME`, `--run-mode lockstep|realtime` and `--pki DIR` (a
+secure fleet, agent/secure_io.py). Imports zenoh and the
 standard library only.
 """
 from __future__ import annotations
@@ -37,6 +38,8 @@ def add_zenoh_args(p: argparse.ArgumentParser) -> None:
     c.add_argument("--fleet", default="default", help="fleet name: the key root is cornet/<fleet>")
     c.add_argument("--run-mode", choices=RUN_MODES, default="lockstep",
                    help="lockstep (deterministic, waits for neighbours) or realtime (wall clock)")
+    c.add_argument("--pki", metavar="DIR", help="secure fleet: DIR holds ca.crt, this node's certificate and key, "
+                   "and coordinator.crt (docs/security.md); the config must carry the node's access control")
 
 
 def make_config(args: argparse.Namespace) -> zenoh.Config:

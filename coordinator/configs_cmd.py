@@ -90,7 +90,7 @@ def load_hosts(path: str) -> dict:
 
 def plan_configs(sc, hosts: dict, pki_dir: str) -> dict[str, str]:
     """{file name: JSON5 text} for every process; checks every certificate first."""
-    from coordinator import pki
+    from shared import pki
     fleet, procs = hosts["fleet"], hosts["processes"]
     need = {"coordinator", "leader"} | {f"agent/{i}" for i in sc.agent_ids}
     missing = sorted(need - set(procs))

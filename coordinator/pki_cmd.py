@@ -1,4 +1,4 @@
-"""`cornet pki`: a fleet CA and node certificates (coordinator/pki.py).
+"""`cornet pki`: a fleet CA and node certificates (shared/pki.py).
 
     cornet pki init DIR --fleet NAME [--days D] [--force]
     cornet pki issue DIR NODE [--days D] [--san ADDR ...]
@@ -32,7 +32,7 @@ def main(argv: list[str]) -> int:
     for q in (i, s, c):
         q.error = p.error          # bad arguments: one message, exit 2
     args = p.parse_args(argv)
-    from coordinator import pki
+    from shared import pki
     if args.cmd == "init":
         path = pki.init_ca(args.dir, args.fleet, days=args.days or pki.CA_DAYS, force=args.force)
         print(f"fleet CA of {args.fleet!r}: {path} (key {pki.ca_key_path(args.dir)}, mode 0600)")

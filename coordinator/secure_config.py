@@ -25,7 +25,7 @@ class TlsFiles:
 
 
 def tls_files(pki_dir: str | Path, node: str) -> TlsFiles:
-    from coordinator.pki import ca_cert_path, cert_path, key_path
+    from shared.pki import ca_cert_path, cert_path, key_path
     return TlsFiles(str(ca_cert_path(pki_dir)), str(cert_path(pki_dir, node)), str(key_path(pki_dir, node)))
 
 

@@ -11,7 +11,7 @@ A capability set says what a node *emits* and what it may *receive*:
     query       keys it queries                    ("query"; the replies come back as "reply")
     queryable   keys it serves                     ("declare_queryable", "reply")
 
-Roles (node names of coordinator/pki.py):
+Roles (node names of shared/pki.py):
 
     agent/<i>       put its own out, telemetry, progress, report; tokens: its own alive token
                     and the edge tokens it declares as a receiver; subscribes to the outputs of
@@ -81,7 +81,7 @@ class FleetLayout:
 
     @property
     def nodes(self) -> tuple[str, ...]:
-        """Every member's node name (coordinator/pki.py), in a fixed order."""
+        """Every member's node name (shared/pki.py), in a fixed order."""
         return (("coordinator", "leader") + tuple(f"agent/{i}" for i in self.agents)
                 + tuple(f"observer/{n}" for n in self.observers) + tuple(f"host/{n}" for n in self.hosts)
                 + tuple(f"router/{n}" for n in self.routers))

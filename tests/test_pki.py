@@ -1,4 +1,4 @@
-"""`cornet pki` (coordinator/pki.py): a fleet CA and node certificates that openssl verifies,
+"""`cornet pki` (shared/pki.py): a fleet CA and node certificates that openssl verifies,
 keys 0600 and never half-written, and every bad file refused with one message naming it
 (exit 2), before anything uses it."""
 import datetime as dt
@@ -9,7 +9,7 @@ import subprocess
 
 import pytest
 
-from coordinator import pki
+from shared import pki
 from coordinator.cli import main as cli
 
 

@@ -31,9 +31,9 @@ from cryptography.hazmat.primitives import serialization
 from cryptography.hazmat.primitives.asymmetric import ed25519
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from shared.errors import ScenarioError
-from shared.keys import check_fleet
-from shared.policy import check_node, common_name, parse_common_name
+from .errors import ScenarioError
+from .keys import check_fleet
+from .policy import check_node, common_name, parse_common_name
 
 CA_DAYS = 3650
 NODE_DAYS = 365
