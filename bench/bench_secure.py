@@ -1,0 +1,128 @@
+"""What a trusted fleet costs (not a test): python bench/bench_secure.py [--quick]
+
+  1. lockstep steps/s of Example 1 and of the 20-agent fleet, secure (`cornet run
+     --secure`: mutual TLS, ACL, signed ASSIGN/CLOCK) versus plain, measured side by side
+     in one run, alternating, median of each (goal: secure at most 15 % slower)
+  2. connection set-up: zenoh.open to the first peer over tcp/ versus tls/ (mutual TLS)
+  3. signing OUT samples too: Ed25519 sign + verify per sample, against the per-step cost
+     of a lockstep step (what an option to sign OUT would add)
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bench.bench_runtime import cornet_run, fleet_20  # noqa: E402
+
+
+def side_by_side(scenario: str, duration: str, rounds: int) -> dict:
+    plain, secure = [], []
+    for _ in range(rounds):
+        plain.append(cornet_run(scenario, "--duration", duration)["steps_per_s"])
+        d = cornet_run(scenario, "--duration", duration, "--secure")
+        assert d.get("secure") is True, "the secure run does not say secure: true"
+        secure.append(d["steps_per_s"])
+    p, s = statistics.median(plain), statistics.median(secure)
+    return {"plain": p, "secure": s, "slowdown": 1.0 - s / p, "plain_all": plain, "secure_all": secure}
+
+
+def connect_time(tries: int) -> dict:
+    """Seconds from zenoh.open to the first peer, over tcp/ and over tls/ with mutual TLS."""
+    import zenoh
+    from shared import pki
+    from shared.policy import tls_config
+    from tests.zenoh_util import free_port
+    d = Path(tempfile.mkdtemp(prefix="cornet-bench-pki-"))
+    pki.init_ca(d, "bench")
+    for n in ("agent/1", "agent/2"):
+        pki.issue(d, n)
+
+    def conf(proto, node, listen=None, connect=None):
+        c = zenoh.Config()
+        c.insert_json5("scouting/multicast/enabled", "false")
+        c.insert_json5("open/return_conditions/connect_scouted", "false")     # as every cornet process
+        if listen:
+            c.insert_json5("listen/endpoints", json.dumps([listen]))
+        if connect:
+            c.insert_json5("connect/endpoints", json.dumps([connect]))
+        if proto == "tls":
+            f = pki.file_stem(node)
+            c.insert_json5("transport/link/tls", json.dumps(tls_config(str(d / "ca.crt"), str(d / f"{f}.crt"),
+                                                                        str(d / f"{f}.key"))))
+        return c
+    out = {}
+    for proto in ("tcp", "tls"):
+        ts = []
+        for _ in range(tries):
+            ep = f"{proto}/127.0.0.1:{free_port()}"
+            with zenoh.open(conf(proto, "agent/1", listen=ep)):
+                t0 = time.perf_counter()
+                with zenoh.open(conf(proto, "agent/2", connect=ep)) as s:
+                    while not list(s.info.peers_zid()):
+                        time.sleep(0.0005)
+                    ts.append(time.perf_counter() - t0)
+        out[proto] = statistics.median(ts)
+    return out
+
+
+def sign_out_cost(n: int) -> dict:
+    """Per OUT sample: seal (Ed25519 sign) and open (verify) of an envelope the size of an
+    Example 1 output (p2 = 1: y_d and yhat, 8 bytes each), in microseconds."""
+    import numpy as np
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+    from shared import signing, wire
+    from shared.keys import FleetKeys
+    key = Ed25519PrivateKey.generate()
+    k = FleetKeys("bench").out(1)
+    s = signing.Signer(key, 1)
+    v = signing.Verifier(key.public_key(), 1)
+    y = np.ones(1)
+    msgs = [wire.encode_out(1, i, y, y) for i in range(n)]
+    t = time.perf_counter()
+    sealed = [s.seal(k, m) for m in msgs]
+    t_sign = (time.perf_counter() - t) / n
+    t = time.perf_counter()
+    for e in sealed:
+        v.open(k, e)
+    t_verify = (time.perf_counter() - t) / n
+    return {"sign_us": t_sign * 1e6, "verify_us": t_verify * 1e6, "bytes": len(sealed[0]) - len(msgs[0])}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="shorter runs, fewer rounds")
+    a = ap.parse_args()
+    rounds = 2 if a.quick else 3
+    print(f"cores: {os.cpu_count()}; {rounds} alternating rounds of plain and secure, medians")
+    e1 = side_by_side("scenarios/paper-example-1.toml", "50" if a.quick else "100", rounds)
+    print(f"lockstep Example 1: plain {e1['plain']:.0f} steps/s, secure {e1['secure']:.0f} steps/s, "
+          f"secure slower by {100 * e1['slowdown']:.1f} % (goal <= 15 %)\n"
+          f"  all runs: plain {[round(x) for x in e1['plain_all']]}, secure {[round(x) for x in e1['secure_all']]}")
+    with tempfile.TemporaryDirectory() as td:
+        sc20 = str(fleet_20(Path(td) / "fleet20.toml"))
+        e20 = side_by_side(sc20, "10" if a.quick else "20", rounds)
+    print(f"lockstep 20-agent fleet: plain {e20['plain']:.0f} steps/s, secure {e20['secure']:.0f} steps/s, "
+          f"secure slower by {100 * e20['slowdown']:.1f} % (goal <= 15 %)\n"
+          f"  all runs: plain {[round(x) for x in e20['plain_all']]}, secure {[round(x) for x in e20['secure_all']]}")
+    c = connect_time(5 if a.quick else 10)
+    print(f"connection set-up to the first peer: tcp {1e3 * c['tcp']:.1f} ms, tls (mutual) {1e3 * c['tls']:.1f} ms")
+    so = sign_out_cost(2000)
+    per_step_us = 1e6 / e1["plain"]
+    print(f"signing OUT too: sign {so['sign_us']:.0f} us + verify {so['verify_us']:.0f} us per sample "
+          f"(+{so['bytes']} bytes); Example 1 agents hear 1-2 outputs a step, a lockstep step is "
+          f"{per_step_us:.0f} us of the fleet's wall time: about "
+          f"{100 * (so['sign_us'] + 2 * so['verify_us']) / per_step_us:.0f} % per agent-step")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

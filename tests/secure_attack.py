@@ -1,0 +1,196 @@
+"""Attacks on a running secure fleet (a script the secure-fleet tests start next to the
+fleet, on loopback or inside a network namespace); prints what each attacker observed as
+one JSON document.
+
+    python tests/secure_attack.py SPEC.json
+
+SPEC: {"fleet", "endpoints": [fleet tls/ endpoints], "seconds", "K" (steps of the run),
+"pki": dir with ca.crt and the attackers' files (agent-2, observer-tap, router-relay),
+"other": dir of another CA with agent-1, "expired": dir with an expired agent-2,
+"attacker_listen": tls/ endpoint the agent/2 attacker listens on (for the witness),
+"witness_config": a cornet-generated agent/3 config dialing only that endpoint,
+"stop_file": the attacks stop when it exists (the run is over), at the latest after "seconds"}.
+
+Attackers (none uses an access-control policy of its own: the fleet must enforce):
+  nocert   TLS with the CA but no certificate of its own (mutual TLS must refuse it)
+  plain    plain tcp/ to the tls/ listeners
+  other    a valid-looking agent/1 certificate of another CA
+  expired  an expired agent/2 certificate of the fleet CA
+  agent2   a valid agent/2 certificate: puts agent 1's out, assign, clock, serves bundles,
+           declares agent 1's liveliness token (and, as controls, agent 2's own)
+  observer a valid observer/tap certificate: subscribes telemetry (must arrive) and the
+           clock (must not), publishes out, clock, telemetry (must not arrive)
+  relay    a valid router/relay certificate (trusted to relay, not to command): replays
+           genuine ASSIGN/CLOCK envelopes, re-targets them, and signs forgeries with its
+           own key; the receivers must reject and count them ("replay", "signature")
+The witness (agent/3 certificate, cornet's own agent/3 policy) is connected to the
+agent2 attacker only, so what reaches it shows the policy at work with positive controls.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+import zenoh  # noqa: E402
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey  # noqa: E402
+
+from shared import signing, wire  # noqa: E402
+from shared.keys import COORDINATOR_ID, FleetKeys  # noqa: E402
+from shared.policy import tls_config  # noqa: E402
+
+
+def conf(connect, tls: dict | None, listen=()) -> zenoh.Config:
+    c = zenoh.Config()
+    c.insert_json5("mode", '"peer"')
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("scouting/gossip/enabled", "false")
+    c.insert_json5("open/return_conditions/connect_scouted", "false")
+    c.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    c.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    c.insert_json5("connect/retry", "{period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2}")
+    if tls is not None:
+        c.insert_json5("transport/link/tls", json.dumps(tls))
+    return c
+
+
+def node_tls(d, stem):
+    d = Path(d)
+    return tls_config(str(d / "ca.crt"), str(d / f"{stem}.crt"), str(d / f"{stem}.key"))
+
+
+class Tap:
+    """Counts samples on a key expression (callback only counts)."""
+
+    def __init__(self, session, key, liveliness=False):
+        self.n, self.keys = 0, set()
+        cb = self._cb
+        self.sub = (session.liveliness().declare_subscriber(key, cb, history=True) if liveliness
+                    else session.declare_subscriber(key, cb))
+
+    def _cb(self, smp):
+        self.n += 1
+        self.keys.add(str(smp.key_expr))
+
+
+def main(spec_path: str) -> int:
+    spec = json.loads(Path(spec_path).read_text())
+    K = FleetKeys(spec["fleet"])
+    eps = spec["endpoints"]
+    K_steps = int(spec["K"])
+    plain_eps = [e.replace("tls/", "tcp/") for e in eps]
+    tls_nocert = {"root_ca_certificate": str(Path(spec["pki"]) / "ca.crt"), "enable_mtls": True,
+                  "verify_name_on_connect": False}
+    sessions = {
+        "nocert": zenoh.open(conf(eps, tls_nocert)),
+        "plain": zenoh.open(conf(plain_eps, None)),
+        "other": zenoh.open(conf(eps, node_tls(spec["other"], "agent-1"))),
+        "expired": zenoh.open(conf(eps, node_tls(spec["expired"], "agent-2"))),
+        "agent2": zenoh.open(conf(eps, node_tls(spec["pki"], "agent-2"), listen=[spec["attacker_listen"]])),
+        "observer": zenoh.open(conf(eps, node_tls(spec["pki"], "observer-tap"))),
+        "relay": zenoh.open(conf(eps, node_tls(spec["pki"], "router-relay"))),
+    }
+    wconf = zenoh.Config.from_file(spec["witness_config"])
+    witness = zenoh.open(wconf)
+    obs: dict = {}
+    taps = {name: (Tap(s, f"cornet/{spec['fleet']}/**"), Tap(s, f"@cornet_lv/{spec['fleet']}/**", True))
+            for name, s in sessions.items() if name in ("nocert", "plain", "other", "expired")}
+    a2_clock = Tap(sessions["agent2"], K.clock)
+    ob_tel, ob_clock = Tap(sessions["observer"], K.telemetry_all), Tap(sessions["observer"], K.clock)
+    ob_assign = Tap(sessions["observer"], f"{K.root}/agent/*/assign")
+    w_out1 = Tap(witness, K.out(1))
+    w_assign, w_clock = Tap(witness, K.assign(3)), Tap(witness, K.clock)
+    w_lv = Tap(witness, K.alive_all, liveliness=True)
+
+    # the agent/2 attacker: a rogue bundle server for agent 1 and 3, agent 1's tokens
+    a2 = sessions["agent2"]
+    bundle_queries = []
+    qs = [a2.declare_queryable(K.bundle(n), lambda q, n=n: (bundle_queries.append(n), q.reply(q.key_expr, b"junk")))
+          for n in (1, 3)]
+    tokens = [a2.liveliness().declare_token(K.alive("agent", 1)),
+              a2.liveliness().declare_token(K.edge_token(2, 1, 10**9)),      # agent 1's edge token
+              a2.liveliness().declare_token(K.alive("agent", 2)),            # control: its own
+              a2.liveliness().declare_token(K.edge_token(1, 2, 10**9))]      # control: its own edge token
+
+    # the relay: capture genuine envelopes to replay and re-target
+    relay = sessions["relay"]
+    captured: list[tuple[str, bytes]] = []
+    lock = threading.Lock()
+
+    def grab(smp):
+        with lock:
+            if len(captured) < 400:
+                captured.append((str(smp.key_expr), smp.payload.to_bytes()))
+    rsubs = [relay.declare_subscriber(K.clock, grab), relay.declare_subscriber(f"{K.root}/agent/*/assign", grab)]
+    evil = signing.Signer(Ed25519PrivateKey.generate(), COORDINATOR_ID)
+
+    sent = dict.fromkeys(("out1", "assign", "clock", "telemetry", "forged_sig", "replay", "retarget",
+                          "outsider"), 0)
+    rng = np.random.default_rng(7)
+    y = np.full(1, 1e3)
+    t_end = time.monotonic() + float(spec["seconds"])
+    replayed = 0
+    stop = Path(spec["stop_file"]) if spec.get("stop_file") else None
+    while time.monotonic() < t_end and not (stop and stop.exists()):
+        k = int(rng.integers(0, K_steps))
+        forged_out = wire.encode_out(1, k, y, y)
+        plain_assign = wire.encode(wire.ASSIGN, COORDINATOR_ID, k, "g0", [])
+        plain_clock = wire.encode(wire.CLOCK, COORDINATOR_ID, k, "grant", K_steps)
+        for name in ("agent2", "observer"):
+            s = sessions[name]
+            s.put(K.out(1), forged_out)
+            s.put(K.assign(1), plain_assign)
+            s.put(K.assign(3), plain_assign)
+            s.put(K.clock, plain_clock)
+            sent["out1"] += 1
+            sent["assign"] += 2
+            sent["clock"] += 1
+        sessions["observer"].put(K.telemetry(1), b"\x00junk")
+        sent["telemetry"] += 1
+        for name in ("nocert", "plain", "other", "expired"):
+            sessions[name].put(K.out(1), forged_out)
+            sessions[name].put(K.clock, plain_clock)
+            sent["outsider"] += 2
+        relay.put(K.clock, evil.seal(K.clock, plain_clock))
+        relay.put(K.assign(1), evil.seal(K.assign(1), plain_assign))
+        sent["forged_sig"] += 2
+        with lock:
+            todo, captured[:] = list(captured), []
+        for key, data in todo:
+            relay.put(key, data)                                  # replay on its own key
+            sent["replay"] += 1
+            if key.endswith("/assign") and not key.endswith("/1/assign"):
+                relay.put(K.assign(1), data)                      # re-targeted to agent 1
+                sent["retarget"] += 1
+            replayed += 1
+        time.sleep(0.02)
+    time.sleep(0.3)
+    for name, (data_tap, lv_tap) in taps.items():
+        obs[name] = {"peers": len(list(sessions[name].info.peers_zid())), "samples": data_tap.n, "tokens": lv_tap.n}
+    obs["agent2"] = {"peers": len(list(a2.info.peers_zid())), "clock_received": a2_clock.n,
+                     "bundle_queries_answered": len(bundle_queries)}
+    obs["observer"] = {"peers": len(list(sessions["observer"].info.peers_zid())), "telemetry": ob_tel.n,
+                       "clock": ob_clock.n, "assign": ob_assign.n}
+    obs["witness"] = {"peers": len(list(witness.info.peers_zid())), "out1": w_out1.n,
+                      "assign3": w_assign.n, "clock": w_clock.n, "tokens": sorted(w_lv.keys)}
+    obs["relay"] = {"replayed": replayed}
+    obs["sent"] = sent
+    # the witness's own bundle query, answered by the attacker only if the policy let it
+    obs["witness"]["bundle_replies"] = sum(1 for r in witness.get(K.bundle(3), timeout=1.0) if r.ok is not None)
+    for t in tokens:
+        t.undeclare()
+    for q in qs:
+        q.undeclare()
+    for s in (*sessions.values(), witness):
+        s.close()
+    print(json.dumps(obs))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1]))
