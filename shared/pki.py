@@ -120,12 +120,14 @@ def init_ca(pki_dir: str | Path, fleet: str, days: int = CA_DAYS, force: bool = 
 
 
 def issue(pki_dir: str | Path, node: str, days: int = NODE_DAYS, *, not_before: _dt.datetime | None = None,
-          not_after: _dt.datetime | None = None, sans: tuple[str, ...] = ()) -> tuple[Path, Path]:
+          not_after: _dt.datetime | None = None, sans: tuple[str, ...] = (),
+          out_dir: str | Path | None = None) -> tuple[Path, Path]:
     """Issue DIR/<node>.crt and DIR/<node>.key from the CA in DIR; returns their paths.
 
     `not_before` / `not_after` override the validity (tests make expired certificates);
     `sans` are extra subject alternative names (IP addresses or DNS names) for peers that
-    verify the listener's name (``verify_name_on_connect``)."""
+    verify the listener's name (``verify_name_on_connect``); `out_dir` writes the node's
+    files elsewhere than the CA's directory."""
     check_node(node)
     _check_days(days)
     d = Path(pki_dir)
@@ -158,7 +160,8 @@ def issue(pki_dir: str | Path, node: str, days: int = NODE_DAYS, *, not_before: 
             .add_extension(x509.SubjectKeyIdentifier.from_public_key(key.public_key()), critical=False)
             .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(ca.cert.public_key()), critical=False)
             .sign(ca_key, None))
-    kp, cp = key_path(d, node), cert_path(d, node)
+    o = Path(out_dir) if out_dir is not None else d
+    kp, cp = key_path(o, node), cert_path(o, node)
     _write_private(kp, _pem_key(key), 0o600)
     _write_private(cp, cert.public_bytes(serialization.Encoding.PEM), 0o644)
     return cp, kp
