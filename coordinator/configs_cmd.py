@@ -11,6 +11,10 @@ on which host (deploy/secure/hosts.toml is an example):
     "agent/1" = { host = "B", port = 7451 }
     "observer/viewer" = { host = "A" }  # an observer dials every process, listens on nothing
 
+Members without a port (observer/, host/, router/) dial every process. A router/<name> is
+trusted to relay (its peers accept from it whatever any member may send) but not to
+command: ASSIGN and CLOCK stay signed end to end. The fleet itself is a peer mesh.
+
 Every certificate in --pki is checked first (issued by the CA, for this fleet and node, in
 date, its key present and matching): a bad one is one message naming the file, exit 2,
 nothing written. Then OUT/<node>.json5 for each process (node '/' written '-').
@@ -75,7 +79,7 @@ def load_hosts(path: str) -> dict:
         if not isinstance(t, dict) or t.get("host") not in addr:
             raise ScenarioError(f"{path}: [processes] {node!r} needs host = one of {sorted(addr)}")
         port = t.get("port")
-        observer = node.startswith(("observer/", "host/"))
+        observer = node.startswith(("observer/", "host/", "router/"))
         if port is None and not observer:
             raise ScenarioError(f"{path}: [processes] {node!r} needs a port (it listens)")
         if port is not None:
@@ -100,13 +104,12 @@ def plan_configs(sc, hosts: dict, pki_dir: str) -> dict[str, str]:
     if extra:
         raise ScenarioError(f"the hosts file places {extra}, which scenario {sc.name!r} does not have "
                             f"(agents {list(sc.agent_ids)})")
-    if any(n.startswith("router/") for n in procs):
-        raise ScenarioError("routers in the hosts file are not supported yet: the secure fleet is a peer mesh")
     for node in procs:               # every file checked before anything is written
         pki.load_node(pki_dir, node, fleet)
     observers = tuple(n.split("/", 1)[1] for n in procs if n.startswith("observer/"))
     hostnodes = tuple(n.split("/", 1)[1] for n in procs if n.startswith("host/"))
-    layout = layout_of(sc, fleet, observers=observers, hosts=hostnodes)
+    routers = tuple(n.split("/", 1)[1] for n in procs if n.startswith("router/"))
+    layout = layout_of(sc, fleet, observers=observers, hosts=hostnodes, routers=routers)
     listeners = [n for n in layout.nodes if procs.get(n, (None, None, None))[2] is not None]
     ep = {n: f"tls/{procs[n][1]}:{procs[n][2]}" for n in listeners}
     files = {}
