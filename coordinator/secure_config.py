@@ -13,7 +13,6 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from shared.errors import ScenarioError
 from shared.policy import FleetLayout, acl_config, tls_config, tls_endpoint
 
 @dataclass(frozen=True)
@@ -59,18 +58,3 @@ def render(doc: dict, header: str) -> str:
     """JSON5 text: a comment header, then the document (JSON is JSON5)."""
     lines = [f"// {s}" if s else "//" for s in header.strip().splitlines()]
     return "\n".join(lines) + "\n" + json.dumps(doc, indent=2) + "\n"
-
-
-def check_secure_config(doc: dict, path: str) -> None:
-    """A config a secure process may run with: TLS only, mutual TLS, ACL on with default deny."""
-    eps = list(doc.get("listen", {}).get("endpoints", [])) + list(doc.get("connect", {}).get("endpoints", []))
-    plain = [e for e in eps if not str(e).startswith("tls/")]
-    if plain:
-        raise ScenarioError(f"{path}: endpoints {plain} are not tls/ (a secure node speaks TLS only)")
-    acl = doc.get("access_control") or {}
-    if not acl.get("enabled") or acl.get("default_permission", "deny") != "deny":
-        raise ScenarioError(f"{path}: access_control must be enabled with default_permission deny "
-                            "(generate it with cornet configs)")
-    tls = doc.get("transport", {}).get("link", {}).get("tls", {})
-    if not tls.get("enable_mtls"):
-        raise ScenarioError(f"{path}: transport/link/tls/enable_mtls must be true")
