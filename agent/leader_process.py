@@ -19,6 +19,7 @@ from shared.keys import LEADER_ID, FleetKeys
 from agent.plant import LeaderStep
 from agent import loop
 from agent.node import Node, add_node_args, fetch_bundle, load_bundle_file
+from agent.secure_io import setup as setup_secure
 from agent.zenoh_io import make_config
 
 
@@ -61,11 +62,14 @@ def main(argv: list[str]) -> int:
     add_node_args(p)
     args = p.parse_args(argv)
     keys = FleetKeys(args.fleet)
-    with zenoh.open(make_config(args)) as session:
+    conf = make_config(args)
+    secure = setup_secure(args, "leader", conf)    # files and config checked before the session
+    with zenoh.open(conf) as session:
         bundle = load_bundle_file(args.bundle) if args.bundle else fetch_bundle(session, keys, LEADER_ID, args.wait)
         if not isinstance(bundle, LeaderBundle):
             raise ScenarioError("the bundle is not a leader bundle")
         node = LeaderNode(session, keys, bundle, args.run_mode)
+        node.verifier = secure and secure.verifier
         node.declare_alive()
         try:
             node.wait_start(args.wait)

@@ -51,6 +51,7 @@ class Node:
         self.done = -1                                  # last completed step
         self.rejoin_to: int | None = None               # coordinator: "continue at step J"
         self._last_progress = 0.0
+        self.verifier = None        # secure fleet: ASSIGN and CLOCK verified (shared/signing.py)
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
         q = self.inbox
         # subscribers first, liveliness token last: whoever sees the token knows these
@@ -76,13 +77,22 @@ class Node:
             self.on_out(src, data)
         elif tag == T_CLOCK:
             try:
-                self.on_clock(wire.decode_clock(data))
+                self.on_clock(wire.decode_clock(self._verified(self.keys.clock, data)))
             except wire.Invalid as exc:
                 self.c.bad(exc.reason)
         elif tag == T_LV:
             self.on_liveliness(src, data)
         elif tag == T_ASSIGN:
+            try:
+                data = self._verified(self.keys.assign(self.id), data)
+            except wire.Invalid as exc:
+                self.c.bad(exc.reason)
+                return
             self.on_assign(data)
+
+    def _verified(self, key: str, data: bytes) -> bytes:
+        """The inner message of a signed control message (secure fleet); else `data`."""
+        return data if self.verifier is None else self.verifier.open(key, data)
 
     def on_clock(self, msg: wire.Clock) -> None:
         cmd, val = msg.cmd, msg.arg

@@ -40,6 +40,7 @@ from agent.neighbours import NeighbourTable
 from agent.node import T_ASSIGN, T_OUT, Node, add_node_args, fetch_bundle, load_bundle_file
 from agent.plant import SimulatedPlant
 from agent.step import AgentStep
+from agent.secure_io import setup as setup_secure
 from agent.zenoh_io import make_config
 
 CHECKPOINT_EVERY = 25     # steps between two checkpoints (--checkpoint)
@@ -300,6 +301,7 @@ def main(argv: list[str]) -> int:
     args = p.parse_args(argv)
     keys = FleetKeys(args.fleet)
     conf = make_config(args)
+    secure = setup_secure(args, f"agent/{args.id}", conf)   # files and config checked before the session
     with zenoh.open(conf) as session:
         if args.bundle:
             bundle = load_bundle_file(args.bundle)
@@ -308,6 +310,7 @@ def main(argv: list[str]) -> int:
         if not isinstance(bundle, AgentBundle) or bundle.agent_id != args.id:
             raise ScenarioError(f"bundle is not agent {args.id}'s")
         node = AgentNode(session, keys, bundle, args.run_mode)
+        node.verifier = secure and secure.verifier
         node.ckpt_path = args.checkpoint
         node.declare_alive()
         try:

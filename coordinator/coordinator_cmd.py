@@ -11,6 +11,7 @@ import zenoh
 
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys
+from agent.secure_io import setup as setup_secure
 from agent.zenoh_io import add_zenoh_args, make_config
 from coordinator.faults import load_plan
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
@@ -64,13 +65,15 @@ def main(argv: list[str]) -> int:
     K = int(round(sc.duration / sc.dt))
     keys = FleetKeys(args.fleet)
     plan = load_plan(sc, args.faults)
+    conf = make_config(args)
+    secure = setup_secure(args, "coordinator", conf)     # files and config checked before anything starts
     from coordinator.recorder import stop_on_signals
     rec = open_recorder(fleet, args.run_id or uuid.uuid4().hex[:12], args.rrd, args.rerun_connect, args.rerun_serve)
     try:
         # SIGTERM as SIGINT: KeyboardInterrupt, so the finally below completes the .rrd
-        with stop_on_signals(), zenoh.open(make_config(args)) as session:
+        with stop_on_signals(), zenoh.open(conf) as session:
             co = Coordinator(session, keys, fleet, K, args.run_mode, window=args.window, timeout=args.timeout,
-                             stale=args.stale, recorder=rec, faults=plan)
+                             stale=args.stale, recorder=rec, faults=plan, signer=secure and secure.signer)
             for f in plan.faults:
                 co.event(f"fault plan: {f.describe()}")
             try:

@@ -31,6 +31,7 @@ from agent.zenoh_io import zenoh_argv
 from coordinator.cliutil import add_time_overrides, load_with_overrides, parser
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
 from shared.bundle import to_bytes
+from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 
 
@@ -107,6 +108,27 @@ def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
               f"{Path(args.save).name}" + "".join(f", {f.name}" for f in figs))
 
 
+def _node_of(name: str) -> str:
+    """Child name -> policy node: agent-3 -> agent/3, injector -> host/injector."""
+    return "host/injector" if name == "injector" else name.replace("-", "/")
+
+
+def _prepare_secure(args, sc, fleet, names, ports, run_dir: Path, extra=()):
+    """Certificates and configs of every child (coordinator/secure_run.py): each listens
+    on its own tls/ port and dials the ones before it (and --peer endpoints)."""
+    from coordinator.secure_run import prepare
+    from shared.policy import tls_endpoint
+    nodes = [_node_of(n) for n in names]
+    listen = {n: f"tls/127.0.0.1:{port}" for n, port in zip(nodes, ports) if n != "host/injector"}
+    peers = [tls_endpoint(e) for e in args.peer]
+    order = [n for n in nodes if n in listen]
+    dial = {n: [listen[m] for m in order[:order.index(n)]] + peers for n in order}
+    for m in list(args.member) + list(extra):
+        dial[m] = [listen[n] for n in order]
+    return prepare(run_dir, sc, fleet, listen, dial, members=tuple(args.member) + tuple(extra), ca_dir=args.ca,
+                   lease_ms=args.lease)
+
+
 def main(argv: list[str]) -> int:
     p = parser("cornet run", "run a whole fleet of processes on loopback over Zenoh")
     p.add_argument("scenario", help="scenario TOML file")
@@ -133,7 +155,17 @@ def main(argv: list[str]) -> int:
     p.add_argument("--lease", type=int, metavar="MS", help="Zenoh transport lease of every process in ms "
                    "(transport/link/tx/lease; default Zenoh's 10000): a paused peer is lost within it")
     p.add_argument("--fault-seed", type=int, default=0, help="seed of the injector's bad samples")
+    p.add_argument("--secure", action="store_true", help="a trusted fleet (docs/security.md): certificates under "
+                   "<out>/pki, every link TLS with mutual authentication, an access-control policy per process "
+                   "(default deny), ASSIGN and CLOCK signed by the coordinator")
+    p.add_argument("--ca", metavar="DIR", help="with --secure: issue the certificates from this fleet CA "
+                   "(cornet pki init) instead of an ephemeral one; the fleet name is the CA's")
+    p.add_argument("--member", action="append", default=[], metavar="NODE",
+                   help="with --secure: an extra member of the policy with its certificate, e.g. observer/viewer "
+                   "(receives telemetry), router/<name>, host/<name>; its config is <out>/zenoh/<node>.json5")
     args = p.parse_args(argv)
+    if (args.ca or args.member) and not args.secure:
+        raise ScenarioError("--ca and --member need --secure")
     from coordinator.recorder import stop_on_signals
     with stop_on_signals():      # SIGTERM like Ctrl-C: forwarded to the children, who are waited for
         return _run(args)
@@ -144,6 +176,13 @@ def _run(args) -> int:
     sc = load_with_overrides(args.scenario, args)
     from coordinator.faults import load_plan
     plan = load_plan(sc, args.faults)          # checked here, before anything starts
+    if args.secure:                            # the CA and the members too
+        from coordinator.secure_run import fleet_of_ca, member_names
+        member_names(args.member)
+        if args.ca:
+            args.fleet = fleet_of_ca(args.ca, args.fleet)
+            from shared import pki
+            pki.check_ca_key(args.ca)
     from shared.design import design_fleet
     fd = design_fleet(sc)
     run_id = f"{sc.name}-{uuid.uuid4().hex[:8]}"
@@ -169,9 +208,17 @@ def _run(args) -> int:
     ends = [f"tcp/127.0.0.1:{port}" for port in ports]
     cfg = [f"transport/link/tx/lease:{args.lease}"] if args.lease else []
 
+    secure = None
+    if args.secure:
+        secure = _prepare_secure(args, sc, fleet, names, ports, out if out is not None else work,
+                                 ("host/injector",) if active else ())
+
     def zargs(idx: int) -> list[str]:
         # full mesh, each pair dialed by one side only (the later process dials the earlier):
         # two peers dialing each other can stay split after a partition (zenoh issue #2806)
+        if secure is not None:       # endpoints, TLS and policy are in the generated config
+            return zenoh_argv(config=str(secure.configs[_node_of(names[idx])])) + [
+                "--fleet", fleet, "--run-mode", args.mode, "--pki", str(secure.pki_dir)]
         return zenoh_argv(listen=[ends[idx]], connect=[e for j, e in enumerate(ends) if j < idx] + args.peer,
                           cfg=cfg) + ["--fleet", fleet, "--run-mode", args.mode]
 

@@ -35,9 +35,10 @@ def run_results(co, wall: float) -> dict:
     extra = {}
     if co.faults:
         extra = {"faults": fault_report(co.book, agents), "theory": theory(co, E)}
-    return {**extra, "scenario": co.sc.name, "mode": co.mode, "dt": co.dt, "duration": co.K * co.dt,
-            "steps": co.K, "agents": agents,
-            "leader": {"steps": int(tel.have[0].sum()), "overruns": int(lc.get("overruns", 0))},
+    return {**extra, "scenario": co.sc.name, "mode": co.mode, "secure": co.signer is not None, "dt": co.dt,
+            "duration": co.K * co.dt, "steps": co.K, "agents": agents,
+            "leader": {"steps": int(tel.have[0].sum()), "overruns": int(lc.get("overruns", 0)),
+                       "invalid_by_reason": lc.get("invalid_by_reason", {})},
             "steps_per_s": (co.K / wall) if wall > 0 else None, "wall_s": wall,
             "invalid": tot["invalid"], "stale": tot["stale"], "late": tot["late"], "overruns": tot["overruns"],
             "late_switches": co.late_switches, "coordinator_invalid": co.invalid,
@@ -131,7 +132,8 @@ def theory(co, E: dict) -> dict:
 
 def summary_table(res: dict) -> str:
     lines = [f"{res['scenario']}: {res['mode']} run, {res['steps']} steps of {res['dt']:g} s "
-             f"({res['steps_per_s'] or 0:.0f} steps/s)",
+             f"({res['steps_per_s'] or 0:.0f} steps/s)"
+             + ("; secure: mutual TLS, access control per node, signed ASSIGN/CLOCK" if res.get("secure") else ""),
              f"{'agent':>6} {'final |e|':>11} {'tail |e|':>11} {'conv t':>8} {'steps':>7} {'recv':>8} "
              f"{'invalid':>8} {'stale':>7} {'late':>6} {'overruns':>9}"]
     for aid, r in res["agents"].items():

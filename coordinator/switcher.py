@@ -64,8 +64,9 @@ def load_fleet(scenario, bundle_dir: str | None):
 class Coordinator:
     def __init__(self, session, keys: FleetKeys, fleet, K: int, mode: str, window: int = DEFAULT_WINDOW,
                  timeout: float = DEFAULT_TIMEOUT, stale: int = DEFAULT_STALE, lookahead: int | None = None,
-                 recorder=None, faults=None):
+                 recorder=None, faults=None, signer=None):
         self.s, self.keys, self.fleet, self.K, self.mode = session, keys, fleet, K, mode
+        self.signer = signer        # secure fleet: ASSIGN and CLOCK sealed (shared/signing.py)
         sc = fleet.scenario
         self.sc, self.dt, self.ids = sc, sc.dt, list(sc.agent_ids)
         self.window, self.timeout, self.stale = window, timeout, stale
@@ -220,7 +221,12 @@ class Coordinator:
             self.pump(0.05)
 
     def _send_assign(self, i: int, s: int, graph: str, nbrs: tuple) -> None:
-        self.pub_assign[i].put(wire.encode(wire.ASSIGN, COORDINATOR_ID, s, graph, [[j, a] for j, a in nbrs]))
+        self._put(self.pub_assign[i], self.keys.assign(i),
+                  wire.encode(wire.ASSIGN, COORDINATOR_ID, s, graph, [[j, a] for j, a in nbrs]))
+
+    def _put(self, pub, key: str, data: bytes) -> None:
+        """Publish a control message, sealed with the coordinator's key in a secure fleet."""
+        pub.put(data if self.signer is None else self.signer.seal(key, data))
 
     def first_unconfirmed(self) -> int | None:
         return self.ann.first_unconfirmed(self.alive, self.edges)
@@ -259,7 +265,7 @@ class Coordinator:
                             step, self.fleet.schedule.graph_at(step), self.experienced_edges(step))
 
     def publish_clock(self, cmd: str, k: int, arg=None) -> None:
-        self.pub_clock.put(wire.encode(wire.CLOCK, COORDINATOR_ID, k, cmd, arg))
+        self._put(self.pub_clock, self.keys.clock, wire.encode(wire.CLOCK, COORDINATOR_ID, k, cmd, arg))
 
     def start_info(self, t0: float | None = None) -> dict:
         return {"mode": self.mode, "steps": self.K, "dt": self.dt, "ring": self.ring, "timeout": self.timeout,

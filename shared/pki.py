@@ -131,10 +131,7 @@ def issue(pki_dir: str | Path, node: str, days: int = NODE_DAYS, *, not_before: 
     check_node(node)
     _check_days(days)
     d = Path(pki_dir)
-    ca = load_ca(d)
-    ca_key = _load_key(ca_key_path(d))
-    if ca_key.public_key().public_bytes_raw() != ca.cert.public_key().public_bytes_raw():
-        raise ScenarioError(f"{ca_key_path(d)}: this key does not belong to {ca_cert_path(d)}")
+    ca, ca_key = check_ca_key(d)
     key = ed25519.Ed25519PrivateKey.generate()
     now = _now()
     nb = not_before or (now - _dt.timedelta(minutes=5))
@@ -165,6 +162,16 @@ def issue(pki_dir: str | Path, node: str, days: int = NODE_DAYS, *, not_before: 
     _write_private(kp, _pem_key(key), 0o600)
     _write_private(cp, cert.public_bytes(serialization.Encoding.PEM), 0o644)
     return cp, kp
+
+
+def check_ca_key(pki_dir: str | Path) -> tuple["FleetCA", ed25519.Ed25519PrivateKey]:
+    """The CA of DIR and its key, checked to belong together (what issuing needs)."""
+    d = Path(pki_dir)
+    ca = load_ca(d)
+    ca_key = _load_key(ca_key_path(d))
+    if ca_key.public_key().public_bytes_raw() != ca.cert.public_key().public_bytes_raw():
+        raise ScenarioError(f"{ca_key_path(d)}: this key does not belong to {ca_cert_path(d)}")
+    return ca, ca_key
 
 
 def _check_days(days) -> None:
