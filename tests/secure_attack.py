@@ -17,7 +17,9 @@ Attackers (none uses an access-control policy of its own: the fleet must enforce
   other    a valid-looking agent/1 certificate of another CA
   expired  an expired agent/2 certificate of the fleet CA
   agent2   a valid agent/2 certificate: puts agent 1's out, assign, clock, serves bundles,
-           declares agent 1's liveliness token (and, as controls, agent 2's own)
+           declares agent 1's liveliness tokens (and, as a control, an edge token of agent 2's
+           own; not agent 2's alive token: the coordinator would take it for the real agent 2's
+           and start before that one's subscriptions exist, a compromised member's own word)
   observer a valid observer/tap certificate: subscribes telemetry (must arrive) and the
            clock (must not), publishes out, clock, telemetry (must not arrive)
   relay    a valid router/relay certificate (trusted to relay, not to command): replays
@@ -70,8 +72,9 @@ class Tap:
     def __init__(self, session, key, liveliness=False):
         self.n, self.keys = 0, set()
         cb = self._cb
+        # remote samples only: a session's own puts are delivered to its own subscribers
         self.sub = (session.liveliness().declare_subscriber(key, cb, history=True) if liveliness
-                    else session.declare_subscriber(key, cb))
+                    else session.declare_subscriber(key, cb, allowed_origin=zenoh.Locality.REMOTE))
 
     def _cb(self, smp):
         self.n += 1
@@ -114,7 +117,6 @@ def main(spec_path: str) -> int:
           for n in (1, 3)]
     tokens = [a2.liveliness().declare_token(K.alive("agent", 1)),
               a2.liveliness().declare_token(K.edge_token(2, 1, 10**9)),      # agent 1's edge token
-              a2.liveliness().declare_token(K.alive("agent", 2)),            # control: its own
               a2.liveliness().declare_token(K.edge_token(1, 2, 10**9))]      # control: its own edge token
 
     # the relay: capture genuine envelopes to replay and re-target
@@ -126,7 +128,8 @@ def main(spec_path: str) -> int:
         with lock:
             if len(captured) < 400:
                 captured.append((str(smp.key_expr), smp.payload.to_bytes()))
-    rsubs = [relay.declare_subscriber(K.clock, grab), relay.declare_subscriber(f"{K.root}/agent/*/assign", grab)]
+    rsubs = [relay.declare_subscriber(k, grab, allowed_origin=zenoh.Locality.REMOTE)
+             for k in (K.clock, f"{K.root}/agent/*/assign")]
     evil = signing.Signer(Ed25519PrivateKey.generate(), COORDINATOR_ID)
 
     sent = dict.fromkeys(("out1", "assign", "clock", "telemetry", "forged_sig", "replay", "retarget",
@@ -135,6 +138,7 @@ def main(spec_path: str) -> int:
     y = np.full(1, 1e3)
     t_end = time.monotonic() + float(spec["seconds"])
     replayed = 0
+    skip = set(spec.get("skip", ()))        # for debugging one attacker at a time
     stop = Path(spec["stop_file"]) if spec.get("stop_file") else None
     while time.monotonic() < t_end and not (stop and stop.exists()):
         k = int(rng.integers(0, K_steps))
@@ -142,6 +146,8 @@ def main(spec_path: str) -> int:
         plain_assign = wire.encode(wire.ASSIGN, COORDINATOR_ID, k, "g0", [])
         plain_clock = wire.encode(wire.CLOCK, COORDINATOR_ID, k, "grant", K_steps)
         for name in ("agent2", "observer"):
+            if name in skip:
+                continue
             s = sessions[name]
             s.put(K.out(1), forged_out)
             s.put(K.assign(1), plain_assign)
@@ -156,12 +162,16 @@ def main(spec_path: str) -> int:
             sessions[name].put(K.out(1), forged_out)
             sessions[name].put(K.clock, plain_clock)
             sent["outsider"] += 2
-        relay.put(K.clock, evil.seal(K.clock, plain_clock))
-        relay.put(K.assign(1), evil.seal(K.assign(1), plain_assign))
-        sent["forged_sig"] += 2
+        if "relay" in skip:
+            time.sleep(0.02)
+            continue
+        if "forge" not in skip:
+            relay.put(K.clock, evil.seal(K.clock, plain_clock))
+            relay.put(K.assign(1), evil.seal(K.assign(1), plain_assign))
+            sent["forged_sig"] += 2
         with lock:
             todo, captured[:] = list(captured), []
-        for key, data in todo:
+        for key, data in ([] if "replay" in skip else todo):
             relay.put(key, data)                                  # replay on its own key
             sent["replay"] += 1
             if key.endswith("/assign") and not key.endswith("/1/assign"):

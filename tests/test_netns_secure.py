@@ -99,5 +99,5 @@ def test_secure_fleet_across_namespaces_with_cornet_configs_resists_attackers(tm
     assert obs["observer"]["telemetry"] > 0 and obs["observer"]["clock"] == 0 and obs["observer"]["assign"] == 0
     k = FleetKeys(FLEET)
     w = obs["witness"]
-    assert k.alive("agent", 2) in w["tokens"] and k.alive("agent", 1) not in w["tokens"], w
+    assert k.edge_token(1, 2, 10**9) in w["tokens"] and k.alive("agent", 1) not in w["tokens"], w
     assert w["out1"] == 0 and w["assign3"] == 0 and w["clock"] == 0 and w["bundle_replies"] == 0, w

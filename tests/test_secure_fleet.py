@@ -141,7 +141,7 @@ def test_secure_lockstep_run_resists_every_attacker_and_equals_simulation(tmp_pa
     K_ = FleetKeys(FLEET)
     w = obs["witness"]
     assert w["peers"] == 1, w
-    assert K_.alive("agent", 2) in w["tokens"] and K_.edge_token(1, 2, 10**9) in w["tokens"], w
+    assert K_.edge_token(1, 2, 10**9) in w["tokens"], w
     assert K_.alive("agent", 1) not in w["tokens"] and K_.edge_token(2, 1, 10**9) not in w["tokens"], w
     assert w["out1"] == 0 and w["assign3"] == 0 and w["clock"] == 0 and w["bundle_replies"] == 0, w
     # the run's own pki: keys 0600, no CA key left for an ephemeral CA is checked below
