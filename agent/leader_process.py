@@ -24,6 +24,7 @@ from shared.keys import LEADER_ID, FleetKeys
 from agent.plant import LeaderStep
 from agent import loop
 from agent.node import Node, add_node_args, fetch_bundle, load_bundle_file
+from agent.secure_io import setup as setup_secure
 from agent.zenoh_io import make_config
 
 
@@ -74,12 +75,15 @@ def main(argv: list[str]) -> int:
                    "coordinator's rejoin step J, take x0[J] from the model and go on (docs/faults.md)")
     args = p.parse_args(argv)
     keys = FleetKeys(args.fleet)
-    with zenoh.open(make_config(args)) as session:
+    conf = make_config(args)
+    secure = setup_secure(args, "leader", conf)    # files and config checked before the session
+    with zenoh.open(conf) as session:
         bundle = load_bundle_file(args.bundle) if args.bundle else fetch_bundle(session, keys, LEADER_ID, args.wait)
         if not isinstance(bundle, LeaderBundle):
             raise ScenarioError("the bundle is not a leader bundle")
         node = LeaderNode(session, keys, bundle, args.run_mode)
         node.coordinator_wait = args.wait
+        node.verifier = secure and secure.verifier
         node.declare_alive()
         try:
             node.wait_rejoin(args.wait) if args.rejoin else node.wait_start(args.wait)

@@ -46,6 +46,7 @@ from agent.neighbours import NeighbourTable
 from agent.node import T_ASSIGN, T_OUT, Node, add_node_args, fetch_bundle, load_bundle_file
 from agent.adapters import AdapterOptions, SimPlant, open_plant
 from agent.step import AgentStep
+from agent.secure_io import setup as setup_secure
 from agent.zenoh_io import make_config
 
 CHECKPOINT_EVERY = 25     # steps between two checkpoints (--checkpoint)
@@ -410,6 +411,7 @@ def main(argv: list[str]) -> int:
         raise ScenarioError(f"--meas-stale {args.meas_stale} must be >= 0")
     keys = FleetKeys(args.fleet)
     conf = make_config(args)
+    secure = setup_secure(args, f"agent/{args.id}", conf)   # files and config checked before the session
     with zenoh.open(conf) as session:
         if args.bundle:
             bundle = load_bundle_file(args.bundle)
@@ -418,6 +420,7 @@ def main(argv: list[str]) -> int:
         if not isinstance(bundle, AgentBundle) or bundle.agent_id != args.id:
             raise ScenarioError(f"bundle is not agent {args.id}'s")
         node = AgentNode(session, keys, bundle, args.run_mode, plant=args.plant, meas_stale=args.meas_stale)
+        node.verifier = secure and secure.verifier
         node.ckpt_path = args.checkpoint
         node.coordinator_wait = args.wait
         ready = getattr(node.plant, "wait_ready", None)

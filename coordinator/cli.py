@@ -28,6 +28,8 @@ COMMANDS = {
     "switch": ("coordinator.switch_cmd", "main", "switch a live fleet to another graph"),
     "plant": ("agent.plant_process", "main", "run one agent's plant as its own process (docs/plants.md)"),
     "coordinator": ("coordinator.coordinator_cmd", "main", "run the switching coordinator process"),
+    "pki": ("coordinator.pki_cmd", "main", "a fleet CA and node certificates for a trusted fleet"),
+    "configs": ("coordinator.configs_cmd", "main", "every process's Zenoh config of a secure fleet on real hosts"),
 }
 
 

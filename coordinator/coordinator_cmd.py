@@ -13,6 +13,7 @@ from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 from shared.limits import check_memory
 from shared.names import safe_name
+from agent.secure_io import setup as setup_secure
 from agent.zenoh_io import add_zenoh_args, make_config
 from coordinator.faults import load_plan
 from coordinator.journal import Journal, read_journal
@@ -91,15 +92,17 @@ def main(argv: list[str]) -> int:
     fleet = load_fleet(sc, args.bundle_dir)
     records = read_journal(args.journal) if args.resume else []
     journal = Journal(args.journal, resume=args.resume) if args.journal else None
+    conf = make_config(args)
+    secure = setup_secure(args, "coordinator", conf)     # files and config checked before anything starts
     from coordinator.recorder import stop_on_signals
     rec = open_recorder(fleet, safe_name(args.run_id) if args.run_id else uuid.uuid4().hex[:12], args.rrd,
                         args.rerun_connect, args.rerun_serve, **long_run)
     try:
         # SIGTERM as SIGINT: KeyboardInterrupt, so the finally below completes the .rrd
-        with stop_on_signals(), zenoh.open(make_config(args)) as session:
+        with stop_on_signals(), zenoh.open(conf) as session:
             co = Coordinator(session, keys, fleet, K, args.run_mode, window=args.window, timeout=args.timeout,
                              stale=args.stale, recorder=rec, faults=plan, record_every=args.record_every,
-                             journal=journal)
+                             journal=journal, signer=secure and secure.signer)
             if args.resume:
                 co._t0_wall = co.replay(records)
                 if args.run_mode == "realtime" and co._t0_wall is None:

@@ -32,6 +32,7 @@ from coordinator.cliutil import add_force, add_time_overrides, check_writable, i
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
 from shared.bundle import to_bytes
 from shared.names import bundle_file
+from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 
 
@@ -145,6 +146,25 @@ def write_switching(res: dict, dt: float, path: Path) -> None:
     sw = res.get("switching")
     if sw:
         write_atomic(path, format_trace([(int(k), g) for k, g in sw["switches"]], dt))
+def _node_of(name: str) -> str:
+    """Child name -> policy node: agent-3 -> agent/3, injector -> host/injector."""
+    return "host/injector" if name == "injector" else name.replace("-", "/")
+
+
+def _prepare_secure(args, sc, fleet, names, ports, run_dir: Path, extra=()):
+    """Certificates and configs of every child (coordinator/secure_run.py): each listens
+    on its own tls/ port and dials the ones before it (and --peer endpoints)."""
+    from coordinator.secure_run import prepare
+    from shared.policy import tls_endpoint
+    nodes = [_node_of(n) for n in names]
+    listen = {n: f"tls/127.0.0.1:{port}" for n, port in zip(nodes, ports) if n != "host/injector"}
+    peers = [tls_endpoint(e) for e in args.peer]
+    order = [n for n in nodes if n in listen]
+    dial = {n: [listen[m] for m in order[:order.index(n)]] + peers for n in order}
+    for m in list(args.member) + list(extra):
+        dial[m] = [listen[n] for n in order]
+    return prepare(run_dir, sc, fleet, listen, dial, members=tuple(args.member) + tuple(extra), ca_dir=args.ca,
+                   lease_ms=args.lease)
 
 
 def main(argv: list[str]) -> int:
@@ -182,7 +202,17 @@ def main(argv: list[str]) -> int:
                         "`cornet plant` process per agent, the agents use --plant zenoh (docs/plants.md)")
     p.add_argument("--meas-stale", type=int, default=None, metavar="STEPS",
                    help="realtime: the agents use a measurement at most STEPS old (cornet agent --meas-stale)")
+    p.add_argument("--secure", action="store_true", help="a trusted fleet (docs/security.md): certificates under "
+                   "<out>/pki, every link TLS with mutual authentication, an access-control policy per process "
+                   "(default deny), ASSIGN and CLOCK signed by the coordinator")
+    p.add_argument("--ca", metavar="DIR", help="with --secure: issue the certificates from this fleet CA "
+                   "(cornet pki init) instead of an ephemeral one; the fleet name is the CA's")
+    p.add_argument("--member", action="append", default=[], metavar="NODE",
+                   help="with --secure: an extra member of the policy with its certificate, e.g. observer/viewer "
+                   "(receives telemetry), router/<name>, host/<name>; its config is <out>/zenoh/<node>.json5")
     args = p.parse_args(argv)
+    if (args.ca or args.member) and not args.secure:
+        raise ScenarioError("--ca and --member need --secure")
     from coordinator.recorder import stop_on_signals
     with stop_on_signals():      # SIGTERM like Ctrl-C: forwarded to the children, who are waited for
         return _run(args)
@@ -210,6 +240,13 @@ def _run(args) -> int:
                  hint="; shorten --duration or keep every N-th step with --record-every N")
     from coordinator.faults import load_plan
     plan = load_plan(sc, args.faults)          # checked here, before anything starts
+    if args.secure:                            # the CA and the members too
+        from coordinator.secure_run import fleet_of_ca, member_names
+        member_names(args.member)
+        if args.ca:
+            args.fleet = fleet_of_ca(args.ca, args.fleet)
+            from shared import pki
+            pki.check_ca_key(args.ca)
     from shared.design import design_fleet, require_convergent
     fd = design_fleet(sc)
     if not args.force:
@@ -240,9 +277,17 @@ def _run(args) -> int:
     ends = [f"tcp/127.0.0.1:{port}" for port in ports]
     cfg = [f"transport/link/tx/lease:{args.lease}"] if args.lease else []
 
+    secure = None
+    if args.secure:
+        secure = _prepare_secure(args, sc, fleet, names, ports, out if out is not None else work,
+                                 ("host/injector",) if active else ())
+
     def zargs(idx: int) -> list[str]:
         # full mesh, each pair dialed by one side only (the later process dials the earlier):
         # two peers dialing each other can stay split after a partition (zenoh issue #2806)
+        if secure is not None:       # endpoints, TLS and policy are in the generated config
+            return zenoh_argv(config=str(secure.configs[_node_of(names[idx])])) + [
+                "--fleet", fleet, "--run-mode", args.mode, "--pki", str(secure.pki_dir)]
         return zenoh_argv(listen=[ends[idx]], connect=[e for j, e in enumerate(ends) if j < idx] + args.peer,
                           cfg=cfg) + ["--fleet", fleet, "--run-mode", args.mode]
 
