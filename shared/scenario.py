@@ -7,6 +7,7 @@ that names the agent, the matrix and what was found.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -16,10 +17,10 @@ import numpy as np
 from .errors import ScenarioError
 from .limits import (MAX_AGENTS, MAX_DIM, MAX_GRAPHS, MAX_PERIOD_STEPS, MAX_SEQUENCE, check_dim,
                      run_steps)
+from .plant_options import PlantOptions, parse_plant, resolve_adapter
 from .reader import describe, is_finite_number, read_toml, typed
 
 MAX_AGENT_ID = 2 ** 31 - 1
-from .plant_options import PlantOptions, parse_plant, resolve_adapter
 
 DESIGNS = ("auto", "unified", "case1", "case2")
 DISCRETIZATIONS = ("exact", "emulate")
