@@ -100,7 +100,10 @@ def main(argv: list[str]) -> int:
 def diverged_message(fd, res) -> str:
     """One sentence: which agent, which quantity, which step, and the certificate's verdict."""
     s, c = res.stopped, fd.certificate
+    head = (f"the simulation diverged: agent {s['agent']}'s {s['quantity']} is not finite at step {s['step']} "
+            f"(t = {s['t']:.4g} s); stopped there. ")
+    if c is None:
+        return head + "The signal has no single period: see `cornet certify` for its class"
     verdict = "converges" if c.converges else "does not converge"
-    return (f"the simulation diverged: agent {s['agent']}'s {s['quantity']} is not finite at step {s['step']} "
-            f"(t = {s['t']:.4g} s); stopped there. The certificate of the executed design: rho = {c.rho:.4g}, "
-            f"decay rate {c.decay_rate:+.4g} /s ({verdict})")
+    return head + (f"The certificate of the executed design: rho = {c.rho:.4g}, "
+                   f"decay rate {c.decay_rate:+.4g} /s ({verdict})")

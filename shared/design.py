@@ -146,7 +146,7 @@ def design_fleet(sc: Scenario) -> FleetDesign:
         cert = executed_certificate(sc, bundles)
     choices["network_weight"] = {"value": 1.0, "chosen": False,
                                  "reason": "unit weights of the network gain's Riccati equation (default)"}
-    if not cert.converges and sc.discretization == "exact":
+    if cert is not None and not cert.converges and sc.discretization == "exact":
         found = _search_network_weight(sc, cont, cert)
         if found is not None:
             w, bundles, sampled, best = found
@@ -198,30 +198,48 @@ def _continuous_designs(sc: Scenario, design: str) -> dict[int, ContinuousObserv
 
 def signal_segments(sc: Scenario) -> tuple[list[tuple[str, float]], bool]:
     """(graph, duration) pairs whose product decides convergence, and whether they are one
-    period of a periodic signal. A one-shot signal (repeat = false) keeps its last graph for
-    ever after a finite transient, so that graph alone decides (duration: one step)."""
+    period of a periodic signal. A one-shot signal (repeat = false) and a recorded trace keep
+    their last graph for ever after a finite transient, so that graph alone decides
+    (duration: one step). A drawn or live signal has no such product: [] (its class
+    certificate is `cornet certify`'s, shared/class_certificate.py)."""
     sw = sc.switching
-    if sw.repeat:
-        return list(sw.sequence), True
-    return [(sw.sequence[-1][0], sc.dt)], False
+    if sw.kind == "periodic":
+        if sw.repeat:
+            return list(sw.sequence), True
+        return [(sw.sequence[-1][0], sc.dt)], False
+    if sw.kind == "trace":
+        return [(sw.trace[-1][1], sc.dt)], False
+    return [], False
 
 
-def executed_certificate(sc: Scenario, bundles: dict[int, AgentBundle]) -> Certificate:
-    """Monodromy of the fixed-step maps the agents execute (shared/certificate.py), over one
-    period of the scenario's switching signal (or its last graph, for a one-shot signal)."""
+def _kept_graph(sc: Scenario) -> str:
     segs, _ = signal_segments(sc)
+    return segs[-1][0]
+
+
+def executed_certificate(sc: Scenario, bundles: dict[int, AgentBundle]) -> Certificate | None:
+    """Monodromy of the fixed-step maps the agents execute (shared/certificate.py), over one
+    period of the scenario's switching signal (or its last graph, for a one-shot signal or a
+    trace); None for a drawn or live signal (no single product decides it)."""
+    segs, _ = signal_segments(sc)
+    if not segs:
+        return None
     steps = [(sc.graphs[g].adjacency, max(1, int(round(d / sc.dt)))) for g, d in segs]
     return discrete_monodromy([bundles[i] for i in sc.agent_ids], steps, sc.dt, sc.delay)
 
 
-def _certificate_check(sc: Scenario, cert: Certificate) -> dict:
+def _certificate_check(sc: Scenario, cert: Certificate | None) -> dict:
+    name = f"executed fixed-step system certified ({sc.discretization}, dt = {sc.dt:g} s, delay {sc.delay})"
+    if cert is None:
+        return ck.check(name, True, f"a {sc.switching.kind} signal has no single period: `cornet certify` gives the "
+                                    f"certificate of its whole class (worst case and sampled rate)",
+                        informational=True, periodic=False)
     _, periodic = signal_segments(sc)
     over = (f"over one {cert.period:g} s period of the switching signal" if periodic
-            else f"under the last graph {sc.switching.sequence[-1][0]!r}, which the one-shot signal keeps")
+            else f"under the last graph {_kept_graph(sc)!r}, which the signal keeps")
     verdict = "converges" if cert.converges else "does not converge"
-    return ck.check(f"executed fixed-step system certified ({sc.discretization}, dt = {sc.dt:g} s, delay {sc.delay})",
-                    cert.converges, f"monodromy {over}: rho = {cert.rho:.4g}, decay rate {cert.decay_rate:+.4g} /s: "
-                                    f"{verdict}", rho=cert.rho, decay_rate=cert.decay_rate, periodic=periodic)
+    return ck.check(name, cert.converges, f"monodromy {over}: rho = {cert.rho:.4g}, decay rate {cert.decay_rate:+.4g} /s: "
+                                          f"{verdict}", rho=cert.rho, decay_rate=cert.decay_rate, periodic=periodic)
 
 
 def certificate_doc(fd: FleetDesign) -> dict | None:
@@ -247,7 +265,7 @@ def require_convergent(fd: FleetDesign) -> None:
                   "information reaches them), or check that every agent is reached by the leader in the signal "
                   f"(no weight of the network gain's Riccati equation in {[1.0, *NETWORK_WEIGHTS]} converges either)")
     _, periodic = signal_segments(sc)
-    over = f"over one {c.period:g} s period" if periodic else f"under the last graph {sc.switching.sequence[-1][0]!r}"
+    over = f"over one {c.period:g} s period" if periodic else f"under the last graph {_kept_graph(sc)!r}"
     raise DesignError(f"the executed fixed-step design ({sc.discretization}, dt = {sc.dt:g} s, delay {sc.delay}) is "
                       f"certified not to converge on the switching signal: monodromy {over} rho = {c.rho:.4g}, "
                       f"decay rate {c.decay_rate:+.4g} /s; {change}; --force runs it anyway")
@@ -256,8 +274,10 @@ def require_convergent(fd: FleetDesign) -> None:
 def choose_eps(sc: Scenario, design: str) -> tuple[float, dict]:
     """eps of EPS_GRID with the best certified decay rate of the continuous design (the
     monodromy of `cornet certify --eps-sweep`) on the scenario's switching signal."""
-    segs, _ = signal_segments(sc)
-    if not sc.switching.repeat:
+    segs, periodic = signal_segments(sc)
+    if not segs:           # a drawn or live signal: its graphs in turn, 1 s each, as the proxy period
+        segs = [(g, 1.0) for g in sc.switching.used_graphs]
+    elif not periodic:
         segs = [(segs[0][0], 1.0)]
     adj = [(sc.graphs[g].adjacency, d) for g, d in segs]
     plants = [(a.A, a.B, a.Cs, a.Cd) for a in sc.agents]

@@ -103,7 +103,8 @@ def test_counterexample_of_a_diverging_class_really_diverges_when_simulated(tmp_
     # simulate it over a horizon where the worst member grows by e^20, short enough to stay finite
     T = min(12.0, 20.0 / w["rate_lower"])
     horizon = max(1.0, round(T, 2))
-    rc, out, err = _cli("simulate", path, "--switching-trace", ce, "--duration", horizon, "--json")
+    # --force: the design check certifies the trace's last graph diverging and would refuse it
+    rc, out, err = _cli("simulate", path, "--switching-trace", ce, "--duration", horizon, "--json", "--force")
     assert rc == 0, err
     agents = json.loads(out)["agents"]
     tails = [a["max_abs_e_tail"] for a in agents.values()]

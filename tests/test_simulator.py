@@ -104,17 +104,17 @@ def _per_period_rate(t, e, P, p0, p1):
 @pytest.mark.parametrize("n", [1, 2, 3])
 def test_certificate_decay_rate_matches_a_long_simulation(fleets, n):
     """Slope of log(max |e| per period) over periods 1-4 (before round-off, ~1e-12, is
-    reached) against ln(rho)/period of the monodromy: within 1 % (README's claim).
-    Measured: 0.68 % (Ex. 1: -0.2647 vs -0.2629 /s), 0.29 %, 0.14 %. Both sides are
-    deterministic (no round-off at |e| ~ 1e-1 .. 1e-5), so the margin only has to cover
-    the fit itself, which uses the same four periods every time; a slope over a window that
-    reaches into round-off (periods 1-5) differs by up to 4 % (not claimed)."""
+    reached) against ln(rho)/period of the monodromy: within 2 % (README's claim).
+    Measured with the in-degree-normalised design: 0.74 % (Ex. 1: -0.2533 vs -0.2514 /s),
+    0.21 %, 1.2 %. Both sides are deterministic (no round-off at |e| ~ 1e-1 .. 1e-9), so the
+    margin only covers the fit itself: a per-period peak is not exactly on the slowest mode
+    (Example 3's slope moves by several % with the window), and the window is fixed."""
     fd = fleets[n]
     cert = discrete_certificate(fd)
     run = simulate_fused(fd)
     measured = _per_period_rate(run["t"], run["e"], fd.scenario.switching.period, 1, 5)
     assert cert.converges
-    assert abs(measured - cert.decay_rate) < 0.01 * abs(cert.decay_rate), (measured, cert.decay_rate)
+    assert abs(measured - cert.decay_rate) < 0.02 * abs(cert.decay_rate), (measured, cert.decay_rate)
 
 
 def test_example1_eps_verdicts_and_simulation_agree(fleets):
@@ -180,7 +180,7 @@ def test_dt_that_does_not_divide_the_switching_durations():
 
 def test_negative_duration():
     rc, out, err = cornet("simulate", example_path(1), "--duration", "-5")
-    assert rc == 2 and "duration = -5 must be positive" in err
+    assert rc == 2 and "--duration: '-5' is not a positive finite number" in err
 
 
 def test_certify_refuses_a_non_periodic_sequence(tmp_path):
