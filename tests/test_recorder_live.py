@@ -37,20 +37,41 @@ def test_run_connect_merges_recorder_and_agent_side_entities(tmp_path):
 
 
 def test_run_stopped_with_sigterm_leaves_a_complete_recording(tmp_path):
+    """SIGTERM once the fleet has run a few hundred steps (seen on agent 1's telemetry by
+    a monitor session the fleet joins, not guessed with a fixed sleep: at load ~130 the
+    fleet had not started after 6 s)."""
     import time
+    import uuid
+
+    import msgpack
+    import zenoh
+
+    from shared.keys import FleetKeys
     from test_recorder import verify
+    from zenoh_util import listening_peer
     rrd = tmp_path / "run.rrd"
-    p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "run", "scenarios/paper-example-1.toml",
-                          "--mode", "realtime", "--duration", "60", "--json", "--rrd", str(rrd)],
-                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        time.sleep(6)                       # start-up and a few hundred realtime steps
-        p.send_signal(signal.SIGTERM)
-        out, err = p.communicate(timeout=30)
-    finally:
-        if p.poll() is None:
-            p.kill()
+    fleet = f"sigterm-{uuid.uuid4().hex[:8]}"
+    conf, ep = listening_peer()
+    with zenoh.open(conf) as monitor:
+        seen = {"k": -1}
+        sub = monitor.declare_subscriber(FleetKeys(fleet).telemetry(1), lambda smp: seen.__setitem__(
+            "k", max(seen["k"], msgpack.unpackb(smp.payload.to_bytes())[3])))
+        p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "run", "scenarios/paper-example-1.toml",
+                              "--mode", "realtime", "--duration", "60", "--json", "--rrd", str(rrd), "--fleet", fleet,
+                              "--peer", ep], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + 90
+            while seen["k"] < 300 and time.monotonic() < deadline and p.poll() is None:
+                time.sleep(0.1)
+            assert seen["k"] >= 300, "the fleet did not reach step 300"
+            p.send_signal(signal.SIGTERM)
+            out, err = p.communicate(timeout=60)
+        finally:
+            if p.poll() is None:
+                p.kill()
+        del sub
     assert p.returncode != 0                # interrupted, and says so
     verify(rrd)
     got = read_rrd(rrd)
+    # the recorder may trail the telemetry on a loaded machine, but 300 steps were sent
     assert len(got["agents/1/e"]) > 50

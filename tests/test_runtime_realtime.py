@@ -115,7 +115,9 @@ def test_realtime_at_1_khz_counts_its_anomalies_and_every_other_step_is_the_lock
     for a in doc["agents"].values():
         for key in ("overruns", "stale", "invalid", "received"):
             assert isinstance(a[key], int) and a[key] >= 0
-        assert a["received"] > 0 and a["steps"] + a["overruns"] >= 0.9 * doc["steps"]
+        # every period executed or counted as an overrun, but for those before an agent's
+        # loop starts and after the stop: 86 % measured at load ~130, 0.75 leaves a margin
+        assert a["received"] > 0 and a["steps"] + a["overruns"] >= 0.75 * doc["steps"], a
     for aid, checked, exact, _ in _assert_lockstep_wherever_on_time(doc, got, duration=2.0, dt=0.001):
         # measured at load ~11: 532-893 of 2,000 steps exactly the lockstep computation; a
         # tenth still shows the on-time path works at 1 ms
