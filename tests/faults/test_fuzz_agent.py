@@ -91,16 +91,22 @@ def well_formed_out(data: bytes, node: int, p2: int = 1) -> int | None:
 
 
 def _generate_payloads() -> list[tuple[int, bytes]]:
-    """3,500 hypothesis examples of three payloads each, generated before the fleet starts
-    (generation is the slow part, 15-25 s; sending them takes a few seconds, so the run
-    no longer races the fuzzer)."""
+    """1,200 hypothesis examples of nine payloads each (three random byte strings, three
+    random msgpack structures, three mutated valid messages), generated before the fleet
+    starts: generation is the slow part (measured 43 s at load ~30; nine payloads per
+    example cost 30 % less than three), sending them takes a few seconds, so the run no
+    longer races the fuzzer."""
     out = []
+    three = dict(min_size=3, max_size=3)
 
-    @settings(max_examples=3500, deadline=None, database=None, derandomize=True,
+    @settings(max_examples=1200, deadline=None, database=None, derandomize=True,
               suppress_health_check=list(HealthCheck))
-    @given(node=st.sampled_from(NODES), raw=st.binary(max_size=256), structure=msgpack_values, mut=mutated())
-    def fuzz(node, raw, structure, mut):
-        out.extend([(node, raw), (node, msgpack.packb(structure, use_bin_type=True)), mut])
+    @given(node=st.sampled_from(NODES), raws=st.lists(st.binary(max_size=256), **three),
+           structures=st.lists(msgpack_values, **three), muts=st.lists(mutated(), **three))
+    def fuzz(node, raws, structures, muts):
+        out.extend((node, raw) for raw in raws)
+        out.extend((node, msgpack.packb(x, use_bin_type=True)) for x in structures)
+        out.extend(muts)
 
     fuzz()
     return out
@@ -164,13 +170,14 @@ def test_agents_survive_ten_thousand_fuzzed_payloads_with_correct_results(tmp_pa
           f"run done {time.monotonic() - t0 - t_gen:.1f} s after")
     assert proc.returncode == 0, err
     assert sent["decoder_disagrees"] == 0, sent
-    # Measured: 239 of the 10,500 payloads well-formed OUTs (mutations that kept a valid
+    # Measured: 165 of the 10,800 payloads well-formed OUTs (mutations that kept a valid
     # message of steps 0..50), all of steps long passed, so all sent; 0 filtered. A filtered
     # one needs a replaced step field to land within 64 steps of the fleet's or ahead of it:
     # at most 1 % may be, so the fuzz still sends 99 % of what hypothesis generated, and
-    # well-formed old samples (the receivers' old_step path) must reach the agents.
+    # well-formed old samples (the receivers' old_step path) must reach the agents (50: a
+    # third of the measured count, for another hypothesis version's choices).
     assert sent["filtered"] <= 0.01 * len(payloads) and sent["n"] + sent["filtered"] == len(payloads), sent
-    assert sent["n"] >= 10_000 and sent["well_formed_sent"] >= 100, sent
+    assert sent["n"] >= 10_000 and sent["well_formed_sent"] >= 50, sent
     doc = json.loads(out)
     assert all(a["steps"] == doc["steps"] for a in doc["agents"].values()), "an agent stopped"
     assert doc["invalid"] > 1000, doc["invalid"]

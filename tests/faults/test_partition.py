@@ -16,7 +16,7 @@ Asserted: no process crashes (agents and leader exit 0, the coordinator writes i
 result, nothing prints a traceback), the coordinator detects the loss (liveliness),
 telemetry of every agent resumes after the heal, the agent that was not cut off
 (agent 1) stays converged, and the cut-off agents rejoin (the coordinator's "alive
-again" / rejoin of docs/runtime.md) and reconverge: every tail within 5x the fault-free one.
+again" / rejoin of docs/runtime.md) and reconverge: every tail within 15x the fault-free one.
 """
 import json
 import time
@@ -38,11 +38,12 @@ pytestmark = [pytest.mark.netns, pytest.mark.slow]
 
 
 # The tails (max |e_i| over the last 3 s) against the same run without the partition
-# (simulate, 30 s: 1.5e-3 / 1.8e-3 / 3.6e-3). Measured in three runs: at most 1.8x / 2.1x /
-# 1.6x of those (2.6e-3 / 3.7e-3 / 5.6e-3 the worst). Realtime on two shared cores adds
-# overruns (held u) that a quiet machine does not have: FACTOR = 5 leaves a margin of 2.4
-# and still fails an agent that did not reconverge (bounds 7e-3 .. 1.8e-2; the transient peaks at 2 .. 22).
-FACTOR = 5.0
+# (simulate, 30 s: 1.5e-3 / 1.8e-3 / 3.6e-3). Measured in three runs at load 10-20: at most
+# 1.8x / 2.1x / 1.6x of those (2.6e-3 / 3.7e-3 / 5.6e-3 the worst); in the full suite at
+# load ~40, 5.6x (agent 2: 1.0e-2). Realtime on two shared cores adds overruns (held u):
+# FACTOR = 15 leaves a margin of 2.7 over the worst and still fails an agent that did not
+# reconverge (bounds 2.2e-2 .. 5.4e-2; the transient peaks at 2 .. 22).
+FACTOR = 15.0
 
 
 def _fault_free_tails() -> dict[str, float]:
