@@ -39,9 +39,9 @@ pytestmark = [pytest.mark.netns, pytest.mark.slow]
 
 # The tails (max |e_i| over the last 3 s) against the same run without the partition
 # (simulate, 30 s: 1.5e-3 / 1.8e-3 / 3.6e-3). Measured in three runs at load 10-20: at most
-# 1.8x / 2.1x / 1.6x of those (2.6e-3 / 3.7e-3 / 5.6e-3 the worst); in the full suite at
-# load ~40, 5.6x (agent 2: 1.0e-2). Realtime on two shared cores adds overruns (held u):
-# FACTOR = 15 leaves a margin of 2.7 over the worst and still fails an agent that did not
+# 1.8x / 2.1x / 1.6x of those (2.6e-3 / 3.7e-3 / 5.6e-3 the worst); at load ~40, 3.6x /
+# 6.0x / 6.4x (agent 3: 2.3e-2). Realtime on two shared cores adds overruns (held u):
+# FACTOR = 15 leaves a margin of 2.3 over the worst and still fails an agent that did not
 # reconverge (bounds 2.2e-2 .. 5.4e-2; the transient peaks at 2 .. 22).
 FACTOR = 15.0
 
