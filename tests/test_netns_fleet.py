@@ -112,8 +112,9 @@ def test_shipped_deploy_configs_run_a_three_host_fleet_that_converges(bundles, t
     sim = _sim(40.0)
     for aid, a in doc["agents"].items():
         # converged after the transient: simulate gives max |e_i| over the last 4 s of
-        # 8e-6 / 5.2e-4 / 1.8e-4 from a peak of 2.4 / 22 / 4.8; 1e-3 leaves a margin of 2
-        assert a["max_abs_e_tail"] <= 1e-3, (aid, a)
+        # 1.1e-5 / 1.1e-3 / 4.1e-4 from a peak of 2.5 / 22 / 4.8 (in-degree-normalised
+        # innovation, docs/design.md "Edge weights"); 2.5e-3 leaves a margin of 2
+        assert a["max_abs_e_tail"] <= 2.5e-3, (aid, a)
         assert a["timeouts"] == 0, (aid, a)
     _assert_equals_simulation(npz, sim, [1, 2, 3])
 

@@ -38,7 +38,8 @@ def test_realtime_run_at_100_hz_converges_and_reports_overruns(tmp_path):
         assert a["steps"] >= 0.95 * K, a                 # at most 5 % of the periods lost to overruns
         e = got[f"e_{aid}"]
         peak = np.nanmax(np.abs(e))
-        # the simulation decays |e| by more than 10x in 15 s on this example (tail 0.03 / 0.27 / 0.15)
+        # the simulation decays |e| by more than 10x in 15 s on this example (tail 0.07 / 0.32 / 0.30
+        # from peaks 2.5 / 22 / 4.8)
         assert a["max_abs_e_tail"] <= 0.1 * peak, (aid, a["max_abs_e_tail"], peak)
         # bit-equal to the simulation only when every step used the neighbour values of
         # exactly the step the design assumes (no overrun, no absent edge, no late value)
