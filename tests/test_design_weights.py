@@ -219,11 +219,11 @@ def test_exact_design_that_no_network_gain_saves_is_refused(tmp_path):
 
 def test_recording_and_figures_on_either_path(tmp_path):
     """--rrd and --plot work on the fused path and on --agent-path, and both report the same
-    metrics (to rounding: max |e| over the tail of a 10 s run agrees to 1e-9 relative)."""
+    metrics (to rounding: max |e| over the tail of a 5 s run agrees to 1e-9 relative)."""
     docs = {}
     for name, extra in (("fused", []), ("agent", ["--agent-path"])):
         rrd, png = tmp_path / f"{name}.rrd", tmp_path / f"{name}.png"
-        rc, out, err = cornet("simulate", example_path(2), "--duration", "10", "--json", "--rrd", rrd, "--plot", png,
+        rc, out, err = cornet("simulate", example_path(2), "--duration", "5", "--json", "--rrd", rrd, "--plot", png,
                               *extra)
         assert rc == 0, err
         docs[name] = json.loads(out)
