@@ -271,8 +271,10 @@ def choose_eps(sc: Scenario, design: str) -> tuple[float, dict]:
     k = max(j for j, r in enumerate(rates) if r <= top + EPS_TIE * abs(top))
     best, rate = EPS_GRID[k], rates[k]
     grid = f"eps in {EPS_GRID[0]:g}..{EPS_GRID[-1]:g} step {EPS_GRID[1] - EPS_GRID[0]:g}"
+    tied = [EPS_GRID[j] for j, r in enumerate(rates) if r <= top + EPS_TIE * abs(top) and j != k]
+    tie = f" (tied within 1 % by eps = {', '.join(f'{e:g}' for e in tied)}: the largest, lowest-gain one)" if tied else ""
     if rate < 0:
-        reason = f"the best certified decay rate of the continuous design, {rate:+.4g} /s, over {grid}"
+        reason = f"the best certified decay rate of the continuous design, {rate:+.4g} /s, over {grid}{tie}"
     else:
         reason = (f"no eps of {grid} makes the continuous design converge; the least growth, {rate:+.4g} /s "
                   f"(the executed {sc.discretization} design is certified on its own)")
