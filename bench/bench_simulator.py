@@ -67,9 +67,10 @@ def whole_process(args: list[str]) -> tuple[float, float, str]:
 
 
 def timed(fn):
-    t = time.perf_counter()
+    """(result, wall s, CPU s of this process)."""
+    t, c = time.perf_counter(), time.process_time()
     out = fn()
-    return out, time.perf_counter() - t
+    return out, time.perf_counter() - t, time.process_time() - c
 
 
 def main():
@@ -82,10 +83,10 @@ def main():
     tailB = max(m["max_abs_e_tail"] for m in docB["agents"].values())
 
     fd = design_fleet(load_scenario(SCENARIO).with_overrides(dt=H, duration=T))
-    _, ta = timed(lambda: fused_states(fd))
-    a, ta2 = timed(lambda: simulate_network(fd))
-    c, tc = timed(lambda: continuous_reference(fd, T, H))
-    d, td = timed(lambda: continuous_ode(fd, T, c["t"], method="Radau", rtol=RTOL, atol=ATOL))
+    _, ta, ca = timed(lambda: fused_states(fd))
+    a, ta2, ca2 = timed(lambda: simulate_network(fd))
+    c, tc, cc = timed(lambda: continuous_reference(fd, T, H))
+    d, td, cd = timed(lambda: continuous_ode(fd, T, c["t"], method="Radau", rtol=RTOL, atol=ATOL))
     err_d = max(np.abs(d["e"][i] - c["e"][i]).max() for i in c["e"])
 
     print(f"Example 1, {T:g} s at dt = {H * 1e3:g} ms ({a.steps:,} steps), {len(a.ids)} agents; load average "
@@ -97,12 +98,13 @@ def main():
           f"{docC['max_abs_e_last_10s']:.1e} (continuous design)")
     print(f"  ratios C / A: {wC / wA:.1f}x wall, {cC / cA:.1f}x CPU (goal >= 10x); "
           f"B / A: {wB / wA:.1f}x wall, {cB / cA:.1f}x CPU")
-    print("integration alone (this process)")
-    print(f"  a. fused path (states)         {ta:8.3f} s  {a.steps / ta:12,.0f} steps/s")
-    print(f"  a' fused path, all quantities  {ta2:8.3f} s  {a.steps / ta2:12,.0f} steps/s")
-    print(f"  c. continuous reference (expm) {tc:8.3f} s  (exact up to rounding)")
-    print(f"  d. solve_ivp Radau             {td:8.3f} s  max |e_Radau - e_expm| = {err_d:.1e}")
-    print(f"  ratios d / a: {td / ta:.0f}x (goal >= 100x); d / a': {td / ta2:.0f}x; d / c: {td / tc:.0f}x")
+    print("integration alone (this process)     wall       CPU")
+    print(f"  a. fused path (states)         {ta:8.3f} s {ca:8.3f} s  {a.steps / ca:12,.0f} steps/s of CPU")
+    print(f"  a' fused path, all quantities  {ta2:8.3f} s {ca2:8.3f} s")
+    print(f"  c. continuous reference (expm) {tc:8.3f} s {cc:8.3f} s  (exact up to rounding)")
+    print(f"  d. solve_ivp Radau             {td:8.3f} s {cd:8.3f} s  max |e_Radau - e_expm| = {err_d:.1e}")
+    print(f"  ratios d / a: {td / ta:.0f}x wall, {cd / ca:.0f}x CPU (goal >= 100x); d / a': {td / ta2:.0f}x wall, "
+          f"{cd / ca2:.0f}x CPU; d / c: {cd / cc:.0f}x CPU")
     print("  A's wall time is mostly start-up: imports (numpy, scipy.linalg), the design and its certificate,")
     print("  the inter-sample ripple; B adds ~10 small numpy calls per agent per step; d takes implicit steps")
     print("  on a stiff loop (the paper's high-gain observer, gains ~1e4).")
