@@ -104,7 +104,8 @@ def test_realtime_run_at_100_hz_converges_and_its_on_time_steps_are_the_lockstep
         assert a["steps"] >= 0.75 * K, a
         e = got[f"e_{aid}"]
         peak = np.nanmax(np.abs(e))
-        # the simulation decays |e| by more than 10x in 15 s on this example (tail 0.03 / 0.27 / 0.15)
+        # the simulation decays |e| by more than 10x in 15 s on this example (tail 0.07 / 0.32 / 0.30
+        # from peaks 2.5 / 22 / 4.8)
         assert a["max_abs_e_tail"] <= 0.1 * peak, (aid, a["max_abs_e_tail"], peak)
 
 
