@@ -108,14 +108,6 @@ class Switching:
         """Length of one period of a periodic sequence (0 for the other kinds)."""
         return float(sum(d for _, d in self.sequence))
 
-    def used_graphs(self) -> tuple[str, ...]:
-        """The graphs a signal of this kind can activate."""
-        if self.kind == "periodic":
-            return tuple(dict.fromkeys(g for g, _ in self.sequence))
-        if self.kind == "trace":
-            return tuple(dict.fromkeys(g for _, g in self.trace))
-        return self.graphs
-
 
 @dataclass(frozen=True)
 class Scenario:
@@ -258,7 +250,7 @@ def _check_switching_grid(sw: Switching, dt: float) -> None:
             raise ScenarioError(f"dt = {dt:g} s does not divide the {what} {x:g} s{tail} ({steps:.6g} steps); "
                                 f"choose a dt that divides every duration")
     for gname, d in sw.sequence:
-        on_grid(d, f"switching duration", f" of graph {gname!r}")
+        on_grid(d, "switching duration", f" of graph {gname!r}")
     if sw.kind in ("random", "markov"):
         on_grid(sw.dwell[0], "[switching] dwell minimum")
         on_grid(sw.dwell[1], "[switching] dwell maximum")
@@ -478,7 +470,7 @@ def _parse_switching(doc: dict, graphs: dict[str, GraphSpec], source: str = "<sc
             raise ScenarioError(f"{w}: graphs names unknown graph {g!r}; graphs are {sorted(graphs)}")
     if len(set(names)) != len(names):
         raise ScenarioError(f"{w}: graphs = {names} names a graph more than once")
-    dwell = _dwell(doc.get("dwell"), w, required=True)
+    dwell = _dwell(doc.get("dwell"), w)
     seed = doc.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ScenarioError(f"{w}: seed = {seed!r} must be a non-negative integer")
@@ -517,7 +509,7 @@ def _graph_name(doc: dict, key: str, graphs: dict, where: str) -> str:
     return g
 
 
-def _dwell(v, where: str, required: bool) -> tuple[float, float]:
+def _dwell(v, where: str) -> tuple[float, float]:
     """dwell = seconds or [min, max] seconds."""
     if v is None:
         raise ScenarioError(f"{where}: missing dwell = [min, max] (seconds)")

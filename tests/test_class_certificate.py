@@ -11,7 +11,6 @@ import numpy as np
 
 from coordinator.certify import class_certificate, families, scenario_class
 from coordinator.cli import main as cli_main
-from coordinator.simulate import simulate
 from shared.certificate import _normalise, _rho, _scaled_power, discrete_monodromy, log_rho_product, step_matrix
 from shared.cycle_ratio import max_cycle_ratio, max_cycle_ratio_constrained
 from shared.design import design_fleet
