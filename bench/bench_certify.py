@@ -65,7 +65,8 @@ else:
         mono, l2 = _normalise(mono); ls += lk + l2
     rate = (float(np.log(_rho(mono))) + ls) / sc.switching.period
     ok = True
-print(json.dumps({"wall": time.perf_counter() - t0, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+ru = resource.getrusage(resource.RUSAGE_SELF)
+print(json.dumps({"wall": time.perf_counter() - t0, "cpu": ru.ru_utime + ru.ru_stime, "rss_mb": ru.ru_maxrss / 1024,
                   "ok": ok, "rate": rate}))
 """
 
@@ -85,19 +86,22 @@ def main() -> int:
     ap.add_argument("--baseline-max", type=int, default=100, help="largest N for the dense baseline (slow)")
     args = ap.parse_args()
     sizes = [int(x) for x in args.sizes.split(",")]
-    print(f"{'N':>4} {'certify s':>10} {'MB':>7} {'no nan':>7} {'rate':>9} | {'dense s':>8} {'MB':>7} {'rate':>9} "
-          f"{'speed-up':>9}")
+    print(f"{'N':>4} {'certify s':>10} {'cpu s':>6} {'MB':>5} {'no nan':>7} {'rate':>9} | {'dense s':>8} {'cpu s':>6} "
+          f"{'MB':>5} {'rate':>9} {'cpu ratio':>9}")
     with tempfile.TemporaryDirectory() as tmp:
         for n in sizes:
             p = fleet(n, Path(tmp) / f"f{n}.toml")
             new = run("cornet", p)
-            line = f"{n:>4} {new['wall']:10.2f} {new['rss_mb']:7.0f} {str(new['ok']):>7} {new['rate']:+9.4f} |"
+            line = (f"{n:>4} {new['wall']:10.2f} {new['cpu']:6.2f} {new['rss_mb']:5.0f} {str(new['ok']):>7} "
+                    f"{new['rate']:+9.4f} |")
             if n <= args.baseline_max:
                 old = run("dense", p)
-                line += f" {old['wall']:8.2f} {old['rss_mb']:7.0f} {old['rate']:+9.4f} {old['wall'] / new['wall']:8.1f}x"
+                line += (f" {old['wall']:8.2f} {old['cpu']:6.2f} {old['rss_mb']:5.0f} {old['rate']:+9.4f} "
+                         f"{old['cpu'] / new['cpu']:8.1f}x")
             else:
                 line += "   (dense baseline skipped: --baseline-max)"
             print(line, flush=True)
+    print("wall on a shared machine follows its load; cpu (user + sys of the child) less so")
     print("certify: the whole `cornet certify --json` (design of every agent, continuous and both fixed-step "
           "monodromies, empty-graph growth); dense: the exact-design monodromy alone, whole-network matrices")
     return 0

@@ -22,11 +22,18 @@ from .cliutil import parser
 
 
 def send_switch(session, keys: FleetKeys, graph: str, timeout: float) -> dict | None:
-    """Send one command and return the coordinator's decision (None: no answer in time).
-    The command goes out once a subscriber (the coordinator's) matches it; the decision
-    subscriber is declared first, and declarations and data share the ordered link, so the
-    coordinator knows it before it answers."""
-    cid = uuid.uuid4().hex
+    """Send one command and return the coordinator's decision (None: no answer in time)."""
+    return send_switches(session, keys, [graph], timeout)[0]
+
+
+def send_switches(session, keys: FleetKeys, graphs: list[str], timeout: float) -> list[dict | None]:
+    """Send commands back to back (in this order) and return the coordinator's decision of
+    each (None: no answer in time). The commands go out once a subscriber (the
+    coordinator's) matches them; the decision subscriber is declared first, and
+    declarations and data share the ordered link, so the coordinator knows it before it
+    answers."""
+    ids = [uuid.uuid4().hex for _ in graphs]
+    got: dict[str, dict] = {}
     q: queue.SimpleQueue = queue.SimpleQueue()
     deadline = time.monotonic() + timeout
     sub = session.declare_subscriber(keys.switch_decision, lambda smp: q.put(smp.payload.to_bytes()))
@@ -34,10 +41,11 @@ def send_switch(session, keys: FleetKeys, graph: str, timeout: float) -> dict | 
     try:
         while not pub.matching_status.matching:
             if time.monotonic() > deadline:
-                return None
+                return [None] * len(graphs)
             time.sleep(0.02)
-        pub.put(json.dumps({"graph": graph, "id": cid}))
-        while time.monotonic() < deadline:
+        for g, cid in zip(graphs, ids):
+            pub.put(json.dumps({"graph": g, "id": cid}))
+        while len(got) < len(ids) and time.monotonic() < deadline:
             try:
                 data = q.get(timeout=max(0.01, deadline - time.monotonic()))
             except queue.Empty:
@@ -46,9 +54,9 @@ def send_switch(session, keys: FleetKeys, graph: str, timeout: float) -> dict | 
                 d = json.loads(data)
             except (json.JSONDecodeError, UnicodeDecodeError):
                 continue                      # not a decision document: not ours
-            if isinstance(d, dict) and d.get("id") == cid:
-                return d
-        return None
+            if isinstance(d, dict) and d.get("id") in ids:
+                got[d["id"]] = d
+        return [got.get(cid) for cid in ids]
     finally:
         pub.undeclare()
         sub.undeclare()

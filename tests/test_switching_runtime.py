@@ -14,7 +14,7 @@ import numpy as np
 import zenoh
 
 from coordinator.simulate import simulate
-from coordinator.switch_cmd import send_switch
+from coordinator.switch_cmd import send_switches
 from shared.design import design_fleet
 from shared.keys import FleetKeys
 from shared.scenario import load_scenario
@@ -90,7 +90,8 @@ def _live_run(tmp_path, mode: str, duration: float, dwell_min: float):
         proc = _run(path, "--mode", mode, "--fleet", fleet, "--peer", ep, "--json", "--out", out)
         try:
             keys = FleetKeys(fleet)
-            decisions = [send_switch(s, keys, g, 60.0) for g in ("g2", "g3", "gX")]
+            # back to back: g3 reaches the coordinator long before g2's dwell has passed
+            decisions = send_switches(s, keys, ["g2", "g3", "gX"], 60.0)
         finally:
             doc = _finish(proc)
     return path, out, doc, decisions
@@ -100,7 +101,7 @@ def _check_live(decisions, doc, out, dwell_steps: int):
     g2, g3, gx = decisions
     assert g2 and g3 and gx, decisions                   # every command answered
     assert g2["accepted"] and g2["step"] >= dwell_steps  # never sooner than dwell_min after the start
-    # g3 comes right after g2, long before g2's dwell has passed: deferred to exactly it
+    # g3 came right after g2: deferred to exactly g2's dwell time
     assert g3["accepted"] and g3["deferred"] and g3["step"] == g2["step"] + dwell_steps
     assert not gx["accepted"] and "unknown graph 'gX'" in gx["message"]
     assert doc["late_switches"] == 0                     # announced ahead: the barrier held
