@@ -121,3 +121,10 @@ def test_live_switching_in_lockstep_defers_refuses_and_equals_the_simulation_of_
 def test_live_switching_in_realtime_defers_refuses_and_announces_ahead(tmp_path):
     _, out, doc, dec = _live_run(tmp_path, "realtime", 7.0, 2.0)
     _check_live(dec, doc, out, 200)
+
+
+def test_cornet_switch_without_a_coordinator_says_so_and_exits_1():
+    r = subprocess.run([sys.executable, "-m", "coordinator.cli", "switch", "g2", "--fleet", "nobody" + os.urandom(3).hex(),
+                        "--no-multicast-scouting", "--timeout", "0.5"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 1 and "no coordinator answered on cornet/nobody" in r.stderr, r.stderr
