@@ -2,7 +2,9 @@
 types in turn, a chain and a star graph switched every 2 s) at N = 10, 50, 100, 200 agents,
 wall time and peak memory of each run in its own process, beside the dense baseline (one
 product of the whole network's step matrices, what cornet did before the block
-structure), measured side by side in this run.
+structure: design, continuous design by expm per interval, both fixed-step monodromies),
+measured side by side in this run. Wall time follows the shared machine's load; CPU time
+(user + sys of each child) is the figure to compare.
 
     PYTHONPATH=$PWD python3 bench/bench_certify.py [--sizes 10,50,100,200] [--baseline-max 100]
 
@@ -52,18 +54,33 @@ if mode == "cornet":
     doc = json.loads(out)
     rate = doc["fixed_step"]["exact"]["decay_rate"]
 else:
-    import numpy as np
+    # the dense pipeline cornet certify ran before the block structure: whole-network
+    # matrices, the continuous design by expm per interval and both fixed-step monodromies
+    import numpy as np, scipy.linalg as sla
     from shared.scenario import load_scenario
     from shared.design import design_fleet
-    from shared.certificate import step_matrix, _scaled_power, _normalise, _rho
+    from shared.certificate import step_matrix, continuous_generator, _scaled_power, _normalise, _rho
     fd = design_fleet(load_scenario(path)); sc = fd.scenario
-    b = [fd.agents[i] for i in sc.agent_ids]
-    mono, ls = None, 0.0
-    for g, d in sc.switching.sequence:
-        Mk, lk = _scaled_power(step_matrix(b, sc.graphs[g].adjacency, sc.delay), int(round(d / sc.dt)))
-        mono = Mk if mono is None else Mk @ mono
-        mono, l2 = _normalise(mono); ls += lk + l2
-    rate = (float(np.log(_rho(mono))) + ls) / sc.switching.period
+    def mono_rate(factors):
+        mono, ls = None, 0.0
+        for Mk, lk in factors:
+            mono = Mk if mono is None else Mk @ mono
+            mono, l2 = _normalise(mono); ls += lk + l2
+        return (float(np.log(_rho(mono))) + ls) / sc.switching.period
+    for disc in ("exact", "emulate"):
+        b = [fd.bundles(disc)[i] for i in sc.agent_ids]
+        r = mono_rate(_scaled_power(step_matrix(b, sc.graphs[g].adjacency, sc.delay), int(round(d / sc.dt)))
+                      for g, d in sc.switching.sequence)
+        rate = r if disc == "exact" else rate
+    cos = [fd.continuous[i] for i in sc.agent_ids]
+    plants = [(a.A, a.B, a.Cs, a.Cd) for a in sc.agents]
+    def cont_factor(g, T):
+        G = continuous_generator(cos, plants, sc.graphs[g].adjacency)
+        pieces = max(1, int(np.ceil(T * max(1.0, np.max(np.abs(np.linalg.eigvals(G).real))) / 50.0)))
+        step, lk = _normalise(sla.expm(G * (T / pieces)))
+        Mk, lp = _scaled_power(step, pieces)
+        return Mk, lp + pieces * lk
+    mono_rate(cont_factor(g, d) for g, d in sc.switching.sequence)
     ok = True
 ru = resource.getrusage(resource.RUSAGE_SELF)
 print(json.dumps({"wall": time.perf_counter() - t0, "cpu": ru.ru_utime + ru.ru_stime, "rss_mb": ru.ru_maxrss / 1024,
@@ -103,7 +120,8 @@ def main() -> int:
             print(line, flush=True)
     print("wall on a shared machine follows its load; cpu (user + sys of the child) less so")
     print("certify: the whole `cornet certify --json` (design of every agent, continuous and both fixed-step "
-          "monodromies, empty-graph growth); dense: the exact-design monodromy alone, whole-network matrices")
+          "monodromies, empty-graph growth); dense: the same design and the three monodromies with whole-network "
+          "matrices, as cornet certify computed them before the block structure (rate: exact design)")
     return 0
 
 

@@ -287,7 +287,8 @@ def _run(args) -> int:
             res["injector"] = {"events": injector.log, "bad_samples_sent": injector.sent}
         res["failed"] = failed
         if sc.switching.kind != "periodic" and args.save and Path(args.save).exists():
-            res["certificate"] = _certificate(fd, res, args.save)
+            from shared.besteffort import best_effort
+            res["certificate"] = best_effort("certifying the run's switching signal", _certificate, fd, res, args.save)
         from coordinator.results import summary_table
         print(json.dumps(res, indent=1) if args.json else summary_table(res))
         if out is not None:
