@@ -14,7 +14,7 @@ import numpy as np
 import zenoh
 
 from coordinator.simulate import simulate
-from coordinator.switch_cmd import send_switch
+from coordinator.switch_cmd import send_switches
 from shared.design import design_fleet
 from shared.keys import FleetKeys
 from shared.scenario import load_scenario
@@ -90,7 +90,8 @@ def _live_run(tmp_path, mode: str, duration: float, dwell_min: float):
         proc = _run(path, "--mode", mode, "--fleet", fleet, "--peer", ep, "--json", "--out", out)
         try:
             keys = FleetKeys(fleet)
-            decisions = [send_switch(s, keys, g, 60.0) for g in ("g2", "g3", "gX")]
+            # back to back: g3 reaches the coordinator long before g2's dwell has passed
+            decisions = send_switches(s, keys, ["g2", "g3", "gX"], 60.0)
         finally:
             doc = _finish(proc)
     return path, out, doc, decisions
@@ -100,7 +101,7 @@ def _check_live(decisions, doc, out, dwell_steps: int):
     g2, g3, gx = decisions
     assert g2 and g3 and gx, decisions                   # every command answered
     assert g2["accepted"] and g2["step"] >= dwell_steps  # never sooner than dwell_min after the start
-    # g3 comes right after g2, long before g2's dwell has passed: deferred to exactly it
+    # g3 came right after g2: deferred to exactly g2's dwell time
     assert g3["accepted"] and g3["deferred"] and g3["step"] == g2["step"] + dwell_steps
     assert not gx["accepted"] and "unknown graph 'gX'" in gx["message"]
     assert doc["late_switches"] == 0                     # announced ahead: the barrier held
@@ -120,3 +121,10 @@ def test_live_switching_in_lockstep_defers_refuses_and_equals_the_simulation_of_
 def test_live_switching_in_realtime_defers_refuses_and_announces_ahead(tmp_path):
     _, out, doc, dec = _live_run(tmp_path, "realtime", 7.0, 2.0)
     _check_live(dec, doc, out, 200)
+
+
+def test_cornet_switch_without_a_coordinator_says_so_and_exits_1():
+    r = subprocess.run([sys.executable, "-m", "coordinator.cli", "switch", "g2", "--fleet", "nobody" + os.urandom(3).hex(),
+                        "--no-multicast-scouting", "--timeout", "0.5"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 1 and "no coordinator answered on cornet/nobody" in r.stderr, r.stderr
