@@ -73,10 +73,13 @@ def test_rotation_by_size_gives_complete_files_that_together_hold_every_step(tmp
         assert steps and steps[0] <= min(got["leader/y"]), (f, steps[:3])
     for ent in ("leader/y", "agents/1/y", "agents/3/e"):
         assert union[ent] == set(range(3000)), ent
-    # the size is checked after each batch: a file exceeds it by less than one batch, and one
-    # batch (100 steps of 3 agents, ~550 B per step here: 3000 steps ~1.6 MB) is < 100 KiB
+    # the size is checked after each batch: a file exceeds it by at most about one batch. A
+    # batch is 100 steps of 3 agents at the bytes per step this recording has (~1 KB per step
+    # with the residual series: 3000 steps ~3 MB); the bound allows two batches, since the file's
+    # size on disk lags what was sent by the sink's own buffering
     sizes = [Path(f).stat().st_size for f in files]
-    assert all(s >= 2 ** 18 for s in sizes[:-1]) and max(sizes) < 2 ** 18 + 100 * 1024, sizes
+    batch = sum(sizes) / 3000 * 100
+    assert all(s >= 2 ** 18 for s in sizes[:-1]) and max(sizes) < 2 ** 18 + 2 * batch, (sizes, batch)
 
 
 def test_rotation_by_time_splits_at_multiples_of_the_period(tmp_path):
