@@ -22,7 +22,7 @@ def run_results(co, wall: float) -> dict:
         both = tel.both(i)
         u = tel.U[i][both] if both.any() else np.zeros((0, b.m))
         row = with_measured(error_metrics(tel.row_dt, E[i], u), tel.R[i], tel.U[i])   # every kept row (--record-every)
-        row["steps"] = int((tel.have[i] & tel.have[0]).sum())     # every step, kept or not
+        row["steps"] = int((tel.have[i] & (tel.have[0] | tel.computed0)).sum())   # every step, kept or not; x0 from the model where the leader was down
         c = co.reports.get(i) or co.counters.get(i) or {}
         for key in ("received", "invalid", "stale", "late", "overruns", "timeouts", "absent_dead", "rejoins", "held",
                     "plant_lost", "plant_older", "plant_resent", "plant_invalid"):
