@@ -4,11 +4,17 @@
 - A test marked ``netns`` needs root and ``ip netns`` (tests/netns_util.py). Where they
   are missing it is skipped with the reason, unless ``CORNET_REQUIRE_NETNS=1`` (set by
   ``.ci/run``): then it fails, so a green CI run means the multi-host tests ran.
+- BLAS single-threaded, as `cornet` itself runs it (coordinator/cli.py): the in-process
+  designs and simulations of the tests use small matrices, where OpenBLAS threads only add
+  hand-offs on 2 cores shared with the fleets the tests start.
 """
 import functools
 import os
 import sys
 from pathlib import Path
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")          # before numpy is first imported by a test module
 
 import pytest
 
