@@ -281,6 +281,9 @@ class AgentNode(Node):
         self.check_finite(k, truth)
         self.pub_out.put(wire.encode_out(self.id, k, yd, step.yhat))
         self._telemetry(k, truth)
+        # u[k] = Ku z[k] is known now: actuate before waiting for the neighbours, so a plant
+        # process computes meas[k+1] meanwhile (the advance does not change u[k]; same values)
+        plant.actuate(k, step.u)
         m = k - self.delay
         count = 0
         if m >= 0:
@@ -290,7 +293,6 @@ class AgentNode(Node):
                 count = self.collect_lockstep(m, self._timeout)
             nt.lo = m + 1
         step.advance(count, nt.weights, nt.r_nb)
-        plant.actuate(k, step.u)
         self.done = k
         if self.log is not None:
             self._log_step(k, count)

@@ -314,3 +314,11 @@ def test_mujoco_bodies_are_posed_in_the_recording_from_the_plant_state(tmp_path)
         for k in (0, 50, 99):
             t = poses[(f"/bodies/agent_{i}/slider", k)]
             assert abs(t[0] - res.x[i][k][0]) < 1e-6 and abs(t[1] - lane) < 1e-6
+
+
+def test_agent_and_plant_processes_import_no_scipy_rerun_matplotlib_or_mujoco():
+    code = ("import sys, agent.process, agent.plant_process, agent.plant_client, agent.adapters, agent.mujoco_plant; "
+            "bad = [m for m in ('scipy', 'rerun', 'matplotlib', 'mujoco') if m in sys.modules]; "
+            "print(bad); sys.exit(bool(bad))")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
