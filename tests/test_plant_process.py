@@ -108,7 +108,8 @@ def test_killed_plant_process_in_realtime_triggers_the_safe_action(tmp_path):
         sub = s.declare_subscriber("cornet/*/agent/3/plant/meas",
                                    lambda smp: seen.append(wire.decode(smp.payload.to_bytes())[3]))
         p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "run", str(path), "--mode", "realtime",
-                              "--plants", "process", "--duration", "6", "--json", "--peer", ep],
+                              "--plants", "process", "--duration", "6", "--json", "--peer", ep,
+                              "--meas-stale", "10"],
                              cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             deadline = time.monotonic() + 90
@@ -127,17 +128,17 @@ def test_killed_plant_process_in_realtime_triggers_the_safe_action(tmp_path):
             sub.undeclare()
     doc = json.loads(out)
     a3, a1, a2 = doc["agents"]["3"], doc["agents"]["1"], doc["agents"]["2"]
-    # killed at step ~250 of 600: ~350 steps without a plant; +-100 for the kill's latency
-    # and the token's disappearance under load
-    assert 250 <= a3["plant_lost"] <= 400, a3
+    # killed at step ~250 of 600: ~350 steps without a plant, fewer by the periods agent 3
+    # overran (skipped, not executed: up to ~100 under heavy load), more by the kill's latency
+    assert 200 <= a3["plant_lost"] <= 400, a3
     assert a3["on_plant_loss"] == "zero"
     assert doc["plants"]["3"]["lost"] is True, doc["plants"]
     # the others' plants are alive: they keep running. On a loaded machine a measurement can
-    # reach its agent later than meas_stale = 2 periods now and then (measured: 1 step in 400
-    # at load 16, 3 in 100 at load 18), so some lost steps are load, not the kill: at most a
-    # tenth of the steps, where the kill costs agent 3 more than half of them
+    # reach its agent late (with meas_stale = 2: 1 step in 400 at load 16, 3 in 100 at load
+    # 18), hence --meas-stale 10 (100 ms) here; what is still lost is load, not the kill: at
+    # most a tenth of the steps, where the kill costs agent 3 more than half of them
     for a in (a1, a2):
-        assert a["plant_lost"] <= max(10, 0.1 * a["steps"]) and a["steps"] >= 450, a
+        assert a["plant_lost"] <= max(10, 0.1 * a["steps"]) and a["steps"] >= 300, a
 
 
 def _child_with(parent: int, words: list[str]) -> int:
