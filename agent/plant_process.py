@@ -89,7 +89,7 @@ class PlantServer:
         self.lockstep = run_mode == "lockstep"
         self.spec = spec or b.adapter or "sim"
         if self.spec == "zenoh":
-            raise ScenarioError("cornet plant: the plant process cannot itself be a zenoh plant (use sim, "
+            raise ScenarioError("the plant process cannot itself be a zenoh plant (use sim, "
                                 "mujoco:FILE.xml or MODULE:FACTORY)")
         self.c = PlantCounters()
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
@@ -310,7 +310,7 @@ class _SubstepView:
 
 
 def main(argv: list[str]) -> int:
-    from .process import fetch_bundle, load_bundle_file
+    from .node import fetch_bundle, load_bundle_file
     p = argparse.ArgumentParser(prog="cornet plant", description="run one agent's plant as its own process")
     p.add_argument("--id", type=int, required=True, help="agent id (as in the scenario)")
     add_zenoh_args(p)
