@@ -31,6 +31,16 @@ WAIT_FRACTION = 0.5     # realtime: how long into the period meas[k] is waited f
 _MEAS, _LV = 0, 1
 
 
+def newest_within(steps: np.ndarray, k: int, stale: int) -> int:
+    """The newest step k' in [k - stale, k] whose measurement is in the ring `steps`
+    (slot k' % len(steps) holds step k'), or -1: the realtime freshness rule."""
+    H = len(steps)
+    for kk in range(k, max(k - stale, 0) - 1, -1):
+        if steps[kk % H] == kk:
+            return kk
+    return -1
+
+
 class ZenohPlant:
     def __init__(self, bundle: AgentBundle, options):
         if options.session is None or options.keys is None:
@@ -161,10 +171,7 @@ class ZenohPlant:
             if now >= until:
                 break
             self._pump(until - now)
-        for kk in range(k, k - self.stale - 1, -1):
-            if kk >= 0 and self.steps[kk % self.H] == kk:
-                return kk
-        return -1
+        return newest_within(self.steps, k, self.stale)
 
     def actuate(self, k: int, u: np.ndarray) -> None:
         self.last_cmd = wire.encode_plant_cmd(self.id, k, u)

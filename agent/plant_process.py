@@ -67,6 +67,23 @@ class PlantCounters:
                 "invalid_by_reason": {k: v for k, v in self.invalid.items() if v}}
 
 
+# what the lockstep plant does with a command of step kc when it is at step k
+REQUEST, APPLY, REPEAT, OLD, AHEAD = "request", "apply", "repeat", "old", "ahead"
+
+
+def lockstep_action(kc: int, k: int) -> str:
+    """The lockstep plant's rule (module docstring): a request (kc = -1) or a repeat of the
+    last command (kc = k - 1) -> publish meas[k] again; kc = k -> apply and publish meas[k+1];
+    kc > k (a rejoined agent) -> run steps k..kc-1 with u held, then apply; older -> drop."""
+    if kc == -1:
+        return REQUEST
+    if kc == k:
+        return APPLY
+    if kc == k - 1:
+        return REPEAT
+    return OLD if kc < k else AHEAD
+
+
 def latency_stats(lat_s: np.ndarray) -> dict:
     """p50 / p99 / max of sensor-to-actuator latencies (seconds in, milliseconds out)."""
     if lat_s.size == 0:
@@ -172,15 +189,16 @@ class PlantServer:
                 kc = self._decode_cmd(item[1])
                 if kc is None:
                     continue
-                if kc == -1:
+                act = lockstep_action(kc, self.k)
+                if act == REQUEST:
                     self.c.requests += 1
                     self.pub_meas.put(self.last_meas)
-                elif kc == self.k:
+                elif act == APPLY:
                     self._apply(plant, kc)
-                elif kc == self.k - 1:
+                elif act == REPEAT:
                     self.c.repeats += 1
                     self.pub_meas.put(self.last_meas)
-                elif kc < self.k:
+                elif act == OLD:
                     self.c.bad("old_step")
                 else:               # the agent went on without us (a rejoin): keep time, u held
                     while self.k < kc:

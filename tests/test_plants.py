@@ -322,3 +322,38 @@ def test_agent_and_plant_processes_import_no_scipy_rerun_matplotlib_or_mujoco():
             "print(bad); sys.exit(bool(bad))")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+# --------------------------------------------------------------------------- protocol rules
+def test_lockstep_plant_rule_applies_repeats_and_catches_up():
+    from agent.plant_process import AHEAD, APPLY, OLD, REPEAT, REQUEST, lockstep_action
+    assert [lockstep_action(kc, 5) for kc in (-1, 5, 4, 3, 0, 6, 9)] == [REQUEST, APPLY, REPEAT, OLD, OLD, AHEAD, AHEAD]
+    assert lockstep_action(-1, 0) == REQUEST and lockstep_action(0, 0) == APPLY
+
+
+def test_realtime_freshness_rule_takes_the_newest_within_the_bound():
+    from agent.plant_client import newest_within
+    steps = np.full(4, -1, dtype=np.int64)
+    for k in (7, 8):                       # slots 3, 0 hold steps 7 and 8; 9 and 10 missing
+        steps[k % 4] = k
+    assert newest_within(steps, 8, 2) == 8
+    assert newest_within(steps, 9, 2) == 8 and newest_within(steps, 10, 2) == 8
+    assert newest_within(steps, 11, 2) == -1          # 9, 10, 11 missing: lost
+    assert newest_within(steps, 10, 0) == -1 and newest_within(steps, 0, 2) == -1
+    steps[12 % 4] = 12                                # slot 0 overwritten: step 8 gone
+    assert newest_within(steps, 13, 2) == 12 and newest_within(steps, 10, 2) == -1
+
+
+def test_substeps_of_the_plant_process_compose_to_the_exact_step():
+    """20 sub-steps of dt / 20 with u held equal one exact ZOH step: the realtime plant
+    process integrates exactly (ZOH is a semigroup; 1e-12 allows the rounding of 20 products)."""
+    fd = design_fleet(parse_scenario(modified(1, lambda d: d.update(plant={"mismatch": 0.05, "seed": 2}))))
+    for b in fd.agents.values():
+        one, fine = SimulatedPlant(b), SimulatedPlant(b, fine=True)
+        u = np.array([0.7])
+        for _ in range(3):
+            one.actuate(u)
+            for _ in range(b.substeps):
+                fine.actuate(u)
+        assert np.max(np.abs(one.x - fine.x)) < 1e-12 * max(1.0, np.max(np.abs(one.x)))
+        assert np.max(np.abs(one.w - fine.w)) < 1e-12 * max(1.0, np.max(np.abs(one.w)))
