@@ -345,18 +345,21 @@ def main(argv: list[str]) -> int:
         if not isinstance(bundle, AgentBundle) or bundle.agent_id != args.id:
             raise ScenarioError(f"bundle is not agent {args.id}'s")
         srv = PlantServer(session, keys, bundle, args.run_mode, args.plant)
-        if srv.lockstep:
-            srv.run_lockstep(args.idle)
-        else:
-            deadline = time.monotonic() + args.wait
-            while not srv.started and not srv.stopped:
-                if time.monotonic() > deadline:
-                    print(f"cornet plant {args.id}: no start from the coordinator within {args.wait:g} s",
-                          file=sys.stderr)
-                    return 3
-                srv._next(0.05)
-            if srv.started:
-                srv.run_realtime(int(srv.start_info["steps"]))
+        try:
+            if srv.lockstep:
+                srv.run_lockstep(args.idle)
+            else:
+                deadline = time.monotonic() + args.wait
+                while not srv.started and not srv.stopped:
+                    if time.monotonic() > deadline:
+                        print(f"cornet plant {args.id}: no start from the coordinator within {args.wait:g} s",
+                              file=sys.stderr)
+                        return 3
+                    srv._next(0.05)
+                if srv.started:
+                    srv.run_realtime(int(srv.start_info["steps"]))
+        except KeyboardInterrupt:       # stopped by its launcher: what it did is still reported
+            print(f"cornet plant {args.id}: interrupted at step {srv.k}", file=sys.stderr, flush=True)
         doc = srv.finish()
         if args.json:
             print(json.dumps(doc), flush=True)
