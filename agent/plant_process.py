@@ -67,6 +67,23 @@ class PlantCounters:
                 "invalid_by_reason": {k: v for k, v in self.invalid.items() if v}}
 
 
+# what the lockstep plant does with a command of step kc when it is at step k
+REQUEST, APPLY, REPEAT, OLD, AHEAD = "request", "apply", "repeat", "old", "ahead"
+
+
+def lockstep_action(kc: int, k: int) -> str:
+    """The lockstep plant's rule (module docstring): a request (kc = -1) or a repeat of the
+    last command (kc = k - 1) -> publish meas[k] again; kc = k -> apply and publish meas[k+1];
+    kc > k (a rejoined agent) -> run steps k..kc-1 with u held, then apply; older -> drop."""
+    if kc == -1:
+        return REQUEST
+    if kc == k:
+        return APPLY
+    if kc == k - 1:
+        return REPEAT
+    return OLD if kc < k else AHEAD
+
+
 def latency_stats(lat_s: np.ndarray) -> dict:
     """p50 / p99 / max of sensor-to-actuator latencies (seconds in, milliseconds out)."""
     if lat_s.size == 0:
@@ -89,7 +106,7 @@ class PlantServer:
         self.lockstep = run_mode == "lockstep"
         self.spec = spec or b.adapter or "sim"
         if self.spec == "zenoh":
-            raise ScenarioError("cornet plant: the plant process cannot itself be a zenoh plant (use sim, "
+            raise ScenarioError("the plant process cannot itself be a zenoh plant (use sim, "
                                 "mujoco:FILE.xml or MODULE:FACTORY)")
         self.c = PlantCounters()
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
@@ -172,15 +189,16 @@ class PlantServer:
                 kc = self._decode_cmd(item[1])
                 if kc is None:
                     continue
-                if kc == -1:
+                act = lockstep_action(kc, self.k)
+                if act == REQUEST:
                     self.c.requests += 1
                     self.pub_meas.put(self.last_meas)
-                elif kc == self.k:
+                elif act == APPLY:
                     self._apply(plant, kc)
-                elif kc == self.k - 1:
+                elif act == REPEAT:
                     self.c.repeats += 1
                     self.pub_meas.put(self.last_meas)
-                elif kc < self.k:
+                elif act == OLD:
                     self.c.bad("old_step")
                 else:               # the agent went on without us (a rejoin): keep time, u held
                     while self.k < kc:
@@ -310,7 +328,7 @@ class _SubstepView:
 
 
 def main(argv: list[str]) -> int:
-    from .process import fetch_bundle, load_bundle_file
+    from .node import fetch_bundle, load_bundle_file
     p = argparse.ArgumentParser(prog="cornet plant", description="run one agent's plant as its own process")
     p.add_argument("--id", type=int, required=True, help="agent id (as in the scenario)")
     add_zenoh_args(p)
@@ -327,18 +345,21 @@ def main(argv: list[str]) -> int:
         if not isinstance(bundle, AgentBundle) or bundle.agent_id != args.id:
             raise ScenarioError(f"bundle is not agent {args.id}'s")
         srv = PlantServer(session, keys, bundle, args.run_mode, args.plant)
-        if srv.lockstep:
-            srv.run_lockstep(args.idle)
-        else:
-            deadline = time.monotonic() + args.wait
-            while not srv.started and not srv.stopped:
-                if time.monotonic() > deadline:
-                    print(f"cornet plant {args.id}: no start from the coordinator within {args.wait:g} s",
-                          file=sys.stderr)
-                    return 3
-                srv._next(0.05)
-            if srv.started:
-                srv.run_realtime(int(srv.start_info["steps"]))
+        try:
+            if srv.lockstep:
+                srv.run_lockstep(args.idle)
+            else:
+                deadline = time.monotonic() + args.wait
+                while not srv.started and not srv.stopped:
+                    if time.monotonic() > deadline:
+                        print(f"cornet plant {args.id}: no start from the coordinator within {args.wait:g} s",
+                              file=sys.stderr)
+                        return 3
+                    srv._next(0.05)
+                if srv.started:
+                    srv.run_realtime(int(srv.start_info["steps"]))
+        except KeyboardInterrupt:       # stopped by its launcher: what it did is still reported
+            print(f"cornet plant {args.id}: interrupted at step {srv.k}", file=sys.stderr, flush=True)
         doc = srv.finish()
         if args.json:
             print(json.dumps(doc), flush=True)
