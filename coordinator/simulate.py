@@ -209,6 +209,19 @@ def first_non_finite(res: SimResult, k0: int, k1: int) -> dict | None:
     return {"step": k, "t": k * res.dt, "agent": i, "quantity": name}
 
 
+def fused_unavailable(fd: FleetDesign) -> str | None:
+    """Why the fused path cannot run this fleet (None: it can). It propagates the linear
+    model; a plant that is not the model (an adapter other than the exact ZOH, noise,
+    saturation, a disturbance, a mismatched A or B: docs/plants.md) needs every agent's own
+    step, the per-agent path."""
+    for i, b in fd.agents.items():
+        if b.adapter != "sim":
+            return f"agent {i}'s plant is the adapter {b.adapter!r}"
+        if b.noise_std > 0 or b.u_max is not None or b.u_dist is not None or b.plant_Ad is not None:
+            return f"agent {i}'s [plant] options (noise, saturation, disturbance or mismatch)"
+    return None
+
+
 def simulate_network(target: Scenario | FleetDesign, steps: int | None = None) -> SimResult:
     """The fused path: the same fixed-step system as `simulate` (the bundles' maps as one
     matrix per graph, coordinator/reference.py::fused_states), every recorded quantity

@@ -19,7 +19,7 @@ from shared.limits import check_memory
 from . import recorder
 from .cliutil import (add_force, add_time_overrides, check_writable, dumps, load_with_overrides, parser,
                       with_switching_trace, write_atomic)
-from .simulate import inter_sample_ripple, simulate, simulate_network
+from .simulate import fused_unavailable, inter_sample_ripple, simulate, simulate_network
 
 DIVERGED = 3          # exit status of a simulation stopped at a non-finite state
 
@@ -49,7 +49,11 @@ def main(argv: list[str]) -> int:
     if not args.force:
         require_convergent(fd)
     t0 = time.perf_counter()
-    res = simulate(fd, progress=not args.json) if args.agent_path else simulate_network(fd)
+    why_not_fused = None if args.agent_path else fused_unavailable(fd)
+    if why_not_fused and not args.json:
+        print(f"cornet simulate: the per-agent path, since {why_not_fused}", file=sys.stderr)
+    per_agent = args.agent_path or why_not_fused is not None
+    res = simulate(fd, progress=not args.json) if per_agent else simulate_network(fd)
     wall = time.perf_counter() - t0
     with np.errstate(over="ignore", invalid="ignore"):      # a stopped run's last values may be huge
         doc = {"scenario": sc.name, "dt": sc.dt, "duration": sc.duration, "steps": res.steps, "path": res.path,

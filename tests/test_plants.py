@@ -357,3 +357,22 @@ def test_substeps_of_the_plant_process_compose_to_the_exact_step():
                 fine.actuate(u)
         assert np.max(np.abs(one.x - fine.x)) < 1e-12 * max(1.0, np.max(np.abs(one.x)))
         assert np.max(np.abs(one.w - fine.w)) < 1e-12 * max(1.0, np.max(np.abs(one.w)))
+
+
+def test_cornet_simulate_of_a_noisy_plant_takes_the_per_agent_path_and_equals_it(tmp_path):
+    """The fused path propagates the linear model only: with [plant] noise `cornet simulate`
+    must run every agent's own step (the same seeded noise as a lockstep run) and say so."""
+    import json
+
+    def f(d):
+        d["plant"] = {"noise_std": 1e-3, "seed": 7}
+        d["time"]["duration"] = 2.0
+    path = write(tmp_path, modified(1, f))
+    p = subprocess.run([sys.executable, "-m", "coordinator.cli", "simulate", str(path), "--json"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(p.stdout)
+    assert doc["path"] == "agent"
+    ref = simulate(design_fleet(parse_scenario(modified(1, f))))
+    for i, a in doc["agents"].items():      # the JSON metrics of the per-agent run, exactly
+        assert a["max_abs_e_tail"] == ref.metrics()[i]["max_abs_e_tail"], i
