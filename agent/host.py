@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import queue
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +39,7 @@ from shared.keys import FleetKeys
 from agent import loop
 from agent.counters import Counters
 from agent.node import T_ASSIGN, T_CLOCK, T_LV, T_OUT, add_node_args, fetch_bundle, load_bundle_file
-from agent.process import AgentNode, NonFinite, prepare_run
+from agent.process import PLANT_LOST_EXIT, AgentNode, NonFinite, PlantLost, prepare_run
 from agent.zenoh_io import make_config, open_session
 
 
@@ -105,19 +104,10 @@ class AgentHost:
         if tag == T_OUT:
             self.deliver(src, data)
         elif tag == T_ASSIGN:
-            self.nodes[src].on_assign(data)
-        elif tag == T_CLOCK:
-            try:
-                msg = wire.decode_clock(data)
-            except wire.Invalid as exc:
-                for n in self.all:
-                    n.c.bad(exc.reason)
-                return
+            self.nodes[src].handle(item)     # verified and decoded as a lone agent does
+        elif tag in (T_CLOCK, T_LV):
             for n in self.all:
-                n.on_clock(msg)
-        elif tag == T_LV:
-            for n in self.all:
-                n.on_liveliness(src, data)
+                n.handle(item)
 
     def subscribe(self, node: AgentNode, j: int) -> None:
         self.readers.setdefault(j, []).append(node)
@@ -203,7 +193,7 @@ class AgentHost:
             for n in list(run):
                 try:
                     n.publish_lockstep(km)
-                except NonFinite as exc:
+                except (NonFinite, PlantLost) as exc:
                     self._fail(n, exc, status, active, run)
             for n in run:
                 n.complete_lockstep(km)
@@ -216,9 +206,14 @@ class AgentHost:
         return status
 
     def _fail(self, n: AgentNode, exc: Exception, status: dict, *lists) -> None:
+        """A lone agent would exit (4: own state non-finite, PLANT_LOST_EXIT: no measurement):
+        this one leaves the fleet, its tokens going as its process's would; the others go on."""
         print(f"cornet host: agent {n.id}: error: {exc}", file=sys.stderr, flush=True)
-        status[n.id] = 4
+        status[n.id] = 4 if isinstance(exc, NonFinite) else PLANT_LOST_EXIT
+        if isinstance(exc, PlantLost):
+            n.progress(force=True)
         n.tel.flush()
+        n.tel_m.flush()
         self.drop(n)
         self.all.remove(n)
         for lst in lists:
@@ -237,12 +232,12 @@ class AgentHost:
             for n in list(self.all):
                 try:
                     n._execute_realtime(k)
-                except NonFinite as exc:
+                except (NonFinite, PlantLost) as exc:
                     self._fail(n, exc, status)
 
-        def skip(late):
+        def skip(k, late):
             for n in self.all:
-                n._skip_realtime(late)
+                n._skip_realtime(k, late)
                 n.c.overruns += late
 
         def settle():
@@ -254,19 +249,9 @@ class AgentHost:
 
     # ------------------------------------------------------------------ end
     def finish(self, wait: float) -> None:
-        """REPORT of every hosted agent, repeated until the coordinator says stop."""
-        pubs = [(n, n.s.declare_publisher(n.keys.report(n.id)), n._body()) for n in self.all]
-        for n in self.all:
-            n.progress(force=True)
-        deadline = time.monotonic() + wait
-        last = 0.0
-        lead = self.all[0] if self.all else None
-        while lead is not None and not lead.stopped and time.monotonic() < deadline and lead.coordinator_alive:
-            if time.monotonic() - last > 0.2:
-                for n, pub, body in pubs:
-                    pub.put(wire.encode(wire.REPORT, n.id, n.done, body))
-                last = time.monotonic()
-            lead.pump(0.05)
+        """REPORT of every hosted agent, repeated until the coordinator says stop (Node.finish)."""
+        if self.all:
+            self.all[0].finish(wait, peers=self.all[1:])
 
 
 class _Group:
@@ -341,11 +326,16 @@ def main(argv: list[str]) -> int:
         raise ScenarioError("cornet host takes --bundle-dir DIR (one bundle per agent), not --bundle")
     ids = parse_agent_list(args.agents)
     keys = FleetKeys(args.fleet)
-    with open_session(make_config(args)) as session:
+    if getattr(args, "pki", None):
+        raise ScenarioError("cornet host does not take --pki: a secure fleet's certificates and access control "
+                            "are per agent process (docs/security.md); run `cornet agent --id I` for each agent")
+    conf = make_config(args)
+    with open_session(conf) as session:
         host = AgentHost(session, keys, _bundles(session, keys, ids, args.bundle_dir, args.wait), args.run_mode)
         for n in host.all:
             if args.checkpoint_dir:
                 n.ckpt_path = str(Path(args.checkpoint_dir) / f"agent-{n.id}.ckpt")
+            n.coordinator_wait = args.wait
             n.declare_alive()
         try:
             host.wait(args.rejoin, args.wait)
@@ -365,7 +355,9 @@ def main(argv: list[str]) -> int:
                 status = host.run_realtime(K, int(info["stale"]), k0)
         finally:
             for n in host.all:
-                n.tel.flush()
+                n.tel.flush()            # the last rows of telemetry, also after a failure
+                n.tel_m.flush()
+                n.plant.close()
                 if n.log is not None:
                     n.log.close()
         host.finish(float(info.get("linger", 10.0)))

@@ -18,7 +18,9 @@ from pathlib import Path
 import zenoh
 
 from shared import wire
-from shared.bundle import from_bytes
+from shared.bundle import MAX_BUNDLE_BYTES, BundleError, from_bytes
+from shared.reader import read_bytes
+from shared.cli_args import positive_float
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys, parse_alive, parse_edge_token
 from agent.counters import Counters
@@ -26,7 +28,8 @@ from agent.zenoh_io import add_zenoh_args
 
 T_OUT, T_ASSIGN, T_CLOCK, T_LV = range(4)
 PROGRESS_EVERY = 0.02        # s between two unforced PROGRESS messages
-DEFAULT_WAIT = 30.0          # s to wait for the coordinator (bundle, start, rejoin)
+TELEMETRY_CACHE_STEPS = 1 << 14   # steps of telemetry a node keeps for a resumed coordinator
+DEFAULT_WAIT = 30.0          # s to wait for the coordinator (bundle, start, rejoin; and a lost one)
 
 
 class Node:
@@ -52,7 +55,12 @@ class Node:
         self.out_edges: set[tuple[int, int]] = set()   # (dst, switch step) tokens seen
         self.done = -1                                  # last completed step
         self.rejoin_to: int | None = None               # coordinator: "continue at step J"
+        self.horizon: int | None = None                 # realtime: the schedule is announced through here
+        # a lost coordinator is waited for this long before a lockstep node gives up (--wait):
+        # `cornet coordinator --resume` takes the fleet over meanwhile (docs/faults.md)
+        self.coordinator_wait = DEFAULT_WAIT
         self._last_progress = 0.0
+        self.verifier = None        # secure fleet: ASSIGN and CLOCK verified (shared/signing.py)
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
         q = self.inbox
         # subscribers first, liveliness token last: whoever sees the token knows these
@@ -65,7 +73,7 @@ class Node:
         ]
         self.pub_out = session.declare_publisher(keys.out(node_id), congestion_control=cc,
                                                  express=not self.lockstep)
-        self.pub_tel = session.declare_publisher(keys.telemetry(node_id), congestion_control=cc)
+        self.pub_tel = telemetry_publisher(session, keys.telemetry(node_id), cc)
         self.pub_progress = session.declare_publisher(keys.progress(node_id))
 
     def declare_alive(self) -> None:
@@ -78,13 +86,22 @@ class Node:
             self.on_out(src, data)
         elif tag == T_CLOCK:
             try:
-                self.on_clock(wire.decode_clock(data))
+                self.on_clock(wire.decode_clock(self._verified(self.keys.clock, data)))
             except wire.Invalid as exc:
                 self.c.bad(exc.reason)
         elif tag == T_LV:
             self.on_liveliness(src, data)
         elif tag == T_ASSIGN:
+            try:
+                data = self._verified(self.keys.assign(self.id), data)
+            except wire.Invalid as exc:
+                self.c.bad(exc.reason)
+                return
             self.on_assign(data)
+
+    def _verified(self, key: str, data: bytes) -> bytes:
+        """The inner message of a signed control message (secure fleet); else `data`."""
+        return data if self.verifier is None else self.verifier.open(key, data)
 
     def on_clock(self, msg: wire.Clock) -> None:
         cmd, val = msg.cmd, msg.arg
@@ -96,6 +113,9 @@ class Node:
             self.started = True
         elif cmd == "stop":
             self.stopped = True
+        elif cmd == "horizon":
+            if self.horizon is None or msg.step > self.horizon:
+                self.horizon = msg.step
         elif cmd == "rejoin" and isinstance(val, dict):
             n, J = val.get("agent"), val.get("step")
             if type(n) is not int or type(J) is not int:
@@ -168,11 +188,27 @@ class Node:
         """A restarted node: wait for the coordinator's "rejoin" (step J and the start info)."""
         self._wait_until(lambda: self.rejoin_to is not None, wait, "rejoin")
 
+    def wait_routes(self, wait: float) -> bool:
+        """A restarted node, before its rejoin step: wait (at most `wait` s) until its output
+        has a route to a subscriber (Zenoh matching status). Its edge tokens may have been
+        seen through another peer's liveliness history before the receivers' links to the
+        new process are up; a sample published then is lost, and a lockstep receiver would
+        wait it out and count the edge absent. True once matched."""
+        deadline = time.monotonic() + wait
+        while not self.pub_out.matching_status.matching:
+            if time.monotonic() > deadline:
+                return False
+            self.pump(0.01)
+            self.progress()
+        return True
+
     def wait_start(self, wait: float) -> None:
         self._wait_until(lambda: self.started, wait, "start")
 
     def wait_grant(self, k: int, timeout: float, peers=()) -> bool:
-        """Lockstep: block until the coordinator grants step k. False on stop / lost coordinator.
+        """Lockstep: block until the coordinator grants step k. False on stop, after `timeout`
+        s without a grant from a coordinator that is alive, or after `coordinator_wait` s
+        (--wait) without one: a lost coordinator may be resumed (docs/faults.md).
         `peers`: the other agents of a host (one inbox), whose progress is reported meanwhile."""
         t_last = time.monotonic()
         self.progress(force=True)
@@ -193,26 +229,58 @@ class Node:
             now = time.monotonic()
             if self.grant != g:
                 t_last = now
-            elif now - t_last > timeout:
+            elif now - t_last > (timeout if self.coordinator_alive else max(timeout, self.coordinator_wait)):
                 return False
         return True
 
-    def finish(self, wait: float) -> None:
-        body = self._body()
-        self.progress(force=True)
-        pub = self.s.declare_publisher(self.keys.report(self.id))
-        deadline = time.monotonic() + wait
-        last = 0.0
-        while not self.stopped and time.monotonic() < deadline and self.coordinator_alive:
-            if time.monotonic() - last > 0.2:     # repeated until the coordinator says stop
-                pub.put(wire.encode(wire.REPORT, self.id, self.done, body))
-                last = time.monotonic()
+    def finish(self, wait: float, peers=()) -> None:
+        """Report (REPORT, repeated) until the coordinator says stop, for at most `wait` s
+        while it is alive; while it is gone, for up to `coordinator_wait` s (a resumed
+        coordinator still needs the report). `peers`: the other agents of a host, reported alongside."""
+        reports = []
+        for n in (self, *peers):
+            n.progress(force=True)
+            reports.append((n, n.s.declare_publisher(n.keys.report(n.id)), n._body()))
+        now = time.monotonic()
+        deadline, gone_since, last = now + wait, None, 0.0
+        while not self.stopped:
+            now = time.monotonic()
+            if self.coordinator_alive:
+                gone_since = None
+                if now > deadline:
+                    break
+            else:
+                gone_since = gone_since or now
+                if now - gone_since > self.coordinator_wait:
+                    break
+            if now - last > 0.2:     # repeated until the coordinator says stop
+                for n, pub, body in reports:
+                    pub.put(wire.encode(wire.REPORT, n.id, n.done, body))
+                last = now
             self.pump(0.05)
 
     def realtime_clock(self):
         """(t0 on time.monotonic(), dt) from the start message (wall epoch, NTP across hosts)."""
         t0_wall = float(self.start_info["t0"])
         return time.monotonic() + (t0_wall - time.time()), float(self.start_info["dt"])
+
+
+def telemetry_publisher(session: zenoh.Session, key: str, cc):
+    """The telemetry publisher: a Zenoh advanced publisher whose cache keeps the last
+    TELEMETRY_CACHE_STEPS steps of batches, so that a coordinator started with --resume
+    (whose advanced subscriber asks for history) gets what was sent while no coordinator
+    listened (docs/faults.md). Needs timestamping (agent.zenoh_io.make_config turns it on);
+    a session configured without it gets a plain publisher, and says so."""
+    import zenoh.ext as zext
+    n = -(-TELEMETRY_CACHE_STEPS // wire.TELEMETRY_BATCH)
+    try:
+        return zext.declare_advanced_publisher(session, key, congestion_control=cc,
+                                               cache=zext.CacheConfig(max_samples=n), publisher_detection=True)
+    except zenoh.ZError as exc:
+        import sys
+        print(f"cornet: telemetry without a cache ({exc}); a resumed coordinator misses what it did not hear",
+              file=sys.stderr)
+        return session.declare_publisher(key, congestion_control=cc)
 
 
 # --------------------------------------------------------------------------- bundles
@@ -225,7 +293,7 @@ def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float
             if reply.ok is not None:
                 try:
                     return from_bytes(reply.ok.payload.to_bytes())
-                except Exception as exc:
+                except BundleError as exc:
                     raise ScenarioError(f"bundle from {keys.bundle(node)} does not decode: {exc}") from None
         if time.monotonic() > deadline:
             if missing_ok:
@@ -236,11 +304,11 @@ def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float
 
 
 def load_bundle_file(path: str):
+    """A bundle file (outside data: size, then shapes and values checked by from_bytes)."""
+    data = read_bytes(path, "bundle file", MAX_BUNDLE_BYTES)
     try:
-        return from_bytes(Path(path).read_bytes())
-    except FileNotFoundError:
-        raise ScenarioError(f"bundle file not found: {path}") from None
-    except Exception as exc:
+        return from_bytes(data)
+    except BundleError as exc:
         raise ScenarioError(f"bundle file {path} does not decode: {exc}") from None
 
 
@@ -248,5 +316,5 @@ def add_node_args(p: argparse.ArgumentParser) -> None:
     add_zenoh_args(p)
     p.add_argument("--bundle", metavar="FILE", help="bundle file (cornet design --bundle DIR); "
                    "default: ask the coordinator's queryable cornet/<fleet>/bundle/...")
-    p.add_argument("--wait", type=float, default=DEFAULT_WAIT,
+    p.add_argument("--wait", type=positive_float, default=DEFAULT_WAIT,
                    help=f"seconds to wait for the coordinator (default {DEFAULT_WAIT:g})")

@@ -4,7 +4,8 @@
     -m/--mode peer|client|router   -e/--connect ENDPOINT   -l/--listen ENDPOINT
     -c/--config FILE (JSON5; else $ZENOH_CONFIG)   --no-multicast-scouting   --cfg KEY:VALUE
 
-plus cornet's own `--fleet NAME` and `--run-mode lockstep|realtime`. Imports zenoh and the
+plus cornet's own `--fleet NAME`, `--run-mode lockstep|realtime` and `--pki DIR` (a
+secure fleet, agent/secure_io.py). Imports zenoh and the
 standard library only.
 """
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 
 import zenoh
 
@@ -38,15 +40,55 @@ def add_zenoh_args(p: argparse.ArgumentParser) -> None:
     c.add_argument("--fleet", default="default", help="fleet name: the key root is cornet/<fleet>")
     c.add_argument("--run-mode", choices=RUN_MODES, default="lockstep",
                    help="lockstep (deterministic, waits for neighbours) or realtime (wall clock)")
+    c.add_argument("--pki", metavar="DIR", help="secure fleet: DIR holds ca.crt, this node's certificate and key, "
+                   "and coordinator.crt (docs/security.md); the config must carry the node's access control")
+
+
+_RUST_AT = re.compile(r"\s+at /\S+\.rs:\d+\.?")
+_MSG = re.compile(r'msg: "((?:[^"\\]|\\.)*)"')
+_LOC = re.compile(r"line: (\d+), column: (\d+)")
+_PEST = re.compile(r"-->\s*(\d+):(\d+).*?=\s*(.+)$", re.S)
+MAX_CONFIG_BYTES = 1024 * 1024
+
+
+def zenoh_error_text(exc: BaseException) -> str:
+    """A Zenoh error as one short line: the message and its line/column, without the Rust
+    build paths (``at /root/.cargo/...rs:1484``) and debug wrappers (``Json5Err(Message {``)."""
+    raw = _RUST_AT.sub("", str(exc))
+    m = _MSG.search(raw)
+    loc = _LOC.search(raw)
+    if m:
+        text = m.group(1).encode().decode("unicode_escape", errors="replace")
+        text = _RUST_AT.sub("", text)
+    else:
+        text = raw
+    pest = _PEST.search(text)
+    if pest:                      # the JSON5 parser's picture of the error: keep where and what
+        text = f"line {pest.group(1)}, column {pest.group(2)}: {pest.group(3).strip()}"
+        loc = None
+    text = re.sub(r'^Str\("(.*)"\)$', r"\1", text.strip())
+    text = " ".join(text.split())
+    if loc and not text.startswith("line "):
+        text = f"line {loc.group(1)}, column {loc.group(2)}: {text}"
+    return text[:300] or type(exc).__name__
+
+
+def _config_from_file(path: str) -> zenoh.Config:
+    """The JSON5 file, checked as outside data: readable, bounded, UTF-8; a Zenoh error in it
+    as one short line naming the file."""
+    from shared.reader import decode_utf8, read_bytes
+    data = read_bytes(path, "zenoh config", MAX_CONFIG_BYTES)
+    decode_utf8(data, f"zenoh config {path}")
+    try:
+        return zenoh.Config.from_file(path)
+    except zenoh.ZError as exc:
+        raise ScenarioError(f"zenoh config {path}: {zenoh_error_text(exc)}") from None
 
 
 def make_config(args: argparse.Namespace) -> zenoh.Config:
     """Build the session config: file first, then flags, then --cfg (last word wins)."""
     path = args.config or os.environ.get("ZENOH_CONFIG")
-    try:
-        conf = zenoh.Config.from_file(path) if path else zenoh.Config()
-    except Exception as exc:
-        raise ScenarioError(f"cannot load zenoh config {path}: {exc}") from None
+    conf = _config_from_file(path) if path else zenoh.Config()
     try:
         if args.mode is not None or conf.get_json("mode") in ("null", ""):
             args.mode = args.mode or "peer"
@@ -70,7 +112,7 @@ def make_config(args: argparse.Namespace) -> zenoh.Config:
         if conf.get_json("connect/retry") == "null":
             conf.insert_json5("connect/retry", "{period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2}")
     except zenoh.ZError as exc:
-        raise ScenarioError(f"invalid zenoh option: {exc}") from None
+        raise ScenarioError(f"invalid zenoh option (-m/-e/-l): {zenoh_error_text(exc)}") from None
     for item in args.cfg:
         key, sep, value = item.partition(":")
         if not sep or not key:
@@ -78,7 +120,16 @@ def make_config(args: argparse.Namespace) -> zenoh.Config:
         try:
             conf.insert_json5(key, value)
         except zenoh.ZError as exc:
-            raise ScenarioError(f"--cfg {item!r}: {exc}") from None
+            raise ScenarioError(f"--cfg {item!r}: {zenoh_error_text(exc)}") from None
+    return with_timestamping(conf)
+
+
+def with_timestamping(conf: zenoh.Config) -> zenoh.Config:
+    """Timestamps on this session's samples (Zenoh's `timestamping/enabled`), unless the
+    config says otherwise: what an advanced publisher's cache needs (the telemetry of a
+    node, fetched again by a resumed coordinator, docs/faults.md)."""
+    if isinstance(json.loads(conf.get_json("timestamping/enabled") or "null"), (dict, type(None))):
+        conf.insert_json5("timestamping/enabled", "true")
     return conf
 
 

@@ -8,6 +8,8 @@ has reported (i, s), or i itself is not alive (`first_unconfirmed`, docs/runtime
 """
 from __future__ import annotations
 
+from coordinator.resume import resume_assignments
+
 Assignment = tuple[int, int, str, tuple]       # (first step s, agent i, graph, ((j, a_ij), ...))
 
 
@@ -46,6 +48,15 @@ class Announcements:
                 first = s
         return first
 
+    def replan(self, plan: dict) -> None:
+        """A new plan (a live switch): what is announced stays; every assignment of the new
+        plan after the last announced step is announced from then on. The caller chose the
+        switch step after every announced one, so the two plans agree up to it."""
+        self.plan = plan
+        last = max((a[0] for a in self.announced), default=-1)
+        rest = sorted((s, i, g, nb) for i in plan for (s, g, nb) in plan[i] if s > last)
+        self.todo = self.todo[:self.next_todo] + rest
+
     def give_up(self, s: int) -> None:
         """Realtime: switch step s was reached unconfirmed: count it as confirmed and go on."""
         for a in self.announced:
@@ -69,3 +80,15 @@ class Announcements:
                     if ii == n and s > J:
                         self.send(n, s, gg, nbb)
         self.confirmed -= {(s, i) for (s, i, g, nb) in self.announced if s > J and any(j == n for j, _ in nb)}
+
+    def resume(self, next_m: dict) -> int:
+        """A coordinator taking over a running fleet (`cornet coordinator --resume`): each
+        agent gets the assignment in force at the step of its next advance again, counted
+        confirmed (the fleet is past it), and everything after it is announced ahead as
+        usual (coordinator/resume.py). Returns how many were announced again."""
+        in_force, todo = resume_assignments(self.plan, next_m)
+        for s, i, g, nb in in_force:
+            self._announce(s, i, g, nb)
+            self.confirmed.add((s, i))
+        self.todo, self.next_todo = todo, 0
+        return len(in_force)

@@ -27,6 +27,9 @@ from __future__ import annotations
 import argparse
 import atexit
 import contextlib
+import heapq
+import math
+import os
 import signal
 import socket
 import sys
@@ -38,6 +41,8 @@ from typing import Iterator
 import numpy as np
 
 from shared.errors import ScenarioError
+from shared.names import run_id as make_run_id
+from shared.names import safe_name
 from agent.rerun_log import APPLICATION_ID, DEFAULT_CONNECT_URL, DEFAULT_GRPC_PORT, _rerun, _time_columns
 from agent.plant import tracking_error_rows
 
@@ -52,13 +57,15 @@ def entity_paths(agent_id: int) -> dict[str, str]:
     """The entities one agent's telemetry goes to (see docs/rerun.md)."""
     base = f"agents/{agent_id}"
     return {"y": f"{base}/y", "yhat": f"{base}/yhat", "e": f"{base}/e", "u": f"{base}/u",
+            "residual": f"{base}/residual",
             "estimate_error": f"{base}/estimate_error",
             "estimate_error_components": f"{base}/estimate_error/components"}
 
 
-def default_blueprint(agent_ids: list[int]):
+def default_blueprint(agent_ids: list[int], bodies: bool = False):
     """Time series per quantity (y, e, u, estimate_error), the topology graph, the event
-    log, and the time panel on `step`."""
+    log, and the time panel on `step`; with `bodies`, a 3D view of the MuJoCo bodies
+    (coordinator/bodies3d.py) beside the plots."""
     _, rrb = _rerun()
     paths = [entity_paths(i) for i in agent_ids]
     y = rrb.TimeSeriesView(name="y: outputs y_d,i and reference y_d0",
@@ -67,14 +74,19 @@ def default_blueprint(agent_ids: list[int]):
     u = rrb.TimeSeriesView(name="u: control inputs", contents=[p["u"] for p in paths])
     est = rrb.TimeSeriesView(name="estimate error |W[x;w;x0] - E z|",
                              contents=[p["estimate_error"] for p in paths])
+    res = rrb.TimeSeriesView(name="r: residuals y_d,i - yhat_i (measured)", contents=[p["residual"] for p in paths])
     graph = rrb.GraphView(name="topology", origin="topology")
     # the recorder's events, and those agents log themselves (AgentSideLogger.text)
     log = rrb.TextLogView(name="events", origin="/",
                           contents=["events"] + [f"agents/{i}/agent/events" for i in agent_ids])
+    side = [graph, log]
+    if bodies:
+        from .bodies3d import ROOT
+        side.insert(0, rrb.Spatial3DView(name="bodies (MuJoCo)", origin=ROOT))
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Grid(y, e, u, est),
-            rrb.Vertical(graph, log, row_shares=[1, 1]),
+            rrb.Grid(y, e, u, est, res),
+            rrb.Vertical(*side, row_shares=[1] * len(side)),
             column_shares=[3, 1],
         ),
         # "following": the cursor stays on the newest step, live and when a file is opened
@@ -106,6 +118,63 @@ class _AgentBuffer:
         self.count = 0
         self.late_k = np.zeros(0, np.int64)
         self.late = np.zeros((0, off))
+        self.no_x, self.no_w = np.full(b.n, np.nan), np.full(b.q, np.nan)   # no ground truth
+        self.said_no_truth = False
+
+
+class _Fanout:
+    """The RecordingStream calls the recorder makes, sent to each of several streams (the
+    rotated file's and the live sinks')."""
+
+    def __init__(self, streams: list):
+        self.streams = list(streams)
+
+    def __getattr__(self, name):
+        def call(*args, **kw):
+            for st in self.streams:
+                getattr(st, name)(*args, **kw)
+        return call
+
+
+class _Rotation:
+    """When the recorder's .rrd file is due to be replaced by the next one: by size (the
+    file's size on disk, checked after each batch) or by the run's time (the first sample
+    of a step k with k * dt at or past the next multiple of `seconds`)."""
+
+    def __init__(self, rrd: str, max_bytes: int | None, seconds: float | None, dt: float):
+        self.rrd = str(rrd)
+        self.max_bytes, self.seconds, self.dt = max_bytes, seconds, dt
+        self.index = 0
+        self.k_next = self._boundary(0) if seconds else None
+        self.on = bool(max_bytes or seconds)
+
+    def _boundary(self, k: int) -> int:
+        """First step of the time slot after the one step k is in."""
+        slot = int((k * self.dt + 1e-9 * self.seconds) // self.seconds) + 1
+        return int(math.ceil(slot * self.seconds / self.dt - 1e-9))
+
+    def path(self) -> str:
+        if not self.on:
+            return self.rrd
+        stem, ext = os.path.splitext(self.rrd)
+        return f"{stem}-{self.index:04d}{ext or '.rrd'}"
+
+    def due_by_time(self, k: int) -> bool:
+        return self.k_next is not None and k >= self.k_next
+
+    def due_by_size(self, current: str) -> bool:
+        if not self.max_bytes:
+            return False
+        try:
+            return os.path.getsize(current) >= self.max_bytes
+        except OSError:
+            return False
+
+    def advance(self, k: int) -> None:
+        """The next file starts at step k."""
+        self.index += 1
+        if self.seconds:
+            self.k_next = self._boundary(k)
 
 
 class FleetRecorder:
@@ -138,6 +207,16 @@ class FleetRecorder:
         samples per agent may wait for their leader sample; past it the oldest waiting sample
         is dropped (its e is not recorded) and counted in `dropped`. Default 4 * batch_steps,
         at least 2000.
+    record_every
+        Decimation: only samples of steps k with k % record_every == 0 are recorded
+        (keyword only). Topology and events are always recorded, at their own steps.
+    rotate_bytes, rotate_seconds
+        Rotation of the .rrd file (keyword only): a new file once the current one has reached
+        `rotate_bytes`, or once the run's time (k * dt) has passed the next multiple of
+        `rotate_seconds`, checked at every batch sent. Files are named ``<stem>-0000.rrd``,
+        ``<stem>-0001.rrd``, ... (`files`), each a complete recording of its own (footer,
+        blueprint, entity names, the topology in force) with the same recording id, so that
+        ``rerun run-*.rrd`` shows the whole run as one. Live sinks are not rotated.
 
     Notes
     -----
@@ -148,64 +227,145 @@ class FleetRecorder:
 
     def __init__(self, fleet, run_id: str, rrd: str | None = None, connect: str | None = None,
                  serve: bool = False, batch_steps: int = 500, *, serve_port: int = DEFAULT_GRPC_PORT,
-                 max_pending_steps: int | None = None):
+                 max_pending_steps: int | None = None, record_every: int = 1,
+                 rotate_bytes: int | None = None, rotate_seconds: float | None = None):
         if not (rrd or connect or serve):
             raise ScenarioError("recorder: no sink; give at least one of --rrd FILE, --connect URL, --serve")
-        if isinstance(batch_steps, bool) or not isinstance(batch_steps, int) or batch_steps < 1:
-            raise ScenarioError(f"recorder: batch_steps = {batch_steps!r} must be a positive integer")
-        if connect is not None and not connect.startswith(("rerun://", "rerun+http://", "rerun+https://")):
-            raise ScenarioError(f"recorder: --connect {connect!r} is not a Rerun URL like {DEFAULT_CONNECT_URL}")
+        check_recording_options(batch_steps=batch_steps, record_every=record_every, rotate_bytes=rotate_bytes,
+                                rotate_seconds=rotate_seconds, serve_port=serve_port, connect=connect)
         rr, _ = _rerun()
         self._rr = rr
-        self.run_id = str(run_id)
+        self.run_id = safe_name(str(run_id))          # the recording id never carries '/', NUL, ...
         self.dt = float(fleet.scenario.dt)
         self.agent_ids = [int(i) for i in fleet.scenario.agent_ids]
         self.batch_steps = batch_steps
         self.max_pending = int(max_pending_steps or max(4 * batch_steps, 2000))
         self.C0 = np.asarray(fleet.leader.C0, float)
         self._agents = {i: _AgentBuffer(fleet.agents[i], batch_steps) for i in self.agent_ids}
+        from .bodies3d import MujocoBodies
+        self._bodies = MujocoBodies({i: fleet.agents[i] for i in self.agent_ids})
         self._l_k = np.zeros(batch_steps, np.int64)
         self._l_x0 = np.zeros((batch_steps, self.C0.shape[1]))
         self._nl = 0
         self._x0: dict[int, np.ndarray] = {}      # the last max_pending leader states, by step
+        from shared.exosystem import LeaderTrajectory
+        self._leader_model = LeaderTrajectory(fleet.leader.A0d, fleet.leader.x_init)
+        self.leader_computed = 0                  # leader states taken from the model (telemetry missing)
         self.dropped = 0
         self.samples = 0                          # agent + leader samples accepted
         self._lock = threading.Lock()
         self._closed = False
         self.serve_url: str | None = None
-
-        rec = rr.RecordingStream(APPLICATION_ID, recording_id=self.run_id)
-        # only the `step` and `sim_time` timelines; no wall-clock log_time/log_tick columns
-        rec.set_log_tick_enabled(False)
-        rec.set_log_time_enabled(False)
-        sinks = []
+        self.record_every = record_every
+        self._name = f"{fleet.scenario.name} ({self.run_id})"
+        self._blueprint = default_blueprint(self.agent_ids, bodies=bool(self._bodies))
+        self._last_topology: tuple | None = None   # rotation: the topology in force, re-logged in a new file
+        self._topo_pending: list = []             # rotation: (k, seq, graph, edges) not yet reached by the data
+        self._topo_seq = 0
+        self._max_k = -1
+        self.files: list[str] = []                # the .rrd files written (several when rotated)
+        self._rotation = _Rotation(rrd, rotate_bytes, rotate_seconds, self.dt) if rrd else None
+        self._file: object | None = None          # the RecordingStream of the file sink
+        streams = []
         if rrd:
-            sinks.append(rr.FileSink(str(rrd)))
+            self._file = self._open_file(self._rotation.path())
+            streams.append(self._file)
+        sinks = []
         if connect:
             sinks.append(rr.GrpcSink(connect))
         if serve:
             server = rr.GrpcServerSink(port=int(serve_port))
             sinks.append(server)
             self.serve_url = server.uri
-        rec.set_sinks(*sinks, default_blueprint=default_blueprint(self.agent_ids))
+        if sinks:
+            live = self._new_stream()
+            live.set_sinks(*sinks, default_blueprint=self._blueprint)
+            live.send_recording_name(self._name)
+            streams.append(live)
         if self.serve_url:
             host = socket.gethostname()
             print(f"cornet recorder: serving run {self.run_id} at {self.serve_url}; open it with "
                   f"`rerun {self.serve_url.replace('0.0.0.0', host)}`", file=sys.stderr, flush=True)
-        self._rec = rec
-        rec.send_recording_name(f"{fleet.scenario.name} ({self.run_id})")
+        self._rec = _Fanout(streams)
+        self._streams = streams
         self._log_static_names()
+        self._bodies.log_static(self._rec, self._rr)
         atexit.register(self.close)
+
+    # ------------------------------------------------------------------ streams and rotation
+    def _new_stream(self):
+        rec = self._rr.RecordingStream(APPLICATION_ID, recording_id=self.run_id)
+        # only the `step` and `sim_time` timelines; no wall-clock log_time/log_tick columns
+        rec.set_log_tick_enabled(False)
+        rec.set_log_time_enabled(False)
+        return rec
+
+    def _open_file(self, path: str):
+        rec = self._new_stream()
+        try:
+            rec.set_sinks(self._rr.FileSink(path), default_blueprint=self._blueprint)
+        except RuntimeError as exc:               # rerun: "Failed to create file: ..."
+            raise ScenarioError(f"--rrd {path}: {' '.join(str(exc).split())}") from None
+        rec.send_recording_name(self._name)
+        self.files.append(path)
+        return rec
+
+    def _rotate_by_time(self, k: int) -> None:
+        """Before a sample of step k is buffered (lock held): when k starts a new time slot,
+        send what is buffered to the current file and start the next one at step k."""
+        self._send_buffers(self._rr, self.dt)
+        self._rotate(k)
+
+    def _rotate_by_size(self, last_k: int) -> None:
+        """After a batch (lock held): the next file when the current one has its size."""
+        rot = self._rotation
+        if rot is None or not rot.max_bytes:
+            return
+        self._file.flush()                        # the size on disk, not what is still queued
+        if rot.due_by_size(self.files[-1]):
+            self._rotate(last_k + 1)
+
+    def _rotate(self, k: int) -> None:
+        """Finish the current .rrd and start the next, from step k. The new file gets the
+        static entity names and the topology in force, so that it is complete on its own."""
+        rot = self._rotation
+        old = self._file
+        old.flush()
+        old.disconnect()                          # footer: the finished file verifies on its own
+        rot.advance(k)
+        new = self._open_file(rot.path())
+        self._streams[self._streams.index(old)] = new
+        self._file = new
+        self._rec = _Fanout(self._streams)
+        self._log_static_names(only=new)
+        self._bodies.log_static(new, self._rr)
+        if self._last_topology is not None:
+            k, graph, edges = self._last_topology
+            self._log_topology(k, graph, edges, to=new, note=" (in force when this file starts)")
 
     # ------------------------------------------------------------------ samples
     def add_agent_sample(self, agent_id: int, k: int, x, w, u, z, y_s, y_d, yhat) -> None:
         """Ground truth (x, w) and the agent's own values (u, z, y_s, y_d, yhat) of step k.
-        y_s is not recorded (the agent's measurement; its information is in x and w)."""
+        y_s is not recorded (the agent's measurement; its information is in x and w).
+        x = w = None: the plant reports no ground truth (a hardware adapter): y, yhat, u and
+        the residual are recorded, e_i and the estimate error are not (an event says so once)."""
+        if k % self.record_every:
+            return                                # decimated: only every record_every-th step
         with self._guard():
             if self._closed:
                 return
+            self._seen(k)
             a = self._agents[agent_id]
             i = a.count
+            if x is None:
+                x, w = a.no_x, a.no_w
+                if not a.said_no_truth:
+                    a.said_no_truth = True
+                    self._at(k)
+                    self._rec.log("events", self._rr.TextLog(
+                        f"k={k}: agent {agent_id}: its plant reports no ground truth; e_{agent_id} and its "
+                        f"estimate error are not available (measured y, yhat, u and residual are recorded)",
+                        level="WARN"))
             try:
                 np.concatenate((x, w, u, z, y_d, yhat), out=a.rows[i])
             except ValueError:
@@ -220,9 +380,12 @@ class FleetRecorder:
 
     def add_leader_sample(self, k: int, x0) -> None:
         """The group exosystem state x0 of step k (ground truth; leader/y = C0 x0)."""
+        if k % self.record_every:
+            return
         with self._guard():
             if self._closed:
                 return
+            self._seen(k)
             i = self._nl
             row = self._l_x0[i]
             row[:] = x0
@@ -241,6 +404,39 @@ class FleetRecorder:
         """The communication graph from step k on: (parent, child, weight), node 0 = leader.
         Logged as GraphNodes + directed GraphEdges under `topology`, and as a text entry
         (with the weights) under `events`; call it at every switch and every link fault."""
+        with self._guard():
+            if self._closed:
+                return
+            if self._rotation is not None and self._rotation.on:
+                # rotated files: each switch goes into the file whose steps it falls in,
+                # logged once the data reach it (the coordinator announces them all ahead)
+                heapq.heappush(self._topo_pending, (int(k), self._topo_seq, graph, list(edges)))
+                self._topo_seq += 1
+                self._release_topologies(self._max_k)
+            else:
+                self._log_topology(k, graph, edges, to=self._rec)
+
+    def _release_topologies(self, upto: int) -> None:
+        """Log the pending topologies of steps <= upto (lock held; rotation only)."""
+        pend = self._topo_pending
+        while pend and pend[0][0] <= upto:
+            k, _, graph, edges = heapq.heappop(pend)
+            self._last_topology = (k, graph, edges)
+            self._log_topology(k, graph, edges, to=self._rec)
+
+    def _seen(self, k: int) -> None:
+        """A sample of step k is about to be buffered (lock held): rotate by time if k starts
+        a new slot, and release the topologies the data have reached."""
+        if self._rotation is None or not self._rotation.on:
+            return
+        if self._rotation.due_by_time(k):
+            self._release_topologies(k - 1)
+            self._rotate_by_time(k)
+        if k > self._max_k:
+            self._max_k = k
+            self._release_topologies(k)
+
+    def _log_topology(self, k: int, graph: str, edges, to, note: str = "") -> None:
         rr = self._rr
         nodes = [0] + self.agent_ids
         nodes += sorted({v for e in edges for v in e[:2]} - set(nodes))
@@ -249,13 +445,11 @@ class FleetRecorder:
         ang = np.pi + 2 * np.pi * np.arange(len(nodes)) / len(nodes)
         pos = np.stack([120 * np.cos(ang), -120 * np.sin(ang)], axis=1)
         desc = ", ".join(f"{p}->{c}" + ("" if float(wt) == 1.0 else f" ({float(wt):g})") for p, c, wt in edges)
-        with self._guard():
-            if self._closed:
-                return
-            self._at(k)
-            self._rec.log("topology", rr.GraphNodes([str(v) for v in nodes], labels=labels, positions=pos),
-                          rr.GraphEdges([(str(p), str(c)) for p, c, _ in edges], graph_type="directed"))
-            self._rec.log("events", rr.TextLog(f"k={k}: topology {graph}: {desc or 'no edges'}", level="INFO"))
+        to.set_time("step", sequence=int(k))
+        to.set_time("sim_time", duration=np.timedelta64(int(round(k * self.dt * 1e9)), "ns"))
+        to.log("topology", rr.GraphNodes([str(v) for v in nodes], labels=labels, positions=pos),
+               rr.GraphEdges([(str(p), str(c)) for p, c, _ in edges], graph_type="directed"))
+        to.log("events", rr.TextLog(f"k={k}: topology {graph}: {desc or 'no edges'}{note}", level="INFO"))
 
     def event(self, k: int, text: str, level: str = "INFO") -> None:
         """A text entry under `events` at step k (switches, faults, detections)."""
@@ -273,8 +467,8 @@ class FleetRecorder:
         self._rec.set_time("sim_time", duration=np.timedelta64(int(round(k * self.dt * 1e9)), "ns"))
 
     # ------------------------------------------------------------------ output
-    def _log_static_names(self) -> None:
-        rr, rec = self._rr, self._rec
+    def _log_static_names(self, only=None) -> None:
+        rr, rec = self._rr, (only if only is not None else self._rec)
         rec.log("leader/y", rr.SeriesLines(names=_names("y_d0", self.C0.shape[0])), static=True)
         for i, a in self._agents.items():
             p = a.paths
@@ -282,6 +476,7 @@ class FleetRecorder:
             rec.log(p["yhat"], rr.SeriesLines(names=_names(f"yhat_{i}", a.sizes["yhat"])), static=True)
             rec.log(p["e"], rr.SeriesLines(names=_names(f"e_{i}", a.Ds.shape[0])), static=True)
             rec.log(p["u"], rr.SeriesLines(names=_names(f"u_{i}", a.sizes["u"])), static=True)
+            rec.log(p["residual"], rr.SeriesLines(names=_names(f"r_{i}", a.sizes["y_d"])), static=True)
             rec.log(p["estimate_error"], rr.SeriesLines(names=[f"agent {i}"]), static=True)
             rec.log(p["estimate_error_components"],
                     rr.SeriesLines(names=_names(f"xbar_{i}-xbarhat_{i}", a.W.shape[0])), static=True)
@@ -291,15 +486,25 @@ class FleetRecorder:
             return
         self._rec.send_columns(path, indexes=times, columns=self._rr.Scalars.columns(scalars=values))
 
-    def _send(self) -> None:
+    def _send(self, rotate: bool = True) -> None:
         """Send every buffer as columns and empty them (lock held). Arrays handed to rerun
         are fresh copies: pyarrow may wrap numpy memory without copying it."""
         rr, dt = self._rr, self.dt
+        ks = [int(a.ks[:a.count].max()) for a in self._agents.values() if a.count]
+        if self._nl:
+            ks.append(int(self._l_k[:self._nl].max()))
+        last_k = max(ks, default=-1)
+        self._send_buffers(rr, dt)
+        if rotate and last_k >= 0:
+            self._rotate_by_size(last_k)
+
+    def _send_buffers(self, rr, dt) -> None:
         if self._nl:
             ks = self._l_k[:self._nl].copy()
             self._columns("leader/y", _time_columns(rr, ks, dt), self._l_x0[:self._nl] @ self.C0.T)
             self._nl = 0
         x0d = self._x0
+        self._fill_leader_gaps(final=False)
         for a in self._agents.values():
             c, sl = a.count, a.sl
             if c:
@@ -308,6 +513,12 @@ class FleetRecorder:
                 t = _time_columns(rr, ks, dt)
                 for name, ent in (("y_d", "y"), ("yhat", "yhat"), ("u", "u")):
                     self._columns(a.paths[ent], t, rows[:, sl[name]].copy())
+                self._columns(a.paths["residual"], t, rows[:, sl["y_d"]] - rows[:, sl["yhat"]])
+                truth = np.isfinite(rows[:, sl["x"]]).all(axis=1)
+                if a.said_no_truth and not truth.all():      # e_i needs ground truth: drop those rows
+                    ks, rows = ks[truth], rows[truth]
+                    t = _time_columns(rr, ks, dt)
+                self._bodies.send(self._rec, rr, a.id, t, rows[:, sl["x"]])
                 if len(a.late_k):
                     ks, rows = np.concatenate([a.late_k, ks]), np.concatenate([a.late, rows])
             elif len(a.late_k):
@@ -333,6 +544,31 @@ class FleetRecorder:
                 a.late_k, a.late = a.late_k[extra:], a.late[extra:]
                 self.dropped += extra
 
+    def _fill_leader_gaps(self, final: bool) -> int:
+        """The leader's ground truth where its telemetry is missing (lock held): x0[k] from
+        its model and x0(0) (shared.exosystem, bit-identical to the leader process) for the
+        agent rows still waiting for a leader sample - every such row at close (`final`),
+        else the oldest beyond half the pending bound (the leader is down or its samples
+        lost; rows past the bound used to be dropped). Logged as leader samples (leader/y)
+        and joined by the send that follows. Returns how many steps were filled."""
+        ks = set()
+        for a in self._agents.values():
+            lk = a.late_k
+            if final:
+                ks.update(lk.tolist())
+            elif len(lk) > self.max_pending // 2:
+                ks.update(np.sort(lk)[:len(lk) - self.max_pending // 2].tolist())
+        ks = sorted(k for k in ks if k not in self._x0)
+        if not ks:
+            return 0
+        x0s = self._leader_model.states(ks)
+        for k, x0 in zip(ks, x0s):
+            self._x0[k] = x0
+        karr = np.asarray(ks, np.int64)
+        self._columns("leader/y", _time_columns(self._rr, karr, self.dt), x0s @ self.C0.T)
+        self.leader_computed += len(ks)
+        return len(ks)
+
     def flush(self) -> None:
         """Send what is buffered and wait until the sinks have it."""
         with self._guard():
@@ -350,7 +586,14 @@ class FleetRecorder:
                 return
             self._closed = True
             try:
-                self._send()
+                self._send(rotate=False)          # no new (empty) file at the end
+                self._fill_leader_gaps(final=True)      # the leader's ground truth is known exactly
+                self._send(rotate=False)
+                self._release_topologies(2 ** 62)  # rotation: switches the data never reached
+                if self.leader_computed:
+                    self._rec.log("events", self._rr.TextLog(
+                        f"recorder: leader telemetry missing for {self.leader_computed} step(s) (leader down or "
+                        f"samples lost): x0 computed from its model (shared.exosystem)", level="INFO"))
                 unjoined = sum(len(a.late_k) for a in self._agents.values())
                 if unjoined or self.dropped:
                     self._at(max((int(a.late_k.max()) for a in self._agents.values() if len(a.late_k)), default=0))
@@ -445,10 +688,63 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    "agents logging with the same id merge into the same recording")
     g.add_argument("--batch-steps", metavar="N", type=int, default=500,
                    help="steps per send_columns batch (default 500)")
+    add_decimation_arguments(g)
+
+
+def add_decimation_arguments(g) -> None:
+    """--record-every, --rotate-mb, --rotate-seconds (the recording of `cornet run`,
+    `cornet simulate` and `cornet coordinator`)."""
+    g.add_argument("--record-every", metavar="N", type=int, default=1,
+                   help="record the samples of every N-th step only (topology and events: always); default 1")
+    g.add_argument("--rotate-mb", metavar="MB", type=float, default=None,
+                   help="start a new .rrd file (FILE-0000.rrd, FILE-0001.rrd, ...) once the current one has MB MiB")
+    g.add_argument("--rotate-seconds", metavar="S", type=float, default=None,
+                   help="start a new .rrd file every S seconds of the run's time")
+
+
+def rotate_bytes_of(args) -> int | None:
+    """--rotate-mb as bytes (None when not given); a value that is not a positive finite
+    number of MiB is a ScenarioError."""
+    mb = getattr(args, "rotate_mb", None)
+    if mb is None:
+        return None
+    if not (mb == mb and 0 < mb < float("inf")):
+        raise ScenarioError(f"--rotate-mb {mb!r}: expected a positive finite number of MiB")
+    return int(mb * 2 ** 20)
+
+
+def check_recording_options(batch_steps: int = 500, record_every: int = 1, rotate_bytes: int | None = None,
+                            rotate_seconds: float | None = None, serve_port: int = DEFAULT_GRPC_PORT,
+                            connect: str | None = None) -> None:
+    """The recording options, checked before any work (one ScenarioError each)."""
+    import math
+    if isinstance(batch_steps, bool) or not isinstance(batch_steps, int) or not 1 <= batch_steps <= 10 ** 6:
+        raise ScenarioError(f"--batch-steps {batch_steps!r}: expected an integer from 1 to 1000000")
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or not 1 <= record_every <= 10 ** 9:
+        raise ScenarioError(f"--record-every {record_every!r}: expected an integer from 1 to 1000000000")
+    if rotate_bytes is not None and not (isinstance(rotate_bytes, int) and rotate_bytes >= 2 ** 18):
+        raise ScenarioError(f"--rotate-mb: {rotate_bytes!r} bytes is too small; at least 0.25 MiB (every file "
+                            f"starts with ~90 KB of blueprint and entity names)")
+    if rotate_seconds is not None and not (math.isfinite(rotate_seconds) and rotate_seconds > 0):
+        raise ScenarioError(f"--rotate-seconds {rotate_seconds!r}: expected a positive finite number of seconds")
+    if isinstance(serve_port, bool) or not isinstance(serve_port, int) or not 0 <= serve_port <= 65535:
+        raise ScenarioError(f"--serve-port {serve_port!r}: expected a TCP port from 0 to 65535")
+    if connect is not None and not connect.startswith(("rerun://", "rerun+http://", "rerun+https://")):
+        raise ScenarioError(f"--connect {connect!r} is not a Rerun URL like {DEFAULT_CONNECT_URL}")
+
+
+def check_arguments(args: argparse.Namespace) -> None:
+    """The options of `add_arguments`, checked before any work."""
+    from coordinator.cliutil import check_writable
+    check_writable(args.rrd, "--rrd", parent_exists=True)      # rerun's FileSink creates no directory
+    check_recording_options(batch_steps=args.batch_steps, record_every=getattr(args, "record_every", 1),
+                            rotate_bytes=rotate_bytes_of(args), rotate_seconds=getattr(args, "rotate_seconds", None),
+                            serve_port=args.serve_port, connect=args.connect)
 
 
 def new_run_id(name: str = "run") -> str:
-    return f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}"
+    """A fresh run id for a scenario name (through shared.names: never a path)."""
+    return make_run_id(name, f"{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}")
 
 
 def from_args(fleet, args: argparse.Namespace, run_id: str | None = None) -> FleetRecorder | None:
@@ -457,7 +753,9 @@ def from_args(fleet, args: argparse.Namespace, run_id: str | None = None) -> Fle
         return None
     rid = run_id or args.run_id or new_run_id(fleet.scenario.name)
     return FleetRecorder(fleet, rid, rrd=args.rrd, connect=args.connect, serve=args.serve,
-                         batch_steps=args.batch_steps, serve_port=args.serve_port)
+                         batch_steps=args.batch_steps, serve_port=args.serve_port,
+                         record_every=getattr(args, "record_every", 1), rotate_bytes=rotate_bytes_of(args),
+                         rotate_seconds=getattr(args, "rotate_seconds", None))
 
 
 # --------------------------------------------------------------------------- harness

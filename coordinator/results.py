@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.metrics import error_metrics
+from shared.faults import node_label
+from shared.metrics import error_metrics, with_measured
 
 
 def run_results(co, wall: float) -> dict:
@@ -20,10 +21,13 @@ def run_results(co, wall: float) -> dict:
         b = fl.agents[i]
         both = tel.both(i)
         u = tel.U[i][both] if both.any() else np.zeros((0, b.m))
-        row = error_metrics(co.dt, E[i], u)
+        row = with_measured(error_metrics(tel.row_dt, E[i], u), tel.R[i], tel.U[i])   # every kept row (--record-every)
+        row["steps"] = int((tel.have[i] & (tel.have[0] | tel.computed0)).sum())   # every step, kept or not; x0 from the model where the leader was down
         c = co.reports.get(i) or co.counters.get(i) or {}
-        for key in ("received", "invalid", "stale", "late", "overruns", "timeouts", "absent_dead", "rejoins"):
+        for key in ("received", "invalid", "stale", "late", "overruns", "timeouts", "absent_dead", "rejoins", "held",
+                    "plant_lost", "plant_older", "plant_resent", "plant_invalid"):
             row[key] = int(c.get(key, 0))
+        row["on_plant_loss"] = getattr(b, "on_plant_loss", "hold")
         row["invalid_by_reason"] = c.get("invalid_by_reason", {})
         for key in tot:
             tot[key] += row[key]
@@ -35,12 +39,16 @@ def run_results(co, wall: float) -> dict:
     extra = {}
     if co.faults:
         extra = {"faults": fault_report(co.book, agents), "theory": theory(co, E)}
-    return {**extra, "scenario": co.sc.name, "mode": co.mode, "dt": co.dt, "duration": co.K * co.dt,
+    return {**extra, "scenario": co.sc.name, "mode": co.mode, "secure": co.signer is not None, "dt": co.dt, "duration": co.K * co.dt,
             "steps": co.K, "agents": agents,
-            "leader": {"steps": int(tel.have[0].sum()), "overruns": int(lc.get("overruns", 0))},
+            "leader": {"steps": int(tel.have[0].sum()), "overruns": int(lc.get("overruns", 0)),
+                       "computed_steps": int(tel.computed0.sum()),
+                       "invalid_by_reason": lc.get("invalid_by_reason", {})},
+            "resumed": [{"t": t, "step": k} for t, k in co.book.resumed],
             "steps_per_s": (co.K / wall) if wall > 0 else None, "wall_s": wall,
             "invalid": tot["invalid"], "stale": tot["stale"], "late": tot["late"], "overruns": tot["overruns"],
             "late_switches": co.late_switches, "coordinator_invalid": co.invalid,
+            "switching": co.switching_report(),
             "died": sorted(n for n in co.died if n not in planned),
             "lost_by_fault": sorted(n for n in co.died if n in planned)}
 
@@ -63,6 +71,8 @@ def fault_report(book, agents: dict) -> list[dict]:
                              + " (announced ahead as an assignment; the receiver's subscription removed)")
             if f.end is not None:
                 row["recovered_at"] = 0.0
+        elif f.kind in ("kill", "pause") and f.agent is None and st is not None:
+            row.update(_coordinator_row(book, f, st, en))
         elif f.kind in ("kill", "pause") and st is not None:
             lost = [t for t, _ in book.lost.get(f.agent, []) if t >= st["t"] - 0.05]
             if lost:
@@ -72,7 +82,7 @@ def fault_report(book, agents: dict) -> list[dict]:
             if back:
                 row["recovered_at"] = round(back[0][0] - en["t"], 4)
             a = agents.get(str(f.agent), {})
-            row["effect"] = (f"agent {f.agent} {'killed' if f.kind == 'kill' else 'paused'} at step {st.get('k')}"
+            row["effect"] = (f"{node_label(f.node)} {'killed' if f.kind == 'kill' else 'paused'} at step {st.get('k')}"
                              + (f", lost by liveliness after {row['detected_at']:.3f} s" if lost else
                                 ", not seen lost by liveliness")
                              + (f"; rejoined at step {rj[0]}" if rj else ("; did not come back" if en is None
@@ -87,12 +97,33 @@ def fault_report(book, agents: dict) -> list[dict]:
             sent = en.get("sent") if en else None
             row["detected_at"] = 0.0 if bad else None
             row["recovered_at"] = 0.0 if en else None
-            row["effect"] = (f"bad samples on agent {f.agent}'s output key"
+            row["effect"] = (f"bad samples on {node_label(f.node)}'s output key"
                              + (f" ({sent} sent)" if sent is not None else "")
                              + f"; dropped by the receivers, by reason: {bad}")
         elif f.kind == "partition":
             row["effect"] = "transport-level; enacted by the network-namespace tooling, not by cornet run"
         out.append(row)
+    return out
+
+
+def _coordinator_row(book, f, st: dict, en: dict | None) -> dict:
+    """Detection: the injector seeing the coordinator's liveliness token go (as every node
+    does); recovery: from the restart (kill; `--resume`) or SIGCONT (pause) to the
+    coordinator having taken the fleet over again (its first grant or announcement)."""
+    ev = lambda name: [d for d in book.injected if d.get("i") == f.index and d.get("ev") == name]
+    lost, back = ev("lost"), ev("back")
+    out = {"detected_at": round(lost[0]["t"] - st["t"], 4) if lost else None, "recovered_at": None}
+    took = [(t, k) for t, k in book.resumed if en is not None and t >= en["t"]]
+    if took:
+        out["recovered_at"] = round(took[0][0] - en["t"], 4)
+    elif back and en is not None:
+        out["recovered_at"] = round(max(0.0, back[-1]["t"] - en["t"]), 4)
+    out["effect"] = (f"coordinator {'killed' if f.kind == 'kill' else 'paused'} at step {st.get('k')}"
+                     + (f", its token gone after {out['detected_at']:.3f} s" if lost else "")
+                     + (f"; resumed (--resume), took the fleet over at step {took[0][1]}" if took else
+                        "; back" if back else "; not back")
+                     + "; no edge removed (lockstep: the fleet waited; realtime: the agents followed "
+                       "the announced schedule)")
     return out
 
 
@@ -114,11 +145,13 @@ def theory(co, E: dict) -> dict:
     P = co.fleet.schedule.period_steps if co.fleet.schedule.repeat else K // 10
     W = max(1, min(P, K // 2))
     a, b = K - 2 * W, K - W
+    prev_rows, tail_rows = co.tel.rows(a, b), co.tel.rows(b, K)      # kept rows (--record-every)
     measured, windows = True, {}
     for i in co.ids:
         e = E[i]
-        prev = float(np.nanmax(np.abs(e[a:b]))) if np.isfinite(e[a:b]).any() else float("nan")
-        tail = float(np.nanmax(np.abs(e[b:]))) if np.isfinite(e[b:]).any() else float("nan")
+        ep, et = e[prev_rows], e[tail_rows]
+        prev = float(np.nanmax(np.abs(ep))) if np.isfinite(ep).any() else float("nan")
+        tail = float(np.nanmax(np.abs(et))) if np.isfinite(et).any() else float("nan")
         ok = (tail <= 1e-6) or (tail <= 0.5 * prev)
         windows[str(i)] = {"max_abs_e_prev_window": prev, "max_abs_e_tail": tail, "converging": bool(ok)}
         measured = measured and bool(ok)
@@ -131,17 +164,38 @@ def theory(co, E: dict) -> dict:
 
 def summary_table(res: dict) -> str:
     lines = [f"{res['scenario']}: {res['mode']} run, {res['steps']} steps of {res['dt']:g} s "
-             f"({res['steps_per_s'] or 0:.0f} steps/s)",
+             f"({res['steps_per_s'] or 0:.0f} steps/s)"
+             + ("; secure: mutual TLS, access control per node, signed ASSIGN/CLOCK" if res.get("secure") else ""),
              f"{'agent':>6} {'final |e|':>11} {'tail |e|':>11} {'conv t':>8} {'steps':>7} {'recv':>8} "
              f"{'invalid':>8} {'stale':>7} {'late':>6} {'overruns':>9}"]
     for aid, r in res["agents"].items():
         fe = "-" if r["final_abs_e"] is None else f"{r['final_abs_e']:.3e}"
         te = "-" if r["max_abs_e_tail"] is None else f"{r['max_abs_e_tail']:.3e}"
+        if not r.get("e_available", True):
+            fe, te = "n/a", "n/a"
         ct = "-" if r["convergence_time"] is None else f"{r['convergence_time']:.2f}"
         lines.append(f"{aid:>6} {fe:>11} {te:>11} {ct:>8} {r['steps']:>7} {r['received']:>8} "
                      f"{r['invalid']:>8} {r['stale']:>7} {r.get('late', 0):>6} {r['overruns']:>9}")
     lines.append(f"leader: {res['leader']['steps']} steps, {res['leader']['overruns']} overruns; "
                  f"late switches {res['late_switches']}")
+    for aid, r in res["agents"].items():
+        if not r.get("e_available", True):
+            rt = r.get("max_abs_residual_tail")
+            lines.append(f"agent {aid}: e: n/a (no ground truth from its plant); measured residual |y_d - yhat| "
+                         f"tail {'-' if rt is None else format(rt, '.3e')}")
+        if r.get("plant_lost"):
+            lines.append(f"agent {aid}: PLANT LOST for {r['plant_lost']} step(s): safe action "
+                         f"on_plant_loss = {r['on_plant_loss']!r} (u {'held' if r['on_plant_loss'] == 'hold' else 'zero'})")
+    for pid, pl in sorted(res.get("plants", {}).items()):
+        lat = pl.get("latency", {})
+        if pl.get("lost"):
+            lines.append(f"plant {pid}: lost (its process ended without a report)")
+        elif lat.get("samples"):
+            lines.append(f"plant {pid}: {pl['commands']} commands; sensor-to-actuator latency p50 {lat['p50_ms']:.2f} ms, "
+                         f"p99 {lat['p99_ms']:.2f} ms, max {lat['max_ms']:.2f} ms; late {pl['late']}")
+        else:
+            lines.append(f"plant {pid}: {pl['commands']} commands, {pl['repeats']} repeated, "
+                         f"{pl['invalid']} invalid")
     if res["died"]:
         lines.append(f"DIED: {res['died']} (0 = leader)")
     if res.get("lost_by_fault"):
@@ -150,6 +204,23 @@ def summary_table(res: dict) -> str:
     for f in res.get("faults", []):
         lines.append(f"fault {f['index'] + 1}: {f['description']}; detected {fmt(f['detected_at'])}, "
                      f"recovered {fmt(f['recovered_at'])}: {f['effect']}")
+    cert = res.get("certificate")
+    if cert:
+        f = lambda v: "-" if v is None else f"{v:+.3f}"
+        sw = res.get("switching", {})
+        line = (f"switching: {sw.get('kind')} signal, {len(sw.get('switches', []))} intervals; measured decay rate "
+                f"{f(cert['measured_rate'])} 1/s, experienced signal (exact) {f(cert['experienced']['decay_rate'])}")
+        cl = cert.get("class")
+        if cl:
+            line += f"; class: {cl['verdict']}, bound {f(cl['rate_bound'])}"
+            if cl.get("sampled"):
+                sm = cl["sampled"]
+                line += f", sampled {f(sm['rate_mean'])} [{f(sm['rate_ci'][0])}, {f(sm['rate_ci'][1])}]"
+        line += {True: ": AGREE", False: ": DISAGREE", None: ""}[cert["agree"]]
+        lines.append(line)
+    live = [d for d in res.get("switching", {}).get("live", [])]
+    for d in live:
+        lines.append(f"live switch (asked at step {d['asked_at']}): {d['message']}")
     th = res.get("theory")
     if th:
         pc, mc = th["predicted_converges"], th["measured_converges"]

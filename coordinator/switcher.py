@@ -15,8 +15,13 @@ the ground-truth telemetry, joins it by step and computes e_i = Ds x + Dw w + D0
               edges are not all confirmed); frontier = min last completed step of the
               live nodes (a node whose token disappears is dropped and reported)
     realtime  start at epoch t0 once the first switches are confirmed; later switches are
-              announced `lookahead` steps ahead; an unconfirmed switch reaching its step is
-              counted (late_switches)
+              announced `lookahead` steps ahead (CLOCK "horizon": announced through here);
+              an unconfirmed switch reaching its step is counted (late_switches)
+    resume    `--resume --journal FILE`: take over a running fleet whose coordinator died
+              (docs/faults.md): what the journal holds (epoch, telemetry, injector reports),
+              the telemetry the nodes' caches still hold, each node's step from PROGRESS;
+              the assignment in force announced again, the schedule continued from there
+              (coordinator/resume.py)
 """
 from __future__ import annotations
 
@@ -28,20 +33,27 @@ from types import SimpleNamespace
 
 import msgpack
 import zenoh
+import zenoh.ext as zext
 
 from shared import wire
 from shared.besteffort import best_effort
-from shared.bundle import AgentBundle, LeaderBundle, from_bytes, to_bytes
+from shared.bundle import MAX_BUNDLE_BYTES, AgentBundle, BundleError, LeaderBundle, from_bytes, to_bytes
+from shared.names import bundle_file
+from shared.reader import read_bytes
 from shared.errors import ScenarioError
 from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_of_key, parse_alive
 from shared.switching import SwitchSchedule
 from coordinator.announce import Announcements
 from coordinator.faults import FaultBook, plan_assignments
+from coordinator.journal import Journal
+from coordinator.resume import lockstep_frontier, next_advance_step, realtime_step
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_limit, ring_length
 from coordinator.results import run_results
 from coordinator.telemetry import TelemetryStore
 
-T_PROGRESS, T_REPORT, T_TELEM, T_LV, T_FAULT = range(5)
+T_PROGRESS, T_REPORT, T_TELEM, T_LV, T_FAULT, T_SWITCH = range(6)
+HORIZON_EVERY = 0.1        # s between two realtime CLOCK "horizon" messages
+RESUME_LISTEN = 2.0        # s a resumed coordinator listens for the nodes before it takes over
 
 
 def load_fleet(scenario, bundle_dir: str | None):
@@ -51,11 +63,16 @@ def load_fleet(scenario, bundle_dir: str | None):
         from shared.design import design_fleet
         return design_fleet(scenario)
     d = Path(bundle_dir)
-    try:
-        agents = {i: from_bytes((d / f"agent-{i}.bundle").read_bytes()) for i in scenario.agent_ids}
-        leader = from_bytes((d / "leader.bundle").read_bytes())
-    except FileNotFoundError as exc:
-        raise ScenarioError(f"bundle directory {d}: missing {Path(exc.filename).name}") from None
+
+    def read(node: int):
+        path = d / bundle_file(node)
+        data = read_bytes(path, "bundle file", MAX_BUNDLE_BYTES)
+        try:
+            return from_bytes(data)
+        except BundleError as exc:
+            raise ScenarioError(f"bundle file {path} does not decode: {exc}") from None
+    agents = {i: read(i) for i in scenario.agent_ids}
+    leader = read(LEADER_ID)
     if not all(isinstance(b, AgentBundle) for b in agents.values()) or not isinstance(leader, LeaderBundle):
         raise ScenarioError(f"bundle directory {d}: wrong bundle kinds")
     return SimpleNamespace(scenario=scenario, agents=agents, leader=leader, schedule=SwitchSchedule(scenario))
@@ -64,8 +81,11 @@ def load_fleet(scenario, bundle_dir: str | None):
 class Coordinator:
     def __init__(self, session, keys: FleetKeys, fleet, K: int, mode: str, window: int = DEFAULT_WINDOW,
                  timeout: float = DEFAULT_TIMEOUT, stale: int = DEFAULT_STALE, lookahead: int | None = None,
-                 recorder=None, faults=None):
+                 recorder=None, faults=None, record_every: int = 1, journal: Journal | None = None,
+                 signer=None):
         self.s, self.keys, self.fleet, self.K, self.mode = session, keys, fleet, K, mode
+        self.journal = journal
+        self.signer = signer        # secure fleet: ASSIGN and CLOCK sealed (shared/signing.py)
         sc = fleet.scenario
         self.sc, self.dt, self.ids = sc, sc.dt, list(sc.agent_ids)
         self.window, self.timeout, self.stale = window, timeout, stale
@@ -87,23 +107,29 @@ class Coordinator:
         self.faults = faults if faults else None
         self.plan = plan_assignments(fleet.schedule, self.ids, K, self.faults)
         self.book = FaultBook(self.faults, K, timeout, self.event)
+        self.book.journal = journal
         self.rejoining: dict[int, int] = {}         # node -> J, until it reports step >= J
         self._last_rejoin_msg = 0.0
         self._realtime_k = 0
         self.ann = Announcements(self.plan, self.ids, self._send_assign)
-        self.tel = TelemetryStore(fleet, K, recorder)       # joined by step at the end
+        self.tel = TelemetryStore(fleet, K, recorder, every=record_every)   # joined by step at the end
         A = fleet.agents
         q = self.inbox
         cb = lambda tag: (lambda smp: q.put((tag, str(smp.key_expr), smp.payload.to_bytes())))
         self._subs = [
             session.declare_subscriber(keys.progress_all, cb(T_PROGRESS)),
             session.declare_subscriber(keys.report_all, cb(T_REPORT)),
-            session.declare_subscriber(keys.telemetry_all, cb(T_TELEM)),
+            # history: a resumed coordinator gets what the nodes' caches hold (agent/node.py)
+            zext.declare_advanced_subscriber(session, keys.telemetry_all, cb(T_TELEM),
+                                             history=zext.HistoryConfig(detect_late_publishers=True)),
             session.liveliness().declare_subscriber(
                 keys.alive_all, lambda smp: q.put((T_LV, str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT)),
                 history=True),
             session.declare_subscriber(keys.faults, cb(T_FAULT)),
+            session.declare_subscriber(keys.switch, cb(T_SWITCH)),
         ]
+        self.pub_decision = session.declare_publisher(keys.switch_decision)
+        self.live_log: list[dict] = []          # every live switch command and what became of it
         self._bundles = {i: to_bytes(A[i]) for i in self.ids}
         self._bundles[LEADER_ID] = to_bytes(fleet.leader)
         self._qs = [session.declare_queryable(keys.bundle(n), self._serve(n)) for n in self.nodes]
@@ -111,6 +137,10 @@ class Coordinator:
         self.pub_assign = {i: session.declare_publisher(keys.assign(i)) for i in self.ids}
         self.token = session.liveliness().declare_token(keys.alive("coordinator"))
         self.grant = -1
+        self.heard: set[int] = set()            # nodes whose PROGRESS arrived
+        self.resuming = False
+        self._t0_wall = None
+        self._last_horizon = 0.0
         if recorder is not None:
             sch = fleet.schedule
             for s, g in sch.switch_steps(K):
@@ -163,10 +193,13 @@ class Coordinator:
                 self.alive.discard(nid)
                 if nid not in self.reports:
                     self.died.append(nid)
-                    self.book.lost.setdefault(nid, []).append((time.time(), self.progress.get(nid, -1)))
+                    self.book.note("lost", nid, time.time(), self.progress.get(nid, -1))
                     self.rejoining.pop(nid, None)
                     self.event(f"{name} lost (liveliness token gone) after step {self.progress.get(nid, -1)}",
                                "ERROR")
+            return
+        if tag == T_SWITCH:
+            self.live_command(data)
             return
         if tag == T_FAULT:
             try:
@@ -176,7 +209,11 @@ class Coordinator:
             except Exception:
                 self.invalid += 1
                 return
-            self.event(self.book.injector_event(doc), "WARN")
+            if self.journal is not None:
+                self.journal.append("fault", data)
+            text = self.book.injector_event(doc)
+            if text:
+                self.event(text, "WARN")
             return
         nid = node_of_key(key)
         if nid is None or nid not in self.progress:
@@ -185,15 +222,18 @@ class Coordinator:
         try:
             if tag == T_TELEM:
                 self.tel.add(nid, data)
+                if self.journal is not None:
+                    self.journal.append("tel", nid, data)
             elif tag == T_PROGRESS:
                 msg = wire.decode_progress(data, nid)
                 body = msg.counters
+                self.heard.add(nid)
                 self.progress[nid] = max(self.progress[nid], msg.step)
                 self.counters[nid] = body
                 J = self.rejoining.get(nid)
                 if J is not None and msg.step >= J - 1 and nid in self.alive:
                     del self.rejoining[nid]
-                    self.book.rejoined_at.setdefault(nid, []).append((time.time(), msg.step))
+                    self.book.note("rejoined", nid, time.time(), msg.step)
                     self.event(f"{'leader' if nid == 0 else f'agent {nid}'} is back in step with the fleet "
                                f"(at step {msg.step})")
                 self.edges[nid] = {(int(d), int(s)) for d, s in body.get("edges", [])}
@@ -204,11 +244,132 @@ class Coordinator:
         except (wire.Invalid, TypeError, ValueError):
             self.invalid += 1
 
+    # ------------------------------------------------------------------ live switching
+    def live_command(self, data: bytes) -> None:
+        """A switch command (keys.switch): refused (unknown graph, not a live signal, past
+        the end), or scheduled at the first step that can still be announced ahead and is
+        dwell_min after the previous switch; the plan is re-made from that step, the
+        switch logged and the decision published (keys.switch_decision)."""
+        import json
+
+        from shared.switching import decide_live_switch, parse_switch_command
+        sch = self.fleet.schedule
+        now = self.grant + 1 if self.mode == "lockstep" else self._realtime_k
+        try:
+            graph, cid = parse_switch_command(data)
+        except ValueError as exc:
+            self.invalid += 1
+            self.event(f"live switch command dropped: {exc}", "WARN")
+            return
+        if sch.kind != "live":
+            d = {"graph": graph, "accepted": False, "step": None, "deferred": False, "asked_at": now,
+                 "message": f"refused: this fleet's switching signal is {sch.kind!r}, not live"}
+        else:
+            # announced ahead: after every step already granted (lockstep) or a lookahead
+            # ahead of the clock (realtime), and after everything announced so far
+            base = now if self.mode == "lockstep" else now + self.lookahead
+            announced = max((a[0] for a in self.ann.announced), default=0)
+            d = decide_live_switch(graph, self.sc.graphs, now, max(base, announced + 1), sch.last_switch_step,
+                                   sch.dwell_min_steps, self.K)
+        d["id"] = cid
+        self.live_log.append(d)
+        if d["accepted"]:
+            s, g = d["step"], d["graph"]
+            sch.add_switch(s, g)
+            self.ann.replan(plan_assignments(sch, self.ids, self.K, self.faults))
+            self.plan = self.ann.plan
+            if self.rec is not None:
+                best_effort("logging the live switch to the recording", self.rec.topology, s, g,
+                            self.experienced_edges(s, g))
+        self.event(f"live switch command at step {now}: {d['message']}", "INFO" if d["accepted"] else "WARN")
+        best_effort("publishing a live switch decision", self.pub_decision.put, json.dumps(d))
+
+    def switching_report(self) -> dict:
+        """The signal the fleet experienced (trace rows) and the live commands."""
+        sch = self.fleet.schedule
+        return {"kind": sch.kind, "switches": [[s, g] for s, g in sch.switch_steps(self.K)],
+                "live": self.live_log,
+                "refused": sum(1 for d in self.live_log if not d["accepted"])}
+
     def event(self, text: str, level: str = "INFO") -> None:
         print(f"cornet coordinator: {text}", file=sys.stderr, flush=True)
         if self.rec is not None:
             best_effort("logging an event to the recording", self.rec.event,
                         max(0, min(self.progress.values())), text, level)
+
+    # ------------------------------------------------------------------ resume
+    def replay(self, records: list) -> float | None:
+        """What the coordinator before this one journaled (coordinator/journal.py): its
+        telemetry (into the store and the recording) and the injector's reports. Returns
+        the realtime epoch t0 it had announced (None in lockstep)."""
+        t0 = None
+        journal, self.journal = self.journal, None      # what is replayed is journaled already
+        for rec in records:
+            kind = rec[0]
+            try:
+                if kind == "start":
+                    if rec[1].get("mode") != self.mode:
+                        raise ScenarioError(f"--resume: the journal is of a {rec[1].get('mode')} run, "
+                                            f"this coordinator runs {self.mode}")
+                    t0 = rec[1].get("t0")
+                elif kind == "tel":
+                    self.tel.add(int(rec[1]), rec[2])
+                elif kind == "fault":
+                    self._handle((T_FAULT, self.keys.faults, rec[1]))
+                elif kind == "node":
+                    d = rec[1]
+                    self.book.note(d["ev"], int(d["node"]), float(d["t"]), int(d["step"]), record=False)
+            except (wire.Invalid, TypeError, ValueError, IndexError, AttributeError, KeyError):
+                self.invalid += 1
+        self.journal = journal
+        return t0
+
+    def take_over(self, wait: float) -> int:
+        """`--resume`: learn where every node is from PROGRESS (listening RESUME_LISTEN s, or
+        until every node is alive and heard, at most `wait` s), announce the assignment in
+        force again and the schedule from there (Announcements.resume). A node not alive by
+        then is lost; it rejoins when its token comes back. Returns the fleet's step
+        (lockstep: the least completed step of the live nodes; realtime: the clock's)."""
+        t_begin = time.monotonic()
+        while True:
+            now = time.monotonic()
+            every = set(self.nodes) <= self.alive and self.alive <= self.heard
+            if every or now - t_begin > wait or (now - t_begin > RESUME_LISTEN and self.alive <= self.heard):
+                break
+            self.pump(0.02)
+        for n in self.nodes:
+            self.seen.add(n)
+            if n not in self.alive and n not in self.died:
+                self.died.append(n)
+                self.book.note("lost", n, time.time(), self.progress[n])
+                self.event(f"resume: {'leader' if n == 0 else f'agent {n}'} is not alive", "ERROR")
+        if self.mode == "realtime":
+            k = realtime_step(self._t0_wall, time.time(), self.dt)
+            self._realtime_k = k
+            # a realtime agent's next advance is where the clock is (its PROGRESS lags up to 16 steps)
+            next_m = {i: max(next_advance_step(self.progress[i], self.fleet.agents[i].delay),
+                             k - 1 - self.fleet.agents[i].delay) for i in self.ids}
+        else:
+            k = lockstep_frontier(self.progress, [n for n in self.nodes if n in self.alive])
+            self.grant = k
+            next_m = {i: next_advance_step(self.progress[i], self.fleet.agents[i].delay) for i in self.ids}
+        n = self.ann.resume(next_m)
+        self.resuming = True
+        self.event(f"resumed: taking the fleet over at step {k} (last steps {self.progress}); "
+                   f"{n} assignment(s) in force announced again")
+        return k
+
+    def _took_over(self, k: int) -> None:
+        if self.resuming:
+            self.resuming = False
+            self.book.resumed.append((time.time(), int(k)))
+
+    def publish_horizon(self, h: int, force: bool = False) -> None:
+        """Realtime: every switch with s <= h has been announced (agent/horizon.py)."""
+        now = time.monotonic()
+        if force or now - self._last_horizon > HORIZON_EVERY:
+            self._last_horizon = now
+            self.publish_clock("horizon", h)
 
     # ------------------------------------------------------------------ barrier
     def wait_nodes(self, wait: float) -> None:
@@ -220,7 +381,12 @@ class Coordinator:
             self.pump(0.05)
 
     def _send_assign(self, i: int, s: int, graph: str, nbrs: tuple) -> None:
-        self.pub_assign[i].put(wire.encode(wire.ASSIGN, COORDINATOR_ID, s, graph, [[j, a] for j, a in nbrs]))
+        self._put(self.pub_assign[i], self.keys.assign(i),
+                  wire.encode(wire.ASSIGN, COORDINATOR_ID, s, graph, [[j, a] for j, a in nbrs]))
+
+    def _put(self, pub, key: str, data: bytes) -> None:
+        """Publish a control message, sealed with the coordinator's key in a secure fleet."""
+        pub.put(data if self.signer is None else self.signer.seal(key, data))
 
     def first_unconfirmed(self) -> int | None:
         return self.ann.first_unconfirmed(self.alive, self.edges)
@@ -234,7 +400,7 @@ class Coordinator:
         granted; the other nodes treat n as absent for steps < J."""
         J = self.grant + 1 if self.mode == "lockstep" else self._realtime_k + self.lookahead
         self.died.remove(n)
-        self.book.back.setdefault(n, []).append((time.time(), J))
+        self.book.note("back", n, time.time(), J)
         self.rejoining[n] = J
         self.progress[n] = max(self.progress[n], J - 1)
         self.ann.rejoin(n, J)
@@ -259,18 +425,19 @@ class Coordinator:
                             step, self.fleet.schedule.graph_at(step), self.experienced_edges(step))
 
     def publish_clock(self, cmd: str, k: int, arg=None) -> None:
-        self.pub_clock.put(wire.encode(wire.CLOCK, COORDINATOR_ID, k, cmd, arg))
+        self._put(self.pub_clock, self.keys.clock, wire.encode(wire.CLOCK, COORDINATOR_ID, k, cmd, arg))
 
     def start_info(self, t0: float | None = None) -> dict:
         return {"mode": self.mode, "steps": self.K, "dt": self.dt, "ring": self.ring, "timeout": self.timeout,
                 "stale": self.stale, "t0": t0, "linger": 10.0}
 
     # ------------------------------------------------------------------ runs
-    _t0_wall = None
     first_grant_wall = None
 
     def run_lockstep(self) -> float:
         self.ann.until(self.lookahead)
+        if self.journal is not None and not self.resuming:
+            self.journal.append("start", {"mode": self.mode, "steps": self.K, "t0": None})
         self.publish_clock("start", 0, self.start_info())
         t_start = None
         last_start = time.monotonic()
@@ -284,12 +451,13 @@ class Coordinator:
             self.send_rejoin()
             g = grant_limit(frontier, self.window, self.K, self.first_unconfirmed(),
                             self.book.hold(frontier, self.died))
-            if g > self.grant:
+            if g > self.grant or (self.resuming and g >= self.grant):
                 if t_start is None and g >= 0:
                     t_start = time.monotonic()
                     self.first_grant_wall = time.time()      # cornet run: launch to first step
                 self.grant = g
                 self.publish_clock("grant", g)
+                self._took_over(g)
             now = time.monotonic()
             if now - last_start > 0.25:   # repeated: a late subscriber still gets start and grant
                 last_start = now
@@ -300,17 +468,24 @@ class Coordinator:
         return time.monotonic() - (t_start or time.monotonic())
 
     def run_realtime(self, lead: float = 0.5) -> float:
-        self.ann.until(self.lookahead)
-        t_conf = time.monotonic() + 10.0
-        while self.first_unconfirmed() is not None and time.monotonic() < t_conf:
-            self.pump(0.01)
-        t0_wall = time.time() + lead
-        t0 = time.monotonic() + lead
-        self._t0_wall = t0_wall
+        if self.resuming:          # the epoch of the run taken over (from the journal)
+            t0_wall = self._t0_wall
+            t0 = time.monotonic() + (t0_wall - time.time())
+        else:
+            self.ann.until(self.lookahead)
+            t_conf = time.monotonic() + 10.0
+            while self.first_unconfirmed() is not None and time.monotonic() < t_conf:
+                self.pump(0.01)
+            t0_wall = time.time() + lead
+            t0 = time.monotonic() + lead
+            self._t0_wall = t0_wall
+            if self.journal is not None:
+                self.journal.append("start", {"mode": self.mode, "steps": self.K, "t0": t0_wall})
         info = self.start_info(t0_wall)
-        self.publish_clock("start", 0, info)
+        if not self.resuming:
+            self.publish_clock("start", 0, info)
         dt, K = self.dt, self.K
-        k = 0
+        k = self._realtime_k if self.resuming else 0
         end = t0 + K * dt + 10.0
         last_start = time.monotonic()
         while True:
@@ -319,6 +494,8 @@ class Coordinator:
                 k = min(K, int((now - t0) / dt) + 1)
                 self._realtime_k = k
                 self.ann.until(k + self.lookahead)
+                self.publish_horizon(k + self.lookahead, force=self.resuming)
+                self._took_over(k)
                 self.fault_events(k)
                 s = self.first_unconfirmed()
                 while s is not None and s <= k:

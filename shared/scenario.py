@@ -8,7 +8,6 @@ that names the agent, the matrix and what was found.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -16,6 +15,12 @@ from typing import Any
 import numpy as np
 
 from .errors import ScenarioError
+from .limits import (MAX_AGENTS, MAX_DIM, MAX_GRAPHS, MAX_PERIOD_STEPS, MAX_SEQUENCE, check_dim,
+                     run_steps)
+from .plant_options import PlantOptions, parse_plant, resolve_adapter
+from .reader import describe, is_finite_number, read_toml, typed
+
+MAX_AGENT_ID = 2 ** 31 - 1
 
 DESIGNS = ("auto", "unified", "case1", "case2")
 DISCRETIZATIONS = ("exact", "emulate")
@@ -48,6 +53,7 @@ class AgentSpec:
     F: np.ndarray | None = None
     Ka: np.ndarray | None = None
     Ks: np.ndarray | None = None
+    plant: PlantOptions = PlantOptions()     # [plant] merged with [agent.plant] (shared/plant_options.py)
 
     @property
     def n(self) -> int:
@@ -70,14 +76,42 @@ class GraphSpec:
     adjacency: np.ndarray
 
 
+KINDS = ("periodic", "random", "markov", "trace", "live")
+
+
 @dataclass(frozen=True)
 class Switching:
-    """A periodic switching signal: `sequence` of (graph name, duration) repeated."""
-    sequence: tuple[tuple[str, float], ...]
+    """The switching signal sigma, one of five kinds (docs/scenario.md):
+
+    - ``periodic``: `sequence` of (graph name, duration) repeated (or played once, `repeat`);
+    - ``random``: each interval a graph drawn from `graphs` (probabilities `weights`) with a
+      dwell drawn uniformly on the dt grid from `dwell` = (min, max) seconds, generator `seed`;
+    - ``markov``: the graph follows the row-stochastic `P` over `graphs` from `initial`,
+      dwell as for random;
+    - ``trace``: the recorded signal `trace` = ((start time, graph), ...), read from `file`;
+    - ``live``: `initial` until an operator switches, never sooner than `dwell_min` after
+      the previous switch.
+    """
+    sequence: tuple[tuple[str, float], ...] = ()
     repeat: bool = True          # False: play the sequence once, then keep its last graph
+    kind: str = "periodic"
+    graphs: tuple[str, ...] = ()
+    dwell: tuple[float, float] = (0.0, 0.0)
+    weights: tuple[float, ...] = ()
+    P: tuple[tuple[float, ...], ...] = ()
+    initial: str = ""
+    seed: int = 0
+    trace: tuple[tuple[float, str], ...] = ()
+    file: str = ""
+    dwell_min: float = 0.0
+
+    @property
+    def periodic(self) -> bool:
+        return self.kind == "periodic" and self.repeat
 
     @property
     def period(self) -> float:
+        """Length of one period of a periodic sequence (0 for the other kinds)."""
         return float(sum(d for _, d in self.sequence))
 
 
@@ -85,8 +119,8 @@ class Switching:
 class Scenario:
     name: str
     design: str
-    eps: float
-    theta: float
+    eps: float | None            # None: chosen by the design (absent or "auto" in [observer])
+    theta: float | None
     dt: float
     duration: float
     discretization: str
@@ -113,6 +147,11 @@ class Scenario:
         return self.agents[0].Cs.shape[0]
 
     @property
+    def steps(self) -> int:
+        """Steps of a run, round(duration / dt): at least one (checked when loaded)."""
+        return run_steps(self.duration, self.dt)
+
+    @property
     def p2(self) -> int:
         return self.leader.C.shape[0]
 
@@ -129,49 +168,48 @@ class Scenario:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and check a scenario file. Raises ScenarioError naming what is wrong."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(f"scenario file not found: {p}") from None
-    except OSError as exc:
-        raise ScenarioError(f"cannot read scenario file {p}: {exc.strerror}") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+    doc = read_toml(p, "scenario file")      # size, UTF-8 and TOML syntax (with the line), shared/reader.py
     return parse_scenario(doc, source=str(p))
 
 
 def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
-    known = {"name", "design", "observer", "time", "leader", "agent", "graph", "switching", "fault"}
+    known = {"name", "design", "observer", "time", "leader", "agent", "graph", "switching", "fault", "plant"}
     unknown = sorted(set(doc) - known)
     if unknown:
         raise ScenarioError(f"{source}: unknown top-level key(s) {unknown}; known keys are {sorted(known)}")
     name = _get(doc, "name", str, "the scenario")
+    if len(name) > 1000:
+        raise ScenarioError(f"{source}: name is {len(name)} characters long; at most 1000")
     design = doc.get("design", "auto")
-    if design not in DESIGNS:
-        raise ScenarioError(f"design = {design!r} is not one of {list(DESIGNS)}")
+    if not isinstance(design, str) or design not in DESIGNS:
+        raise ScenarioError(f"design = {describe(design)} is not one of {list(DESIGNS)}")
 
-    obs = _table(doc, "observer")
-    eps = _number(obs, "eps", "[observer]")
-    theta = _number(obs, "theta", "[observer]")
+    obs = _table(doc, "observer") if "observer" in doc else {}
+    unknown_obs = sorted(set(obs) - {"eps", "theta"})
+    if unknown_obs:
+        raise ScenarioError(f"[observer]: unknown key(s) {unknown_obs}; known keys are ['eps', 'theta']")
+    eps = _number_or_auto(obs, "eps", "[observer]")
+    theta = _number_or_auto(obs, "theta", "[observer]")
     _check_observer(eps, theta)
 
     tim = _table(doc, "time")
     dt = _number(tim, "dt", "[time]")
     duration = _number(tim, "duration", "[time]")
     discretization = tim.get("discretization", "exact")
-    if discretization not in DISCRETIZATIONS:
-        raise ScenarioError(f"[time] discretization = {discretization!r} is not one of {list(DISCRETIZATIONS)}")
+    if not isinstance(discretization, str) or discretization not in DISCRETIZATIONS:
+        raise ScenarioError(f"[time] discretization = {describe(discretization)} is not one of {list(DISCRETIZATIONS)}")
     delay = tim.get("delay", 0)
     if not isinstance(delay, int) or isinstance(delay, bool) or delay not in (0, 1):
-        raise ScenarioError(f"[time] delay = {delay!r}: must be 0 (same-step exchange) or 1 (one step of message delay)")
+        raise ScenarioError(f"[time] delay = {describe(delay)}: must be 0 (same-step exchange) or 1 (one step of message delay)")
 
     leader = _parse_leader(_table(doc, "leader"))
     agent_docs = doc.get("agent")
     if not isinstance(agent_docs, list) or not agent_docs:
         raise ScenarioError("missing [[agent]] tables: a scenario needs at least one agent")
-    agents = tuple(_parse_agent(a, k, leader) for k, a in enumerate(agent_docs))
+    if len(agent_docs) > MAX_AGENTS:
+        raise ScenarioError(f"{len(agent_docs)} [[agent]] tables; cornet's limit is {MAX_AGENTS} (docs/scenario.md, Limits)")
+    fleet_plant = parse_plant(doc.get("plant", {}), "[plant]")
+    agents = tuple(_parse_agent(a, k, leader, fleet_plant, source) for k, a in enumerate(agent_docs))
     ids = [a.id for a in agents]
     dup = sorted({i for i in ids if ids.count(i) > 1})
     if dup:
@@ -183,6 +221,8 @@ def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
     graph_docs = doc.get("graph")
     if not isinstance(graph_docs, list) or not graph_docs:
         raise ScenarioError("missing [[graph]] tables: a scenario needs at least one graph")
+    if len(graph_docs) > MAX_GRAPHS:
+        raise ScenarioError(f"{len(graph_docs)} [[graph]] tables; cornet's limit is {MAX_GRAPHS}")
     graphs: dict[str, GraphSpec] = {}
     for k, g in enumerate(graph_docs):
         spec = _parse_graph(g, k, ids)
@@ -190,8 +230,8 @@ def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
             raise ScenarioError(f"graph name {spec.name!r} appears more than once")
         graphs[spec.name] = spec
 
-    switching = _parse_switching(_table(doc, "switching"), graphs)
-    faults = tuple(doc.get("fault", []) or [])
+    switching = _parse_switching(_table(doc, "switching"), graphs, source)
+    faults = tuple(typed(doc, "fault", list, f"{source}: [[fault]]", default=[]))
     sc = Scenario(name=name, design=design, eps=eps, theta=theta, dt=dt, duration=duration,
                   discretization=discretization, delay=delay, leader=leader, agents=agents,
                   graphs=graphs, switching=switching, faults=faults, source=source, raw=doc)
@@ -199,40 +239,66 @@ def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
     return sc
 
 
-def _check_observer(eps: float, theta: float) -> None:
-    if not (0.0 < eps <= 1.0):
+def _check_observer(eps: float | None, theta: float | None) -> None:
+    if eps is not None and not (0.0 < eps <= 1.0):
         raise ScenarioError(f"[observer] eps = {eps:g} is outside (0, 1]")
-    if not theta > 0.0:
+    if theta is not None and not theta > 0.0:
         raise ScenarioError(f"[observer] theta = {theta:g} must be positive")
 
 
+def _number_or_auto(doc: dict, key: str, where: str) -> float | None:
+    """A number, or None when the key is absent or "auto" (the design chooses it)."""
+    if key not in doc or doc[key] == "auto":
+        return None
+    v = doc[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ScenarioError(f'{where}: {key} = {v!r} must be a finite number or "auto"')
+    return float(v)
+
+
 def _check_time(sc: Scenario) -> None:
-    if not sc.dt > 0:
-        raise ScenarioError(f"[time] dt = {sc.dt:g} must be positive")
-    if not sc.duration > 0:
-        raise ScenarioError(f"[time] duration = {sc.duration:g} must be positive")
-    for gname, d in sc.switching.sequence:
-        steps = d / sc.dt
-        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
-            raise ScenarioError(
-                f"dt = {sc.dt:g} s does not divide the switching duration {d:g} s of graph {gname!r} "
-                f"({steps:.6g} steps); choose a dt that divides every duration")
+    if not is_finite_number(sc.dt) or not sc.dt > 0:
+        raise ScenarioError(f"[time] dt = {describe(sc.dt)} must be a positive finite number")
+    if not is_finite_number(sc.duration) or not sc.duration > 0:
+        raise ScenarioError(f"[time] duration = {describe(sc.duration)} must be a positive finite number")
+    run_steps(sc.duration, sc.dt)        # at least one step, no overflow
+    period_steps = sc.switching.period / sc.dt
+    if not period_steps <= MAX_PERIOD_STEPS:
+        raise ScenarioError(f"[switching] one period of {sc.switching.period:g} s is {period_steps:.3g} steps of "
+                            f"dt = {sc.dt:g} s; the limit is {MAX_PERIOD_STEPS:,} steps per period")
+    _check_switching_grid(sc.switching, sc.dt)
+
+
+def _check_switching_grid(sw: Switching, dt: float) -> None:
+    """Every duration, dwell bound and trace time of the switching signal on the dt grid."""
+    def on_grid(x: float, what: str, tail: str = "") -> None:
+        steps = x / dt
+        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps) or round(steps) < 1:
+            raise ScenarioError(f"dt = {dt:g} s does not divide the {what} {x:g} s{tail} ({steps:.6g} steps); "
+                                f"choose a dt that divides every duration")
+    for gname, d in sw.sequence:
+        on_grid(d, "switching duration", f" of graph {gname!r}")
+    if sw.kind in ("random", "markov"):
+        on_grid(sw.dwell[0], "[switching] dwell minimum")
+        on_grid(sw.dwell[1], "[switching] dwell maximum")
+    if sw.kind == "live":
+        on_grid(sw.dwell_min, "[switching] dwell_min")
+    if sw.kind == "trace":
+        from .trace import check_on_grid
+        check_on_grid(sw.trace, dt, f"[switching] trace {sw.file}")
 
 
 def _get(doc: dict, key: str, typ, where: str):
     if key not in doc:
         raise ScenarioError(f"{where}: missing key {key!r}")
-    val = doc[key]
-    if not isinstance(val, typ):
-        raise ScenarioError(f"{where}: {key} = {val!r} must be a {typ.__name__}")
-    return val
+    return typed(doc, key, typ, where)
 
 
 def _table(doc: dict, key: str) -> dict:
     if key not in doc:
         raise ScenarioError(f"missing table [{key}]")
     if not isinstance(doc[key], dict):
-        raise ScenarioError(f"[{key}] must be a table")
+        raise ScenarioError(f"[{key}] must be a table; found {describe(doc[key])}")
     return doc[key]
 
 
@@ -240,27 +306,29 @@ def _number(doc: dict, key: str, where: str) -> float:
     if key not in doc:
         raise ScenarioError(f"{where}: missing key {key!r}")
     v = doc[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ScenarioError(f"{where}: {key} = {v!r} must be a finite number")
+    if not is_finite_number(v):
+        raise ScenarioError(f"{where}: {key} = {describe(v)} must be a finite number")
     return float(v)
 
 
 def _matrix(doc: dict, key: str, where: str, rows: int | None = None, cols: int | None = None,
-            required: bool = True) -> np.ndarray | None:
+            required: bool = True, limit: int = MAX_DIM) -> np.ndarray | None:
     if key not in doc:
         if required:
             raise ScenarioError(f"{where}: missing matrix {key}")
         return None
     v = doc[key]
     if not isinstance(v, list) or not v or not all(isinstance(r, list) for r in v):
-        raise ScenarioError(f"{where}: {key} must be a non-empty list of rows, e.g. [[1, 0], [0, 1]]; got {v!r}")
+        raise ScenarioError(f"{where}: {key} must be a non-empty list of rows, e.g. [[1, 0], [0, 1]]; got {describe(v)}")
+    check_dim(len(v), f"the number of rows of {key}", where, limit)
     widths = {len(r) for r in v}
+    check_dim(max(widths), f"the number of columns of {key}", where, limit)
     if len(widths) != 1 or 0 in widths:
         raise ScenarioError(f"{where}: rows of {key} have different or zero lengths {sorted(widths)}")
     for r_i, r in enumerate(v):
         for c_i, x in enumerate(r):
-            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-                raise ScenarioError(f"{where}: {key}[{r_i}][{c_i}] = {x!r} is not a finite number")
+            if not is_finite_number(x):
+                raise ScenarioError(f"{where}: {key}[{r_i}][{c_i}] = {describe(x)} is not a finite number")
     M = np.array(v, dtype=float)
     if rows is not None and M.shape[0] != rows:
         raise ScenarioError(f"{where}: {key} has {M.shape[0]} rows, expected {rows} (it is {M.shape[0]}x{M.shape[1]})")
@@ -276,12 +344,12 @@ def _vector(doc: dict, key: str, where: str, length: int, default: float | None 
         return np.full(length, default, dtype=float)
     v = doc[key]
     if not isinstance(v, list):
-        raise ScenarioError(f"{where}: {key} must be a list of {length} numbers; got {v!r}")
-    for c_i, x in enumerate(v):
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-            raise ScenarioError(f"{where}: {key}[{c_i}] = {x!r} is not a finite number")
+        raise ScenarioError(f"{where}: {key} must be a list of {length} numbers; got {describe(v)}")
     if len(v) != length:
         raise ScenarioError(f"{where}: {key} has {len(v)} entries, expected {length}")
+    for c_i, x in enumerate(v):
+        if not is_finite_number(x):
+            raise ScenarioError(f"{where}: {key}[{c_i}] = {describe(x)} is not a finite number")
     return np.array(v, dtype=float)
 
 
@@ -301,14 +369,16 @@ def _parse_leader(doc: dict) -> LeaderSpec:
     return LeaderSpec(A=A, C=C, D=D, x_init=x)
 
 
-def _parse_agent(doc: dict, k: int, leader: LeaderSpec) -> AgentSpec:
+def _parse_agent(doc: dict, k: int, leader: LeaderSpec, fleet_plant: PlantOptions = PlantOptions(),
+                 source: str = "") -> AgentSpec:
     if not isinstance(doc, dict):
         raise ScenarioError(f"[[agent]] number {k + 1} must be a table")
     if "id" not in doc:
         raise ScenarioError(f"[[agent]] number {k + 1}: missing key 'id'")
     aid = doc["id"]
-    if isinstance(aid, bool) or not isinstance(aid, int) or aid < 1:
-        raise ScenarioError(f"[[agent]] number {k + 1}: id = {aid!r} must be a positive integer (0 is the leader)")
+    if isinstance(aid, bool) or not isinstance(aid, int) or not 1 <= aid <= MAX_AGENT_ID:
+        raise ScenarioError(f"[[agent]] number {k + 1}: id = {describe(aid)} must be an integer from 1 to "
+                            f"{MAX_AGENT_ID} (0 is the leader)")
     w = f"agent {aid}"
     A = _matrix(doc, "A", w)
     n = _square(A, "A", w)
@@ -335,11 +405,14 @@ def _parse_agent(doc: dict, k: int, leader: LeaderSpec) -> AgentSpec:
     F = _matrix(doc, "F", w, rows=m, cols=n, required=False)
     Ka = _matrix(doc, "Ka", w, rows=n + S.shape[0], cols=Cs.shape[0], required=False)
     Ks = _matrix(doc, "Ks", w, rows=S.shape[0], cols=Cs.shape[0], required=False) if S.shape[0] else None
-    unknown = sorted(set(doc) - {"id", "A", "B", "Cs", "Cd", "Ds", "S", "Cw", "Dw", "w_init", "x_init", "F", "Ka", "Ks"})
+    unknown = sorted(set(doc) - {"id", "A", "B", "Cs", "Cd", "Ds", "S", "Cw", "Dw", "w_init", "x_init", "F", "Ka", "Ks",
+                                 "plant"})
     if unknown:
         raise ScenarioError(f"{w}: unknown key(s) {unknown}")
+    plant = parse_plant(doc.get("plant", {}), f"{w}: [agent.plant]", fleet_plant, m=m)
+    plant = resolve_adapter(plant, source, f"{w}: [agent.plant]")
     return AgentSpec(id=aid, A=A, B=B, Cs=Cs, Cd=Cd, Ds=Ds, S=S, Cw=Cw, Dw=Dw, w_init=w0, x_init=x0,
-                     F=F, Ka=Ka, Ks=Ks)
+                     F=F, Ka=Ka, Ks=Ks, plant=plant)
 
 
 def node_index(ids: list[int]) -> dict[int, int]:
@@ -359,7 +432,7 @@ def _parse_graph(doc: dict, k: int, ids: list[int]) -> GraphSpec:
     if has_e == has_a:
         raise ScenarioError(f"{w}: give exactly one of 'edges' or 'adjacency'")
     if has_a:
-        Adj = _matrix(doc, "adjacency", w, rows=N, cols=N)
+        Adj = _matrix(doc, "adjacency", w, rows=N, cols=N, limit=MAX_AGENTS + 1)
         if np.any(Adj < 0):
             raise ScenarioError(f"{w}: adjacency has negative entries")
         if np.any(np.diag(Adj) != 0):
@@ -370,6 +443,8 @@ def _parse_graph(doc: dict, k: int, ids: list[int]) -> GraphSpec:
         edges = doc["edges"]
         if not isinstance(edges, list):
             raise ScenarioError(f"{w}: edges must be a list of [parent, child] or [parent, child, weight]")
+        if len(edges) > N * N:
+            raise ScenarioError(f"{w}: {len(edges)} edges, more than the {N * N} pairs of its {N} nodes")
         Adj = np.zeros((N, N))
         for e in edges:
             if (not isinstance(e, list) or len(e) not in (2, 3)
@@ -377,8 +452,8 @@ def _parse_graph(doc: dict, k: int, ids: list[int]) -> GraphSpec:
                 raise ScenarioError(f"{w}: edge {e!r} must be [parent, child] or [parent, child, weight] with integer ids")
             parent, child = e[0], e[1]
             weight = e[2] if len(e) == 3 else 1.0
-            if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not (weight > 0 and math.isfinite(weight)):
-                raise ScenarioError(f"{w}: edge {e!r} has weight {weight!r}; weights must be positive numbers")
+            if not is_finite_number(weight) or not weight > 0:
+                raise ScenarioError(f"{w}: edge {e!r} has weight {describe(weight)}; weights must be positive finite numbers")
             for v in (parent, child):
                 if v not in index:
                     raise ScenarioError(f"{w}: edge {e!r} names node {v}, which is neither the leader 0 nor an agent id {ids}")
@@ -390,33 +465,125 @@ def _parse_graph(doc: dict, k: int, ids: list[int]) -> GraphSpec:
     return GraphSpec(name=name, adjacency=Adj)
 
 
-def _parse_switching(doc: dict, graphs: dict[str, GraphSpec]) -> Switching:
+def _parse_switching(doc: dict, graphs: dict[str, GraphSpec], source: str = "<scenario>") -> Switching:
+    w = "[switching]"
+    kind = doc.get("kind", "periodic")
+    if kind not in KINDS:
+        raise ScenarioError(f"{w}: kind = {kind!r} is not one of {list(KINDS)}")
+    allowed = {"periodic": {"sequence", "period", "repeat"},
+               "random": {"graphs", "dwell", "weights", "seed"},
+               "markov": {"graphs", "P", "dwell", "initial", "seed"},
+               "trace": {"file"},
+               "live": {"initial", "dwell_min"}}[kind]
+    unknown = sorted(set(doc) - allowed - {"kind"})
+    if unknown:
+        raise ScenarioError(f"{w}: unknown key(s) {unknown} for kind = {kind!r}; its keys are {sorted(allowed)}")
+    if kind == "periodic":
+        return _parse_periodic(doc, graphs)
+    if kind == "trace":
+        from .trace import read_trace
+        f = doc.get("file")
+        if not isinstance(f, str) or not f:
+            raise ScenarioError(f"{w}: kind = \"trace\" needs file = \"PATH.csv\" (rows time,graph)")
+        path = Path(f)
+        if not path.is_absolute() and source not in ("", "<scenario>"):
+            path = Path(source).parent / path
+        return Switching(kind="trace", trace=read_trace(path, graphs), file=str(path))
+    if kind == "live":
+        initial = _graph_name(doc, "initial", graphs, w)
+        dmin = _number(doc, "dwell_min", w) if "dwell_min" in doc else 0.0
+        if dmin < 0:
+            raise ScenarioError(f"{w}: dwell_min = {dmin:g} must be >= 0")
+        return Switching(kind="live", initial=initial, dwell_min=dmin)
+    names = doc.get("graphs")
+    if not isinstance(names, list) or not names or not all(isinstance(g, str) for g in names):
+        raise ScenarioError(f"{w}: kind = {kind!r} needs graphs = [\"name\", ...]; got {names!r}")
+    for g in names:
+        if g not in graphs:
+            raise ScenarioError(f"{w}: graphs names unknown graph {g!r}; graphs are {sorted(graphs)}")
+    if len(set(names)) != len(names):
+        raise ScenarioError(f"{w}: graphs = {names} names a graph more than once")
+    dwell = _dwell(doc.get("dwell"), w)
+    seed = doc.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ScenarioError(f"{w}: seed = {seed!r} must be a non-negative integer")
+    if kind == "random":
+        if "weights" in doc:
+            wts = _vector(doc, "weights", w, len(names))
+            if np.any(wts < 0) or not wts.sum() > 0:
+                raise ScenarioError(f"{w}: weights = {wts.tolist()} must be >= 0 and not all zero")
+            wts = wts / wts.sum()
+        else:
+            wts = np.full(len(names), 1.0 / len(names))
+        return Switching(kind="random", graphs=tuple(names), dwell=dwell, weights=tuple(float(x) for x in wts),
+                         seed=seed)
+    P = _matrix(doc, "P", w, rows=len(names), cols=len(names))
+    if np.any(P < 0):
+        bad = np.argwhere(P < 0)[0]
+        raise ScenarioError(f"{w}: P[{bad[0]}][{bad[1]}] = {P[tuple(bad)]:g} is negative; P must be row-stochastic")
+    sums = P.sum(axis=1)
+    for r, sr in enumerate(sums):
+        if abs(sr - 1.0) > 1e-9:
+            raise ScenarioError(f"{w}: row {r} of P (graph {names[r]!r}) sums to {sr:.12g}, not 1; "
+                                f"P must be row-stochastic (rows: the current graph, columns: the next)")
+    initial = _graph_name(doc, "initial", graphs, w) if "initial" in doc else names[0]
+    if initial not in names:
+        raise ScenarioError(f"{w}: initial = {initial!r} is not one of graphs = {names}")
+    return Switching(kind="markov", graphs=tuple(names), dwell=dwell, P=tuple(tuple(float(x) for x in r) for r in P),
+                     initial=initial, seed=seed)
+
+
+def _graph_name(doc: dict, key: str, graphs: dict, where: str) -> str:
+    g = doc.get(key)
+    if not isinstance(g, str):
+        raise ScenarioError(f"{where}: missing or non-string {key} = {g!r}; it names a graph")
+    if g not in graphs:
+        raise ScenarioError(f"{where}: {key} = {g!r} is an unknown graph; graphs are {sorted(graphs)}")
+    return g
+
+
+def _dwell(v, where: str) -> tuple[float, float]:
+    """dwell = seconds or [min, max] seconds."""
+    if v is None:
+        raise ScenarioError(f"{where}: missing dwell = [min, max] (seconds)")
+    vals = v if isinstance(v, list) else [v, v]
+    if (len(vals) != 2 or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x)
+                              for x in vals)):
+        raise ScenarioError(f"{where}: dwell = {v!r} must be a number of seconds or [min, max]")
+    lo, hi = float(vals[0]), float(vals[1])
+    if not lo > 0:
+        raise ScenarioError(f"{where}: dwell minimum {lo:g} s must be positive")
+    if lo > hi:
+        raise ScenarioError(f"{where}: dwell = [{lo:g}, {hi:g}]: the minimum exceeds the maximum")
+    return (lo, hi)
+
+
+def _parse_periodic(doc: dict, graphs: dict[str, GraphSpec]) -> Switching:
     w = "[switching]"
     seq = doc.get("sequence")
     if not isinstance(seq, list) or not seq:
         raise ScenarioError(f"{w}: missing sequence = [[graph, duration], ...]")
+    if len(seq) > MAX_SEQUENCE:
+        raise ScenarioError(f"{w}: sequence has {len(seq)} entries; cornet's limit is {MAX_SEQUENCE}")
     out = []
     for item in seq:
         if (not isinstance(item, list) or len(item) != 2 or not isinstance(item[0], str)
                 or isinstance(item[1], bool) or not isinstance(item[1], (int, float))):
-            raise ScenarioError(f"{w}: sequence entry {item!r} must be [graph name, duration]")
+            raise ScenarioError(f"{w}: sequence entry {describe(item)} must be [graph name, duration]")
         gname, d = item
         if gname not in graphs:
             raise ScenarioError(f"{w}: sequence names unknown graph {gname!r}; graphs are {sorted(graphs)}")
-        if not (d > 0 and math.isfinite(d)):
+        if not (is_finite_number(d) and d > 0):
             raise ScenarioError(f"{w}: duration {d!r} of graph {gname!r} must be positive")
         out.append((gname, float(d)))
     repeat = doc.get("repeat", True)
     if not isinstance(repeat, bool):
         raise ScenarioError(f"{w}: repeat = {repeat!r} must be true or false")
-    unknown = sorted(set(doc) - {"sequence", "period", "repeat"})
-    if unknown:
-        raise ScenarioError(f"{w}: unknown key(s) {unknown}")
     sw = Switching(sequence=tuple(out), repeat=repeat)
     if "period" in doc:
         period = doc["period"]
-        if isinstance(period, bool) or not isinstance(period, (int, float)):
-            raise ScenarioError(f"{w}: period = {period!r} must be a number")
+        if not is_finite_number(period):
+            raise ScenarioError(f"{w}: period = {describe(period)} must be a finite number")
         if abs(period - sw.period) > 1e-9 * max(1.0, sw.period):
             raise ScenarioError(f"{w}: period = {period:g} but the durations of sequence add up to {sw.period:g}")
     return sw

@@ -11,9 +11,9 @@ ways are shown to work here:
   substituted), loaded with `-c FILE` and through $ZENOH_CONFIG;
 - gossip scouting alone: every process dials only the coordinator.
 
-Lockstep runs are compared with `coordinator.simulate.simulate` to 1e-12: the processes
-run the simulator's code on bit-exact float64 (docs/runtime.md), so a larger difference
-means a lost or misordered message, not rounding. The bundles come from
+Lockstep runs are compared with `coordinator.simulate.simulate` for exact equality: the
+processes run the simulator's code on bit-exact float64 (docs/runtime.md), so any
+difference means a lost or misordered message, not rounding. The bundles come from
 `cornet design --bundle DIR` (files) and, for some nodes, from the coordinator's
 queryable across the namespaces.
 """
@@ -33,10 +33,9 @@ from shared.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCEN = ROOT / "scenarios" / "paper-example-1.toml"
-TOL = 1e-12
 
-_why = nu.unavailable()
-pytestmark = pytest.mark.skipif(_why is not None, reason=f"netns fleet tests: {_why}")
+# skipped without root / ip netns, a failure then under CORNET_REQUIRE_NETNS=1 (tests/conftest.py)
+pytestmark = [pytest.mark.netns, pytest.mark.slow]
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +64,8 @@ def _assert_equals_simulation(npz, sim, ids):
     for i in ids:
         for name, ref in (("e", sim.e[i]), ("x", sim.x[i]), ("u", sim.u[i]), ("z", sim.z[i])):
             assert not np.isnan(got[f"{name}_{i}"]).any(), f"agent {i}: {name} has steps without telemetry"
-            assert np.max(np.abs(got[f"{name}_{i}"] - ref)) <= TOL, f"agent {i}: {name} differs from simulate"
+            d = np.max(np.abs(got[f"{name}_{i}"] - ref))
+            assert np.array_equal(got[f"{name}_{i}"], ref), f"agent {i}: {name} differs from simulate by {d:.3g}"
 
 
 def test_lockstep_fleet_in_five_namespaces_with_full_mesh_flags_equals_simulation(bundles, tmp_path):
@@ -112,8 +112,9 @@ def test_shipped_deploy_configs_run_a_three_host_fleet_that_converges(bundles, t
     sim = _sim(40.0)
     for aid, a in doc["agents"].items():
         # converged after the transient: simulate gives max |e_i| over the last 4 s of
-        # 8e-6 / 5.2e-4 / 1.8e-4 from a peak of 2.4 / 22 / 4.8; 1e-3 leaves a margin of 2
-        assert a["max_abs_e_tail"] <= 1e-3, (aid, a)
+        # 1.1e-5 / 1.1e-3 / 4.1e-4 from a peak of 2.5 / 22 / 4.8 (in-degree-normalised
+        # innovation, docs/design.md "Edge weights"); 2.5e-3 leaves a margin of 2
+        assert a["max_abs_e_tail"] <= 2.5e-3, (aid, a)
         assert a["timeouts"] == 0, (aid, a)
     _assert_equals_simulation(npz, sim, [1, 2, 3])
 

@@ -18,14 +18,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-pytest.importorskip("rerun")
-from rerun.chunk import RrdReader  # noqa: E402
+from rerun.chunk import RrdReader  # a required dependency (pyproject.toml): imported plainly
 
-from agent.plant import tracking_error  # noqa: E402
-from agent.rerun_log import AgentSideLogger  # noqa: E402
-from coordinator.recorder import FleetRecorder  # noqa: E402
+from agent.plant import tracking_error
+from agent.rerun_log import AgentSideLogger
+from coordinator.recorder import FleetRecorder
 from zenoh_util import free_port  # noqa: F401 (also used by test_recorder_live)
-from shared.bundle import AgentBundle, LeaderBundle  # noqa: E402
+from shared.bundle import AgentBundle, LeaderBundle
 
 ROOT = Path(__file__).resolve().parents[1]
 RERUN = Path(sys.executable).with_name("rerun")
@@ -201,9 +200,10 @@ def test_recording_has_run_id_blueprint_timelines_topology_and_events(tmp_path):
     assert any(k == 20 and "link 1->2 down" in t[0] for k, t, _ in texts)
 
 
-def test_pending_samples_are_bounded_and_counted(tmp_path):
-    """Without leader samples the agent samples cannot be joined; the recorder keeps at most
-    max_pending_steps of them per agent, still records y/yhat/u, and says so at close."""
+def test_pending_samples_are_bounded_and_joined_with_the_leader_model_where_its_telemetry_is_missing(tmp_path):
+    """Without leader samples (the leader down) the agent samples wait for at most
+    max_pending_steps per agent; then, and at close, the leader's ground truth comes from its
+    model and x0(0) (shared.exosystem), so e is recorded for every step of every agent."""
     fleet = small_fleet()
     path = tmp_path / "run.rrd"
     rec = FleetRecorder(fleet, "test-run-3", rrd=str(path), batch_steps=50, max_pending_steps=100)
@@ -212,10 +212,16 @@ def test_pending_samples_are_bounded_and_counted(tmp_path):
         rec.add_agent_sample(*args)
         assert all(len(a.late_k) <= 100 for a in rec._agents.values())
     rec.close()
-    assert rec.dropped == 3 * 200
+    assert rec.dropped == 0 and rec.leader_computed == 300
     verify(path)
     got = read_rrd(path)
-    assert len(got["agents/1/y"]) == 300 and "agents/1/e" not in got
+    assert len(got["agents/1/y"]) == 300 and len(got["agents/1/e"]) == 300
+    assert sorted(got["leader/y"]) == list(range(300))
+    x0 = fleet.leader.x_init         # A0d = I in small_fleet: x0[k] = x0(0) for every k
+    for i, k, x, w, _u, _z, _ys, _yd, _yh in samples[::37]:
+        # batched products vs. one sample: a few ulps of O(10) values
+        np.testing.assert_allclose(got[f"agents/{i}/e"][k][0], tracking_error(fleet.agents[i], x, w, x0),
+                                   rtol=0, atol=1e-12)
 
 
 def test_file_and_live_viewer_at_once_get_the_same_data(tmp_path):
@@ -319,7 +325,7 @@ def test_rrd_is_complete_after_signal_midway(tmp_path, sig):
 def test_paper_example_1_recording_equals_the_simulation(tmp_path):
     """A recording of Example 1 fed step by step holds what the reference simulator
     computes: y_d and u bit for bit, e (computed by the recorder) to rounding."""
-    design = pytest.importorskip("shared.design")
+    from shared import design
     from coordinator.record_sim import feed_simulation
     from coordinator.simulate import simulate
     from shared.scenario import load_scenario

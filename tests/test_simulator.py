@@ -9,6 +9,7 @@ from shared.scenario import load_scenario
 from coordinator.certify import continuous_certificate, discrete_certificate
 from coordinator.reference import continuous_ode, continuous_reference, simulate_fused
 from coordinator.simulate import simulate
+from paper_closed_loop import PaperClosedLoop
 from test_design_bad_input import cornet
 
 
@@ -35,14 +36,63 @@ def test_continuous_reference_regulates(fleets, n):
     assert max(np.abs(e[tail]).max() for e in ref["e"].values()) < 1e-8
 
 
+def _paper_loop_radau(fd, T, t_eval):
+    """The closed loop of the paper's equations (tests/paper_closed_loop.py) by Radau,
+    restarted at each switching instant of the scenario's sequence."""
+    from scipy.integrate import solve_ivp
+    sc = fd.scenario
+    loop = PaperClosedLoop(fd)
+    s = loop.state0()
+    S = np.zeros((t_eval.size, loop.N))
+    t0 = 0.0
+    for g, d in sc.switching.sequence * int(np.ceil(T / sc.switching.period)):
+        t1 = min(t0 + d, T)
+        adj = sc.graphs[g].adjacency
+        J = loop.jacobian(adj)         # the paper's right-hand side applied to the unit vectors
+        y = np.random.default_rng(0).normal(size=loop.N)
+        assert np.allclose(J @ y, loop.rhs(y, adj), rtol=1e-12, atol=1e-9 * np.abs(J).max())   # it is linear
+        sel = np.flatnonzero((t_eval >= t0) & (t_eval < t1))
+        pts = np.append(t_eval[sel], t1)
+        sol = solve_ivp(lambda t, y: J @ y, (t0, t1), s, method="Radau", t_eval=pts, jac=J,
+                        rtol=1e-10, atol=1e-12)
+        assert sol.success, sol.message
+        S[sel] = sol.y[:, :-1].T
+        s, t0 = sol.y[:, -1], t1
+        if t0 >= T:
+            break
+    return loop.errors(S)
+
+
 @pytest.mark.parametrize("n", [1, 2, 3])
-def test_continuous_reference_agrees_with_radau(fleets, n):
+def test_continuous_reference_agrees_with_the_paper_equations_integrated_by_radau(fleets, n):
+    """coordinator.reference (expm of the project's generator) against the right-hand side
+    written from the paper's equations in the test (unified, Case I, Case II on Examples 1,
+    2, 3), integrated by Radau at rtol 1e-10. 1e-6 on |e| <= ~25: Radau's global error on
+    the high-gain loop (eps^-nbar = 1.6e4 on Ex. 1) is ~1e-8 here; the continuous
+    reference's expm products are exact to ~1e-9."""
     fd = fleets[n]
     T = 8.0                        # covers the g1 -> g2 switch at 6 s; Radau is slow on the high-gain loop
     ref = continuous_reference(fd, T, 0.01)
-    ode = continuous_ode(fd, T, ref["t"], method="Radau", rtol=1e-10, atol=1e-12)
+    sel = ref["t"] < T
+    paper = _paper_loop_radau(fd, T, ref["t"][sel])
     for i in ref["e"]:
-        assert np.max(np.abs(ref["e"][i] - ode["e"][i])) < 1e-6
+        d = np.max(np.abs(ref["e"][i][sel] - paper[i]))
+        print(f"example {n} agent {i}: max |e_ref - e_paper| = {d:.2e}")
+        assert d < 1e-6, (i, d)
+
+
+def test_ode_cross_check_on_a_grid_that_misses_switching_intervals(fleets):
+    """continuous_ode on a coarse grid: (0, 6) s ends between grid points, (6, 12) s holds
+    none, (12, 14) s ends on one. Each interval must start from the state at the previous
+    switching instant; it must equal the exact (expm) reference at those points. Example 2
+    (mild gains): Radau at rtol 1e-10 agrees with expm to ~1e-11 on it; 1e-8 leaves 1000x,
+    while re-integrating an interval from a wrong state is off by O(1)."""
+    fd = fleets[2]
+    ref = continuous_reference(fd, 14.0, 0.01)
+    idx = np.array([0, 300, 1300, 1400])
+    ode = continuous_ode(fd, 14.0, ref["t"][idx], method="Radau", rtol=1e-10, atol=1e-12)
+    for i in ref["e"]:
+        np.testing.assert_allclose(ode["e"][i], ref["e"][i][idx], rtol=0, atol=1e-8)
 
 
 def _per_period_rate(t, e, P, p0, p1):
@@ -54,13 +104,17 @@ def _per_period_rate(t, e, P, p0, p1):
 @pytest.mark.parametrize("n", [1, 2, 3])
 def test_certificate_decay_rate_matches_a_long_simulation(fleets, n):
     """Slope of log(max |e| per period) over periods 1-4 (before round-off, ~1e-12, is
-    reached) against ln(rho)/period of the monodromy: within 10 %."""
+    reached) against ln(rho)/period of the monodromy: within 2 % (README's claim).
+    Measured with the in-degree-normalised design: 0.74 % (Ex. 1: -0.2533 vs -0.2514 /s),
+    0.21 %, 1.2 %. Both sides are deterministic (no round-off at |e| ~ 1e-1 .. 1e-9), so the
+    margin only covers the fit itself: a per-period peak is not exactly on the slowest mode
+    (Example 3's slope moves by several % with the window), and the window is fixed."""
     fd = fleets[n]
     cert = discrete_certificate(fd)
     run = simulate_fused(fd)
     measured = _per_period_rate(run["t"], run["e"], fd.scenario.switching.period, 1, 5)
     assert cert.converges
-    assert abs(measured - cert.decay_rate) < 0.1 * abs(cert.decay_rate)
+    assert abs(measured - cert.decay_rate) < 0.02 * abs(cert.decay_rate), (measured, cert.decay_rate)
 
 
 def test_example1_eps_verdicts_and_simulation_agree(fleets):
@@ -75,6 +129,28 @@ def test_example1_eps_verdicts_and_simulation_agree(fleets):
         mags = np.max(np.stack([np.max(np.abs(e), axis=1) for e in ref["e"].values()]), axis=0)
         late, early = mags[ref["t"] >= 80].max(), mags[(ref["t"] >= 20) & (ref["t"] < 40)].max()
         assert (late < 1e-3 * early) if converges else (late > 10 * early)
+
+
+def test_example1_eps_sweep_and_the_papers_dwell_time_bound(fleets):
+    """docs/design.md: on the grid 0.05, 0.10, ..., 1.0 the continuous design of Example 1
+    converges exactly for eps <= 0.45; eps = 0.5 diverges at +0.139 /s, eps = 0.2 converges
+    at -0.301 /s; the paper's sufficient condition needs T^c/T^d >= kappa* = 1.0e6 and
+    eps < 1.5e-4, against T^c/T^d = 9 (README: 1e5 times too conservative). The rates are
+    ln(rho)/period of exact monodromies (measured +0.13916, -0.30098): 5e-4 is rounding
+    of the printed three decimals; kappa* (1.00423e6) and the eps bound (1.5184e-4) to the
+    printed two digits (1 %, 2 %)."""
+    from coordinator.certify import eps_sweep
+    sc = fleets[1].scenario
+    grid = np.round(np.arange(0.05, 1.0001, 0.05), 4)
+    verdicts = {float(e): continuous_certificate(design_fleet(sc.with_overrides(eps=float(e)))).converges
+                for e in grid}
+    assert verdicts == {e: e <= 0.45 for e in verdicts}
+    rows = {r["eps"]: r for r in eps_sweep(fleets[1], grid=[0.2, 0.5])["grid"]}
+    assert rows[0.5]["continuous_rate"] == pytest.approx(0.139, abs=5e-4) and not rows[0.5]["continuous_converges"]
+    assert rows[0.2]["continuous_rate"] == pytest.approx(-0.301, abs=5e-4) and rows[0.2]["continuous_converges"]
+    dw = fleets[1].dwell
+    assert dw["kappa_star"] == pytest.approx(1.0e6, rel=0.01) and dw["eps_bound"] == pytest.approx(1.5e-4, rel=0.02)
+    assert dw["Tc_over_Td"] == 9.0 and dw["kappa_star"] / dw["Tc_over_Td"] > 1e5 and not dw["sufficient_condition_holds"]
 
 
 def test_simulate_json_document(tmp_path):
@@ -104,7 +180,7 @@ def test_dt_that_does_not_divide_the_switching_durations():
 
 def test_negative_duration():
     rc, out, err = cornet("simulate", example_path(1), "--duration", "-5")
-    assert rc == 2 and "duration = -5 must be positive" in err
+    assert rc == 2 and "--duration: '-5' is not a positive finite number" in err
 
 
 def test_certify_refuses_a_non_periodic_sequence(tmp_path):
