@@ -197,7 +197,7 @@ def test_bad_agent_lists_hosts_and_router_endpoints_are_one_message_and_exit_2(t
         (["host", "--agents", "1,7", "--bundle-dir", bundles], "agent 7 is not in the fleet"),
         (["run", example_path(1), "--topology", "routed", "--hosts", "4"],
          "--hosts 4 is larger than the number of agent processes (3"),
-        (["run", example_path(1), "--agents-per-process", "0"], "--agents-per-process 0: must be at least 1"),
+        (["run", example_path(1), "--agents-per-process", "0"], "--agents-per-process: '0' is not an integer from 1"),
         (["router", "-l", "tcp/192.0.2.1:7447"], "cannot start the router listening on tcp/192.0.2.1:7447"),
     ]
     for argv, says in cases:
