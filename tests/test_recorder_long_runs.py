@@ -90,3 +90,49 @@ def test_rotation_by_time_splits_at_multiples_of_the_period(tmp_path):
     for j, f in enumerate(files):
         ks = sorted(read_rrd(f)["leader/y"])
         assert ks[0] == 1000 * j and ks[-1] == min(1000 * (j + 1), 3500) - 1, (f, ks[0], ks[-1])
+
+
+def test_trajectories_keep_every_nth_step_and_count_every_step():
+    """coordinator.telemetry.TelemetryStore with every = N: rows of steps 0, N, 2N, ... hold
+    exactly what was sent (e from them), `have` still counts every step, and the metrics'
+    row spacing is N dt."""
+    import numpy as np
+
+    from agent.plant import tracking_error
+    from coordinator.telemetry import TelemetryStore
+    from shared import wire
+
+    fleet = small_fleet()
+    K, N = 230, 7
+    full = TelemetryStore(fleet, K)
+    dec = TelemetryStore(fleet, K, every=N)
+    sent = {i: [] for i in fleet.agents}
+    msgs = []
+    lead = wire.TelemetryBatch(wire.TELEM_LEADER, 0, (2,), lambda d: msgs.append((0, d)))
+    batches = {i: wire.TelemetryBatch(wire.TELEM_AGENT, i, (b.n, b.q, b.m, b.nz, b.p1, b.p2, b.p2),
+                                      lambda d, i=i: msgs.append((i, d))) for i, b in fleet.agents.items()}
+    x0s = []
+    for kind, args in telemetry(fleet, K):
+        if kind == "leader":
+            lead.add(*args)
+            x0s.append(args[1])
+        else:
+            batches[args[0]].add(*args[1:])
+            sent[args[0]].append(args[2:])
+    lead.flush()
+    for b in batches.values():
+        b.flush()
+    for nid, data in msgs:
+        full.add(nid, data)
+        dec.add(nid, data)
+    E_full, E_dec = full.tracking_errors(), dec.tracking_errors()
+    assert dec.X0.shape[0] == -(-K // N) and dec.row_dt == 0.07
+    for i, b in fleet.agents.items():
+        assert dec.have[i].sum() == K                        # every step counted
+        for r, k in enumerate(range(0, K, N)):
+            x, w = sent[i][k][0], sent[i][k][1]
+            assert np.array_equal(dec.X[i][r], x) and np.array_equal(dec.U[i][r], sent[i][k][2])
+            # the same e as the full store at that step, bit for bit (same function, same inputs)
+            assert np.array_equal(E_dec[i][r], E_full[i][k])
+            assert np.allclose(E_dec[i][r], tracking_error(b, x, w, x0s[k]), rtol=0, atol=0)
+    assert dec.rows(0, K) == slice(0, -(-K // N)) and dec.rows(8, 15) == slice(2, 3)
