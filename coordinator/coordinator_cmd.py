@@ -72,7 +72,7 @@ def main(argv: list[str]) -> int:
     sc = load_with_overrides(args.scenario, args)
     K = sc.steps
     check_memory(sc, K, stride=args.record_every,
-                 hint="; shorten --duration or keep every N-th step with --record-every N")
+                 hint="; shorten --duration or keep every N-th step with --record-every N", suggest_stride=True)
     plan = load_plan(sc, args.faults)
     fleet = load_fleet(sc, args.bundle_dir)
     from coordinator.recorder import stop_on_signals

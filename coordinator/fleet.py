@@ -165,7 +165,7 @@ def _run(args) -> int:
     sc = load_with_overrides(args.scenario, args)
     from shared.limits import check_memory
     check_memory(sc, sc.steps, stride=args.record_every,        # the coordinator's trajectories
-                 hint="; shorten --duration or keep every N-th step with --record-every N")
+                 hint="; shorten --duration or keep every N-th step with --record-every N", suggest_stride=True)
     from coordinator.faults import load_plan
     plan = load_plan(sc, args.faults)          # checked here, before anything starts
     from shared.design import design_fleet

@@ -77,7 +77,20 @@ def _fmt_bytes(b: float) -> str:
     return f"{b:.3g} PiB"
 
 
-def check_memory(sc, steps: int, what: str = "", stride: int = 1, hint: str = "") -> int:
+def fitting_stride(sc, steps: int) -> int | None:
+    """The smallest N (--record-every N) whose trajectories fit the memory limit, or None."""
+    limit = memory_limit_bytes()
+    fixed = switch_count(sc, steps) * BYTES_PER_SWITCH * (len(sc.agents) + 1)
+    if fixed >= limit:
+        return None
+    per = floats_per_step(sc) * 8
+    n = max(1, -(-(int(steps) * per) // (limit - fixed)))
+    while trajectory_bytes(sc, steps, n) > limit:
+        n += 1
+    return n
+
+
+def check_memory(sc, steps: int, what: str = "", stride: int = 1, hint: str = "", suggest_stride: bool = False) -> int:
     """Refuse (ScenarioError) when the trajectories of a run of `steps` steps would exceed
     the memory limit; the message says how many steps (seconds) would fit. Returns the
     estimate in bytes."""
@@ -90,7 +103,8 @@ def check_memory(sc, steps: int, what: str = "", stride: int = 1, hint: str = ""
         raise ScenarioError(
             f"{what}{steps:,} steps of {sc.dt:g} s ({steps * sc.dt:.6g} s) keep ~{_fmt_bytes(need)} of "
             f"trajectories ({per} bytes per {'kept ' if stride > 1 else ''}step); the limit is {_fmt_bytes(limit)} "
-            f"(CORNET_MAX_MEMORY_MB): at most {fit:,} steps ({fit * sc.dt:.6g} s) fit{hint}")
+            f"(CORNET_MAX_MEMORY_MB): at most {fit:,} steps ({fit * sc.dt:.6g} s) fit{hint}"
+            + (f" (--record-every {n} fits)" if suggest_stride and (n := fitting_stride(sc, steps)) else ""))
     return need
 
 

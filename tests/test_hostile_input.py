@@ -507,3 +507,10 @@ def test_unwritable_outputs_refused_before_work(tmp_path):
     assert_refused(cli("simulate", example_path(2), "--plot", tmp_path), "--plot", "is a directory")
     assert_refused(cli("simulate", example_path(2), "--rrd", tmp_path / "no" / "such" / "x.rrd"), "does not exist")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
+
+
+def test_day_long_run_refused_with_the_decimation_that_fits(tmp_path):
+    """Example 1 for a day at dt = 10 ms: 8.64 million steps x 352 bytes ~ 2.8 GiB > 2 GiB."""
+    r = cli("run", example_path(1), "--mode", "realtime", "--duration", "86400", "--out", tmp_path / "out")
+    assert_refused(r, "--record-every 2 fits")
+    assert not (tmp_path / "out").exists()
