@@ -9,7 +9,6 @@ from pathlib import Path
 
 import zenoh
 
-from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 from shared.limits import check_memory
 from shared.names import safe_name

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
-from pathlib import Path
 
 from shared.errors import ScenarioError
 from shared.faults import FaultPlan, parse_faults
