@@ -32,7 +32,7 @@ import zenoh
 
 from shared import wire
 from shared.bundle import AgentBundle
-from shared.cli_args import OneLineParser, int_in
+from shared.cli_args import OneLineParser, check_writable, int_in
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 from agent import checkpoint, loop
@@ -298,6 +298,10 @@ def main(argv: list[str]) -> int:
                    "Rerun viewer URL or FILE.rrd, into the run's recording (--run-id)")
     p.add_argument("--run-id", default=None, help="Rerun recording id of the run (with --rerun)")
     args = p.parse_args(argv)
+    check_writable(args.checkpoint, "--checkpoint", parent_exists=True)
+    if args.rerun and not (args.rerun.startswith(("rerun://", "rerun+http://", "rerun+https://"))
+                           or args.rerun.endswith(".rrd")):
+        raise ScenarioError(f"--rerun {args.rerun!r}: give a Rerun URL like rerun+http://HOST:9876/proxy or a FILE.rrd")
     keys = FleetKeys(args.fleet)
     conf = make_config(args)
     with zenoh.open(conf) as session:

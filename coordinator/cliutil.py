@@ -9,7 +9,8 @@ import os
 import tempfile
 from pathlib import Path
 
-from shared.cli_args import OneLineParser, int_in, nonneg_float, positive_float  # noqa: F401 (re-exported)
+from shared.cli_args import (OneLineParser, check_writable, int_in, nonneg_float,  # noqa: F401 (re-exported)
+                             positive_float)
 from shared.errors import ScenarioError
 from shared.scenario import Scenario, load_scenario
 
@@ -36,35 +37,6 @@ def load_with_overrides(path: str, args) -> Scenario:
                 raise ScenarioError(f"--{key} = {v} must be a finite number")
             kw[key] = v
     return sc.with_overrides(**kw) if kw else sc
-
-
-def check_writable(path: str | Path | None, what: str, directory: bool = False, parent_exists: bool = False) -> None:
-    """Before any work: `path` can be written as a file (or, `directory`, as a directory)
-    without creating anything now. The nearest existing ancestor must be a writable
-    directory (`parent_exists`: the parent itself, for writers that do not create it),
-    and the path itself must not exist as the other kind."""
-    if path is None:
-        return
-    p = Path(path)
-    if str(path) == "" or "\0" in str(path):
-        raise ScenarioError(f"{what} {str(path)!r}: not a usable path")
-    if p.exists():
-        if directory and not p.is_dir():
-            raise ScenarioError(f"{what} {p}: exists and is not a directory")
-        if not directory and p.is_dir():
-            raise ScenarioError(f"{what} {p}: is a directory, expected a file name")
-        target = p if directory else p.parent
-    else:
-        target = p.parent
-    anc = target if str(target) else Path(".")
-    if parent_exists and not anc.is_dir():
-        raise ScenarioError(f"{what} {p}: directory {anc} does not exist")
-    while not anc.exists():
-        anc = anc.parent
-    if not anc.is_dir():
-        raise ScenarioError(f"{what} {p}: {anc} is not a directory")
-    if not os.access(anc, os.W_OK | os.X_OK):
-        raise ScenarioError(f"{what} {p}: {anc} is not writable")
 
 
 def write_atomic(path: str | Path, data: bytes | str) -> None:

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+from pathlib import Path
 
 from .errors import ScenarioError
 
@@ -45,3 +47,32 @@ def int_in(lo: int, hi: int):
         return _number(text, int, lo, hi, False, f"an integer from {lo} to {hi}")
     conv.__name__ = f"integer in [{lo}, {hi}]"
     return conv
+
+
+def check_writable(path: str | Path | None, what: str, directory: bool = False, parent_exists: bool = False) -> None:
+    """Before any work: `path` can be written as a file (or, `directory`, as a directory)
+    without creating anything now. The nearest existing ancestor must be a writable
+    directory (`parent_exists`: the parent itself, for writers that do not create it),
+    and the path itself must not exist as the other kind."""
+    if path is None:
+        return
+    p = Path(path)
+    if str(path) == "" or "\0" in str(path):
+        raise ScenarioError(f"{what} {str(path)!r}: not a usable path")
+    if p.exists():
+        if directory and not p.is_dir():
+            raise ScenarioError(f"{what} {p}: exists and is not a directory")
+        if not directory and p.is_dir():
+            raise ScenarioError(f"{what} {p}: is a directory, expected a file name")
+        target = p if directory else p.parent
+    else:
+        target = p.parent
+    anc = target if str(target) else Path(".")
+    if parent_exists and not anc.is_dir():
+        raise ScenarioError(f"{what} {p}: directory {anc} does not exist")
+    while not anc.exists():
+        anc = anc.parent
+    if not anc.is_dir():
+        raise ScenarioError(f"{what} {p}: {anc} is not a directory")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise ScenarioError(f"{what} {p}: {anc} is not writable")

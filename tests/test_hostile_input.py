@@ -513,3 +513,34 @@ def test_day_long_run_refused_with_the_decimation_that_fits(tmp_path):
     r = cli("run", example_path(1), "--mode", "realtime", "--duration", "86400", "--out", tmp_path / "out")
     assert_refused(r, "--record-every 2 fits")
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["agent", "--id", "0"], "--id"),
+    (["agent", "--id", "1", "--wait", "nan"], "--wait"),
+    (["agent", "--id", "1", "--checkpoint", "/nonexistent-dir/x.ckpt"], "--checkpoint"),
+    (["agent", "--id", "1", "--rerun", "somewhere"], "--rerun"),
+    (["agent", "--id", "1", "--cfg", 'mode:"banana"'], "expected one of"),
+    (["agent", "--id", "1", "--bogus"], "unrecognized"),
+    (["leader", "-c", "/nonexistent.json5"], "not found"),
+    (["leader", "--fleet", "a/b"], "fleet name"),
+])
+def test_agent_and_leader_options_one_line_exit_2(capsys, argv, needle):
+    from coordinator.cli import main
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err and ".rs:" not in err, err
+
+
+def test_bundle_file_with_bad_values_names_the_field(tmp_path):
+    """A bundle whose Phi holds NaN (e.g. a corrupted copy) is refused naming the field."""
+    import msgpack
+    doc = msgpack.unpackb(_BUNDLES[0], raw=False)
+    data = bytearray(doc["body"]["Phi"]["data"])
+    data[:8] = np.array([np.nan]).tobytes()
+    doc["body"]["Phi"]["data"] = bytes(data)
+    p = tmp_path / "agent-1.bundle"
+    p.write_bytes(msgpack.packb(doc, use_bin_type=True))
+    from agent.node import load_bundle_file
+    msg = one_line_error(load_bundle_file, str(p))
+    assert "Phi" in msg and "non-finite" in msg, msg
