@@ -398,6 +398,20 @@ def cli(*argv, cwd=None, timeout=120):
                           capture_output=True, text=True, timeout=timeout)
 
 
+def cli_in(*argv):
+    """The same command line in this process (coordinator.cli.main): fast, for the cases
+    that are refused before any work. Returns what `cli` returns."""
+    import contextlib
+    import io
+    from types import SimpleNamespace
+
+    from coordinator.cli import main
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main([str(a) for a in argv])
+    return SimpleNamespace(returncode=rc, stdout=out.getvalue(), stderr=err.getvalue())
+
+
 def assert_refused(r, *needles):
     """Exit 2, one line on stderr, no traceback, nothing on stdout."""
     assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
@@ -419,7 +433,7 @@ def test_non_utf8_scenario_is_refused_with_line(tmp_path):
 def test_non_utf8_fault_plan_is_refused_before_anything_starts(tmp_path):
     f = tmp_path / "f.toml"
     f.write_bytes(b'[[fault]]\nkind = "drop_link" # \xff\xfe\n')
-    r = cli("run", example_path(1), "--faults", f, "--out", tmp_path / "out")
+    r = cli_in("run", example_path(1), "--faults", f, "--out", tmp_path / "out")
     assert_refused(r, "fault plan", "not UTF-8")
     assert not (tmp_path / "out").exists()
 
@@ -427,21 +441,21 @@ def test_non_utf8_fault_plan_is_refused_before_anything_starts(tmp_path):
 def test_duration_shorter_than_one_step(tmp_path):
     doc = example_doc(1)
     doc["time"]["duration"] = 0.004              # dt = 0.01
-    assert_refused(cli("simulate", write(tmp_path, doc)), "shorter than one step")
-    assert_refused(cli("simulate", example_path(1), "--duration", "0.001"), "shorter than one step")
+    assert_refused(cli_in("simulate", write(tmp_path, doc)), "shorter than one step")
+    assert_refused(cli_in("simulate", example_path(1), "--duration", "0.001"), "shorter than one step")
 
 
 def test_enormous_duration_is_refused_saying_what_fits():
-    msg = assert_refused(cli("simulate", example_path(1), "--duration", "1e12"))
+    msg = assert_refused(cli_in("simulate", example_path(1), "--duration", "1e12"))
     assert "limit" in msg and "fit" in msg, msg
-    msg = assert_refused(cli("simulate", example_path(1), "--duration", "1e9"), "CORNET_MAX_MEMORY_MB")
+    msg = assert_refused(cli_in("simulate", example_path(1), "--duration", "1e9"), "CORNET_MAX_MEMORY_MB")
     assert "at most" in msg and "steps" in msg, msg
 
 
 def test_fault_end_1e308_is_refused(tmp_path):
     f = tmp_path / "f.toml"
     f.write_text('[[fault]]\nkind = "drop_link"\nfrom = 1\nto = 2\nstart = 1.0\nend = 1e308\n')
-    r = cli("run", example_path(1), "--faults", f, "--out", tmp_path / "out")
+    r = cli_in("run", example_path(1), "--faults", f, "--out", tmp_path / "out")
     assert_refused(r, "end = 1e+308", "leave `end` out")
     assert not (tmp_path / "out").exists()
 
@@ -466,9 +480,9 @@ def test_scenario_name_never_chooses_where_outputs_go(tmp_path):
 
 
 def test_bad_recording_options_refused_before_work(tmp_path):
-    assert_refused(cli("simulate", example_path(1), "--record-every", "0", "--rrd", tmp_path / "r.rrd"),
+    assert_refused(cli_in("simulate", example_path(1), "--record-every", "0", "--rrd", tmp_path / "r.rrd"),
                    "--record-every")
-    assert_refused(cli("simulate", example_path(1), "--rotate-mb", "nan", "--rrd", tmp_path / "r.rrd"),
+    assert_refused(cli_in("simulate", example_path(1), "--rotate-mb", "nan", "--rrd", tmp_path / "r.rrd"),
                    "--rotate-mb")
     assert not (tmp_path / "r.rrd").exists()
 
@@ -502,15 +516,15 @@ def test_every_cli_option_error_is_one_line_exit_2(capsys, tmp_path, cmd, tokens
 def test_unwritable_outputs_refused_before_work(tmp_path):
     f = tmp_path / "a-file"
     f.write_text("x")
-    assert_refused(cli("design", example_path(2), "--bundle", f), "--bundle", "not a directory")
-    assert_refused(cli("simulate", example_path(2), "--plot", tmp_path), "--plot", "is a directory")
-    assert_refused(cli("simulate", example_path(2), "--rrd", tmp_path / "no" / "such" / "x.rrd"), "does not exist")
+    assert_refused(cli_in("design", example_path(2), "--bundle", f), "--bundle", "not a directory")
+    assert_refused(cli_in("simulate", example_path(2), "--plot", tmp_path), "--plot", "is a directory")
+    assert_refused(cli_in("simulate", example_path(2), "--rrd", tmp_path / "no" / "such" / "x.rrd"), "does not exist")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
 
 
 def test_day_long_run_refused_with_the_decimation_that_fits(tmp_path):
     """Example 1 for a day at dt = 10 ms: 8.64 million steps x 352 bytes ~ 2.8 GiB > 2 GiB."""
-    r = cli("run", example_path(1), "--mode", "realtime", "--duration", "86400", "--out", tmp_path / "out")
+    r = cli_in("run", example_path(1), "--mode", "realtime", "--duration", "86400", "--out", tmp_path / "out")
     assert_refused(r, "--record-every 2 fits")
     assert not (tmp_path / "out").exists()
 

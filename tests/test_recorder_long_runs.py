@@ -58,7 +58,7 @@ def test_rotation_by_size_gives_complete_files_that_together_hold_every_step(tmp
     fleet = small_fleet()
     base = tmp_path / "rot.rrd"
     with FleetRecorder(fleet, "rot-size", rrd=str(base), batch_steps=100, rotate_bytes=2 ** 18) as rec:
-        feed(rec, fleet, 3000, switch_every=1000)
+        feed(rec, fleet, 2000, switch_every=700)
         files = rec.files
     assert len(files) >= 3 and files[0].endswith("rot-0000.rrd"), files
     union: dict[str, set] = {}
@@ -72,9 +72,9 @@ def test_rotation_by_size_gives_complete_files_that_together_hold_every_step(tmp
         steps = text_steps(f)
         assert steps and steps[0] <= min(got["leader/y"]), (f, steps[:3])
     for ent in ("leader/y", "agents/1/y", "agents/3/e"):
-        assert union[ent] == set(range(3000)), ent
+        assert union[ent] == set(range(2000)), ent
     # the size is checked after each batch: a file exceeds it by less than one batch, and one
-    # batch (100 steps of 3 agents, ~550 B per step here: 3000 steps ~1.6 MB) is < 100 KiB
+    # batch (100 steps of 3 agents, ~550 B per step here: 2000 steps ~1.1 MB) is < 100 KiB
     sizes = [Path(f).stat().st_size for f in files]
     assert all(s >= 2 ** 18 for s in sizes[:-1]) and max(sizes) < 2 ** 18 + 100 * 1024, sizes
 
@@ -83,13 +83,13 @@ def test_rotation_by_time_splits_at_multiples_of_the_period(tmp_path):
     fleet = small_fleet()                      # dt = 0.01 s: 10 s = 1000 steps
     base = tmp_path / "t.rrd"
     with FleetRecorder(fleet, "rot-time", rrd=str(base), batch_steps=100, rotate_seconds=10.0) as rec:
-        feed(rec, fleet, 3500)
+        feed(rec, fleet, 2500)
         files = rec.files
-    assert len(files) == 4, files              # [0, 10) [10, 20) [20, 30) [30, 35) s, batch-aligned
+    assert len(files) == 3, files              # [0, 10) [10, 20) [20, 25) s
     verify_each(files)
     for j, f in enumerate(files):
         ks = sorted(read_rrd(f)["leader/y"])
-        assert ks[0] == 1000 * j and ks[-1] == min(1000 * (j + 1), 3500) - 1, (f, ks[0], ks[-1])
+        assert ks[0] == 1000 * j and ks[-1] == min(1000 * (j + 1), 2500) - 1, (f, ks[0], ks[-1])
 
 
 def test_trajectories_keep_every_nth_step_and_count_every_step():
