@@ -16,7 +16,7 @@ import numpy as np
 from .errors import ScenarioError
 from .limits import (MAX_AGENTS, MAX_DIM, MAX_GRAPHS, MAX_PERIOD_STEPS, MAX_SEQUENCE, check_dim,
                      run_steps)
-from .reader import describe, is_finite_number, read_toml, typed
+from .reader import describe, finite_number, is_finite_number, read_toml, typed
 
 MAX_AGENT_ID = 2 ** 31 - 1
 
@@ -244,12 +244,7 @@ def _table(doc: dict, key: str) -> dict:
 
 
 def _number(doc: dict, key: str, where: str) -> float:
-    if key not in doc:
-        raise ScenarioError(f"{where}: missing key {key!r}")
-    v = doc[key]
-    if not is_finite_number(v):
-        raise ScenarioError(f"{where}: {key} = {describe(v)} must be a finite number")
-    return float(v)
+    return finite_number(doc, key, where)
 
 
 def _matrix(doc: dict, key: str, where: str, rows: int | None = None, cols: int | None = None,
