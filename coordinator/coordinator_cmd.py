@@ -17,6 +17,7 @@ from coordinator.faults import load_plan
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
 from coordinator.results import summary_table
 from coordinator.switcher import Coordinator, load_fleet
+from coordinator.trajectories import TrajectorySlots, slot_steps_for
 
 
 def open_recorder(fleet, run_id: str, rrd=None, connect=None, serve=False, **long_run):
@@ -82,6 +83,9 @@ def main(argv: list[str]) -> int:
         with stop_on_signals(), zenoh.open(make_config(args)) as session:
             co = Coordinator(session, keys, fleet, K, args.run_mode, window=args.window, timeout=args.timeout,
                              stale=args.stale, recorder=rec, faults=plan, record_every=args.record_every)
+            slot_steps = slot_steps_for(co.tel, sc.dt, args.rotate_seconds, long_run["rotate_bytes"])
+            if args.save and slot_steps:      # rotated trajectories: slot files written as the run goes
+                co.tel.slots = TrajectorySlots(co.tel, args.save, slot_steps)
             for f in plan.faults:
                 co.event(f"fault plan: {f.describe()}")
             try:
@@ -93,7 +97,7 @@ def main(argv: list[str]) -> int:
             co.stop()
             res = co.results(wall)
             if args.save:
-                co.save(args.save)
+                co.tel.slots.finish() if co.tel.slots is not None else co.save(args.save)
     finally:
         if rec is not None:
             rec.close()

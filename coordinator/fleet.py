@@ -99,8 +99,10 @@ def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
     """summary.json and the figures next to the recording and the trajectories."""
     from coordinator.cliutil import write_atomic
     write_atomic(out / "summary.json", json.dumps(res, indent=1))
+    from coordinator.trajectories import saved_files
     figs = []
-    if Path(args.save).exists():
+    saved = saved_files(args.save)
+    if saved:
         from coordinator.run_outputs import write_figures
         figs = write_figures(fd, args.save, out / "outputs.png")
     rrd = args.rrd
@@ -108,7 +110,8 @@ def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
         rrd = str(Path(rrd).with_name(f"{Path(rrd).stem}-*{Path(rrd).suffix or '.rrd'}"))
     if not quiet:
         print(f"outputs in {out}/: summary.json, {Path(rrd).name} (open with `rerun {rrd}`), "
-              f"{Path(args.save).name}" + "".join(f", {f.name}" for f in figs))
+              f"{Path(saved[0]).name if len(saved) == 1 else Path(args.save).stem + '-*.npz' if saved else Path(args.save).name}"
+              + "".join(f", {f.name}" for f in figs))
 
 
 def main(argv: list[str]) -> int:

@@ -13,9 +13,10 @@ from .simulate import SimResult
 def result_from_saved(fd, npz_path: str | Path) -> SimResult:
     """A SimResult view of the .npz the coordinator saves (e, x, w, u, z per agent, x0)."""
     sc = fd.scenario
-    data = np.load(npz_path)
+    from .trajectories import read_saved
+    data = read_saved(str(npz_path))          # one file, or the slot files of a rotated run
     rows = data["x0"].shape[0]
-    every = int(data["every"]) if "every" in data.files else 1      # --record-every N: one row per N steps
+    every = data["every"]                     # --record-every N: one row per N steps
     res = SimResult(scenario=sc.name, dt=sc.dt * every, steps=rows, ids=sc.agent_ids,
                     t=np.arange(rows) * sc.dt * every)
     for i in sc.agent_ids:

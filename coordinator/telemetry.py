@@ -32,6 +32,7 @@ class TelemetryStore:
         self.E = {i: np.full((R, A[i].Ds.shape[0]), np.nan) for i in ids}
         self.X0 = np.full((R, fleet.leader.A0d.shape[0]), np.nan)
         self.have = {n: np.zeros(K, bool) for n in [LEADER_ID] + ids}
+        self.slots = None          # coordinator.trajectories.TrajectorySlots of a rotated run
         self.dims = {i: (A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2, A[i].p2) for i in ids}
 
     def add(self, nid: int, data: bytes) -> None:
@@ -47,6 +48,8 @@ class TelemetryStore:
                 self.have[0][k] = True
                 if self.rec is not None:
                     self.rec.add_leader_sample(k, x0)
+            if self.slots is not None:
+                self.slots.observe(steps)
             return
         dims = self.dims[nid]
         steps, rows = wire.decode_telemetry(data, wire.TELEM_AGENT, nid, sum(dims))
@@ -62,6 +65,8 @@ class TelemetryStore:
             self.have[nid][k] = True
             if self.rec is not None:
                 self.rec.add_agent_sample(nid, k, *v)
+        if self.slots is not None:
+            self.slots.observe(steps)
 
     def both(self, i: int) -> np.ndarray:
         """Kept rows (steps 0, N, 2N, ...) whose rows of agent i and of the leader are both in."""

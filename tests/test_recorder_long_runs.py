@@ -100,29 +100,19 @@ def test_trajectories_keep_every_nth_step_and_count_every_step():
 
     from agent.plant import tracking_error
     from coordinator.telemetry import TelemetryStore
-    from shared import wire
 
     fleet = small_fleet()
     K, N = 230, 7
     full = TelemetryStore(fleet, K)
     dec = TelemetryStore(fleet, K, every=N)
     sent = {i: [] for i in fleet.agents}
-    msgs = []
-    lead = wire.TelemetryBatch(wire.TELEM_LEADER, 0, (2,), lambda d: msgs.append((0, d)))
-    batches = {i: wire.TelemetryBatch(wire.TELEM_AGENT, i, (b.n, b.q, b.m, b.nz, b.p1, b.p2, b.p2),
-                                      lambda d, i=i: msgs.append((i, d))) for i, b in fleet.agents.items()}
     x0s = []
-    for kind, args in telemetry(fleet, K):
+    for kind, args in telemetry(fleet, K):          # what _telemetry_messages sends, by step
         if kind == "leader":
-            lead.add(*args)
             x0s.append(args[1])
         else:
-            batches[args[0]].add(*args[1:])
             sent[args[0]].append(args[2:])
-    lead.flush()
-    for b in batches.values():
-        b.flush()
-    for nid, data in msgs:
+    for nid, data in _telemetry_messages(fleet, K):
         full.add(nid, data)
         dec.add(nid, data)
     E_full, E_dec = full.tracking_errors(), dec.tracking_errors()
@@ -136,3 +126,56 @@ def test_trajectories_keep_every_nth_step_and_count_every_step():
             assert np.array_equal(E_dec[i][r], E_full[i][k])
             assert np.allclose(E_dec[i][r], tracking_error(b, x, w, x0s[k]), rtol=0, atol=0)
     assert dec.rows(0, K) == slice(0, -(-K // N)) and dec.rows(8, 15) == slice(2, 3)
+
+
+def _telemetry_messages(fleet, K):
+    """The wire batches (node, bytes) of a K-step lockstep run of `fleet`, in arrival order."""
+    from shared import wire
+    msgs = []
+    lead = wire.TelemetryBatch(wire.TELEM_LEADER, 0, (2,), lambda d: msgs.append((0, d)))
+    batches = {i: wire.TelemetryBatch(wire.TELEM_AGENT, i, (b.n, b.q, b.m, b.nz, b.p1, b.p2, b.p2),
+                                      lambda d, i=i: msgs.append((i, d))) for i, b in fleet.agents.items()}
+    for kind, args in telemetry(fleet, K):
+        if kind == "leader":
+            lead.add(*args)
+        else:
+            batches[args[0]].add(*args[1:])
+    lead.flush()
+    for b in batches.values():
+        b.flush()
+    return msgs
+
+
+def test_rotated_trajectories_are_written_as_the_run_passes_and_read_back_whole(tmp_path):
+    import numpy as np
+
+    from coordinator.telemetry import TelemetryStore
+    from coordinator.trajectories import TrajectorySlots, read_saved
+
+    fleet = small_fleet()
+    K, N, S = 400, 3, 60                       # 7 slots of 60 steps (the last one 40)
+    store = TelemetryStore(fleet, K, every=N)
+    slots = store.slots = TrajectorySlots(store, str(tmp_path / "traj.npz"), S)
+    msgs = _telemetry_messages(fleet, K)
+    half = len(msgs) // 2
+    for nid, data in msgs[:half]:
+        store.add(nid, data)
+    written_midway = len(slots.files)
+    assert 1 <= written_midway < 7              # streamed: some slots on disk before the end
+    for nid, data in msgs[half:]:
+        store.add(nid, data)
+    files = slots.finish()
+    assert len(files) == 7 and slots.late_rows == 0
+    for j, f in enumerate(files):               # each file on its own: its steps, every, arrays
+        z = np.load(f)
+        assert z["steps"][0] == -(-j * S // N) * N and int(z["every"]) == N and z["steps"][-1] < min((j + 1) * S, K)
+    got = read_saved(str(tmp_path / "traj.npz"))
+    E = store.tracking_errors()
+    assert np.array_equal(got["steps"], np.arange(0, K, N))
+    for i in fleet.agents:
+        assert np.array_equal(got[f"x_{i}"], store.X[i]) and np.array_equal(got[f"z_{i}"], store.Z[i])
+        # e from the same rows by the vectorised formula: equal to the per-step one to rounding
+        assert np.allclose(got[f"e_{i}"], E[i], rtol=1e-12, atol=1e-12)
+    # a row of a slot already written (a very late batch) is counted, not lost from memory
+    store.add(*msgs[0])
+    assert slots.late_rows > 0
