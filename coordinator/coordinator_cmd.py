@@ -96,8 +96,12 @@ def main(argv: list[str]) -> int:
             wall = co.run_lockstep() if args.run_mode == "lockstep" else co.run_realtime()
             co.stop()
             res = co.results(wall)
-            if args.save:
-                co.tel.slots.finish() if co.tel.slots is not None else co.save(args.save)
+            if args.save and co.tel.slots is not None:
+                co.tel.slots.finish()
+                res["trajectory_files"] = len(co.tel.slots.files)
+                res["trajectory_late_rows"] = co.tel.slots.late_rows   # in the summary, not in the files
+            elif args.save:
+                co.save(args.save)
     finally:
         if rec is not None:
             rec.close()
