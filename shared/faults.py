@@ -158,9 +158,11 @@ def parse_faults(items: list, agent_ids: list[int], dt: float, source: str = "fa
             if kind == "inject":
                 pl = doc.get("payloads", list(PAYLOADS))
                 bad = [p for p in pl if not isinstance(p, str) or p not in PAYLOADS] if isinstance(pl, list) else [pl]
-                if bad or not pl:
-                    raise ScenarioError(f"{where}: payloads = {describe(pl)}: unknown or no payload kind(s) "
-                                        f"{describe(bad)}; known: {list(PAYLOADS)}")
+                if bad:
+                    raise ScenarioError(f"{where}: unknown payload kind(s) {describe(bad)} in payloads; "
+                                        f"known: {list(PAYLOADS)}")
+                if not pl:
+                    raise ScenarioError(f"{where}: payloads = []: give at least one of {list(PAYLOADS)}")
                 kw["payloads"] = tuple(pl)
                 rate = doc.get("rate", 50.0)
                 if not is_finite_number(rate) or not 0 < rate <= MAX_RATE:

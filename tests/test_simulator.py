@@ -104,7 +104,7 @@ def test_dt_that_does_not_divide_the_switching_durations():
 
 def test_negative_duration():
     rc, out, err = cornet("simulate", example_path(1), "--duration", "-5")
-    assert rc == 2 and "duration = -5 must be positive" in err
+    assert rc == 2 and "--duration: '-5' is not a positive finite number" in err
 
 
 def test_certify_refuses_a_non_periodic_sequence(tmp_path):
