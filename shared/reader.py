@@ -13,13 +13,15 @@ document, with the key path (``[time] duration``, ``agent 2: A[1][0]``) in the m
 from __future__ import annotations
 
 import math
+import stat
 import tomllib
 from pathlib import Path
 from typing import Any
 
 from .errors import ScenarioError
 
-MAX_TOML_BYTES = 8 * 1024 * 1024      # 8 MiB: a 256-agent scenario with 64x64 matrices is ~5 MiB
+MAX_TOML_BYTES = 64 * 1024 * 1024     # 64 MiB: 256 agents (the limit) with two full 64x64 matrices
+                                      # each, 10 characters a number, are ~21 MB of TOML
 MAX_BINARY_BYTES = 256 * 1024 * 1024  # bundles and checkpoints
 
 
@@ -32,7 +34,6 @@ def read_bytes(path: str | Path, what: str, max_bytes: int = MAX_BINARY_BYTES, a
         raise ScenarioError(f"{what} not found: {p}") from None
     except OSError as exc:
         raise ScenarioError(f"cannot read {what} {p}: {exc.strerror}") from None
-    import stat
     if stat.S_ISDIR(st.st_mode):
         raise ScenarioError(f"{what} {p} is a directory, expected a file")
     if stat.S_ISREG(st.st_mode) and st.st_size > max_bytes:

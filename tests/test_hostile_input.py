@@ -162,7 +162,7 @@ def test_scenario_reader_deep_nesting(tmp_path, depth):
 def test_scenario_reader_enormous_file_refused_before_reading(tmp_path):
     p = tmp_path / "big.toml"
     with open(p, "wb") as fh:
-        fh.truncate(64 * 1024 * 1024)        # sparse: 64 MiB of NULs on no disk at all
+        fh.truncate(65 * 1024 * 1024)        # sparse: 65 MiB (> the 64 MiB limit) of NULs on no disk at all
     msg = one_line_error(_load, p)
     assert "limit" in msg and str(p) in msg
 
