@@ -138,7 +138,11 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and check a scenario file. Raises ScenarioError naming what is wrong."""
     p = Path(path)
     doc = read_toml(p, "scenario file")      # size, UTF-8 and TOML syntax (with the line), shared/reader.py
-    return parse_scenario(doc, source=str(p))
+    try:
+        return parse_scenario(doc, source=str(p))
+    except ScenarioError as exc:             # every message names the file it is about
+        msg = str(exc)
+        raise type(exc)(msg if msg.startswith(str(p)) else f"{p}: {msg}") from None
 
 
 def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
