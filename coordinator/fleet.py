@@ -117,8 +117,10 @@ def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
     from coordinator.cliutil import write_atomic
     write_atomic(out / "summary.json", json.dumps(res, indent=1))
     write_switching(res, fd.scenario.dt, out / "switching.csv")
+    from coordinator.trajectories import saved_files
     figs = []
-    if Path(args.save).exists():
+    saved = saved_files(args.save)
+    if saved:
         from coordinator.run_outputs import write_figures
         figs = write_figures(fd, args.save, out / "outputs.png")
     rrd = args.rrd
@@ -126,7 +128,8 @@ def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
         rrd = str(Path(rrd).with_name(f"{Path(rrd).stem}-*{Path(rrd).suffix or '.rrd'}"))
     if not quiet:
         print(f"outputs in {out}/: summary.json, {Path(rrd).name} (open with `rerun {rrd}`), "
-              f"{Path(args.save).name}" + "".join(f", {f.name}" for f in figs))
+              f"{Path(saved[0]).name if len(saved) == 1 else Path(args.save).stem + '-*.npz' if saved else Path(args.save).name}"
+              + "".join(f", {f.name}" for f in figs))
 
 
 def _certificate(fd, res: dict, npz: str) -> dict:
@@ -237,7 +240,7 @@ def _run(args) -> int:
     sc = load_with_overrides(args.scenario, args)
     from shared.limits import check_memory
     check_memory(sc, sc.steps, stride=args.record_every,        # the coordinator's trajectories
-                 hint="; shorten --duration or keep every N-th step with --record-every N")
+                 hint="; shorten --duration or keep every N-th step with --record-every N", suggest_stride=True)
     from coordinator.faults import load_plan
     plan = load_plan(sc, args.faults)          # checked here, before anything starts
     if args.secure:                            # the CA and the members too

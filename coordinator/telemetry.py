@@ -40,6 +40,7 @@ class TelemetryStore:
         self.have = {n: np.zeros(K, bool) for n in [LEADER_ID] + ids}
         self.computed0 = np.zeros(K, bool)       # x0 of these steps from the model, not telemetry
         self.truth = {i: np.zeros(nr, bool) for i in ids}              # the kept row had ground truth
+        self.slots = None          # coordinator.trajectories.TrajectorySlots of a rotated run
         self.dims = {i: (A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2, A[i].p2) for i in ids}
         self.dims_m = {i: (A[i].m, A[i].nz, A[i].p1, A[i].p2, A[i].p2) for i in ids}
 
@@ -59,6 +60,8 @@ class TelemetryStore:
                 self.have[0][k] = True
                 if self.rec is not None:
                     self.rec.add_leader_sample(k, x0)
+            if self.slots is not None:
+                self.slots.observe(steps)
             return
         measured = wire.decode(data)[1] == wire.TELEM_MEASURED     # no ground truth (docs/plants.md)
         dims = self.dims_m[nid] if measured else self.dims[nid]
@@ -85,6 +88,8 @@ class TelemetryStore:
             self.have[nid][k] = True
             if self.rec is not None:
                 self.rec.add_agent_sample(nid, k, *v)
+        if self.slots is not None:
+            self.slots.observe(steps)
 
     def both(self, i: int) -> np.ndarray:
         """Kept rows (steps 0, N, 2N, ...) whose rows of agent i and of the leader (telemetry

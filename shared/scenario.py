@@ -18,7 +18,7 @@ from .errors import ScenarioError
 from .limits import (MAX_AGENTS, MAX_DIM, MAX_GRAPHS, MAX_PERIOD_STEPS, MAX_SEQUENCE, check_dim,
                      run_steps)
 from .plant_options import PlantOptions, parse_plant, resolve_adapter
-from .reader import describe, is_finite_number, read_toml, typed
+from .reader import describe, finite_number, is_finite_number, read_toml, typed
 
 MAX_AGENT_ID = 2 ** 31 - 1
 
@@ -169,7 +169,11 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and check a scenario file. Raises ScenarioError naming what is wrong."""
     p = Path(path)
     doc = read_toml(p, "scenario file")      # size, UTF-8 and TOML syntax (with the line), shared/reader.py
-    return parse_scenario(doc, source=str(p))
+    try:
+        return parse_scenario(doc, source=str(p))
+    except ScenarioError as exc:             # every message names the file it is about
+        msg = str(exc)
+        raise type(exc)(msg if msg.startswith(str(p)) else f"{p}: {msg}") from None
 
 
 def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
@@ -303,12 +307,7 @@ def _table(doc: dict, key: str) -> dict:
 
 
 def _number(doc: dict, key: str, where: str) -> float:
-    if key not in doc:
-        raise ScenarioError(f"{where}: missing key {key!r}")
-    v = doc[key]
-    if not is_finite_number(v):
-        raise ScenarioError(f"{where}: {key} = {describe(v)} must be a finite number")
-    return float(v)
+    return finite_number(doc, key, where)
 
 
 def _matrix(doc: dict, key: str, where: str, rows: int | None = None, cols: int | None = None,

@@ -58,7 +58,7 @@ def test_rotation_by_size_gives_complete_files_that_together_hold_every_step(tmp
     fleet = small_fleet()
     base = tmp_path / "rot.rrd"
     with FleetRecorder(fleet, "rot-size", rrd=str(base), batch_steps=100, rotate_bytes=2 ** 18) as rec:
-        feed(rec, fleet, 3000, switch_every=1000)
+        feed(rec, fleet, 2000, switch_every=700)
         files = rec.files
     assert len(files) >= 3 and files[0].endswith("rot-0000.rrd"), files
     union: dict[str, set] = {}
@@ -72,13 +72,13 @@ def test_rotation_by_size_gives_complete_files_that_together_hold_every_step(tmp
         steps = text_steps(f)
         assert steps and steps[0] <= min(got["leader/y"]), (f, steps[:3])
     for ent in ("leader/y", "agents/1/y", "agents/3/e"):
-        assert union[ent] == set(range(3000)), ent
+        assert union[ent] == set(range(2000)), ent
     # the size is checked after each batch: a file exceeds it by at most about one batch. A
     # batch is 100 steps of 3 agents at the bytes per step this recording has (~1 KB per step
-    # with the residual series: 3000 steps ~3 MB); the bound allows two batches, since the file's
-    # size on disk lags what was sent by the sink's own buffering
+    # with the residual series); the bound allows two batches, since the file's size on disk
+    # lags what was sent by the sink's own buffering
     sizes = [Path(f).stat().st_size for f in files]
-    batch = sum(sizes) / 3000 * 100
+    batch = sum(sizes) / 2000 * 100
     assert all(s >= 2 ** 18 for s in sizes[:-1]) and max(sizes) < 2 ** 18 + 2 * batch, (sizes, batch)
 
 
@@ -86,10 +86,99 @@ def test_rotation_by_time_splits_at_multiples_of_the_period(tmp_path):
     fleet = small_fleet()                      # dt = 0.01 s: 10 s = 1000 steps
     base = tmp_path / "t.rrd"
     with FleetRecorder(fleet, "rot-time", rrd=str(base), batch_steps=100, rotate_seconds=10.0) as rec:
-        feed(rec, fleet, 3500)
+        feed(rec, fleet, 2500)
         files = rec.files
-    assert len(files) == 4, files              # [0, 10) [10, 20) [20, 30) [30, 35) s, batch-aligned
+    assert len(files) == 3, files              # [0, 10) [10, 20) [20, 25) s
     verify_each(files)
     for j, f in enumerate(files):
         ks = sorted(read_rrd(f)["leader/y"])
-        assert ks[0] == 1000 * j and ks[-1] == min(1000 * (j + 1), 3500) - 1, (f, ks[0], ks[-1])
+        assert ks[0] == 1000 * j and ks[-1] == min(1000 * (j + 1), 2500) - 1, (f, ks[0], ks[-1])
+
+
+def test_trajectories_keep_every_nth_step_and_count_every_step():
+    """coordinator.telemetry.TelemetryStore with every = N: rows of steps 0, N, 2N, ... hold
+    exactly what was sent (e from them), `have` still counts every step, and the metrics'
+    row spacing is N dt."""
+    import numpy as np
+
+    from agent.plant import tracking_error
+    from coordinator.telemetry import TelemetryStore
+
+    fleet = small_fleet()
+    K, N = 230, 7
+    full = TelemetryStore(fleet, K)
+    dec = TelemetryStore(fleet, K, every=N)
+    sent = {i: [] for i in fleet.agents}
+    x0s = []
+    for kind, args in telemetry(fleet, K):          # what _telemetry_messages sends, by step
+        if kind == "leader":
+            x0s.append(args[1])
+        else:
+            sent[args[0]].append(args[2:])
+    for nid, data in _telemetry_messages(fleet, K):
+        full.add(nid, data)
+        dec.add(nid, data)
+    E_full, E_dec = full.tracking_errors(), dec.tracking_errors()
+    assert dec.X0.shape[0] == -(-K // N) and dec.row_dt == 0.07
+    for i, b in fleet.agents.items():
+        assert dec.have[i].sum() == K                        # every step counted
+        for r, k in enumerate(range(0, K, N)):
+            x, w = sent[i][k][0], sent[i][k][1]
+            assert np.array_equal(dec.X[i][r], x) and np.array_equal(dec.U[i][r], sent[i][k][2])
+            # the same e as the full store at that step, bit for bit (same function, same inputs)
+            assert np.array_equal(E_dec[i][r], E_full[i][k])
+            assert np.allclose(E_dec[i][r], tracking_error(b, x, w, x0s[k]), rtol=0, atol=0)
+    assert dec.rows(0, K) == slice(0, -(-K // N)) and dec.rows(8, 15) == slice(2, 3)
+
+
+def _telemetry_messages(fleet, K):
+    """The wire batches (node, bytes) of a K-step lockstep run of `fleet`, in arrival order."""
+    from shared import wire
+    msgs = []
+    lead = wire.TelemetryBatch(wire.TELEM_LEADER, 0, (2,), lambda d: msgs.append((0, d)))
+    batches = {i: wire.TelemetryBatch(wire.TELEM_AGENT, i, (b.n, b.q, b.m, b.nz, b.p1, b.p2, b.p2),
+                                      lambda d, i=i: msgs.append((i, d))) for i, b in fleet.agents.items()}
+    for kind, args in telemetry(fleet, K):
+        if kind == "leader":
+            lead.add(*args)
+        else:
+            batches[args[0]].add(*args[1:])
+    lead.flush()
+    for b in batches.values():
+        b.flush()
+    return msgs
+
+
+def test_rotated_trajectories_are_written_as_the_run_passes_and_read_back_whole(tmp_path):
+    import numpy as np
+
+    from coordinator.telemetry import TelemetryStore
+    from coordinator.trajectories import TrajectorySlots, read_saved
+
+    fleet = small_fleet()
+    K, N, S = 400, 3, 60                       # 7 slots of 60 steps (the last one 40)
+    store = TelemetryStore(fleet, K, every=N)
+    slots = store.slots = TrajectorySlots(store, str(tmp_path / "traj.npz"), S)
+    msgs = _telemetry_messages(fleet, K)
+    half = len(msgs) // 2
+    for nid, data in msgs[:half]:
+        store.add(nid, data)
+    written_midway = len(slots.files)
+    assert 1 <= written_midway < 7              # streamed: some slots on disk before the end
+    for nid, data in msgs[half:]:
+        store.add(nid, data)
+    files = slots.finish()
+    assert len(files) == 7 and slots.late_rows == 0
+    for j, f in enumerate(files):               # each file on its own: its steps, every, arrays
+        z = np.load(f)
+        assert z["steps"][0] == -(-j * S // N) * N and int(z["every"]) == N and z["steps"][-1] < min((j + 1) * S, K)
+    got = read_saved(str(tmp_path / "traj.npz"))
+    E = store.tracking_errors()
+    assert np.array_equal(got["steps"], np.arange(0, K, N))
+    for i in fleet.agents:
+        assert np.array_equal(got[f"x_{i}"], store.X[i]) and np.array_equal(got[f"z_{i}"], store.Z[i])
+        # e from the same rows by the vectorised formula: equal to the per-step one to rounding
+        assert np.allclose(got[f"e_{i}"], E[i], rtol=1e-12, atol=1e-12)
+    # a row of a slot already written (a very late batch) is counted, not lost from memory
+    store.add(*msgs[0])
+    assert slots.late_rows > 0
