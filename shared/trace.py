@@ -86,11 +86,9 @@ def _time(k: int, dt: float) -> str:
 
 
 def read_trace(path: str | Path, graphs) -> tuple[tuple[float, str], ...]:
+    """A recorded switching signal from a CSV file (outside data: shared/reader.py checks
+    its size and encoding; `parse_trace` its rows)."""
+    from .reader import MAX_TOML_BYTES, decode_utf8, read_bytes
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(f"switching trace not found: {p}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"cannot read switching trace {p}: {exc}") from None
+    text = decode_utf8(read_bytes(p, "switching trace", max_bytes=MAX_TOML_BYTES), f"switching trace {p}")
     return parse_trace(text, graphs, str(p))
