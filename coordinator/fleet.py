@@ -129,7 +129,7 @@ def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
     if not quiet:
         print(f"outputs in {out}/: summary.json, {Path(rrd).name} (open with `rerun {rrd}`), "
               f"{Path(saved[0]).name if len(saved) == 1 else Path(args.save).stem + '-*.npz' if saved else Path(args.save).name}"
-              + "".join(f", {f.name}" for f in figs))
+              + "".join(f", {f.name}" for f in figs) + ", switching.csv")
 
 
 def _certificate(fd, res: dict, npz: str) -> dict:
