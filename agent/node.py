@@ -215,27 +215,19 @@ class Node:
 
     def finish(self, wait: float) -> None:
         """Report (REPORT, repeated) until the coordinator says stop, for at most `wait` s
-        while it is alive; while it is gone, for up to `coordinator_wait` s (a resumed
-        coordinator still needs the report)."""
+        (the start info's linger) - also while no coordinator is there: a resumed
+        coordinator still needs the report (docs/faults.md)."""
         body = self._body()
         self.progress(force=True)
         pub = self.s.declare_publisher(self.keys.report(self.id))
         now = time.monotonic()
-        deadline, gone_since, last = now + wait, None, 0.0
-        while not self.stopped:
-            now = time.monotonic()
-            if self.coordinator_alive:
-                gone_since = None
-                if now > deadline:
-                    break
-            else:
-                gone_since = gone_since or now
-                if now - gone_since > self.coordinator_wait:
-                    break
+        deadline, last = now + wait, 0.0
+        while not self.stopped and now < deadline:
             if now - last > 0.2:     # repeated until the coordinator says stop
                 pub.put(wire.encode(wire.REPORT, self.id, self.done, body))
                 last = now
             self.pump(0.05)
+            now = time.monotonic()
 
     def realtime_clock(self):
         """(t0 on time.monotonic(), dt) from the start message (wall epoch, NTP across hosts)."""

@@ -52,6 +52,7 @@ from coordinator.telemetry import TelemetryStore
 T_PROGRESS, T_REPORT, T_TELEM, T_LV, T_FAULT = range(5)
 HORIZON_EVERY = 0.1        # s between two realtime CLOCK "horizon" messages
 RESUME_LISTEN = 2.0        # s a resumed coordinator listens for the nodes before it takes over
+STOP_DRAIN = 2.0           # s at most the coordinator waits for the last telemetry before "stop"
 
 
 def load_fleet(scenario, bundle_dir: str | None):
@@ -446,9 +447,17 @@ class Coordinator:
         return K * dt
 
     def stop(self) -> None:
-        t_end = time.monotonic() + 0.2      # what is still in flight (telemetry of the last steps)
-        while time.monotonic() < t_end:
+        """Take in what is still in flight, then tell every node to stop: at least 0.2 s, and
+        until the last row of every node that reported has arrived (a node's batches arrive
+        in order), at most STOP_DRAIN s - a loaded machine delivers the last batches late."""
+        now = time.monotonic()
+        t_min, t_end = now + 0.2, now + STOP_DRAIN
+        while now < t_end:
             self.pump(0.02)
+            now = time.monotonic()
+            if now >= t_min and all(self.tel.have[n][self.progress[n]] for n in self.reports
+                                    if 0 <= self.progress[n] < self.K):
+                break
         for _ in range(3):
             self.publish_clock("stop", self.K)
             time.sleep(0.02)
