@@ -1,17 +1,23 @@
 """Scenario-level certificates: the exact verdicts of the monodromy for the continuous
 design and the fixed-step maps the runtime executes, beside the paper's sufficient
-conditions, and how much empty-graph time each tolerates."""
+conditions, and how much empty-graph time each tolerates; for a class of signals
+(random, markov, live, or "dwell >= tau, empty share <= s") the worst-case bound, the worst
+member found and the sampled Lyapunov exponent (shared.class_certificate); for one
+recorded signal the exact product of its step maps."""
 from __future__ import annotations
 
 import numpy as np
 
 from shared.certificate import Certificate, continuous_monodromy, discrete_monodromy
-from shared.design import FleetDesign, design_fleet
+from shared.design import EPS_GRID, FleetDesign, design_fleet
 from shared.errors import ScenarioError
 
 
 def require_periodic(fd: FleetDesign) -> None:
     sw = fd.scenario.switching
+    if sw.kind != "periodic":
+        raise ScenarioError(f"a periodic certificate needs [switching] kind = \"periodic\", not {sw.kind!r}; "
+                            f"`cornet certify` evaluates the class of a {sw.kind} signal instead")
     if not sw.repeat:
         raise ScenarioError("certify needs a periodic switching signal, but [switching] repeat = false "
                             "(the sequence plays once and then keeps its last graph); the monodromy is defined "
@@ -73,7 +79,7 @@ def critical_empty_share(fd: FleetDesign, which: str, tol: float = 0.005) -> flo
 
 def eps_sweep(fd: FleetDesign, grid=None) -> dict:
     sc = fd.scenario
-    grid = np.round(np.arange(0.05, 1.0001, 0.05), 4) if grid is None else grid
+    grid = EPS_GRID if grid is None else grid
     rows = []
     for eps in grid:
         f2 = design_fleet(sc.with_overrides(eps=float(eps)))
@@ -96,13 +102,14 @@ def eps_sweep(fd: FleetDesign, grid=None) -> dict:
             "emulate_converges_for": ranges("emulate_converges")}
 
 
-def empty_graph_growth(fd: FleetDesign, which: str) -> float:
+def empty_graph_growth(fd: FleetDesign, which: str) -> float | None:
     """Growth rate (1/s) of the closed-loop error while the graph is empty: ln rho(M_empty)/dt
-    for fixed-step maps, max Re eig of the generator for the continuous design."""
+    for fixed-step maps, max Re eig of the generator for the continuous design. None when
+    the scenario has no empty graph (no graph without a spanning tree)."""
     sc = fd.scenario
     empty = [g for g, v in fd.graphs.items() if not v["spanning_tree"]]
     if not empty:
-        return float("nan")
+        return None
     g = empty[0]
     if which == "continuous":
         c = continuous_certificate(fd, [(g, 1.0)])
@@ -164,3 +171,187 @@ def experienced_certificate(fd: FleetDesign, plan, total_steps: int) -> dict:
             "converges": cert.converges, "asymptotic_signal_has_spanning_tree": connected_ever,
             "Tc_over_Td_experienced": (tc / td) if td else float("inf"),
             "kappa_star": fd.dwell["kappa_star"]}
+
+
+# ------------------------------------------------------------------ classes and traces
+SYSTEMS = ("continuous", "exact", "emulate")
+DIVERGE_TOL = 1e-3          # 1/s
+
+
+def families(fd: FleetDesign, which: str, graphs=None):
+    """Diagonal blocks (shared.certificate) of the step maps of `which` system under every
+    graph (or `graphs`): the bundles' maps for "exact"/"emulate", expm(G dt) of the
+    continuous design."""
+    from shared.certificate import continuous_families, discrete_families
+    sc = fd.scenario
+    names = list(sc.graphs) if graphs is None else list(graphs)
+    named = {g: sc.graphs[g].adjacency for g in names}
+    if which == "continuous":
+        return continuous_families([fd.continuous[i] for i in sc.agent_ids],
+                                   [(a.A, a.B, a.Cs, a.Cd) for a in sc.agents], named, sc.dt)
+    bundles = fd.bundles(which)
+    return discrete_families([bundles[i] for i in sc.agent_ids], named, sc.delay)
+
+
+def scenario_class(fd: FleetDesign, dwell_min: float | None = None, empty_share: float | None = None):
+    from shared.switching import signal_class
+    empty = {g: not v["spanning_tree"] for g, v in fd.graphs.items()}
+    return signal_class(fd.scenario, empty, dwell_min=dwell_min, empty_share=empty_share)
+
+
+def sampled_signals(fd: FleetDesign, n: int, steps: int) -> list[list[tuple[str, int]]]:
+    """n signals of the scenario's random or markov kind, seeds seed .. seed + n - 1, as
+    (graph, steps) intervals covering `steps`."""
+    from dataclasses import replace
+
+    from shared.switching import draw_segments
+    sc = fd.scenario
+    out = []
+    for i in range(n):
+        sw = replace(sc.switching, seed=sc.switching.seed + i)
+        sig, total = [], 0
+        for g, k in draw_segments(sw, sc.dt):
+            k = min(k, steps - total)
+            sig.append((g, k))
+            total += k
+            if total >= steps:
+                break
+        out.append(sig)
+    return out
+
+
+def class_certificate(fd: FleetDesign, cls, which: str, samples: int = 0, horizon_steps: int | None = None,
+                      max_len: int = 3) -> dict:
+    """The worst case over the class (bound, worst member found, verdict) and, given
+    samples > 0, the sampled Lyapunov exponent, for one system."""
+    from shared.class_certificate import sampled_exponent, worst_case_bound, worst_case_lower
+    fams = families(fd, which, cls.graphs)
+    bounds = [worst_case_bound(f, cls) for f in fams]
+    ub = [b for b in bounds if b["rate_bound"] is not None]
+    rate_bound = max(b["rate_bound"] for b in ub) if ub else None
+    lower = worst_case_lower(fams, cls, max_len=max_len)
+    # rates within DIVERGE_TOL of zero are not resolved: a defective eigenvalue on the unit
+    # circle (exosystem modes an observer runs open loop while its graph is empty) is moved
+    # by rounding by ~eps**(1/m), which reads as a rate of order 1e-4 1/s over a few seconds
+    if lower["rate"] is not None and lower["rate"] > DIVERGE_TOL:
+        verdict = "diverges"
+    elif rate_bound is not None and rate_bound < -1e-9:
+        verdict = "converges"
+    else:
+        verdict = "not certified"
+    worst = {"verdict": verdict, "rate_bound": rate_bound, "rate_lower": lower["rate"],
+             "worst_member": [[g, k * cls.dt] for g, k in lower["signal"]] if lower["signal"] else None,
+             "method": "multiple quadratic Lyapunov functions (metrics: "
+                       + ", ".join(sorted({b["metric"] for b in ub})) + ") evaluated exactly over every dwell; "
+                       "max cycle ratio with the empty-share constraint by Lagrange duality; lower: worst periodic "
+                       f"member of up to {max_len} intervals (exact monodromy)",
+             "counterexample": None, "blocks": len(fams),
+             "words_of": max((b["words_of"] for b in ub), default=1)}
+    out = {"worst_case": worst}
+    if samples:
+        steps = horizon_steps or int(round(fd.scenario.duration / fd.scenario.dt))
+        sig = sampled_signals(fd, samples, steps)
+        sm = sampled_exponent(fams, sig, fd.scenario.dt)
+        out["sampled"] = {"rate_mean": sm["rate_mean"], "rate_ci": sm["rate_ci"], "n": sm["n"],
+                          "horizon": steps * fd.scenario.dt}
+    return out
+
+
+def paper_class(fd: FleetDesign, cls) -> dict:
+    """Lemma 3 for the class: T^c/T^d of its worst member (1 - s)/s with s the largest
+    empty share it allows, against kappa*, and eps against the bound of the proof with
+    tau_d its minimum dwell."""
+    dw = fd.dwell
+    s = cls.empty_share_allowed()
+    ratio = float("inf") if s == 0 else (1 - s) / s
+    tau = cls.kmin * cls.dt
+    a = float(dw["a"])
+    eps_bound = dw["alpha"] * tau / (2 * dw["lambda_max_P"] * np.log(a)) if a > 1 else float("inf")
+    holds = bool(ratio >= dw["kappa_star"] and fd.scenario.eps < eps_bound)
+    return {"kappa_star": dw["kappa_star"], "Tc_over_Td": ratio, "eps_bound": float(eps_bound), "tau_d": tau,
+            "holds": holds, "empty_share_allowed_by_lemma3": 1.0 / (1.0 + dw["kappa_star"]),
+            "verdict": "converges" if holds else "not certified"}
+
+
+def intervals_certificate(fd: FleetDesign, intervals: list[tuple[str, int]], which: str) -> dict:
+    """Exact growth of one signal given as (graph, steps) intervals: rho of the product of
+    its step maps (blockwise), ln rho / T (the rate if the signal repeated)."""
+    from shared.certificate import log_rho_product
+    fams = families(fd, which, dict.fromkeys(g for g, _ in intervals))
+    T = sum(k for _, k in intervals) * fd.scenario.dt
+    lr = max(log_rho_product(f.maps, intervals) for f in fams)
+    rate = max(lr, -1e6) / T
+    return {"rho": float(np.exp(min(lr, 700.0))), "decay_rate": float(rate), "horizon": T,
+            "converges": bool(lr < -1e-9)}
+
+
+def repeat_to(signal: list[tuple[str, int]], steps: int) -> list[tuple[int, str]]:
+    """(start step, graph) of a periodic signal repeated to cover `steps`."""
+    out, k = [], 0
+    while k < steps:
+        for g, n in signal:
+            if k >= steps:
+                break
+            out.append((k, g))
+            k += n
+    return out
+
+
+def measured_decay_rate(dt: float, errors: dict, window: float = 2.0, floor: float = 1e-9) -> float | None:
+    """Decay rate (1/s) of max_i |e_i(t)| measured from a run: least-squares slope of the
+    log of its maximum over consecutive windows, after the first 10 % of the run and
+    before it first reaches `floor` (rounding or the O(dt) steady state). None when fewer
+    than three windows qualify. Steps without telemetry (NaN) are ignored."""
+    E = np.stack([np.nanmax(np.abs(np.asarray(e, dtype=float)), axis=1) if np.asarray(e).ndim == 2
+                  else np.abs(np.asarray(e, dtype=float)) for e in errors.values()])
+    with np.errstate(all="ignore"):
+        r = np.nanmax(E, axis=0)
+    n = max(1, int(round(window / dt)))
+    k0 = int(0.1 * r.size)
+    ts, ls = [], []
+    for a in range(k0, r.size - n + 1, n):
+        seg = r[a:a + n]
+        if not np.isfinite(seg).any():
+            continue
+        m = float(np.nanmax(seg))
+        if not m > floor:
+            break
+        ts.append((a + n / 2) * dt)
+        ls.append(np.log(m))
+    if len(ts) < 3:
+        return None
+    return float(np.polyfit(ts, ls, 1)[0])
+
+
+def run_against_certificate(fd: FleetDesign, errors: dict, switches, samples: int = 10) -> dict:
+    """For the summary of a run with a non-periodic signal: the measured decay rate beside
+    the exact rate of the signal it experienced, the class certificate and the sampled
+    rate, and whether they agree (the measured rate is no faster-growing than the class
+    bound, and decays when the class or the experienced signal is certified to converge)."""
+    sc = fd.scenario
+    steps = int(round(sc.duration / sc.dt))
+    rows = [(int(k), g) for k, g in switches] + [(steps, None)]
+    intervals = [(g, b - a) for (a, g), (b, _) in zip(rows[:-1], rows[1:]) if b > a]
+    runtime = sc.discretization
+    measured = measured_decay_rate(sc.dt, errors)
+    exp = intervals_certificate(fd, intervals, runtime)
+    out = {"measured_rate": measured, "experienced": exp, "class": None}
+    if sc.switching.kind in ("random", "markov", "live"):
+        cls = scenario_class(fd)
+        c = class_certificate(fd, cls, runtime, samples=samples if sc.switching.kind != "live" else 0)
+        out["class"] = {"verdict": c["worst_case"]["verdict"], "rate_bound": c["worst_case"]["rate_bound"],
+                        "rate_lower": c["worst_case"]["rate_lower"], "sampled": c.get("sampled")}
+    agree = None
+    if measured is not None:
+        # 0.05 1/s: the windowed fit of a run's error is not exact (transients, the floor)
+        tol = 0.05
+        agree = True
+        cl = out["class"]
+        if cl and cl["rate_bound"] is not None and measured > cl["rate_bound"] + tol:
+            agree = False
+        if cl and cl["verdict"] == "converges" and measured > tol:
+            agree = False
+        if exp["converges"] and measured > tol:
+            agree = False
+    out["agree"] = agree
+    return out

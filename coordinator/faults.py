@@ -7,7 +7,6 @@ The fault plan format and the experienced signal are shared/faults.py; who enact
 from __future__ import annotations
 
 import time
-import tomllib
 from dataclasses import replace
 from pathlib import Path
 
@@ -18,12 +17,8 @@ HOLD_TIMEOUTS = 3      # lockstep: a fault hold is released after this many --ti
 
 
 def load_fault_file(path: str, agent_ids, dt: float) -> FaultPlan:
-    try:
-        doc = tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"fault plan not found: {path}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"fault plan {path}: {exc}") from None
+    from shared.reader import read_toml
+    doc = read_toml(path, "fault plan")       # size, UTF-8, TOML syntax with the line
     extra = set(doc) - {"fault"}
     if extra:
         raise ScenarioError(f"fault plan {path}: unknown top-level key(s) {sorted(extra)}; expected [[fault]] tables")

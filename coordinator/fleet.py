@@ -28,9 +28,11 @@ import uuid
 from pathlib import Path
 
 from agent.zenoh_io import zenoh_argv
-from coordinator.cliutil import add_time_overrides, load_with_overrides, parser
+from coordinator.cliutil import add_force, add_time_overrides, check_writable, int_in, load_with_overrides, parser, positive_float
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
 from shared.bundle import to_bytes
+from shared.names import bundle_file
+from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 
 
@@ -58,7 +60,8 @@ def _die_with_parent():
 class Child:
     def __init__(self, name: str, argv: list[str], logdir: Path):
         self.name = name
-        self.out = open(logdir / f"{name}.out", "wb")
+        self.out_path = logdir / f"{name}.out"
+        self.out = open(self.out_path, "wb")
         self.err_path = logdir / f"{name}.err"
         self.err = open(self.err_path, "wb")
         self.p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", *argv], stdout=self.out,
@@ -94,17 +97,74 @@ def stop_all(children: list[Child], grace: float = 1.5) -> None:
             c.p.wait()
 
 
+def _plant_stats(c: Child) -> dict:
+    """A plant process's final JSON line (counters, latency; agent/plant_process.py), or
+    {"lost": True} when it ended without one (killed, crashed)."""
+    c.out.flush()
+    try:
+        lines = (c.out_path.read_text(errors="replace").strip().splitlines())
+        doc = json.loads(lines[-1]) if lines else None
+    except (OSError, ValueError):
+        doc = None
+    if not isinstance(doc, dict):
+        return {"lost": True, "exit_status": c.p.returncode}
+    doc["lost"] = False
+    return doc
+
+
 def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
     """summary.json and the figures next to the recording and the trajectories."""
     from coordinator.cliutil import write_atomic
     write_atomic(out / "summary.json", json.dumps(res, indent=1))
+    write_switching(res, fd.scenario.dt, out / "switching.csv")
     figs = []
     if Path(args.save).exists():
         from coordinator.run_outputs import write_figures
         figs = write_figures(fd, args.save, out / "outputs.png")
+    rrd = args.rrd
+    if args.rotate_mb is not None or args.rotate_seconds is not None:     # rotated: FILE-0000.rrd, ...
+        rrd = str(Path(rrd).with_name(f"{Path(rrd).stem}-*{Path(rrd).suffix or '.rrd'}"))
     if not quiet:
-        print(f"outputs in {out}/: summary.json, {Path(args.rrd).name} (open with `rerun {args.rrd}`), "
+        print(f"outputs in {out}/: summary.json, {Path(rrd).name} (open with `rerun {rrd}`), "
               f"{Path(args.save).name}" + "".join(f", {f.name}" for f in figs))
+
+
+def _certificate(fd, res: dict, npz: str) -> dict:
+    """The run against the certificate of its (non-periodic) signal: coordinator/certify.py."""
+    import numpy as np
+
+    from coordinator.certify import run_against_certificate
+    data = np.load(npz)
+    errors = {i: data[f"e_{i}"] for i in fd.scenario.agent_ids}
+    return run_against_certificate(fd, errors, res["switching"]["switches"])
+
+
+def write_switching(res: dict, dt: float, path: Path) -> None:
+    """The signal the run experienced, in the trace format (`cornet simulate --switching-trace`)."""
+    from coordinator.cliutil import write_atomic
+    from shared.trace import format_trace
+    sw = res.get("switching")
+    if sw:
+        write_atomic(path, format_trace([(int(k), g) for k, g in sw["switches"]], dt))
+def _node_of(name: str) -> str:
+    """Child name -> policy node: agent-3 -> agent/3, injector -> host/injector."""
+    return "host/injector" if name == "injector" else name.replace("-", "/")
+
+
+def _prepare_secure(args, sc, fleet, names, ports, run_dir: Path, extra=()):
+    """Certificates and configs of every child (coordinator/secure_run.py): each listens
+    on its own tls/ port and dials the ones before it (and --peer endpoints)."""
+    from coordinator.secure_run import prepare
+    from shared.policy import tls_endpoint
+    nodes = [_node_of(n) for n in names]
+    listen = {n: f"tls/127.0.0.1:{port}" for n, port in zip(nodes, ports) if n != "host/injector"}
+    peers = [tls_endpoint(e) for e in args.peer]
+    order = [n for n in nodes if n in listen]
+    dial = {n: [listen[m] for m in order[:order.index(n)]] + peers for n in order}
+    for m in list(args.member) + list(extra):
+        dial[m] = [listen[n] for n in order]
+    return prepare(run_dir, sc, fleet, listen, dial, members=tuple(args.member) + tuple(extra), ca_dir=args.ca,
+                   lease_ms=args.lease)
 
 
 def main(argv: list[str]) -> int:
@@ -120,9 +180,10 @@ def main(argv: list[str]) -> int:
     p.add_argument("--bundles", choices=("file", "zenoh"), default="file",
                    help="hand agents their bundle as a file (default) or through the coordinator's queryable")
     p.add_argument("--fleet", default=None, help="fleet name (default: a fresh one per run)")
-    p.add_argument("--window", type=int, default=DEFAULT_WINDOW, help="lockstep grant window in steps")
-    p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT, help="lockstep dead-neighbour timeout in seconds")
-    p.add_argument("--stale", type=int, default=DEFAULT_STALE, help="realtime staleness bound in steps")
+    p.add_argument("--window", type=int_in(2, 10 ** 6), default=DEFAULT_WINDOW, help="lockstep grant window in steps")
+    p.add_argument("--timeout", type=positive_float, default=DEFAULT_TIMEOUT,
+                   help="lockstep dead-neighbour timeout in seconds")
+    p.add_argument("--stale", type=int_in(0, 10 ** 6), default=DEFAULT_STALE, help="realtime staleness bound in steps")
     p.add_argument("--save", metavar="FILE.npz", help="save the trajectories gathered from telemetry")
     p.add_argument("--out", metavar="DIR", help="write run.rrd, summary.json, trajectories.npz and figures into DIR "
                    "(default without --json: runs/<run id>/; with --json only what --out/--rrd/--save ask for)")
@@ -130,24 +191,69 @@ def main(argv: list[str]) -> int:
                    help="also connect every child to this Zenoh endpoint (a monitor or test session)")
     p.add_argument("--logs", metavar="DIR", help="keep the children's stdout/stderr in DIR")
     p.add_argument("--faults", metavar="FILE", help="fault plan: [[fault]] tables (docs/faults.md)")
-    p.add_argument("--lease", type=int, metavar="MS", help="Zenoh transport lease of every process in ms "
+    p.add_argument("--lease", type=int_in(1, 10 ** 9), metavar="MS", help="Zenoh transport lease of every process in ms "
                    "(transport/link/tx/lease; default Zenoh's 10000): a paused peer is lost within it")
-    p.add_argument("--fault-seed", type=int, default=0, help="seed of the injector's bad samples")
+    p.add_argument("--fault-seed", type=int_in(0, 2 ** 63 - 1), default=0, help="seed of the injector's bad samples")
+    add_force(p)
+    from coordinator.recorder import add_decimation_arguments
+    add_decimation_arguments(p.add_argument_group("long runs (recording and trajectories)"))
+    p.add_argument("--plants", choices=("agent", "process"), default="agent",
+                   help="agent: each agent runs its plant (the scenario's adapter) itself; process: one "
+                        "`cornet plant` process per agent, the agents use --plant zenoh (docs/plants.md)")
+    p.add_argument("--meas-stale", type=int, default=None, metavar="STEPS",
+                   help="realtime: the agents use a measurement at most STEPS old (cornet agent --meas-stale)")
+    p.add_argument("--secure", action="store_true", help="a trusted fleet (docs/security.md): certificates under "
+                   "<out>/pki, every link TLS with mutual authentication, an access-control policy per process "
+                   "(default deny), ASSIGN and CLOCK signed by the coordinator")
+    p.add_argument("--ca", metavar="DIR", help="with --secure: issue the certificates from this fleet CA "
+                   "(cornet pki init) instead of an ephemeral one; the fleet name is the CA's")
+    p.add_argument("--member", action="append", default=[], metavar="NODE",
+                   help="with --secure: an extra member of the policy with its certificate, e.g. observer/viewer "
+                   "(receives telemetry), router/<name>, host/<name>; its config is <out>/zenoh/<node>.json5")
     args = p.parse_args(argv)
+    if (args.ca or args.member) and not args.secure:
+        raise ScenarioError("--ca and --member need --secure")
     from coordinator.recorder import stop_on_signals
     with stop_on_signals():      # SIGTERM like Ctrl-C: forwarded to the children, who are waited for
         return _run(args)
 
 
-def _run(args) -> int:
+def _check_options(args) -> None:
+    """Every option and output path, before anything is designed, written or started."""
+    from coordinator.recorder import check_recording_options, rotate_bytes_of
+    from shared.keys import check_fleet
+    check_recording_options(record_every=args.record_every, rotate_bytes=rotate_bytes_of(args),
+                            rotate_seconds=args.rotate_seconds, connect=args.connect)
+    if args.fleet is not None:
+        check_fleet(args.fleet)
+    check_writable(args.out, "--out", directory=True)
+    check_writable(args.logs, "--logs", directory=True)
+    check_writable(args.save, "--save")
+    check_writable(args.rrd, "--rrd", parent_exists=args.out is None)   # --out creates the directory
 
+
+def _run(args) -> int:
+    _check_options(args)
     sc = load_with_overrides(args.scenario, args)
+    from shared.limits import check_memory
+    check_memory(sc, sc.steps, stride=args.record_every,        # the coordinator's trajectories
+                 hint="; shorten --duration or keep every N-th step with --record-every N")
     from coordinator.faults import load_plan
     plan = load_plan(sc, args.faults)          # checked here, before anything starts
-    from shared.design import design_fleet
+    if args.secure:                            # the CA and the members too
+        from coordinator.secure_run import fleet_of_ca, member_names
+        member_names(args.member)
+        if args.ca:
+            args.fleet = fleet_of_ca(args.ca, args.fleet)
+            from shared import pki
+            pki.check_ca_key(args.ca)
+    from shared.design import design_fleet, require_convergent
     fd = design_fleet(sc)
-    run_id = f"{sc.name}-{uuid.uuid4().hex[:8]}"
-    K = int(round(sc.duration / sc.dt))
+    if not args.force:
+        require_convergent(fd)          # before anything starts: exit 2 with the certificate's numbers
+    from shared.names import run_id as make_run_id
+    run_id = make_run_id(sc.name)             # never a path: safe characters, bounded, hashed
+    K = sc.steps
     # what a run leaves behind (a user's first contact: summary, recording and figures)
     out = Path(args.out) if args.out else (None if args.json else Path("runs") / run_id)
     if out is not None:
@@ -160,18 +266,28 @@ def _run(args) -> int:
     logdir = Path(args.logs) if args.logs else work
     logdir.mkdir(parents=True, exist_ok=True)
     for aid, b in fd.agents.items():
-        (work / f"agent-{aid}.bundle").write_bytes(to_bytes(b))
-    (work / "leader.bundle").write_bytes(to_bytes(fd.leader))
+        (work / bundle_file(aid)).write_bytes(to_bytes(b))
+    (work / bundle_file(0)).write_bytes(to_bytes(fd.leader))
 
     active = plan.of_kind("kill", "pause", "inject")
-    names = ["coordinator", "leader"] + [f"agent-{i}" for i in sc.agent_ids] + (["injector"] if active else [])
+    plants = args.plants == "process"
+    names = (["coordinator", "leader"] + [f"agent-{i}" for i in sc.agent_ids]
+             + ([f"plant-{i}" for i in sc.agent_ids] if plants else []) + (["injector"] if active else []))
     ports = free_ports(len(names))
     ends = [f"tcp/127.0.0.1:{port}" for port in ports]
     cfg = [f"transport/link/tx/lease:{args.lease}"] if args.lease else []
 
+    secure = None
+    if args.secure:
+        secure = _prepare_secure(args, sc, fleet, names, ports, out if out is not None else work,
+                                 ("host/injector",) if active else ())
+
     def zargs(idx: int) -> list[str]:
         # full mesh, each pair dialed by one side only (the later process dials the earlier):
         # two peers dialing each other can stay split after a partition (zenoh issue #2806)
+        if secure is not None:       # endpoints, TLS and policy are in the generated config
+            return zenoh_argv(config=str(secure.configs[_node_of(names[idx])])) + [
+                "--fleet", fleet, "--run-mode", args.mode, "--pki", str(secure.pki_dir)]
         return zenoh_argv(listen=[ends[idx]], connect=[e for j, e in enumerate(ends) if j < idx] + args.peer,
                           cfg=cfg) + ["--fleet", fleet, "--run-mode", args.mode]
 
@@ -183,7 +299,11 @@ def _run(args) -> int:
     result_path = work / "result.json"
     co_argv = ["coordinator", args.scenario, *overrides, *zargs(0), "--bundle-dir", str(work),
                "--window", str(args.window), "--timeout", str(args.timeout), "--stale", str(args.stale),
-               "--result", str(result_path), "--run-id", run_id]
+               "--result", str(result_path), "--run-id", run_id, "--record-every", str(args.record_every)]
+    if args.rotate_mb is not None:
+        co_argv += ["--rotate-mb", repr(args.rotate_mb)]
+    if args.rotate_seconds is not None:
+        co_argv += ["--rotate-seconds", repr(args.rotate_seconds)]
     if args.faults:
         co_argv += ["--faults", args.faults]
     if args.save:
@@ -197,14 +317,20 @@ def _run(args) -> int:
     if any(f.agent is None for f in plan.of_kind("kill", "pause")):
         co_argv += ["--journal", str(work / "coordinator.journal")]    # what --resume takes over from
     children: list[Child] = []
-    bundle_arg = lambda name: [] if args.bundles == "zenoh" else ["--bundle", str(work / f"{name}.bundle")]
+    bundle_arg = lambda node: [] if args.bundles == "zenoh" else ["--bundle", str(work / bundle_file(node))]
     agent_argv = {}
     for j, aid in enumerate(sc.agent_ids):
-        agent_argv[aid] = ["agent", "--id", str(aid), *zargs(2 + j), *bundle_arg(f"agent-{aid}")]
+        agent_argv[aid] = ["agent", "--id", str(aid), *zargs(2 + j), *bundle_arg(aid)]
         if plan.of_kind("kill"):
             agent_argv[aid] += ["--checkpoint", str(work / f"agent-{aid}.ckpt")]
         if args.connect:     # the agents log their own entities into the same recording
             agent_argv[aid] += ["--rerun", args.connect, "--run-id", run_id]
+        if plants:
+            agent_argv[aid] += ["--plant", "zenoh"]
+        if args.meas_stale is not None:
+            agent_argv[aid] += ["--meas-stale", str(args.meas_stale)]
+    plant_argv = {aid: ["plant", "--id", str(aid), *zargs(2 + len(sc.agent_ids) + j), *bundle_arg(aid),
+                        "--json"] for j, aid in enumerate(sc.agent_ids)} if plants else {}
     t_launch = time.monotonic()
     injector = session = None
     try:
@@ -216,12 +342,14 @@ def _run(args) -> int:
             add_zenoh_args(zp)
             session = zenoh.open(make_config(zp.parse_args(zargs(len(names) - 1))))
         co_grace = 10.0 if (args.rrd or args.connect or args.serve) else 1.5
-        leader_argv = ["leader", *zargs(1), *bundle_arg("leader")]
+        leader_argv = ["leader", *zargs(1), *bundle_arg(0)]
         # every node by its name in the fault plan; procs[name] is its current process
         procs = {"coordinator": Child("coordinator", co_argv, logdir)}
         procs["coordinator"].grace = co_grace
         procs["leader"] = Child("leader", leader_argv, logdir)
         children.extend([procs["coordinator"], procs["leader"]])
+        plant_procs = {aid: Child(f"plant-{aid}", argv, logdir) for aid, argv in plant_argv.items()}
+        children += plant_procs.values()
         for aid in sc.agent_ids:
             procs[f"agent/{aid}"] = Child(f"agent-{aid}", agent_argv[aid], logdir)
             children.append(procs[f"agent/{aid}"])
@@ -287,6 +415,11 @@ def _run(args) -> int:
         if injector is not None:
             res["injector"] = {"events": injector.log, "bad_samples_sent": injector.sent}
         res["failed"] = failed
+        if sc.switching.kind != "periodic" and args.save and Path(args.save).exists():
+            from shared.besteffort import best_effort
+            res["certificate"] = best_effort("certifying the run's switching signal", _certificate, fd, res, args.save)
+        if plants:
+            res["plants"] = {str(aid): _plant_stats(c) for aid, c in plant_procs.items()}
         from coordinator.results import summary_table
         print(json.dumps(res, indent=1) if args.json else summary_table(res))
         if out is not None:

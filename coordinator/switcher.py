@@ -37,7 +37,9 @@ import zenoh.ext as zext
 
 from shared import wire
 from shared.besteffort import best_effort
-from shared.bundle import AgentBundle, LeaderBundle, from_bytes, to_bytes
+from shared.bundle import MAX_BUNDLE_BYTES, AgentBundle, BundleError, LeaderBundle, from_bytes, to_bytes
+from shared.names import bundle_file
+from shared.reader import read_bytes
 from shared.errors import ScenarioError
 from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_of_key, parse_alive
 from shared.switching import SwitchSchedule
@@ -49,7 +51,7 @@ from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, gr
 from coordinator.results import run_results
 from coordinator.telemetry import TelemetryStore
 
-T_PROGRESS, T_REPORT, T_TELEM, T_LV, T_FAULT = range(5)
+T_PROGRESS, T_REPORT, T_TELEM, T_LV, T_FAULT, T_SWITCH = range(6)
 HORIZON_EVERY = 0.1        # s between two realtime CLOCK "horizon" messages
 RESUME_LISTEN = 2.0        # s a resumed coordinator listens for the nodes before it takes over
 STOP_DRAIN = 2.0           # s at most the coordinator waits for the last telemetry before "stop"
@@ -62,11 +64,16 @@ def load_fleet(scenario, bundle_dir: str | None):
         from shared.design import design_fleet
         return design_fleet(scenario)
     d = Path(bundle_dir)
-    try:
-        agents = {i: from_bytes((d / f"agent-{i}.bundle").read_bytes()) for i in scenario.agent_ids}
-        leader = from_bytes((d / "leader.bundle").read_bytes())
-    except FileNotFoundError as exc:
-        raise ScenarioError(f"bundle directory {d}: missing {Path(exc.filename).name}") from None
+
+    def read(node: int):
+        path = d / bundle_file(node)
+        data = read_bytes(path, "bundle file", MAX_BUNDLE_BYTES)
+        try:
+            return from_bytes(data)
+        except BundleError as exc:
+            raise ScenarioError(f"bundle file {path} does not decode: {exc}") from None
+    agents = {i: read(i) for i in scenario.agent_ids}
+    leader = read(LEADER_ID)
     if not all(isinstance(b, AgentBundle) for b in agents.values()) or not isinstance(leader, LeaderBundle):
         raise ScenarioError(f"bundle directory {d}: wrong bundle kinds")
     return SimpleNamespace(scenario=scenario, agents=agents, leader=leader, schedule=SwitchSchedule(scenario))
@@ -75,9 +82,11 @@ def load_fleet(scenario, bundle_dir: str | None):
 class Coordinator:
     def __init__(self, session, keys: FleetKeys, fleet, K: int, mode: str, window: int = DEFAULT_WINDOW,
                  timeout: float = DEFAULT_TIMEOUT, stale: int = DEFAULT_STALE, lookahead: int | None = None,
-                 recorder=None, faults=None, journal: Journal | None = None):
+                 recorder=None, faults=None, record_every: int = 1, journal: Journal | None = None,
+                 signer=None):
         self.s, self.keys, self.fleet, self.K, self.mode = session, keys, fleet, K, mode
         self.journal = journal
+        self.signer = signer        # secure fleet: ASSIGN and CLOCK sealed (shared/signing.py)
         sc = fleet.scenario
         self.sc, self.dt, self.ids = sc, sc.dt, list(sc.agent_ids)
         self.window, self.timeout, self.stale = window, timeout, stale
@@ -104,7 +113,7 @@ class Coordinator:
         self._last_rejoin_msg = 0.0
         self._realtime_k = 0
         self.ann = Announcements(self.plan, self.ids, self._send_assign)
-        self.tel = TelemetryStore(fleet, K, recorder)       # joined by step at the end
+        self.tel = TelemetryStore(fleet, K, recorder, every=record_every)   # joined by step at the end
         A = fleet.agents
         q = self.inbox
         cb = lambda tag: (lambda smp: q.put((tag, str(smp.key_expr), smp.payload.to_bytes())))
@@ -118,7 +127,10 @@ class Coordinator:
                 keys.alive_all, lambda smp: q.put((T_LV, str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT)),
                 history=True),
             session.declare_subscriber(keys.faults, cb(T_FAULT)),
+            session.declare_subscriber(keys.switch, cb(T_SWITCH)),
         ]
+        self.pub_decision = session.declare_publisher(keys.switch_decision)
+        self.live_log: list[dict] = []          # every live switch command and what became of it
         self._bundles = {i: to_bytes(A[i]) for i in self.ids}
         self._bundles[LEADER_ID] = to_bytes(fleet.leader)
         self._qs = [session.declare_queryable(keys.bundle(n), self._serve(n)) for n in self.nodes]
@@ -187,6 +199,9 @@ class Coordinator:
                     self.event(f"{name} lost (liveliness token gone) after step {self.progress.get(nid, -1)}",
                                "ERROR")
             return
+        if tag == T_SWITCH:
+            self.live_command(data)
+            return
         if tag == T_FAULT:
             try:
                 doc = msgpack.unpackb(data)
@@ -229,6 +244,53 @@ class Coordinator:
                 self.progress[nid] = max(self.progress[nid], msg.step)
         except (wire.Invalid, TypeError, ValueError):
             self.invalid += 1
+
+    # ------------------------------------------------------------------ live switching
+    def live_command(self, data: bytes) -> None:
+        """A switch command (keys.switch): refused (unknown graph, not a live signal, past
+        the end), or scheduled at the first step that can still be announced ahead and is
+        dwell_min after the previous switch; the plan is re-made from that step, the
+        switch logged and the decision published (keys.switch_decision)."""
+        import json
+
+        from shared.switching import decide_live_switch, parse_switch_command
+        sch = self.fleet.schedule
+        now = self.grant + 1 if self.mode == "lockstep" else self._realtime_k
+        try:
+            graph, cid = parse_switch_command(data)
+        except ValueError as exc:
+            self.invalid += 1
+            self.event(f"live switch command dropped: {exc}", "WARN")
+            return
+        if sch.kind != "live":
+            d = {"graph": graph, "accepted": False, "step": None, "deferred": False, "asked_at": now,
+                 "message": f"refused: this fleet's switching signal is {sch.kind!r}, not live"}
+        else:
+            # announced ahead: after every step already granted (lockstep) or a lookahead
+            # ahead of the clock (realtime), and after everything announced so far
+            base = now if self.mode == "lockstep" else now + self.lookahead
+            announced = max((a[0] for a in self.ann.announced), default=0)
+            d = decide_live_switch(graph, self.sc.graphs, now, max(base, announced + 1), sch.last_switch_step,
+                                   sch.dwell_min_steps, self.K)
+        d["id"] = cid
+        self.live_log.append(d)
+        if d["accepted"]:
+            s, g = d["step"], d["graph"]
+            sch.add_switch(s, g)
+            self.ann.replan(plan_assignments(sch, self.ids, self.K, self.faults))
+            self.plan = self.ann.plan
+            if self.rec is not None:
+                best_effort("logging the live switch to the recording", self.rec.topology, s, g,
+                            self.experienced_edges(s, g))
+        self.event(f"live switch command at step {now}: {d['message']}", "INFO" if d["accepted"] else "WARN")
+        best_effort("publishing a live switch decision", self.pub_decision.put, json.dumps(d))
+
+    def switching_report(self) -> dict:
+        """The signal the fleet experienced (trace rows) and the live commands."""
+        sch = self.fleet.schedule
+        return {"kind": sch.kind, "switches": [[s, g] for s, g in sch.switch_steps(self.K)],
+                "live": self.live_log,
+                "refused": sum(1 for d in self.live_log if not d["accepted"])}
 
     def event(self, text: str, level: str = "INFO") -> None:
         print(f"cornet coordinator: {text}", file=sys.stderr, flush=True)
@@ -320,7 +382,12 @@ class Coordinator:
             self.pump(0.05)
 
     def _send_assign(self, i: int, s: int, graph: str, nbrs: tuple) -> None:
-        self.pub_assign[i].put(wire.encode(wire.ASSIGN, COORDINATOR_ID, s, graph, [[j, a] for j, a in nbrs]))
+        self._put(self.pub_assign[i], self.keys.assign(i),
+                  wire.encode(wire.ASSIGN, COORDINATOR_ID, s, graph, [[j, a] for j, a in nbrs]))
+
+    def _put(self, pub, key: str, data: bytes) -> None:
+        """Publish a control message, sealed with the coordinator's key in a secure fleet."""
+        pub.put(data if self.signer is None else self.signer.seal(key, data))
 
     def first_unconfirmed(self) -> int | None:
         return self.ann.first_unconfirmed(self.alive, self.edges)
@@ -359,7 +426,7 @@ class Coordinator:
                             step, self.fleet.schedule.graph_at(step), self.experienced_edges(step))
 
     def publish_clock(self, cmd: str, k: int, arg=None) -> None:
-        self.pub_clock.put(wire.encode(wire.CLOCK, COORDINATOR_ID, k, cmd, arg))
+        self._put(self.pub_clock, self.keys.clock, wire.encode(wire.CLOCK, COORDINATOR_ID, k, cmd, arg))
 
     def start_info(self, t0: float | None = None) -> dict:
         return {"mode": self.mode, "steps": self.K, "dt": self.dt, "ring": self.ring, "timeout": self.timeout,

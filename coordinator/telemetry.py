@@ -1,7 +1,12 @@
 """The coordinator's telemetry store: ground truth by step, and e_i computed from it.
 
+An agent whose plant reports no ground truth sends TELEM_MEASURED rows (u, z, y_s, y_d,
+yhat): its x, w and e_i stay NaN, its measured residual r = y_d - yhat is kept (`R`).
+
 Every array is allocated at construction (K steps, NaN until the step's row arrives), so
-nothing appears lazily: `add` stores a batch (shared/wire.py TelemetryBatch) and feeds the
+nothing appears lazily. With ``every = N`` (``--record-every N``) only the rows of steps
+k % N == 0 are kept (row k // N: memory K / N), while `have` still marks every step that
+arrived, so step counts stay exact; `row_dt` is the spacing of the kept rows. `add` stores a batch (shared/wire.py TelemetryBatch) and feeds the
 recorder; `tracking_errors` fills e_i[k] = Ds x_i + Dw w_i + D0 x0 (agent.plant.tracking_error)
 for every step whose agent row is in. The leader's row of a step whose telemetry never came
 (the leader down, or its samples lost) is its exact state from its model and x0(0)
@@ -19,18 +24,24 @@ from agent.plant import tracking_error
 class TelemetryStore:
     """x, w, u, z per agent and x0, by step; `have[n][k]`: node n's row of step k arrived."""
 
-    def __init__(self, fleet, K: int, recorder=None):
+    def __init__(self, fleet, K: int, recorder=None, every: int = 1):
         A, ids = fleet.agents, list(fleet.scenario.agent_ids)
         self.fleet, self.K, self.ids, self.rec = fleet, K, ids, recorder
-        self.X = {i: np.full((K, A[i].n), np.nan) for i in ids}
-        self.W = {i: np.full((K, A[i].q), np.nan) for i in ids}
-        self.U = {i: np.full((K, A[i].m), np.nan) for i in ids}
-        self.Z = {i: np.full((K, A[i].nz), np.nan) for i in ids}
-        self.E = {i: np.full((K, A[i].Ds.shape[0]), np.nan) for i in ids}
-        self.X0 = np.full((K, fleet.leader.A0d.shape[0]), np.nan)
+        self.every = int(every)
+        self.row_dt = float(fleet.scenario.dt) * self.every
+        nr = -(-K // self.every)                  # kept rows: steps 0, N, 2N, ...
+        self.X = {i: np.full((nr, A[i].n), np.nan) for i in ids}
+        self.W = {i: np.full((nr, A[i].q), np.nan) for i in ids}
+        self.U = {i: np.full((nr, A[i].m), np.nan) for i in ids}
+        self.Z = {i: np.full((nr, A[i].nz), np.nan) for i in ids}
+        self.E = {i: np.full((nr, A[i].Ds.shape[0]), np.nan) for i in ids}
+        self.X0 = np.full((nr, fleet.leader.A0d.shape[0]), np.nan)
+        self.R = {i: np.full((nr, A[i].p2), np.nan) for i in ids}      # measured residual y_d - yhat
         self.have = {n: np.zeros(K, bool) for n in [LEADER_ID] + ids}
         self.computed0 = np.zeros(K, bool)       # x0 of these steps from the model, not telemetry
+        self.truth = {i: np.zeros(nr, bool) for i in ids}              # the kept row had ground truth
         self.dims = {i: (A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2, A[i].p2) for i in ids}
+        self.dims_m = {i: (A[i].m, A[i].nz, A[i].p1, A[i].p2, A[i].p2) for i in ids}
 
     def add(self, nid: int, data: bytes) -> None:
         """A batch of telemetry rows of node `nid`, stored by step; a row of a step already
@@ -39,32 +50,51 @@ class TelemetryStore:
             steps, rows = wire.decode_telemetry(data, wire.TELEM_LEADER, 0, self.X0.shape[1])
             if steps[-1] >= self.K:
                 raise wire.Invalid("step")
+            N = self.every
             for k, x0 in zip(steps.tolist(), rows):
                 if self.have[0][k]:          # had already (a resumed coordinator: journal + cache)
                     continue
-                self.X0[k] = x0
+                if k % N == 0:
+                    self.X0[k // N] = x0
                 self.have[0][k] = True
                 if self.rec is not None:
                     self.rec.add_leader_sample(k, x0)
             return
-        dims = self.dims[nid]
-        steps, rows = wire.decode_telemetry(data, wire.TELEM_AGENT, nid, sum(dims))
+        measured = wire.decode(data)[1] == wire.TELEM_MEASURED     # no ground truth (docs/plants.md)
+        dims = self.dims_m[nid] if measured else self.dims[nid]
+        steps, rows = wire.decode_telemetry(data, wire.TELEM_MEASURED if measured else wire.TELEM_AGENT,
+                                            nid, sum(dims))
         if steps[-1] >= self.K:
             raise wire.Invalid("step")
         cuts = np.cumsum(dims)[:-1]
+        N = self.every
         have = self.have[nid]
         for k, row in zip(steps.tolist(), rows):
             if have[k]:
                 continue
             v = np.split(row, cuts)
-            self.X[nid][k], self.W[nid][k], self.U[nid][k], self.Z[nid][k] = v[0], v[1], v[2], v[3]
+            if measured:
+                v = [None, None] + v
+            if k % N == 0:
+                r = k // N
+                if not measured:
+                    self.X[nid][r], self.W[nid][r] = v[0], v[1]
+                    self.truth[nid][r] = True
+                self.U[nid][r], self.Z[nid][r] = v[2], v[3]
+                np.subtract(v[5], v[6], out=self.R[nid][r])
             self.have[nid][k] = True
             if self.rec is not None:
                 self.rec.add_agent_sample(nid, k, *v)
 
     def both(self, i: int) -> np.ndarray:
-        """Steps whose rows of agent i and of the leader (telemetry or model) are both in."""
-        return self.have[i] & (self.have[LEADER_ID] | self.computed0)
+        """Kept rows (steps 0, N, 2N, ...) whose rows of agent i and of the leader (telemetry
+        or model) are both in."""
+        return (self.have[i] & (self.have[LEADER_ID] | self.computed0))[::self.every]
+
+    def rows(self, a: int, b: int) -> slice:
+        """The kept rows of the steps a <= k < b."""
+        N = self.every
+        return slice(-(-a // N), -(-b // N))
 
     def fill_leader(self) -> int:
         """x0 of every step some agent ran but whose leader telemetry is missing, from the
@@ -75,10 +105,11 @@ class TelemetryStore:
             need |= self.have[i]
         need &= ~self.have[LEADER_ID] & ~self.computed0
         ks = np.flatnonzero(need)
-        if len(ks):
+        kept = ks[ks % self.every == 0]
+        if len(kept):
             L = self.fleet.leader
-            self.X0[ks] = LeaderTrajectory(L.A0d, L.x_init).states(ks)
-            self.computed0[ks] = True
+            self.X0[kept // self.every] = LeaderTrajectory(L.A0d, L.x_init).states(kept)
+        self.computed0[ks] = True
         return len(ks)
 
     def tracking_errors(self) -> dict[int, np.ndarray]:
@@ -86,13 +117,14 @@ class TelemetryStore:
         self.fill_leader()
         for i in self.ids:
             b, e = self.fleet.agents[i], self.E[i]
-            for k in np.flatnonzero(self.both(i)):
+            for k in np.flatnonzero(self.both(i) & self.truth[i]):
                 e[k] = tracking_error(b, self.X[i][k], self.W[i][k], self.X0[k])
         return self.E
 
     def save(self, path: str) -> None:
-        """e, x, w, u, z per agent and x0 into an .npz file."""
-        arrays = {"x0": self.X0}
+        """e, x, w, u, z per agent and x0 into an .npz file; `every` (the step spacing of the
+        rows) with them."""
+        arrays = {"x0": self.X0, "every": np.array(self.every)}
         for i in self.ids:
             arrays[f"e_{i}"] = self.E[i]
             arrays[f"x_{i}"], arrays[f"w_{i}"] = self.X[i], self.W[i]

@@ -61,9 +61,37 @@ class FleetKeys:
         return f"{self.root}/faults"
 
     @property
+    def switch(self) -> str:
+        """Operator -> coordinator: switch a live fleet to a graph (payload: the graph name as
+        UTF-8, or JSON {"graph": NAME, "id": ANY}; `cornet switch`)."""
+        return f"{self.root}/switch"
+
+    @property
+    def switch_decision(self) -> str:
+        """Coordinator -> operator: JSON {"id", "graph", "accepted", "step", "deferred", "message"}."""
+        return f"{self.root}/switch/decision"
+
+    @property
     def clock(self) -> str:
         """Coordinator -> all: lockstep grant (highest step that may run) and start / stop."""
         return f"{self.root}/clock"
+
+    # ---------------------------------------------------------------- plant boundary
+    def plant_meas(self, agent: int) -> str:
+        """Plant process -> agent: (step, y_s, y_d, ground truth for telemetry)."""
+        return f"{self.root}/agent/{agent}/plant/meas"
+
+    def plant_cmd(self, agent: int) -> str:
+        """Agent -> plant process: (step, u)."""
+        return f"{self.root}/agent/{agent}/plant/cmd"
+
+    def plant_stats(self, agent: int) -> str:
+        """Plant process -> launcher at the end of a run: its counters and latency figures."""
+        return f"{self.root}/agent/{agent}/plant/stats"
+
+    def plant_alive(self, agent: int) -> str:
+        """The plant process's liveliness token (not a fleet node: parse_alive ignores it)."""
+        return f"{self.lv_root}/plant/{agent}"
 
     # ---------------------------------------------------------------- recording only
     def telemetry(self, node: int) -> str:
@@ -91,6 +119,10 @@ class FleetKeys:
     def alive(self, role: str, node: int | None = None) -> str:
         """One token per process: @cornet_lv/<fleet>/<role>/<id> (coordinator: .../coordinator/0)."""
         return f"{self.lv_root}/{role}/{0 if node is None else node}"
+
+    def edge_token_of(self, dst: int) -> str:
+        """Every edge token a receiver `dst` may declare (any source, any switch step)."""
+        return f"{self.lv_root}/edge/*/{dst}/*"
 
     @property
     def alive_all(self) -> str:
