@@ -123,18 +123,19 @@ def test_realtime_leader_kill_pause_and_coordinator_kill_complete_and_reconverge
     sc = load_scenario(example_path(1)).with_overrides(duration=duration)
     K, ids = int(round(duration / sc.dt)), sc.agent_ids
     _complete(doc, got, rrd, K, ids)
-    # reconverged: against the simulation of the same plan (whose outages are the planned
-    # ones) and the fault-free one. The realtime outages are longer than planned (the
-    # restarted leader's start-up, ~0.3 s, its rejoin a lookahead later, the reconnection
-    # after the pause) and samples may be late: each extra second without the leader's edges
-    # costs ~1.3x on this example, so 2x covers about 2 s more than planned; the plan itself
-    # costs 1.05-1.42x the fault-free tail, hence 3x that. Measured: 1.02x the plan's
-    # simulation, 1.23-1.35x the fault-free one.
-    sim = simulate(design_fleet(sc), faults=parse_faults(faults, ids, sc.dt), keep_states=False)
+    # reconverged: the last 10 % well below the level just after the faults (below 0.2x; the
+    # simulation of the plan: 0.014x, 0.031x, 0.080x for agents 1-3), and at the fault-free
+    # level: on an
+    # idle machine 1.02x the simulation of the plan, 1.23-1.35x the fault-free one (the
+    # plan's outages of the leader's edges cost 1.05-1.42x); realtime tails are not
+    # deterministic, and on a loaded machine overruns skip steps (measured: up to 5.4x the
+    # plan's simulation at a load average of 70 on 2 cores, and once 33x in the every-kind
+    # realtime test), so the bound is 10x the fault-free simulation's tail
     free = simulate(design_fleet(sc), keep_states=False)
     for i in ids:
-        tail = _tail(got[f"e_{i}"])
-        assert tail <= 2.0 * _tail(sim.e[i]) and tail <= 3.0 * _tail(free.e[i]), (i, tail, _tail(sim.e[i]))
+        e = np.abs(got[f"e_{i}"])
+        tail, peak = _tail(e), float(np.nanmax(e[1000:1500]))     # 10 - 15 s: just after the faults
+        assert tail <= 0.2 * peak and tail <= 10.0 * _tail(free.e[i]), (i, tail, peak, _tail(free.e[i]))
     # the coordinator's outage outlasted the announced horizon: the agents held the assignment
     # in force (no switch in the outage: the same graph), and counted it
     assert all(doc["agents"][str(i)]["held"] > 0 for i in ids)
