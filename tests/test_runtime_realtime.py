@@ -7,7 +7,8 @@ That last property is checked on every run, not only on runs without a single ov
 (the agent's x, w, z at k and its in-neighbours' at k, the leader's x0) is replayed with
 `AgentStep` from the recorded state and the neighbours' residuals of step k, and must give
 the recorded z[k+1] bit for bit, except at most as many steps as the agent counted
-anomalies (stale: an absent edge; late: an older value used). Measured at load ~11 on
+anomalies (stale: an absent edge; late: an older value used; overrun: a skipped period,
+recorded with the model's prediction, docs/faults.md). Measured at load ~11 on
 two cores: 100 Hz, 15 s: 16-27 such steps per agent against 23-40 counted (69-98 % of
 all steps exactly the lockstep computation, the lower under the full suite); 1 kHz, 2 s:
 538-788 against 644-1,787, with 532-893 steps per agent exactly the lockstep computation.
@@ -83,7 +84,9 @@ def _assert_lockstep_wherever_on_time(doc, got, **over):
     res = replay_steps(fd, got)
     for aid, a in doc["agents"].items():
         checked, differ = res[int(aid)]
-        anomalies = a["stale"] + a["late"]
+        # an overrun period is recorded too (the plant lived through it, u held), with the
+        # observer's model prediction instead of an advance: one more anomaly each
+        anomalies = a["stale"] + a["late"] + a["overruns"]
         assert differ <= anomalies, (aid, res[int(aid)], a)
         yield aid, checked, checked - differ, K
 
