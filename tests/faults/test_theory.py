@@ -64,7 +64,7 @@ def test_removed_edges_of_each_kind():
     ({"kind": "drop_link", "from": 9, "to": 1, "start": 1.0}, "from = 9"),
     ({"kind": "drop_link", "from": 2, "to": 1}, "missing start"),
     ({"kind": "drop_link", "from": 2, "to": 1, "start": 5.0, "end": 4.0}, "must come after start"),
-    ({"kind": "inject", "agent": 1, "start": 1.0, "payloads": ["poison"]}, "unknown or no payload kind"),
+    ({"kind": "inject", "agent": 1, "start": 1.0, "payloads": ["poison"]}, "unknown payload kind"),
     ({"kind": "partition", "hosts": [[0, 1], [1, 2]], "start": 1.0}, "appears in two groups"),
 ])
 def test_bad_fault_plans_are_refused_with_a_clear_message(doc, msg):
