@@ -9,7 +9,7 @@ TLS config, and gives the process its side of the signed control messages.
 
 The access-control policy comes with the config (`cornet configs`, `cornet run --secure`);
 a config without it, with a plain `tcp/` endpoint or without mutual TLS is refused.
-Imports zenoh, cryptography and the standard library only.
+Imports zenoh and the standard library; cryptography only when --pki is given.
 """
 from __future__ import annotations
 
@@ -18,19 +18,16 @@ from dataclasses import dataclass
 
 import zenoh
 
-from shared import pki
 from shared.errors import ScenarioError
-from shared.keys import COORDINATOR_ID
-from shared.policy import tls_config
-from shared.signing import Signer, Verifier
 
 
 @dataclass(frozen=True)
 class Secure:
-    """A secure process's identity and its signing (coordinator) or verifying side."""
-    identity: pki.NodeIdentity
-    signer: Signer | None = None
-    verifier: Verifier | None = None
+    """A secure process's identity (shared/pki.py NodeIdentity) and its signing
+    (coordinator) or verifying side (shared/signing.py Signer, Verifier)."""
+    identity: object
+    signer: object = None
+    verifier: object = None
 
 
 def _json(conf: zenoh.Config, path: str):
@@ -56,6 +53,11 @@ def setup(args, node: str, conf: zenoh.Config) -> Secure | None:
     the node's certificate into `conf` (the files checked are the files used)."""
     if not getattr(args, "pki", None):
         return None
+    # cryptography is loaded only by a secure process
+    from shared import pki
+    from shared.keys import COORDINATOR_ID
+    from shared.policy import tls_config
+    from shared.signing import Signer, Verifier
     ident = pki.load_node(args.pki, node, fleet=args.fleet)
     check_config(conf, args.config or "the zenoh config")
     conf.insert_json5("transport/link/tls", json.dumps(tls_config(

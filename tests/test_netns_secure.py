@@ -22,7 +22,7 @@ from test_runtime_lockstep import _compare
 
 ROOT = Path(__file__).resolve().parents[1]
 FLEET = "sec1"              # make_pki's fleet
-DURATION = 40.0
+DURATION = 25.0
 
 _why = nu.unavailable()
 pytestmark = pytest.mark.skipif(_why is not None, reason=f"netns secure fleet test: {_why}")

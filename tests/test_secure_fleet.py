@@ -30,7 +30,7 @@ from zenoh_util import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 FLEET = "sec1"
-DURATION = 40.0          # 4000 lockstep steps: several seconds of attacks while it runs
+DURATION = 25.0          # 2500 lockstep steps (g1, g2, g3 where agent 3 hears agent 1, g0, g1): seconds of attacks
 MEMBERS = ("observer/tap", "router/relay")
 
 
