@@ -123,10 +123,10 @@ def _prepare_secure(args, sc, fleet, names, ports, run_dir: Path, extra=()):
     peers = [tls_endpoint(e) for e in args.peer]
     order = [n for n in nodes if n in listen]
     dial = {n: [listen[m] for m in order[:order.index(n)]] + peers for n in order}
-    for m in list(args.member) + list(extra):
+    members = tuple(dict.fromkeys(tuple(args.member) + tuple(extra)))
+    for m in members:                # dial every process
         dial[m] = [listen[n] for n in order]
-    return prepare(run_dir, sc, fleet, listen, dial, members=tuple(args.member) + tuple(extra), ca_dir=args.ca,
-                   lease_ms=args.lease)
+    return prepare(run_dir, sc, fleet, listen, dial, members=members, ca_dir=args.ca, lease_ms=args.lease)
 
 
 def main(argv: list[str]) -> int:

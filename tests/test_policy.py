@@ -3,7 +3,6 @@ per-process Zenoh ACL that enforces them. Checked with Zenoh's own key-expressio
 inclusion, which is how its access control matches a message against a rule."""
 import json
 
-import numpy as np
 import pytest
 import zenoh
 
@@ -30,13 +29,10 @@ def _allows(acl, subject_node, flow, message, key):
 
 
 def test_hears_follows_every_graph_of_the_scenario():
+    # Example 1's graphs as [source, receiver] edges: g1 (0,1) (2,1) (1,2) (2,3); g2 (0,1)
+    # (1,2) (3,2) (2,3); g3 (0,1) (1,2) (2,3); g0 none
     sc = load_scenario("scenarios/paper-example-1.toml")
-    hears = policy.hears_from_scenario(sc)
-    ids = [0] + list(sc.agent_ids)
-    for i, nb in hears.items():
-        r = ids.index(i)
-        want = {ids[c] for g in sc.graphs.values() for c in range(len(ids)) if c != r and g.adjacency[r, c] > 0}
-        assert set(nb) == want
+    assert policy.hears_from_scenario(sc) == {1: (0, 2), 2: (1, 3), 3: (2,)}
 
 
 def test_agent_capabilities_are_its_own_keys():
