@@ -130,8 +130,8 @@ class FaultInjector:
             self.progress[n] = max(self.progress[n], msg.step)
 
     def _on_clock(self, smp):
-        try:
-            msg = wire.decode_clock(smp.payload.to_bytes())
+        try:      # it only reads the epoch: a secure fleet's signed clock is read, not verified
+            msg = wire.decode_clock(wire.unsigned_inner(smp.payload.to_bytes()))
         except wire.Invalid:
             return
         if msg.cmd == "start" and isinstance(msg.arg, dict) and msg.arg.get("t0") and self.t0 is None:

@@ -35,7 +35,8 @@ def run_results(co, wall: float) -> dict:
     extra = {}
     if co.faults:
         extra = {"faults": fault_report(co.book, agents), "theory": theory(co, E)}
-    return {**extra, "scenario": co.sc.name, "mode": co.mode, "secure": co.signer is not None, "dt": co.dt,
+    return {**extra, "scenario": co.sc.name, "mode": co.mode, "secure": co.signer is not None,
+            "signed_messages": co.signer.sealed if co.signer is not None else 0, "dt": co.dt,
             "duration": co.K * co.dt, "steps": co.K, "agents": agents,
             "leader": {"steps": int(tel.have[0].sum()), "overruns": int(lc.get("overruns", 0)),
                        "invalid_by_reason": lc.get("invalid_by_reason", {})},

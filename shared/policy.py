@@ -21,7 +21,9 @@ Roles (node names of shared/pki.py):
     coordinator     put every assign and the clock; subscribes to progress, reports, telemetry
                     and faults; serves every bundle; its alive token
     observer/<n>    subscribes to telemetry, nothing else (a recorder, a viewer bridge)
-    host/<n>        the launcher's own session (fault injector): put on the faults key
+    host/<n>        the launcher's own session (fault injector): put on the faults key; reads
+                    progress, the clock and the agents' outputs (it never puts on them: its bad
+                    samples of an "inject" fault are dropped by the policy)
     router/<n>      relays for its clients: every message any member may send (the clients'
                     own ACL is enforced by the router, whose ingress from each client is the
                     client's capability set)
@@ -143,7 +145,7 @@ def capabilities(layout: FleetLayout, node: str) -> Capabilities:
     if role == "observer":
         return Capabilities(sub=(k.telemetry_all,))
     if role == "host":
-        return Capabilities(put=(k.faults,))
+        return Capabilities(put=(k.faults,), sub=(k.progress_all, k.clock) + tuple(k.out(i) for i in layout.agents))
     if role == "router":
         caps = Capabilities()
         for n in layout.nodes:

@@ -77,6 +77,7 @@ class Signer:
     def __init__(self, private_key: Ed25519PrivateKey, sender: int, clock=time.time_ns):
         self.key, self.sender, self.clock = private_key, sender, clock
         self.last = 0
+        self.sealed = 0          # messages signed (reported in the run's result)
 
     def next_seq(self) -> int:
         self.last = max(self.last + 1, int(self.clock()))
@@ -84,6 +85,7 @@ class Signer:
 
     def seal(self, key: str, inner: bytes) -> bytes:
         step = wire.decode(inner)[3]
+        self.sealed += 1
         return seal(self.key, key, self.next_seq(), inner, self.sender, step)
 
 

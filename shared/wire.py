@@ -213,6 +213,18 @@ def decode_progress(data: bytes, sender: int | None = None, kind: int = PROGRESS
     return Progress(msg[2], msg[3], counters_dict(msg[4]))
 
 
+def unsigned_inner(data: bytes) -> bytes:
+    """The inner message of a SIGNED envelope, NOT verified (shared/signing.py verifies);
+    any other message unchanged. Only for readers that act on nothing (the fault injector
+    reading the epoch). Raises Invalid."""
+    msg = _header(data)
+    if msg[1] != SIGNED:
+        return data
+    if not isinstance(msg[4], bytes):
+        raise Invalid("decode", "signed envelope")
+    return msg[4]
+
+
 def counters_dict(obj) -> dict:
     if not isinstance(obj, dict) or not all(isinstance(k, str) for k in obj):
         raise Invalid("decode", "counters")
