@@ -24,15 +24,36 @@ sys.path.insert(0, str(ROOT))
 from bench.bench_runtime import cornet_run, fleet_20  # noqa: E402
 
 
+def _steps_per_s(scenario: str, duration: str, *extra: str) -> tuple[float | None, int]:
+    """steps/s of one run (None if it failed twice: a loaded machine can exceed cornet
+    run's start-up budget) and the number of signed control messages."""
+    for _ in range(2):
+        try:
+            d = cornet_run(scenario, "--duration", duration, *extra)
+        except RuntimeError as exc:
+            print(f"  (a run failed: {str(exc).strip().splitlines()[-1]}; again)", flush=True)
+            continue
+        if "--secure" in extra:
+            assert d.get("secure") is True, "the secure run does not say secure: true"
+        return d["steps_per_s"], d.get("signed_messages", 0)
+    return None, 0
+
+
 def side_by_side(scenario: str, duration: str, rounds: int) -> dict:
-    plain, secure = [], []
+    """Plain and secure runs alternating, `rounds` of each: medians and the slowdown."""
+    plain, secure, signed = [], [], 0
     for _ in range(rounds):
-        plain.append(cornet_run(scenario, "--duration", duration)["steps_per_s"])
-        d = cornet_run(scenario, "--duration", duration, "--secure")
-        assert d.get("secure") is True, "the secure run does not say secure: true"
-        secure.append(d["steps_per_s"])
+        p, _ = _steps_per_s(scenario, duration)
+        s, n = _steps_per_s(scenario, duration, "--secure")
+        if p is not None and s is not None:
+            plain.append(p)
+            secure.append(s)
+            signed = n
+    if not plain:
+        raise RuntimeError(f"{scenario}: no pair of runs completed")
     p, s = statistics.median(plain), statistics.median(secure)
-    return {"plain": p, "secure": s, "slowdown": 1.0 - s / p, "plain_all": plain, "secure_all": secure}
+    return {"plain": p, "secure": s, "slowdown": 1.0 - s / p, "plain_all": plain, "secure_all": secure,
+            "signed": signed}
 
 
 def connect_time(tries: int) -> dict:
@@ -101,15 +122,17 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="shorter runs, fewer rounds")
     a = ap.parse_args()
-    rounds = 2 if a.quick else 3
+    rounds = 3 if a.quick else 5
     print(f"cores: {os.cpu_count()}; {rounds} alternating rounds of plain and secure, medians")
-    e1 = side_by_side("scenarios/paper-example-1.toml", "50" if a.quick else "100", rounds)
+    d1 = "30" if a.quick else "60"
+    e1 = side_by_side("scenarios/paper-example-1.toml", d1, rounds)
     print(f"lockstep Example 1: plain {e1['plain']:.0f} steps/s, secure {e1['secure']:.0f} steps/s, "
           f"secure slower by {100 * e1['slowdown']:.1f} % (goal <= 15 %)\n"
-          f"  all runs: plain {[round(x) for x in e1['plain_all']]}, secure {[round(x) for x in e1['secure_all']]}")
+          f"  all runs: plain {[round(x) for x in e1['plain_all']]}, secure {[round(x) for x in e1['secure_all']]}; "
+          f"{e1['signed']} signed ASSIGN/CLOCK in {float(d1) / 0.01:.0f} steps, each verified by 4 nodes")
     with tempfile.TemporaryDirectory() as td:
         sc20 = str(fleet_20(Path(td) / "fleet20.toml"))
-        e20 = side_by_side(sc20, "10" if a.quick else "20", rounds)
+        e20 = side_by_side(sc20, "5" if a.quick else "10", rounds)
     print(f"lockstep 20-agent fleet: plain {e20['plain']:.0f} steps/s, secure {e20['secure']:.0f} steps/s, "
           f"secure slower by {100 * e20['slowdown']:.1f} % (goal <= 15 %)\n"
           f"  all runs: plain {[round(x) for x in e20['plain_all']]}, secure {[round(x) for x in e20['secure_all']]}")

@@ -30,3 +30,12 @@ def grant_limit(frontier: int, window: int, K: int, first_unconfirmed: int | Non
     if hold is not None:
         g = min(g, hold)
     return g
+
+
+def grant_due(g: int, granted: int, frontier: int, quantum: int) -> bool:
+    """Whether to publish grant `g` now (last published: `granted`). A grant that moves by
+    less than `quantum` steps waits while the slowest node is more than `quantum` steps
+    from the last grant (nobody waits for it yet); with quantum 1 every increase goes out.
+    A secure fleet signs every grant and every node verifies it: a quantum of window / 4
+    publishes fewer of them, and never leaves a node waiting that a grant could release."""
+    return g > granted and (g - granted >= quantum or frontier + quantum >= granted)

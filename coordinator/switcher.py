@@ -37,7 +37,7 @@ from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_of_key, parse
 from shared.switching import SwitchSchedule
 from coordinator.announce import Announcements
 from coordinator.faults import FaultBook, plan_assignments
-from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_limit, ring_length
+from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_due, grant_limit, ring_length
 from coordinator.results import run_results
 from coordinator.telemetry import TelemetryStore
 
@@ -275,6 +275,8 @@ class Coordinator:
     _t0_wall = None
 
     def run_lockstep(self) -> float:
+        # every grant of a secure fleet is signed and verified by every node: fewer of them
+        quantum = max(1, self.window // 4) if self.signer is not None else 1
         self.ann.until(self.lookahead)
         self.publish_clock("start", 0, self.start_info())
         t_start = None
@@ -289,7 +291,7 @@ class Coordinator:
             self.send_rejoin()
             g = grant_limit(frontier, self.window, self.K, self.first_unconfirmed(),
                             self.book.hold(frontier, self.died))
-            if g > self.grant:
+            if grant_due(g, self.grant, frontier, quantum):
                 if t_start is None and g >= 0:
                     t_start = time.monotonic()
                 self.grant = g
