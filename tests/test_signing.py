@@ -101,3 +101,9 @@ def test_structured_garbage_envelope_is_invalid_not_a_crash(body):
     with pytest.raises(wire.Invalid) as e:
         signing.Verifier(CO.public_key(), COORDINATOR_ID).open(K.clock, data)
     assert e.value.reason in ("signature", "decode", "kind")
+
+
+def test_unsigned_inner_reads_an_envelope_without_trusting_it():
+    inner = wire.encode(wire.CLOCK, COORDINATOR_ID, 3, "start", {"t0": 1.0, "dt": 0.01})
+    assert wire.unsigned_inner(_signer(EVIL).seal(K.clock, inner)) == inner     # read, never verified
+    assert wire.unsigned_inner(inner) == inner
