@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import sys
 import tempfile
@@ -24,36 +25,43 @@ sys.path.insert(0, str(ROOT))
 from bench.bench_runtime import cornet_run, fleet_20  # noqa: E402
 
 
-def _steps_per_s(scenario: str, duration: str, *extra: str) -> tuple[float | None, int]:
+def _one_run(scenario: str, duration: str, *extra: str) -> tuple[float | None, float, int]:
     """steps/s of one run (None if it failed twice: a loaded machine can exceed cornet
-    run's start-up budget) and the number of signed control messages."""
+    run's start-up budget), the CPU seconds of the whole run (every process: user + sys,
+    start-up included; steadier than wall time on a shared machine) and the number of
+    signed control messages."""
     for _ in range(2):
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         try:
             d = cornet_run(scenario, "--duration", duration, *extra)
         except RuntimeError as exc:
             print(f"  (a run failed: {str(exc).strip().splitlines()[-1]}; again)", flush=True)
             continue
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         if "--secure" in extra:
             assert d.get("secure") is True, "the secure run does not say secure: true"
-        return d["steps_per_s"], d.get("signed_messages", 0)
-    return None, 0
+        cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+        return d["steps_per_s"], cpu, d.get("signed_messages", 0)
+    return None, 0.0, 0
 
 
 def side_by_side(scenario: str, duration: str, rounds: int) -> dict:
     """Plain and secure runs alternating, `rounds` of each: medians and the slowdown."""
-    plain, secure, signed = [], [], 0
+    plain, secure, cpu_p, cpu_s, signed = [], [], [], [], 0
     for _ in range(rounds):
-        p, _ = _steps_per_s(scenario, duration)
-        s, n = _steps_per_s(scenario, duration, "--secure")
+        p, cp, _ = _one_run(scenario, duration)
+        s, cs, n = _one_run(scenario, duration, "--secure")
         if p is not None and s is not None:
             plain.append(p)
             secure.append(s)
+            cpu_p.append(cp)
+            cpu_s.append(cs)
             signed = n
     if not plain:
         raise RuntimeError(f"{scenario}: no pair of runs completed")
     p, s = statistics.median(plain), statistics.median(secure)
     return {"plain": p, "secure": s, "slowdown": 1.0 - s / p, "plain_all": plain, "secure_all": secure,
-            "signed": signed}
+            "signed": signed, "cpu_plain": statistics.median(cpu_p), "cpu_secure": statistics.median(cpu_s)}
 
 
 def connect_time(tries: int) -> dict:
@@ -129,13 +137,17 @@ def main() -> int:
     print(f"lockstep Example 1: plain {e1['plain']:.0f} steps/s, secure {e1['secure']:.0f} steps/s, "
           f"secure slower by {100 * e1['slowdown']:.1f} % (goal <= 15 %)\n"
           f"  all runs: plain {[round(x) for x in e1['plain_all']]}, secure {[round(x) for x in e1['secure_all']]}; "
-          f"{e1['signed']} signed ASSIGN/CLOCK in {float(d1) / 0.01:.0f} steps, each verified by 4 nodes")
+          f"{e1['signed']} signed ASSIGN/CLOCK in {float(d1) / 0.01:.0f} steps, each verified by 4 nodes\n"
+          f"  CPU of a whole run (all processes, start-up included): plain {e1['cpu_plain']:.2f} s, "
+          f"secure {e1['cpu_secure']:.2f} s (+{100 * (e1['cpu_secure'] / e1['cpu_plain'] - 1):.1f} %)")
     with tempfile.TemporaryDirectory() as td:
         sc20 = str(fleet_20(Path(td) / "fleet20.toml"))
         e20 = side_by_side(sc20, "5" if a.quick else "10", rounds)
     print(f"lockstep 20-agent fleet: plain {e20['plain']:.0f} steps/s, secure {e20['secure']:.0f} steps/s, "
           f"secure slower by {100 * e20['slowdown']:.1f} % (goal <= 15 %)\n"
-          f"  all runs: plain {[round(x) for x in e20['plain_all']]}, secure {[round(x) for x in e20['secure_all']]}")
+          f"  all runs: plain {[round(x) for x in e20['plain_all']]}, secure {[round(x) for x in e20['secure_all']]}\n"
+          f"  CPU of a whole run: plain {e20['cpu_plain']:.2f} s, secure {e20['cpu_secure']:.2f} s "
+          f"(+{100 * (e20['cpu_secure'] / e20['cpu_plain'] - 1):.1f} %)")
     c = connect_time(5 if a.quick else 10)
     print(f"connection set-up to the first peer: tcp {1e3 * c['tcp']:.1f} ms, tls (mutual) {1e3 * c['tls']:.1f} ms")
     so = sign_out_cost(2000)

@@ -36,6 +36,7 @@ def grant_due(g: int, granted: int, frontier: int, quantum: int) -> bool:
     """Whether to publish grant `g` now (last published: `granted`). A grant that moves by
     less than `quantum` steps waits while the slowest node is more than `quantum` steps
     from the last grant (nobody waits for it yet); with quantum 1 every increase goes out.
-    A secure fleet signs every grant and every node verifies it: a quantum of window / 4
-    publishes fewer of them, and never leaves a node waiting that a grant could release."""
+    A secure fleet signs every grant and every node verifies it: a quantum of window / 2
+    publishes one grant per window / 2 steps of the slowest node instead of one per few
+    steps, and never leaves a node waiting that a grant could release."""
     return g > granted and (g - granted >= quantum or frontier + quantum >= granted)

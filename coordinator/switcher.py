@@ -276,7 +276,7 @@ class Coordinator:
 
     def run_lockstep(self) -> float:
         # every grant of a secure fleet is signed and verified by every node: fewer of them
-        quantum = max(1, self.window // 4) if self.signer is not None else 1
+        quantum = max(1, self.window // 2) if self.signer is not None else 1
         self.ann.until(self.lookahead)
         self.publish_clock("start", 0, self.start_info())
         t_start = None
