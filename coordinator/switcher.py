@@ -70,7 +70,12 @@ class Coordinator:
         sc = fleet.scenario
         self.sc, self.dt, self.ids = sc, sc.dt, list(sc.agent_ids)
         self.window, self.timeout, self.stale = window, timeout, stale
-        self.ring = ring_length(window, stale)
+        # a secure fleet signs every grant and every node verifies it: grants go out in
+        # quanta of window / 2 steps (grant_due), and the reach is widened by a quantum so
+        # that the fleet still runs `window` steps ahead of the slowest node
+        self.quantum = max(1, window // 2) if signer is not None else 1
+        self.reach = window + self.quantum - 1
+        self.ring = ring_length(self.reach, stale)
         self.lookahead = lookahead if lookahead is not None else (window if mode == "lockstep"
                                                                    else max(20, int(round(0.2 / sc.dt))))
         self.rec = recorder
@@ -276,7 +281,6 @@ class Coordinator:
 
     def run_lockstep(self) -> float:
         # every grant of a secure fleet is signed and verified by every node: fewer of them
-        quantum = max(1, self.window // 2) if self.signer is not None else 1
         self.ann.until(self.lookahead)
         self.publish_clock("start", 0, self.start_info())
         t_start = None
@@ -286,12 +290,12 @@ class Coordinator:
             if not live and all(n in self.reports or n in self.died for n in self.nodes):
                 break
             frontier = min((self.progress[n] for n in live), default=self.K)
-            self.ann.until(frontier + self.window + self.lookahead)
+            self.ann.until(frontier + self.reach + self.lookahead)
             self.fault_events(frontier)
             self.send_rejoin()
-            g = grant_limit(frontier, self.window, self.K, self.first_unconfirmed(),
+            g = grant_limit(frontier, self.reach, self.K, self.first_unconfirmed(),
                             self.book.hold(frontier, self.died))
-            if grant_due(g, self.grant, frontier, quantum):
+            if grant_due(g, self.grant, frontier, self.quantum):
                 if t_start is None and g >= 0:
                     t_start = time.monotonic()
                 self.grant = g
