@@ -128,8 +128,8 @@ def main(spec_path: str) -> int:
         with lock:
             if len(captured) < 400:
                 captured.append((str(smp.key_expr), smp.payload.to_bytes()))
-    rsubs = [relay.declare_subscriber(k, grab, allowed_origin=zenoh.Locality.REMOTE)
-             for k in (K.clock, f"{K.root}/agent/*/assign")]
+    relay_subs = [relay.declare_subscriber(k, grab, allowed_origin=zenoh.Locality.REMOTE)
+                  for k in (K.clock, f"{K.root}/agent/*/assign")]
     evil = signing.Signer(Ed25519PrivateKey.generate(), COORDINATOR_ID)
 
     sent = dict.fromkeys(("out1", "assign", "clock", "telemetry", "forged_sig", "replay", "retarget",
@@ -194,7 +194,7 @@ def main(spec_path: str) -> int:
     obs["witness"]["bundle_replies"] = sum(1 for r in witness.get(K.bundle(3), timeout=1.0) if r.ok is not None)
     for t in tokens:
         t.undeclare()
-    for q in qs:
+    for q in qs + relay_subs:
         q.undeclare()
     for s in (*sessions.values(), witness):
         s.close()

@@ -17,7 +17,6 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
 
 from coordinator.secure_config import process_config, render, tls_files
 from scenario_util import example_doc, write
