@@ -82,3 +82,13 @@ def test_bad_certificate_or_hosts_file_is_refused_and_nothing_written(pki_dir, t
     bad.write_text(HOSTS.read_text().replace('fleet = "example1"', 'fleet = "other"'))
     err = _fails(capsys, ["configs", str(SCEN), "--hosts", str(bad), "--pki", str(pki_dir), "--out", str(out)], out)
     assert "ca.crt" in err and "'other'" in err
+
+
+def test_shipped_secure_configs_are_what_cornet_configs_generates(pki_dir, tmp_path):
+    """deploy/secure/zenoh/*.json5 (the how-to's example) have not drifted from the generator."""
+    out = tmp_path / "out"
+    assert cli(["configs", str(SCEN), "--hosts", str(HOSTS), "--pki", str(pki_dir), "--out", str(out)]) == 0
+    shipped = ROOT / "deploy/secure/zenoh"
+    assert sorted(p.name for p in shipped.iterdir()) == sorted(p.name for p in out.iterdir())
+    for p in out.iterdir():
+        assert _doc(shipped / p.name) == _doc(p), p.name
