@@ -10,7 +10,8 @@ Per step k (see shared/bundle.py for the equations):
     advance(count, w, r)   -> z[k+1] from the neighbour values of step m = k - delay
 
 Arrays are preallocated; a step performs no allocation and no dictionary lookup (the
-observer mode is looked up only when the in-degree changes, i.e. at a switch or fault).
+observer mode and the network gain - Gd, or Gd / d for a bundle whose innovation is
+"normalised" - are looked up only when the in-degree d changes, i.e. at a switch or fault).
 """
 from __future__ import annotations
 
@@ -78,7 +79,7 @@ class AgentStep:
         np.matmul(b.Phi[mode], self.z, out=zn)
         np.matmul(b.Gamma[mode], self.u, out=self._acc); np.add(zn, self._acc, out=zn)
         np.matmul(b.Gs[mode], self._ys_cur, out=self._acc); np.add(zn, self._acc, out=zn)
-        np.matmul(b.Gd[mode], nu, out=self._acc); np.add(zn, self._acc, out=zn)
+        np.matmul(self._Gd, nu, out=self._acc); np.add(zn, self._acc, out=zn)
         self.z, self._z_next = zn, self.z
 
     def predict(self) -> None:
@@ -99,6 +100,7 @@ class AgentStep:
     # ------------------------------------------------------------------ helpers
     def _set_mode(self, degree: float) -> None:
         self._mode = self.bundle.mode_of(degree)
+        self._Gd = self.bundle.network_gain(degree)      # Gd, or Gd / degree (normalised)
         self._degree = degree
 
     def estimate(self) -> np.ndarray:

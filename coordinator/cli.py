@@ -2,11 +2,20 @@
 when used, so `cornet agent` loads numpy, msgpack and zenoh and nothing heavier.
 
 A user's mistake (`ScenarioError`) becomes one clear message on stderr and exit status 2.
+
+BLAS runs single-threaded unless the user says otherwise (OPENBLAS_NUM_THREADS, inherited by
+the processes a fleet launches): cornet's matrices are small (tens of rows), where OpenBLAS's
+threads only add hand-offs; on a loaded 2-core machine a 6x6 expm took 1.7 ms with them and
+0.02 ms without (docs/design.md, "Simulator").
 """
 from __future__ import annotations
 
 import importlib
+import os
 import sys
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")          # before numpy is first imported (by a command module)
 
 # command -> (module, function, one-line help); function(argv: list[str]) -> int
 COMMANDS = {
@@ -16,6 +25,8 @@ COMMANDS = {
     "run": ("coordinator.fleet", "main", "run a whole fleet of processes on loopback over Zenoh"),
     "leader": ("agent.leader_process", "main", "run the leader (group exosystem) process"),
     "agent": ("agent.process", "main", "run one agent process"),
+    "switch": ("coordinator.switch_cmd", "main", "switch a live fleet to another graph"),
+    "plant": ("agent.plant_process", "main", "run one agent's plant as its own process (docs/plants.md)"),
     "coordinator": ("coordinator.coordinator_cmd", "main", "run the switching coordinator process"),
     "pki": ("coordinator.pki_cmd", "main", "a fleet CA and node certificates for a trusted fleet"),
     "configs": ("coordinator.configs_cmd", "main", "every process's Zenoh config of a secure fleet on real hosts"),
@@ -44,6 +55,12 @@ def main(argv: list[str] | None = None) -> int:
         return int(fn(rest) or 0)
     except ScenarioError as exc:
         print(f"cornet {cmd}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:            # a file that could not be read or written (disk full, permissions)
+        if isinstance(exc, BrokenPipeError):
+            raise
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"cornet {cmd}: error: cannot access{where}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
