@@ -164,10 +164,10 @@ def _prepare_secure(args, sc, fleet, names, ports, run_dir: Path, extra=()):
     peers = [tls_endpoint(e) for e in args.peer]
     order = [n for n in nodes if n in listen]
     dial = {n: [listen[m] for m in order[:order.index(n)]] + peers for n in order}
-    for m in list(args.member) + list(extra):
+    members = tuple(dict.fromkeys(tuple(args.member) + tuple(extra)))
+    for m in members:                # dial every process
         dial[m] = [listen[n] for n in order]
-    return prepare(run_dir, sc, fleet, listen, dial, members=tuple(args.member) + tuple(extra), ca_dir=args.ca,
-                   lease_ms=args.lease)
+    return prepare(run_dir, sc, fleet, listen, dial, members=members, ca_dir=args.ca, lease_ms=args.lease)
 
 
 def main(argv: list[str]) -> int:
@@ -229,6 +229,9 @@ def _check_options(args) -> None:
                             rotate_seconds=args.rotate_seconds, connect=args.connect)
     if args.fleet is not None:
         check_fleet(args.fleet)
+    if args.secure and args.plants == "process":
+        raise ScenarioError("--secure with --plants process: plant processes have no role in the secure "
+                            "fleet's policy yet (docs/security.md); run the plants in the agents")
     check_writable(args.out, "--out", directory=True)
     check_writable(args.logs, "--logs", directory=True)
     check_writable(args.save, "--save")

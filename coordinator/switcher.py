@@ -47,7 +47,7 @@ from coordinator.announce import Announcements
 from coordinator.faults import FaultBook, plan_assignments
 from coordinator.journal import Journal
 from coordinator.resume import lockstep_frontier, next_advance_step, realtime_step
-from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_limit, ring_length
+from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_due, grant_limit, ring_length
 from coordinator.results import run_results
 from coordinator.telemetry import TelemetryStore
 
@@ -90,7 +90,12 @@ class Coordinator:
         sc = fleet.scenario
         self.sc, self.dt, self.ids = sc, sc.dt, list(sc.agent_ids)
         self.window, self.timeout, self.stale = window, timeout, stale
-        self.ring = ring_length(window, stale)
+        # a secure fleet signs every grant and every node verifies it: grants go out in
+        # quanta of window / 2 steps (grant_due), and the reach is widened by a quantum so
+        # that the fleet still runs `window` steps ahead of the slowest node
+        self.quantum = max(1, window // 2) if signer is not None else 1
+        self.reach = window + self.quantum - 1
+        self.ring = ring_length(self.reach, stale)
         self.lookahead = lookahead if lookahead is not None else (window if mode == "lockstep"
                                                                    else max(20, int(round(0.2 / sc.dt))))
         self.rec = recorder
@@ -445,12 +450,12 @@ class Coordinator:
             if not live and all(n in self.reports or n in self.died for n in self.nodes):
                 break
             frontier = min((self.progress[n] for n in live), default=self.K)
-            self.ann.until(frontier + self.window + self.lookahead)
+            self.ann.until(frontier + self.reach + self.lookahead)
             self.fault_events(frontier)
             self.send_rejoin()
-            g = grant_limit(frontier, self.window, self.K, self.first_unconfirmed(),
+            g = grant_limit(frontier, self.reach, self.K, self.first_unconfirmed(),
                             self.book.hold(frontier, self.died))
-            if g > self.grant or (self.resuming and g >= self.grant):
+            if grant_due(g, self.grant, frontier, self.quantum) or (self.resuming and g >= self.grant):
                 if t_start is None and g >= 0:
                     t_start = time.monotonic()
                 self.grant = g

@@ -18,10 +18,14 @@ Roles (node names of shared/pki.py):
                     the nodes it may hear (any graph of the scenario), to its own assign and to
                     the clock; queries its own bundle
     leader          put its own out, telemetry, progress, report; its alive token; the clock
-    coordinator     put every assign and the clock; subscribes to progress, reports, telemetry
-                    and faults; serves every bundle; its alive token
+    coordinator     put every assign, the clock and switch decisions; subscribes to progress,
+                    reports, telemetry, faults and switch commands; serves every bundle; its
+                    alive token
     observer/<n>    subscribes to telemetry, nothing else (a recorder, a viewer bridge)
-    host/<n>        the launcher's own session (fault injector): put on the faults key
+    host/<n>        the launcher's own session (fault injector) or an operator (`cornet switch`):
+                    put on the faults and switch keys, reads switch decisions; reads
+                    progress, the clock and the agents' outputs (it never puts on them: its bad
+                    samples of an "inject" fault are dropped by the policy)
     router/<n>      relays for its clients: every message any member may send (the clients'
                     own ACL is enforced by the router, whose ingress from each client is the
                     client's capability set)
@@ -136,14 +140,15 @@ def capabilities(layout: FleetLayout, node: str) -> Capabilities:
             query=(k.bundle(LEADER_ID),))
     if role == "coordinator":
         return Capabilities(
-            put=tuple(k.assign(i) for i in layout.agents) + (k.clock,),
-            sub=(k.progress_all, k.report_all, k.telemetry_all, k.faults),
+            put=tuple(k.assign(i) for i in layout.agents) + (k.clock, k.switch_decision),
+            sub=(k.progress_all, k.report_all, k.telemetry_all, k.faults, k.switch),
             token=(k.alive("coordinator"),), lv_sub=(k.alive_all,),
             queryable=(k.bundle(LEADER_ID),) + tuple(k.bundle(i) for i in layout.agents))
     if role == "observer":
         return Capabilities(sub=(k.telemetry_all,))
     if role == "host":
-        return Capabilities(put=(k.faults,))
+        return Capabilities(put=(k.faults, k.switch),
+                            sub=(k.progress_all, k.clock, k.switch_decision) + tuple(k.out(i) for i in layout.agents))
     if role == "router":
         caps = Capabilities()
         for n in layout.nodes:
