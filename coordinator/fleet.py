@@ -433,6 +433,10 @@ def _run(args) -> int:
         if failed or res["died"]:
             print(f"cornet run: children failed or died: {failed or res['died']}", file=sys.stderr)
             return 1
+        if co.p.returncode != 0:      # the coordinator's verdict: e.g. nodes that never sent telemetry
+            print(f"cornet run: the coordinator reported a failed run (status {co.p.returncode})\n{co.tail()}",
+                  file=sys.stderr)
+            return 1
         return 0
     except KeyboardInterrupt:
         stop_all(children)
