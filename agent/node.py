@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import queue
 import time
-from pathlib import Path
 
 import zenoh
 
@@ -235,29 +234,22 @@ class Node:
 
     def finish(self, wait: float, peers=()) -> None:
         """Report (REPORT, repeated) until the coordinator says stop, for at most `wait` s
-        while it is alive; while it is gone, for up to `coordinator_wait` s (a resumed
-        coordinator still needs the report). `peers`: the other agents of a host, reported alongside."""
+        (the start info's linger) - also while no coordinator is there: a resumed
+        coordinator still needs the report (docs/faults.md). `peers`: the other agents of a
+        host, reported alongside."""
         reports = []
         for n in (self, *peers):
             n.progress(force=True)
             reports.append((n, n.s.declare_publisher(n.keys.report(n.id)), n._body()))
         now = time.monotonic()
-        deadline, gone_since, last = now + wait, None, 0.0
-        while not self.stopped:
-            now = time.monotonic()
-            if self.coordinator_alive:
-                gone_since = None
-                if now > deadline:
-                    break
-            else:
-                gone_since = gone_since or now
-                if now - gone_since > self.coordinator_wait:
-                    break
+        deadline, last = now + wait, 0.0
+        while not self.stopped and now < deadline:
             if now - last > 0.2:     # repeated until the coordinator says stop
                 for n, pub, body in reports:
                     pub.put(wire.encode(wire.REPORT, n.id, n.done, body))
                 last = now
             self.pump(0.05)
+            now = time.monotonic()
 
     def realtime_clock(self):
         """(t0 on time.monotonic(), dt) from the start message (wall epoch, NTP across hosts)."""

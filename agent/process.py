@@ -37,7 +37,7 @@ import zenoh
 
 from shared import wire
 from shared.bundle import AgentBundle
-from shared.cli_args import OneLineParser, int_in
+from shared.cli_args import OneLineParser, check_writable, int_in
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 from agent import checkpoint, loop
@@ -465,6 +465,10 @@ def main(argv: list[str]) -> int:
     args = p.parse_args(argv)
     if args.meas_stale < 0:
         raise ScenarioError(f"--meas-stale {args.meas_stale} must be >= 0")
+    check_writable(args.checkpoint, "--checkpoint", parent_exists=True)
+    if args.rerun and not (args.rerun.startswith(("rerun://", "rerun+http://", "rerun+https://"))
+                           or args.rerun.endswith(".rrd")):
+        raise ScenarioError(f"--rerun {args.rerun!r}: give a Rerun URL like rerun+http://HOST:9876/proxy or a FILE.rrd")
     keys = FleetKeys(args.fleet)
     conf = make_config(args)
     secure = setup_secure(args, f"agent/{args.id}", conf)   # files and config checked before the session

@@ -20,6 +20,7 @@ from coordinator.journal import Journal, read_journal
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
 from coordinator.results import summary_table
 from coordinator.switcher import Coordinator, load_fleet
+from coordinator.trajectories import TrajectorySlots, slot_steps_for
 
 
 def open_recorder(fleet, run_id: str, rrd=None, connect=None, serve=False, **long_run):
@@ -87,7 +88,7 @@ def main(argv: list[str]) -> int:
     sc = load_with_overrides(args.scenario, args)
     K = sc.steps
     check_memory(sc, K, stride=args.record_every,
-                 hint="; shorten --duration or keep every N-th step with --record-every N")
+                 hint="; shorten --duration or keep every N-th step with --record-every N", suggest_stride=True)
     plan = load_plan(sc, args.faults)
     fleet = load_fleet(sc, args.bundle_dir)
     records = read_journal(args.journal) if args.resume else []
@@ -103,6 +104,9 @@ def main(argv: list[str]) -> int:
             co = Coordinator(session, keys, fleet, K, args.run_mode, window=args.window, timeout=args.timeout,
                              stale=args.stale, recorder=rec, faults=plan, record_every=args.record_every,
                              journal=journal, signer=secure and secure.signer)
+            slot_steps = slot_steps_for(co.tel, sc.dt, args.rotate_seconds, long_run["rotate_bytes"])
+            if args.save and slot_steps:      # rotated trajectories: slot files written as the run goes
+                co.tel.slots = TrajectorySlots(co.tel, args.save, slot_steps)
             if args.resume:
                 co._t0_wall = co.replay(records)
                 if args.run_mode == "realtime" and co._t0_wall is None:
@@ -121,7 +125,11 @@ def main(argv: list[str]) -> int:
             co.stop()
             res = co.results(wall)
             res["first_step_wall"] = co.first_grant_wall if args.run_mode == "lockstep" else co._t0_wall
-            if args.save:
+            if args.save and co.tel.slots is not None:
+                co.tel.slots.finish()
+                res["trajectory_files"] = len(co.tel.slots.files)
+                res["trajectory_late_rows"] = co.tel.slots.late_rows   # in the summary, not in the files
+            elif args.save:
                 co.save(args.save)
     finally:
         if rec is not None:

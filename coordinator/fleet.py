@@ -138,8 +138,10 @@ def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
     from coordinator.cliutil import write_atomic
     write_atomic(out / "summary.json", json.dumps(res, indent=1))
     write_switching(res, fd.scenario.dt, out / "switching.csv")
+    from coordinator.trajectories import saved_files
     figs = []
-    if Path(args.save).exists():
+    saved = saved_files(args.save)
+    if saved:
         from coordinator.run_outputs import write_figures
         figs = write_figures(fd, args.save, out / "outputs.png")
     rrd = args.rrd
@@ -147,7 +149,8 @@ def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
         rrd = str(Path(rrd).with_name(f"{Path(rrd).stem}-*{Path(rrd).suffix or '.rrd'}"))
     if not quiet:
         print(f"outputs in {out}/: summary.json, {Path(rrd).name} (open with `rerun {rrd}`), "
-              f"{Path(args.save).name}" + "".join(f", {f.name}" for f in figs))
+              f"{Path(saved[0]).name if len(saved) == 1 else Path(args.save).stem + '-*.npz' if saved else Path(args.save).name}"
+              + "".join(f", {f.name}" for f in figs) + ", switching.csv")
 
 
 def _certificate(fd, res: dict, npz: str) -> dict:
@@ -182,10 +185,10 @@ def _prepare_secure(args, sc, fleet, names, ports, run_dir: Path, extra=()):
     peers = [tls_endpoint(e) for e in args.peer]
     order = [n for n in nodes if n in listen]
     dial = {n: [listen[m] for m in order[:order.index(n)]] + peers for n in order}
-    for m in list(args.member) + list(extra):
+    members = tuple(dict.fromkeys(tuple(args.member) + tuple(extra)))
+    for m in members:                # dial every process
         dial[m] = [listen[n] for n in order]
-    return prepare(run_dir, sc, fleet, listen, dial, members=tuple(args.member) + tuple(extra), ca_dir=args.ca,
-                   lease_ms=args.lease)
+    return prepare(run_dir, sc, fleet, listen, dial, members=members, ca_dir=args.ca, lease_ms=args.lease)
 
 
 def main(argv: list[str]) -> int:
@@ -260,6 +263,9 @@ def _check_options(args) -> None:
                             rotate_seconds=args.rotate_seconds, connect=args.connect)
     if args.fleet is not None:
         check_fleet(args.fleet)
+    if args.secure and args.plants == "process":
+        raise ScenarioError("--secure with --plants process: plant processes have no role in the secure "
+                            "fleet's policy yet (docs/security.md); run the plants in the agents")
     check_writable(args.out, "--out", directory=True)
     check_writable(args.logs, "--logs", directory=True)
     check_writable(args.save, "--save")
@@ -274,7 +280,7 @@ def _run(args) -> int:
         check_hosts(args.hosts or 1, len(groups))      # before anything is designed or started
     from shared.limits import check_memory
     check_memory(sc, sc.steps, stride=args.record_every,        # the coordinator's trajectories
-                 hint="; shorten --duration or keep every N-th step with --record-every N")
+                 hint="; shorten --duration or keep every N-th step with --record-every N", suggest_stride=True)
     from coordinator.faults import load_plan
     plan = load_plan(sc, args.faults)          # checked here, before anything starts
     if args.secure:                            # the CA and the members too
@@ -486,6 +492,10 @@ def _run(args) -> int:
             _write_outputs(fd, res, out, args, quiet=args.json)
         if failed or res["died"]:
             print(f"cornet run: children failed or died: {failed or res['died']}", file=sys.stderr)
+            return 1
+        if co.p.returncode != 0:      # the coordinator's verdict: e.g. nodes that never sent telemetry
+            print(f"cornet run: the coordinator reported a failed run (status {co.p.returncode})\n{co.tail()}",
+                  file=sys.stderr)
             return 1
         return 0
     except KeyboardInterrupt:

@@ -47,13 +47,14 @@ from coordinator.announce import Announcements
 from coordinator.faults import FaultBook, plan_assignments
 from coordinator.journal import Journal
 from coordinator.resume import lockstep_frontier, next_advance_step, realtime_step
-from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_limit, ring_length
+from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_due, grant_limit, ring_length
 from coordinator.results import run_results
 from coordinator.telemetry import TelemetryStore
 
 T_PROGRESS, T_REPORT, T_TELEM, T_LV, T_FAULT, T_SWITCH = range(6)
 HORIZON_EVERY = 0.1        # s between two realtime CLOCK "horizon" messages
 RESUME_LISTEN = 2.0        # s a resumed coordinator listens for the nodes before it takes over
+STOP_DRAIN = 2.0           # s at most the coordinator waits for the last telemetry before "stop"
 
 
 def load_fleet(scenario, bundle_dir: str | None):
@@ -89,7 +90,12 @@ class Coordinator:
         sc = fleet.scenario
         self.sc, self.dt, self.ids = sc, sc.dt, list(sc.agent_ids)
         self.window, self.timeout, self.stale = window, timeout, stale
-        self.ring = ring_length(window, stale)
+        # a secure fleet signs every grant and every node verifies it: grants go out in
+        # quanta of window / 2 steps (grant_due), and the reach is widened by a quantum so
+        # that the fleet still runs `window` steps ahead of the slowest node
+        self.quantum = max(1, window // 2) if signer is not None else 1
+        self.reach = window + self.quantum - 1
+        self.ring = ring_length(self.reach, stale)
         self.lookahead = lookahead if lookahead is not None else (window if mode == "lockstep"
                                                                    else max(20, int(round(0.2 / sc.dt))))
         self.rec = recorder
@@ -446,12 +452,12 @@ class Coordinator:
             if not live and all(n in self.reports or n in self.died for n in self.nodes):
                 break
             frontier = min((self.progress[n] for n in live), default=self.K)
-            self.ann.until(frontier + self.window + self.lookahead)
+            self.ann.until(frontier + self.reach + self.lookahead)
             self.fault_events(frontier)
             self.send_rejoin()
-            g = grant_limit(frontier, self.window, self.K, self.first_unconfirmed(),
+            g = grant_limit(frontier, self.reach, self.K, self.first_unconfirmed(),
                             self.book.hold(frontier, self.died))
-            if g > self.grant or (self.resuming and g >= self.grant):
+            if grant_due(g, self.grant, frontier, self.quantum) or (self.resuming and g >= self.grant):
                 if t_start is None and g >= 0:
                     t_start = time.monotonic()
                     self.first_grant_wall = time.time()      # cornet run: launch to first step
@@ -516,9 +522,17 @@ class Coordinator:
         return K * dt
 
     def stop(self) -> None:
-        t_end = time.monotonic() + 0.2      # what is still in flight (telemetry of the last steps)
-        while time.monotonic() < t_end:
+        """Take in what is still in flight, then tell every node to stop: at least 0.2 s, and
+        until the last row of every node that reported has arrived (a node's batches arrive
+        in order), at most STOP_DRAIN s - a loaded machine delivers the last batches late."""
+        now = time.monotonic()
+        t_min, t_end = now + 0.2, now + STOP_DRAIN
+        while now < t_end:
             self.pump(0.02)
+            now = time.monotonic()
+            if now >= t_min and all(self.tel.have[n][self.progress[n]] for n in self.reports
+                                    if 0 <= self.progress[n] < self.K):
+                break
         for _ in range(3):
             self.publish_clock("stop", self.K)
             time.sleep(0.02)

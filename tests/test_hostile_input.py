@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import copy
 import datetime
-import math
 import os
 import subprocess
 import sys
@@ -163,7 +162,7 @@ def test_scenario_reader_deep_nesting(tmp_path, depth):
 def test_scenario_reader_enormous_file_refused_before_reading(tmp_path):
     p = tmp_path / "big.toml"
     with open(p, "wb") as fh:
-        fh.truncate(64 * 1024 * 1024)        # sparse: 64 MiB of NULs on no disk at all
+        fh.truncate(65 * 1024 * 1024)        # sparse: 65 MiB (> the 64 MiB limit) of NULs on no disk at all
     msg = one_line_error(_load, p)
     assert "limit" in msg and str(p) in msg
 
@@ -399,6 +398,20 @@ def cli(*argv, cwd=None, timeout=120):
                           capture_output=True, text=True, timeout=timeout)
 
 
+def cli_in(*argv):
+    """The same command line in this process (coordinator.cli.main): fast, for the cases
+    that are refused before any work. Returns what `cli` returns."""
+    import contextlib
+    import io
+    from types import SimpleNamespace
+
+    from coordinator.cli import main
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main([str(a) for a in argv])
+    return SimpleNamespace(returncode=rc, stdout=out.getvalue(), stderr=err.getvalue())
+
+
 def assert_refused(r, *needles):
     """Exit 2, one line on stderr, no traceback, nothing on stdout."""
     assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
@@ -420,7 +433,7 @@ def test_non_utf8_scenario_is_refused_with_line(tmp_path):
 def test_non_utf8_fault_plan_is_refused_before_anything_starts(tmp_path):
     f = tmp_path / "f.toml"
     f.write_bytes(b'[[fault]]\nkind = "drop_link" # \xff\xfe\n')
-    r = cli("run", example_path(1), "--faults", f, "--out", tmp_path / "out")
+    r = cli_in("run", example_path(1), "--faults", f, "--out", tmp_path / "out")
     assert_refused(r, "fault plan", "not UTF-8")
     assert not (tmp_path / "out").exists()
 
@@ -428,21 +441,21 @@ def test_non_utf8_fault_plan_is_refused_before_anything_starts(tmp_path):
 def test_duration_shorter_than_one_step(tmp_path):
     doc = example_doc(1)
     doc["time"]["duration"] = 0.004              # dt = 0.01
-    assert_refused(cli("simulate", write(tmp_path, doc)), "shorter than one step")
-    assert_refused(cli("simulate", example_path(1), "--duration", "0.001"), "shorter than one step")
+    assert_refused(cli_in("simulate", write(tmp_path, doc)), "shorter than one step")
+    assert_refused(cli_in("simulate", example_path(1), "--duration", "0.001"), "shorter than one step")
 
 
 def test_enormous_duration_is_refused_saying_what_fits():
-    msg = assert_refused(cli("simulate", example_path(1), "--duration", "1e12"))
+    msg = assert_refused(cli_in("simulate", example_path(1), "--duration", "1e12"))
     assert "limit" in msg and "fit" in msg, msg
-    msg = assert_refused(cli("simulate", example_path(1), "--duration", "1e9"), "CORNET_MAX_MEMORY_MB")
+    msg = assert_refused(cli_in("simulate", example_path(1), "--duration", "1e9"), "CORNET_MAX_MEMORY_MB")
     assert "at most" in msg and "steps" in msg, msg
 
 
 def test_fault_end_1e308_is_refused(tmp_path):
     f = tmp_path / "f.toml"
     f.write_text('[[fault]]\nkind = "drop_link"\nfrom = 1\nto = 2\nstart = 1.0\nend = 1e308\n')
-    r = cli("run", example_path(1), "--faults", f, "--out", tmp_path / "out")
+    r = cli_in("run", example_path(1), "--faults", f, "--out", tmp_path / "out")
     assert_refused(r, "end = 1e+308", "leave `end` out")
     assert not (tmp_path / "out").exists()
 
@@ -467,9 +480,9 @@ def test_scenario_name_never_chooses_where_outputs_go(tmp_path):
 
 
 def test_bad_recording_options_refused_before_work(tmp_path):
-    assert_refused(cli("simulate", example_path(1), "--record-every", "0", "--rrd", tmp_path / "r.rrd"),
+    assert_refused(cli_in("simulate", example_path(1), "--record-every", "0", "--rrd", tmp_path / "r.rrd"),
                    "--record-every")
-    assert_refused(cli("simulate", example_path(1), "--rotate-mb", "nan", "--rrd", tmp_path / "r.rrd"),
+    assert_refused(cli_in("simulate", example_path(1), "--rotate-mb", "nan", "--rrd", tmp_path / "r.rrd"),
                    "--rotate-mb")
     assert not (tmp_path / "r.rrd").exists()
 
@@ -503,7 +516,45 @@ def test_every_cli_option_error_is_one_line_exit_2(capsys, tmp_path, cmd, tokens
 def test_unwritable_outputs_refused_before_work(tmp_path):
     f = tmp_path / "a-file"
     f.write_text("x")
-    assert_refused(cli("design", example_path(2), "--bundle", f), "--bundle", "not a directory")
-    assert_refused(cli("simulate", example_path(2), "--plot", tmp_path), "--plot", "is a directory")
-    assert_refused(cli("simulate", example_path(2), "--rrd", tmp_path / "no" / "such" / "x.rrd"), "does not exist")
+    assert_refused(cli_in("design", example_path(2), "--bundle", f), "--bundle", "not a directory")
+    assert_refused(cli_in("simulate", example_path(2), "--plot", tmp_path), "--plot", "is a directory")
+    assert_refused(cli_in("simulate", example_path(2), "--rrd", tmp_path / "no" / "such" / "x.rrd"), "does not exist")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
+
+
+def test_day_long_run_refused_with_the_decimation_that_fits(tmp_path):
+    """Example 1 for a day at dt = 10 ms: 8.64 million steps x 352 bytes ~ 2.8 GiB > 2 GiB."""
+    r = cli_in("run", example_path(1), "--mode", "realtime", "--duration", "86400", "--out", tmp_path / "out")
+    assert_refused(r, "--record-every 2 fits")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["agent", "--id", "0"], "--id"),
+    (["agent", "--id", "1", "--wait", "nan"], "--wait"),
+    (["agent", "--id", "1", "--checkpoint", "/nonexistent-dir/x.ckpt"], "--checkpoint"),
+    (["agent", "--id", "1", "--rerun", "somewhere"], "--rerun"),
+    (["agent", "--id", "1", "--cfg", 'mode:"banana"'], "expected one of"),
+    (["agent", "--id", "1", "--bogus"], "unrecognized"),
+    (["leader", "-c", "/nonexistent.json5"], "not found"),
+    (["leader", "--fleet", "a/b"], "fleet name"),
+])
+def test_agent_and_leader_options_one_line_exit_2(capsys, argv, needle):
+    from coordinator.cli import main
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err and ".rs:" not in err, err
+
+
+def test_bundle_file_with_bad_values_names_the_field(tmp_path):
+    """A bundle whose Phi holds NaN (e.g. a corrupted copy) is refused naming the field."""
+    import msgpack
+    doc = msgpack.unpackb(_BUNDLES[0], raw=False)
+    data = bytearray(doc["body"]["Phi"]["data"])
+    data[:8] = np.array([np.nan]).tobytes()
+    doc["body"]["Phi"]["data"] = bytes(data)
+    p = tmp_path / "agent-1.bundle"
+    p.write_bytes(msgpack.packb(doc, use_bin_type=True))
+    from agent.node import load_bundle_file
+    msg = one_line_error(load_bundle_file, str(p))
+    assert "Phi" in msg and "non-finite" in msg, msg
