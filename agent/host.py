@@ -309,8 +309,8 @@ def _bundles(session, keys: FleetKeys, ids: list[int], bundle_dir: str | None, w
 
 
 def main(argv: list[str]) -> int:
-    from coordinator.cliutil import parser
-    p = parser("cornet host", "run several agents in one process (one Zenoh session)")
+    from shared.cli_args import OneLineParser
+    p = OneLineParser(prog="cornet host", description="run several agents in one process (one Zenoh session)")
     p.add_argument("--agents", required=True, metavar="LIST", help="agent ids, e.g. 1,2,5-9")
     add_node_args(p)
     p.add_argument("--bundle-dir", metavar="DIR", help="bundles DIR/agent-<id>.bundle (cornet design --bundle "
