@@ -255,8 +255,8 @@ def _number_or_auto(doc: dict, key: str, where: str) -> float | None:
     if key not in doc or doc[key] == "auto":
         return None
     v = doc[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ScenarioError(f'{where}: {key} = {v!r} must be a finite number or "auto"')
+    if not is_finite_number(v):       # also an integer too large for a float (shared/reader.py)
+        raise ScenarioError(f'{where}: {key} = {describe(v)} must be a finite number or "auto"')
     return float(v)
 
 
