@@ -30,7 +30,6 @@ numpy only (the agent and plant processes import it; they never import scipy).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -151,8 +150,10 @@ def check_inputs(opts: PlantOptions, m: int, where: str) -> None:
 
 
 def _finite(v, what: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ScenarioError(f"{what} = {v!r} must be a finite number")
+    from .reader import describe, is_finite_number
+    if not is_finite_number(v):          # also an integer too large for a float
+        shown = describe(v) if isinstance(v, int) else repr(v)      # a 400-digit integer, shortened
+        raise ScenarioError(f"{what} = {shown} must be a finite number")
     return float(v)
 
 

@@ -7,7 +7,6 @@ that names the agent, the matrix and what was found.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -546,9 +545,8 @@ def _dwell(v, where: str) -> tuple[float, float]:
     if v is None:
         raise ScenarioError(f"{where}: missing dwell = [min, max] (seconds)")
     vals = v if isinstance(v, list) else [v, v]
-    if (len(vals) != 2 or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x)
-                              for x in vals)):
-        raise ScenarioError(f"{where}: dwell = {v!r} must be a number of seconds or [min, max]")
+    if len(vals) != 2 or not all(is_finite_number(x) for x in vals):
+        raise ScenarioError(f"{where}: dwell = {describe(v)} must be a number of seconds or [min, max]")
     lo, hi = float(vals[0]), float(vals[1])
     if not lo > 0:
         raise ScenarioError(f"{where}: dwell minimum {lo:g} s must be positive")
