@@ -28,8 +28,6 @@ import argparse
 import atexit
 import contextlib
 import heapq
-import math
-import os
 import signal
 import socket
 import sys
@@ -45,6 +43,7 @@ from shared.names import run_id as make_run_id
 from shared.names import safe_name
 from agent.rerun_log import APPLICATION_ID, DEFAULT_CONNECT_URL, DEFAULT_GRPC_PORT, _rerun, _time_columns
 from agent.plant import tracking_error_rows
+from coordinator.rrd_rotation import Fanout, Rotation
 
 LEVELS = ("TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL")
 
@@ -120,61 +119,6 @@ class _AgentBuffer:
         self.late = np.zeros((0, off))
         self.no_x, self.no_w = np.full(b.n, np.nan), np.full(b.q, np.nan)   # no ground truth
         self.said_no_truth = False
-
-
-class _Fanout:
-    """The RecordingStream calls the recorder makes, sent to each of several streams (the
-    rotated file's and the live sinks')."""
-
-    def __init__(self, streams: list):
-        self.streams = list(streams)
-
-    def __getattr__(self, name):
-        def call(*args, **kw):
-            for st in self.streams:
-                getattr(st, name)(*args, **kw)
-        return call
-
-
-class _Rotation:
-    """When the recorder's .rrd file is due to be replaced by the next one: by size (the
-    file's size on disk, checked after each batch) or by the run's time (the first sample
-    of a step k with k * dt at or past the next multiple of `seconds`)."""
-
-    def __init__(self, rrd: str, max_bytes: int | None, seconds: float | None, dt: float):
-        self.rrd = str(rrd)
-        self.max_bytes, self.seconds, self.dt = max_bytes, seconds, dt
-        self.index = 0
-        self.k_next = self._boundary(0) if seconds else None
-        self.on = bool(max_bytes or seconds)
-
-    def _boundary(self, k: int) -> int:
-        """First step of the time slot after the one step k is in."""
-        slot = int((k * self.dt + 1e-9 * self.seconds) // self.seconds) + 1
-        return int(math.ceil(slot * self.seconds / self.dt - 1e-9))
-
-    def path(self) -> str:
-        if not self.on:
-            return self.rrd
-        stem, ext = os.path.splitext(self.rrd)
-        return f"{stem}-{self.index:04d}{ext or '.rrd'}"
-
-    def due_by_time(self, k: int) -> bool:
-        return self.k_next is not None and k >= self.k_next
-
-    def due_by_size(self, current: str) -> bool:
-        if not self.max_bytes:
-            return False
-        try:
-            return os.path.getsize(current) >= self.max_bytes
-        except OSError:
-            return False
-
-    def advance(self, k: int) -> None:
-        """The next file starts at step k."""
-        self.index += 1
-        if self.seconds:
-            self.k_next = self._boundary(k)
 
 
 class FleetRecorder:
@@ -264,7 +208,7 @@ class FleetRecorder:
         self._topo_seq = 0
         self._max_k = -1
         self.files: list[str] = []                # the .rrd files written (several when rotated)
-        self._rotation = _Rotation(rrd, rotate_bytes, rotate_seconds, self.dt) if rrd else None
+        self._rotation = Rotation(rrd, rotate_bytes, rotate_seconds, self.dt) if rrd else None
         self._file: object | None = None          # the RecordingStream of the file sink
         streams = []
         if rrd:
@@ -286,7 +230,7 @@ class FleetRecorder:
             host = socket.gethostname()
             print(f"cornet recorder: serving run {self.run_id} at {self.serve_url}; open it with "
                   f"`rerun {self.serve_url.replace('0.0.0.0', host)}`", file=sys.stderr, flush=True)
-        self._rec = _Fanout(streams)
+        self._rec = Fanout(streams)
         self._streams = streams
         self._log_static_names()
         self._bodies.log_static(self._rec, self._rr)
@@ -336,7 +280,7 @@ class FleetRecorder:
         new = self._open_file(rot.path())
         self._streams[self._streams.index(old)] = new
         self._file = new
-        self._rec = _Fanout(self._streams)
+        self._rec = Fanout(self._streams)
         self._log_static_names(only=new)
         self._bodies.log_static(new, self._rr)
         if self._last_topology is not None:
