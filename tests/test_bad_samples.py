@@ -1,7 +1,7 @@
 """Bad samples injected by a rogue Zenoh session while a lockstep fleet runs: each kind
 (bad version, wrong dimension, NaN, forged sender, old step) is counted under its reason
 and dropped, and the run goes on unharmed: its trajectories still equal the simulation
-to 1e-12 (so no bad sample was ever used)."""
+exactly (tests/exact.py; so no bad sample was ever used)."""
 import json
 import subprocess
 import sys
@@ -14,6 +14,7 @@ import numpy as np
 import zenoh
 
 from shared import wire
+from exact import assert_run_equals_simulation
 from zenoh_util import listening_peer
 from shared.design import design_fleet
 from shared.keys import FleetKeys
@@ -76,6 +77,4 @@ def test_bad_samples_are_counted_and_dropped_while_the_run_goes_on(tmp_path):
     assert doc["invalid"] == sum(reasons.values()) and doc["stale"] == 0
     sc = load_scenario(ROOT / SCEN).with_overrides(duration=40.0)
     sim = simulate(design_fleet(sc))
-    got = np.load(npz)
-    for i in sc.agent_ids:       # bit-exact code path; 1e-12 as in test_runtime_lockstep
-        assert np.max(np.abs(got[f"e_{i}"] - sim.e[i])) <= 1e-12
+    assert_run_equals_simulation(np.load(npz), sim, sc.agent_ids)   # the simulator's code path: exactly

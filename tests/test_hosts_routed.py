@@ -1,7 +1,7 @@
 """Agent hosts (`cornet host`, `cornet run --agents-per-process N`) and routed fleets
 (`cornet router`, `cornet run --topology routed --hosts K`).
 
-The lockstep runs are compared with `simulate` to 1e-12 as in test_runtime_lockstep.py:
+The lockstep runs are compared with `simulate` exactly (tests/exact.py) as in test_runtime_lockstep.py:
 hosted agents run the same AgentStep on the same bit-exact values (in memory between
 co-hosted agents, through one or two routers otherwise), so any larger difference is a
 lost, duplicated or misordered value, not rounding. Every run bounds its own time; `cornet
@@ -25,8 +25,7 @@ from shared.design import design_fleet
 from shared.errors import ScenarioError
 from shared.scenario import load_scenario
 from shared.toml_out import dumps
-
-TOL = 1e-12
+from exact import assert_run_equals_simulation
 
 
 def cornet(*args, timeout=120):
@@ -37,11 +36,7 @@ def cornet(*args, timeout=120):
 def _assert_equals_simulation(scenario, npz, **over):
     sc = load_scenario(scenario).with_overrides(**over)
     sim = simulate(design_fleet(sc))
-    got = np.load(npz)
-    for i in sc.agent_ids:
-        for name, ref in (("e", sim.e[i]), ("x", sim.x[i]), ("u", sim.u[i]), ("z", sim.z[i])):
-            assert not np.isnan(got[f"{name}_{i}"]).any(), f"agent {i}: {name} has steps without telemetry"
-            assert np.max(np.abs(got[f"{name}_{i}"] - ref)) <= TOL, f"agent {i}: {name} differs from simulate"
+    assert_run_equals_simulation(np.load(npz), sim, sc.agent_ids)
 
 
 # ------------------------------------------------------------------ pure parts

@@ -3,9 +3,9 @@
 dialer per pair), multicast scouting off. No process knows another process's endpoint.
 
 - 200 agents in 4 namespaces, one `cornet host` of 50 agents and a router in each (the
-  coordinator and the leader beside the first): the lockstep run equals `simulate` to
-  1e-12 (bit-exact float64, same summation order; anything larger is a lost or
-  misordered value, not rounding).
+  coordinator and the leader beside the first): the lockstep run equals `simulate`
+  exactly, e, x, u and z (tests/exact.py: the same float64 arithmetic in the same order;
+  any difference is a lost or misordered value, not rounding).
 - a partition between routers (host C's cable pulled for 3 s in a realtime run of
   Example 1 on the shipped deploy/zenoh-routed configs) behaves as tests/faults/test_partition.py says of the mesh: nothing crashes,
   the loss is detected, the cut-off agents rejoin and reconverge, agent 1 stays converged.
@@ -19,17 +19,16 @@ import numpy as np
 import pytest
 
 import netns_util as nu
+from exact import assert_run_equals_simulation
 from scenario_util import ROOT, example_path, generated_fleet, write
 from coordinator.simulate import simulate
 from shared.bundle import to_bytes
 from shared.design import design_fleet
 from shared.scenario import load_scenario
 
-TOL = 1e-12
 PORT = 7447
 
-_why = nu.unavailable()
-pytestmark = pytest.mark.skipif(_why is not None, reason=f"netns routed tests: {_why}")
+pytestmark = [pytest.mark.netns, pytest.mark.slow]     # conftest: a skip, or in CI a failure
 
 
 def _start_routed(net, hosts, fleet, procs_of, base_flags=(), configs=None):
@@ -84,11 +83,7 @@ def test_200_agents_in_4_namespaces_with_a_router_each_equal_the_simulation(tmp_
     assert doc["invalid"] == 0 and doc["stale"] == 0 and doc["died"] == [], doc
     sc = fd.scenario
     sim = simulate(fd)
-    got = np.load(npz)
-    for i in sc.agent_ids:
-        for name, ref in (("e", sim.e[i]), ("x", sim.x[i]), ("u", sim.u[i]), ("z", sim.z[i])):
-            assert not np.isnan(got[f"{name}_{i}"]).any(), f"agent {i}: {name} has steps without telemetry"
-            assert np.max(np.abs(got[f"{name}_{i}"] - ref)) <= TOL, f"agent {i}: {name} differs from simulate"
+    assert_run_equals_simulation(np.load(npz), sim, sc.agent_ids)
 
 
 def test_partition_between_two_routers_is_detected_and_the_cut_off_agents_rejoin_and_reconverge(tmp_path):

@@ -24,8 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 FLEET = "sec1"              # make_pki's fleet
 DURATION = 25.0
 
-_why = nu.unavailable()
-pytestmark = pytest.mark.skipif(_why is not None, reason=f"netns secure fleet test: {_why}")
+pytestmark = [pytest.mark.netns, pytest.mark.slow]     # conftest: a skip, or in CI a failure
 
 
 def _hosts_toml(net, pki_dir) -> str:

@@ -34,8 +34,9 @@ def test_files_keys_0600_and_common_names_say_fleet_and_node(ca_dir):
     assert abs(span - dt.timedelta(days=30, minutes=5)) < dt.timedelta(seconds=5)
 
 
-@pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl not installed")
 def test_certificates_verify_with_openssl(ca_dir):
+    # docs/security.md: certificates openssl verifies; openssl is part of the machine (no skip)
+    assert shutil.which("openssl"), "openssl is not installed: the certificates cannot be checked by it"
     r = subprocess.run(["openssl", "verify", "-CAfile", str(ca_dir / "ca.crt"),
                         *(str(ca_dir / f"{s}.crt") for s in ("coordinator", "leader", "agent-1", "observer-viewer"))],
                        capture_output=True, text=True, timeout=20)

@@ -260,7 +260,7 @@ def test_plant_messages_round_trip_and_reject_what_does_not_fit():
 
 # --------------------------------------------------------------------------- MuJoCo
 def test_mujoco_sliders_regulate_with_rk4_and_not_exactly_with_euler():
-    pytest.importorskip("mujoco")
+    import mujoco  # noqa: F401  (the test extra installs it: a missing MuJoCo fails, not skips)
     from shared.scenario import load_scenario
     sc = load_scenario(SCEN / "mujoco-sliders.toml")
     res = simulate(design_fleet(sc))
@@ -277,7 +277,7 @@ def test_mujoco_sliders_regulate_with_rk4_and_not_exactly_with_euler():
 
 
 def test_mujoco_model_that_does_not_fit_the_agent_is_refused(tmp_path):
-    pytest.importorskip("mujoco")
+    import mujoco  # noqa: F401  (the test extra installs it: a missing MuJoCo fails, not skips)
     xml = (SCEN / "mujoco" / "slider-1.xml").read_text().replace('<jointvel name="velocity" joint="slide"/>', "")
     (tmp_path / "one-sensor.xml").write_text(xml)
     from shared.scenario import load_scenario
@@ -289,7 +289,7 @@ def test_mujoco_model_that_does_not_fit_the_agent_is_refused(tmp_path):
 
 
 def test_mujoco_bodies_are_posed_in_the_recording_from_the_plant_state(tmp_path):
-    pytest.importorskip("mujoco")
+    import mujoco  # noqa: F401  (the test extra installs it: a missing MuJoCo fails, not skips)
     from rerun.chunk import RrdReader
     from coordinator.recorder import FleetRecorder
     from coordinator.record_sim import record_simulation

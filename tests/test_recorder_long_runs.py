@@ -4,13 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
+from rerun.chunk import RrdReader
 
-pytest.importorskip("rerun")
-from rerun.chunk import RrdReader  # noqa: E402
-
-from coordinator.recorder import FleetRecorder  # noqa: E402
-from test_recorder import RERUN, read_rrd, small_fleet, telemetry, verify  # noqa: E402
+from coordinator.recorder import FleetRecorder
+from test_recorder import RERUN, read_rrd, small_fleet, telemetry, verify
 
 
 def verify_each(files) -> None:

@@ -2,6 +2,7 @@
 a skip on a developer's machine and a failure in CI (`.ci/run` sets CORNET_REQUIRE_NETNS=1),
 so a green CI run means the multi-host tests ran."""
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -45,3 +46,22 @@ def test_an_unrunnable_netns_test_skips_by_default_and_fails_when_required(tmp_p
 def test_ci_requires_the_netns_tests():
     ci = (HERE.parent / ".ci" / "run").read_text()
     assert f"export {REQUIRE_NETNS}=1" in ci
+
+
+def _modules_using_netns_helpers():
+    for path in sorted(HERE.rglob("test_*.py")):
+        text = path.read_text()
+        if re.search(r"^\s*(import netns_util|from netns_util import)", text, re.M):
+            yield path, text
+
+
+def test_every_module_using_the_namespace_helpers_carries_the_netns_marker():
+    # a module-level skipif of its own would pass CI green, skipped, under CORNET_REQUIRE_NETNS=1:
+    # only the marker routes a test through conftest's skip-or-fail verdict
+    found = list(_modules_using_netns_helpers())
+    assert len(found) >= 4, [p.name for p, _ in found]
+    for path, text in found:
+        m = re.search(r"^pytestmark\s*=\s*(.+)$", text, re.M)
+        assert m and "pytest.mark.netns" in m.group(1), f"{path.name}: uses netns_util without pytestmark netns"
+        assert "skipif" not in m.group(1) and "nu.unavailable()" not in text.replace("def unavailable", ""), \
+            f"{path.name}: skips on its own instead of through the netns marker"

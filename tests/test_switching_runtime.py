@@ -19,11 +19,11 @@ from shared.design import design_fleet
 from shared.keys import FleetKeys
 from shared.scenario import load_scenario
 from shared.trace import format_trace
+from tests.exact import assert_run_equals_simulation
 from tests.scenario_util import example_doc, write
 from tests.zenoh_util import listening_peer
 
 ROOT = Path(__file__).resolve().parents[1]
-TOL = 1e-12          # lockstep equals simulate: identical float64 arithmetic in the same order
 
 
 def _scenario(tmp_path, switching: dict, duration: float) -> Path:
@@ -34,11 +34,7 @@ def _scenario(tmp_path, switching: dict, duration: float) -> Path:
 
 
 def _assert_equal_to(sim, npz: Path, ids):
-    got = np.load(npz)
-    for i in ids:
-        for name, ref in (("e", sim.e[i]), ("x", sim.x[i]), ("u", sim.u[i]), ("z", sim.z[i])):
-            assert not np.isnan(got[f"{name}_{i}"]).any(), f"agent {i}: {name} has steps without telemetry"
-            assert np.max(np.abs(got[f"{name}_{i}"] - ref)) <= TOL, f"agent {i}: {name} differs"
+    assert_run_equals_simulation(np.load(npz), sim, ids)    # exact: the same arithmetic in the same order
 
 
 def _run(*args, timeout=150, **kw):

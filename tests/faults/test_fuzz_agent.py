@@ -21,6 +21,7 @@ import pytest
 import zenoh
 from hypothesis import HealthCheck, given, settings, strategies as st
 
+from exact import assert_run_equals_simulation
 from zenoh_util import listening_peer
 from scenario_util import ROOT, example_path
 from shared import wire
@@ -182,7 +183,5 @@ def test_agents_survive_ten_thousand_fuzzed_payloads_with_correct_results(tmp_pa
     assert all(a["steps"] == doc["steps"] for a in doc["agents"].values()), "an agent stopped"
     assert doc["invalid"] > 1000, doc["invalid"]
     sc = load_scenario(example_path(1)).with_overrides(duration=DURATION)
-    sim = simulate(design_fleet(sc), keep_states=False)
-    got = np.load(npz)
-    for i in sc.agent_ids:       # bit-exact code path: exactly equal, as in test_runtime_lockstep
-        assert np.array_equal(got[f"e_{i}"], sim.e[i]), (i, np.max(np.abs(got[f"e_{i}"] - sim.e[i])))
+    sim = simulate(design_fleet(sc))
+    assert_run_equals_simulation(np.load(npz), sim, sc.agent_ids)   # the simulator's code path: exactly

@@ -17,6 +17,7 @@ import warnings
 import numpy as np
 import pytest
 
+from exact import assert_run_equals_simulation
 from scenario_util import ROOT, example_path
 from shared.design import design_fleet
 from shared.faults import parse_faults
@@ -90,12 +91,11 @@ def test_lockstep_leader_or_coordinator_fault_equals_the_simulation_complete_and
     sc = load_scenario(example_path(1)).with_overrides(duration=duration)
     fd = design_fleet(sc)
     K, ids = int(round(duration / sc.dt)), sc.agent_ids
-    sim = simulate(fd, faults=parse_faults(faults, ids, sc.dt), keep_states=False)
+    sim = simulate(fd, faults=parse_faults(faults, ids, sc.dt))
     free = simulate(fd, keep_states=False)
     # the same code path on the same inputs, the leader's outage announced as the edges from
-    # node 0 removed over exactly [start, end): bit for bit, 1e-12 as in test_runtime_lockstep
-    for i in ids:
-        assert np.max(np.abs(got[f"e_{i}"] - sim.e[i])) <= 1e-12, i
+    # node 0 removed over exactly [start, end): bit for bit (tests/exact.py)
+    assert_run_equals_simulation(got, sim, ids)
     _complete(doc, got, rrd, K, ids)
     # reconverged: a 1 s outage of node 0's edges holds agent 1's leader estimate error
     # (the exact design propagates it with the model, it does not grow), so convergence is

@@ -14,6 +14,7 @@ import sys
 import numpy as np
 import pytest
 
+from exact import assert_run_equals_simulation
 from scenario_util import ROOT, example_path
 from shared.design import design_fleet
 from shared.faults import parse_faults
@@ -86,8 +87,7 @@ def test_lockstep_drop_link_and_inject_equal_the_simulation_of_the_experienced_s
     sim = simulate(fd, faults=parse_faults(faults, sc.agent_ids, sc.dt))
     # bit-exact code path and the drop announced as an assignment: exactly equal, as in
     # test_runtime_lockstep (a used bad sample or a drop a step off would show at once)
-    for i in sc.agent_ids:
-        assert np.array_equal(got[f"e_{i}"], sim.e[i]), (i, np.max(np.abs(got[f"e_{i}"] - sim.e[i])))
+    assert_run_equals_simulation(got, sim, sc.agent_ids)
     reasons = _reasons(doc)
     for reason in ("decode", "version", "dims", "nonfinite", "sender", "old_step"):
         assert reasons.get(reason, 0) > 0, reasons
