@@ -4,6 +4,7 @@
 - A test marked ``netns`` needs root and ``ip netns`` (tests/netns_util.py). Where they
   are missing it is skipped with the reason, unless ``CORNET_REQUIRE_NETNS=1`` (set by
   ``.ci/run``): then it fails, so a green CI run means the multi-host tests ran.
+- Hypothesis: profile "ci" (derandomized, no deadline) under CI=true, "dev" otherwise.
 - BLAS single-threaded, as `cornet` itself runs it (coordinator/cli.py): the in-process
   designs and simulations of the tests use small matrices, where OpenBLAS threads only add
   hand-offs on 2 cores shared with the fleets the tests start.
@@ -17,6 +18,14 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")          # before numpy is first imported by a test module
 
 import pytest
+from hypothesis import settings
+
+# property tests: random on a developer's machine (new cases each run), derandomized in CI
+# (`.ci/run` runs with CI=true), so a CI verdict is reproducible; no deadline anywhere (the
+# machines are shared and noisy: speed lives in bench/). HYPOTHESIS_PROFILE overrides.
+settings.register_profile("ci", derandomize=True, deadline=None, database=None, print_blob=True)
+settings.register_profile("dev", deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if os.environ.get("CI") else "dev"))
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 

@@ -65,3 +65,25 @@ def test_every_module_using_the_namespace_helpers_carries_the_netns_marker():
         assert m and "pytest.mark.netns" in m.group(1), f"{path.name}: uses netns_util without pytestmark netns"
         assert "skipif" not in m.group(1) and "nu.unavailable()" not in text.replace("def unavailable", ""), \
             f"{path.name}: skips on its own instead of through the netns marker"
+
+
+def test_ci_starts_from_a_fresh_environment_with_strict_markers_and_strict_xfails():
+    ci = (HERE.parent / ".ci" / "run").read_text()
+    assert "rm -rf .venv" in ci.split("python3 -m venv .venv")[0], "CI must not reuse an existing .venv"
+    py = (HERE.parent / "pyproject.toml").read_text()
+    assert "--strict-markers" in py and "xfail_strict = true" in py
+
+
+def test_every_xfail_names_the_one_symptom_it_covers():
+    # an xfail without raises= also turns a crash, a hang (timeout) or an incomplete
+    # recording into XFAIL: each must name the exception of its documented symptom
+    for path in sorted(HERE.rglob("test_*.py")):
+        for m in re.finditer(r"pytest\.mark\.xfail\(([^)]*)\)", path.read_text()):
+            assert "raises=" in m.group(1), f"{path.name}: xfail without raises= ({m.group(0)[:80]})"
+
+
+def test_hypothesis_runs_derandomized_in_ci():
+    r = subprocess.run([sys.executable, "-c", "import conftest, hypothesis; p = hypothesis.settings.default; "
+                        "print(p.derandomize, p.deadline)"], cwd=HERE, capture_output=True, text=True, timeout=60,
+                       env={**os.environ, "CI": "true", "HYPOTHESIS_PROFILE": ""})
+    assert r.returncode == 0 and r.stdout.split() == ["True", "None"], r.stdout + r.stderr

@@ -77,7 +77,7 @@ LOCKSTEP = {
 # simulation. Kill + restart (which waits for a route before publishing) and the coordinator
 # cases are not affected and stay strict; this case still runs on every CI run and is
 # reported as XPASS when it passes.
-_PAUSE_RACE = pytest.mark.xfail(strict=False, reason="intermittent: after a lockstep leader pause agent 1 may "
+_PAUSE_RACE = pytest.mark.xfail(strict=False, raises=AssertionError, reason="intermittent: after a lockstep leader pause agent 1 may "
                                 "not hear the leader again (docs/faults.md, Known problems)")
 
 
