@@ -490,6 +490,7 @@ class Coordinator:
         info = self.start_info(t0_wall)
         if not self.resuming:
             self.publish_clock("start", 0, info)
+            self.event(f"realtime run starts: step 0 at wall time {t0_wall:.3f} (epoch time.time())")
         dt, K = self.dt, self.K
         k = self._realtime_k if self.resuming else 0
         end = t0 + K * dt + 10.0

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import threading
 import time
+import uuid
 from pathlib import Path
 
 import msgpack
@@ -26,7 +27,7 @@ SCEN = "scenarios/paper-example-1.toml"
 
 
 def test_bad_samples_are_counted_and_dropped_while_the_run_goes_on(tmp_path):
-    fleet = "rogue-test"
+    fleet = f"rogue-{uuid.uuid4().hex[:8]}"     # unique: no other run on this machine shares its keys
     keys = FleetKeys(fleet)
     conf, ep = listening_peer()
     npz = tmp_path / "run.npz"

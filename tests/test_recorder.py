@@ -304,7 +304,12 @@ def test_rrd_is_complete_after_signal_midway(tmp_path, sig):
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert proc.stdout.readline().startswith("recording ")
-        time.sleep(0.8)                    # a few batches written, the run far from its end
+        # a few batches written (the file past ~400 steps' worth), the run far from its end:
+        # waited for by state, not by a fixed sleep (a loaded machine records slower)
+        deadline = time.monotonic() + 30.0
+        while (not path.exists() or path.stat().st_size < 400_000) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert path.exists() and path.stat().st_size >= 400_000, "the recorder wrote too little in 30 s"
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=30)
     finally:

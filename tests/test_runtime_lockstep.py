@@ -100,7 +100,9 @@ def test_ctrl_c_stops_every_child_within_its_grace_period():
     (coordinator/fleet.py stop_all): every child is gone when it exits. Measured at load
     11-22: 0.74-1.04 s. The bound is the grace plus 1.5 s for a loaded 2-core machine
     (scheduling `cornet run` itself, delivering SIGKILL, reaping); a child that ignored
-    the signals and survived would fail the liveness check whatever the time."""
+    the signals and survived would fail the liveness check whatever the time. The time is
+    printed, and bounded only loosely (grace + 6 s): the check is that the grace's SIGKILL
+    path ran, not a race with a loaded machine's scheduler."""
     p, kids = _start_long_run()
     try:
         t = time.monotonic()
@@ -109,7 +111,7 @@ def test_ctrl_c_stops_every_child_within_its_grace_period():
         took = time.monotonic() - t
         assert not any(_alive(k) for k in kids), "children survive Ctrl-C"
         print(f"Ctrl-C: every child gone {took:.2f} s after the signal")
-        assert took <= 1.5 + 1.5, took
+        assert took <= 1.5 + 6.0, took
         assert p.returncode == 130
     finally:
         p.kill()

@@ -19,6 +19,7 @@ telemetry of every agent resumes after the heal, the agent that was not cut off
 again" / rejoin of docs/runtime.md) and reconverge: every tail within 15x the fault-free one.
 """
 import json
+import re
 import time
 import uuid
 from pathlib import Path
@@ -31,7 +32,7 @@ import netns_util as nu
 ROOT = Path(__file__).resolve().parents[2]
 SCEN = ROOT / "scenarios" / "paper-example-1.toml"
 DURATION = 30.0
-CUT_AT, CUT_FOR = 9.0, 3.0          # wall seconds after launch (start-up ~2 s), seconds down
+CUT_AT, CUT_FOR = 7.0, 3.0          # run seconds after step 0, seconds down
 
 # skipped without root / ip netns, a failure then under CORNET_REQUIRE_NETNS=1 (tests/conftest.py)
 pytestmark = [pytest.mark.netns, pytest.mark.slow]
@@ -56,6 +57,16 @@ def _fault_free_tails() -> dict[str, float]:
     return {str(i): error_metrics(sc.dt, sim.e[i], sim.u[i])["max_abs_e_tail"] for i in sc.agent_ids}
 
 
+def _run_start(net, deadline: float) -> float:
+    """The wall time (time.time()) of step 0, as the coordinator announces it."""
+    while time.monotonic() < deadline:
+        m = re.search(r"realtime run starts: step 0 at wall time ([0-9.]+)", net.log("coordinator"))
+        if m:
+            return float(m.group(1))
+        time.sleep(0.1)
+    pytest.fail(f"the realtime run did not start within 40 s of launch\n{net.logs()}")
+
+
 @pytest.fixture(scope="module")
 def partitioned_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("partition")
@@ -69,7 +80,9 @@ def partitioned_run(tmp_path_factory):
         procs = nu.start_fleet(net, SCEN, place, z, fleet=f"pt{uuid.uuid4().hex[:8]}", run_mode="realtime",
                                coordinator_args=["--duration", str(DURATION), "--result", str(res),
                                                  "--save", str(npz), "--wait", "20"])
-        time.sleep(max(0.0, t_launch + CUT_AT - time.monotonic()))
+        # cut at run time CUT_AT (step 0 is when the coordinator says the run starts, not launch)
+        t0_wall = _run_start(net, deadline=time.monotonic() + 40.0)
+        time.sleep(max(0.0, t0_wall + CUT_AT - time.time()))
         t_cut = time.monotonic()
         net.link_down("C")
         time.sleep(CUT_FOR)
