@@ -29,6 +29,7 @@ from pathlib import Path
 from coordinator.cliutil import load_with_overrides, parser, write_atomic
 from coordinator.secure_config import process_config, render, tls_files
 from shared.errors import ScenarioError
+from shared.reader import read_toml
 from shared.keys import check_fleet
 from shared.policy import check_node, common_name, layout_of
 
@@ -37,14 +38,7 @@ _HOST_RE = re.compile(r"^[A-Za-z0-9]([A-Za-z0-9\-.]*[A-Za-z0-9])?$")
 
 def load_hosts(path: str) -> dict:
     """HOSTS.toml -> {"fleet", "pki_path", "processes": {node: (host, address, port|None)}}."""
-    try:
-        doc = tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: hosts file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{path}: cannot read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not TOML: {exc}") from None
+    doc = read_toml(path, "hosts file")       # regular file, size, UTF-8, TOML line and column
     fleet = doc.get("fleet")
     if not isinstance(fleet, str):
         raise ScenarioError(f"{path}: fleet = \"NAME\" is required")

@@ -36,11 +36,15 @@ def read_bytes(path: str | Path, what: str, max_bytes: int = MAX_BINARY_BYTES, a
         raise ScenarioError(f"cannot read {what} {p}: {exc.strerror}") from None
     if stat.S_ISDIR(st.st_mode):
         raise ScenarioError(f"{what} {p} is a directory, expected a file")
-    if stat.S_ISREG(st.st_mode) and st.st_size > max_bytes:
+    if not stat.S_ISREG(st.st_mode):        # a FIFO would block open() until a writer came
+        kind = ("a FIFO" if stat.S_ISFIFO(st.st_mode) else "a socket" if stat.S_ISSOCK(st.st_mode)
+                else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else "not a file")
+        raise ScenarioError(f"{what} {p} is {kind}, expected a regular file")
+    if st.st_size > max_bytes:
         raise ScenarioError(f"{what} {p} is {st.st_size:,} bytes; the limit is {max_bytes:,} bytes")
     try:
         with open(p, "rb") as fh:
-            data = fh.read(max_bytes + 1)        # also bounds a FIFO or /dev/zero
+            data = fh.read(max_bytes + 1)        # also bounds a file that grows while read
     except OSError as exc:
         raise ScenarioError(f"cannot read {what} {p}: {exc.strerror}") from None
     if len(data) > max_bytes:

@@ -67,11 +67,15 @@ def _paper_loop_radau(fd, T, t_eval):
 def test_continuous_reference_agrees_with_the_paper_equations_integrated_by_radau(fleets, n):
     """coordinator.reference (expm of the project's generator) against the right-hand side
     written from the paper's equations in the test (unified, Case I, Case II on Examples 1,
-    2, 3), integrated by Radau at rtol 1e-10. 1e-6 on |e| <= ~25: Radau's global error on
-    the high-gain loop (eps^-nbar = 1.6e4 on Ex. 1) is ~1e-8 here; the continuous
-    reference's expm products are exact to ~1e-9."""
+    2, 3), integrated by Radau at rtol 1e-10, over a whole period (every graph, the empty
+    one included). 1e-6 on |e| <= ~3.4e3: Radau's global error on the high-gain loop
+    (eps^-nbar = 1.6e4 on Ex. 1) measured 4.2e-8 (Ex. 2: 4.7e-12, Ex. 3: 3.1e-11); the
+    continuous reference's expm products are exact to ~1e-9."""
     fd = fleets[n]
-    T = 8.0                        # covers the g1 -> g2 switch at 6 s; Radau is slow on the high-gain loop
+    # one whole period: g1, g2, g3 and the empty graph g0 (where the continuous design grows
+    # on Example 1: |e| peaks ~3.4e3 there); Radau on the high-gain loop takes ~10 s of it
+    T = fd.scenario.switching.period
+    assert [g for g, _ in fd.scenario.switching.sequence] == ["g1", "g2", "g3", "g0"]
     ref = continuous_reference(fd, T, 0.01)
     sel = ref["t"] < T
     paper = _paper_loop_radau(fd, T, ref["t"][sel])

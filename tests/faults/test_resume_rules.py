@@ -11,7 +11,7 @@ from shared.scenario import load_scenario
 from shared.switching import SwitchSchedule
 from agent.horizon import beyond_horizon, due
 from coordinator.faults import plan_assignments
-from coordinator.journal import Journal, read_journal
+from coordinator.journal import Journal, frame, read_journal
 from coordinator.resume import lockstep_frontier, next_advance_step, realtime_step, resume_assignments
 
 SC = load_scenario(example_path(1))
@@ -66,16 +66,38 @@ def test_the_journal_keeps_every_whole_record_and_drops_a_torn_last_one(tmp_path
         j.append("tel", k % 4, bytes([k]) * 50)
     j.close()
     Journal(str(p), resume=True).append("fault", b"x")          # a resumed coordinator appends
-    with open(p, "ab") as fh:
-        fh.write(msgpack.packb(["tel", 1, b"y" * 500])[:37])     # killed mid-write
-    recs = read_journal(str(p))
-    assert len(recs) == 102 and recs[0] == ["start", {"t0": 1.5, "mode": "realtime"}]
-    assert recs[50] == ["tel", 49 % 4, bytes([49]) * 50] and recs[-1] == ["fault", b"x"]
+    whole = p.read_bytes()
+    for cut in (3, 37):                                          # killed mid-write: header, payload
+        with open(p, "ab") as fh:
+            fh.write(frame(["tel", 1, b"y" * 500])[:cut])
+        recs = read_journal(str(p))
+        assert len(recs) == 102 and recs[0] == ["start", {"t0": 1.5, "mode": "realtime"}]
+        assert recs[50] == ["tel", 49 % 4, bytes([49]) * 50] and recs[-1] == ["fault", b"x"]
+        p.write_bytes(whole)
     with pytest.raises(ScenarioError, match="not found"):
         read_journal(str(tmp_path / "none"))
-    (tmp_path / "bad").write_bytes(msgpack.packb(5))
+    (tmp_path / "bad").write_bytes(frame([5])[:-1] + b"\x06")
+    with pytest.raises(ScenarioError, match="checksum"):
+        read_journal(str(tmp_path / "bad"))
+    (tmp_path / "bad").write_bytes(frame(5))
     with pytest.raises(ScenarioError, match="not a journal record"):
         read_journal(str(tmp_path / "bad"))
+
+
+def test_a_journal_with_flipped_bytes_refuses_the_resume_naming_the_record(tmp_path):
+    import random
+    recs = [["start", {"t0": None, "mode": "lockstep"}]] + [["tel", k % 3, bytes([k % 256]) * 300] for k in range(50)]
+    data = b"".join(frame(r) for r in recs)
+    rng = random.Random(5)
+    for trial in range(200):
+        bad = bytearray(data)
+        for pos in rng.sample(range(len(data) - 400), 50):       # 50 flipped bytes, never only in the tail
+            bad[pos] ^= 1 + rng.randrange(255)
+        path = tmp_path / f"j{trial}"
+        path.write_bytes(bytes(bad))
+        with pytest.raises(ScenarioError, match=r"record \d+ at byte \d+") as ei:
+            read_journal(str(path))
+        assert "refusing" in str(ei.value) or "not a journal record" in str(ei.value) or "decode" in str(ei.value)
 
 
 def test_announcements_of_a_resumed_coordinator_confirm_what_is_in_force_and_announce_the_rest_ahead():
