@@ -25,7 +25,6 @@ publishes its counters and latency figures on .../plant/stats (and prints them w
 from __future__ import annotations
 
 import argparse
-import json
 import queue
 import sys
 import time
@@ -41,6 +40,7 @@ from shared.keys import FleetKeys
 from .adapters import AdapterOptions, open_plant
 from .plant import SimulatedPlant
 from .zenoh_io import add_zenoh_args, make_config
+from shared import json_out
 
 T_CMD, T_CLOCK, T_LV = range(3)
 LAT_CAP = 1 << 20          # latency samples kept (preallocated)
@@ -309,7 +309,7 @@ class PlantServer:
 
     def finish(self) -> dict:
         doc = self.stats()
-        self.s.put(self.keys.plant_stats(self.id), json.dumps(doc).encode())
+        self.s.put(self.keys.plant_stats(self.id), json_out.dumps(doc).encode())
         return doc
 
 
@@ -362,7 +362,7 @@ def main(argv: list[str]) -> int:
             print(f"cornet plant {args.id}: interrupted at step {srv.k}", file=sys.stderr, flush=True)
         doc = srv.finish()
         if args.json:
-            print(json.dumps(doc), flush=True)
+            print(json_out.dumps(doc), flush=True)
         else:
             lat = doc["latency"]
             extra = (f", sensor-to-actuator latency p50 {lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} ms"

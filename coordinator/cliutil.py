@@ -3,7 +3,6 @@ overrides, checked numbers, and atomic file output (nothing half-written)."""
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import tempfile
@@ -73,18 +72,9 @@ def write_atomic(path: str | Path, data: bytes | str) -> None:
 
 
 def dumps(doc) -> str:
-    return json.dumps(doc, indent=2, default=_json_default)
-
-
-def _json_default(o):
-    import numpy as np
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, complex):
-        return [o.real, o.imag]
-    raise TypeError(type(o))
+    """A `--json` document: strict JSON (shared/json_out.py)."""
+    from shared.json_out import dumps as strict_dumps
+    return strict_dumps(doc, indent=2)
 
 
 def fmt_matrix(M, indent: str = "      ") -> str:

@@ -2,7 +2,6 @@
 run the `Coordinator` (coordinator/switcher.py), print and write its result."""
 from __future__ import annotations
 
-import json
 import sys
 import uuid
 from pathlib import Path
@@ -21,6 +20,7 @@ from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
 from coordinator.results import summary_table
 from coordinator.switcher import Coordinator, load_fleet
 from coordinator.trajectories import TrajectorySlots, slot_steps_for
+from shared import json_out
 
 
 def open_recorder(fleet, run_id: str, rrd=None, connect=None, serve=False, **long_run):
@@ -137,11 +137,11 @@ def main(argv: list[str]) -> int:
         if journal is not None:
             journal.close()
     if args.result:
-        Path(args.result).write_text(json.dumps(res, indent=1))
+        Path(args.result).write_text(json_out.dumps(res, indent=1))
     if args.switching_out:
         from coordinator.fleet import write_switching
         write_switching(res, sc.dt, Path(args.switching_out))
-    print(json.dumps(res, indent=1) if args.json else summary_table(res))
+    print(json_out.dumps(res, indent=1) if args.json else summary_table(res))
     # a node whose telemetry never arrived did not run (e.g. no link to it): fail loudly
     silent = [int(i) for i, a in res["agents"].items() if a["steps"] == 0 and int(i) not in res["lost_by_fault"]]
     if res["leader"]["steps"] == 0:

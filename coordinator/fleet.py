@@ -37,6 +37,7 @@ from shared.bundle import to_bytes
 from shared.names import bundle_file
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys
+from shared import json_out
 
 
 def free_ports(n: int) -> list[int]:
@@ -136,7 +137,7 @@ def _plant_stats(c: Child) -> dict:
 def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
     """summary.json and the figures next to the recording and the trajectories."""
     from coordinator.cliutil import write_atomic
-    write_atomic(out / "summary.json", json.dumps(res, indent=1))
+    write_atomic(out / "summary.json", json_out.dumps(res, indent=1))
     write_switching(res, fd.scenario.dt, out / "switching.csv")
     from coordinator.trajectories import saved_files
     figs = []
@@ -487,7 +488,7 @@ def _run(args) -> int:
         if plants:
             res["plants"] = {str(aid): _plant_stats(c) for aid, c in plant_procs.items()}
         from coordinator.results import summary_table
-        print(json.dumps(res, indent=1) if args.json else summary_table(res))
+        print(json_out.dumps(res, indent=1) if args.json else summary_table(res))
         if out is not None:
             _write_outputs(fd, res, out, args, quiet=args.json)
         if failed or res["died"]:

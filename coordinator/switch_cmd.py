@@ -16,9 +16,12 @@ import uuid
 import zenoh
 
 from agent.zenoh_io import add_zenoh_args, make_config
+from shared.cli_args import positive_float
 from shared.keys import FleetKeys
+from shared.switching import check_graph_name
 
 from .cliutil import parser
+from shared import json_out
 
 
 def send_switch(session, keys: FleetKeys, graph: str, timeout: float) -> dict | None:
@@ -66,9 +69,14 @@ def main(argv: list[str]) -> int:
     p = parser("cornet switch", "switch a fleet whose [switching] kind is \"live\" to another graph")
     p.add_argument("graph", help="name of the graph to switch to")
     add_zenoh_args(p)
-    p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the coordinator's decision")
+    p.add_argument("--timeout", type=positive_float, default=5.0,
+                   help="seconds to wait for the coordinator's decision (a positive finite number)")
     p.add_argument("--json", action="store_true", help="print the decision document")
     args = p.parse_args(argv)
+    why = check_graph_name(args.graph)       # the coordinator's own rule, before anything is sent
+    if why is not None:
+        print(f"cornet switch: error: {why}", file=sys.stderr)
+        return 2
     keys = FleetKeys(args.fleet)
     with zenoh.open(make_config(args)) as session:
         d = send_switch(session, keys, args.graph, args.timeout)
@@ -77,7 +85,7 @@ def main(argv: list[str]) -> int:
               f"(is fleet {args.fleet!r} running, with a live switching signal, and reachable?)", file=sys.stderr)
         return 1
     if args.json:
-        print(json.dumps(d))
+        print(json_out.dumps(d))
     elif d["accepted"]:
         print(f"cornet switch: {d['message']}")
     else:

@@ -50,6 +50,7 @@ from coordinator.resume import lockstep_frontier, next_advance_step, realtime_st
 from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_due, grant_limit, ring_length
 from coordinator.results import run_results
 from coordinator.telemetry import TelemetryStore
+from shared import json_out
 
 T_PROGRESS, T_REPORT, T_TELEM, T_LV, T_FAULT, T_SWITCH = range(6)
 HORIZON_EVERY = 0.1        # s between two realtime CLOCK "horizon" messages
@@ -256,16 +257,20 @@ class Coordinator:
         the end), or scheduled at the first step that can still be announced ahead and is
         dwell_min after the previous switch; the plan is re-made from that step, the
         switch logged and the decision published (keys.switch_decision)."""
-        import json
 
-        from shared.switching import decide_live_switch, parse_switch_command
+        from shared.switching import CommandRefused, decide_live_switch, parse_switch_command
         sch = self.fleet.schedule
         now = self.grant + 1 if self.mode == "lockstep" else self._realtime_k
         try:
             graph, cid = parse_switch_command(data)
-        except ValueError as exc:
+        except CommandRefused as exc:
             self.invalid += 1
-            self.event(f"live switch command dropped: {exc}", "WARN")
+            self.event(f"live switch command refused: {exc}", "WARN")
+            if exc.cid is not None:       # the sender can be told why (cornet switch waits for it)
+                d = {"graph": None, "accepted": False, "step": None, "deferred": False, "asked_at": now,
+                     "message": f"refused: {exc}", "id": exc.cid}
+                self.live_log.append(d)
+                best_effort("publishing a live switch decision", self.pub_decision.put, json_out.dumps(d))
             return
         if sch.kind != "live":
             d = {"graph": graph, "accepted": False, "step": None, "deferred": False, "asked_at": now,
@@ -288,7 +293,7 @@ class Coordinator:
                 best_effort("logging the live switch to the recording", self.rec.topology, s, g,
                             self.experienced_edges(s, g))
         self.event(f"live switch command at step {now}: {d['message']}", "INFO" if d["accepted"] else "WARN")
-        best_effort("publishing a live switch decision", self.pub_decision.put, json.dumps(d))
+        best_effort("publishing a live switch decision", self.pub_decision.put, json_out.dumps(d))
 
     def switching_report(self) -> dict:
         """The signal the fleet experienced (trace rows) and the live commands."""

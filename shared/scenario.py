@@ -274,8 +274,10 @@ def _check_time(sc: Scenario) -> None:
 
 def _check_switching_grid(sw: Switching, dt: float) -> None:
     """Every duration, dwell bound and trace time of the switching signal on the dt grid."""
-    def on_grid(x: float, what: str, tail: str = "") -> None:
+    def on_grid(x: float, what: str, tail: str = "", zero_ok: bool = False) -> None:
         steps = x / dt
+        if zero_ok and x == 0:
+            return
         if abs(steps - round(steps)) > 1e-9 * max(1.0, steps) or round(steps) < 1:
             raise ScenarioError(f"dt = {dt:g} s does not divide the {what} {x:g} s{tail} ({steps:.6g} steps); "
                                 f"choose a dt that divides every duration")
@@ -285,7 +287,7 @@ def _check_switching_grid(sw: Switching, dt: float) -> None:
         on_grid(sw.dwell[0], "[switching] dwell minimum")
         on_grid(sw.dwell[1], "[switching] dwell maximum")
     if sw.kind == "live":
-        on_grid(sw.dwell_min, "[switching] dwell_min")
+        on_grid(sw.dwell_min, "[switching] dwell_min", zero_ok=True)     # 0 (the default): no dwell time
     if sw.kind == "trace":
         from .trace import check_on_grid
         check_on_grid(sw.trace, dt, f"[switching] trace {sw.file}")

@@ -79,29 +79,68 @@ def check_live_graph(graph: str, graphs) -> str | None:
 MAX_COMMAND_BYTES = 1024
 
 
+class CommandRefused(ValueError):
+    """A live switch command that is refused; `cid` is its id where it could be read (the
+    coordinator answers the sender with the reason), else None."""
+
+    def __init__(self, message: str, cid=None):
+        super().__init__(message)
+        self.cid = cid
+
+
+MAX_GRAPH_NAME = 200
+
+
+def check_graph_name(graph: str) -> str | None:
+    """Why `graph` cannot name a graph in a switch command (None if it can): the rule both
+    `cornet switch` (before sending) and the coordinator (on receiving) apply."""
+    if not graph:
+        return "the graph name is empty"
+    if len(graph) > MAX_GRAPH_NAME:
+        return f"the graph name has {len(graph)} characters (at most {MAX_GRAPH_NAME})"
+    if any(c.isspace() for c in graph) or not graph.isprintable():
+        return f"the graph name {graph[:40]!r} holds white space or unprintable characters"
+    return None
+
+
+def _command_id(doc: dict):
+    """The id of a JSON switch command, if it is one a decision can carry back (a string of
+    at most 128 characters or an integer of at most 18 digits); else CommandRefused."""
+    cid = doc.get("id")
+    if cid is None or (isinstance(cid, str) and len(cid) <= 128) or \
+            (isinstance(cid, int) and not isinstance(cid, bool) and abs(cid) < 10 ** 18):
+        return cid
+    raise CommandRefused('switch command "id" must be a string of at most 128 characters or an integer')
+
+
 def parse_switch_command(data: bytes) -> tuple[str, object]:
     """(graph, id) of a live switch command: the graph name as UTF-8 text, or a JSON object
-    {"graph": NAME, "id": ANY}. Raises ValueError naming what is wrong (the caller counts
-    and drops it)."""
+    {"graph": NAME, "id": ANY}. Raises CommandRefused naming what is wrong (the caller
+    counts it, and answers it when the id could be read)."""
     import json
     if len(data) > MAX_COMMAND_BYTES:
-        raise ValueError(f"switch command of {len(data)} bytes (at most {MAX_COMMAND_BYTES})")
+        raise CommandRefused(f"switch command of {len(data)} bytes (at most {MAX_COMMAND_BYTES})")
     try:
         text = data.decode("utf-8").strip()
     except UnicodeDecodeError:
-        raise ValueError("switch command is not UTF-8 text") from None
+        raise CommandRefused("switch command is not UTF-8 text") from None
+    cid = None
     if text.startswith("{"):
         try:
             doc = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"switch command is not valid JSON: {exc}") from None
-        if not isinstance(doc, dict) or not isinstance(doc.get("graph"), str):
-            raise ValueError('switch command JSON needs "graph": NAME')
-        graph, cid = doc["graph"].strip(), doc.get("id")
+        except (json.JSONDecodeError, RecursionError) as exc:
+            raise CommandRefused(f"switch command is not valid JSON: {exc}") from None
+        if not isinstance(doc, dict):
+            raise CommandRefused('switch command JSON needs "graph": NAME')
+        cid = _command_id(doc)
+        if not isinstance(doc.get("graph"), str):
+            raise CommandRefused(f'switch command JSON needs "graph": NAME, got {str(doc.get("graph"))[:40]!r}', cid)
+        graph = doc["graph"].strip()
     else:
-        graph, cid = text, None
-    if not graph or any(c.isspace() for c in graph) or not graph.isprintable():
-        raise ValueError(f"switch command names no graph: {text[:40]!r}")
+        graph = text
+    why = check_graph_name(graph)
+    if why is not None:
+        raise CommandRefused(f"switch command names no graph: {why}", cid)
     return graph, cid
 
 

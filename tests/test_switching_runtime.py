@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import zenoh
 
 from coordinator.simulate import simulate
@@ -87,21 +88,26 @@ def _live_run(tmp_path, mode: str, duration: float, dwell_min: float):
         try:
             keys = FleetKeys(fleet)
             # back to back: g3 reaches the coordinator long before g2's dwell has passed
-            decisions = send_switches(s, keys, ["g2", "g3", "gX"], 60.0)
+            # then an unknown graph, an empty name and one with a NUL: refused, and answered
+            decisions = send_switches(s, keys, ["g2", "g3", "gX", "", "g\x001"], 60.0)
         finally:
             doc = _finish(proc)
     return path, out, doc, decisions
 
 
 def _check_live(decisions, doc, out, dwell_steps: int):
-    g2, g3, gx = decisions
-    assert g2 and g3 and gx, decisions                   # every command answered
+    g2, g3, gx, empty, nul = decisions
+    assert all(decisions), decisions                     # every command answered
+    for d in (empty, nul):                               # refused with the reason, not dropped
+        assert not d["accepted"] and "names no graph" in d["message"], d
     assert g2["accepted"] and g2["step"] >= dwell_steps  # never sooner than dwell_min after the start
     # g3 came right after g2: deferred to exactly g2's dwell time
     assert g3["accepted"] and g3["deferred"] and g3["step"] == g2["step"] + dwell_steps
     assert not gx["accepted"] and "unknown graph 'gX'" in gx["message"]
     assert doc["late_switches"] == 0                     # announced ahead: the barrier held
-    assert doc["switching"]["refused"] == 1
+    assert doc["switching"]["refused"] == 3
+    # strict JSON (no NaN / Infinity), as every document cornet writes
+    json.loads((out / "summary.json").read_text(), parse_constant=lambda c: pytest.fail(f"{c} in summary.json"))
     rows = (out / "switching.csv").read_text().splitlines()
     assert rows == ["time,graph", "0.0,g1", f"{g2['step'] / 100:.1f},g2", f"{g3['step'] / 100:.1f},g3"], rows
 

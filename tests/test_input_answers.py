@@ -1,0 +1,82 @@
+"""Inputs that used to hang, be refused for no reason, or be dropped without an answer
+(issue 26): each is refused at once with one message (exit 2), or answered."""
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from scenario_util import ROOT, example_doc, write
+from shared import json_out
+from shared.scenario import load_scenario
+from shared.switching import CommandRefused, check_graph_name, parse_switch_command
+
+
+def cornet(*args, timeout=30):
+    return subprocess.run([sys.executable, "-m", "coordinator.cli", *map(str, args)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_a_fifo_as_the_scenario_is_refused_not_waited_on(tmp_path):
+    fifo = tmp_path / "scenario.toml"
+    os.mkfifo(fifo)
+    for cmd in ("simulate", "design", "certify"):
+        r = cornet(cmd, fifo, timeout=20)          # it blocked for ever before
+        assert r.returncode == 2 and "is a FIFO, expected a regular file" in r.stderr, (cmd, r.stderr)
+        assert "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-5", "0"])
+def test_switch_timeout_must_be_positive_and_finite(value):
+    r = cornet("switch", "g2", "--fleet", "nobody", "--timeout", value)
+    assert r.returncode == 2 and "--timeout" in r.stderr and "finite number" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("name, why", [("", "empty"), ("g" * 10_000, "characters"), ("g\x01", "unprintable"),
+                                       ("g 2", "white space")])
+def test_switch_refuses_a_name_no_graph_can_have_before_sending(name, why):
+    assert why in check_graph_name(name)
+    r = cornet("switch", name, "--fleet", "nobody", "--timeout", "0.5")
+    assert r.returncode == 2 and why in r.stderr and "no coordinator answered" not in r.stderr, r.stderr
+
+
+def test_switch_commands_are_refused_with_their_id_so_the_sender_is_answered():
+    for data, cid in ((b'{"graph": "", "id": "a1"}', "a1"), (b'{"graph": 5, "id": 7}', 7),
+                      ('{"graph": "g\\u0000", "id": "x"}'.encode(), "x")):
+        with pytest.raises(CommandRefused) as ei:
+            parse_switch_command(data)
+        assert ei.value.cid == cid, data
+    for data in (b"\xff\xfe", b"{not json", b"x" * 5000, b'{"graph": "g1", "id": 1e400}'):
+        with pytest.raises(CommandRefused) as ei:      # nothing to answer to: counted and logged
+            parse_switch_command(data)
+        assert ei.value.cid is None
+    assert parse_switch_command(b'{"graph": "g2", "id": "abc"}') == ("g2", "abc")
+    assert parse_switch_command(b"g3") == ("g3", None)
+
+
+@pytest.mark.parametrize("extra", [{}, {"dwell_min": 0}, {"dwell_min": 0.5}])
+def test_live_switching_without_dwell_min_or_with_zero_is_accepted(tmp_path, extra):
+    d = example_doc(1)
+    d["switching"] = {"kind": "live", "initial": "g1", **extra}
+    sc = load_scenario(write(tmp_path, d))
+    assert sc.switching.kind == "live" and sc.switching.dwell_min == extra.get("dwell_min", 0.0)
+
+
+def test_every_json_document_is_strict():
+    doc = {"a": math.inf, "b": [-math.inf, math.nan, 1.5], "c": np.float64(np.nan), "d": np.arange(3),
+           "e": complex(1, math.inf), 4: np.int64(2), "f": (True, None)}
+    text = json_out.dumps(doc)
+    back = json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} written"))
+    assert back == {"a": None, "b": [None, None, 1.5], "c": None, "d": [0, 1, 2], "e": [1.0, None], "4": 2,
+                    "f": [True, None]}
+    with pytest.raises(TypeError):
+        json_out.dumps({"x": object()})
+
+
+def test_simulate_json_is_strict(tmp_path):
+    r = cornet("simulate", "scenarios/paper-example-1.toml", "--duration", "1", "--json", timeout=120)
+    assert r.returncode == 0, r.stderr
+    json.loads(r.stdout, parse_constant=lambda c: pytest.fail(f"{c} in --json"))
