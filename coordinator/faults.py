@@ -16,8 +16,11 @@ HOLD_TIMEOUTS = 3      # lockstep: a fault hold is released after this many --ti
 
 
 def load_fault_file(path: str, agent_ids, dt: float) -> FaultPlan:
+    from shared.limits import MAX_FAULT_PLAN_BYTES, MAX_FAULTS
     from shared.reader import read_toml
-    doc = read_toml(path, "fault plan")       # size, UTF-8, TOML syntax with the line
+    doc = read_toml(path, "fault plan", max_bytes=MAX_FAULT_PLAN_BYTES)    # size, UTF-8, TOML with the line
+    if isinstance(doc.get("fault"), list) and len(doc["fault"]) > MAX_FAULTS:
+        raise ScenarioError(f"fault plan {path}: {len(doc['fault']):,} faults; the limit is {MAX_FAULTS:,}")
     extra = set(doc) - {"fault"}
     if extra:
         raise ScenarioError(f"fault plan {path}: unknown top-level key(s) {sorted(extra)}; expected [[fault]] tables")

@@ -16,6 +16,7 @@ import os
 from .errors import ScenarioError
 
 MAX_AGENTS = 256
+MAX_NAME_CHARS = 1000       # a scenario's name (printable characters only)
 MAX_DIM = 64                 # n, m, q, p1, p2, r and the leader's n0, each
 MAX_GRAPHS = 1024
 MAX_SEQUENCE = 100_000       # entries of [switching] sequence
@@ -23,6 +24,14 @@ MAX_PERIOD_STEPS = 10_000_000  # steps in one switching period (the schedule kee
 MAX_STEPS = 10 ** 15         # steps of one run (exact as a float; check_memory bounds what is kept)
 MAX_NETWORK_DIM = 3000       # states of the whole closed loop the certificate's dense matrices hold
 MAX_FAULTS = 10_000
+# outside files are counted and bounded before they are parsed (parsing is what costs: a
+# 59 MB trace took 1.7 GB and 52 s, a 53 MB fault plan 701 MB and 23 s, a 4,000 x 4,000
+# matrix 25 s before these bounds)
+MAX_TRACE_BYTES = 8 * 2 ** 20          # ~400,000 rows of "123.45,g1"
+MAX_TRACE_ROWS = 200_000               # a switch every 10 ms for 2,000 s
+MAX_FAULT_PLAN_BYTES = 2 * 2 ** 20     # MAX_FAULTS faults of ~200 bytes
+# numbers in a scenario's arrays: 8 full MAX_DIM x MAX_DIM matrices per agent, MAX_AGENTS agents
+MAX_SCENARIO_NUMBERS = 8 * MAX_DIM ** 2 * MAX_AGENTS
 DEFAULT_MEMORY_MB = 2048
 
 

@@ -80,9 +80,18 @@ def loads_toml(text: str, where: str) -> dict[str, Any]:
         raise ScenarioError(f"{where}: not valid TOML for cornet: arrays or tables nested too deeply") from None
 
 
-def read_toml(path: str | Path, what: str, max_bytes: int = MAX_TOML_BYTES) -> dict[str, Any]:
-    """Read, decode and parse a TOML file that a user gave: one ScenarioError otherwise."""
+def read_toml(path: str | Path, what: str, max_bytes: int = MAX_TOML_BYTES,
+              max_numbers: int | None = None) -> dict[str, Any]:
+    """Read, decode and parse a TOML file that a user gave: one ScenarioError otherwise.
+    `max_numbers` bounds the array elements before parsing (each one but the last of an
+    array is followed by a comma, so the commas bound them; counting them costs ~10 ms
+    where parsing 16 million numbers costs ~25 s)."""
     data = read_bytes(path, what, max_bytes)
+    if max_numbers is not None:
+        commas = data.count(b",")
+        if commas > max_numbers:
+            raise ScenarioError(f"{what} {path} holds ~{commas:,} array elements; the limits allow at most "
+                                f"{max_numbers:,} (docs/scenario.md, Limits)")
     return loads_toml(decode_utf8(data, f"{what} {path}"), f"{what} {path}")
 
 

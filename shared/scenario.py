@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ScenarioError
-from .limits import (MAX_AGENTS, MAX_DIM, MAX_GRAPHS, MAX_PERIOD_STEPS, MAX_SEQUENCE, check_dim,
+from .limits import (MAX_AGENTS, MAX_DIM, MAX_GRAPHS, MAX_NAME_CHARS, MAX_PERIOD_STEPS, MAX_SCENARIO_NUMBERS, MAX_SEQUENCE, check_dim,
                      run_steps)
 from .plant_options import PlantOptions, parse_plant, resolve_adapter
 from .reader import describe, finite_number, is_finite_number, read_toml, typed
@@ -167,7 +167,8 @@ class Scenario:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and check a scenario file. Raises ScenarioError naming what is wrong."""
     p = Path(path)
-    doc = read_toml(p, "scenario file")      # size, UTF-8 and TOML syntax (with the line), shared/reader.py
+    doc = read_toml(p, "scenario file",      # size, UTF-8 and TOML syntax (with the line), shared/reader.py
+                    max_numbers=MAX_SCENARIO_NUMBERS)
     try:
         return parse_scenario(doc, source=str(p))
     except ScenarioError as exc:             # every message names the file it is about
@@ -181,8 +182,12 @@ def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
     if unknown:
         raise ScenarioError(f"{source}: unknown top-level key(s) {unknown}; known keys are {sorted(known)}")
     name = _get(doc, "name", str, "the scenario")
-    if len(name) > 1000:
-        raise ScenarioError(f"{source}: name is {len(name)} characters long; at most 1000")
+    if len(name) > MAX_NAME_CHARS:
+        raise ScenarioError(f"{source}: name is {len(name)} characters long; at most {MAX_NAME_CHARS}")
+    if not name.isprintable():      # it is printed in summaries and logs: no control characters
+        bad = next(c for c in name if not c.isprintable())
+        raise ScenarioError(f"{source}: name {name[:40]!r} holds the unprintable character {bad!r} "
+                            f"at position {name.index(bad)}")
     design = doc.get("design", "auto")
     if not isinstance(design, str) or design not in DESIGNS:
         raise ScenarioError(f"design = {describe(design)} is not one of {list(DESIGNS)}")

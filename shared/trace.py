@@ -88,7 +88,13 @@ def _time(k: int, dt: float) -> str:
 def read_trace(path: str | Path, graphs) -> tuple[tuple[float, str], ...]:
     """A recorded switching signal from a CSV file (outside data: shared/reader.py checks
     its size and encoding; `parse_trace` its rows)."""
-    from .reader import MAX_TOML_BYTES, decode_utf8, read_bytes
+    from .limits import MAX_TRACE_BYTES, MAX_TRACE_ROWS
+    from .reader import decode_utf8, read_bytes
     p = Path(path)
-    text = decode_utf8(read_bytes(p, "switching trace", max_bytes=MAX_TOML_BYTES), f"switching trace {p}")
+    data = read_bytes(p, "switching trace", max_bytes=MAX_TRACE_BYTES)
+    rows = data.count(b"\n")
+    if rows > MAX_TRACE_ROWS + 1:            # counted before parsing: the header and one row a line
+        raise ScenarioError(f"switching trace {p} has {rows:,} lines; the limit is {MAX_TRACE_ROWS:,} switches "
+                            "(docs/scenario.md, Limits)")
+    text = decode_utf8(data, f"switching trace {p}")
     return parse_trace(text, graphs, str(p))

@@ -80,3 +80,44 @@ def test_simulate_json_is_strict(tmp_path):
     r = cornet("simulate", "scenarios/paper-example-1.toml", "--duration", "1", "--json", timeout=120)
     assert r.returncode == 0, r.stderr
     json.loads(r.stdout, parse_constant=lambda c: pytest.fail(f"{c} in --json"))
+
+
+def _timed_refusal(*args):
+    import time
+    t = time.monotonic()
+    r = cornet(*args, timeout=120)
+    took = time.monotonic() - t
+    assert r.returncode == 2 and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    print(f"refused in {took:.2f} s: {r.stderr.strip()[:160]}")
+    return r.stderr
+
+
+def test_inputs_larger_than_the_limits_are_counted_and_refused_before_parsing(tmp_path):
+    # a 4,000 x 4,000 matrix: 16 million numbers (took 25 s to parse before it was refused)
+    big = tmp_path / "big.toml"
+    text = (ROOT / "scenarios" / "paper-example-1.toml").read_text()
+    row = "[" + "0," * 3999 + "0],\n"
+    big.write_text(text + "\n# padding\n[extra]\nM = [\n" + row * 4000 + "]\n")
+    assert "array elements; the limits allow at most" in _timed_refusal("simulate", big)
+    # a switching trace of 300,000 rows (under its byte bound; rows are what a schedule keeps)
+    trace = tmp_path / "trace.csv"
+    trace.write_text("time,graph\n" + "".join(f"{k / 100:.2f},g{1 + k % 3}\n" for k in range(300_000)))
+    d = example_doc(1)
+    d["switching"] = {"kind": "trace", "file": str(trace)}
+    assert "lines; the limit is 200,000 switches" in _timed_refusal("design", write(tmp_path, d))
+    trace.write_text("time,graph\n" + "0.0,g1\n" * 1_300_000)        # 9 MB: over the byte bound
+    assert "switching trace" in _timed_refusal("design", write(tmp_path, d))
+    # a fault plan of 3 MB
+    plan = tmp_path / "plan.toml"
+    plan.write_text('[[fault]]\nkind = "drop_link"\nfrom = 0\nto = 1\nstart = 1.0\nend = 2.0\n' * 50_000)
+    assert "fault plan" in _timed_refusal("run", "scenarios/paper-example-1.toml", "--faults", plan)
+
+
+@pytest.mark.parametrize("name, what", [("a\nb", "'\\n'"), ("a\x00b", "'\\x00'"), ("n" * 1001, "1001 characters")])
+def test_a_scenario_name_with_control_characters_or_too_long_is_refused(tmp_path, name, what):
+    from shared.errors import ScenarioError
+    d = example_doc(1)
+    d["name"] = name
+    with pytest.raises(ScenarioError) as ei:
+        load_scenario(write(tmp_path, d))
+    assert what in str(ei.value)
