@@ -98,9 +98,5 @@ class MujocoPlant:
         self.x[nq:] = self.data.qvel
         return self.x, self.w
 
-    def body_positions(self) -> np.ndarray:
-        """World positions of the model's bodies (rows; body 0 is the world)."""
-        return self.data.xpos
-
     def close(self) -> None:
         return None

@@ -75,11 +75,6 @@ class Fault:
         return f"{self.kind} {who}, {span}{extra}"
 
 
-def node_name(node_id: int | None) -> str:
-    """The plan's name of a node id: 0 -> "leader", i -> "agent/i", None -> "coordinator"."""
-    return COORDINATOR if node_id is None else LEADER if node_id == 0 else f"agent/{node_id}"
-
-
 def node_label(name: str | None) -> str:
     """For messages: "agent/2" -> "agent 2"."""
     return str(name).replace("/", " ")

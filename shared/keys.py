@@ -23,10 +23,6 @@ def check_fleet(name: str) -> str:
     return name
 
 
-def role_of(node: int) -> str:
-    return "leader" if node == LEADER_ID else "agent"
-
-
 class FleetKeys:
     """All key expressions of one fleet."""
 

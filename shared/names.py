@@ -62,11 +62,6 @@ def safe_name(text: str, max_len: int = MAX_NAME, fallback: str = "unnamed") -> 
     return f"{stem}-{_digest(text)}"
 
 
-def is_safe(text: str, max_len: int = MAX_NAME) -> bool:
-    """Whether `text` is already what `safe_name` would return unchanged."""
-    return isinstance(text, str) and safe_name(text, max_len) == text
-
-
 def run_id(name: str, tag: str | None = None) -> str:
     """A run id (run directory under runs/, Rerun recording id): the sanitised `name`, then
     `tag` or 8 random hex digits. Every run id is made here."""

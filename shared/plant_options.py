@@ -61,11 +61,6 @@ class PlantOptions:
     def disturbance_vector(self) -> np.ndarray | None:
         return None if self.input_disturbance is None else np.array(self.input_disturbance, dtype=float)
 
-    @property
-    def is_nominal(self) -> bool:
-        return self == PlantOptions(adapter=self.adapter, integrator=self.integrator, on_plant_loss=self.on_plant_loss)
-
-
 def stream(seed: int, agent_id: int, which: int) -> np.random.Generator:
     """The random stream `which` (NOISE_STREAM, MISMATCH_STREAM) of one agent's plant."""
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(seed) & (2**63 - 1), agent_id, which])))

@@ -44,7 +44,7 @@ import re
 from dataclasses import dataclass, field
 
 from .errors import ScenarioError
-from .keys import COORDINATOR_ID, LEADER_ID, FleetKeys, check_fleet
+from .keys import LEADER_ID, FleetKeys, check_fleet
 
 # ACL message names of Zenoh 1.x (DEFAULT_CONFIG.json5, access_control.rules[].messages)
 _ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
@@ -106,17 +106,6 @@ def hears_from_scenario(sc) -> dict[int, tuple[int, ...]]:
 def layout_of(sc, fleet: str, observers=(), hosts=(), routers=()) -> FleetLayout:
     return FleetLayout(fleet, tuple(sc.agent_ids), hears_from_scenario(sc), tuple(observers), tuple(hosts),
                        tuple(routers))
-
-
-def node_id_of(node: str) -> int | None:
-    """'leader' -> 0, 'agent/<i>' -> i, 'coordinator' -> COORDINATOR_ID; None otherwise."""
-    if node == "leader":
-        return LEADER_ID
-    if node == "coordinator":
-        return COORDINATOR_ID
-    if node.startswith("agent/"):
-        return int(node.split("/", 1)[1])
-    return None
 
 
 def capabilities(layout: FleetLayout, node: str) -> Capabilities:

@@ -236,9 +236,6 @@ class SwitchSchedule:
     def graph_at(self, k: int) -> str:
         return self.segment_at(k).graph
 
-    def in_neighbours(self, agent_id: int, k: int) -> tuple[tuple[int, float], ...]:
-        return self._nb[(self.graph_at(k), agent_id)]
-
     def neighbours_in_graph(self, graph: str, agent_id: int) -> tuple[tuple[int, float], ...]:
         return self._nb[(graph, agent_id)]
 

@@ -121,3 +121,11 @@ def test_a_scenario_name_with_control_characters_or_too_long_is_refused(tmp_path
     with pytest.raises(ScenarioError) as ei:
         load_scenario(write(tmp_path, d))
     assert what in str(ei.value)
+
+
+def test_scenarios_written_back_as_toml_read_back_equal():
+    import tomllib
+    from shared.toml_out import dumps
+    for path in sorted((ROOT / "scenarios").glob("*.toml")):
+        doc = tomllib.loads(path.read_text())
+        assert tomllib.loads(dumps(doc)) == doc, path.name
