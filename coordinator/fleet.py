@@ -480,7 +480,8 @@ def _run(args) -> int:
         first = res.pop("first_step_wall", None)
         res["launch_to_first_step_s"] = None if first is None else first - t_launch_wall
         if injector is not None:
-            res["injector"] = {"events": injector.log, "bad_samples_sent": injector.sent}
+            res["injector"] = {"events": injector.log, "bad_samples_sent": injector.sent,
+                               "invalid_received": injector.invalid}
         res["failed"] = failed
         if sc.switching.kind != "periodic" and args.save and Path(args.save).exists():
             from shared.besteffort import best_effort

@@ -105,6 +105,7 @@ class FaultInjector:
         self.paused: set[int] = set()
         self.log: list[dict] = []
         self.sent = 0
+        self.invalid = 0                          # progress / clock samples that did not decode: dropped
         self.genuine: dict[int, list[bytes]] = {}
         self._stop = threading.Event()
         self._down: set[str] = set()              # nodes (plan names) a kill / pause fault has taken down
@@ -144,6 +145,7 @@ class FaultInjector:
         try:
             msg = wire.decode_progress(smp.payload.to_bytes())
         except wire.Invalid:
+            self.invalid += 1
             return
         n = msg.sender
         if n in self.progress and node_of_key(str(smp.key_expr)) == n:
@@ -153,6 +155,7 @@ class FaultInjector:
         try:      # it only reads the epoch: a secure fleet's signed clock is read, not verified
             msg = wire.decode_clock(wire.unsigned_inner(smp.payload.to_bytes()))
         except wire.Invalid:
+            self.invalid += 1
             return
         if msg.cmd == "start" and isinstance(msg.arg, dict):
             if self.dt is None and isinstance(msg.arg.get("dt"), float):

@@ -83,6 +83,7 @@ class FleetStatus:
         self.lost: set[int] = set()
         self.progress: dict[int, int] = {}
         self.faults = 0
+        self.invalid = 0          # progress / telemetry samples that did not decode: dropped, shown
         self._rows: dict[int, tuple[int, np.ndarray]] = {}      # agent -> (step, row) newest
         self._x0: dict[int, np.ndarray] = {}                     # step -> x0 (recent steps)
         self._lock = threading.Lock()
@@ -118,6 +119,7 @@ class FleetStatus:
         try:
             msg = wire.decode_progress(smp.payload.to_bytes())
         except wire.Invalid:
+            self.invalid += 1
             return
         self.progress[msg.sender] = max(self.progress.get(msg.sender, -1), msg.step)
 
@@ -139,7 +141,7 @@ class FleetStatus:
                                                     sum(self._dims[nid]))
                 self._rows[nid] = (int(steps[-1]), rows[-1])
         except wire.Invalid:
-            return
+            self.invalid += 1
 
     def _on_fault(self, smp) -> None:
         self.faults += 1
@@ -187,7 +189,7 @@ class FleetStatus:
         parts = [f"step {k}/{self.K}", f"{rate:.0f} steps/s",
                  "max|e_i| " + ("-" if e_recent is None else f"{e_recent:.1e}"),
                  f"lost {len(lost - alive)}" + (f" (back {len(lost & alive)})" if lost & alive else ""),
-                 f"faults {self.faults}"]
+                 f"faults {self.faults}"] + ([f"bad samples {self.invalid}"] if self.invalid else [])
         return " · ".join(parts)
 
     def refresh(self) -> None:

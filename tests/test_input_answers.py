@@ -129,3 +129,35 @@ def test_scenarios_written_back_as_toml_read_back_equal():
     for path in sorted((ROOT / "scenarios").glob("*.toml")):
         doc = tomllib.loads(path.read_text())
         assert tomllib.loads(dumps(doc)) == doc, path.name
+
+
+def test_undecodable_progress_telemetry_and_clock_are_counted_by_the_status_line_and_the_injector():
+    import time
+    import uuid
+    import zenoh
+    from zenoh_util import listening_peer
+    from coordinator.injector import FaultInjector
+    from coordinator.status import FleetStatus
+    from shared.design import design_fleet
+    from shared.faults import parse_faults
+    from shared.keys import FleetKeys
+    fd = design_fleet(load_scenario(ROOT / "scenarios" / "paper-example-1.toml"))
+    keys = FleetKeys(f"bad{uuid.uuid4().hex[:8]}")
+    conf, _ = listening_peer()
+    with zenoh.open(conf) as s:
+        status = FleetStatus(s, keys, fd, 100)
+        inj = FaultInjector(s, keys, parse_faults([], fd.scenario.agent_ids, fd.scenario.dt), 100,
+                            fd.scenario.agent_ids, 1, {}, lambda name: None, "lockstep")
+        inj.start()          # an empty plan: its thread has nothing to enact
+        try:
+            for key in (keys.progress(1), keys.telemetry(1), keys.telemetry(0), keys.clock):
+                s.put(key, b"\xc1 not msgpack")
+            deadline = time.monotonic() + 10
+            while (status.invalid < 3 or inj.invalid < 2) and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert status.invalid == 3 and inj.invalid == 2, (status.invalid, inj.invalid)
+            status.progress = {n: 5 for n in status.expected}
+            status.alive = set(status.expected)
+            assert "bad samples 3" in status.text()
+        finally:
+            inj.stop()
