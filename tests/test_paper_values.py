@@ -70,9 +70,17 @@ def test_example3_case2_reproduces_printed_Pi_and_Gamma(fleets):
     close(c[3].Pi[:, :1], [[1], [0]])
 
 
-def _poles(M):
-    ev = np.linalg.eigvals(M)
-    return ev[np.lexsort((ev.imag, ev.real))]
+def _canonical(values):
+    """Complex values in a canonical order: by real part rounded to 1e-6, then imaginary part
+    (a plain sort on the real part puts -2 - 0.71j before -2 + 0j when rounding leaves the
+    complex pair at -2.0000000000000027: the order must not depend on the last bits)."""
+    v = np.asarray(values, dtype=complex)
+    return v[np.lexsort((np.round(v.imag, 6), np.round(v.real, 6)))]
+
+
+def assert_poles(M, poles, atol):
+    """eig(M) equals ``poles`` as a multiset: both sides in the same canonical order."""
+    np.testing.assert_allclose(_canonical(np.linalg.eigvals(M)), _canonical(poles), atol=atol)
 
 
 # (example, agent) -> the printed gain the scenario ships, and the closed-loop poles it
@@ -95,7 +103,7 @@ def test_printed_state_feedback_gains_place_these_poles(fleets, n):
         if a.id in PRINTED_F[n]:
             F, poles = PRINTED_F[n][a.id]
             close(a.F, F)                                    # the scenario ships the print (input)
-            np.testing.assert_allclose(_poles(a.A + a.B @ co.F), poles, atol=1e-9)
+            assert_poles(a.A + a.B @ co.F, poles, atol=1e-9)
         assert np.linalg.eigvals(a.A + a.B @ co.F).real.max() < 0
 
 
@@ -105,7 +113,7 @@ def test_printed_individual_observer_gains_of_example_2_place_these_poles(fleets
         Ka, poles = PRINTED_KA[a.id]
         close(a.Ka, Ka)
         red = c[a.id].reduction
-        np.testing.assert_allclose(_poles(red.Abar + c[a.id].gains["Ka"] @ red.Cbar), poles, atol=1e-9)
+        assert_poles(red.Abar + c[a.id].gains["Ka"] @ red.Cbar, poles, atol=1e-9)
 
 
 def test_printed_exosystem_observer_gains_of_example_3_place_these_poles(fleets):
