@@ -17,6 +17,7 @@ import warnings
 import numpy as np
 import pytest
 
+from detection import assert_lost_at_once, assert_lost_by_lease, assert_lost_within_lease
 from exact import assert_run_equals_simulation
 from scenario_util import ROOT, example_path
 from shared.design import design_fleet
@@ -26,7 +27,6 @@ from shared.toml_out import dumps
 from coordinator.simulate import simulate
 
 SCEN = str(example_path(1))
-LEASE = 0.5
 
 
 def _run(tmp_path, faults, mode, duration, timeout):
@@ -106,9 +106,10 @@ def test_lockstep_leader_or_coordinator_fault_equals_the_simulation_complete_and
     f = doc["faults"][0]
     assert f["detected_at"] is not None and f["recovered_at"] is not None, f
     if case == "leader_kill":       # the socket closes: liveliness within milliseconds
-        assert f["detected_at"] < LEASE and doc["leader"]["computed_steps"] > 0
+        assert_lost_at_once(f)
+        assert doc["leader"]["computed_steps"] > 0
     elif case == "leader_pause":    # the lease
-        assert f["detected_at"] < LEASE + 0.3
+        assert_lost_by_lease(f)
     else:
         assert doc["resumed"] and doc["leader"]["computed_steps"] == 0
 
@@ -124,10 +125,11 @@ def test_realtime_leader_kill_pause_and_coordinator_kill_complete_and_reconverge
     assert r.returncode == 0, r.stderr[-3000:]
     assert doc["failed"] == {} and doc["died"] == [] and doc["lost_by_fault"] == []
     kill, pause, co = doc["faults"]
-    assert kill["detected_at"] < LEASE and pause["detected_at"] < LEASE + 0.3, (kill, pause)
+    assert_lost_at_once(kill)
+    assert_lost_by_lease(pause)
     # the coordinator's sockets close at once; its loss is timed by the injector's own
     # session and thread (a process of its own, slower to be scheduled on a loaded machine)
-    assert co["detected_at"] is not None and co["detected_at"] < LEASE + 0.3, co
+    assert_lost_within_lease(co)
     for f in (kill, pause, co):
         assert f["recovered_at"] is not None, f
     assert doc["resumed"] and doc["leader"]["computed_steps"] > 0

@@ -1,7 +1,6 @@
 """The protocol rules of a coordinator taking over a running fleet (coordinator/resume.py),
 of realtime agents past the announced horizon (agent/horizon.py) and of the journal, as
 pure functions: no processes."""
-import msgpack
 import pytest
 from hypothesis import given, settings, strategies as st
 

@@ -14,6 +14,7 @@ import sys
 import numpy as np
 import pytest
 
+from detection import assert_lost_at_once, assert_lost_by_lease
 from exact import assert_run_equals_simulation
 from scenario_util import ROOT, example_path
 from shared.design import design_fleet
@@ -23,7 +24,6 @@ from shared.toml_out import dumps
 from coordinator.simulate import simulate
 
 SCEN = str(example_path(1))
-LEASE = 0.5
 
 
 def _run(tmp_path, faults, *extra, timeout=150):
@@ -52,15 +52,9 @@ def _fault_free_tail(duration, last_steps=None):
 
 
 def _assert_detection_times(kill, pause):
-    """A SIGKILLed agent's sockets close at once: its token goes in milliseconds (measured
-    0.007-0.01 s), far below the lease; a detection at or above the lease would mean the
-    closed socket went unnoticed. A paused agent keeps its sockets open and is lost when the
-    500 ms lease expires (measured 0.45-0.50 s): not before half a lease, and at most 1 s
-    after it (Zenoh checks the lease every keep-alive, lease/4 = 125 ms; the rest is slack
-    for a coordinator starved of CPU on two shared cores). Without the --lease option the
-    default lease (10 s) would fail this bound."""
-    assert kill["detected_at"] is not None and kill["detected_at"] < LEASE, kill
-    assert pause["detected_at"] is not None and LEASE / 2 <= pause["detected_at"] <= LEASE + 1.0, pause
+    """A killed agent is lost at once, a paused one by its lease (tests/detection.py)."""
+    assert_lost_at_once(kill)
+    assert_lost_by_lease(pause)
 
 
 def _reasons(doc):
