@@ -155,9 +155,9 @@ class FleetRecorder:
         Decimation: only samples of steps k with k % record_every == 0 are recorded
         (keyword only). Topology and events are always recorded, at their own steps.
     rotate_bytes, rotate_seconds
-        Rotation of the .rrd file (keyword only): a new file once the current one has reached
-        `rotate_bytes`, or once the run's time (k * dt) has passed the next multiple of
-        `rotate_seconds`, checked at every batch sent. Files are named ``<stem>-0000.rrd``,
+        Rotation of the .rrd file (keyword only): a new file before the next batch would take
+        the current one past `rotate_bytes` (coordinator/rrd_rotation.py), or once the run's
+        time (k * dt) has passed the next multiple of `rotate_seconds`, checked at every batch sent. Files are named ``<stem>-0000.rrd``,
         ``<stem>-0001.rrd``, ... (`files`), each a complete recording of its own (footer,
         blueprint, entity names, the topology in force) with the same recording id, so that
         ``rerun run-*.rrd`` shows the whole run as one. Live sinks are not rotated.
@@ -641,7 +641,7 @@ def add_decimation_arguments(g) -> None:
     g.add_argument("--record-every", metavar="N", type=int, default=1,
                    help="record the samples of every N-th step only (topology and events: always); default 1")
     g.add_argument("--rotate-mb", metavar="MB", type=float, default=None,
-                   help="start a new .rrd file (FILE-0000.rrd, FILE-0001.rrd, ...) once the current one has MB MiB")
+                   help="at most MB MiB per .rrd file: a new one (FILE-0000.rrd, FILE-0001.rrd, ...) before the next batch would pass it")
     g.add_argument("--rotate-seconds", metavar="S", type=float, default=None,
                    help="start a new .rrd file every S seconds of the run's time")
 

@@ -23,9 +23,15 @@ class Fanout:
 
 
 class Rotation:
-    """When the recorder's .rrd file is due to be replaced by the next one: by size (the
-    file's size on disk, checked after each batch) or by the run's time (the first sample
-    of a step k with k * dt at or past the next multiple of `seconds`)."""
+    """When the recorder's .rrd file is due to be replaced by the next one: by size or by the
+    run's time (the first sample of a step k with k * dt at or past the next multiple of
+    `seconds`).
+
+    By size, as Python's RotatingFileHandler does: the file is replaced *before* the next
+    batch would take it past `max_bytes`. The size on disk is checked after each batch (the
+    sink flushed), and the next batch is assumed to be as large as the largest batch written
+    so far; so a file stays within `max_bytes` unless one batch alone is larger (then each
+    file holds one batch)."""
 
     def __init__(self, rrd: str, max_bytes: int | None, seconds: float | None, dt: float):
         self.rrd = str(rrd)
@@ -33,6 +39,8 @@ class Rotation:
         self.index = 0
         self.k_next = self._boundary(0) if seconds else None
         self.on = bool(max_bytes or seconds)
+        self._size = 0                # the current file's size after the last batch
+        self._batch = 0               # the largest growth of a file by one batch
 
     def _boundary(self, k: int) -> int:
         """First step of the time slot after the one step k is in."""
@@ -49,15 +57,18 @@ class Rotation:
         return self.k_next is not None and k >= self.k_next
 
     def due_by_size(self, current: str) -> bool:
+        """After a batch was written to `current` (flushed): would the next one take it past
+        `max_bytes`?"""
         if not self.max_bytes:
             return False
-        try:
-            return os.path.getsize(current) >= self.max_bytes
-        except OSError:
-            return False
+        size = os.path.getsize(current)
+        self._batch = max(self._batch, size - self._size)
+        self._size = size
+        return size + self._batch > self.max_bytes
 
     def advance(self, k: int) -> None:
         """The next file starts at step k."""
         self.index += 1
+        self._size = 0
         if self.seconds:
             self.k_next = self._boundary(k)

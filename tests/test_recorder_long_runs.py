@@ -70,13 +70,12 @@ def test_rotation_by_size_gives_complete_files_that_together_hold_every_step(tmp
         assert steps and steps[0] <= min(got["leader/y"]), (f, steps[:3])
     for ent in ("leader/y", "agents/1/y", "agents/3/e"):
         assert union[ent] == set(range(2000)), ent
-    # the size is checked after each batch: a file exceeds it by at most about one batch. A
-    # batch is 100 steps of 3 agents at the bytes per step this recording has (~1 KB per step
-    # with the residual series); the bound allows two batches, since the file's size on disk
-    # lags what was sent by the sink's own buffering
+    # --rotate-mb is a maximum (as RotatingFileHandler's maxBytes): a file is replaced before
+    # the next batch would take it past the size (measured: 216-220 KB of the 256 KiB at 100
+    # steps per batch, ~0.84 of it; each file starts with ~90 KB of blueprint and names). Every
+    # file but the last is more than half full: the rotation is not early either
     sizes = [Path(f).stat().st_size for f in files]
-    batch = sum(sizes) / 2000 * 100
-    assert all(s >= 2 ** 18 for s in sizes[:-1]) and max(sizes) < 2 ** 18 + 2 * batch, (sizes, batch)
+    assert max(sizes) <= 2 ** 18 and all(s >= 2 ** 17 for s in sizes[:-1]), sizes
 
 
 def test_rotation_by_time_splits_at_multiples_of_the_period(tmp_path):
