@@ -134,6 +134,14 @@ def _plant_stats(c: Child) -> dict:
     return doc
 
 
+def recording_pattern(args) -> str:
+    """The run's .rrd file, or FILE-*.rrd when it is rotated (FILE-0000.rrd, ...)."""
+    rrd = args.rrd
+    if args.rotate_mb is not None or args.rotate_seconds is not None:
+        rrd = str(Path(rrd).with_name(f"{Path(rrd).stem}-*{Path(rrd).suffix or '.rrd'}"))
+    return rrd
+
+
 def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
     """summary.json and the figures next to the recording and the trajectories."""
     from coordinator.cliutil import write_atomic
@@ -145,9 +153,7 @@ def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
     if saved:
         from coordinator.run_outputs import write_figures
         figs = write_figures(fd, args.save, out / "outputs.png")
-    rrd = args.rrd
-    if args.rotate_mb is not None or args.rotate_seconds is not None:     # rotated: FILE-0000.rrd, ...
-        rrd = str(Path(rrd).with_name(f"{Path(rrd).stem}-*{Path(rrd).suffix or '.rrd'}"))
+    rrd = recording_pattern(args)
     if not quiet:
         print(f"outputs in {out}/: summary.json, {Path(rrd).name} (open with `rerun {rrd}`), "
               f"{Path(saved[0]).name if len(saved) == 1 else Path(args.save).stem + '-*.npz' if saved else Path(args.save).name}"
@@ -474,6 +480,10 @@ def _run(args) -> int:
         stop_all(children)
         if co.p.returncode not in (0, 1) or not result_path.exists():
             print(f"cornet run: the coordinator failed (status {co.p.returncode})\n{co.tail()}", file=sys.stderr)
+            if args.rrd:                  # a killed coordinator wrote no footer: say so, and complete it
+                from coordinator.rrd_repair import complete_recordings
+                for line in complete_recordings(recording_pattern(args)):
+                    print(f"cornet run: {line}", file=sys.stderr)
             return 1
         res = json.loads(result_path.read_text())
         res["wall_total_s"] = time.monotonic() - t_launch
