@@ -89,11 +89,17 @@ class AgentNode(Node):
         self.log = None                           # agent.rerun_log.AgentSideLogger (--rerun)
         self.ckpt_path: str | None = None         # checkpoint file (written atomically)
         self.ckpt_every = CHECKPOINT_EVERY
-        self.tel = wire.TelemetryBatch(wire.TELEM_AGENT, self.id, (b.n, b.q, b.m, b.nz, b.p1, b.p2, b.p2),
+        self.tel = wire.TelemetryBatch(wire.TELEM_AGENT, self.id, wire.agent_row_widths(b.n, b.q, b.m, b.nz, b.p1, b.p2),
                                        self.pub_tel.put)
         # a plant without ground truth: rows of what is measured and computed only
-        self.tel_m = wire.TelemetryBatch(wire.TELEM_MEASURED, self.id, (b.m, b.nz, b.p1, b.p2, b.p2),
+        self.tel_m = wire.TelemetryBatch(wire.TELEM_MEASURED, self.id,
+                                         wire.agent_row_widths(b.n, b.q, b.m, b.nz, b.p1, b.p2, truth=False),
                                          self.pub_tel.put)
+        # the step whose z the lockstep computation reached (the row's `exact` flag): z[k] is
+        # exact when the advance of k - 1 used exactly the values of its step from every
+        # neighbour of the assignment; a prediction, a rejoin or a missing value leaves it behind
+        self._exact_step = 0
+        self._exact = np.zeros(1)
         self.y_s = np.zeros(b.p1)
         self.y_d = np.zeros(b.p2)
         self._slot_steps = np.full(self.delay + 1, -1, dtype=np.int64)  # which step AgentStep's own slot holds
@@ -178,10 +184,16 @@ class AgentNode(Node):
 
     def _telemetry(self, k: int, truth) -> None:
         st = self.step
+        self._exact[0] = 1.0 if self._exact_step == k else 0.0
         if truth is not None:
-            self.tel.add(k, truth[0], truth[1], st.u, st.z, self.y_s, self.y_d, st.yhat)
+            self.tel.add(k, truth[0], truth[1], st.u, st.z, self.y_s, self.y_d, st.yhat, self._exact)
         else:
-            self.tel_m.add(k, st.u, st.z, self.y_s, self.y_d, st.yhat)
+            self.tel_m.add(k, st.u, st.z, self.y_s, self.y_d, st.yhat, self._exact)
+
+    def _advanced(self, k: int, exact: bool) -> None:
+        """The advance of step k is done: z is z[k + 1], by the lockstep computation or not."""
+        if exact:
+            self._exact_step = k + 1
 
     def plant_lost(self, k: int) -> None:
         """Step k without a measurement: the safe action (docs/plants.md). u is held or set
@@ -310,13 +322,16 @@ class AgentNode(Node):
         step, nt = self.step, self.nt
         m = k - self.delay
         count = 0
+        exact = True
         if m >= 0:
             if nt.pending and nt.pending[0][0] <= m:
                 nt.apply_assignments(m)
             if nt.cur and m >= nt.joined:   # own values of steps < joined do not exist
                 count = self.collect_lockstep(m, self._timeout)
+            exact = count == len(nt.cur)
             nt.lo = m + 1
         step.advance(count, nt.weights, nt.r_nb)
+        self._advanced(k, exact)
         self.done = k
         if self.log is not None:
             self._log_step(k, count)
@@ -394,16 +409,21 @@ class AgentNode(Node):
         nt = self.nt
         m = kp - self.delay
         count = 0
+        exact = True
         if m >= 0:
             if nt.pending and nt.pending[0][0] <= m:
                 nt.apply_assignments(m)
             if beyond_horizon(m, self.horizon):    # the coordinator is gone: assignment held
                 self.c.held += 1
             nt.own_slot_step = int(self._slot_steps[m % (self.delay + 1)])
+            late = self.c.late
             if nt.cur and m >= nt.joined:
                 count = nt.take_realtime(m, self._stale)
+            # exact: every neighbour's value of step m itself (none older), own slot of step m
+            exact = count == len(nt.cur) and self.c.late == late and nt.own_slot_step == m
             nt.lo = m + 1 - self._stale
         self.step.advance(count, nt.weights, nt.r_nb)
+        self._advanced(kp, exact)
         if self.log is not None:
             self._log_step(kp, count)
 

@@ -91,7 +91,7 @@ class FleetStatus:
         self._rate: list[tuple[float, int]] = []
         self.t0 = time.monotonic()
         A = fleet.agents
-        self._dims = {i: (A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2, A[i].p2) for i in self.ids}
+        self._dims = {i: wire.agent_row_widths(A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2) for i in self.ids}
         self._nx0 = fleet.leader.A0d.shape[0]
         self._subs = [
             session.liveliness().declare_subscriber(keys.alive_all, self._on_alive, history=True),

@@ -41,8 +41,12 @@ class TelemetryStore:
         self.computed0 = np.zeros(K, bool)       # x0 of these steps from the model, not telemetry
         self.truth = {i: np.zeros(nr, bool) for i in ids}              # the kept row had ground truth
         self.slots = None          # coordinator.trajectories.TrajectorySlots of a rotated run
-        self.dims = {i: (A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2, A[i].p2) for i in ids}
-        self.dims_m = {i: (A[i].m, A[i].nz, A[i].p1, A[i].p2, A[i].p2) for i in ids}
+        self.dims = {i: wire.agent_row_widths(A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2) for i in ids}
+        self.dims_m = {i: wire.agent_row_widths(A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2, truth=False)
+                       for i in ids}
+        # the row's `exact` flag (shared/wire.py agent_row_widths): z of the kept row reached
+        # by the lockstep computation
+        self.exact = {i: np.zeros(nr, bool) for i in ids}
 
     def add(self, nid: int, data: bytes) -> None:
         """A batch of telemetry rows of node `nid`, stored by step; a row of a step already
@@ -69,6 +73,9 @@ class TelemetryStore:
                                             nid, sum(dims))
         if steps[-1] >= self.K:
             raise wire.Invalid("step")
+        flags = rows[:, -1]
+        if not np.all((flags == 0.0) | (flags == 1.0)):
+            raise wire.Invalid("dims", "telemetry exact flag not 0 or 1")
         cuts = np.cumsum(dims)[:-1]
         N = self.every
         have = self.have[nid]
@@ -85,9 +92,10 @@ class TelemetryStore:
                     self.truth[nid][r] = True
                 self.U[nid][r], self.Z[nid][r] = v[2], v[3]
                 np.subtract(v[5], v[6], out=self.R[nid][r])
+                self.exact[nid][r] = v[7][0] == 1.0
             self.have[nid][k] = True
             if self.rec is not None:
-                self.rec.add_agent_sample(nid, k, *v)
+                self.rec.add_agent_sample(nid, k, *v[:7])
         if self.slots is not None:
             self.slots.observe(steps)
 
@@ -127,11 +135,12 @@ class TelemetryStore:
         return self.E
 
     def save(self, path: str) -> None:
-        """e, x, w, u, z per agent and x0 into an .npz file; `every` (the step spacing of the
-        rows) with them."""
+        """e, x, w, u, z per agent (and `exact`, the rows' flag) and x0 into an .npz file;
+        `every` (the step spacing of the rows) with them."""
         arrays = {"x0": self.X0, "every": np.array(self.every)}
         for i in self.ids:
             arrays[f"e_{i}"] = self.E[i]
             arrays[f"x_{i}"], arrays[f"w_{i}"] = self.X[i], self.W[i]
             arrays[f"u_{i}"], arrays[f"z_{i}"] = self.U[i], self.Z[i]
+            arrays[f"exact_{i}"] = self.exact[i]
         np.savez(path, **arrays)

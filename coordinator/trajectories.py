@@ -78,6 +78,7 @@ class TrajectorySlots:
             arrays[f"e_{i}"] = tracking_error_rows(bd.Ds, bd.Dw, bd.D0, st.X[i][rows], st.W[i][rows], st.X0[rows])
             arrays[f"x_{i}"], arrays[f"w_{i}"] = st.X[i][rows], st.W[i][rows]
             arrays[f"u_{i}"], arrays[f"z_{i}"] = st.U[i][rows], st.Z[i][rows]
+            arrays[f"exact_{i}"] = st.exact[i][rows]
         path = self.path(j)
         tmp = f"{path}.tmp{self.ext}"
         np.savez(tmp, **arrays)

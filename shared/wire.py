@@ -21,7 +21,7 @@ import numpy as np
 WIRE_VERSION = 1
 
 OUT = 1            # agent: y_d, yhat | leader: y_d0, b""
-TELEM_AGENT = 2    # a batch of rows [x, w, u, z, y_s, y_d, yhat] (ground truth for the recorder)
+TELEM_AGENT = 2    # a batch of rows [x, w, u, z, y_s, y_d, yhat, exact] (ground truth for the recorder; agent_row_widths)
 TELEM_LEADER = 3   # a batch of rows [x0]
 ASSIGN = 4         # graph name, [[node, weight], ...] valid for steps m >= step
 CLOCK = 5          # command ("grant" | "start" | "stop" | "rejoin" | "horizon"), argument
@@ -31,7 +31,7 @@ REPORT = 8         # final counters dict; step = last completed step
 SIGNED = 9         # inner message (bin), seq, signature (bin): shared/signing.py; step = the inner step
 PLANT_MEAS = 16    # plant process -> agent: y_s, y_d, truth (x then w; b"" when not reported)
 PLANT_CMD = 17     # agent -> plant process: u of the step (step -1, b"": "send your measurement")
-TELEM_MEASURED = 18  # like TELEM_AGENT without ground truth: rows [u, z, y_s, y_d, yhat] (docs/plants.md)
+TELEM_MEASURED = 18  # like TELEM_AGENT without ground truth: rows [u, z, y_s, y_d, yhat, exact] (docs/plants.md)
 
 KINDS = {OUT: 2, TELEM_AGENT: 2, TELEM_LEADER: 2, ASSIGN: 2, CLOCK: 2, PROGRESS: 1, EDGES: 1, REPORT: 1,
          SIGNED: 3, PLANT_MEAS: 3, PLANT_CMD: 1, TELEM_MEASURED: 2}
@@ -48,6 +48,18 @@ _I8 = np.dtype("<i8")
 # every process; measured on a 20-agent lockstep fleet: 434-497 -> 650-700 steps/s with no
 # telemetry at all). Body: [steps as int64 bin, rows as float64 bin], header step = last step.
 TELEMETRY_BATCH = 16
+
+
+def agent_row_widths(n: int, q: int, m: int, nz: int, p1: int, p2: int, truth: bool = True) -> tuple[int, ...]:
+    """The widths of an agent's telemetry row, the one definition agents and coordinator share:
+    [x (n), w (q),] u (m), z (nz), y_s (p1), y_d (p2), yhat (p2), exact (1); x and w only with
+    ground truth (TELEM_AGENT, else TELEM_MEASURED). `exact` is 1.0 when the row's z was reached
+    by the lockstep computation: the advance of the step before with the value of exactly its
+    step from every neighbour of the assignment in force (row 0: the initial state), and 0.0
+    when it was reached otherwise (an absent or older neighbour value, a skipped period's or a
+    lost plant's prediction, a rejoin); any other value is an invalid row."""
+    tail = (m, nz, p1, p2, p2, 1)
+    return ((n, q) if truth else ()) + tail
 _pack = msgpack.Packer(use_bin_type=True).pack
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from rerun.chunk import RrdReader
 
 from coordinator.recorder import FleetRecorder
@@ -132,13 +134,14 @@ def _telemetry_messages(fleet, K):
     from shared import wire
     msgs = []
     lead = wire.TelemetryBatch(wire.TELEM_LEADER, 0, (2,), lambda d: msgs.append((0, d)))
-    batches = {i: wire.TelemetryBatch(wire.TELEM_AGENT, i, (b.n, b.q, b.m, b.nz, b.p1, b.p2, b.p2),
+    batches = {i: wire.TelemetryBatch(wire.TELEM_AGENT, i, wire.agent_row_widths(b.n, b.q, b.m, b.nz, b.p1, b.p2),
                                       lambda d, i=i: msgs.append((i, d))) for i, b in fleet.agents.items()}
+    exact = np.ones(1)
     for kind, args in telemetry(fleet, K):
         if kind == "leader":
             lead.add(*args)
         else:
-            batches[args[0]].add(*args[1:])
+            batches[args[0]].add(*args[1:], exact)
     lead.flush()
     for b in batches.values():
         b.flush()

@@ -2,16 +2,16 @@
 overruns, stale and late edges, and every step it executes with all neighbour values of
 exactly that step is the lockstep computation.
 
-That last property is checked on every run, not only on runs without a single overrun
-(which a loaded machine rarely gives): each step k whose inputs are all in the telemetry
-(the agent's x, w, z at k and its in-neighbours' at k, the leader's x0) is replayed with
-`AgentStep` from the recorded state and the neighbours' residuals of step k, and must give
-the recorded z[k+1] bit for bit, except at most as many steps as the agent counted
-anomalies (stale: an absent edge; late: an older value used; overrun: a skipped period,
-recorded with the model's prediction, docs/faults.md). Measured at load ~11 on
-two cores: 100 Hz, 15 s: 16-27 such steps per agent against 23-40 counted (69-98 % of
-all steps exactly the lockstep computation, the lower under the full suite); 1 kHz, 2 s:
-538-788 against 644-1,787, with 532-893 steps per agent exactly the lockstep computation.
+That last property is checked step by step on every run, not only on runs without a single
+overrun (which a loaded machine rarely gives). Each telemetry row carries the agent's own
+`exact` flag (shared/wire.py agent_row_widths): its z was reached by the advance of the step
+before with the value of exactly that step from every neighbour of the assignment. Each flagged
+step k + 1 whose inputs are all in the telemetry (the agent's x, w, z at k and its
+in-neighbours' at k, the leader's x0) is replayed with `AgentStep` from the recorded state and
+the neighbours' residuals of step k, and must give the recorded z[k+1] bit for bit: every one,
+no allowance. The unflagged steps are the anomalies the agent counted (stale: an absent edge;
+late: an older value used; overrun: a skipped period, recorded with the model's prediction,
+docs/faults.md): an agent flags no more steps than it counted anomalies.
 """
 import json
 import subprocess
@@ -38,19 +38,21 @@ def _run(tmp_path, *extra, timeout=120):
     return json.loads(r.stdout), np.load(npz)
 
 
-def replay_steps(fd, got) -> dict[int, tuple[int, int]]:
-    """Per agent: (steps replayed, steps whose recorded z[k+1] differs from the lockstep
-    advance of the recorded state with the neighbours' values of step k)."""
+def replay_steps(fd, got) -> dict[int, tuple[int, int, list[int]]]:
+    """Per agent: (steps replayed, of them flagged exact, the flagged steps k + 1 whose
+    recorded z[k+1] differs from the lockstep advance of the recorded state at k with the
+    neighbours' values of step k)."""
     ids = fd.scenario.agent_ids
     K = got["x0"].shape[0]
     have = {i: ~np.isnan(got[f"z_{i}"]).any(axis=1) & ~np.isnan(got[f"x_{i}"]).any(axis=1) for i in ids}
     have[0] = ~np.isnan(got["x0"]).any(axis=1)
+    flagged = {i: got[f"exact_{i}"] for i in ids}
     steps = {i: AgentStep(fd.agents[i]) for i in ids}
     plants = {i: SimulatedPlant(fd.agents[i]) for i in ids}
     leader = LeaderStep(fd.leader)
     ys = {i: np.zeros(fd.agents[i].p1) for i in ids}
     yd = {i: np.zeros(fd.agents[i].p2) for i in ids}
-    out = {i: [0, 0] for i in ids}
+    out = {i: [0, 0, []] for i in ids}
     for k in range(K - 1):
         r = {}
         for i in ids:                  # what each agent measured and published at step k
@@ -74,21 +76,28 @@ def replay_steps(fd, got) -> dict[int, tuple[int, int]]:
             st.advance(len(nb), np.array([a for _, a in nb], float),
                        np.array([r[j] for j, _ in nb]).reshape(len(nb), -1))
             out[i][0] += 1
-            out[i][1] += not np.array_equal(st.z, got[f"z_{i}"][k + 1])
+            if flagged[i][k + 1]:
+                out[i][1] += 1
+                if not np.array_equal(st.z, got[f"z_{i}"][k + 1]):
+                    out[i][2].append(k + 1)
     return {i: tuple(v) for i, v in out.items()}
 
 
 def _assert_lockstep_wherever_on_time(doc, got, **over):
+    """Every step an agent flagged exact is the lockstep computation, bit for bit."""
     fd = design_fleet(load_scenario(ROOT / SCEN).with_overrides(**over))
     K = doc["steps"]
     res = replay_steps(fd, got)
     for aid, a in doc["agents"].items():
-        checked, differ = res[int(aid)]
+        checked, exact, wrong = res[int(aid)]
+        assert wrong == [], (aid, f"{len(wrong)} of {exact} steps flagged exact differ from the lockstep "
+                                  f"computation, first {wrong[:5]}", a)
         # an overrun period is recorded too (the plant lived through it, u held), with the
         # observer's model prediction instead of an advance: one more anomaly each
-        anomalies = a["stale"] + a["late"] + a["overruns"]
-        assert differ <= anomalies, (aid, res[int(aid)], a)
-        yield aid, checked, checked - differ, K
+        assert checked - exact <= a["stale"] + a["late"] + a["overruns"] + a["plant_lost"], (aid, checked, exact, a)
+        print(f"agent {aid}: {checked} of {K} steps replayable, {exact} flagged exact and equal to the lockstep "
+              f"computation; anomalies counted: stale {a['stale']}, late {a['late']}, overruns {a['overruns']}")
+        yield aid, checked, exact, K
 
 
 @pytest.mark.slow
@@ -124,7 +133,7 @@ def test_realtime_at_1_khz_counts_its_anomalies_and_every_other_step_is_the_lock
         assert a["received"] > 0 and a["steps"] + a["overruns"] >= 0.75 * doc["steps"], a
     for aid, checked, exact, _ in _assert_lockstep_wherever_on_time(doc, got, duration=2.0, dt=0.001):
         # measured at load ~11: 532-893 of 2,000 steps exactly the lockstep computation, 71
-        # under a CI rehearsal at load ~30. Every step not counted as an anomaly is asserted
-        # exact above (differ <= anomalies); this floor only keeps that check from being
-        # vacuous on a machine too busy to run any period on time: 1 % of the steps
+        # under a CI rehearsal at load ~30. Every flagged step is asserted exact above; this
+        # floor only keeps that check from being vacuous on a machine too busy to run any
+        # period on time: 1 % of the steps
         assert exact >= 0.01 * K, (aid, checked, exact)
