@@ -249,7 +249,7 @@ def class_certificate(fd: FleetDesign, cls, which: str, samples: int = 0, horizo
              "words_of": max((b["words_of"] for b in ub), default=1)}
     out = {"worst_case": worst}
     if samples:
-        steps = horizon_steps or int(round(fd.scenario.duration / fd.scenario.dt))
+        steps = horizon_steps or fd.scenario.steps
         sig = sampled_signals(fd, samples, steps)
         sm = sampled_exponent(fams, sig, fd.scenario.dt)
         out["sampled"] = {"rate_mean": sm["rate_mean"], "rate_ci": sm["rate_ci"], "n": sm["n"],
@@ -329,7 +329,7 @@ def run_against_certificate(fd: FleetDesign, errors: dict, switches, samples: in
     rate, and whether they agree (the measured rate is no faster-growing than the class
     bound, and decays when the class or the experienced signal is certified to converge)."""
     sc = fd.scenario
-    steps = int(round(sc.duration / sc.dt))
+    steps = sc.steps
     rows = [(int(k), g) for k, g in switches] + [(steps, None)]
     intervals = [(g, b - a) for (a, g), (b, _) in zip(rows[:-1], rows[1:]) if b > a]
     runtime = sc.discretization

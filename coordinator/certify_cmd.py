@@ -76,7 +76,7 @@ def _class(fd, args) -> int:
     if worst["verdict"] == "diverges":
         path = args.counterexample or _default_path(sc.name)
         from shared.trace import format_trace
-        steps = int(round(sc.duration / sc.dt))
+        steps = sc.steps
         member = [(g, int(round(t / sc.dt))) for g, t in worst["worst_member"]]
         write_atomic(path, format_trace(repeat_to(member, steps), sc.dt))
         worst["counterexample"] = str(path)
@@ -123,7 +123,7 @@ def _default_path(name: str):
 def _trace(fd, args) -> int:
     sc = fd.scenario
     sw = sc.switching
-    steps = max(int(round(sc.duration / sc.dt)), int(round(sw.trace[-1][0] / sc.dt)) + 1)
+    steps = max(sc.steps, int(round(sw.trace[-1][0] / sc.dt)) + 1)
     intervals = fd.schedule.intervals(steps)
     res = {w: intervals_certificate(fd, intervals, w) for w in ("continuous", "exact", "emulate")}
     doc = {"scenario": sc.name, "dt": sc.dt, "delay": sc.delay, "design": fd.design, "eps": sc.eps,

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import ipaddress
 import re
-import tomllib
 from pathlib import Path
 
 from coordinator.cliutil import load_with_overrides, parser, write_atomic

@@ -77,7 +77,7 @@ def fused_states(fd: FleetDesign, steps: int | None = None) -> tuple[np.ndarray,
     one are returned (the caller finds the first non-finite row; numpy's overflow warnings
     are the caller's to silence)."""
     sc = fd.scenario
-    steps = int(round(sc.duration / sc.dt)) if steps is None else steps
+    steps = sc.steps if steps is None else steps
     ids = sc.agent_ids
     bundles = [fd.agents[i] for i in ids]
     delay = sc.delay

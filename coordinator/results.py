@@ -82,7 +82,6 @@ def fault_report(book, agents: dict) -> list[dict]:
             rj = [J for t, J in book.back.get(f.agent, []) if en is not None and t >= en["t"]]
             if back:
                 row["recovered_at"] = round(back[0][0] - en["t"], 4)
-            a = agents.get(str(f.agent), {})
             row["effect"] = (f"{node_label(f.node)} {'killed' if f.kind == 'kill' else 'paused'} at step {st.get('k')}"
                              + (f", lost by liveliness after {row['detected_at']:.3f} s" if lost else
                                 ", not seen lost by liveliness")

@@ -95,7 +95,7 @@ CHECK_EVERY = 256        # steps between finiteness checks of the per-agent path
 def _simulate(target, steps, progress, keep_states, faults) -> SimResult:
     fd = _fleet(target)
     sc = fd.scenario
-    steps = int(round(sc.duration / sc.dt)) if steps is None else int(steps)
+    steps = sc.steps if steps is None else int(steps)
     ids = sc.agent_ids
     delay = sc.delay
     slots = delay + 1
@@ -230,7 +230,7 @@ def simulate_network(target: Scenario | FleetDesign, steps: int | None = None) -
     summation order); no fault plan (use `simulate`)."""
     fd = _fleet(target)
     sc = fd.scenario
-    steps = int(round(sc.duration / sc.dt)) if steps is None else int(steps)
+    steps = sc.steps if steps is None else int(steps)
     ids = sc.agent_ids
     with np.errstate(over="ignore", invalid="ignore"):
         S, lay = fused_states(fd, steps)

@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from shared import wire
-from shared.keys import LEADER_ID, node_of_key, parse_alive
+from shared.keys import LEADER_ID, node_ids, node_of_key, parse_alive
 from agent.plant import tracking_error
 
 MISSING_AFTER = 3.0       # s after launch before the missing nodes are named
@@ -78,7 +78,7 @@ class FleetStatus:
         self._PUT = zenoh.SampleKind.PUT
         self.fleet, self.K = fleet, K
         self.ids = list(fleet.scenario.agent_ids)
-        self.expected = [LEADER_ID] + self.ids
+        self.expected = node_ids(self.ids)
         self.alive: set[int] = set()
         self.lost: set[int] = set()
         self.progress: dict[int, int] = {}

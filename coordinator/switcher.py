@@ -41,7 +41,7 @@ from shared.bundle import MAX_BUNDLE_BYTES, AgentBundle, BundleError, LeaderBund
 from shared.names import bundle_file
 from shared.reader import read_bytes
 from shared.errors import ScenarioError
-from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_of_key, parse_alive
+from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_ids, node_of_key, parse_alive
 from shared.switching import SwitchSchedule
 from coordinator.announce import Announcements
 from coordinator.faults import FaultBook, plan_assignments
@@ -101,7 +101,7 @@ class Coordinator:
                                                                    else max(20, int(round(0.2 / sc.dt))))
         self.rec = recorder
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
-        self.nodes = [LEADER_ID] + self.ids
+        self.nodes = node_ids(self.ids)
         self.alive: set[int] = set()
         self.seen: set[int] = set()
         self.died: list[int] = []

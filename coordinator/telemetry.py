@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from shared import wire
-from shared.keys import LEADER_ID
+from shared.keys import LEADER_ID, node_ids
 from agent.plant import tracking_error
 
 
@@ -37,7 +37,7 @@ class TelemetryStore:
         self.E = {i: np.full((nr, A[i].Ds.shape[0]), np.nan) for i in ids}
         self.X0 = np.full((nr, fleet.leader.A0d.shape[0]), np.nan)
         self.R = {i: np.full((nr, A[i].p2), np.nan) for i in ids}      # measured residual y_d - yhat
-        self.have = {n: np.zeros(K, bool) for n in [LEADER_ID] + ids}
+        self.have = {n: np.zeros(K, bool) for n in node_ids(ids)}
         self.computed0 = np.zeros(K, bool)       # x0 of these steps from the model, not telemetry
         self.truth = {i: np.zeros(nr, bool) for i in ids}              # the kept row had ground truth
         self.slots = None          # coordinator.trajectories.TrajectorySlots of a rotated run

@@ -12,6 +12,12 @@ import re
 COORDINATOR_ID = -1
 LEADER_ID = 0
 
+
+def node_ids(agent_ids) -> list[int]:
+    """Every node of a fleet, in the order of the adjacency rows (shared/scenario.py
+    GraphSpec): the leader, then the agents in file order."""
+    return [LEADER_ID] + list(agent_ids)
+
 _FLEET_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
 
 

@@ -44,7 +44,7 @@ import re
 from dataclasses import dataclass, field
 
 from .errors import ScenarioError
-from .keys import LEADER_ID, FleetKeys, check_fleet
+from .keys import LEADER_ID, FleetKeys, check_fleet, node_ids
 
 # ACL message names of Zenoh 1.x (DEFAULT_CONFIG.json5, access_control.rules[].messages)
 _ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
@@ -94,7 +94,7 @@ class FleetLayout:
 def hears_from_scenario(sc) -> dict[int, tuple[int, ...]]:
     """Agent id -> node ids it hears in at least one graph (adjacency rows/columns: 0 the
     leader, then the agents in file order, shared/scenario.py GraphSpec)."""
-    ids = [LEADER_ID] + list(sc.agent_ids)
+    ids = node_ids(sc.agent_ids)
     out: dict[int, set[int]] = {i: set() for i in sc.agent_ids}
     for g in sc.graphs.values():
         A = g.adjacency

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ScenarioError
+from .keys import node_ids
 from .scenario import Scenario, Switching
 
 FOREVER = 1 << 62           # "steps" of a last segment that never ends
@@ -203,7 +204,7 @@ class SwitchSchedule:
         self._end = (segs[-1].start + segs[-1].steps) if segs else 0
         # in-neighbours per (graph, agent): tuple of (node id, weight), leader first
         self._nb: dict[tuple[str, int], tuple[tuple[int, float], ...]] = {}
-        nodes = [0] + list(self.ids)
+        nodes = node_ids(self.ids)
         for name, g in sc.graphs.items():
             for aid in self.ids:
                 row = g.adjacency[self.index[aid]]
