@@ -163,7 +163,8 @@ class AgentHost:
     # ------------------------------------------------------------------ waiting
     def wait(self, rejoin: bool, wait: float) -> None:
         for n in self.all:   # one inbox: the first wait handles everybody's clock too
-            n.wait_rejoin(wait) if rejoin else n.wait_start(wait)
+            peers = [p for p in self.all if p is not n]      # and reports everybody's edges
+            n.wait_rejoin(wait, peers) if rejoin else n.wait_start(wait, peers)
 
     # ------------------------------------------------------------------ lockstep
     def run_lockstep(self, K: int, timeout: float, k0: dict[int, int]) -> dict[int, int]:

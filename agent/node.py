@@ -175,17 +175,22 @@ class Node:
             self._last_progress = now
             self.pub_progress.put(wire.encode(wire.PROGRESS, self.id, self.done, self._body()))
 
-    def _wait_until(self, ready, wait: float, what: str) -> None:
+    def _wait_until(self, ready, wait: float, what: str, peers=()) -> None:
+        """Handle messages until `ready()`, reporting PROGRESS (with the confirmed out-edges
+        the coordinator's readiness barrier waits for) of this node and of its `peers`: the
+        other agents of a host, whose messages this node's pump handles too."""
         deadline = time.monotonic() + wait
         while not ready():
             if time.monotonic() > deadline:
                 raise TimeoutError(f"{self.role} {self.id}: no {what} from the coordinator within {wait:g} s")
             self.pump(0.02)
             self.progress()
+            for p in peers:
+                p.progress()
 
-    def wait_rejoin(self, wait: float) -> None:
+    def wait_rejoin(self, wait: float, peers=()) -> None:
         """A restarted node: wait for the coordinator's "rejoin" (step J and the start info)."""
-        self._wait_until(lambda: self.rejoin_to is not None, wait, "rejoin")
+        self._wait_until(lambda: self.rejoin_to is not None, wait, "rejoin", peers)
 
     def wait_routes(self, wait: float) -> bool:
         """A restarted node, before its rejoin step: wait (at most `wait` s) until its output
@@ -201,8 +206,8 @@ class Node:
             self.progress()
         return True
 
-    def wait_start(self, wait: float) -> None:
-        self._wait_until(lambda: self.started, wait, "start")
+    def wait_start(self, wait: float, peers=()) -> None:
+        self._wait_until(lambda: self.started, wait, "start", peers)
 
     def wait_grant(self, k: int, timeout: float, peers=()) -> bool:
         """Lockstep: block until the coordinator grants step k. False on stop, after `timeout`

@@ -76,6 +76,19 @@ def test_hosted_example_1_in_lockstep_equals_simulation(tmp_path):
     _assert_equals_simulation(example_path(1), npz, duration=13.0)
 
 
+def test_realtime_hosts_start_without_waiting_out_the_edge_confirmation(tmp_path):
+    """A host reports the confirmed out-edges of every agent it holds while it waits for the
+    start (agent/node.py _wait_until peers): the coordinator's readiness barrier confirms the
+    first switches and step 0 comes ~1.5 s after the launch (measured 1.50-1.65 s). Before, only
+    the first hosted agent reported: the barrier waited out its 10 s and counted step 0 as a
+    late switch (measured 11.1 s). The bound is that timeout, not a speed target."""
+    r = cornet("run", example_path(1), "--mode", "realtime", "--agents-per-process", "3", "--duration", "3", "--json")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["late_switches"] == 0, doc["late_switches"]
+    assert doc["launch_to_first_step_s"] < 10.0, doc["launch_to_first_step_s"]
+
+
 def test_generated_fleet_of_hosts_behind_three_routers_in_lockstep_equals_simulation(tmp_path):
     # 30 agents in 4 hosts (8, 8, 8, 6) behind 3 routers; the chain crosses every host and
     # router boundary, the star has the leader (router 0) feed everyone; 2 switches
