@@ -23,16 +23,40 @@ class Announcements:
         self.next_todo = 0
         self.announced: list[Assignment] = []
         self.confirmed: set[tuple[int, int]] = set()
+        self.moved: dict[int, int] = {}        # planned switch step -> the step it came into force
 
     def _announce(self, s: int, i: int, g: str, nb: tuple) -> None:
         self.send(i, s, g, nb)
         self.announced.append((s, i, g, nb))
 
-    def until(self, s_max: int) -> None:
-        """Announce every planned assignment whose first step is <= s_max, in step order."""
+    def until(self, s_max: int, floor: int | None = None) -> None:
+        """Announce every planned assignment whose first step is <= s_max, in step order.
+        `floor` (realtime): the earliest step an assignment announced now can still reach
+        every agent before it comes into force. A planned step below it (the coordinator was
+        stalled or taken over: the step has passed or is too close) is announced at `floor`
+        instead, the same step for every agent of that switch, and recorded in `moved`: the
+        signal the fleet experiences is then one signal, and `experienced` reports it."""
         while self.next_todo < len(self.todo) and self.todo[self.next_todo][0] <= s_max:
-            self._announce(*self.todo[self.next_todo])
+            s, i, g, nb = self.todo[self.next_todo]
+            if floor is not None and s < floor:
+                self.moved[s] = floor = self.moved.get(s, floor)
+                s = floor
+            self._announce(s, i, g, nb)
             self.next_todo += 1
+
+    def experienced(self, planned: list[tuple[int, str]], K: int) -> list[tuple[int, str]]:
+        """The planned switches [(step, graph)] as the fleet experienced them: each moved one
+        at the step it came into force; of several at one step the last; none at or past K."""
+        out: list[tuple[int, str]] = []
+        for s, g in planned:
+            s = self.moved.get(s, s)
+            if s >= K:
+                continue
+            if out and out[-1][0] == s:
+                out[-1] = (s, g)
+            else:
+                out.append((s, g))
+        return out
 
     def first_unconfirmed(self, alive: set, edges: dict) -> int | None:
         """Earliest announced switch step whose new edges are not all routable yet; `edges[j]`:

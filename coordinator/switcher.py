@@ -298,7 +298,9 @@ class Coordinator:
     def switching_report(self) -> dict:
         """The signal the fleet experienced (trace rows) and the live commands."""
         sch = self.fleet.schedule
-        return {"kind": sch.kind, "switches": [[s, g] for s, g in sch.switch_steps(self.K)],
+        planned = sch.switch_steps(self.K)
+        return {"kind": sch.kind, "switches": [[s, g] for s, g in self.ann.experienced(planned, self.K)],
+                "moved": [[s, J] for s, J in sorted(self.ann.moved.items())],
                 "live": self.live_log,
                 "refused": sum(1 for d in self.live_log if not d["accepted"])}
 
@@ -505,7 +507,9 @@ class Coordinator:
             if now >= t0 + k * dt and k < K:
                 k = min(K, int((now - t0) / dt) + 1)
                 self._realtime_k = k
-                self.ann.until(k + self.lookahead)
+                # an assignment planned for a step already passed (a stalled or resumed
+                # coordinator) comes into force a quarter lookahead ahead, for every agent alike
+                self.ann.until(k + self.lookahead, floor=k + max(1, self.lookahead // 4))
                 self.publish_horizon(k + self.lookahead, force=self.resuming)
                 self._took_over(k)
                 self.fault_events(k)

@@ -130,3 +130,40 @@ def test_cornet_switch_without_a_coordinator_says_so_and_exits_1():
                         "--no-multicast-scouting", "--timeout", "0.5"], cwd=ROOT, capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 1 and "no coordinator answered on cornet/nobody" in r.stderr, r.stderr
+
+
+def test_a_switch_a_stalled_realtime_coordinator_passed_comes_into_force_later_for_all_and_is_reported(tmp_path):
+    """The coordinator paused (SIGSTOP) from 10 s to 14 s of a realtime run: the switch to g3
+    planned at 12 s is announced when it is back, for one step ahead of the clock and for
+    every agent alike (coordinator/announce.py until(floor)), and switching.csv says that step.
+    Checked against what the agents did, step by step: every telemetry row an agent flagged
+    exact (tests/test_runtime_realtime.py) is the lockstep computation under the signal of
+    switching.csv; under the planned signal, the steps from 12 s to the real switch are not.
+    Zenoh's default lease (10 s) outlasts the pause: the links stay up (a pause past the lease
+    is docs/faults.md, Known problems)."""
+    from shared.toml_out import dumps
+    from test_runtime_realtime import replay_steps
+    plan = tmp_path / "faults.toml"
+    plan.write_text(dumps({"fault": [{"kind": "pause", "node": "coordinator", "start": 10.0, "end": 14.0}]}))
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", "scenarios/paper-example-1.toml", "--mode",
+                        "realtime", "--duration", "17", "--faults", str(plan), "--json", "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=150)
+    assert r.returncode == 0, r.stderr[-3000:]
+    doc = json.loads(r.stdout)
+    moved = dict(doc["switching"]["moved"])
+    assert 1200 in moved and moved[1200] >= 1400, doc["switching"]
+    J = moved[1200]
+    rows = [row.split(",") for row in (out / "switching.csv").read_text().splitlines()[1:]]
+    assert [(round(float(t) * 100), g) for t, g in rows] == [(0, "g1"), (600, "g2"), (J, "g3")], rows
+    got = np.load(out / "trajectories.npz")
+    sc = load_scenario(ROOT / "scenarios/paper-example-1.toml").with_overrides(duration=17.0)
+    lived = replay_steps(design_fleet(sc.with_overrides(switching=_trace_of(out / "switching.csv", sc))), got)
+    planned = replay_steps(design_fleet(sc), got)
+    for aid in sc.agent_ids:
+        checked, exact, wrong = lived[aid]
+        assert wrong == [], (aid, exact, wrong[:5])
+        assert exact >= 0.25 * doc["steps"], (aid, checked, exact)
+    # agent 2 hears agent 1 in g3 only: under the planned signal its flagged steps in
+    # [1200, J) are replayed with the wrong neighbours
+    wrong2 = planned[2][2]
+    assert wrong2 and all(1200 < k <= J for k in wrong2), wrong2[:5]

@@ -1,0 +1,80 @@
+"""The coordinator's announcement rules (coordinator/announce.py), pure: an assignment
+planned for a step the realtime coordinator has already passed (it was stalled, or took the
+fleet over) comes into force at one later step for every agent of the switch, and the
+switching report says the step the fleet experienced, not the planned one."""
+from hypothesis import given, strategies as st
+
+from coordinator.announce import Announcements
+from coordinator.faults import plan_assignments
+from scenario_util import example_path
+from shared.scenario import load_scenario
+from shared.switching import SwitchSchedule
+
+SC = load_scenario(example_path(1))          # g1 from 0, g2 from 600, g3 from 1200, ... (dt 10 ms)
+K = 4000
+SCHED = SwitchSchedule(SC)
+PLAN = plan_assignments(SCHED, SC.agent_ids, K, None)
+
+
+def _announcements():
+    sent = []
+    return Announcements(PLAN, SC.agent_ids, lambda i, s, g, nb: sent.append((s, i, g))), sent
+
+
+def test_on_time_announcements_keep_the_planned_steps_and_the_report_is_the_plan():
+    ann, sent = _announcements()
+    ann.until(20)                                # before the start (no floor)
+    for k in range(1, K, 7):                     # a coordinator that keeps up, lookahead 20 ahead
+        ann.until(k + 20, floor=k + 5)
+    assert ann.moved == {}
+    assert sorted(sent) == sorted((s, i, g) for i in SC.agent_ids for s, g, _ in PLAN[i])
+    assert ann.experienced(SCHED.switch_steps(K), K) == SCHED.switch_steps(K)
+
+
+def test_a_stalled_coordinator_moves_the_passed_switch_to_one_step_for_every_agent():
+    ann, sent = _announcements()
+    ann.until(20)                                # step 0 announced before the start
+    for k in range(1, 1101):                     # on time up to 11 s, then stalled 5 s
+        ann.until(k + 20, floor=k + 5)
+    ann.until(1600 + 20, floor=1605)             # back at 16 s: the switch of 12 s has passed
+    late = [(s, i, g) for s, i, g in sent if g == "g3"]
+    assert late and {s for s, _, _ in late} == {1605}, late          # one step for every agent
+    assert ann.moved == {1200: 1605}
+    got = ann.experienced(SCHED.switch_steps(K), K)
+    planned = SCHED.switch_steps(K)
+    assert (1605, "g3") in got and (1200, "g3") not in got
+    assert [g for _, g in got] == [g for _, g in planned]            # the same graphs, in order
+    assert [s for s, _ in got] == [1605 if s == 1200 else s for s, _ in planned]
+
+
+def test_switches_passed_in_one_stall_come_into_force_together_as_the_last_one():
+    ann, _ = _announcements()
+    ann.until(20)
+    ann.until(2420, floor=2405)                  # stalled from 0 s to 24 s: 6, 12, 18 and 20 s passed
+    got = ann.experienced(SCHED.switch_steps(K), K)
+    assert ann.moved == {600: 2405, 1200: 2405, 1800: 2405, 2000: 2405}
+    # in force together at 24.05 s: the last of them, g1 (of 20 s); then the plan from 26 s
+    assert got == [(0, "g1"), (2405, "g1"), (2600, "g2"), (3200, "g3"), (3800, "g0")], got
+
+
+def test_a_switch_moved_past_the_end_is_not_reported():
+    ann, _ = _announcements()
+    ann.until(20)
+    ann.until(K + 50, floor=K + 10)
+    assert all(s < K for s, _ in ann.experienced(SCHED.switch_steps(K), K))
+
+
+@given(st.lists(st.integers(0, 300), min_size=1, max_size=30))
+def test_every_agent_of_a_switch_gets_it_at_the_same_step_whatever_the_stalls(stalls):
+    ann, sent = _announcements()
+    k = 0
+    ann.until(20)
+    for gap in stalls:                           # a realtime coordinator with arbitrary stalls
+        k += gap + 1
+        ann.until(k + 20, floor=k + 5)
+    # an agent's assignments arrive in planned order, each at its planned step or later
+    for i in SC.agent_ids:
+        mine = [s for s, j, _ in sent if j == i]
+        assert mine == sorted(mine)
+    for s0, s1 in ann.moved.items():
+        assert s1 > s0
