@@ -31,6 +31,7 @@ from shared.errors import ScenarioError
 from shared.reader import read_toml
 from shared.keys import check_fleet
 from shared.policy import check_node, common_name, layout_of
+from shared.tables import refuse_unknown_keys
 
 _HOST_RE = re.compile(r"^[A-Za-z0-9]([A-Za-z0-9\-.]*[A-Za-z0-9])?$")
 
@@ -38,6 +39,7 @@ _HOST_RE = re.compile(r"^[A-Za-z0-9]([A-Za-z0-9\-.]*[A-Za-z0-9])?$")
 def load_hosts(path: str) -> dict:
     """HOSTS.toml -> {"fleet", "pki_path", "processes": {node: (host, address, port|None)}}."""
     doc = read_toml(path, "hosts file")       # regular file, size, UTF-8, TOML line and column
+    refuse_unknown_keys(doc, {"fleet", "pki_path", "hosts", "processes"}, f"{path}: top level")
     fleet = doc.get("fleet")
     if not isinstance(fleet, str):
         raise ScenarioError(f"{path}: fleet = \"NAME\" is required")
@@ -50,6 +52,8 @@ def load_hosts(path: str) -> dict:
         raise ScenarioError(f"{path}: [hosts.NAME] tables with an address are required")
     addr = {}
     for h, t in hosts.items():
+        if isinstance(t, dict):
+            refuse_unknown_keys(t, {"address"}, f"{path}: [hosts.{h}]")
         a = t.get("address") if isinstance(t, dict) else None
         if not isinstance(a, str):
             raise ScenarioError(f"{path}: [hosts.{h}] needs address = \"IP or DNS name\"")
@@ -69,6 +73,8 @@ def load_hosts(path: str) -> dict:
             check_node(node)
         except ScenarioError as exc:
             raise ScenarioError(f"{path}: [processes] {exc}") from None
+        if isinstance(t, dict):
+            refuse_unknown_keys(t, {"host", "port"}, f"{path}: [processes] {node!r}")
         if not isinstance(t, dict) or t.get("host") not in addr:
             raise ScenarioError(f"{path}: [processes] {node!r} needs host = one of {sorted(addr)}")
         port = t.get("port")

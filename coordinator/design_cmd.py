@@ -71,6 +71,17 @@ def render(doc: dict) -> str:
     for c in doc["checks"]:
         mark = "ok  " if c["ok"] else ("info" if c.get("informational") else "FAIL")
         L.append(f"  [{mark}] {c['name']}: {c['detail']}")
+    r = doc["decay_rates"]
+    if r:
+        how = "certified" if r["certified"] else "scored on a proxy, not certified (see `cornet certify`)"
+        ratio = "n/a (the continuous design does not converge)" if r["ratio"] is None else f"{r['ratio']:.3f}"
+        L.append("")
+        L.append(f"decay rates over {r['over']} ({how}): continuous design {r['continuous']:+.4f} /s, executed "
+                 f"fixed-step design {r['executed']:+.4f} /s; executed / continuous = {ratio}; the plant's floor "
+                 f"max Re eig(A_i + B_i F_i) = {r['plant_floor']:+.4f} /s")
+        if r["executed_growth_while_empty"] is not None:
+            L.append(f"  while the graph is empty the executed error grows at {r['executed_growth_while_empty']:+.3g} /s "
+                     f"(`cornet certify --margins` gives the empty share each design tolerates)")
     dw = doc["dwell_time"]
     L.append("")
     L.append(f"Lemma 3 (alpha = {dw['alpha']}): lambda_max(P) = {dw['lambda_max_P']:.4g}, kappa* = {dw['kappa_star']:.4g}, "

@@ -23,7 +23,10 @@ from .switching import SwitchSchedule
 
 # [observer] values chosen when absent (or "auto"); docs/design.md, "eps and theta"
 THETA_MARGIN = 0.5                                          # theta = THETA_MARGIN * its bound
-NETWORK_WEIGHTS = (1e-4, 1e-2, 1e2, 1e4)     # tried (exact design) when the unit weight does not converge
+ALPHA_FACTORS = (0.0, 0.5, 1.0, 2.0, 4.0)   # observer decay alpha tried, in units of |plant floor|
+SPEED_WEIGHTS = (1.0, 1e2)                  # network weights tried with every alpha
+NETWORK_WEIGHTS = (1e-4, 1e-2, 1e2, 1e4)     # then these with alpha = 0 (the last resort)
+RATE_FLOOR_TOL = 1e-3                       # a rate within 0.1 % of the plant's floor stops the search
 EPS_TIE = 0.01                                              # rates within 1 % tie: largest eps
 EPS_GRID = tuple(float(e) for e in np.round(np.arange(0.05, 1.0001, 0.05), 4))   # eps candidates
 
@@ -44,14 +47,17 @@ class FleetDesign:
     warnings: list = field(default_factory=list)
     certificate: Certificate | None = None  # of the executed fixed-step system on the switching signal
     choices: dict = field(default_factory=dict)   # "eps", "theta": value, whether chosen, why
+    rates: dict = field(default_factory=dict)     # decay_rates: continuous and executed, their ratio
 
     def bundles(self, discretization: str | None = None) -> dict[int, AgentBundle]:
         """Bundles for either discretisation (the scenario's by default)."""
         disc = discretization or self.scenario.discretization
         if disc == self.scenario.discretization:
             return self.agents
-        return _bundles(self.scenario, disc, self.continuous, self.choices["network_weight"]["value"]
-                        if disc == "exact" else 1.0)[0]
+        if disc == "emulate":
+            return _bundles(self.scenario, disc, self.continuous)[0]
+        # the scenario runs emulate: the exact design's speed chosen as for an exact scenario
+        return choose_observer_speed(self.scenario.with_overrides(discretization="exact"), self.continuous)[0]
 
 
 def choose_design(sc: Scenario) -> tuple[str, str]:
@@ -64,12 +70,13 @@ def choose_design(sc: Scenario) -> tuple[str, str]:
     return "unified", "auto: neither every (A_i, C_si) nor every (A_i, C_di) is observable, so the unified observer"
 
 
-def _bundles(sc: Scenario, disc: str, cont: dict[int, ContinuousObserver], network_weight: float = 1.0):
+def _bundles(sc: Scenario, disc: str, cont: dict[int, ContinuousObserver], network_weight: float = 1.0,
+             alpha: float = 0.0):
     bundles, sampled = {}, {}
     for a in sc.agents:
         with _numerics(f"agent {a.id}", f"the {disc} fixed-step design"):
             if disc == "exact":
-                bundles[a.id], sampled[a.id] = exact_design(sc, a, cont[a.id].F, network_weight)
+                bundles[a.id], sampled[a.id] = exact_design(sc, a, cont[a.id].F, network_weight, alpha)
             else:
                 bundles[a.id] = emulate_bundle(sc, a, cont[a.id])
             bundles[a.id] = with_plant(bundles[a.id], a, sc.dt)     # the plant as it is run
@@ -139,43 +146,115 @@ def design_fleet(sc: Scenario) -> FleetDesign:
                            f"eps = {sc.eps:g} vs eps bound {dwell['eps_bound']:.4g} "
                            f"(lambda_max(P) = {dwell['lambda_max_P']:.4g}); sufficient only, see `cornet certify`",
                            informational=True))
-    bundles, sampled = _bundles(sc, sc.discretization, cont)
+    with _numerics("the fleet", "the certificate of the executed fixed-step system"):
+        bundles, sampled, cert, speed = choose_observer_speed(sc, cont)
     if sc.discretization == "emulate":
         sampled = {}
-    with _numerics("the fleet", "the certificate of the executed fixed-step system"):
-        cert = executed_certificate(sc, bundles)
-    choices["network_weight"] = {"value": 1.0, "chosen": False,
-                                 "reason": "unit weights of the network gain's Riccati equation (default)"}
-    if cert is not None and not cert.converges and sc.discretization == "exact":
-        found = _search_network_weight(sc, cont, cert)
-        if found is not None:
-            w, bundles, sampled, best = found
-            choices["network_weight"] = {
-                "value": w, "chosen": True,
-                "reason": f"with unit weights the executed system is certified not to converge (rho = {cert.rho:.3g}, "
-                          f"decay rate {cert.decay_rate:+.3g} /s); of the weights {[1.0, *NETWORK_WEIGHTS]} of the "
-                          f"network gain's Riccati equation, {w:g} gives the best certified decay, "
-                          f"{best.decay_rate:+.3g} /s"}
-            cert = best
+    choices["network_weight"] = {"value": speed["network_weight"], "chosen": speed["chosen"], "reason": speed["reason"]}
+    choices["observer_decay"] = {"value": speed["alpha"], "chosen": speed["chosen"], "reason": speed["reason"],
+                                 "tried": speed["tried"]}
     checks.append(_certificate_check(sc, cert))
+    with _numerics("the fleet", "the certificate of the continuous design"):
+        rates = decay_rates(sc, cont, bundles)
     # sampled design warnings are the same reductions; keep one copy
     return FleetDesign(scenario=sc, design=design, design_reason=reason, continuous=cont, sampled=sampled,
                        agents=bundles, leader=leader_bundle(L, sc.dt), schedule=SwitchSchedule(sc),
                        graphs=graphs, checks=checks, dwell=dwell, warnings=warnings, certificate=cert,
-                       choices=choices)
+                       choices=choices, rates=rates)
 
 
-def _search_network_weight(sc: Scenario, cont, unit: Certificate):
-    """(weight, bundles, sampled, certificate) of NETWORK_WEIGHTS with the best certified
-    decay rate, if it converges; None otherwise (the unit weight's refusal stands)."""
-    best = None
-    for w in NETWORK_WEIGHTS:
-        b, smp = _bundles(sc, "exact", cont, w)
-        with _numerics("the fleet", "the certificate of the executed fixed-step system"):
-            c = executed_certificate(sc, b)
-        if c.converges and (best is None or c.decay_rate < best[3].decay_rate):
-            best = (w, b, smp, c)
-    return best
+def decay_rates(sc: Scenario, cont: dict[int, ContinuousObserver], bundles) -> dict:
+    """Certified decay rates (1/s) of the continuous design and of the executed fixed-step
+    design over the same `objective_segments`, their ratio (executed / continuous: >= 1 means
+    the executed loop is at least as fast), the plant's floor and the executed error's growth
+    while the graph is empty (the empty-graph tolerance does not depend on the observer gains
+    of the exact design: with no neighbour, the y_s-unseen part runs open loop)."""
+    segs, over = objective_segments(sc)
+    plants = [(a.A, a.B, a.Cs, a.Cd) for a in sc.agents]
+    c = continuous_monodromy([cont[i] for i in sc.agent_ids], plants,
+                             [(sc.graphs[g].adjacency, d) for g, d in segs]).decay_rate
+    e = _objective_rate(sc, bundles)
+    empty = [g for g in sc.graphs if not ck.has_spanning_tree_from_leader(sc.graphs[g])]
+    grow = None
+    if empty:
+        grow = discrete_monodromy([bundles[i] for i in sc.agent_ids], [(sc.graphs[empty[0]].adjacency, 1)], sc.dt,
+                                  sc.delay).decay_rate
+    return {"continuous": c, "executed": e, "ratio": (e / c) if c < 0 else None, "over": over,
+            "plant_floor": plant_floor(sc, cont), "executed_growth_while_empty": grow,
+            "certified": bool(signal_segments(sc)[0])}
+
+
+def plant_floor(sc: Scenario, cont: dict[int, ContinuousObserver]) -> float:
+    """max_i max Re eig(A_i + B_i F_i) (1/s): no design of the observers decays faster, since
+    the plant's closed loop is a diagonal block of every step map (docs/design.md)."""
+    return float(max(np.linalg.eigvals(a.A + a.B @ cont[a.id].F).real.max() for a in sc.agents))
+
+
+def objective_segments(sc: Scenario) -> tuple[list[tuple[str, float]], str]:
+    """(graph, seconds) over which the design's choices (eps, observer speed) are scored,
+    and what they are: one period of a periodic signal; the kept last graph of a one-shot
+    signal or trace (1 s of it); for a drawn or live signal, its graphs in turn, 1 s each
+    (a proxy: no single product decides such a signal, `cornet certify` gives its class)."""
+    segs, periodic = signal_segments(sc)
+    if not segs:
+        names = sc.switching.graphs or tuple(sc.graphs)
+        return [(g, 1.0) for g in names], "its graphs in turn, 1 s each (proxy of the class)"
+    if not periodic:
+        return [(segs[0][0], 1.0)], f"the kept last graph {segs[0][0]!r}"
+    return segs, f"one {sum(d for _, d in segs):g} s period of the switching signal"
+
+
+def _objective_rate(sc: Scenario, bundles) -> float:
+    segs, _ = objective_segments(sc)
+    steps = [(sc.graphs[g].adjacency, max(1, int(round(d / sc.dt)))) for g, d in segs]
+    return discrete_monodromy([bundles[i] for i in sc.agent_ids], steps, sc.dt, sc.delay).decay_rate
+
+
+def speed_candidates(floor: float) -> list[tuple[float, float]]:
+    """(alpha, network weight) in the order they are tried: gentlest first."""
+    unit = max(abs(floor), 1e-3)
+    out = [(f * unit, w) for f in ALPHA_FACTORS for w in SPEED_WEIGHTS]
+    return out + [(0.0, w) for w in NETWORK_WEIGHTS if w not in SPEED_WEIGHTS]
+
+
+def choose_observer_speed(sc: Scenario, cont: dict[int, ContinuousObserver]):
+    """(bundles, sampled, certificate, choice) of the executed design. For the exact design,
+    the observer decay alpha (shared.sampled.speed_gain) and the network weight are chosen
+    among `speed_candidates` to maximise the certified decay rate of the executed closed loop
+    over `objective_segments`; the search stops as soon as a candidate reaches the plant's
+    own floor (`plant_floor`, within RATE_FLOOR_TOL): nothing decays faster. Ties within
+    EPS_TIE of the best: the gentlest. The emulated design has no such choice."""
+    if sc.discretization == "emulate":
+        bundles, sampled = _bundles(sc, "emulate", cont)
+        return bundles, sampled, executed_certificate(sc, bundles), {
+            "alpha": 0.0, "network_weight": 1.0, "chosen": False, "tried": [],
+            "reason": "the emulated continuous observer (no sampled gains to choose)"}
+    floor = plant_floor(sc, cont)
+    tried, best = [], None
+    for alpha, w in speed_candidates(floor):
+        try:
+            b, smp = _bundles(sc, "exact", cont, w, alpha)
+        except DesignError:
+            continue                         # no gain of this decay for some agent: the others still apply
+        rate = _objective_rate(sc, b)
+        tried.append({"alpha": alpha, "network_weight": w, "decay_rate": rate})
+        if best is None or rate < best[0] - EPS_TIE * abs(best[0]):
+            best = (rate, alpha, w, b, smp)
+        if rate <= floor + RATE_FLOOR_TOL * abs(floor):
+            break
+    if best is None:
+        raise DesignError("no observer gain of the exact design exists for any decay tried "
+                          f"({sorted({t[0] for t in speed_candidates(floor)})} /s)")
+    rate, alpha, w, bundles, sampled = best
+    _, over = objective_segments(sc)
+    at_floor = rate <= floor + RATE_FLOOR_TOL * abs(floor)
+    reason = (f"the best certified decay rate of the executed closed loop over {over}, {rate:+.4g} /s, among "
+              f"{len(tried)} (decay, network weight) pairs tried" +
+              (f"; it is the plant's own floor max Re eig(A_i + B_i F_i) = {floor:+.4g} /s" if at_floor else
+               f" (the plant's floor {floor:+.4g} /s is not reached)"))
+    return bundles, sampled, executed_certificate(sc, bundles), {
+        "alpha": alpha, "network_weight": w, "chosen": True, "reason": reason, "tried": tried,
+        "floor": floor}
 
 
 def _continuous_designs(sc: Scenario, design: str) -> dict[int, ContinuousObserver]:
@@ -230,10 +309,12 @@ def executed_certificate(sc: Scenario, bundles: dict[int, AgentBundle]) -> Certi
 
 def _certificate_check(sc: Scenario, cert: Certificate | None) -> dict:
     name = f"executed fixed-step system certified ({sc.discretization}, dt = {sc.dt:g} s, delay {sc.delay})"
-    if cert is None:
-        return ck.check(name, True, f"a {sc.switching.kind} signal has no single period: `cornet certify` gives the "
-                                    f"certificate of its whole class (worst case and sampled rate)",
-                        informational=True, periodic=False)
+    if cert is None:        # never "certified": a drawn or live signal is decided by its class
+        return ck.check(f"executed fixed-step system ({sc.discretization}, dt = {sc.dt:g} s, delay {sc.delay}) on a "
+                        f"{sc.switching.kind} signal: not certified here", False,
+                        f"a {sc.switching.kind} signal has no single period, so no certificate of this signal is "
+                        f"given; the verdict is the class's: `cornet certify` (worst case over the class, worst "
+                        f"member found, sampled rate)", informational=True, periodic=False)
     _, periodic = signal_segments(sc)
     over = (f"over one {cert.period:g} s period of the switching signal" if periodic
             else f"under the last graph {_kept_graph(sc)!r}, which the signal keeps")
@@ -263,7 +344,8 @@ def require_convergent(fd: FleetDesign) -> None:
     else:
         change = ("give the graphs with a spanning tree more of each period (the agents' unseen modes grow while no "
                   "information reaches them), or check that every agent is reached by the leader in the signal "
-                  f"(no weight of the network gain's Riccati equation in {[1.0, *NETWORK_WEIGHTS]} converges either)")
+                  f"(no observer decay and network weight tried converges either: "
+                  f"{len(fd.choices['observer_decay']['tried'])} pairs, shared.design.speed_candidates)")
     _, periodic = signal_segments(sc)
     over = f"over one {c.period:g} s period" if periodic else f"under the last graph {_kept_graph(sc)!r}"
     raise DesignError(f"the executed fixed-step design ({sc.discretization}, dt = {sc.dt:g} s, delay {sc.delay}) is "
@@ -274,11 +356,7 @@ def require_convergent(fd: FleetDesign) -> None:
 def choose_eps(sc: Scenario, design: str) -> tuple[float, dict]:
     """eps of EPS_GRID with the best certified decay rate of the continuous design (the
     monodromy of `cornet certify --eps-sweep`) on the scenario's switching signal."""
-    segs, periodic = signal_segments(sc)
-    if not segs:           # a drawn or live signal: its graphs in turn, 1 s each, as the proxy period
-        segs = [(g, 1.0) for g in sc.switching.used_graphs]
-    elif not periodic:
-        segs = [(segs[0][0], 1.0)]
+    segs, _ = objective_segments(sc)
     adj = [(sc.graphs[g].adjacency, d) for g, d in segs]
     plants = [(a.A, a.B, a.Cs, a.Cd) for a in sc.agents]
     rates = []
@@ -328,7 +406,7 @@ def report(fd: FleetDesign) -> dict:
         agents[str(a.id)] = d
     return {"scenario": sc.name, "design": fd.design, "design_reason": fd.design_reason, "eps": sc.eps,
             "theta": sc.theta, "observer_choices": fd.choices,
-            "certificate": certificate_doc(fd), "dt": sc.dt, "discretization": sc.discretization, "delay": sc.delay,
+            "certificate": certificate_doc(fd), "decay_rates": fd.rates, "dt": sc.dt, "discretization": sc.discretization, "delay": sc.delay,
             "agents": agents,
             "graphs": {k: {"spanning_tree": v["spanning_tree"], "min_re_eig_L": v["min_re_eig_L"]}
                        for k, v in fd.graphs.items()},

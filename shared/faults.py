@@ -30,6 +30,11 @@ from .errors import ScenarioError
 from .limits import MAX_FAULTS, MAX_STEPS
 from .reader import describe, is_finite_number
 from .scenario import node_index
+from .tables import refuse_unknown_keys
+
+_TIMES = {"start", "start_step", "end", "end_step", "every", "every_step"}
+FAULT_KEYS = {"drop_link": {"from", "to"}, "partition": {"hosts"}, "kill": {"node", "agent", "restart_after"},
+              "pause": {"node", "agent"}, "inject": {"node", "agent", "payloads", "rate"}}
 
 MAX_RATE = 10_000.0      # bad samples per second of an inject fault
 
@@ -162,6 +167,7 @@ def parse_faults(items: list, agent_ids: list[int], dt: float, source: str = "fa
         kind = doc.get("kind")
         if not isinstance(kind, str) or kind not in KINDS:
             raise ScenarioError(f"{where}: kind = {describe(kind)} is not one of {list(KINDS)}")
+        refuse_unknown_keys(doc, {"kind"} | _TIMES | FAULT_KEYS[kind], where, f" for kind = {kind!r}")
         start = _time(doc, "start", dt, where, True)
         end = _time(doc, "end", dt, where, False)
         if end is not None and end <= start:

@@ -17,7 +17,13 @@ Two discretisations (`[time] discretization`), see docs/design.md:
       Gs corrects only the part of xbar that the agent's own y_s observes (a Kalman
       predictor gain on the observable block of the orthonormal Kalman decomposition of
       (Abar_d, Cbar_s)); Gd corrects only the complementary, y_s-unobservable part Vu
-      (a Kalman predictor gain for (Auu, Cbar_2 Vu)). While the graph is empty the
+      (a Kalman predictor gain for (Auu, Cbar_2 Vu)). Both gains are Kalman predictor gains
+      with a prescribed degree of stability alpha >= 0 (Anderson & Moore): the DARE of
+      (A / r, C), r = exp(-alpha dt), gives G' with A / r - G' C Schur, and G = r G' puts
+      every eigenvalue of A - G C inside the circle of radius r, i.e. each observer mode
+      decays at least at alpha /s (alpha = 0: the plain stationary Kalman predictor).
+      shared.design chooses alpha and the network weight to maximise the certified decay
+      of the executed closed loop (docs/design.md, "Observer speed"). While the graph is empty the
       unobservable part therefore evolves exactly with Auu: its error grows no faster than
       the exosystem / unseen plant modes themselves, and what y_s sees keeps being corrected.
     * delay 1: nu of step k-1 is applied at step k with gain Phi Gd (the correction it would
@@ -96,12 +102,27 @@ def emulate_bundle(sc: Scenario, a: AgentSpec, co: ContinuousObserver) -> AgentB
                        Phi_open=Phi_open, Gamma_open=Gamma_open)
 
 
-def exact_design(sc: Scenario, a: AgentSpec, F_cont: np.ndarray,
-                 network_weight: float = 1.0) -> tuple[AgentBundle, SampledDesign]:
+def speed_gain(Ad: np.ndarray, C: np.ndarray, q: float, r: float, alpha: float, dt: float, *, who: str) -> np.ndarray:
+    """Kalman predictor gain G with every eigenvalue of Ad - G C inside |z| < exp(-alpha dt)
+    (the DARE of the scaled pair (Ad / rr, C), rr = exp(-alpha dt), Anderson & Moore's
+    prescribed degree of stability); alpha = 0 is `kalman_predictor_gain` itself. Checked:
+    the spectral radius of Ad - G C is below rr (to 1e-9)."""
+    rr = float(np.exp(-alpha * dt))
+    G = rr * kalman_predictor_gain(Ad / rr, C, q, r, who=who)
+    rad = float(np.max(np.abs(np.linalg.eigvals(Ad - G @ C)))) if Ad.size else 0.0
+    if rad > rr * (1 + 1e-9):
+        raise DesignError(f"{who}: the observer gain for decay {alpha:g} /s leaves a mode of modulus {rad:.6g} "
+                          f">= {rr:.6g}")
+    return G
+
+
+def exact_design(sc: Scenario, a: AgentSpec, F_cont: np.ndarray, network_weight: float = 1.0,
+                 alpha: float = 0.0) -> tuple[AgentBundle, SampledDesign]:
     """The exact sampled-data design of agent `a` (module docstring). `network_weight`
     multiplies the process-noise weight of the network gain's Riccati equation (Q = w q dt I):
-    above 1 a faster, below 1 a gentler correction from the neighbours (shared.design searches
-    it only when the unit weight's executed system is certified not to converge)."""
+    above 1 a faster, below 1 a gentler correction from the neighbours; `alpha` (1/s) is the
+    prescribed degree of stability of both observer gains (`speed_gain`). shared.design
+    chooses both by the certificate of the executed closed loop."""
     dt, L = sc.dt, sc.leader
     who = f"agent {a.id} (sampled design)"
     red = unified_reduction(a, L)
@@ -118,12 +139,12 @@ def exact_design(sc: Scenario, a: AgentSpec, F_cont: np.ndarray,
     Vo = sla.null_space(Vu.T) if Vu.shape[1] else np.eye(N)
     Gs = np.zeros((N, p1))
     if Vo.shape[1]:
-        Go = kalman_predictor_gain(Vo.T @ Abd @ Vo, Cs_b @ Vo, LOCAL_Q * dt, LOCAL_R / dt, who=who)
+        Go = speed_gain(Vo.T @ Abd @ Vo, Cs_b @ Vo, LOCAL_Q * dt, LOCAL_R / dt, alpha, dt, who=who)
         Gs = Vo @ Go
     Gd = np.zeros((N, Cd_b.shape[0]))
     if Vu.shape[1]:
-        Hu = kalman_predictor_gain(Vu.T @ Abd @ Vu, Cd_b @ Vu, network_weight * NETWORK_Q * dt, NETWORK_R / dt,
-                                    who=who)
+        Hu = speed_gain(Vu.T @ Abd @ Vu, Cd_b @ Vu, network_weight * NETWORK_Q * dt, NETWORK_R / dt, alpha, dt,
+                        who=who)
         Gd = Vu @ Hu
     Phi = Abd - Gs @ Cs_b
     Gd_used = Phi @ Gd if sc.delay == 1 else Gd

@@ -18,6 +18,7 @@ from .limits import (MAX_AGENTS, MAX_DIM, MAX_GRAPHS, MAX_NAME_CHARS, MAX_PERIOD
                      run_steps)
 from .plant_options import PlantOptions, parse_plant, resolve_adapter
 from .reader import describe, finite_number, is_finite_number, read_toml, typed
+from .tables import refuse_unknown_keys
 
 MAX_AGENT_ID = 2 ** 31 - 1
 
@@ -178,9 +179,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
     known = {"name", "design", "observer", "time", "leader", "agent", "graph", "switching", "fault", "plant"}
-    unknown = sorted(set(doc) - known)
-    if unknown:
-        raise ScenarioError(f"{source}: unknown top-level key(s) {unknown}; known keys are {sorted(known)}")
+    refuse_unknown_keys(doc, known, f"{source}: top level")
     name = _get(doc, "name", str, "the scenario")
     if len(name) > MAX_NAME_CHARS:
         raise ScenarioError(f"{source}: name is {len(name)} characters long; at most {MAX_NAME_CHARS}")
@@ -193,14 +192,13 @@ def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
         raise ScenarioError(f"design = {describe(design)} is not one of {list(DESIGNS)}")
 
     obs = _table(doc, "observer") if "observer" in doc else {}
-    unknown_obs = sorted(set(obs) - {"eps", "theta"})
-    if unknown_obs:
-        raise ScenarioError(f"[observer]: unknown key(s) {unknown_obs}; known keys are ['eps', 'theta']")
+    refuse_unknown_keys(obs, {"eps", "theta"}, "[observer]")
     eps = _number_or_auto(obs, "eps", "[observer]")
     theta = _number_or_auto(obs, "theta", "[observer]")
     _check_observer(eps, theta)
 
     tim = _table(doc, "time")
+    refuse_unknown_keys(tim, {"dt", "duration", "discretization", "delay"}, "[time]")
     dt = _number(tim, "dt", "[time]")
     duration = _number(tim, "duration", "[time]")
     discretization = tim.get("discretization", "exact")
@@ -366,6 +364,7 @@ def _square(M: np.ndarray, name: str, where: str) -> int:
 
 def _parse_leader(doc: dict) -> LeaderSpec:
     w = "[leader]"
+    refuse_unknown_keys(doc, {"A", "C", "D", "x_init"}, w)
     A = _matrix(doc, "A", w)
     n0 = _square(A, "A", w)
     C = _matrix(doc, "C", w, cols=n0)
@@ -410,10 +409,8 @@ def _parse_agent(doc: dict, k: int, leader: LeaderSpec, fleet_plant: PlantOption
     F = _matrix(doc, "F", w, rows=m, cols=n, required=False)
     Ka = _matrix(doc, "Ka", w, rows=n + S.shape[0], cols=Cs.shape[0], required=False)
     Ks = _matrix(doc, "Ks", w, rows=S.shape[0], cols=Cs.shape[0], required=False) if S.shape[0] else None
-    unknown = sorted(set(doc) - {"id", "A", "B", "Cs", "Cd", "Ds", "S", "Cw", "Dw", "w_init", "x_init", "F", "Ka", "Ks",
-                                 "plant"})
-    if unknown:
-        raise ScenarioError(f"{w}: unknown key(s) {unknown}")
+    refuse_unknown_keys(doc, {"id", "A", "B", "Cs", "Cd", "Ds", "S", "Cw", "Dw", "w_init", "x_init", "F", "Ka", "Ks",
+                              "plant"}, w)
     plant = parse_plant(doc.get("plant", {}), f"{w}: [agent.plant]", fleet_plant, m=m)
     plant = resolve_adapter(plant, source, f"{w}: [agent.plant]")
     return AgentSpec(id=aid, A=A, B=B, Cs=Cs, Cd=Cd, Ds=Ds, S=S, Cw=Cw, Dw=Dw, w_init=w0, x_init=x0,
@@ -431,6 +428,8 @@ def _parse_graph(doc: dict, k: int, ids: list[int]) -> GraphSpec:
         raise ScenarioError(f"[[graph]] number {k + 1}: missing string key 'name'")
     name = doc["name"]
     w = f"graph {name!r}"
+    refuse_unknown_keys(doc, {"name", "edges", "adjacency"}, f"[[graph]] {name!r}", "",
+                        " (edge weights go in the edges, [parent, child, weight], or in adjacency)")
     N = len(ids) + 1
     index = node_index(ids)
     has_e, has_a = "edges" in doc, "adjacency" in doc
@@ -480,9 +479,7 @@ def _parse_switching(doc: dict, graphs: dict[str, GraphSpec], source: str = "<sc
                "markov": {"graphs", "P", "dwell", "initial", "seed"},
                "trace": {"file"},
                "live": {"initial", "dwell_min"}}[kind]
-    unknown = sorted(set(doc) - allowed - {"kind"})
-    if unknown:
-        raise ScenarioError(f"{w}: unknown key(s) {unknown} for kind = {kind!r}; its keys are {sorted(allowed)}")
+    refuse_unknown_keys(doc, allowed | {"kind"}, w, f" for kind = {kind!r}")
     if kind == "periodic":
         return _parse_periodic(doc, graphs)
     if kind == "trace":

@@ -195,24 +195,30 @@ def unstable_unseen(lam: float, empty: float, duration: float = 200.0) -> dict:
     return modified(1, f)
 
 
-def test_network_gain_weight_searched_when_the_unit_weight_cannot_converge():
-    """Unseen mode +0.6 /s, 8.6 s empty per period: the unit-weight network gain is certified
-    not to converge, weight 100 converges (rho ~0.28 per period); the design says so and a
-    600 s run falls from ~65 to the round-off floor (~1e-10 of the transient's size)."""
+def test_observer_speed_chosen_by_the_certificate_when_the_unit_gains_cannot_converge():
+    """Unseen mode +0.6 /s, 8.6 s empty per period: the plain Kalman gains (decay 0, unit
+    weight) are certified not to converge (rate > 0, the first pair tried); the design tries
+    faster observers until one reaches the plant's own floor max Re eig(A_i + B_i F_i) (to
+    0.1 %, RATE_FLOOR_TOL), says so, and a 600 s run falls from ~65 to the round-off floor
+    (~1e-10 of the transient's size)."""
     fd = design_fleet(parse_scenario(unstable_unseen(0.6, 8.6, 600.0)))
-    ch = fd.choices["network_weight"]
-    assert ch["chosen"] and ch["value"] == 100.0 and "certified not to converge" in ch["reason"]
-    assert fd.certificate.converges and fd.certificate.rho < 0.5
+    ch = fd.choices["observer_decay"]
+    assert ch["chosen"] and ch["tried"][0]["alpha"] == 0.0 and ch["tried"][0]["network_weight"] == 1.0
+    assert ch["tried"][0]["decay_rate"] > 0.0 and ch["value"] > 0.0
+    floor = fd.rates["plant_floor"]
+    assert fd.certificate.converges and fd.rates["executed"] <= floor + 1e-3 * abs(floor)
+    assert "plant's own floor" in ch["reason"]
     res = simulate_network(fd)
     assert res.max_abs_e_over(0.0, 20.0) > 10.0 and res.max_abs_e_over(580.0) < 1e-9
 
 
-def test_exact_design_that_no_network_gain_saves_is_refused(tmp_path):
-    """Unseen mode +0.8 /s, 9.2 s empty per period: no weight converges; cornet design refuses
-    with exit 2 and the numbers (rho ~10 per period)."""
-    rc, out, err = cornet("design", write(tmp_path, unstable_unseen(0.8, 9.2)))
+def test_exact_design_that_no_observer_speed_saves_is_refused(tmp_path):
+    """Unseen mode +0.8 /s, 17 s empty per period: the error grows by e^13.6 while the graph
+    is empty and no observer decay / network weight tried recovers it in 3 s (best rho ~270
+    per period); cornet design refuses with exit 2 and the numbers."""
+    rc, out, err = cornet("design", write(tmp_path, unstable_unseen(0.8, 17.0)))
     assert rc == 2 and err.count("\n") == 1 and "Traceback" not in err, err
-    for needle in ("exact, dt = 0.01 s, delay 0", "rho = 10", "decay rate +0.1", "no weight of the network gain",
+    for needle in ("exact, dt = 0.01 s, delay 0", "rho = 27", "decay rate +0.2", "no observer decay and network weight",
                    "spanning tree more of each period"):
         assert needle in err, (needle, err)
 

@@ -1,10 +1,13 @@
 """The sampled-data ("exact") design: e_i regulated to round-off at the samples."""
+import dataclasses
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from scenario_util import example_path
 from shared.bundle import AgentBundle
-from shared.design import design_fleet
+from shared.design import _bundles, design_fleet
 from shared.scenario import load_scenario
 
 from agent.step import AgentStep
@@ -56,13 +59,18 @@ def test_empty_graph_does_not_grow_the_error(n):
     assert empty_graph_growth(fd, "continuous") > 0.5 or n == 2     # the continuous design grows (+0.7/s on Ex. 1)
 
 
-@pytest.mark.parametrize("n", [1, 2, 3])
-def test_exact_design_tolerates_the_empty_graph_for_99_9_percent_of_each_period(n):
-    """README / docs/design.md: the exact design converges with the empty graph taking
-    >= 99.9 % of each 20 s period. critical_empty_share starts its bisection by certifying
-    0.999 itself (the monodromy is exact, no tolerance) and returns 0.999 when that holds."""
+@pytest.mark.parametrize("n,share", [(1, 0.965), (2, 0.999), (3, 0.965)])
+def test_exact_design_tolerates_this_empty_share_of_each_20_s_period(n, share):
+    """README / docs/design.md: the chosen exact design (observer decay chosen for speed)
+    converges with the empty graph taking up to ~97 % of each 20 s period (measured 97.17 %,
+    99.9 %, 97.17 %; bisection to tol = 0.005 below the true share, hence 0.965), and the
+    gentlest gains (decay 0, unit weight) tolerate >= 99.9 %: the price of the speed.
+    critical_empty_share certifies 0.999 itself first (exact monodromy) and returns it when
+    that holds."""
     fd = _fleet(n, 0.01, 0)
-    assert critical_empty_share(fd, "exact") == 0.999
+    assert critical_empty_share(fd, "exact") >= share
+    gentle, _ = _bundles(fd.scenario, "exact", fd.continuous, 1.0, 0.0)
+    assert critical_empty_share(dataclasses.replace(fd, agents=gentle), "exact") == 0.999
 
 
 @pytest.mark.parametrize("n,share", [(1, 0.261), (2, 0.999), (3, 0.402)])
@@ -184,3 +192,26 @@ def test_simulated_plant_equals_the_continuous_plant_under_held_u():
         x = sol.y[:, -1]
         np.testing.assert_allclose(plant.x, x, rtol=0, atol=1e-9)
         np.testing.assert_allclose(res.x[2][k + 1], x, rtol=0, atol=1e-9)
+
+
+SCENARIO_FILES = sorted(str(p.name) for p in (Path(__file__).resolve().parents[1] / "scenarios").glob("*.toml"))
+
+
+@pytest.mark.parametrize("delay", [0, 1])
+@pytest.mark.parametrize("name", SCENARIO_FILES)
+def test_executed_design_decays_at_least_as_fast_as_the_continuous_one(name, delay):
+    """Every fleet of scenarios/, delay 0 and 1: the certified decay rate of the executed
+    closed loop over one period is at least the continuous design's (ratio executed /
+    continuous >= 1), because the observer speed is chosen until the executed loop reaches
+    the plant's own floor max Re eig(A_i + B_i F_i), which bounds every design (the plant's
+    closed loop is a diagonal block of both). Measured ratios: 3.32, 1.0000002, 3.64 (Ex. 1-3),
+    1.09 (MuJoCo sliders). Tolerance: Example 2's continuous design sits on the same floor
+    (-0.99999984 /s), so the ratio there is 1 to the rounding of a monodromy of rho ~2e-9
+    over 20 s, 1e-6; the executed rate must be on the floor to RATE_FLOOR_TOL (0.1 %)."""
+    sc = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / name).with_overrides(delay=delay)
+    fd = design_fleet(sc)
+    r = fd.rates
+    assert r["certified"] and r["continuous"] < 0
+    assert r["ratio"] >= 1.0 - 1e-6, r
+    assert r["executed"] <= r["plant_floor"] * (1 - 1e-3), r
+    assert r["executed"] == pytest.approx(fd.certificate.decay_rate, abs=1e-12)

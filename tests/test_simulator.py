@@ -99,24 +99,34 @@ def test_ode_cross_check_on_a_grid_that_misses_switching_intervals(fleets):
         np.testing.assert_allclose(ode["e"][i], ref["e"][i][idx], rtol=0, atol=1e-8)
 
 
-def _per_period_rate(t, e, P, p0, p1):
+def _windowed_rate(t, e, window=2.0, start=6.0, floor=1e-9):
+    """Slope of log(max |e| per `window` s) from `start` until a window's peak falls below
+    `floor` (round-off is ~5e-13 here, so the fit stays 2000x above it)."""
     mags = np.max(np.stack([np.max(np.abs(v), axis=1) for v in e.values()]), axis=0)
-    peaks = [mags[(t >= k * P) & (t < (k + 1) * P)].max() for k in range(p0, p1)]
-    return np.polyfit(np.arange(p0, p1) * P, np.log(peaks), 1)[0]
+    ts, ls = [], []
+    k = int(start / window)
+    while (k + 1) * window <= t[-1]:
+        m = mags[(t >= k * window) & (t < (k + 1) * window)].max()
+        if m < floor:
+            break
+        ts.append((k + 0.5) * window)
+        ls.append(np.log(m))
+        k += 1
+    assert len(ts) >= 5, ts
+    return np.polyfit(ts, ls, 1)[0]
 
 
 @pytest.mark.parametrize("n", [1, 2, 3])
 def test_certificate_decay_rate_matches_a_long_simulation(fleets, n):
-    """Slope of log(max |e| per period) over periods 1-4 (before round-off, ~1e-12, is
-    reached) against ln(rho)/period of the monodromy: within 2 % (README's claim).
-    Measured with the in-degree-normalised design: 0.74 % (Ex. 1: -0.2533 vs -0.2514 /s),
-    0.21 %, 1.2 %. Both sides are deterministic (no round-off at |e| ~ 1e-1 .. 1e-9), so the
-    margin only covers the fit itself: a per-period peak is not exactly on the slowest mode
-    (Example 3's slope moves by several % with the window), and the window is fixed."""
+    """Slope of log(max |e|) over 2 s windows from 6 s until 1e-9 (before round-off) against
+    ln(rho)/period of the monodromy: within 2 % (README's claim). Measured with the
+    speed-chosen design: 0.37 % (Ex. 1: -1.0037 vs -1.0000 /s), 1.3 %, 0.17 %. Both sides are
+    deterministic, so the margin only covers the fit itself: a window's peak is not exactly
+    on the slowest mode (the plant's own -1 /s here), and the window is fixed."""
     fd = fleets[n]
     cert = discrete_certificate(fd)
     run = simulate_fused(fd)
-    measured = _per_period_rate(run["t"], run["e"], fd.scenario.switching.period, 1, 5)
+    measured = _windowed_rate(run["t"], run["e"])
     assert cert.converges
     assert abs(measured - cert.decay_rate) < 0.02 * abs(cert.decay_rate), (measured, cert.decay_rate)
 
