@@ -265,10 +265,14 @@ def paper_class(fd: FleetDesign, cls) -> dict:
     s = cls.empty_share_allowed()
     ratio = float("inf") if s == 0 else (1 - s) / s
     tau = cls.kmin * cls.dt
-    a = float(dw["a"])
-    eps_bound = dw["alpha"] * tau / (2 * dw["lambda_max_P"] * np.log(a)) if a > 1 else float("inf")
-    holds = bool(ratio >= dw["kappa_star"] and fd.scenario.eps < eps_bound)
-    return {"kappa_star": dw["kappa_star"], "Tc_over_Td": ratio, "eps_bound": float(eps_bound), "tau_d": tau,
+    from shared.checks import lemma3_eps_bound
+    eps_bound = lemma3_eps_bound(dw["alpha"], tau, dw["lambda_max_P"], float(dw["a"])) if dw["applicable"] \
+        else None
+    holds = bool(dw["applicable"] and ratio >= dw["kappa_star"] and fd.scenario.eps < eps_bound and dw["coupling_ok"])
+    return {"kappa_star": dw["kappa_star"], "Tc_over_Td": ratio, "eps_bound": eps_bound, "tau_d": tau,
+            "L_eps_norm": dw["L_eps_norm"], "L_eps_bound": dw["L_eps_bound"],
+            "eps_bound_coupling": dw["eps_bound_coupling"], "coupling_ok": dw["coupling_ok"],
+            "applicable": dw["applicable"], "not_applicable_reason": dw["not_applicable_reason"],
             "holds": holds, "empty_share_allowed_by_lemma3": 1.0 / (1.0 + dw["kappa_star"]),
             "verdict": "converges" if holds else "not certified"}
 

@@ -109,8 +109,14 @@ def _class(fd, args) -> int:
         print(f"  counterexample (diverges; replay with cornet simulate --switching-trace): {worst['counterexample']}")
     pp = doc["paper"]
     print(f"  paper's Lemma 3 for this class: T^c/T^d = {pp['Tc_over_Td']:.4g} >= kappa* = {pp['kappa_star']:.4g}? "
-          f"and eps < {pp['eps_bound']:.3g} (tau_d = {pp['tau_d']:g} s)? -> {pp['verdict']}")
+          f"and eps < {_fmt_bound(pp['eps_bound'])} (tau_d = {pp['tau_d']:g} s)? and ||L_eps|| < {_fmt_bound(pp['L_eps_bound'])} "
+          f"(eps < {_fmt_bound(pp['eps_bound_coupling'])})? -> {pp['verdict']}"
+          + ("" if pp["applicable"] else f" (not applicable: no P_k for {pp['not_applicable_reason']})"))
     return 0
+
+
+def _fmt_bound(v) -> str:
+    return "n/a" if v is None else f"{v:.3g}"
 
 
 def _default_path(name: str):
@@ -158,6 +164,9 @@ def _periodic(fd, args) -> int:
                                        **{d: empty_graph_growth(fd, d) for d in fixed}},
            "paper_sufficient_condition": {
                "kappa_star": dw["kappa_star"], "Tc_over_Td": dw["Tc_over_Td"], "eps_bound": dw["eps_bound"],
+               "L_eps_norm": dw["L_eps_norm"], "L_eps_bound": dw["L_eps_bound"],
+               "eps_bound_coupling": dw["eps_bound_coupling"], "applicable": dw["applicable"],
+               "not_applicable_reason": dw["not_applicable_reason"],
                "holds": dw["sufficient_condition_holds"],
                "empty_share_allowed": 1.0 / (1.0 + dw["kappa_star"])}}
     if args.margins:
@@ -181,8 +190,10 @@ def _periodic(fd, args) -> int:
               f"exact {g['exact']:+.3f}, emulate {g['emulate']:+.3f}")
     ps = doc["paper_sufficient_condition"]
     print(f"  paper's sufficient condition: T^c/T^d = {ps['Tc_over_Td']:.4g} >= kappa* = {ps['kappa_star']:.4g}? "
-          f"and eps < {ps['eps_bound']:.3g}? -> {'holds' if ps['holds'] else 'does not hold'}; "
-          f"it allows an empty-graph share of at most {ps['empty_share_allowed']:.2e} of each period")
+          f"and eps < {_fmt_bound(ps['eps_bound'])}? and eps < {_fmt_bound(ps['eps_bound_coupling'])} (||L_eps|| < "
+          f"{_fmt_bound(ps['L_eps_bound'])})? -> {'holds' if ps['holds'] else 'does not hold'}; "
+          f"it allows an empty-graph share of at most {ps['empty_share_allowed']:.2e} of each period"
+          + ("" if ps["applicable"] else f" (Lemma 3 not applicable: no P_k for {ps['not_applicable_reason']})"))
     if args.margins:
         cs = doc["critical_empty_share"]
         print("  largest empty-graph share of a period that still converges (exact monodromy): " +

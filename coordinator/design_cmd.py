@@ -84,9 +84,10 @@ def render(doc: dict) -> str:
                      f"(`cornet certify --margins` gives the empty share each design tolerates)")
     dw = doc["dwell_time"]
     L.append("")
-    L.append(f"Lemma 3 (alpha = {dw['alpha']}): lambda_max(P) = {dw['lambda_max_P']:.4g}, kappa* = {dw['kappa_star']:.4g}, "
-             f"T^c/T^d = {dw['Tc_over_Td']:.4g}, eps bound = {dw['eps_bound']:.3g} -> sufficient condition "
-             f"{'holds' if dw['sufficient_condition_holds'] else 'does not hold'} (run `cornet certify` for the exact answer)")
+    from shared.checks import lemma3_detail
+    L.append(f"Lemma 3 (alpha = {dw['alpha']}, lambda_max(P) = {dw['lambda_max_P']:.4g}): {lemma3_detail(dw, doc['eps'])} "
+             f"-> the paper's sufficient condition is {'met' if dw['sufficient_condition_holds'] else 'not met'} "
+             f"(run `cornet certify` for the exact answer)")
     for w in doc["warnings"]:
         L.append(f"warning: {w}")
     return "\n".join(L)

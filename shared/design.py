@@ -122,10 +122,21 @@ def design_fleet(sc: Scenario) -> FleetDesign:
     else:
         choices["theta"] = {"value": sc.theta, "chosen": False, "reason": "[observer] theta in the scenario"}
     theta_ok = sc.theta < bound
+    # theta enters only the continuous observer: the executed exact design does not use it,
+    # so there its bound is a fact about the continuous reference, not a refusal
+    uses_theta = sc.discretization == "emulate"
     checks.append(ck.check("theta below its bound", theta_ok,
                            f"theta = {sc.theta:g} must be < {bound_txt} = {bound:.4g} over the connected graphs "
-                           f"{sorted(connected)} ({design})", theta=sc.theta, bound=bound))
-    if not theta_ok:
+                           f"{sorted(connected)} ({design})" +
+                           ("" if uses_theta else "; theta is used by the continuous design only (the executed "
+                                                  "exact design has no theta)"),
+                           theta=sc.theta, bound=bound, **({} if uses_theta or theta_ok else {"informational": True})))
+    theta_warning = None
+    if not theta_ok and not uses_theta:
+        theta_warning = (f"[observer] theta = {sc.theta:g} is outside its bound {bound_txt} = {bound:.4g}: the continuous "
+                         f"design (the reference and the paper's conditions) is outside the paper's assumptions; the "
+                         f"executed exact design does not use theta")
+    if not theta_ok and uses_theta:
         raise DesignError(f"[observer] theta = {sc.theta:g} is outside its bound for design {design}: it must be "
                           f"< {bound_txt} = {bound:.4g} (smallest over the connected graphs {sorted(connected)}); "
                           f"omit theta (or theta = \"auto\") to have it chosen")
@@ -136,16 +147,16 @@ def design_fleet(sc: Scenario) -> FleetDesign:
     else:
         choices["eps"] = {"value": sc.eps, "chosen": False, "reason": "[observer] eps in the scenario"}
     cont = _continuous_designs(sc, design)
-    warnings: list[str] = [w for co in cont.values() for w in co.warnings]
+    warnings: list[str] = [w for co in cont.values() for w in co.warnings] + ([theta_warning] if theta_warning else [])
     P = next(iter(cont.values())).P          # the same for every agent (A, C, Theta are common)
     ev = np.linalg.eigvalsh(P)
-    dwell = ck.dwell_time_quantities(sc, graphs, float(ev.max()), float(ev.min()), design)
-    checks.append(ck.check("paper's sufficient dwell-time condition (Lemma 3, alpha = 0.5)",
+    Ls = [co.gains["L"] if "L" in co.gains else co.gains.get("L0") for co in cont.values()]
+    dwell = ck.dwell_time_quantities(sc, graphs, float(ev.max()), float(ev.min()), design,
+                                     Ls=None if any(x is None for x in Ls) else Ls)
+    checks.append(ck.check("paper's sufficient condition (Lemma 3 in full, alpha = 0.5)",
                            dwell["sufficient_condition_holds"],
-                           f"T^c/T^d = {dwell['Tc_over_Td']:.4g} vs kappa* = {dwell['kappa_star']:.4g}; "
-                           f"eps = {sc.eps:g} vs eps bound {dwell['eps_bound']:.4g} "
-                           f"(lambda_max(P) = {dwell['lambda_max_P']:.4g}); sufficient only, see `cornet certify`",
-                           informational=True))
+                           ck.lemma3_detail(dwell, sc.eps) + "; sufficient only, it speaks about the continuous "
+                           "design: `cornet certify` gives the exact verdicts", informational=True))
     with _numerics("the fleet", "the certificate of the executed fixed-step system"):
         bundles, sampled, cert, speed = choose_observer_speed(sc, cont)
     if sc.discretization == "emulate":

@@ -6,6 +6,8 @@ import sys
 import pytest
 
 from scenario_util import ROOT, example_path, modified, write
+from shared.design import design_fleet
+from shared.scenario import parse_scenario
 
 
 def cornet(*args, timeout=60):
@@ -85,9 +87,19 @@ def test_eps_outside_unit_interval(tmp_path, eps):
     assert_user_error(tmp_path, modified(1, f), "eps", "outside (0, 1]")
 
 
-def test_theta_outside_its_bound(tmp_path):
-    def f(d): d["observer"]["theta"] = 0.3                # Case I needs theta < 0.382 / 2
+def test_theta_outside_its_bound_is_refused_only_where_theta_is_executed(tmp_path):
+    """Case I needs theta < 0.382 / 2. The emulated design executes the continuous observer,
+    which uses theta: refused. The exact design does not use theta: accepted, with the bound
+    reported as an informational check and a warning about the continuous reference."""
+    def f(d):
+        d["observer"]["theta"] = 0.3
+        d["time"]["discretization"] = "emulate"
     assert_user_error(tmp_path, modified(2, f), "theta = 0.3", "case1", "0.191")
+    doc = modified(2, lambda d: d["observer"].__setitem__("theta", 0.3))
+    fd = design_fleet(parse_scenario(doc))
+    chk = next(c for c in fd.checks if c["name"] == "theta below its bound")
+    assert not chk["ok"] and chk["informational"] and chk["bound"] == pytest.approx(0.191, abs=1e-3)
+    assert any("theta = 0.3 is outside its bound" in w for w in fd.warnings)
 
 
 def test_not_toml(tmp_path):
