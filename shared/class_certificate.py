@@ -20,8 +20,10 @@ rate of a block-triangular product is the largest growth rate of its diagonal bl
   1e-9 is added to every ln c) the bound is rigorous; how tight it is depends on the
   metrics and is measured against `worst_case_lower` (docs/design.md).
 - `worst_case_lower`: the largest growth rate found among periodic members of the class
-  (cycles of up to `max_len` intervals, dwells from a grid), exact (the monodromy's
-  spectral radius). Above 0: the class has a diverging member, returned as the
+  (cycles of up to `max_len` intervals, dwells from a grid, each also made share-tight:
+  its empty intervals stretched to the class's empty-share bound; the best few then
+  refined at the sampling step by a local search over every interval's length), exact
+  (the monodromy's spectral radius). Above 0: the class has a diverging member, returned as the
   counterexample; the true worst rate lies in [lower, bound].
 - `sampled_exponent`: the top Lyapunov exponent of random members (random and markov
   kinds), one per seed, with a 95 % Student-t interval over the seeds.
@@ -223,17 +225,105 @@ def periodic_members(cls: SignalClass, max_len: int = 3, dwells: list[int] | Non
                 yield [(cls.graphs[g], k) for g, k in zip(gs, kk)]
 
 
+def _admissible(cls: SignalClass, sig: list[tuple[int, int]]) -> bool:
+    """Dwell bounds and the empty share of a cycle [(graph index, steps)] (transitions are
+    unchanged by the moves of `refine_member`)."""
+    if any(k < cls.kmin or (cls.kmax is not None and k > cls.kmax) for _, k in sig):
+        return False
+    if cls.max_empty_share is None:
+        return True
+    emp = sum(k for g, k in sig if cls.empty[g])
+    return emp <= cls.max_empty_share * sum(k for _, k in sig) + 1e-12
+
+
+def _share_tight(cls: SignalClass, sig: list[tuple[int, int]]) -> list[tuple[int, int]] | None:
+    """The cycle with its empty intervals stretched together (in proportion) until the empty
+    share is the class's bound, to the step: None without a bound or without empty time."""
+    s = cls.max_empty_share
+    emp = sum(k for g, k in sig if cls.empty[g])
+    if s is None or emp == 0 or s >= 1:
+        return None
+    con = sum(k for g, k in sig if not cls.empty[g])
+    target = int(math.floor(s * con / (1 - s) + 1e-9))      # emp <= s (emp + con)
+    if target < emp:
+        return None
+    out, left = [], target
+    idx = [i for i, (g, _) in enumerate(sig) if cls.empty[g]]
+    for j, (g, k) in enumerate(sig):
+        if cls.empty[g]:
+            kk = left if j == idx[-1] else int(round(k * target / emp))
+            kk = min(kk, left)
+            left -= kk
+            k = kk
+        out.append((g, k))
+    if cls.kmax is not None:
+        out = [(g, min(k, cls.kmax)) for g, k in out]
+    return out if _admissible(cls, out) else None
+
+
+def refine_member(rate_of, cls: SignalClass, sig: list[tuple[int, int]], budget: int = 400):
+    """Local search at the sampling step from one periodic member: every interval's length
+    moved by +-1, 2, 4, ... steps (up to kmin, or 64 steps), and the empty intervals made
+    share-tight, as long as the exact rate grows; `budget` rates at most. Returns
+    (rate, member)."""
+    best, arg, used = rate_of(sig), list(sig), 1
+    steps = [d for d in (1, 2, 4, 8, 16, 32, 64) if d <= max(cls.kmin, 1)] or [1]
+    improved = True
+    while improved and used < budget:
+        improved = False
+        cands = []
+        tight = _share_tight(cls, arg)
+        if tight is not None and tight != arg:
+            cands.append(tight)
+        for i in range(len(arg)):
+            for d in steps[::-1]:
+                for sgn in (1, -1):
+                    c = list(arg)
+                    c[i] = (c[i][0], c[i][1] + sgn * d)
+                    if _admissible(cls, c):
+                        cands.append(c)
+                        t = _share_tight(cls, c)
+                        if t is not None and t != c:
+                            cands.append(t)
+        for c in cands:
+            if used >= budget:
+                break
+            r = rate_of(c)
+            used += 1
+            if r > best + 1e-12:
+                best, arg, improved = r, c, True
+    return best, arg
+
+
 def worst_case_lower(fams: list[BlockFamily], cls: SignalClass, max_len: int = 3,
-                     dwells: list[int] | None = None) -> dict:
-    """The worst periodic member found: {"rate", "signal": [(graph, steps)]}. Exact rates."""
-    best, arg = -np.inf, None
+                     dwells: list[int] | None = None, refine: int = 3, budget: int = 400) -> dict:
+    """The worst periodic member found: {"rate", "signal": [(graph, steps)]}. Exact rates.
+    The members of `periodic_members` (a dwell grid), each made share-tight too; then the
+    `refine` best of them refined at the sampling step (`refine_member`, `budget` rates each).
+    Every rate is exact (the monodromy of the member), so the result is a member's true rate."""
     caches = [dict() for _ in fams]
-    for sig in periodic_members(cls, max_len, dwells):
+    index = {g: i for i, g in enumerate(cls.graphs)}
+
+    def rate_of(sig_idx):
+        sig = [(cls.graphs[g], k) for g, k in sig_idx]
         period = sum(k for _, k in sig) * cls.dt
-        r = max(log_rho_product(f.maps, sig, c) for f, c in zip(fams, caches)) / period
+        return max(log_rho_product(f.maps, sig, c) for f, c in zip(fams, caches)) / period
+
+    found = {}
+    for sig in periodic_members(cls, max_len, dwells):
+        si = [(index[g], k) for g, k in sig]
+        for c in (si, _share_tight(cls, si)):
+            if c is not None and tuple(c) not in found:
+                found[tuple(c)] = rate_of(c)
+    if not found:
+        return {"rate": None, "signal": None}
+    top = sorted(found, key=found.get, reverse=True)[:max(refine, 1)]
+    best, arg = found[top[0]], list(top[0])
+    for start in top[:refine]:
+        r, c = refine_member(rate_of, cls, list(start), budget)
         if r > best:
-            best, arg = r, sig
-    return {"rate": float(best) if arg is not None else None, "signal": arg}
+            best, arg = r, c
+    return {"rate": float(best), "signal": [(cls.graphs[g], k) for g, k in arg]}
 
 
 def sampled_exponent(fams: list[BlockFamily], signals: list[list[tuple[str, int]]], dt: float) -> dict:

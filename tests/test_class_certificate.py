@@ -146,3 +146,39 @@ def test_max_cycle_ratio_with_a_share_constraint_is_the_linear_program_optimum()
     assert abs(max_cycle_ratio(W, T) - 4.0) < 1e-8           # b -> b for ever
     # share <= 1/2: the best circulation mixes a->a and b->b equally: (4 - 1) / 2
     assert abs(max_cycle_ratio_constrained(W, T, E, 0.5)[0] - 1.5) < 1e-5
+
+
+def _brute_force_shared(fams, cls, max_len=2):
+    """The fastest-growing periodic member of up to max_len intervals over every dwell
+    kmin .. kmax at the sampling step, the class's empty-share bound respected."""
+    ks = range(cls.kmin, cls.kmax + 1)
+    best = -np.inf
+    for L in range(1, max_len + 1):
+        for gs in itertools.product(range(len(cls.graphs)), repeat=L):
+            for kk in itertools.product(ks, repeat=L):
+                emp = sum(k for g, k in zip(gs, kk) if cls.empty[g])
+                if emp > cls.max_empty_share * sum(kk) + 1e-12:
+                    continue
+                sig = [(cls.graphs[g], k) for g, k in zip(gs, kk)]
+                best = max(best, max(log_rho_product(f.maps, sig) for f in fams) / (sum(kk) * cls.dt))
+    return best
+
+
+def test_worst_member_search_at_the_sampling_step_finds_the_brute_force_worst_member():
+    """dt = 0.1 s, dwell 0.2 .. 1.0 s (9 lengths), g1 and the empty graph, empty share <= 0.8:
+    the dwell grid alone (4 lengths, share-tight) misses the worst member of the continuous
+    design (g1 2 steps, g0 6 steps; the grid has 2, 5, 7, 10 steps); the search at the
+    sampling step from the grid's best members finds it, and the exact design's too."""
+    from shared.class_certificate import worst_case_lower
+    fd = _fd({"kind": "random", "graphs": ["g1", "g0"], "dwell": [0.2, 1.0], "seed": 1}, dt=0.1)
+    cls = scenario_class(fd, empty_share=0.8)
+    for which in ("continuous", "exact"):
+        fams = families(fd, which, cls.graphs)
+        brute = _brute_force_shared(fams, cls)
+        found = worst_case_lower(fams, cls, max_len=2)
+        # the member found is admissible and its rate exact: never above brute force; equal to
+        # it up to the rounding of two monodromies (1e-9 1/s)
+        assert found["rate"] <= brute + 1e-9 and abs(found["rate"] - brute) < 1e-9, (which, found, brute)
+        if which == "continuous":
+            grid = worst_case_lower(fams, cls, max_len=2, refine=0)
+            assert grid["rate"] < brute - 1e-3, grid          # what the grid alone reported
