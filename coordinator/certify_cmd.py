@@ -11,7 +11,7 @@
 """
 from __future__ import annotations
 
-from shared.design import design_fleet
+from shared.design import design_for_replay
 from shared.limits import check_certificate_size
 from shared.errors import ScenarioError
 
@@ -46,10 +46,10 @@ def main(argv: list[str]) -> int:
         raise ScenarioError(f"--dwell-min = {args.dwell_min:g} must be positive (seconds)")
     if args.samples < 0:
         raise ScenarioError(f"--samples = {args.samples} must be >= 0")
-    sc = load_with_overrides(args.scenario, args)
-    sc = with_switching_trace(sc, args.trace)
+    base = load_with_overrides(args.scenario, args)
+    sc = with_switching_trace(base, args.trace)
     check_certificate_size(sc)
-    fd = design_fleet(sc)
+    fd = design_for_replay(base, sc)         # a recorded trace is certified for the scenario's executed design
     kind = sc.switching.kind
     if kind == "trace":
         return _trace(fd, args)

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from shared.design import certificate_doc, design_fleet, require_convergent
+from shared.design import certificate_doc, design_for_replay, require_convergent
 from shared.limits import check_memory
 
 from . import recorder
@@ -42,9 +42,10 @@ def main(argv: list[str]) -> int:
     check_writable(args.plot, "--plot")
     check_writable(args.switching_out, "--switching-out")
     recorder.check_arguments(args)
-    sc = with_switching_trace(load_with_overrides(args.scenario, args), args.switching_trace)
+    base = load_with_overrides(args.scenario, args)
+    sc = with_switching_trace(base, args.switching_trace)
     check_memory(sc, sc.steps, hint="; shorten --duration")   # before any work
-    fd = design_fleet(sc)
+    fd = design_for_replay(base, sc)         # a replayed trace keeps the scenario's executed design
     sc = fd.scenario
     if not args.force:
         require_convergent(fd)

@@ -93,7 +93,9 @@ def _numerics(who: str, what: str):
         raise DesignError(f"{who}: {what} failed numerically: {exc}") from None
 
 
-def design_fleet(sc: Scenario) -> FleetDesign:
+def design_fleet(sc: Scenario, speed: tuple[float, float] | None = None) -> FleetDesign:
+    """The whole design of the scenario. `speed` (observer decay, network weight): the
+    executed exact design's speed given instead of chosen (`design_for_replay`)."""
     design, reason = choose_design(sc)
     L = sc.leader
     checks = [ck.leader_observable(L)]
@@ -158,7 +160,7 @@ def design_fleet(sc: Scenario) -> FleetDesign:
                            ck.lemma3_detail(dwell, sc.eps) + "; sufficient only, it speaks about the continuous "
                            "design: `cornet certify` gives the exact verdicts", informational=True))
     with _numerics("the fleet", "the certificate of the executed fixed-step system"):
-        bundles, sampled, cert, speed = choose_observer_speed(sc, cont)
+        bundles, sampled, cert, speed = choose_observer_speed(sc, cont, speed)
     if sc.discretization == "emulate":
         sampled = {}
     choices["network_weight"] = {"value": speed["network_weight"], "chosen": speed["chosen"], "reason": speed["reason"]}
@@ -228,7 +230,17 @@ def speed_candidates(floor: float) -> list[tuple[float, float]]:
     return out + [(0.0, w) for w in NETWORK_WEIGHTS if w not in SPEED_WEIGHTS]
 
 
-def choose_observer_speed(sc: Scenario, cont: dict[int, ContinuousObserver]):
+def design_for_replay(base: Scenario, replay: Scenario) -> FleetDesign:
+    """The design of `replay` (the scenario with a recorded or counterexample switching trace)
+    with the executed design's speed of `base` (the scenario with its own signal): a replayed
+    signal runs through the design the scenario gets, not one chosen for the trace."""
+    if base is replay or base.discretization != "exact":
+        return design_fleet(replay)
+    ch = design_fleet(base).choices
+    return design_fleet(replay, speed=(ch["observer_decay"]["value"], ch["network_weight"]["value"]))
+
+
+def choose_observer_speed(sc: Scenario, cont: dict[int, ContinuousObserver], given: tuple[float, float] | None = None):
     """(bundles, sampled, certificate, choice) of the executed design. For the exact design,
     the observer decay alpha (shared.sampled.speed_gain) and the network weight are chosen
     among `speed_candidates` to maximise the certified decay rate of the executed closed loop
@@ -241,6 +253,13 @@ def choose_observer_speed(sc: Scenario, cont: dict[int, ContinuousObserver]):
             "alpha": 0.0, "network_weight": 1.0, "chosen": False, "tried": [],
             "reason": "the emulated continuous observer (no sampled gains to choose)"}
     floor = plant_floor(sc, cont)
+    if given is not None:
+        alpha, w = given
+        bundles, sampled = _bundles(sc, "exact", cont, w, alpha)
+        return bundles, sampled, executed_certificate(sc, bundles), {
+            "alpha": alpha, "network_weight": w, "chosen": False, "tried": [], "floor": floor,
+            "reason": "given: the executed design of the scenario's own switching signal (a replayed signal "
+                      "keeps the design the scenario gets)"}
     tried, best = [], None
     for alpha, w in speed_candidates(floor):
         try:

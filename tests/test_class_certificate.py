@@ -182,3 +182,34 @@ def test_worst_member_search_at_the_sampling_step_finds_the_brute_force_worst_me
         if which == "continuous":
             grid = worst_case_lower(fams, cls, max_len=2, refine=0)
             assert grid["rate"] < brute - 1e-3, grid          # what the grid alone reported
+
+
+def test_example_1_short_dwell_class_diverges_and_its_counterexample_replays_to_growth(tmp_path):
+    """Issue 24's must-show: Example 1, dwell >= 0.2 s, empty share <= 0.8, the executed (exact)
+    design: 'diverges' with a counterexample growing at >= +0.015 /s, which `cornet simulate
+    --switching-trace` replays through the scenario's own executed design (observer decay and
+    network weight as `cornet design` chooses them, not re-chosen for the trace) to growth at
+    the certified member's rate."""
+    path = example_doc(1)
+    path = write(tmp_path, path)
+    ce = tmp_path / "ce.csv"
+    rc, out, err = _cli("certify", path, "--dwell-min", "0.2", "--empty-share", "0.8", "--json",
+                        "--counterexample", ce)
+    assert rc == 0, err
+    w = json.loads(out)["worst_case"]
+    assert w["verdict"] == "diverges" and w["rate_lower"] >= 0.015 and w["counterexample"] == str(ce), w
+    assert w["rate_bound"] >= w["rate_lower"]
+    design = design_fleet(parse_scenario(example_doc(1))).choices
+    tails = {}
+    for T in (20.0, 40.0):
+        rc, out, err = _cli("simulate", path, "--switching-trace", ce, "--duration", T, "--json", "--force")
+        assert rc == 0, err
+        doc = json.loads(out)
+        for k in ("observer_decay", "network_weight"):
+            assert doc["observer_choices"][k]["value"] == design[k]["value"], (k, doc["observer_choices"][k])
+        tails[T] = max(a["max_abs_e_tail"] for a in doc["agents"].values())
+    # the largest |e| over the last 10 % of each run: its growth between 20 s and 40 s is the
+    # member's rate up to the polynomial factor and the phase inside a period (< 0.1 /s here:
+    # the period is 1.6 s and the factor ln(40/20)/20 = 0.035 /s)
+    measured = np.log(tails[40.0] / tails[20.0]) / 20.0
+    assert abs(measured - w["rate_lower"]) < 0.1, (measured, w["rate_lower"], tails)
