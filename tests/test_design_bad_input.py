@@ -52,7 +52,7 @@ def test_non_stabilisable_plant(tmp_path):
         d["agent"][2]["A"] = [[1, 0], [0, -2]]
         d["agent"][2]["B"] = [[0], [1]]
         del d["agent"][2]["F"]
-    err = assert_user_error(tmp_path, modified(1, f), "agent 3", "not stabilisable", "uncontrollable mode", "[1]")
+    assert_user_error(tmp_path, modified(1, f), "agent 3", "not stabilisable", "uncontrollable mode", "[1]")
 
 
 def test_unsolvable_regulator_equation(tmp_path):
