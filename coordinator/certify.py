@@ -244,7 +244,8 @@ def class_certificate(fd: FleetDesign, cls, which: str, samples: int = 0, horizo
              "method": "multiple quadratic Lyapunov functions (metrics: "
                        + ", ".join(sorted({b["metric"] for b in ub})) + ") evaluated exactly over every dwell; "
                        "max cycle ratio with the empty-share constraint by Lagrange duality; lower: worst periodic "
-                       f"member of up to {max_len} intervals (exact monodromy)",
+                       f"member of up to {max_len} intervals (exact monodromy): a dwell grid, share-tight cycles, the best "
+                       "refined at the sampling step",
              "counterexample": None, "blocks": len(fams),
              "words_of": max((b["words_of"] for b in ub), default=1)}
     out = {"worst_case": worst}
@@ -265,10 +266,14 @@ def paper_class(fd: FleetDesign, cls) -> dict:
     s = cls.empty_share_allowed()
     ratio = float("inf") if s == 0 else (1 - s) / s
     tau = cls.kmin * cls.dt
-    a = float(dw["a"])
-    eps_bound = dw["alpha"] * tau / (2 * dw["lambda_max_P"] * np.log(a)) if a > 1 else float("inf")
-    holds = bool(ratio >= dw["kappa_star"] and fd.scenario.eps < eps_bound)
-    return {"kappa_star": dw["kappa_star"], "Tc_over_Td": ratio, "eps_bound": float(eps_bound), "tau_d": tau,
+    from shared.checks import lemma3_eps_bound
+    eps_bound = lemma3_eps_bound(dw["alpha"], tau, dw["lambda_max_P"], float(dw["a"])) if dw["applicable"] \
+        else None
+    holds = bool(dw["applicable"] and ratio >= dw["kappa_star"] and fd.scenario.eps < eps_bound and dw["coupling_ok"])
+    return {"kappa_star": dw["kappa_star"], "Tc_over_Td": ratio, "eps_bound": eps_bound, "tau_d": tau,
+            "L_eps_norm": dw["L_eps_norm"], "L_eps_bound": dw["L_eps_bound"],
+            "eps_bound_coupling": dw["eps_bound_coupling"], "coupling_ok": dw["coupling_ok"],
+            "applicable": dw["applicable"], "not_applicable_reason": dw["not_applicable_reason"],
             "holds": holds, "empty_share_allowed_by_lemma3": 1.0 / (1.0 + dw["kappa_star"]),
             "verdict": "converges" if holds else "not certified"}
 

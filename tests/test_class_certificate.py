@@ -146,3 +146,70 @@ def test_max_cycle_ratio_with_a_share_constraint_is_the_linear_program_optimum()
     assert abs(max_cycle_ratio(W, T) - 4.0) < 1e-8           # b -> b for ever
     # share <= 1/2: the best circulation mixes a->a and b->b equally: (4 - 1) / 2
     assert abs(max_cycle_ratio_constrained(W, T, E, 0.5)[0] - 1.5) < 1e-5
+
+
+def _brute_force_shared(fams, cls, max_len=2):
+    """The fastest-growing periodic member of up to max_len intervals over every dwell
+    kmin .. kmax at the sampling step, the class's empty-share bound respected."""
+    ks = range(cls.kmin, cls.kmax + 1)
+    best = -np.inf
+    for L in range(1, max_len + 1):
+        for gs in itertools.product(range(len(cls.graphs)), repeat=L):
+            for kk in itertools.product(ks, repeat=L):
+                emp = sum(k for g, k in zip(gs, kk) if cls.empty[g])
+                if emp > cls.max_empty_share * sum(kk) + 1e-12:
+                    continue
+                sig = [(cls.graphs[g], k) for g, k in zip(gs, kk)]
+                best = max(best, max(log_rho_product(f.maps, sig) for f in fams) / (sum(kk) * cls.dt))
+    return best
+
+
+def test_worst_member_search_at_the_sampling_step_finds_the_brute_force_worst_member():
+    """dt = 0.1 s, dwell 0.2 .. 1.0 s (9 lengths), g1 and the empty graph, empty share <= 0.8:
+    the dwell grid alone (4 lengths, share-tight) misses the worst member of the continuous
+    design (g1 2 steps, g0 6 steps; the grid has 2, 5, 7, 10 steps); the search at the
+    sampling step from the grid's best members finds it, and the exact design's too."""
+    from shared.class_certificate import worst_case_lower
+    fd = _fd({"kind": "random", "graphs": ["g1", "g0"], "dwell": [0.2, 1.0], "seed": 1}, dt=0.1)
+    cls = scenario_class(fd, empty_share=0.8)
+    for which in ("continuous", "exact"):
+        fams = families(fd, which, cls.graphs)
+        brute = _brute_force_shared(fams, cls)
+        found = worst_case_lower(fams, cls, max_len=2)
+        # the member found is admissible and its rate exact: never above brute force; equal to
+        # it up to the rounding of two monodromies (1e-9 1/s)
+        assert found["rate"] <= brute + 1e-9 and abs(found["rate"] - brute) < 1e-9, (which, found, brute)
+        if which == "continuous":
+            grid = worst_case_lower(fams, cls, max_len=2, refine=0)
+            assert grid["rate"] < brute - 1e-3, grid          # what the grid alone reported
+
+
+def test_example_1_short_dwell_class_diverges_and_its_counterexample_replays_to_growth(tmp_path):
+    """Issue 24's must-show: Example 1, dwell >= 0.2 s, empty share <= 0.8, the executed (exact)
+    design: 'diverges' with a counterexample growing at >= +0.015 /s, which `cornet simulate
+    --switching-trace` replays through the scenario's own executed design (observer decay and
+    network weight as `cornet design` chooses them, not re-chosen for the trace) to growth at
+    the certified member's rate."""
+    path = example_doc(1)
+    path = write(tmp_path, path)
+    ce = tmp_path / "ce.csv"
+    rc, out, err = _cli("certify", path, "--dwell-min", "0.2", "--empty-share", "0.8", "--json",
+                        "--counterexample", ce)
+    assert rc == 0, err
+    w = json.loads(out)["worst_case"]
+    assert w["verdict"] == "diverges" and w["rate_lower"] >= 0.015 and w["counterexample"] == str(ce), w
+    assert w["rate_bound"] >= w["rate_lower"]
+    design = design_fleet(parse_scenario(example_doc(1))).choices
+    tails = {}
+    for T in (20.0, 40.0):
+        rc, out, err = _cli("simulate", path, "--switching-trace", ce, "--duration", T, "--json", "--force")
+        assert rc == 0, err
+        doc = json.loads(out)
+        for k in ("observer_decay", "network_weight"):
+            assert doc["observer_choices"][k]["value"] == design[k]["value"], (k, doc["observer_choices"][k])
+        tails[T] = max(a["max_abs_e_tail"] for a in doc["agents"].values())
+    # the largest |e| over the last 10 % of each run: its growth between 20 s and 40 s is the
+    # member's rate up to the polynomial factor and the phase inside a period (< 0.1 /s here:
+    # the period is 1.6 s and the factor ln(40/20)/20 = 0.035 /s)
+    measured = np.log(tails[40.0] / tails[20.0]) / 20.0
+    assert abs(measured - w["rate_lower"]) < 0.1, (measured, w["rate_lower"], tails)
