@@ -238,7 +238,10 @@ def independent_lemma3(doc: dict, eps: float, alpha: float = 0.5):
     seq = doc["switching"]["sequence"]
     tau_d = float("inf") if len({g for g, _ in seq}) == 1 else min(d for _, d in seq)
     eps_d = alpha * tau_d / (2 * lP.max() * np.log(a))
-    return {"bound": bound, "norm": norm, "eps_coupling": eps_c, "eps_dwell": eps_d, "bounds": bounds}
+    # Lemma 3: kappa* = (alpha + 4 max(theta, 1) lambda_max(P)^2) / (1 - alpha) (unified design)
+    kappa = (alpha + 4 * max(th, 1.0) * lP.max() ** 2) / (1 - alpha)
+    return {"bound": bound, "norm": norm, "eps_coupling": eps_c, "eps_dwell": eps_d, "bounds": bounds,
+            "kappa_star": kappa, "lambda_max_P": float(lP.max())}
 
 
 def fixed_g3(d):
@@ -258,6 +261,8 @@ def test_coupling_and_dwell_thresholds_of_example_1_match_an_independent_computa
         assert dw["eps_bound_coupling"] <= ref["eps_coupling"]
         assert dw["eps_bound_coupling"] == pytest.approx(ref["eps_coupling"], rel=2e-3)
         assert dw["eps_bound"] == pytest.approx(ref["eps_dwell"], rel=1e-6)
+        assert dw["lambda_max_P"] == pytest.approx(ref["lambda_max_P"], rel=1e-9)
+        assert dw["kappa_star"] == pytest.approx(ref["kappa_star"], rel=1e-9)
         assert not dw["coupling_ok"] and not dw["sufficient_condition_holds"]
 
 
