@@ -8,14 +8,15 @@ import itertools
 import json
 
 import numpy as np
+import pytest
 
-from coordinator.certify import class_certificate, families, scenario_class
+from coordinator.certify import class_certificate, families, paper_class, scenario_class
 from coordinator.cli import main as cli_main
 from shared.certificate import _normalise, _rho, _scaled_power, discrete_monodromy, log_rho_product, step_matrix
 from shared.cycle_ratio import max_cycle_ratio, max_cycle_ratio_constrained
 from shared.design import design_fleet
-from shared.scenario import parse_scenario
-from tests.scenario_util import example_doc, write
+from shared.scenario import load_scenario, parse_scenario
+from tests.scenario_util import example_doc, example_path, write
 
 
 def _cli(*args):
@@ -213,3 +214,17 @@ def test_example_1_short_dwell_class_diverges_and_its_counterexample_replays_to_
     # the period is 1.6 s and the factor ln(40/20)/20 = 0.035 /s)
     measured = np.log(tails[40.0] / tails[20.0]) / 20.0
     assert abs(measured - w["rate_lower"]) < 0.1, (measured, w["rate_lower"], tails)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_readme_class_row_this_tool_certifies_tau_10_s_share_0_3_and_lemma_3_no_cell_of_the_grid(n):
+    """README's class-certificate row, asserted: the executed design of each paper example is
+    certified for every signal with dwell >= 10 s and empty share <= 0.3; the paper's Lemma 3
+    certifies not even the grid's most favourable cell (tau = 10 s, s = 0: a longer dwell
+    and a smaller share only help its condition), so no cell of bench/class_table.py's grid
+    (tau 1, 2, 5, 10 s x s 0 .. 0.5)."""
+    fd = design_fleet(load_scenario(example_path(n)))
+    cls = scenario_class(fd, dwell_min=10.0, empty_share=0.3)
+    assert class_certificate(fd, cls, "exact")["worst_case"]["verdict"] == "converges"
+    best = paper_class(fd, scenario_class(fd, dwell_min=10.0, empty_share=0.0))
+    assert not best["holds"] and best["verdict"] == "not certified", best

@@ -58,8 +58,13 @@ def test_uniform_weight_scaling_leaves_the_executed_system_unchanged():
     """The innovation is divided by the in-degree, so multiplying every weight by c changes
     nothing but rounding: errors of Example 1 at weights 100 and 0.01 equal those at 1
     (tolerance: rounding of O(10) values over 4000 steps)."""
-    runs = [simulate_network(design_fleet(parse_scenario(weighted(1, uniform(s)))), steps=4000)
-            for s in (1.0, 100.0, 0.01)]
+    fds = [design_fleet(parse_scenario(weighted(1, uniform(s)))) for s in (1.0, 100.0, 0.01)]
+    # README's weights row: the certificate's rho per period is the same whatever the
+    # scaling (2.06e-9 per 20 s on Example 1: the -1.0 /s the design chooses)
+    for fd in fds[1:]:
+        assert fd.certificate.rho == pytest.approx(fds[0].certificate.rho, rel=1e-6), (fd.certificate, fds[0].certificate)
+    assert fds[0].certificate.rho < 1e-8
+    runs = [simulate_network(fd, steps=4000) for fd in fds]
     for r in runs[1:]:
         for i in r.ids:
             np.testing.assert_allclose(r.e[i], runs[0].e[i], atol=1e-9)
