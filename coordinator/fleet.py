@@ -493,6 +493,9 @@ def _run(args) -> int:
             res["injector"] = {"events": injector.log, "bad_samples_sent": injector.sent,
                                "invalid_received": injector.invalid}
         res["failed"] = failed
+        from coordinator.topology import cut_off
+        res["unreachable"] = {str(n): r for n, r in sorted(cut_off(res["died"], failed, topo, groups, proc_names).items())}
+        res["died"] = [n for n in res["died"] if str(n) not in res["unreachable"]]
         if sc.switching.kind != "periodic" and args.save and Path(args.save).exists():
             from shared.besteffort import best_effort
             res["certificate"] = best_effort("certifying the run's switching signal", _certificate, fd, res, args.save)
@@ -502,8 +505,9 @@ def _run(args) -> int:
         print(json_out.dumps(res, indent=1) if args.json else summary_table(res))
         if out is not None:
             _write_outputs(fd, res, out, args, quiet=args.json)
-        if failed or res["died"]:
-            print(f"cornet run: children failed or died: {failed or res['died']}", file=sys.stderr)
+        if failed or res["died"] or res["unreachable"]:
+            print(f"cornet run: children failed, died or were cut off: {failed or res['died'] or res['unreachable']}",
+                  file=sys.stderr)
             return 1
         if co.p.returncode != 0:      # the coordinator's verdict: e.g. nodes that never sent telemetry
             print(f"cornet run: the coordinator reported a failed run (status {co.p.returncode})\n{co.tail()}",

@@ -198,6 +198,9 @@ def summary_table(res: dict) -> str:
                          f"{pl['invalid']} invalid")
     if res["died"]:
         lines.append(f"DIED: {res['died']} (0 = leader)")
+    for n, router in res.get("unreachable", {}).items():
+        lines.append(f"UNREACHABLE: {'leader' if n == '0' else f'agent {n}'} (its process ran on; {router}, "
+                     f"the router it is a client of, failed)")
     if res.get("lost_by_fault"):
         lines.append(f"lost to the fault plan and not back: {res['lost_by_fault']}")
     fmt = lambda v: "-" if v is None else f"{v:.3f} s"

@@ -82,3 +82,21 @@ class Topology:
         group = [0, 0] + agent_group + [0] * (n_procs - 2 - n_agent_procs)
         flags = [zenoh_argv(mode="client", connect=[ends[g]], cfg=cfg) for g in group]
         return Topology("routed", flags, routers, group)
+
+
+def cut_off(died, failed, topo: Topology, groups: list[list[int]], proc_names: list[str]) -> dict[int, str]:
+    """Nodes the coordinator lost whose own process did not fail, behind a router that did:
+    node id -> that router's name. They are unreachable (cut off), not dead: a routed
+    topology's client talks to its group's router only. `failed`: child name -> exit status
+    of the children that failed; process 1 is the leader, 2.. the agent processes (`groups`:
+    the agent ids of each, `proc_names` their child names)."""
+    if topo.kind != "routed":
+        return {}
+    gone = {r for r in range(len(topo.routers)) if f"router-{r}" in failed}
+    out: dict[int, str] = {}
+    members = [(1, "leader", [0])] + [(2 + j, proc_names[j], g) for j, g in enumerate(groups)]
+    for idx, name, nodes in members:
+        r = topo.group[idx]
+        if r in gone and name not in failed:
+            out.update({n: f"router-{r}" for n in nodes if n in died})
+    return out

@@ -8,11 +8,13 @@ lost, duplicated or misordered value, not rounding. Every run bounds its own tim
 run` stops its children (routers included) on every exit path.
 """
 import json
+import os
 import signal
 import subprocess
 import sys
 import time
 import uuid
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -213,3 +215,53 @@ def test_bad_agent_lists_hosts_and_router_endpoints_are_one_message_and_exit_2(t
         assert r.returncode == 2, (argv, r.stderr)
         assert says in r.stderr and len(r.stderr.strip().splitlines()) == 1, (argv, r.stderr)
         assert "Traceback" not in r.stderr
+
+
+def test_cut_off_names_the_nodes_behind_a_failed_router_whose_own_process_ran_on():
+    topo = Topology.routed(6, 3, [7447, 7448])          # coordinator, leader, 3 agent processes, injector
+    groups, names = [[1], [2], [3]], ["agent-1", "agent-2", "agent-3"]
+    behind = {n: topo.group[2 + j] for j, g in enumerate(groups) for n in g}
+    r1 = [n for n, r in behind.items() if r == 1]
+    assert r1, topo.group
+    from coordinator.topology import cut_off
+    assert cut_off([1, 2, 3], {"router-1": -9}, topo, groups, names) == {n: "router-1" for n in r1}
+    # a node whose own process failed too died; a router that did not fail cuts nobody off
+    assert cut_off(r1, {"router-1": -9, f"agent-{r1[0]}": 1}, topo, groups, names) == {
+        n: "router-1" for n in r1[1:]}
+    assert cut_off([1, 2, 3], {"agent-1": 1}, topo, groups, names) == {}
+    assert cut_off([1, 2, 3], {"router-1": -9}, Topology.mesh([1, 2, 3, 4, 5, 6]), groups, names) == {}
+
+
+def test_a_router_killed_by_hand_reports_its_clients_unreachable_not_dead(tmp_path):
+    """`cornet run --topology routed --hosts 2` with router-1 SIGKILLed once the run is going
+    (node 1 past step 1000): the agent behind it keeps running, cut off; the summary names it
+    unreachable through router-1 (it said DIED)."""
+    fleet = f"cut{uuid.uuid4().hex[:8]}"
+    p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "run", example_path(1), "--topology", "routed",
+                          "--hosts", "2", "--duration", "120", "--timeout", "1", "--fleet", fleet, "--json"], cwd=ROOT,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        routers = {}
+        while len(routers) < 2:
+            assert time.monotonic() < deadline and p.poll() is None, "the routers did not start"
+            time.sleep(0.2)
+            for k in subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True, text=True).stdout.split():
+                try:
+                    argv = [a.decode() for a in (Path("/proc") / k / "cmdline").read_bytes().split(b"\0")]
+                except OSError:
+                    continue
+                if "router" in argv:                     # router-1 dials router-0 (-e)
+                    routers["router-1" if "-e" in argv else "router-0"] = (int(k), argv[argv.index("-l") + 1])
+        _wait_progress(routers["router-0"][1], fleet, node=1, step=1000, timeout=60)
+        os.kill(routers["router-1"][0], signal.SIGKILL)
+        out, err = p.communicate(timeout=150)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    assert p.returncode == 1 and out, err[-3000:]
+    doc = json.loads(out)
+    assert doc["failed"] == {"router-1": -9}, doc["failed"]
+    assert doc["unreachable"] and set(doc["unreachable"].values()) == {"router-1"}, doc["unreachable"]
+    assert doc["died"] == [] and doc["steps"] == 12000, doc["died"]
