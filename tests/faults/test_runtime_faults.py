@@ -93,7 +93,7 @@ def test_lockstep_drop_link_and_inject_equal_the_simulation_of_the_experienced_s
 def test_lockstep_kill_restart_and_pause_are_detected_and_the_agents_rejoin_and_reconverge(tmp_path):
     faults = [{"kind": "kill", "agent": 2, "start": 5.0, "restart_after": 1.0},
               {"kind": "pause", "agent": 3, "start": 12.0, "end": 13.0}]
-    r, doc, got = _run(tmp_path, faults, "--duration", "60", "--timeout", "2")
+    r, doc, got = _run(tmp_path, faults, "--duration", "25", "--timeout", "2")
     assert r.returncode == 0, r.stderr
     assert doc["failed"] == {} and doc["died"] == [] and doc["lost_by_fault"] == []
     kill, pause = doc["faults"]
@@ -111,21 +111,28 @@ def test_lockstep_kill_restart_and_pause_are_detected_and_the_agents_rejoin_and_
     m = re.search(r"rejoins at step (\d+): plant and observer from the checkpoint of step (\d+)",
                   _log(tmp_path, "agent-2-restart1"))
     assert m and int(m.group(1)) == 601 and 475 <= int(m.group(2)) <= 500, _log(tmp_path, "agent-2-restart1")
-    # docs/faults.md: back at the fault-free error level. Measured tails (last 6 s):
-    # 7.5e-7 / 5.2e-6 / 4.7e-6 against the fault-free 6.7e-7 / 4.7e-6 / 4.4e-6 (ratio
-    # 1.07-1.12): the checkpoint's estimate error, propagated by the model, is all the
-    # fault leaves. Factor 2 covers the checkpoint step (up to 25 steps before the kill).
-    free = _fault_free_tail(60.0)
+    # docs/faults.md: reconverged. What a fault leaves is a new error: the restarted agent's
+    # plant carried from a checkpoint up to 25 steps old with u held, the paused agent's plant
+    # run 1 s with u held (agent 3's plant is unstable). It decays at the design's rate (1.0
+    # /s): the last 10 % (22.5-25 s) is far below the level just after the pause (13-15 s):
+    # measured 7.5e-5 (agents 1, 2) and 2.5e-4 .. 4e-4 (agent 3, whose outage varies with
+    # which steps its neighbours saw it dead); bound 1e-2, a hundredfold decay. The fault-free
+    # run is no reference at this rate: it is ~1e-9 by then, the faults' own transients are not.
+    K = doc["steps"]
     for aid, a in doc["agents"].items():
-        assert a["max_abs_e_tail"] <= 2 * free[aid], (aid, a["max_abs_e_tail"], free[aid])
+        e = np.abs(got[f"e_{aid}"])
+        peak = float(np.nanmax(e[1300:1500]))
+        print(f"agent {aid}: tail {a['max_abs_e_tail']:.3g}, {a['max_abs_e_tail'] / peak:.3g} of the level after the pause")
+        assert a["max_abs_e_tail"] <= 1e-2 * peak and K == 2500, (aid, a["max_abs_e_tail"], peak)
     th = doc["theory"]
     assert th["predicted_converges"] and th["measured_converges"] and th["agree"]
 
 
 def test_lockstep_follower_cut_off_for_good_is_predicted_and_seen_not_to_converge(tmp_path):
     # agent 3 hears only agent 2 on Example 1: dropping 2 -> 3 for good breaks the
-    # frequently-connected condition; the run must say so and nothing crash
-    faults = [{"kind": "drop_link", "from": 2, "to": 3, "start": 20.0}]
+    # frequently-connected condition; the run must say so and nothing crash. At 3 s, while
+    # the errors are O(1) (the design decays at 1.0 /s: by 20 s they are ~1e-8)
+    faults = [{"kind": "drop_link", "from": 2, "to": 3, "start": 3.0}]
     r, doc, got = _run(tmp_path, faults, "--duration", "80")
     assert r.returncode == 0, r.stderr
     th = doc["theory"]

@@ -36,8 +36,10 @@ def test_drops_that_keep_the_frequently_connected_condition_converge(fd, plan_do
 
 
 @pytest.mark.parametrize("plan_doc", [
-    [{"kind": "drop_link", "from": 2, "to": 3, "start": 30.0}],      # agent 3 hears only agent 2: cut off for good
-    [{"kind": "drop_link", "from": 0, "to": 1, "start": 30.0}],      # the leader's only listener goes deaf
+    # at 3 s, while the errors are O(1): the executed design decays at 1.0 /s, so by 30 s it
+    # is at rounding (3e-13) and a drop for good then leaves nothing to see
+    [{"kind": "drop_link", "from": 2, "to": 3, "start": 3.0}],       # agent 3 hears only agent 2: cut off for good
+    [{"kind": "drop_link", "from": 0, "to": 1, "start": 3.0}],       # the leader's only listener goes deaf
 ])
 def test_drops_that_break_it_are_predicted_and_seen_not_to_converge(fd, plan_doc):
     cert, tail = _check(fd, plan_doc)
