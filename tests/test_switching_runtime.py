@@ -16,7 +16,7 @@ import zenoh
 
 from coordinator.simulate import simulate
 from coordinator.switch_cmd import send_switches
-from shared.design import design_fleet
+from shared.design import design_fleet, design_for_replay
 from shared.keys import FleetKeys
 from shared.scenario import load_scenario
 from shared.trace import format_trace
@@ -67,7 +67,7 @@ def test_lockstep_random_run_equals_simulation_and_its_trace_replays_it(tmp_path
     assert (out / "switching.csv").read_text() == format_trace(fd.schedule.switch_steps(800), sc.dt)
     assert len(doc["switching"]["switches"]) > 4
     # ... and replaying it reproduces the run
-    replay = simulate(design_fleet(sc.with_overrides(switching=_trace_of(out / "switching.csv", sc))))
+    replay = simulate(design_for_replay(sc, sc.with_overrides(switching=_trace_of(out / "switching.csv", sc))))
     _assert_equal_to(replay, out / "trajectories.npz", sc.agent_ids)
     assert doc["certificate"]["agree"] is not False
 
@@ -116,7 +116,7 @@ def test_live_switching_in_lockstep_defers_refuses_and_equals_the_simulation_of_
     path, out, doc, dec = _live_run(tmp_path, "lockstep", 40.0, 2.0)
     _check_live(dec, doc, out, 200)
     sc = load_scenario(path)
-    sim = simulate(design_fleet(sc.with_overrides(switching=_trace_of(out / "switching.csv", sc))))
+    sim = simulate(design_for_replay(sc, sc.with_overrides(switching=_trace_of(out / "switching.csv", sc))))
     _assert_equal_to(sim, out / "trajectories.npz", sc.agent_ids)
 
 
@@ -157,7 +157,7 @@ def test_a_switch_a_stalled_realtime_coordinator_passed_comes_into_force_later_f
     assert [(round(float(t) * 100), g) for t, g in rows] == [(0, "g1"), (600, "g2"), (J, "g3")], rows
     got = np.load(out / "trajectories.npz")
     sc = load_scenario(ROOT / "scenarios/paper-example-1.toml").with_overrides(duration=17.0)
-    lived = replay_steps(design_fleet(sc.with_overrides(switching=_trace_of(out / "switching.csv", sc))), got)
+    lived = replay_steps(design_for_replay(sc, sc.with_overrides(switching=_trace_of(out / "switching.csv", sc))), got)
     planned = replay_steps(design_fleet(sc), got)
     for aid in sc.agent_ids:
         checked, exact, wrong = lived[aid]
