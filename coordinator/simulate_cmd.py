@@ -1,5 +1,10 @@
 """`cornet simulate SCENARIO [--dt DT] [--duration T] [--plot FILE.png] [--json] [--rrd FILE]
-[--agent-path] [--force]`
+[--agent-path] [--faults FILE] [--force]`
+
+A fault plan (the scenario's [[fault]] tables and --faults FILE, as `cornet run` reads them)
+is simulated on the per-agent path with what the lockstep runtime enacts of it
+(shared/faults.py simulated_effect); a fault the simulation models only in part is named on
+stderr and under `faults` in --json.
 
 The fused whole-network path by default (one matrix per graph; equal to the per-agent path
 to rounding); `--agent-path` drives every agent's own `AgentStep`, bit for bit what a lockstep
@@ -36,6 +41,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--switching-trace", metavar="FILE.csv",
                    help="replay this recorded switching signal (rows time,graph; e.g. runs/<id>/switching.csv)")
     p.add_argument("--switching-out", metavar="FILE.csv", help="write the switching signal simulated, as a trace")
+    p.add_argument("--faults", metavar="FILE", help="fault plan ([[fault]] tables, docs/faults.md), in addition to "
+                   "the scenario's [[fault]]: simulated as the lockstep runtime enacts it")
     add_force(p)
     recorder.add_arguments(p)          # the same recording options as `cornet run`
     args = p.parse_args(argv)
@@ -45,16 +52,21 @@ def main(argv: list[str]) -> int:
     base = load_with_overrides(args.scenario, args)
     sc = with_switching_trace(base, args.switching_trace)
     check_memory(sc, sc.steps, hint="; shorten --duration")   # before any work
+    from .faults import load_plan
+    plan = load_plan(sc, args.faults)        # checked before any work
     fd = design_for_replay(base, sc)         # a replayed trace keeps the scenario's executed design
     sc = fd.scenario
     if not args.force:
         require_convergent(fd)
+    fault_doc = _fault_doc(plan)
+    for line in fault_doc["not_exact"]:
+        print(f"cornet simulate: {line}", file=sys.stderr)
     t0 = time.perf_counter()
-    why_not_fused = None if args.agent_path else fused_unavailable(fd)
+    why_not_fused = None if args.agent_path else ("a fault plan is given" if plan else fused_unavailable(fd))
     if why_not_fused and not args.json:
         print(f"cornet simulate: the per-agent path, since {why_not_fused}", file=sys.stderr)
     per_agent = args.agent_path or why_not_fused is not None
-    res = simulate(fd, progress=not args.json) if per_agent else simulate_network(fd)
+    res = simulate(fd, progress=not args.json, faults=plan or None) if per_agent else simulate_network(fd)
     wall = time.perf_counter() - t0
     with np.errstate(over="ignore", invalid="ignore"):      # a stopped run's last values may be huge
         doc = {"scenario": sc.name, "dt": sc.dt, "duration": sc.duration, "steps": res.steps, "path": res.path,
@@ -64,6 +76,8 @@ def main(argv: list[str]) -> int:
                "diverged": None}
         if res.stopped is not None:
             doc["diverged"] = {**res.stopped, "message": diverged_message(fd, res)}
+        if plan:
+            doc["faults"] = fault_doc
         if args.switching_out:
             from shared.trace import format_trace
             write_atomic(args.switching_out, format_trace(fd.schedule.switch_steps(res.steps), sc.dt))
@@ -100,6 +114,19 @@ def main(argv: list[str]) -> int:
     if args.rrd:
         print(f"  recording: {args.rrd}")
     return DIVERGED if res.stopped is not None else 0
+
+
+def _fault_doc(plan) -> dict:
+    """The plan as simulated: every fault, whether its effect is simulated exactly, and one
+    line for each that is not (shared/faults.py simulated_effect)."""
+    from shared.faults import simulated_effect
+    rows, lines = [], []
+    for f in plan.faults:
+        exact, what = simulated_effect(f)
+        rows.append({"index": f.index, "description": f.describe(), "exact": exact, "simulated": what})
+        if not exact:
+            lines.append(f"fault {f.index + 1} ({f.describe()}): {what}")
+    return {"plan": rows, "not_exact": lines}
 
 
 def diverged_message(fd, res) -> str:

@@ -283,3 +283,21 @@ def experienced_adjacency(adjacency: np.ndarray, ids: list[int], removed: set) -
         else:
             A[index[dst], index[src]] = 0.0
     return A
+
+
+def simulated_effect(f: Fault) -> tuple[bool, str]:
+    """(exact, what) of fault `f` in `cornet simulate` (coordinator/simulate.py, `removed_edges`):
+    exact when the lockstep runtime enacts nothing else (the run of the same plan equals the
+    simulation bit for bit), else what the simulation leaves out."""
+    if f.kind in ("drop_link", "partition"):
+        return True, "its edges absent over the span, as the coordinator announces them"
+    if f.kind == "inject":
+        return True, "every bad sample is dropped by its receiver: nothing changes"
+    if f.agent is None:
+        return True, "the coordinator is on no edge: a lockstep fleet waits for it, nothing changes"
+    if f.agent == 0:
+        return True, "the leader's edges absent over the span, as the coordinator announces them"
+    what = ("restart from its checkpoint, the plant carried with u held" if f.kind == "kill"
+            else "the plant run on with u held and the observer's model prediction")
+    return False, (f"only its out-edges are absent over the span; the agent's own outage ({what}) is not "
+                   f"simulated, so its trajectory differs from the lockstep run's from step {f.start}")
