@@ -369,6 +369,10 @@ class AgentNode(Node):
             self._prev = -1
         if not plant.measure(k, ys, yd):
             self.plant_lost(k)         # no measurement fresh enough: the safe action, and on
+            # the neighbour window moves with the clock as if step k had advanced, so that
+            # the neighbours' samples of the steps to come are stored as what they are (they
+            # were counted invalid, "ahead", while the window stood at the last advance)
+            self.nt.lo = max(self.nt.lo, k - self.delay + 1 - self._stale)
             return
         step.observe(k, ys, yd)
         truth = plant.truth()

@@ -133,6 +133,10 @@ def test_killed_plant_process_in_realtime_triggers_the_safe_action(tmp_path):
     assert 200 <= a3["plant_lost"] <= 400, a3
     assert a3["on_plant_loss"] == "zero"
     assert doc["plants"]["3"]["lost"] is True, doc["plants"]
+    # its neighbour window moves with the clock while the plant is lost: the neighbours'
+    # samples are stored as what they are, not counted invalid "ahead" (measured 1,295 of
+    # them before, 0 now)
+    assert a3["invalid_by_reason"].get("ahead", 0) == 0 and a3["received"] > 300, a3
     # the others' plants are alive: they keep running. On a loaded machine a measurement can
     # reach its agent late (with meas_stale = 2: 1 step in 400 at load 16, 3 in 100 at load
     # 18), hence --meas-stale 10 (100 ms) here; what is still lost is load, not the kill: at
