@@ -32,6 +32,8 @@ COMMANDS = {
     "coordinator": ("coordinator.coordinator_cmd", "main", "run the switching coordinator process"),
     "pki": ("coordinator.pki_cmd", "main", "a fleet CA and node certificates for a trusted fleet"),
     "configs": ("coordinator.configs_cmd", "main", "every process's Zenoh config of a secure fleet on real hosts"),
+    "sweep": ("coordinator.sweep.sweep_cmd", "main", "a study: many jobs of a scenario's parameters on Dask (docs/studies.md)"),
+    "report": ("coordinator.report", "main", "compare many studies' or runs' results (summaries, recordings)"),
 }
 
 

@@ -521,6 +521,13 @@ class FleetRecorder:
             self._send()
         self._rec.flush()
 
+    def properties(self, name: str, values: dict) -> None:
+        """Attach `values` (name -> number, string or boolean) to the recording as its property
+        `name` (`rr.send_property` with `rr.AnyValues`; shown in the viewer's recording panel,
+        read back by `cornet report`). Used by `cornet sweep` for a job's parameters."""
+        with self._guard():
+            self._rec.send_property(name, self._rr.AnyValues(**{str(k): [v] for k, v in values.items()}))
+
     def close(self) -> None:
         """Send what is buffered, finish every sink (the .rrd gets its footer) and stop.
         Idempotent. Agent samples whose leader sample never came are counted and reported

@@ -54,30 +54,10 @@ def main(argv: list[str]) -> int:
     check_memory(sc, sc.steps, hint="; shorten --duration")   # before any work
     from .faults import load_plan
     plan = load_plan(sc, args.faults)        # checked before any work
-    fd = design_for_replay(base, sc)         # a replayed trace keeps the scenario's executed design
-    sc = fd.scenario
-    if not args.force:
-        require_convergent(fd)
-    fault_doc = _fault_doc(plan)
-    for line in fault_doc["not_exact"]:
-        print(f"cornet simulate: {line}", file=sys.stderr)
-    t0 = time.perf_counter()
-    why_not_fused = None if args.agent_path else ("a fault plan is given" if plan else fused_unavailable(fd))
-    if why_not_fused and not args.json:
-        print(f"cornet simulate: the per-agent path, since {why_not_fused}", file=sys.stderr)
-    per_agent = args.agent_path or why_not_fused is not None
-    res = simulate(fd, progress=not args.json, faults=plan or None) if per_agent else simulate_network(fd)
-    wall = time.perf_counter() - t0
+    fd, res, doc = run_simulation(sc, force=args.force, agent_path=args.agent_path, verbose=not args.json, base=base,
+                                  plan=plan)
+    sc, wall = fd.scenario, doc["wall_time_s"]
     with np.errstate(over="ignore", invalid="ignore"):      # a stopped run's last values may be huge
-        doc = {"scenario": sc.name, "dt": sc.dt, "duration": sc.duration, "steps": res.steps, "path": res.path,
-               "discretization": sc.discretization, "delay": sc.delay, "eps": sc.eps, "theta": sc.theta,
-               "observer_choices": fd.choices, "certificate": certificate_doc(fd),
-               "agents": res.metrics(), "inter_sample_ripple": inter_sample_ripple(fd, res), "wall_time_s": wall,
-               "diverged": None}
-        if res.stopped is not None:
-            doc["diverged"] = {**res.stopped, "message": diverged_message(fd, res)}
-        if plan:
-            doc["faults"] = fault_doc
         if args.switching_out:
             from shared.trace import format_trace
             write_atomic(args.switching_out, format_trace(fd.schedule.switch_steps(res.steps), sc.dt))
@@ -114,6 +94,42 @@ def main(argv: list[str]) -> int:
     if args.rrd:
         print(f"  recording: {args.rrd}")
     return DIVERGED if res.stopped is not None else 0
+
+
+def run_simulation(sc, force: bool = False, agent_path: bool = False, verbose: bool = False, base=None, plan=None):
+    """What `cornet simulate` computes for a checked scenario: (fleet design, SimResult, the
+    document `--json` prints). The one definition used by the command and by `cornet sweep`
+    (coordinator/sweep/jobs.py), so that a study's job equals the command run by hand.
+    `base`: the scenario before a replayed switching trace replaced its signal (its executed
+    design is kept: shared.design.design_for_replay); None: `sc` itself. `plan`: the fault
+    plan (coordinator/faults.py load_plan), simulated on the per-agent path; its faults that
+    are modelled only in part are named on stderr. `verbose`: the per-agent path's note and
+    progress bar on stderr."""
+    fd = design_for_replay(sc if base is None else base, sc)
+    sc = fd.scenario
+    if not force:
+        require_convergent(fd)
+    fault_doc = _fault_doc(plan) if plan else None
+    for line in (fault_doc or {}).get("not_exact", []):
+        print(f"cornet simulate: {line}", file=sys.stderr)
+    t0 = time.perf_counter()
+    why_not_fused = None if agent_path else ("a fault plan is given" if plan else fused_unavailable(fd))
+    if why_not_fused and verbose:
+        print(f"cornet simulate: the per-agent path, since {why_not_fused}", file=sys.stderr)
+    per_agent = agent_path or why_not_fused is not None
+    res = simulate(fd, progress=verbose, faults=plan or None) if per_agent else simulate_network(fd)
+    wall = time.perf_counter() - t0
+    with np.errstate(over="ignore", invalid="ignore"):      # a stopped run's last values may be huge
+        doc = {"scenario": sc.name, "dt": sc.dt, "duration": sc.duration, "steps": res.steps, "path": res.path,
+               "discretization": sc.discretization, "delay": sc.delay, "eps": sc.eps, "theta": sc.theta,
+               "observer_choices": fd.choices, "certificate": certificate_doc(fd),
+               "agents": res.metrics(), "inter_sample_ripple": inter_sample_ripple(fd, res), "wall_time_s": wall,
+               "diverged": None}
+        if res.stopped is not None:
+            doc["diverged"] = {**res.stopped, "message": diverged_message(fd, res)}
+        if plan:
+            doc["faults"] = fault_doc
+    return fd, res, doc
 
 
 def _fault_doc(plan) -> dict:

@@ -1,0 +1,191 @@
+"""One job of a study, computed exactly as the command a user would type:
+
+- ``simulate``: `cornet simulate JOB.toml` (coordinator/simulate_cmd.py `run_simulation`, the
+  one definition of what the command computes), then the study's metrics of its result;
+- ``certify``: `cornet certify JOB.toml --json` itself (its document, captured), then the
+  metrics read from that document.
+
+JOB.toml is the job's expanded scenario, written by `write_job_files` before anything runs;
+`cornet simulate DIR/jobs/KEY.toml --json` reproduces a job by hand. Each result is written
+atomically to DIR/results/KEY.json as soon as the job is done (`run_chunk`), so that an
+interrupted study keeps every finished job, and a chunk retried after a lost worker skips
+the jobs already written.
+
+A job the commands refuse (a design certified not to converge, without ``force``) is a
+result with ``status = "refused"`` and the message, not a failure of the study.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+import time
+from pathlib import Path
+
+from shared.errors import ScenarioError
+
+RESULTS, JOBFILES, RECORDINGS = "results", "jobs", "recordings"
+
+
+def _nan(v) -> float:
+    return float("nan") if v is None else float(v)
+
+
+def _worst(values) -> float:
+    vals = [v for v in values if v is not None]
+    return float(max(vals)) if vals else float("nan")
+
+
+def simulate_metrics(fd, res, doc: dict) -> dict:
+    """The study metrics of one `cornet simulate` result (docs/studies.md, metrics): the worst
+    agent of each per-agent figure, the fitted decay rate and the certificate's rate."""
+    from coordinator.certify import measured_decay_rate
+    agents = doc["agents"].values()
+    never = any(m["convergence_time"] is None for m in agents if m["e_available"])
+    cert = doc["certificate"]
+    rate = measured_decay_rate(fd.scenario.dt, res.e) if res.steps else None
+    return {"final_abs_e": _worst(m["final_abs_e"] for m in agents),
+            "tail_abs_e": _worst(m["max_abs_e_tail"] for m in agents),
+            "convergence_time": float("nan") if never else _worst(m["convergence_time"] for m in agents),
+            "peak_abs_u": _worst(m["peak_abs_u"] for m in agents),
+            "decay_rate": _nan(rate),
+            "cert_decay_rate": _nan(cert["decay_rate"]) if cert and cert.get("periodic") else float("nan"),
+            "diverged": doc["diverged"] is not None,
+            "ripple": _nan(doc["inter_sample_ripple"])}
+
+
+def certify_metrics(doc: dict) -> dict:
+    """The study metrics of one `cornet certify --json` document (periodic, trace or class)."""
+    nan = float("nan")
+    out = {"converges": None, "rho": nan, "decay_rate": nan, "sampled_rate_mean": nan,
+           "sampled_rate_lo": nan, "sampled_rate_hi": nan}
+    runtime = doc["runtime_discretization"]
+    if "worst_case" in doc:                     # a class of signals
+        w = doc["worst_case"]
+        out["converges"] = w["verdict"] == "converges"
+        out["decay_rate"] = _nan(w["rate_bound"])
+        smp = doc.get("sampled")
+        if smp:
+            out["sampled_rate_mean"] = float(smp["rate_mean"])
+            out["sampled_rate_lo"], out["sampled_rate_hi"] = (float(x) for x in smp["rate_ci"])
+    else:
+        c = doc["fixed_step"][runtime]
+        out.update(converges=bool(c["converges"]), rho=float(c["rho"]), decay_rate=float(c["decay_rate"]))
+    return out
+
+
+def run_job(spec: dict, out_dir: str) -> dict:
+    """Compute one job (`spec`: key, job, params, group, settings; its scenario file is
+    out_dir/jobs/KEY.toml) and return its result document (not written here)."""
+    key, kind = spec["key"], spec["job"]
+    path = Path(out_dir) / JOBFILES / f"{key}.toml"
+    t0 = time.perf_counter()
+    head = {"key": key, "job": kind, "group": spec["group"], "params": spec["params"], "scenario_file": str(path)}
+    try:
+        if kind == "simulate":
+            body = _simulate(path, spec, Path(out_dir))
+        else:
+            body = _certify(path, spec, Path(out_dir))
+    except ScenarioError as exc:                # the command's refusal (exit 2): a result of the study
+        body = {"status": "refused", "message": str(exc), "metrics": {}}
+    return {**head, **body, "wall_s": time.perf_counter() - t0, "finished_at": time.time()}
+
+
+def _simulate(path: Path, spec: dict, out: Path) -> dict:
+    import numpy as np
+
+    from coordinator.simulate_cmd import run_simulation
+    from shared.limits import check_memory
+    from shared.scenario import load_scenario
+    sc = load_scenario(path)
+    check_memory(sc, sc.steps, hint="; shorten the study's time.duration")
+    fd, res, doc = run_simulation(sc, force=spec["settings"]["force"])
+    with np.errstate(over="ignore", invalid="ignore"):
+        metrics = simulate_metrics(fd, res, doc)
+    rrd = None
+    if spec["settings"]["record"]:
+        rrd = str(out / RECORDINGS / f"{spec['key']}.rrd")
+        _record(fd, res, spec, rrd)
+    doc.pop("wall_time_s", None)
+    return {"status": "ok", "metrics": metrics, "simulate": doc, "recording": rrd}
+
+
+def _record(fd, res, spec: dict, rrd: str) -> None:
+    """One .rrd per job, the study's parameters attached as recording properties."""
+    from coordinator.record_sim import feed_simulation
+    from coordinator.recorder import FleetRecorder
+    Path(rrd).parent.mkdir(parents=True, exist_ok=True)
+    rec = FleetRecorder(fd, f"sweep-{spec['key']}", rrd=rrd)
+    props = {k: (v if isinstance(v, (int, float, str, bool)) else json.dumps(v)) for k, v in spec["params"].items()}
+    rec.properties("sweep", {**props, "job_key": spec["key"], "group": spec["group"]})
+    feed_simulation(fd, res, rec)               # closes the recording
+
+
+def _certify(path: Path, spec: dict, out: Path) -> dict:
+    from coordinator.certify_cmd import main as certify_main
+    argv = [str(path), "--json", "--samples", str(spec["settings"]["samples"]),
+            "--counterexample", str(out / JOBFILES / f"{spec['key']}.counterexample.csv")]
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):       # one thread per worker (run.py): stdout is this job's
+        certify_main(argv)
+    doc = json.loads(buf.getvalue())
+    return {"status": "ok", "metrics": certify_metrics(doc), "certify": doc}
+
+
+def result_path(out_dir: str | Path, key: str) -> Path:
+    return Path(out_dir) / RESULTS / f"{key}.json"
+
+
+def load_result(out_dir: str | Path, key: str) -> dict | None:
+    """A finished job's result, or None when it is not there (or not a complete document)."""
+    p = result_path(out_dir, key)
+    try:
+        return json.loads(p.read_text())
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError):               # not written by write_atomic: treat as missing
+        return None
+
+
+def write_result(out_dir: str | Path, result: dict) -> None:
+    from coordinator.cliutil import dumps, write_atomic
+    write_atomic(result_path(out_dir, result["key"]), dumps(finite_json(result)))
+
+
+def finite_json(v):
+    """NaN and infinities as null: the result files are strict JSON."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: finite_json(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [finite_json(x) for x in v]
+    return v
+
+
+def run_chunk(specs: list[dict], out_dir: str) -> list[dict]:
+    """A Dask task: several jobs one after another (fewer, longer tasks: the scheduler's cost
+    per task is paid once per chunk). A job whose result is already written (a retry after a
+    lost worker) is not computed again."""
+    out = []
+    for spec in specs:
+        r = load_result(out_dir, spec["key"])
+        if r is None:
+            r = run_job(spec, out_dir)
+            write_result(out_dir, r)
+        out.append(r)
+    return out
+
+
+def write_job_files(jobs, out_dir: Path) -> None:
+    """DIR/jobs/KEY.toml: each job's expanded scenario (skipped when already there: the key
+    is the hash of its content)."""
+    from coordinator.cliutil import write_atomic
+    from shared.toml_out import dumps as toml_dumps
+    d = out_dir / JOBFILES
+    d.mkdir(parents=True, exist_ok=True)
+    for j in jobs:
+        p = d / f"{j.key}.toml"
+        if not p.exists():
+            write_atomic(p, toml_dumps(j.doc))
