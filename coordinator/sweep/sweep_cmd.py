@@ -119,15 +119,18 @@ def main(argv: list[str]) -> int:
             ran = run_dask(specs, out, starter, progress, len(finished))
             write_missing(ran, out)
     except KeyboardInterrupt:
-        progress.close()
-        done = sum(load_result(out, j.key) is not None for j in all_jobs)
-        print(f"cornet sweep: interrupted: {done} of {len(all_jobs)} jobs finished and kept in {out}; "
-              f"the same command runs the other {len(all_jobs) - done}", file=sys.stderr, flush=True)
-        raise
+        interrupted = True
+    else:
+        interrupted = False
     finally:
         progress.close()
         if starter is not None:
-            starter.close()
+            starter.close()                  # the workers stop; a job they finish meanwhile is kept
+    if interrupted:
+        done = sum(load_result(out, j.key) is not None for j in all_jobs)
+        print(f"cornet sweep: interrupted: {done} of {len(all_jobs)} jobs finished and kept in {out}; "
+              f"the same command runs the other {len(all_jobs) - done}", file=sys.stderr, flush=True)
+        raise KeyboardInterrupt
     wall = time.perf_counter() - t0
     return _report(study, jobs, out, args, ran_count=len(ran), skipped=len(finished), wall=wall)
 

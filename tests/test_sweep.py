@@ -1,0 +1,217 @@
+"""`cornet sweep` and `cornet report` (coordinator/sweep/, coordinator/report.py; docs/studies.md).
+
+Study files are expanded by pure functions (checked here without running anything); the
+runs use a real `distributed.LocalCluster` in a `cornet sweep` process of its own (no mocks),
+on Example 1 cut to a few seconds so that each job takes well under a second.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from scenario_util import SCEN, ROOT
+from coordinator.cli import main as cli
+from coordinator.sweep.study import MAX_JOBS, apply, expand, job_key, load_study, parse_study
+
+EX1 = SCEN / "paper-example-1.toml"
+ENV = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{ROOT / 'tests'}"}
+RUN_TIMEOUT = 120          # s: bound of one `cornet sweep` process (a LocalCluster start on a loaded machine included)
+
+
+def study_file(tmp_path: Path, body: str, name: str = "study.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(f'[study]\nscenario = "{EX1}"\n' + body)
+    return p
+
+
+def sweep(*args, timeout=RUN_TIMEOUT, env=None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "coordinator.cli", "sweep", *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout, env=env or ENV, cwd=ROOT)
+
+
+# --------------------------------------------------------------------------- expansion (pure)
+def test_jobs_are_the_union_of_each_grid_product(tmp_path):
+    st = load_study(study_file(tmp_path, '[set]\n"time.duration" = 2.0\n'
+                               '[[grid]]\n"plant.noise_std" = [1e-4, 1e-3, 1e-2]\n"plant.seed" = {range = [1, 4]}\n'
+                               '[[grid]]\nplant.mismatch = [0.01, 0.05]\nplant.seed = [1, 2]\n'))
+    assert st.job_count() == 3 * 4 + 2 * 2
+    jobs = expand(st)
+    assert len(jobs) == 16 and len({j.key for j in jobs}) == 16
+    assert st.parameters == ["plant.noise_std", "plant.seed", "plant.mismatch"]
+    j = next(j for j in jobs if j.params == {"plant.noise_std": 1e-3, "plant.seed": 3})
+    assert j.doc["plant"] == {"noise_std": 1e-3, "seed": 3} and j.doc["time"]["duration"] == 2.0
+    base = load_study(study_file(tmp_path, '[[grid]]\n"plant.seed" = [1]\n', "b.toml")).base_doc
+    assert "plant" not in base and base["time"]["duration"] == 200.0       # the base document is not changed
+
+
+def test_job_key_is_a_hash_of_the_content_not_of_the_order():
+    a = {"name": "x", "time": {"dt": 0.01, "duration": 1.0}}
+    b = {"time": {"duration": 1.0, "dt": 0.01}, "name": "x"}
+    s = {"job": "simulate"}
+    assert job_key(a, s) == job_key(b, s)
+    assert job_key(a, s) != job_key({**a, "time": {"dt": 0.01, "duration": 2.0}}, s)
+    assert job_key(a, s) != job_key(a, {"job": "certify"})
+
+
+def test_samples_are_reproducible_and_draw_i_does_not_depend_on_n(tmp_path):
+    body = '[[sample]]\nn = {n}\nseed = 7\n"observer.eps" = {{uniform = [0.1, 0.3]}}\n"plant.seed" = {{integers = [1, 9]}}\n'
+    ten = expand(load_study(study_file(tmp_path, body.format(n=10), "a.toml")))
+    five = expand(load_study(study_file(tmp_path, body.format(n=5), "b.toml")))
+    assert [j.params for j in ten[:5]] == [j.params for j in five]
+    eps = [j.params["observer.eps"] for j in ten]
+    assert all(0.1 <= e <= 0.3 for e in eps) and len(set(eps)) == 10
+    assert all(1 <= j.params["plant.seed"] <= 9 and isinstance(j.params["plant.seed"], int) for j in ten)
+
+
+def test_graph_scale_multiplies_every_edge_weight():
+    doc = {"graph": [{"name": "g1", "edges": [[0, 1], [1, 2, 0.5]]}, {"name": "g2", "adjacency": [[0, 0], [2, 0]]}]}
+    out = apply(doc, {"graph.scale": 3.0})
+    assert out["graph"][0]["edges"] == [[0, 1, 3.0], [1, 2, 1.5]] and out["graph"][1]["adjacency"] == [[0, 0], [6, 0]]
+    one = apply(doc, {"graph.g2.scale": 0.5})
+    assert one["graph"][0] == doc["graph"][0] and one["graph"][1]["adjacency"] == [[0, 0], [1.0, 0]]
+    assert doc["graph"][0]["edges"] == [[0, 1], [1, 2, 0.5]]                  # not changed in place
+
+
+BAD = {
+    "unknown parameter": ('[[grid]]\n"plant.nosie_std" = [1e-3]\n', "unknown parameter 'plant.nosie_std'"),
+    "wrong value type": ('[[grid]]\n"plant.noise_std" = ["1e-3"]\n', "plant.noise_std = '1e-3' (string): expected a finite number"),
+    "empty list": ('[[grid]]\n"plant.seed" = []\n', "has no values: an empty grid gives no jobs"),
+    "empty grid": ('[[grid]]\n', "[[grid]] 1 is empty"),
+    "no parameters": ('', "the study varies nothing"),
+    "1e9 jobs": ('[[grid]]\n"plant.seed" = {range = [1, 100000]}\n"switching.seed" = {range = [1, 10000]}\n',
+                 f"the study expands to 1,000,000,000 jobs"),
+    "unknown metric": ('metrics = ["tail_e"]\n[[grid]]\n"plant.seed" = [1]\n', "[study] metrics: unknown ['tail_e']"),
+    "a value the scenario refuses": ('[[grid]]\n"observer.eps" = [0.2, 2.0]\n',
+                                     "grid 1, job 2 (observer.eps = 2.0): [observer] eps = 2 is outside (0, 1]"),
+    "TOML syntax": ('[[grid]\n', "at line 3, column 7"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_study_file_exits_2_with_one_message_before_any_work(tmp_path, capsys, case):
+    body, expected = BAD[case]
+    p = study_file(tmp_path, body)
+    out = tmp_path / "out"
+    assert cli(["sweep", str(p), "--out", str(out)]) == 2
+    err = capsys.readouterr()
+    assert err.out == ""                                   # not even the size: nothing was accepted
+    lines = err.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("cornet sweep: error: ") and expected in lines[0], lines
+    assert not out.exists()                                # no job file, no result
+    assert MAX_JOBS < 10 ** 9
+
+
+def test_size_is_printed_first_and_dry_run_runs_nothing(tmp_path, capsys):
+    p = study_file(tmp_path, '[set]\n"time.duration" = 2.0\n[[grid]]\n"plant.noise_std" = [1e-4, 1e-3]\n'
+                             '"plant.seed" = {range = [1, 3]}\n')
+    out = tmp_path / "out"
+    assert cli(["sweep", str(p), "--out", str(out), "--dry-run", "--workers", "2"]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.startswith("study study: 6 simulate jobs (6 (grid 1)); 0 already finished; estimated ~")
+    assert "on 2 worker(s); disk ~" in first and not out.exists()
+
+
+# --------------------------------------------------------------------------- runs on a real LocalCluster
+def _by_hand(cmd: str, job_toml: str, *extra) -> dict:
+    r = subprocess.run([sys.executable, "-m", "coordinator.cli", cmd, job_toml, "--json", *extra], capture_output=True,
+                       text=True, timeout=60, env=ENV, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+def test_sweep_on_a_local_cluster_equals_cornet_simulate_run_by_hand(tmp_path):
+    import pyarrow.parquet as pq
+    p = study_file(tmp_path, 'name = "eq"\n[set]\n"time.duration" = 3.0\n'
+                             '[[grid]]\n"plant.noise_std" = [0.0, 1e-3]\n"plant.seed" = [1, 2]\n'
+                             '[[grid]]\n"plant.mismatch" = [0.02]\n"plant.seed" = [1]\n')
+    out = tmp_path / "out"
+    r = sweep(p, "--out", out, "--workers", "2", "--json")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["ran"] == 5 and doc["skipped_finished"] == 0 and r.stderr.startswith("study eq: 5 simulate jobs")
+    table = pq.read_table(out / "results.parquet").to_pylist()
+    assert [row["plant.noise_std"] for row in table] == [0.0, 0.0, 1e-3, 1e-3, None]
+    # a sample: the fused path (noise 0), the per-agent path (noise), a mismatched plant
+    for row in (table[0], table[3], table[4]):
+        res = json.loads((out / "results" / f"{row['key']}.json").read_text())
+        hand = _by_hand("simulate", res["scenario_file"])
+        hand.pop("wall_time_s")
+        assert res["simulate"] == hand                      # the whole document, every float exactly
+        agents = hand["agents"].values()
+        assert row["tail_abs_e"] == max(a["max_abs_e_tail"] for a in agents)
+        assert row["final_abs_e"] == max(a["final_abs_e"] for a in agents)
+        assert row["peak_abs_u"] == max(a["peak_abs_u"] for a in agents)
+        assert row["ripple"] == hand["inter_sample_ripple"]
+        assert row["cert_decay_rate"] == hand["certificate"]["decay_rate"]
+    assert (out / "results.csv").read_text().count("\n") == 6            # header + 5 rows
+    summary = json.loads((out / "summary.json").read_text())["summary"]
+    noise = summary["by_parameter"]["plant.noise_std"]
+    assert [g["value"] for g in noise] == [0.0, 1e-3] and [g["jobs"] for g in noise] == [2, 2]
+    assert noise[1]["tail_abs_e"]["worst"] == max(table[2]["tail_abs_e"], table[3]["tail_abs_e"])
+
+
+def test_certify_jobs_equal_cornet_certify_run_by_hand(tmp_path):
+    p = study_file(tmp_path, 'job = "certify"\n[[grid]]\n"observer.eps" = [0.15, 0.2]\n')
+    out = tmp_path / "out"
+    r = sweep(p, "--out", out, "--serial", "--json")       # the same job code as a Dask task (run_chunk)
+    assert r.returncode == 0, r.stderr
+    results = sorted((out / "results").glob("*.json"))
+    assert len(results) == 2
+    for f in results:
+        res = json.loads(f.read_text())
+        hand = _by_hand("certify", res["scenario_file"], "--samples", "20")
+        assert res["certify"] == hand
+        assert res["metrics"]["decay_rate"] == hand["fixed_step"]["exact"]["decay_rate"]
+
+
+def test_a_killed_workers_job_is_retried(tmp_path):
+    marker = tmp_path / "exited-once"
+    p = study_file(tmp_path, '[set]\n"time.duration" = 1.0\n'
+                             '[[grid]]\n"plant.adapter" = ["sim", "plant_adapters_for_tests:exit_once"]\n')
+    out = tmp_path / "out"
+    r = sweep(p, "--out", out, "--workers", "2", "--json", env={**ENV, "CORNET_TEST_EXIT_MARKER": str(marker)})
+    assert r.returncode == 0, r.stderr
+    assert marker.exists()                                 # the first attempt ended its worker process
+    dead = int(marker.read_text())
+    with pytest.raises(ProcessLookupError):
+        os.kill(dead, 0)
+    doc = json.loads(r.stdout)
+    assert doc["ran"] == 2 and doc["summary"]["ok"] == 2   # and the job was run again, to the end
+
+
+def test_an_interrupted_study_rerun_finishes_only_the_missing_jobs(tmp_path):
+    p = study_file(tmp_path, 'name = "int"\n[set]\n"time.duration" = 4.0\n'
+                             '[[grid]]\n"plant.noise_std" = [1e-3]\n"plant.seed" = {range = [1, 12]}\n')
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "sweep", str(p), "--out", str(out),
+                             "--workers", "1", "--quiet"], env=ENV, cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + RUN_TIMEOUT
+        finished = lambda: len(list((out / "results").glob("*.json"))) if (out / "results").is_dir() else 0
+        while time.monotonic() < deadline and finished() < 2 and proc.poll() is None:
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    assert proc.returncode == 130, err
+    first = {f.name: f.read_bytes() for f in (out / "results").glob("*.json")}
+    assert 2 <= len(first) < 12, f"{len(first)} jobs finished before SIGINT"
+    assert f"interrupted: {len(first)} of 12 jobs finished" in err
+    r = sweep(p, "--out", out, "--workers", "1", "--json")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert (doc["ran"], doc["skipped_finished"]) == (12 - len(first), len(first))
+    assert f"{len(first)} already finished" in r.stderr
+    assert all((out / "results" / n).read_bytes() == b for n, b in first.items())   # not run again
+    assert len(list((out / "results").glob("*.json"))) == 12
