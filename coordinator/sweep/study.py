@@ -207,11 +207,18 @@ DESIGN_S, AGENT_STEP_S, FUSED_AGENT_STEP_S = 0.2, 8e-5, 2e-6
 CERTIFY_S, SAMPLE_S = 0.5, 0.05
 
 
+def _per_agent_plant(p) -> bool:
+    """A plant that is not the model (coordinator/simulate.py fused_unavailable's rule, on the
+    options, before any design): noise, saturation, a disturbance, mismatch, another adapter."""
+    return (p.adapter != "sim" or p.noise_std > 0 or p.u_max is not None or p.input_disturbance is not None
+            or p.mismatch > 0)
+
+
 def estimate_seconds(sc: Scenario, job: str, samples: int) -> float:
     """A rough wall time of one job (the size of a study is printed before it runs)."""
     if job == "certify":
         return CERTIFY_S + (samples * SAMPLE_S if sc.switching.kind in ("random", "markov") else 0.0)
-    per_agent = any(not a.plant.is_nominal or a.plant.adapter != "sim" for a in sc.agents)
+    per_agent = any(_per_agent_plant(a.plant) for a in sc.agents)
     return DESIGN_S + sc.steps * len(sc.agents) * (AGENT_STEP_S if per_agent else FUSED_AGENT_STEP_S)
 
 
