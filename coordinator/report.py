@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from shared.errors import ScenarioError
+from shared.json_out import dumps as json_dumps, strict
 from shared.reader import read_bytes
 
 from .cliutil import check_writable, dumps, parser, write_atomic
@@ -34,10 +35,11 @@ from .cliutil import check_writable, dumps, parser, write_atomic
 METRICS = ("final_abs_e", "tail_abs_e", "convergence_time", "decay_rate")
 E_COLUMN = re.compile(r"^/agents/(\d+)/e:Scalars:scalars$")
 PROPERTY = "property:sweep:"
+MAX_SUMMARY_BYTES = 64 * 1024 * 1024   # a summary.json (a study of 100,000 jobs: its per-value summary)
 
 
 def _load_json(path: Path) -> dict:
-    data = read_bytes(path, "summary file")
+    data = read_bytes(path, "summary file", MAX_SUMMARY_BYTES)
     try:
         doc = json.loads(data)
     except ValueError as exc:
@@ -144,8 +146,8 @@ def gather(paths: list[str]) -> list[dict]:
                 rows.append((n, run_row(p, doc)))
             else:
                 raise ScenarioError(f"{p}/summary.json is neither a study's (cornet sweep) nor a run's (cornet run)")
-        elif p.is_dir() and any(p.glob("*.rrd")):
-            rrds += [(n, f) for f in sorted(p.glob("*.rrd"))]
+        elif p.is_dir() and any(f.is_file() for f in p.glob("*.rrd")):
+            rrds += [(n, f) for f in sorted(p.glob("*.rrd")) if f.is_file()]   # not a FIFO: the server would wait
         elif not p.exists():
             raise ScenarioError(f"{p}: no such file or directory")
         else:
@@ -187,7 +189,7 @@ def table_text(rows: list[dict], metrics: list[str]) -> str:
 
 def write_outputs(rows: list[dict], metrics: list[str], out: Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
-    flat = [{k: (json.dumps(v) if isinstance(v, (dict, list)) else v) for k, v in r.items()
+    flat = [{k: (json_dumps(v) if isinstance(v, (dict, list)) else v) for k, v in r.items()
              if k not in ("by_parameter",)} for r in rows]
     cols: list[str] = []
     for r in flat:
@@ -234,8 +236,7 @@ def main(argv: list[str]) -> int:
     args = p.parse_args(argv)
     check_writable(args.out, "--out", directory=True)
     metrics = list(args.metric or METRICS)
-    from .sweep.jobs import finite_json
-    rows = finite_json(gather(args.paths))
+    rows = strict(gather(args.paths))         # NaN as null (shared/json_out.py), in the CSV too
     files = write_outputs(rows, metrics, Path(args.out)) if args.out else []
     if args.json:
         print(dumps({"metrics": metrics, "rows": rows, "files": [str(f) for f in files]}))

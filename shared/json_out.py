@@ -32,5 +32,5 @@ def strict(o: Any) -> Any:
     raise TypeError(f"not JSON: {type(o).__name__}")
 
 
-def dumps(doc: Any, indent: int | None = None) -> str:
-    return json.dumps(strict(doc), indent=indent, allow_nan=False)
+def dumps(doc: Any, indent: int | None = None, sort_keys: bool = False) -> str:
+    return json.dumps(strict(doc), indent=indent, allow_nan=False, sort_keys=sort_keys)

@@ -18,11 +18,16 @@ import pytest
 
 from scenario_util import SCEN, ROOT
 from coordinator.cli import main as cli
-from coordinator.sweep.study import MAX_JOBS, apply, expand, job_key, load_study, parse_study
+from coordinator.sweep.study import MAX_JOBS, MAX_STUDY_BYTES, MAX_STUDY_NUMBERS, apply, expand, job_key, load_study
 
 EX1 = SCEN / "paper-example-1.toml"
 ENV = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{ROOT / 'tests'}"}
 RUN_TIMEOUT = 120          # s: bound of one `cornet sweep` process (a LocalCluster start on a loaded machine included)
+
+
+def strict_json(text: str):
+    """A document cornet wrote, read as strict JSON (no NaN or Infinity: shared/json_out.py)."""
+    return json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} written"))
 
 
 def study_file(tmp_path: Path, body: str, name: str = "study.toml") -> Path:
@@ -86,11 +91,16 @@ BAD = {
     "empty grid": ('[[grid]]\n', "[[grid]] 1 is empty"),
     "no parameters": ('', "the study varies nothing"),
     "1e9 jobs": ('[[grid]]\n"plant.seed" = {range = [1, 100000]}\n"switching.seed" = {range = [1, 10000]}\n',
-                 f"the study expands to 1,000,000,000 jobs"),
+                 "the study expands to 1,000,000,000 jobs"),
     "unknown metric": ('metrics = ["tail_e"]\n[[grid]]\n"plant.seed" = [1]\n', "[study] metrics: unknown ['tail_e']"),
     "a value the scenario refuses": ('[[grid]]\n"observer.eps" = [0.2, 2.0]\n',
                                      "grid 1, job 2 (observer.eps = 2.0): [observer] eps = 2 is outside (0, 1]"),
     "TOML syntax": ('[[grid]\n', "at line 3, column 7"),
+    "NaN as a value": ('[[grid]]\n"plant.noise_std" = [nan]\n', "plant.noise_std = nan (float): expected a finite number"),
+    "too many array elements": ('[[grid]]\n"plant.seed" = [' + "1," * (MAX_STUDY_NUMBERS + 1) + '1]\n',
+                                f"array elements; the limits allow at most {MAX_STUDY_NUMBERS:,}"),
+    "too large a file": ("#" * MAX_STUDY_BYTES + '\n[[grid]]\n"plant.seed" = [1]\n',
+                         f"bytes; the limit is {MAX_STUDY_BYTES:,} bytes"),
 }
 
 
@@ -108,6 +118,35 @@ def test_bad_study_file_exits_2_with_one_message_before_any_work(tmp_path, capsy
     assert MAX_JOBS < 10 ** 9
 
 
+def _refused(capsys, argv: list, out: Path) -> str:
+    assert cli(argv) == 2
+    err = capsys.readouterr()
+    lines = err.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("cornet sweep: error: "), err.err
+    return lines[0]
+
+
+def test_a_fifo_as_the_study_or_a_missing_base_scenario_is_refused_not_waited_on(tmp_path, capsys):
+    fifo = tmp_path / "study.toml"
+    os.mkfifo(fifo)                                        # open() would block until a writer came
+    out = tmp_path / "out"
+    assert "is a FIFO, expected a regular file" in _refused(capsys, ["sweep", str(fifo), "--out", str(out)], out)
+    p = tmp_path / "s.toml"
+    p.write_text(f'[study]\nscenario = "{tmp_path / "nowhere.toml"}"\n[[grid]]\n"plant.seed" = [1]\n')
+    assert "base scenario file not found" in _refused(capsys, ["sweep", str(p), "--out", str(out)], out)
+    assert not out.exists()
+
+
+def test_a_result_that_is_not_a_regular_file_is_refused_before_any_work(tmp_path, capsys):
+    p = study_file(tmp_path, '[set]\n"time.duration" = 1.0\n[[grid]]\n"plant.seed" = [1, 2]\n')
+    out = tmp_path / "out"
+    (out / "results").mkdir(parents=True)
+    os.mkfifo(out / "results" / f"{expand(load_study(p))[1].key}.json")
+    msg = _refused(capsys, ["sweep", str(p), "--out", str(out), "--serial"], out)
+    assert "result file" in msg and "is a FIFO" in msg and "remove it" in msg
+    assert sorted(f.name for f in out.iterdir()) == ["results"]           # no job file, no table
+
+
 def test_size_is_printed_first_and_dry_run_runs_nothing(tmp_path, capsys):
     p = study_file(tmp_path, '[set]\n"time.duration" = 2.0\n[[grid]]\n"plant.noise_std" = [1e-4, 1e-3]\n'
                              '"plant.seed" = {range = [1, 3]}\n')
@@ -123,7 +162,7 @@ def _by_hand(cmd: str, job_toml: str, *extra) -> dict:
     r = subprocess.run([sys.executable, "-m", "coordinator.cli", cmd, job_toml, "--json", *extra], capture_output=True,
                        text=True, timeout=60, env=ENV, cwd=ROOT)
     assert r.returncode == 0, r.stderr
-    return json.loads(r.stdout)
+    return strict_json(r.stdout)
 
 
 def test_sweep_on_a_local_cluster_equals_cornet_simulate_run_by_hand(tmp_path):
@@ -134,13 +173,13 @@ def test_sweep_on_a_local_cluster_equals_cornet_simulate_run_by_hand(tmp_path):
     out = tmp_path / "out"
     r = sweep(p, "--out", out, "--workers", "2", "--json")
     assert r.returncode == 0, r.stderr
-    doc = json.loads(r.stdout)
+    doc = strict_json(r.stdout)
     assert doc["ran"] == 5 and doc["skipped_finished"] == 0 and r.stderr.startswith("study eq: 5 simulate jobs")
     table = pq.read_table(out / "results.parquet").to_pylist()
     assert [row["plant.noise_std"] for row in table] == [0.0, 0.0, 1e-3, 1e-3, None]
     # a sample: the fused path (noise 0), the per-agent path (noise), a mismatched plant
     for row in (table[0], table[3], table[4]):
-        res = json.loads((out / "results" / f"{row['key']}.json").read_text())
+        res = strict_json((out / "results" / f"{row['key']}.json").read_text())
         hand = _by_hand("simulate", res["scenario_file"])
         hand.pop("wall_time_s")
         assert res["simulate"] == hand                      # the whole document, every float exactly
@@ -151,7 +190,7 @@ def test_sweep_on_a_local_cluster_equals_cornet_simulate_run_by_hand(tmp_path):
         assert row["ripple"] == hand["inter_sample_ripple"]
         assert row["cert_decay_rate"] == hand["certificate"]["decay_rate"]
     assert (out / "results.csv").read_text().count("\n") == 6            # header + 5 rows
-    summary = json.loads((out / "summary.json").read_text())["summary"]
+    summary = strict_json((out / "summary.json").read_text())["summary"]
     noise = summary["by_parameter"]["plant.noise_std"]
     assert [g["value"] for g in noise] == [0.0, 1e-3] and [g["jobs"] for g in noise] == [2, 2]
     assert noise[1]["tail_abs_e"]["worst"] == max(table[2]["tail_abs_e"], table[3]["tail_abs_e"])
@@ -165,10 +204,11 @@ def test_certify_jobs_equal_cornet_certify_run_by_hand(tmp_path):
     results = sorted((out / "results").glob("*.json"))
     assert len(results) == 2
     for f in results:
-        res = json.loads(f.read_text())
+        res = strict_json(f.read_text())
         hand = _by_hand("certify", res["scenario_file"], "--samples", "20")
         assert res["certify"] == hand
         assert res["metrics"]["decay_rate"] == hand["fixed_step"]["exact"]["decay_rate"]
+        assert res["metrics"]["sampled_rate_mean"] is None     # NaN (a periodic signal samples no members): null
 
 
 def test_a_killed_workers_job_is_retried(tmp_path):
@@ -182,7 +222,7 @@ def test_a_killed_workers_job_is_retried(tmp_path):
     dead = int(marker.read_text())
     with pytest.raises(ProcessLookupError):
         os.kill(dead, 0)
-    doc = json.loads(r.stdout)
+    doc = strict_json(r.stdout)
     assert doc["ran"] == 2 and doc["summary"]["ok"] == 2   # and the job was run again, to the end
 
 
@@ -210,8 +250,39 @@ def test_an_interrupted_study_rerun_finishes_only_the_missing_jobs(tmp_path):
     assert f"interrupted: {len(first)} of 12 jobs finished" in err
     r = sweep(p, "--out", out, "--workers", "1", "--json")
     assert r.returncode == 0, r.stderr
-    doc = json.loads(r.stdout)
+    doc = strict_json(r.stdout)
     assert (doc["ran"], doc["skipped_finished"]) == (12 - len(first), len(first))
     assert f"{len(first)} already finished" in r.stderr
     assert all((out / "results" / n).read_bytes() == b for n, b in first.items())   # not run again
     assert len(list((out / "results").glob("*.json"))) == 12
+
+
+# --------------------------------------------------------------------------- cornet report
+def test_report_reads_a_study_and_its_recordings_served_as_one_rerun_dataset(tmp_path):
+    p = study_file(tmp_path, 'name = "rec"\nrecord = true\n[set]\n"time.duration" = 8.0\n'
+                             '[[grid]]\n"plant.noise_std" = [0.0, 1e-3]\n')
+    out = tmp_path / "out"
+    r = sweep(p, "--out", out, "--serial", "--quiet", "--json")
+    assert r.returncode == 0, r.stderr
+    results = {f.stem: strict_json(f.read_text()) for f in (out / "results").glob("*.json")}
+    assert sorted(f.stem for f in (out / "recordings").glob("*.rrd")) == sorted(results)
+    rep = subprocess.run([sys.executable, "-m", "coordinator.cli", "report", str(out), str(out / "recordings"), "--json",
+                          "--out", str(tmp_path / "report")], capture_output=True, text=True, timeout=RUN_TIMEOUT,
+                         env=ENV, cwd=ROOT)
+    assert rep.returncode == 0, rep.stderr
+    rows = strict_json(rep.stdout)["rows"]
+    assert [row["kind"] for row in rows] == ["study", "recording", "recording"]
+    final = [res["metrics"]["final_abs_e"] for res in results.values()]
+    assert rows[0]["jobs"] == 2 and rows[0]["final_abs_e_worst"] == max(final)
+    assert rows[0]["final_abs_e"] == pytest.approx(sum(final) / 2, rel=1e-15)   # numpy's mean of two: one rounding
+    for row in rows[1:]:
+        res = results[Path(row["source"]).stem]
+        # the recording's e series, read back through the dataset query, are the simulation's floats
+        assert row["final_abs_e"] == res["metrics"]["final_abs_e"]
+        assert row["tail_abs_e"] == res["metrics"]["tail_abs_e"]
+        # the fit's dt comes from the recorded timestamps (integer nanoseconds): equal to ~1e-9 at most
+        assert row["decay_rate"] == pytest.approx(res["metrics"]["decay_rate"], rel=1e-9)
+        assert row["plant_noise_std"] == res["params"]["plant.noise_std"] and row["group"] == "grid 1"  # properties
+    written = strict_json((tmp_path / "report" / "report.json").read_text())["rows"]
+    assert [w["source"] for w in written] == [row["source"] for row in rows]
+    assert (tmp_path / "report" / "report.csv").read_text().count("\n") == 4 and (tmp_path / "report" / "fig-report.png").is_file()

@@ -19,13 +19,15 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import math
 import time
 from pathlib import Path
 
 from shared.errors import ScenarioError
+from shared.json_out import dumps as json_dumps
+from shared.reader import read_bytes
 
 RESULTS, JOBFILES, RECORDINGS = "results", "jobs", "recordings"
+MAX_RESULT_BYTES = 64 * 1024 * 1024     # a result file read back (a certify document of a long trace is ~MBs)
 
 
 def _nan(v) -> float:
@@ -117,7 +119,7 @@ def _record(fd, res, spec: dict, rrd: str) -> None:
     from coordinator.recorder import FleetRecorder
     Path(rrd).parent.mkdir(parents=True, exist_ok=True)
     rec = FleetRecorder(fd, f"sweep-{spec['key']}", rrd=rrd)
-    props = {k: (v if isinstance(v, (int, float, str, bool)) else json.dumps(v)) for k, v in spec["params"].items()}
+    props = {k: (v if isinstance(v, (int, float, str, bool)) else json_dumps(v)) for k, v in spec["params"].items()}
     rec.properties("sweep", {**props, "job_key": spec["key"], "group": spec["group"]})
     feed_simulation(fd, res, rec)               # closes the recording
 
@@ -138,30 +140,29 @@ def result_path(out_dir: str | Path, key: str) -> Path:
 
 
 def load_result(out_dir: str | Path, key: str) -> dict | None:
-    """A finished job's result, or None when it is not there (or not a complete document)."""
+    """A finished job's result, or None when it is not there or not a result (an empty or
+    torn file that write_atomic did not write: the job runs again and replaces it). Read
+    through shared/reader.py: something at the path that is not a regular file (a FIFO
+    would block the read, a directory could not be replaced) is one ScenarioError."""
     p = result_path(out_dir, key)
+    if not p.exists():                          # (a dangling link too: write_atomic replaces it)
+        return None
     try:
-        return json.loads(p.read_text())
-    except FileNotFoundError:
+        data = read_bytes(p, "result file", MAX_RESULT_BYTES, allow_empty=True)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{exc} (remove it: the job runs again)") from None
+    try:
+        doc = json.loads(data)
+    except ValueError:
         return None
-    except (OSError, ValueError):               # not written by write_atomic: treat as missing
-        return None
+    return doc if isinstance(doc, dict) and doc.get("key") == key and "status" in doc else None
 
 
 def write_result(out_dir: str | Path, result: dict) -> None:
-    from coordinator.cliutil import dumps, write_atomic
-    write_atomic(result_path(out_dir, result["key"]), dumps(finite_json(result)))
-
-
-def finite_json(v):
-    """NaN and infinities as null: the result files are strict JSON."""
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {k: finite_json(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [finite_json(x) for x in v]
-    return v
+    """DIR/results/KEY.json, strict JSON (shared/json_out.py: NaN and infinities as null),
+    written atomically."""
+    from coordinator.cliutil import write_atomic
+    write_atomic(result_path(out_dir, result["key"]), json_dumps(result))
 
 
 def run_chunk(specs: list[dict], out_dir: str) -> list[dict]:

@@ -14,11 +14,12 @@ decay to fit, never converged) is counted apart (`n_nan`) and left out of the st
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
+
+from shared.json_out import dumps as json_dumps
 
 from .study import LOWER_IS_WORSE
 
@@ -30,7 +31,7 @@ def _scalar(v):
     rest (lists, tables) as their JSON text."""
     if v is None or isinstance(v, (bool, int, float, str)):
         return v
-    return json.dumps(v, sort_keys=True)
+    return json_dumps(v, sort_keys=True)
 
 
 def rows(results: list[dict], parameters: list[str], metrics: list[str]) -> list[dict]:
@@ -61,7 +62,7 @@ def _column(values: list):
         return pa.array(values, type=pa.int64())
     if present and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in present):
         return pa.array([None if v is None else float(v) for v in values], type=pa.float64())
-    return pa.array([None if v is None else (v if isinstance(v, str) else json.dumps(v)) for v in values],
+    return pa.array([None if v is None else (v if isinstance(v, str) else json_dumps(v)) for v in values],
                     type=pa.string())
 
 
@@ -75,12 +76,20 @@ def write_table(table_rows: list[dict], out_dir: Path) -> list[Path]:
     paths = []
     for name, write in (("results.parquet", lambda t, p: pq.write_table(t, p)),
                         ("results.csv", lambda t, p: pcsv.write_csv(t, p))):
-        final = out_dir / name
-        tmp = out_dir / f".{name}.tmp"
-        write(tbl, str(tmp))
-        tmp.replace(final)
-        paths.append(final)
+        paths.append(_replace(out_dir / name, lambda tmp: write(tbl, str(tmp))))
     return paths
+
+
+def _replace(final: Path, write) -> Path:
+    """`write(tmp)` to a temporary name beside `final`, then renamed over it: a reader (or
+    a study interrupted meanwhile) sees the old file or the new one, never half of one."""
+    tmp = final.with_name(f".{final.name}.tmp")
+    try:
+        write(tmp)
+        tmp.replace(final)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return final
 
 
 def stats(values: list, metric: str) -> dict:
@@ -231,10 +240,8 @@ def figures(table_rows: list[dict], summary: dict, metrics: list[str], out_dir: 
             ax.grid(alpha=0.3)
         axes[0][0].legend(fontsize=7)
         fig.tight_layout()
-        path = out_dir / f"fig-{_file_part(p)}.png"
-        fig.savefig(path, dpi=110)
+        paths.append(_replace(out_dir / f"fig-{_file_part(p)}.png", lambda tmp: fig.savefig(tmp, dpi=110, format="png")))
         plt.close(fig)
-        paths.append(path)
     rates = [r["decay_rate"] for r in ok if "decay_rate" in r and isinstance(r["decay_rate"], float)
              and math.isfinite(r["decay_rate"])]
     if rates and "decay_rate" in metrics and any("tail_abs_e" in r or "final_abs_e" in r for r in ok):
@@ -253,10 +260,8 @@ def figures(table_rows: list[dict], summary: dict, metrics: list[str], out_dir: 
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
         fig.tight_layout()
-        path = out_dir / "fig-decay-rate.png"
-        fig.savefig(path, dpi=110)
+        paths.append(_replace(out_dir / "fig-decay-rate.png", lambda tmp: fig.savefig(tmp, dpi=110, format="png")))
         plt.close(fig)
-        paths.append(path)
     return paths
 
 

@@ -30,6 +30,7 @@ RETRIES = 2
 POLL = 0.25                          # s between progress updates
 PRELOAD = ["coordinator.sweep.preload"]
 START_TIMEOUT = 120.0                # s for a LocalCluster to start on a loaded machine
+CONNECT_TIMEOUT = 20.0               # s to reach an existing scheduler (--scheduler)
 CLOSE_TIMEOUT = 20.0
 
 
@@ -59,7 +60,7 @@ class ClusterStarter:
         try:
             from distributed import Client, LocalCluster
             if self.scheduler:
-                self._client = Client(self.scheduler, timeout=f"{START_TIMEOUT}s")
+                self._client = Client(self.scheduler, timeout=f"{CONNECT_TIMEOUT}s")
             else:
                 self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
                                              dashboard_address=None, silence_logs=logging.ERROR,
@@ -69,17 +70,19 @@ class ClusterStarter:
             self._error = exc
 
     def client(self):
-        self._thread.join(START_TIMEOUT)
+        from shared.errors import ScenarioError
+        where = f"the scheduler {self.scheduler}" if self.scheduler else "a LocalCluster"
+        limit = CONNECT_TIMEOUT if self.scheduler else START_TIMEOUT
+        self._thread.join(limit + 10.0)      # distributed's own timeout first; this bounds the rest
         if self._thread.is_alive():
-            raise RuntimeError(f"the Dask cluster did not start within {START_TIMEOUT:g} s")
+            raise ScenarioError(f"cannot start Dask ({where}): no answer within {limit:g} s")
         if self._error is not None:
-            from shared.errors import ScenarioError
-            where = f"scheduler {self.scheduler}" if self.scheduler else "a LocalCluster"
-            raise ScenarioError(f"cannot start Dask ({where}): {self._error}") from None
+            msg = " ".join(str(self._error).split()) or type(self._error).__name__
+            raise ScenarioError(f"cannot start Dask ({where}): {msg}") from None
         return self._client
 
     def close(self) -> None:
-        self._thread.join(START_TIMEOUT)
+        self._thread.join((CONNECT_TIMEOUT if self.scheduler else START_TIMEOUT) + 10.0)
         for thing in (self._client, self._cluster):
             if thing is None:
                 continue

@@ -41,11 +41,13 @@ from typing import Any
 import numpy as np
 
 from shared.errors import ScenarioError
-from shared.limits import check_memory
+from shared.limits import MAX_SCENARIO_NUMBERS, check_memory
 from shared.reader import describe, is_finite_number, read_toml
 from shared.scenario import Scenario, parse_scenario
 
 MAX_JOBS = 100_000           # jobs of one study (each is checked before any runs: ~0.5 ms apiece)
+MAX_STUDY_BYTES = 1024 * 1024        # a study file: its lists of values, not matrices (a 100,000-value
+MAX_STUDY_NUMBERS = 200_000          # grid is ~0.8 MB); array elements counted before parsing
 FORMAT = 1                   # of the job key: bump when a job's computation changes meaning
 JOBS = ("simulate", "certify")
 
@@ -276,7 +278,8 @@ def load_study(path: str | Path) -> Study:
     """Read and check a study file (and its base scenario). One ScenarioError naming the file,
     the table and the key otherwise."""
     p = Path(path)
-    doc = read_toml(p, "study file")           # size, UTF-8, TOML syntax with line and column
+    doc = read_toml(p, "study file", MAX_STUDY_BYTES,      # a regular file, size, UTF-8, TOML syntax
+                    max_numbers=MAX_STUDY_NUMBERS)          # with line and column (shared/reader.py)
     try:
         return parse_study(doc, p)
     except ScenarioError as exc:
@@ -321,7 +324,7 @@ def parse_study(doc: dict, path: Path) -> Study:
     if not isinstance(name, str) or not name:
         raise ScenarioError(f"[study] name = {describe(name)}: expected a non-empty string")
 
-    base_doc = read_toml(sp, "base scenario file")
+    base_doc = read_toml(sp, "base scenario file", max_numbers=MAX_SCENARIO_NUMBERS)   # as cornet simulate reads it
     base = _parse_job_doc(base_doc, sp, "the base scenario")
     graphs = list(base.graphs)
 

@@ -28,7 +28,7 @@ from shared.names import safe_name
 
 from ..cliutil import dumps, parser, write_atomic
 from . import results as R
-from .jobs import finite_json, load_result, write_job_files
+from .jobs import load_result, write_job_files
 from .run import ClusterStarter, Progress, run_dask, run_serial, write_missing
 from .study import Job, Study, bound_job, expand, job_settings, load_study
 
@@ -51,7 +51,8 @@ def _fmt_s(s: float) -> str:
     return f"{s / 3600:.1f} h"
 
 
-def size_text(study: Study, jobs: list[Job], finished: set, workers: int, serial: bool, disk: int) -> str:
+def size_text(study: Study, jobs: list[Job], finished: set, workers: int, serial: bool, disk: int,
+              scheduler: str | None = None) -> str:
     """The study's size, printed before anything runs: jobs, finished ones, time, disk."""
     from shared.limits import _fmt_bytes
     todo = [j for j in jobs if j.group != "bound"]
@@ -63,9 +64,10 @@ def size_text(study: Study, jobs: list[Job], finished: set, workers: int, serial
     for j in todo:
         groups[j.group] = groups.get(j.group, 0) + 1
     parts = " + ".join(f"{n} ({g})" for g, n in groups.items())
+    when = (f"~{_fmt_s(est)} of work for the cluster at {scheduler}" if scheduler else
+            f"~{_fmt_s(est / lanes)} on {'this process' if serial else f'{lanes} worker(s)'}")
     return (f"study {study.name}: {len(todo)} {study.job} jobs ({parts}){' + the base certificate' if study.bound else ''}; "
-            f"{done} already finished; estimated ~{per:.2g} s per job, ~{_fmt_s(est / lanes)} on "
-            f"{'this process' if serial else f'{lanes} worker(s)'}; disk ~{_fmt_bytes(disk)}")
+            f"{done} already finished; estimated ~{per:.2g} s per job, {when}; disk ~{_fmt_bytes(disk)}")
 
 
 def main(argv: list[str]) -> int:
@@ -96,7 +98,7 @@ def main(argv: list[str]) -> int:
     steps_agents = sum(len(j.doc.get("agent", [])) * _steps(j) for j in jobs) if study.record else 0
     disk = sum(len(str(j.doc)) + RESULT_BYTES for j in all_jobs) + steps_agents * RRD_BYTES_PER_AGENT_STEP
     info = sys.stderr if args.json else sys.stdout
-    print(size_text(study, all_jobs, finished, workers, args.serial, disk),
+    print(size_text(study, all_jobs, finished, workers, args.serial, disk, args.scheduler),
           file=info, flush=True)
     if args.dry_run:
         return 0
@@ -105,6 +107,12 @@ def main(argv: list[str]) -> int:
     starter = None
     if missing and not args.serial:
         starter = ClusterStarter(args.workers, args.scheduler)   # starts while the job files are written
+        if args.scheduler:
+            try:
+                starter.client()             # a scheduler that cannot be reached: one message, nothing written
+            except BaseException:
+                starter.close()
+                raise
     t0 = time.perf_counter()
     threading.Thread(target=_warm_imports, name="cornet-sweep-imports", daemon=True).start()
     progress = Progress(len(all_jobs), len(finished), quiet=args.quiet or args.json)
@@ -138,10 +146,9 @@ def main(argv: list[str]) -> int:
 def _warm_imports() -> None:
     """While the jobs run: the modules the table, summary and figures need (seconds of
     imports on a loaded machine, otherwise paid after the last job)."""
-    import matplotlib  # noqa: F401
-    import pyarrow.csv  # noqa: F401
-    import pyarrow.parquet  # noqa: F401
-    import scipy.special  # noqa: F401
+    import importlib
+    for name in ("matplotlib", "pyarrow.csv", "pyarrow.parquet", "scipy.special"):
+        importlib.import_module(name)
 
 
 def _steps(job: Job) -> int:
@@ -169,8 +176,7 @@ def _report(study: Study, jobs: list[Job], out: Path, args, ran_count: int, skip
            "table": [str(f) for f in files]}
     if not args.no_figures:
         doc["figures"] = [str(f) for f in R.figures(table, summary, metrics, out, bound)]
-    doc = finite_json(doc)
-    write_atomic(out / "summary.json", dumps(doc))
+    write_atomic(out / "summary.json", dumps(doc))    # strict JSON: a NaN mean is null
     if args.json:
         print(dumps(doc))
         return 0
