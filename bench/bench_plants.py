@@ -2,7 +2,9 @@
 model mismatch, actuator saturation, and a physics engine integrating the plant.
 
     python bench/bench_plants.py                 # every row (the table of docs/plants.md)
-    python bench/bench_plants.py --row noise     # one group: noise | mismatch | saturation | disturbance | mujoco
+    python bench/bench_plants.py --row saturation   # one group: robustness | saturation | disturbance | mujoco
+
+The noise and mismatch rows (`--row robustness`) are one `cornet sweep studies/robustness.toml`.
 
 Each row is `cornet simulate` of a shipped scenario with plant options set as a user would
 write them ([plant] table, shared/plant_options.py); the figure is the tail max |e_i| (the
@@ -14,8 +16,11 @@ from __future__ import annotations
 
 import argparse
 import copy
-import statistics
+import json
+import os
+import subprocess
 import sys
+import tempfile
 import tomllib
 from pathlib import Path
 
@@ -27,9 +32,9 @@ from shared.design import design_fleet             # noqa: E402
 from shared.scenario import parse_scenario         # noqa: E402
 
 DURATION = 100.0
-SEEDS = (1, 2, 3, 4, 5)
 EX1 = ROOT / "scenarios" / "paper-example-1.toml"
 SLIDERS = ROOT / "scenarios" / "mujoco-sliders.toml"
+STUDY = ROOT / "studies" / "robustness.toml"
 
 
 def tail(path: Path, plant: dict | None = None, per_agent: dict | None = None, duration: float | None = None,
@@ -55,19 +60,24 @@ def row(label: str, value: str, cmd: str) -> None:
     print(f"| {label} | {value} | `{cmd}` |", flush=True)
 
 
-def noise() -> None:
-    base = tail(EX1, duration=DURATION)["tail"]
-    row("nominal (Example 1)", f"{base:.2e}", "python bench/bench_plants.py --row noise")
-    for std in (1e-4, 1e-3, 1e-2):
-        t = tail(EX1, {"noise_std": std, "seed": 1}, duration=DURATION)["tail"]
-        row(f"noise_std {std:g}", f"{t:.2e} (ratio {t / std:.1f})", "python bench/bench_plants.py --row noise")
-
-
-def mismatch() -> None:
-    for lvl in (0.01, 0.05, 0.10):
-        ts = [tail(EX1, {"mismatch": lvl, "seed": s}, duration=DURATION)["tail"] for s in SEEDS]
-        row(f"mismatch {lvl:.0%} (seeds {SEEDS[0]}..{SEEDS[-1]})",
-            f"median {statistics.median(ts):.2e}, worst {max(ts):.2e}", "python bench/bench_plants.py --row mismatch")
+def robustness() -> None:
+    """The noise and mismatch rows: one `cornet sweep studies/robustness.toml` (docs/studies.md),
+    which replaced this script's own loop over them; the same simulations, run on Dask."""
+    cmd = "cornet sweep studies/robustness.toml"
+    with tempfile.TemporaryDirectory(prefix="bench-plants-") as tmp:
+        r = subprocess.run([sys.executable, "-m", "coordinator.cli", "sweep", str(STUDY), "--out", tmp, "--json",
+                            "--quiet", "--no-figures"], cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)},
+                           capture_output=True, text=True)
+    if r.returncode != 0:
+        sys.exit(f"{cmd} failed ({r.returncode}):\n{r.stderr}")
+    by = json.loads(r.stdout)["summary"]["by_parameter"]
+    for g in by["plant.noise_std"]:
+        t = g["tail_abs_e"]["worst"]
+        row("nominal (Example 1)" if g["value"] == 0 else f"noise_std {g['value']:g}",
+            f"{t:.2e}" + (f" (ratio {t / g['value']:.1f})" if g["value"] else ""), cmd)
+    for g in by["plant.mismatch"]:
+        t = g["tail_abs_e"]
+        row(f"mismatch {g['value']:.0%} (seeds 1..5)", f"median {t['median']:.2e}, worst {t['worst']:.2e}", cmd)
 
 
 def saturation() -> None:
@@ -99,7 +109,7 @@ def mujoco() -> None:
         row(f"MuJoCo sliders, {integ} (1 ms engine step)", f"{t:.2e}", "python bench/bench_plants.py --row mujoco")
 
 
-ROWS = {"noise": noise, "mismatch": mismatch, "saturation": saturation, "disturbance": disturbance, "mujoco": mujoco}
+ROWS = {"robustness": robustness, "saturation": saturation, "disturbance": disturbance, "mujoco": mujoco}
 
 
 def main() -> int:

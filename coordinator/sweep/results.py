@@ -93,7 +93,7 @@ def _replace(final: Path, write) -> Path:
 
 
 def stats(values: list, metric: str) -> dict:
-    """n, n_nan, mean, std, min, max, worst and the 95 % t interval of the mean of one
+    """n, n_nan, mean, std, min, median, max, worst and the 95 % t interval of the mean of one
     metric's values (booleans: the fraction true as the mean)."""
     from scipy.special import stdtrit          # the t quantile (scipy.stats costs seconds to import)
     vals = [v for v in values if v is not None]
@@ -103,13 +103,13 @@ def stats(values: list, metric: str) -> dict:
         arr = np.array([float(v) for v in vals], dtype=float)
     finite = arr[np.isfinite(arr)]
     n = int(finite.size)
-    out = {"n": n, "n_nan": int(arr.size - n), "mean": None, "std": None, "min": None, "max": None,
-           "worst": None, "ci95": None}
+    out = {"n": n, "n_nan": int(arr.size - n), "mean": None, "std": None, "min": None, "median": None,
+           "max": None, "worst": None, "ci95": None}
     if n == 0:
         return out
     mean = float(finite.mean())
     std = float(finite.std(ddof=1)) if n > 1 else 0.0
-    out.update(mean=mean, std=std, min=float(finite.min()), max=float(finite.max()))
+    out.update(mean=mean, std=std, min=float(finite.min()), median=float(np.median(finite)), max=float(finite.max()))
     out["worst"] = out["min"] if metric in LOWER_IS_WORSE else out["max"]
     if n > 1:
         half = float(stdtrit(n - 1, 0.975)) * std / math.sqrt(n)
@@ -146,24 +146,30 @@ def _fmt(v) -> str:
     return str(v)
 
 
-TEXT_METRICS = 4             # metrics in the printed summary (all of them are in summary.json)
+TEXT_METRICS = 3             # metrics in the printed summary (all of them are in summary.json)
+TEXT_VALUES = 12             # a parameter with more values than this, one job each, is not listed per value
 
 
 def summary_text(summary: dict, metrics: list[str], bound: dict | None = None) -> str:
     """The summary as text: per parameter value, the first TEXT_METRICS metrics' mean with its
-    95 % interval and the worst job."""
+    95 % interval, the median and the worst job."""
     lines = [f"{summary['ok']} of {summary['jobs']} jobs ran" + (f", {summary['refused']} refused" if summary["refused"]
                                                                  else "")]
     shown = metrics[:TEXT_METRICS]
     for p, groups in summary["by_parameter"].items():
-        lines.append(f"by {p} (mean [95% CI] / worst):")
-        lines.append(f"  {'value':>10} {'jobs':>5}" + "".join(f" {m:>30}" for m in shown))
+        if len(groups) > TEXT_VALUES and all(g["jobs"] == 1 for g in groups):
+            lines.append(f"by {p}: {len(groups)} values, one job each (a seed: nothing to aggregate per value; "
+                         f"each job is a row of the table, every value in summary.json)")
+            continue
+        lines.append(f"by {p}:")
+        lines.append(f"  {'value':>10} {'jobs':>5}" + "".join(f" {m + ' mean [95% CI]':>30} {'median':>9} {'worst':>9}"
+                                                          for m in shown))
         for g in groups:
             cells = ""
             for m in shown:
                 s = g[m]
                 ci = f" [{_fmt(s['ci95'][0])}, {_fmt(s['ci95'][1])}]" if s["ci95"] else ""
-                cells += f" {_fmt(s['mean']) + ci + ' / ' + _fmt(s['worst']):>30}"
+                cells += f" {_fmt(s['mean']) + ci:>30} {_fmt(s['median']):>9} {_fmt(s['worst']):>9}"
             lines.append(f"  {_fmt(g['value']):>10} {g['jobs']:>5}{cells}")
     lines.append("all jobs: " + "; ".join(
         f"{m} mean {_fmt(s['mean'])}, worst {_fmt(s['worst'])}" + (f" ({s['n_nan']} without)" if s["n_nan"] else "")
@@ -179,7 +185,11 @@ def bound_of(certify_result: dict | None) -> dict | None:
     if not certify_result or certify_result.get("status") != "ok":
         return None
     m = certify_result["metrics"]
-    out = {"decay_rate": m["decay_rate"], "converges": m["converges"], "class": "worst_case" in certify_result["certify"]}
+    worst = certify_result["certify"].get("worst_case")
+    out = {"decay_rate": m["decay_rate"], "converges": m["converges"], "class": worst is not None,
+           "verdict": worst["verdict"] if worst else ("converges" if m["converges"] else "diverges")}
+    if worst and worst.get("rate_lower") is not None:
+        out["rate_lower"] = worst["rate_lower"]      # the slowest member found (a periodic one, exactly)
     if m.get("sampled_rate_lo") is not None and not _isnan(m.get("sampled_rate_lo")):
         out["sampled_rate_mean"] = m["sampled_rate_mean"]
         out["sampled_ci"] = [m["sampled_rate_lo"], m["sampled_rate_hi"]]
@@ -192,9 +202,11 @@ def _isnan(v) -> bool:
 
 def bound_text(b: dict) -> str:
     s = f"{'class bound' if b['class'] else 'exact rate'} {_fmt(b['decay_rate'])} 1/s"
+    if b.get("rate_lower") is not None:
+        s += f", slowest member found {_fmt(b['rate_lower'])} 1/s"
     if b.get("sampled_ci"):
         s += f", sampled members {_fmt(b['sampled_rate_mean'])} [{_fmt(b['sampled_ci'][0])}, {_fmt(b['sampled_ci'][1])}] 1/s"
-    return s + (" (converges)" if b["converges"] else " (does not converge)")
+    return s + f" ({b.get('verdict') or ('converges' if b['converges'] else 'not certified')})"
 
 
 def _numeric(values) -> bool:
@@ -252,6 +264,9 @@ def figures(table_rows: list[dict], summary: dict, metrics: list[str], out_dir: 
             if bound.get("decay_rate") is not None and math.isfinite(bound["decay_rate"]):
                 ax.axvline(bound["decay_rate"], color="red", lw=2,
                            label=f"certificate: {'class bound' if bound['class'] else 'exact'} {bound['decay_rate']:+.3f}")
+            if bound.get("rate_lower") is not None and math.isfinite(bound["rate_lower"]):
+                ax.axvline(bound["rate_lower"], color="purple", lw=1.5, ls="--",
+                           label=f"certify: slowest member found {bound['rate_lower']:+.3f}")
             if bound.get("sampled_ci"):
                 ax.axvspan(*bound["sampled_ci"], color="green", alpha=0.25,
                            label=f"certify's sampled interval [{bound['sampled_ci'][0]:+.3f}, {bound['sampled_ci'][1]:+.3f}]")
