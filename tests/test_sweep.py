@@ -36,9 +36,34 @@ def study_file(tmp_path: Path, body: str, name: str = "study.toml") -> Path:
     return p
 
 
+def cornet_bounded(*args, timeout=RUN_TIMEOUT, env=None) -> subprocess.CompletedProcess:
+    """`cornet ARGS` in a process group of its own, which is killed whole when the command
+    ends or its time is up: a LocalCluster's worker processes (children of the sweep) never
+    outlive the test."""
+    proc = subprocess.Popen([sys.executable, "-m", "coordinator.cli", *map(str, args)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env or ENV, cwd=ROOT, start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        _kill_group(proc)
+        out, err = proc.communicate(timeout=10)
+        pytest.fail(f"cornet {' '.join(map(str, args[:2]))} did not end within {timeout} s:\n{err}")
+    finally:
+        _kill_group(proc)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)       # whatever of the group is left (nothing, normally)
+    except (ProcessLookupError, PermissionError):
+        pass
+    if proc.poll() is None:
+        proc.wait(10)
+
+
 def sweep(*args, timeout=RUN_TIMEOUT, env=None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "coordinator.cli", "sweep", *map(str, args)], capture_output=True,
-                          text=True, timeout=timeout, env=env or ENV, cwd=ROOT)
+    return cornet_bounded("sweep", *args, timeout=timeout, env=env)
 
 
 # --------------------------------------------------------------------------- expansion (pure)
@@ -232,7 +257,7 @@ def test_an_interrupted_study_rerun_finishes_only_the_missing_jobs(tmp_path):
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "sweep", str(p), "--out", str(out),
                              "--workers", "1", "--quiet"], env=ENV, cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         deadline = time.monotonic() + RUN_TIMEOUT
         finished = lambda: len(list((out / "results").glob("*.json"))) if (out / "results").is_dir() else 0
@@ -241,9 +266,7 @@ def test_an_interrupted_study_rerun_finishes_only_the_missing_jobs(tmp_path):
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(10)
+        _kill_group(proc)                                  # the worker too, if the sweep left it
     assert proc.returncode == 130, err
     first = {f.name: f.read_bytes() for f in (out / "results").glob("*.json")}
     assert 2 <= len(first) < 12, f"{len(first)} jobs finished before SIGINT"
@@ -266,9 +289,7 @@ def test_report_reads_a_study_and_its_recordings_served_as_one_rerun_dataset(tmp
     assert r.returncode == 0, r.stderr
     results = {f.stem: strict_json(f.read_text()) for f in (out / "results").glob("*.json")}
     assert sorted(f.stem for f in (out / "recordings").glob("*.rrd")) == sorted(results)
-    rep = subprocess.run([sys.executable, "-m", "coordinator.cli", "report", str(out), str(out / "recordings"), "--json",
-                          "--out", str(tmp_path / "report")], capture_output=True, text=True, timeout=RUN_TIMEOUT,
-                         env=ENV, cwd=ROOT)
+    rep = cornet_bounded("report", out, out / "recordings", "--json", "--out", tmp_path / "report")
     assert rep.returncode == 0, rep.stderr
     rows = strict_json(rep.stdout)["rows"]
     assert [row["kind"] for row in rows] == ["study", "recording", "recording"]
