@@ -109,6 +109,16 @@ def test_graph_scale_multiplies_every_edge_weight():
     assert doc["graph"][0]["edges"] == [[0, 1], [1, 2, 0.5]]                  # not changed in place
 
 
+def test_summary_statistics_of_one_value_leave_nan_apart():
+    from coordinator.sweep.results import stats
+    s = stats([3.0, 1.0, 2.0, float("nan"), None], "tail_abs_e")
+    assert (s["n"], s["n_nan"], s["mean"], s["median"], s["min"], s["max"], s["worst"]) == (3, 1, 2.0, 2.0, 1.0, 3.0, 3.0)
+    half = 4.302652729749464 / 3 ** 0.5           # t(0.975, 2 degrees of freedom) = 4.3026527297494..., s = 1
+    assert s["ci95"] == pytest.approx([2.0 - half, 2.0 + half], rel=1e-12)
+    assert stats([True, False, True], "converges")["worst"] == 0.0      # converges: the smallest is the worst
+    assert stats([5.0], "tail_abs_e")["ci95"] is None                   # one job: no interval
+
+
 BAD = {
     "unknown parameter": ('[[grid]]\n"plant.nosie_std" = [1e-3]\n', "unknown parameter 'plant.nosie_std'"),
     "wrong value type": ('[[grid]]\n"plant.noise_std" = ["1e-3"]\n', "plant.noise_std = '1e-3' (string): expected a finite number"),
