@@ -11,9 +11,9 @@ Prints both wall times, the CPU time of each sweep with its workers (getrusage o
 children) and the ratio of the wall times (goal: <= 0.6), and checks that the two tables are
 the same (every column but wall_s of every job equal, exactly; NaN equal to NaN).
 
-Measured on 24 December 2026 on this 2-core machine, shared with a CI rehearsal (a lockstep
+Measured on 24-25 December 2026 on this 2-core machine, shared with a CI rehearsal (a lockstep
 fault suite: coordinator and agent processes) and another engineer's work; load averages from
-os.getloadavg / uptime:
+os.getloadavg / uptime. On the branch before its rebase onto main 29dd9a9:
 
     --duration 40, 00:41-00:44 UTC, load 2.3 at the start, 5.0 at the end:
       serial 84.1 s, LocalCluster of 2 workers 70.0 s: 0.83x
@@ -21,17 +21,25 @@ os.getloadavg / uptime:
       serial 213.9 s, 2 workers 190.5 s: 0.89x;  serial 209.7 s, 2 workers 245.9 s: 1.17x
     --duration 40, 01:05-01:08 UTC, load 5.2 at the start, 3.6 after serial, 6.3 after Dask:
       serial 100.0 s wall, 95.5 s CPU;  2 workers 91.4 s wall, 94.7 s CPU: 0.91x
-    tables identical in the last three rounds; the first printed False, when this script still
-    compared with pyarrow's Table.equals, for which NaN != NaN (no convergence time within 40 s:
-    NaN in both tables); with NaN equal to NaN the tables of every later round are identical.
 
-The goal (<= 0.6x) was not met here, and the figures say why: the two workers and their
-scheduler together used the CPU time of the serial run (94.7 s against 95.5 s, the cluster's
-start, the scheduling and the result transfers included), but over 91 s of wall time, that is
-about one core: the other core was taken by the other load (load 5-6 on 2 cores). The sweep's
-wall time is its CPU time over the cores it gets; on an idle machine that would be about
-95 s / 2 plus the cluster's start, near 0.5x: inferred from these measurements, not
-measured. Re-measure on a quiet machine before quoting a speed-up.
+and rebased on main 29dd9a9 (the executed design; the same jobs otherwise):
+
+    --duration 40, 01:13-01:17 UTC, load 5.1 at the start, 4.2 after serial, 3.2 after Dask:
+      serial 117.6 s wall, 101.5 s CPU;  2 workers 83.9 s wall, 120.7 s CPU: 0.71x
+    --duration 40, 01:17-01:20 UTC, load 3.2 at the start, 3.5 after serial, 3.3 after Dask:
+      serial 108.2 s wall, 105.1 s CPU;  2 workers 82.8 s wall, 130.2 s CPU: 0.76x
+
+Tables identical in every round but the first, which printed False when this script still
+compared with pyarrow's Table.equals, for which NaN != NaN (no convergence time within 40 s:
+NaN in both tables); with NaN equal to NaN every later round's tables are identical.
+
+The goal (<= 0.6x) was not met here. The Dask run used 1.0-1.6 cores on average (CPU time over
+wall time) where the serial one used 0.86-0.97: the rest of the 2 cores went to the other load
+(load 3-6). Its CPU time was the serial run's (-1 %) in one round and 19-24 % more in the
+last two (the workers' own start and imports, the scheduler, and jobs running slower when both
+cores are busy: not separated here). On an idle machine the wall time would be about the CPU
+time over 2 plus the cluster's start against the serial CPU time, 0.50-0.62x by these
+figures: inferred, not measured. Re-measure on a quiet machine before quoting a speed-up.
 """
 from __future__ import annotations
 
