@@ -131,6 +131,8 @@ BAD = {
     "a value the scenario refuses": ('[[grid]]\n"observer.eps" = [0.2, 2.0]\n',
                                      "grid 1, job 2 (observer.eps = 2.0): [observer] eps = 2 is outside (0, 1]"),
     "TOML syntax": ('[[grid]\n', "at line 3, column 7"),
+    "a fault plan the fault parser refuses": ('[[grid]]\nfault = [[{kind = "drop_link", from = 0, to = 99, start = 1.0, '
+                                              'end = 2.0}]]\n', "[[fault]]: fault 1: to = 99 (integer) must be one of [1, 2, 3]"),
     "NaN as a value": ('[[grid]]\n"plant.noise_std" = [nan]\n', "plant.noise_std = nan (float): expected a finite number"),
     "too many array elements": ('[[grid]]\n"plant.seed" = [' + "1," * (MAX_STUDY_NUMBERS + 1) + '1]\n',
                                 f"array elements; the limits allow at most {MAX_STUDY_NUMBERS:,}"),
@@ -229,6 +231,24 @@ def test_sweep_on_a_local_cluster_equals_cornet_simulate_run_by_hand(tmp_path):
     noise = summary["by_parameter"]["plant.noise_std"]
     assert [g["value"] for g in noise] == [0.0, 1e-3] and [g["jobs"] for g in noise] == [2, 2]
     assert noise[1]["tail_abs_e"]["worst"] == max(table[2]["tail_abs_e"], table[3]["tail_abs_e"])
+
+
+def test_fault_plans_as_a_parameter_equal_cornet_simulate_of_the_job_run_by_hand(tmp_path):
+    drop = '{kind = "drop_link", from = 0, to = 1, start = 1.0, end = 2.0}'
+    p = study_file(tmp_path, f'[set]\n"time.duration" = 3.0\n[[grid]]\nfault = [[], [{drop}]]\n')
+    out = tmp_path / "out"
+    r = sweep(p, "--out", out, "--serial", "--quiet", "--json")        # the same job code as a Dask task
+    assert r.returncode == 0, r.stderr
+    results = [strict_json(f.read_text()) for f in sorted((out / "results").glob("*.json"))]
+    assert sorted(len(res["params"]["fault"]) for res in results) == [0, 1]
+    for res in results:
+        hand = _by_hand("simulate", res["scenario_file"])
+        hand.pop("wall_time_s")
+        assert res["simulate"] == hand                      # the plan simulated as cornet simulate does
+    faulty = next(res for res in results if res["params"]["fault"])
+    assert faulty["simulate"]["path"] == "agent" and faulty["simulate"]["faults"]["plan"][0]["exact"]
+    clean = next(res for res in results if not res["params"]["fault"])
+    assert faulty["metrics"]["tail_abs_e"] != clean["metrics"]["tail_abs_e"]   # the dropped link changed the run
 
 
 def test_certify_jobs_equal_cornet_certify_run_by_hand(tmp_path):

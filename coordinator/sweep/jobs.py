@@ -100,9 +100,11 @@ def _simulate(path: Path, spec: dict, out: Path) -> dict:
     from coordinator.simulate_cmd import run_simulation
     from shared.limits import check_memory
     from shared.scenario import load_scenario
+    from coordinator.faults import load_plan
     sc = load_scenario(path)
     check_memory(sc, sc.steps, hint="; shorten the study's time.duration")
-    fd, res, doc = run_simulation(sc, force=spec["settings"]["force"])
+    plan = load_plan(sc, None)                  # the scenario's own [[fault]] tables, as cornet simulate reads them
+    fd, res, doc = run_simulation(sc, force=spec["settings"]["force"], plan=plan)
     with np.errstate(over="ignore", invalid="ignore"):
         metrics = simulate_metrics(fd, res, doc)
     rrd = None

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from coordinator.faults import load_plan
 from shared.errors import ScenarioError
 from shared.limits import MAX_SCENARIO_NUMBERS, check_memory
 from shared.reader import describe, is_finite_number, read_toml
@@ -132,6 +133,7 @@ PARAMS: dict[str, Any] = {
     "switching.P": _check_list, "switching.initial": _check_str, "switching.dwell_min": _check_number,
     "switching.repeat": _check_bool, "switching.period": _check_number,
     "graph.scale": _check_number,
+    "fault": _check_faults,
 }
 GRID_SPECS = ("range", "linspace", "geomspace")
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "integers", "choice")
@@ -155,7 +157,8 @@ def apply(doc: dict, params: dict[str, Any]) -> dict:
     different from the base's starts an empty [switching] table (the job's other
     ``switching.*`` parameters fill it); ``switching.K``: that key; ``graph.scale``: every
     edge weight (and adjacency entry) of every graph times the value; ``graph.NAME.scale``:
-    of graph NAME."""
+    of graph NAME; ``fault``: the scenario's [[fault]] tables replaced by the value (a plan:
+    an array of fault tables, [] for none)."""
     out = copy.deepcopy(doc)
     kind = params.get("switching.kind")
     if kind is not None and out.get("switching", {}).get("kind", "periodic") != kind:
@@ -168,6 +171,8 @@ def apply(doc: dict, params: dict[str, Any]) -> dict:
         elif head in ("plant", "observer", "time", "switching"):
             tbl = out.setdefault(head, {})
             tbl[rest] = copy.deepcopy(v)
+        elif name == "fault":                   # a fault plan: the [[fault]] tables (docs/faults.md)
+            out["fault"] = copy.deepcopy(v)
         elif name == "graph.scale":
             for g in out.get("graph", []):
                 _scale_graph(g, v)
@@ -220,7 +225,7 @@ def estimate_seconds(sc: Scenario, job: str, samples: int) -> float:
     """A rough wall time of one job (the size of a study is printed before it runs)."""
     if job == "certify":
         return CERTIFY_S + (samples * SAMPLE_S if sc.switching.kind in ("random", "markov") else 0.0)
-    per_agent = any(_per_agent_plant(a.plant) for a in sc.agents)
+    per_agent = bool(sc.faults) or any(_per_agent_plant(a.plant) for a in sc.agents)
     return DESIGN_S + sc.steps * len(sc.agents) * (AGENT_STEP_S if per_agent else FUSED_AGENT_STEP_S)
 
 
@@ -522,6 +527,7 @@ def expand(study: Study) -> list[Job]:
             if study.job == "simulate":
                 try:
                     check_memory(sc, sc.steps, hint="; shorten time.duration")
+                    load_plan(sc, None)         # the fault plan checked as cornet simulate checks it
                 except ScenarioError as exc:
                     raise ScenarioError(f"{where}: {exc}") from None
             key = job_key(doc, settings)
