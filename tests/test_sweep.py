@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from scenario_util import SCEN, ROOT
+from scenario_util import SCEN, ROOT, generated_fleet, write
 from coordinator.cli import main as cli
 from coordinator.sweep.study import MAX_JOBS, MAX_STUDY_BYTES, MAX_STUDY_NUMBERS, apply, expand, job_key, load_study
 
@@ -337,3 +337,38 @@ def test_report_reads_a_study_and_its_recordings_served_as_one_rerun_dataset(tmp
     written = strict_json((tmp_path / "report" / "report.json").read_text())["rows"]
     assert [w["source"] for w in written] == [row["source"] for row in rows]
     assert (tmp_path / "report" / "report.csv").read_text().count("\n") == 4 and (tmp_path / "report" / "fig-report.png").is_file()
+
+
+def test_run_jobs_are_lockstep_fleets_equal_to_cornet_simulate_of_the_job_files(tmp_path):
+    """job = "run": each job a whole lockstep `cornet run` (a process per node, two fleets at
+    once on the two workers, each on its own fleet name and ports); lockstep is the simulation
+    bit for bit, so every agent's tail, final error and peak input equal `cornet simulate
+    --agent-path` of the job's own file exactly (seeded noise included)."""
+    p = study_file(tmp_path, 'name = "runs"\njob = "run"\n[set]\n"time.duration" = 4.0\n'
+                             '[[grid]]\n"plant.noise_std" = [0.0, 1e-3]\n')
+    out = tmp_path / "out"
+    r = sweep(p, "--out", out, "--workers", "2", "--json")
+    assert r.returncode == 0, r.stderr
+    assert strict_json(r.stdout)["ran"] == 2 and r.stderr.startswith("study runs: 2 run jobs")
+    results = [strict_json(f.read_text()) for f in sorted((out / "results").glob("*.json"))]
+    assert len(results) == 2
+    for res in results:
+        assert res["status"] == "ok" and res["run"]["steps"] == 400 and not res["metrics"]["failed"], res
+        hand = _by_hand("simulate", res["scenario_file"], "--agent-path")
+        for aid, a in hand["agents"].items():
+            got = res["run"]["agents"][aid]
+            for key in ("max_abs_e_tail", "final_abs_e", "peak_abs_u"):
+                assert got[key] == a[key], (aid, key, got[key], a[key])
+        assert res["metrics"]["tail_abs_e"] == max(a["max_abs_e_tail"] for a in hand["agents"].values())
+    assert results[0]["metrics"]["tail_abs_e"] != results[1]["metrics"]["tail_abs_e"]      # the noise is in
+
+
+def test_run_jobs_of_a_large_fleet_are_refused_before_any_work(tmp_path, capsys):
+    big = write(tmp_path, generated_fleet(21))
+    p = tmp_path / "study.toml"
+    p.write_text(f'[study]\nscenario = "{big}"\njob = "run"\n[[grid]]\n"plant.seed" = [1]\n')
+    out = tmp_path / "out"
+    assert cli(["sweep", str(p), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "starts a process per agent" in err and "21 agents, at most 20" in err, err
+    assert not out.exists()

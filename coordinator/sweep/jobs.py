@@ -3,7 +3,10 @@
 - ``simulate``: `cornet simulate JOB.toml` (coordinator/simulate_cmd.py `run_simulation`, the
   one definition of what the command computes), then the study's metrics of its result;
 - ``certify``: `cornet certify JOB.toml --json` itself (its document, captured), then the
-  metrics read from that document.
+  metrics read from that document;
+- ``run``: `cornet run JOB.toml --mode lockstep --json --save FILE.npz` as a process of its own
+  (a whole fleet on loopback: a fresh fleet name and free ports, so that workers' runs do not
+  meet), then the metrics of its summary and of its trajectories (the decay rate).
 
 JOB.toml is the job's expanded scenario, written by `write_job_files` before anything runs;
 `cornet simulate DIR/jobs/KEY.toml --json` reproduces a job by hand. Each result is written
@@ -87,6 +90,8 @@ def run_job(spec: dict, out_dir: str) -> dict:
     try:
         if kind == "simulate":
             body = _simulate(path, spec, Path(out_dir))
+        elif kind == "run":
+            body = _run(path, spec)
         else:
             body = _certify(path, spec, Path(out_dir))
     except ScenarioError as exc:                # the command's refusal (exit 2): a result of the study
@@ -124,6 +129,59 @@ def _record(fd, res, spec: dict, rrd: str) -> None:
     props = {k: (v if isinstance(v, (int, float, str, bool)) else json_dumps(v)) for k, v in spec["params"].items()}
     rec.properties("sweep", {**props, "job_key": spec["key"], "group": spec["group"]})
     feed_simulation(fd, res, rec)               # closes the recording
+
+
+def run_metrics(doc: dict, dt: float, errors: dict) -> dict:
+    """The study metrics of one `cornet run --json` summary and its saved e_i."""
+    from coordinator.certify import measured_decay_rate
+    agents = doc["agents"].values()
+    never = any(m["convergence_time"] is None for m in agents if m["e_available"])
+    rate = measured_decay_rate(dt, errors) if errors else None
+    return {"final_abs_e": _worst(m["final_abs_e"] for m in agents),
+            "tail_abs_e": _worst(m["max_abs_e_tail"] for m in agents),
+            "convergence_time": float("nan") if never else _worst(m["convergence_time"] for m in agents),
+            "peak_abs_u": _worst(m["peak_abs_u"] for m in agents),
+            "decay_rate": _nan(rate),
+            "stale": int(doc["stale"]), "invalid": int(doc["invalid"]),
+            "steps_per_s": _nan(doc.get("steps_per_s")),
+            "failed": bool(doc.get("failed") or doc.get("died") or doc.get("unreachable"))}
+
+
+def _run(path: Path, spec: dict) -> dict:
+    """A lockstep `cornet run` of the job's scenario, bounded in time (5x its estimate plus
+    two minutes for the fleet's start-up on a loaded machine)."""
+    import subprocess
+    import sys
+    import tempfile
+
+    import numpy as np
+
+    from shared.scenario import load_scenario
+    sc = load_scenario(path)
+    with tempfile.TemporaryDirectory(prefix="cornet-sweep-run-") as tmp:
+        npz = Path(tmp) / "trajectories.npz"
+        argv = [sys.executable, "-m", "coordinator.cli", "run", str(path), "--mode", "lockstep", "--json",
+                "--save", str(npz)] + (["--force"] if spec["settings"]["force"] else [])
+        timeout = 120.0 + 5.0 * spec.get("estimate_s", 60.0)
+        try:
+            r = subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise RuntimeError(f"cornet run {path} gave no result in {timeout:.0f} s") from None
+        if r.returncode == 2:                   # refused, with its one message
+            raise ScenarioError(r.stderr.strip().splitlines()[-1] if r.stderr.strip() else "refused")
+        if r.returncode not in (0, 1) or not r.stdout.strip():
+            tail = "\n".join(r.stderr.strip().splitlines()[-5:])
+            raise RuntimeError(f"cornet run {path} failed (status {r.returncode}): {tail}")
+        doc = json.loads(r.stdout)
+        errors = {}
+        if npz.exists():
+            with np.load(npz) as got:
+                errors = {i: got[f"e_{i}"] for i in sc.agent_ids if f"e_{i}" in got.files}
+    with np.errstate(over="ignore", invalid="ignore"):
+        metrics = run_metrics(doc, sc.dt, errors)
+    for key in ("wall_s", "wall_total_s", "steps_per_s", "launch_to_first_step_s"):
+        doc.pop(key, None)                      # the machine's, not the job's
+    return {"status": "ok", "metrics": metrics, "run": doc}
 
 
 def _certify(path: Path, spec: dict, out: Path) -> dict:

@@ -1,7 +1,8 @@
 """Study files: what to vary, checked once and expanded into jobs (docs/studies.md).
 
 A study names a base scenario, the parameters and their values (a grid) or distributions
-(random draws), the job (``simulate`` or ``certify``) and the metrics kept:
+(random draws), the job (``simulate``, ``certify``, or ``run``: a lockstep `cornet run` of a
+small fleet, every agent a process) and the metrics kept:
 
     [study]
     scenario = "../scenarios/paper-example-1.toml"   # relative to the study file
@@ -50,7 +51,8 @@ MAX_JOBS = 100_000           # jobs of one study (each is checked before any run
 MAX_STUDY_BYTES = 1024 * 1024        # a study file: its lists of values, not matrices (a 100,000-value
 MAX_STUDY_NUMBERS = 200_000          # grid is ~0.8 MB); array elements counted before parsing
 FORMAT = 1                   # of the job key: bump when a job's computation changes meaning
-JOBS = ("simulate", "certify")
+JOBS = ("simulate", "certify", "run")
+MAX_RUN_AGENTS = 20          # a run job starts a process per agent: small fleets only
 
 # metric -> what it is (docs/studies.md); "worst" is the larger value unless listed in LOWER_IS_WORSE
 METRICS = {
@@ -63,6 +65,17 @@ METRICS = {
         "cert_decay_rate": "the executed design's certificate over one period (1/s; NaN without a period)",
         "diverged": "the run stopped at a non-finite state",
         "ripple": "max |e| between samples over the last 10 % (cornet simulate's inter-sample ripple)",
+    },
+    "run": {
+        "final_abs_e": "max over agents of |e_i| at the last step (the fleet's telemetry)",
+        "tail_abs_e": "max over agents of max |e_i| over the last 10 % of the steps",
+        "convergence_time": "the latest agent's first time after which |e_i| < 1e-3 stays (NaN: never)",
+        "peak_abs_u": "max over agents of max |u_i|",
+        "decay_rate": "fitted decay rate of max_i |e_i(t)| (1/s; coordinator/certify.py measured_decay_rate)",
+        "stale": "absent neighbour values, summed over agents",
+        "invalid": "invalid samples received, summed over agents",
+        "steps_per_s": "lockstep steps per second of the whole fleet",
+        "failed": "a child failed or a node died (cornet run's exit status 1)",
     },
     "certify": {
         "converges": "the certificate's verdict (runtime discretization)",
@@ -211,6 +224,7 @@ class Job:
 # agent-step of the per-agent path (a plant that is not the model: noise, mismatch, ...) or of
 # the fused path; a periodic certificate; one sampled member of a class.
 DESIGN_S, AGENT_STEP_S, FUSED_AGENT_STEP_S = 0.2, 8e-5, 2e-6
+RUN_START_S, RUN_AGENT_STEP_S = 4.0, 7e-5      # a lockstep fleet's start-up; ~5,000 steps/s of 3 agents
 CERTIFY_S, SAMPLE_S = 0.5, 0.05
 
 
@@ -225,6 +239,8 @@ def estimate_seconds(sc: Scenario, job: str, samples: int) -> float:
     """A rough wall time of one job (the size of a study is printed before it runs)."""
     if job == "certify":
         return CERTIFY_S + (samples * SAMPLE_S if sc.switching.kind in ("random", "markov") else 0.0)
+    if job == "run":
+        return RUN_START_S + sc.steps * len(sc.agents) * RUN_AGENT_STEP_S
     per_agent = bool(sc.faults) or any(_per_agent_plant(a.plant) for a in sc.agents)
     return DESIGN_S + sc.steps * len(sc.agents) * (AGENT_STEP_S if per_agent else FUSED_AGENT_STEP_S)
 
@@ -299,7 +315,7 @@ def parse_study(doc: dict, path: Path) -> Study:
         raise ScenarioError(f"unknown top-level key(s) {unknown}; a study has {sorted(known)}")
     st = doc.get("study")
     if not isinstance(st, dict):
-        raise ScenarioError("missing table [study] (scenario = \"FILE.toml\", job = \"simulate\" | \"certify\")")
+        raise ScenarioError("missing table [study] (scenario = \"FILE.toml\", job = \"simulate\" | \"certify\" | \"run\")")
     st_keys = {"name", "scenario", "job", "metrics", "record", "bound", "force", "samples"}
     bad = sorted(set(st) - st_keys)
     if bad:
@@ -524,12 +540,16 @@ def expand(study: Study) -> list[Job]:
             doc = absolute_paths(apply(study.base_doc, full), study.scenario_path.resolve().parent)
             where = f"{label}, job {len(jobs) + 1} ({_fmt_params(params)})"
             sc = _parse_job_doc(doc, study.scenario_path, where)
-            if study.job == "simulate":
+            if study.job in ("simulate", "run"):
                 try:
                     check_memory(sc, sc.steps, hint="; shorten time.duration")
                     load_plan(sc, None)         # the fault plan checked as cornet simulate checks it
                 except ScenarioError as exc:
                     raise ScenarioError(f"{where}: {exc}") from None
+            if study.job == "run" and len(sc.agents) > MAX_RUN_AGENTS:
+                raise ScenarioError(f"{where}: job = \"run\" starts a process per agent; this fleet has "
+                                    f"{len(sc.agents)} agents, at most {MAX_RUN_AGENTS} (use job = \"simulate\": "
+                                    f"bit for bit what a lockstep run computes)")
             key = job_key(doc, settings)
             if key in seen:
                 continue

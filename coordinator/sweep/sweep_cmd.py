@@ -40,7 +40,8 @@ def spec_of(job: Job, study: Study) -> dict:
     settings = job_settings(study)
     if job.group == "bound":
         settings = {**settings, "job": "certify", "record": False, "samples": study.samples}
-    return {"key": job.key, "job": job.job, "params": job.params, "group": job.group, "settings": settings}
+    return {"key": job.key, "job": job.job, "params": job.params, "group": job.group, "settings": settings,
+            "estimate_s": job.estimate_s}
 
 
 def _fmt_s(s: float) -> str:
