@@ -39,7 +39,7 @@ wall time) where the serial one used 0.86-0.97: the rest of the 2 cores went to 
 last two (the workers' own start and imports, the scheduler, and jobs running slower when both
 cores are busy: not separated here). On an idle machine the wall time would be about the CPU
 time over 2 plus the cluster's start against the serial CPU time, 0.50-0.62x by these
-figures: inferred, and then measured on a quiet machine (nothing else running), main 8f0e0b4+:
+figures: inferred, and then measured on a quiet machine (nothing else running), main 4dd4fce:
 
     --duration 40, 01:44-01:47 UTC 25 Dec 2026, load 0.4 at the start, 0.9 after serial, 1.7 after Dask:
       serial 107.7 s wall, 107.6 s CPU;  2 workers 54.9 s wall, 105.0 s CPU: 0.51x (goal <= 0.6x met);
