@@ -372,3 +372,25 @@ def test_run_jobs_of_a_large_fleet_are_refused_before_any_work(tmp_path, capsys)
     err = capsys.readouterr().err
     assert "starts a process per agent" in err and "21 agents, at most 20" in err, err
     assert not out.exists()
+
+
+def test_report_of_run_directories_reads_their_summaries(tmp_path):
+    """`cornet report` over two `cornet run --out` directories: one row each, its errors the
+    worst agent's of the run's own summary.json, exactly."""
+    dirs = []
+    for n in (1, 2):
+        d = tmp_path / f"run{n}"
+        r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", f"scenarios/paper-example-{n}.toml",
+                            "--duration", "3", "--out", str(d)], capture_output=True, text=True, timeout=120,
+                           env=ENV, cwd=ROOT)
+        assert r.returncode == 0, r.stderr
+        dirs.append(d)
+    rep = cornet_bounded("report", *dirs, "--json", "--out", tmp_path / "rep")
+    assert rep.returncode == 0, rep.stderr
+    doc = strict_json(rep.stdout)
+    assert [row["kind"] for row in doc["rows"]] == ["run", "run"]
+    for row, d in zip(doc["rows"], dirs):
+        summ = strict_json((d / "summary.json").read_text())
+        assert row["tail_abs_e"] == max(a["max_abs_e_tail"] for a in summ["agents"].values())
+        assert row["final_abs_e"] == max(a["final_abs_e"] for a in summ["agents"].values())
+    assert {p.name for p in (tmp_path / "rep").iterdir()} >= {"report.json", "report.csv", "fig-report.png"}
