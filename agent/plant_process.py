@@ -39,7 +39,7 @@ from shared.keys import FleetKeys
 
 from .adapters import AdapterOptions, open_plant
 from .plant import SimulatedPlant
-from .zenoh_io import add_zenoh_args, make_config
+from .zenoh_io import add_zenoh_args, make_config, refuse_pki
 from shared import json_out
 
 T_CMD, T_CLOCK, T_LV = range(3)
@@ -339,6 +339,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--idle", type=float, default=30.0, help="lockstep: exit after this many s without a command")
     p.add_argument("--json", action="store_true", help="print the final counters and latency figures as JSON")
     args = p.parse_args(argv)
+    refuse_pki("cornet plant", args)
     keys = FleetKeys(args.fleet)
     with zenoh.open(make_config(args)) as session:
         bundle = load_bundle_file(args.bundle) if args.bundle else fetch_bundle(session, keys, args.id, args.wait)

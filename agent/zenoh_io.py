@@ -44,6 +44,23 @@ def add_zenoh_args(p: argparse.ArgumentParser) -> None:
                    "and coordinator.crt (docs/security.md); the config must carry the node's access control")
 
 
+# the commands that have no use for --pki, and why: each refuses it rather than ignore it
+PKI_NOT_HONOURED = {
+    "cornet router": "a router's TLS and access control are its Zenoh config: give it with -c FILE "
+                     "(`cornet configs --pki DIR` writes one for each router/<name> of the hosts file, docs/security.md)",
+    "cornet switch": "a switch command is not signed; in a secure fleet run it with a host member's Zenoh "
+                     "config (-c FILE: TLS and the host/<name> role, which may put on switch; docs/security.md)",
+    "cornet plant": "plant processes have no role in a secure fleet's policy yet (docs/security.md, "
+                    "'What is not yet'); a secure run refuses --plants process",
+}
+
+
+def refuse_pki(prog: str, args) -> None:
+    """`prog` does not honour --pki: refuse it (ScenarioError, exit 2) with the reason."""
+    if getattr(args, "pki", None):
+        raise ScenarioError(f"--pki is not used by {prog}: {PKI_NOT_HONOURED[prog]}")
+
+
 _RUST_AT = re.compile(r"\s+at /\S+\.rs:\d+\.?")
 _MSG = re.compile(r'msg: "((?:[^"\\]|\\.)*)"')
 _LOC = re.compile(r"line: (\d+), column: (\d+)")

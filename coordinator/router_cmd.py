@@ -12,7 +12,7 @@ import signal
 import sys
 import threading
 
-from agent.zenoh_io import add_zenoh_args, make_config, open_session
+from agent.zenoh_io import add_zenoh_args, make_config, open_session, refuse_pki
 from shared.errors import ScenarioError
 
 
@@ -21,6 +21,7 @@ def main(argv: list[str]) -> int:
     p = parser("cornet router", "run a Zenoh router (no application logic)")
     add_zenoh_args(p)
     args = p.parse_args(argv)
+    refuse_pki("cornet router", args)
     args.mode = "router"
     conf = make_config(args)
     stop = threading.Event()

@@ -15,7 +15,7 @@ import uuid
 
 import zenoh
 
-from agent.zenoh_io import add_zenoh_args, make_config
+from agent.zenoh_io import add_zenoh_args, make_config, refuse_pki
 from shared.cli_args import positive_float
 from shared.keys import FleetKeys
 from shared.switching import check_graph_name
@@ -73,6 +73,7 @@ def main(argv: list[str]) -> int:
                    help="seconds to wait for the coordinator's decision (a positive finite number)")
     p.add_argument("--json", action="store_true", help="print the decision document")
     args = p.parse_args(argv)
+    refuse_pki("cornet switch", args)
     why = check_graph_name(args.graph)       # the coordinator's own rule, before anything is sent
     if why is not None:
         print(f"cornet switch: error: {why}", file=sys.stderr)

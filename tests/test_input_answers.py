@@ -161,3 +161,14 @@ def test_undecodable_progress_telemetry_and_clock_are_counted_by_the_status_line
             assert "bad samples 3" in status.text()
         finally:
             inj.stop()
+
+
+@pytest.mark.parametrize("argv", [["router"], ["switch", "g1"], ["plant", "--id", "1"]])
+def test_commands_that_do_not_use_pki_refuse_it_with_the_reason(argv, tmp_path):
+    """A command either honours --pki or refuses it (issue 20): router, switch and plant
+    accepted it and ignored it; now exit 2, one line, with what to do instead."""
+    r = subprocess.run([sys.executable, "-m", "coordinator.cli", *argv, "--pki", str(tmp_path)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=30)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and f"--pki is not used by cornet {argv[0]}" in lines[0], r.stderr
+    assert "Traceback" not in r.stderr
