@@ -46,9 +46,9 @@ def seal(private_key: Ed25519PrivateKey, key: str, seq: int, inner: bytes, sende
     return wire.encode(wire.SIGNED, sender, step, inner, int(seq), sig)
 
 
-def open_envelope(data: bytes, key: str, public_key: Ed25519PublicKey, sender: int) -> tuple[bytes, int]:
-    """Verify a SIGNED envelope received on `key` from `sender`: (inner bytes, seq).
-    Raises wire.Invalid ("unsigned", "signature"); replay is the caller's (`Verifier`)."""
+def envelope_fields(data: bytes, key: str, sender: int) -> tuple[bytes, int, bytes]:
+    """The (inner, seq, signature) of a SIGNED envelope from `sender`, decoded and shaped,
+    not verified. Raises wire.Invalid ("unsigned", "signature")."""
     msg = wire.decode(data)
     if msg[1] != wire.SIGNED:
         raise wire.Invalid("unsigned", f"kind {msg[1]} on {key}")
@@ -58,10 +58,22 @@ def open_envelope(data: bytes, key: str, public_key: Ed25519PublicKey, sender: i
     if (not isinstance(inner, bytes) or type(seq) is not int or not 0 <= seq < 2**63
             or not isinstance(sig, bytes) or len(sig) != SIG_LEN):
         raise wire.Invalid("signature", "envelope fields")
+    return inner, seq, sig
+
+
+def verify_envelope(public_key: Ed25519PublicKey, key: str, inner: bytes, seq: int, sig: bytes) -> None:
+    """The signature check (the expensive part, ~100 us). Raises wire.Invalid ("signature")."""
     try:
         public_key.verify(sig, signed_bytes(key, seq, inner))
     except InvalidSignature:
         raise wire.Invalid("signature", f"does not verify for {key}") from None
+
+
+def open_envelope(data: bytes, key: str, public_key: Ed25519PublicKey, sender: int) -> tuple[bytes, int]:
+    """Verify a SIGNED envelope received on `key` from `sender`: (inner bytes, seq).
+    Raises wire.Invalid ("unsigned", "signature"); replay is the caller's (`Verifier`)."""
+    inner, seq, sig = envelope_fields(data, key, sender)
+    verify_envelope(public_key, key, inner, seq, sig)
     return inner, seq
 
 
@@ -97,10 +109,15 @@ class Verifier:
         self.last: dict[str, int] = {}
 
     def open(self, key: str, data: bytes) -> bytes:
-        """The inner message of a valid, fresh envelope on `key`; raises wire.Invalid."""
-        inner, seq = open_envelope(data, key, self.public_key, self.sender)
+        """The inner message of a valid, fresh envelope on `key`; raises wire.Invalid.
+        Cheap rejection first: an envelope whose sequence number is not newer than the last
+        accepted on `key` is refused ("replay") before its signature is checked, so a replay
+        flood costs a decode per sample, not a verification (the bound moves only after a
+        signature verifies, so a forged number can never move it)."""
+        inner, seq, sig = envelope_fields(data, key, self.sender)
         last = self.last.get(key, 0)
         if not fresh(seq, last):
             raise wire.Invalid("replay", f"seq {seq} <= last accepted {last} on {key}")
+        verify_envelope(self.public_key, key, inner, seq, sig)
         self.last[key] = seq
         return inner

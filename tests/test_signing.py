@@ -107,3 +107,26 @@ def test_unsigned_inner_reads_an_envelope_without_trusting_it():
     inner = wire.encode(wire.CLOCK, COORDINATOR_ID, 3, "start", {"t0": 1.0, "dt": 0.01})
     assert wire.unsigned_inner(_signer(EVIL).seal(K.clock, inner)) == inner     # read, never verified
     assert wire.unsigned_inner(inner) == inner
+
+
+def test_a_stale_sequence_number_is_refused_before_the_signature_is_checked():
+    """Cheap rejection (issue 21): a replay is refused on its sequence number alone, so its
+    (expensive) signature is never checked: an old envelope with a corrupted signature is
+    a "replay", not a "signature" failure. A forged envelope with a newer number still goes
+    to the signature check and is refused there, and it does not move the bound: the genuine
+    next message is accepted."""
+    s = _signer()
+    v = signing.Verifier(CO.public_key(), COORDINATOR_ID)
+    first = s.seal(K.clock, wire.encode(wire.CLOCK, -1, 1, "grant", 1))
+    v.open(K.clock, first)
+    env = msgpack.unpackb(first)
+    env[6] = bytes(64)                                  # garbage signature, old seq
+    with pytest.raises(wire.Invalid) as e:
+        v.open(K.clock, msgpack.packb(env, use_bin_type=True))
+    assert e.value.reason == "replay"
+    forged = msgpack.unpackb(s.seal(K.clock, wire.encode(wire.CLOCK, -1, 2, "grant", 2)))
+    forged[5] += 10 ** 9                               # a newer number, not signed as such
+    with pytest.raises(wire.Invalid) as e:
+        v.open(K.clock, msgpack.packb(forged, use_bin_type=True))
+    assert e.value.reason == "signature"
+    v.open(K.clock, s.seal(K.clock, wire.encode(wire.CLOCK, -1, 3, "grant", 3)))   # the bound did not move
