@@ -87,6 +87,22 @@ def split_spec(spec: str) -> tuple[str, str]:
     return mod, fn
 
 
+BUILTIN_ADAPTERS = ("sim", "zenoh")     # in this package: no code or file is named
+
+
+def network_adapter_refusal(adapter: str | None, command_line: str | None, where: str) -> str | None:
+    """Why a bundle received over the network may not be used as it is (None: it may). A
+    plant adapter other than the built-in ones is code (MODULE:FACTORY, imported and called)
+    or a file (mujoco:FILE); what the network serves never chooses either (docs/security.md).
+    The node's own command line (--plant) decides instead, or a local --bundle FILE."""
+    a = adapter or "sim"
+    if a in BUILTIN_ADAPTERS or command_line is not None:
+        return None
+    return (f"{where} names plant adapter {a!r}: an adapter is code or a file, and a bundle received over the "
+            f"network never chooses either; name it on this node's own command line (--plant {a}) or give a "
+            f"local --bundle FILE")
+
+
 def open_plant(spec: str | None, bundle: AgentBundle, options: AdapterOptions | None = None) -> PlantAdapter:
     """The adapter named by `spec` (None: the bundle's, i.e. the scenario's choice)."""
     spec = spec or bundle.adapter or "sim"

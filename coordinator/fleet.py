@@ -381,7 +381,12 @@ def _run(args) -> int:
         else:
             a = ["agent", "--id", str(g[0]), *zargs(2 + j), *bundle_arg(g[0])]
             a += ["--checkpoint", str(work / f"agent-{g[0]}.ckpt")] if plan.of_kind("kill") else []
-            a += ["--plant", "zenoh"] if plants else []
+            if plants:
+                a += ["--plant", "zenoh"]
+            elif args.bundles == "zenoh" and fd.agents[g[0]].adapter not in ("sim", ""):
+                # a bundle served over the network never chooses code or files (agent/adapters.py
+                # network_adapter_refusal): the launcher names the scenario's adapter itself
+                a += ["--plant", fd.agents[g[0]].adapter]
         if args.connect:     # the agents log their own entities into the same recording
             a += ["--rerun", args.connect, "--run-id", run_id]
         if args.meas_stale is not None:
@@ -389,6 +394,7 @@ def _run(args) -> int:
         agent_argv[g[0]] = a
     proc_of = {aid: g[0] for g in groups for aid in g}     # agent -> first agent of its process
     plant_argv = {aid: ["plant", "--id", str(aid), *zargs(2 + len(groups) + j), *bundle_arg(aid),
+                        *(["--plant", fd.agents[aid].adapter] if args.bundles == "zenoh" else []),
                         "--json"] for j, aid in enumerate(sc.agent_ids)} if plants else {}
     t_launch, t_launch_wall = time.monotonic(), time.time()
     injector = session = status = None
