@@ -37,7 +37,6 @@ from shared.bundle import AgentBundle
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 from agent import loop
-from agent.adapters import network_adapter_refusal
 from agent.counters import Counters
 from agent.node import T_ASSIGN, T_CLOCK, T_LV, T_OUT, add_node_args, fetch_bundle, load_bundle_file
 from agent.process import PLANT_LOST_EXIT, AgentNode, NonFinite, PlantLost, prepare_run
@@ -304,10 +303,6 @@ def _bundles(session, keys: FleetKeys, ids: list[int], bundle_dir: str | None, w
             if b is None:
                 raise ScenarioError(f"--agents: agent {i} is not in fleet {keys.fleet!r} (the coordinator "
                                     f"serves no bundle for it)")
-            why = network_adapter_refusal(getattr(b, "adapter", None), None,
-                                          f"agent {i}: the bundle served at {keys.bundle(i)}")
-            if why:
-                raise ScenarioError(why)
         if not isinstance(b, AgentBundle) or b.agent_id != i:
             raise ScenarioError(f"bundle for agent {i} is not agent {i}'s")
         out.append(b)

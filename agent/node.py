@@ -22,6 +22,7 @@ from shared.reader import read_bytes
 from shared.cli_args import positive_float
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys, parse_alive, parse_edge_token
+from agent.adapters import network_adapter_refusal
 from agent.counters import Counters
 from agent.zenoh_io import add_zenoh_args
 
@@ -281,17 +282,25 @@ def telemetry_publisher(session: zenoh.Session, key: str, cc):
 
 
 # --------------------------------------------------------------------------- bundles
-def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float, missing_ok: bool = False):
+def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float, missing_ok: bool = False,
+                 plant: str | None = None):
     """Ask the coordinator's queryable for a bundle, retrying until `wait` s have passed
-    (then an error, or None with `missing_ok`)."""
+    (then an error, or None with `missing_ok`). `plant`: this node's own --plant; a served
+    bundle naming another adapter than the built-in ones is refused without it
+    (agent/adapters.py network_adapter_refusal)."""
     deadline = time.monotonic() + wait
     while True:
         for reply in session.get(keys.bundle(node), timeout=1.0):
             if reply.ok is not None:
                 try:
-                    return from_bytes(reply.ok.payload.to_bytes())
+                    b = from_bytes(reply.ok.payload.to_bytes())
                 except BundleError as exc:
                     raise ScenarioError(f"bundle from {keys.bundle(node)} does not decode: {exc}") from None
+                why = network_adapter_refusal(getattr(b, "adapter", None), plant,
+                                              f"node {node}: the bundle served at {keys.bundle(node)}")
+                if why:
+                    raise ScenarioError(why)
+                return b
         if time.monotonic() > deadline:
             if missing_ok:
                 return None

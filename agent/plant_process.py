@@ -37,7 +37,7 @@ from shared.bundle import AgentBundle
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 
-from .adapters import AdapterOptions, network_adapter_refusal, open_plant
+from .adapters import AdapterOptions, open_plant
 from .plant import SimulatedPlant
 from .zenoh_io import add_zenoh_args, make_config, refuse_pki
 from shared import json_out
@@ -342,12 +342,8 @@ def main(argv: list[str]) -> int:
     refuse_pki("cornet plant", args)
     keys = FleetKeys(args.fleet)
     with zenoh.open(make_config(args)) as session:
-        bundle = load_bundle_file(args.bundle) if args.bundle else fetch_bundle(session, keys, args.id, args.wait)
-        if not args.bundle:
-            why = network_adapter_refusal(getattr(bundle, "adapter", None), args.plant,
-                                          f"plant {args.id}: the bundle served at {keys.bundle(args.id)}")
-            if why:
-                raise ScenarioError(why)
+        bundle = (load_bundle_file(args.bundle) if args.bundle
+                  else fetch_bundle(session, keys, args.id, args.wait, plant=args.plant))
         if not isinstance(bundle, AgentBundle) or bundle.agent_id != args.id:
             raise ScenarioError(f"bundle is not agent {args.id}'s")
         srv = PlantServer(session, keys, bundle, args.run_mode, args.plant)

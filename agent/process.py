@@ -44,7 +44,7 @@ from agent import checkpoint, loop
 from agent.horizon import beyond_horizon
 from agent.neighbours import NeighbourTable
 from agent.node import T_ASSIGN, T_OUT, Node, add_node_args, fetch_bundle, load_bundle_file
-from agent.adapters import AdapterOptions, SimPlant, network_adapter_refusal, open_plant
+from agent.adapters import AdapterOptions, SimPlant, open_plant
 from agent.step import AgentStep
 from agent.secure_io import setup as setup_secure
 from agent.zenoh_io import make_config
@@ -500,11 +500,7 @@ def main(argv: list[str]) -> int:
         if args.bundle:
             bundle = load_bundle_file(args.bundle)
         else:
-            bundle = fetch_bundle(session, keys, args.id, args.wait)
-            why = network_adapter_refusal(getattr(bundle, "adapter", None), args.plant,
-                                          f"agent {args.id}: the bundle served at {keys.bundle(args.id)}")
-            if why:
-                raise ScenarioError(why)
+            bundle = fetch_bundle(session, keys, args.id, args.wait, plant=args.plant)
         if not isinstance(bundle, AgentBundle) or bundle.agent_id != args.id:
             raise ScenarioError(f"bundle is not agent {args.id}'s")
         node = AgentNode(session, keys, bundle, args.run_mode, plant=args.plant, meas_stale=args.meas_stale)

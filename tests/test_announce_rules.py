@@ -72,9 +72,17 @@ def test_every_agent_of_a_switch_gets_it_at_the_same_step_whatever_the_stalls(st
     for gap in stalls:                           # a realtime coordinator with arbitrary stalls
         k += gap + 1
         ann.until(k + 20, floor=k + 5)
-    # an agent's assignments arrive in planned order, each at its planned step or later
+    # an agent's assignments arrive in planned order, each at its planned step or later, and
+    # every agent of one planned switch gets it at one step (the moved one, if it was moved)
+    actual_of: dict[int, set[int]] = {}
     for i in SC.agent_ids:
-        mine = [s for s, j, _ in sent if j == i]
-        assert mine == sorted(mine)
+        mine = [(s, g) for s, j, g in sent if j == i]
+        planned = [(s, g) for s, g, _ in PLAN[i]][:len(mine)]
+        assert [g for _, g in mine] == [g for _, g in planned]
+        assert [s for s, _ in mine] == sorted(s for s, _ in mine)
+        for (s1, _), (s0, _) in zip(mine, planned):
+            assert s1 >= s0 and s1 == ann.moved.get(s0, s0), (i, s0, s1)
+            actual_of.setdefault(s0, set()).add(s1)
+    assert all(len(v) == 1 for v in actual_of.values()), actual_of
     for s0, s1 in ann.moved.items():
         assert s1 > s0

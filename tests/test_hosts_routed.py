@@ -14,11 +14,11 @@ import subprocess
 import sys
 import time
 import uuid
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from proc_util import children
 from scenario_util import ROOT, example_path, generated_fleet, write
 from agent.host import format_agent_list, parse_agent_list
 from coordinator.simulate import simulate
@@ -246,13 +246,9 @@ def test_a_router_killed_by_hand_reports_its_clients_unreachable_not_dead(tmp_pa
         while len(routers) < 2:
             assert time.monotonic() < deadline and p.poll() is None, "the routers did not start"
             time.sleep(0.2)
-            for k in subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True, text=True).stdout.split():
-                try:
-                    argv = [a.decode() for a in (Path("/proc") / k / "cmdline").read_bytes().split(b"\0")]
-                except OSError:
-                    continue
+            for pid, argv in children(p.pid):
                 if "router" in argv:                     # router-1 dials router-0 (-e)
-                    routers["router-1" if "-e" in argv else "router-0"] = (int(k), argv[argv.index("-l") + 1])
+                    routers["router-1" if "-e" in argv else "router-0"] = (pid, argv[argv.index("-l") + 1])
         _wait_progress(routers["router-0"][1], fleet, node=1, step=1000, timeout=60)
         os.kill(routers["router-1"][0], signal.SIGKILL)
         out, err = p.communicate(timeout=150)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from proc_util import child_with
 from scenario_util import ROOT, modified, write
 from shared.design import design_fleet
 from shared.scenario import load_scenario
@@ -116,7 +117,7 @@ def test_killed_plant_process_in_realtime_triggers_the_safe_action(tmp_path):
             while (not seen or seen[-1] < 250) and time.monotonic() < deadline and p.poll() is None:
                 time.sleep(0.01)
             assert seen and seen[-1] >= 250, "agent 3's plant never reached step 250"
-            pid = _child_with(p.pid, ["plant", "--id", "3"])
+            pid = child_with(p.pid, ["plant", "--id", "3"])
             os.kill(pid, signal.SIGKILL)
             out, err = p.communicate(timeout=120)
             # the run reports the dead plant as a failed child (exit 1) and still its result
@@ -143,16 +144,3 @@ def test_killed_plant_process_in_realtime_triggers_the_safe_action(tmp_path):
     # most a tenth of the steps, where the kill costs agent 3 more than half of them
     for a in (a1, a2):
         assert a["plant_lost"] <= max(10, 0.1 * a["steps"]) and a["steps"] >= 300, a
-
-
-def _child_with(parent: int, words: list[str]) -> int:
-    kids = subprocess.run(["pgrep", "-P", str(parent)], capture_output=True, text=True).stdout.split()
-    for k in kids:
-        try:
-            argv = Path(f"/proc/{k}/cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        args = [a.decode() for a in argv]
-        if any(args[i:i + len(words)] == words for i in range(len(args))):
-            return int(k)
-    raise AssertionError(f"no child of {parent} runs {' '.join(words)}")

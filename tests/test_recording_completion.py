@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from coordinator.rrd_repair import complete_recording, complete_recordings, incomplete_path, rerun_cli, verify
+from proc_util import child_with
 from test_recorder import read_rrd
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,7 +65,7 @@ def test_cornet_run_whose_coordinator_is_killed_says_so_and_completes_the_record
         while not (rrd.exists() and rrd.stat().st_size > 300_000):    # batches are being written
             assert time.monotonic() < deadline and p.poll() is None, "the recording did not grow"
             time.sleep(0.1)
-        co = _child_running(p.pid, "coordinator")
+        co = child_with(p.pid, ["coordinator"])
         os.kill(co, signal.SIGKILL)
         _, err = p.communicate(timeout=60)
         assert p.returncode == 1, err
@@ -78,16 +79,3 @@ def test_cornet_run_whose_coordinator_is_killed_says_so_and_completes_the_record
         if p.poll() is None:
             p.kill()
             p.communicate()
-
-
-def _child_running(parent: int, sub: str) -> int:
-    """The child of `parent` whose command line has the subcommand `sub`."""
-    kids = subprocess.run(["pgrep", "-P", str(parent)], capture_output=True, text=True).stdout.split()
-    for k in kids:
-        try:
-            argv = [a.decode() for a in Path(f"/proc/{k}/cmdline").read_bytes().split(b"\0")]
-        except OSError:
-            continue
-        if sub in argv:
-            return int(k)
-    raise AssertionError(f"no child of {parent} runs `{sub}`")
