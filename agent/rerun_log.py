@@ -1,6 +1,6 @@
 """The agent side of the run's Rerun recording: what `cornet agent --rerun URL` logs from
 the agent's own process (entities agents/<id>/agent/...), and the recording constants the
-fleet recorder (coordinator/recorder.py) shares with it.
+fleet recorder (coordinator/record/recorder.py) shares with it.
 
 Rerun itself is imported only when a logger is made (`_rerun`): importing this module, or
 the agent process, loads no rerun (tests/test_runtime_lockstep.py checks the agent).

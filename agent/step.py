@@ -1,6 +1,6 @@
 """One agent's fixed-step update: observers and controller, nothing else.
 
-The in-process simulator (coordinator/simulate.py) and the agent process
+The in-process simulator (coordinator/analysis/simulate.py) and the agent process
 (agent/process.py) both drive this class, so a lockstep distributed run reproduces the
 simulation bit for bit. It knows the math; the loop around it knows time and messages.
 

@@ -27,7 +27,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from coordinator.simulate import simulate          # noqa: E402
+from coordinator.analysis.simulate import simulate          # noqa: E402
 from shared.design import design_fleet             # noqa: E402
 from shared.scenario import parse_scenario         # noqa: E402
 

@@ -29,9 +29,9 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from coordinator.record_sim import feed_simulation  # noqa: E402
-from coordinator.recorder import FleetRecorder, _feed_synthetic, synthetic_fleet  # noqa: E402
-from coordinator.simulate import simulate  # noqa: E402
+from coordinator.record.record_sim import feed_simulation  # noqa: E402
+from coordinator.record.recorder import FleetRecorder, _feed_synthetic, synthetic_fleet  # noqa: E402
+from coordinator.analysis.simulate import simulate  # noqa: E402
 
 
 def scalars_per_step(fleet) -> int:

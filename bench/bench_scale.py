@@ -130,7 +130,7 @@ def main() -> int:
         n = args.cost
         scen = tmp / f"fleet-{n}.toml"
         scen.write_text(dumps(generated_fleet(n)))
-        from coordinator.simulate import simulate
+        from coordinator.analysis.simulate import simulate
         from shared.design import design_fleet
         from shared.scenario import load_scenario
         fd = design_fleet(load_scenario(scen).with_overrides(duration=args.duration))

@@ -10,7 +10,7 @@ Example 1, 100 s at dt = 1 ms (100,000 steps). Whole processes, as a user runs t
 each timed by wall clock and by its CPU time (user + sys, from the kernel's accounting of the
 child: less sensitive to the other work on a shared machine). Inside this process, the
 integration alone (design excluded):
-  a. the fused path (coordinator.simulate.simulate_network)
+  a. the fused path (coordinator.analysis.simulate.simulate_network)
   c. the continuous reference: expm per switching interval (accuracy yardstick for d)
   d. solve_ivp Radau on the continuous loop, as in C
   a' the fused path with every recorded quantity derived (what `cornet simulate` returns)
@@ -37,8 +37,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from coordinator.reference import continuous_ode, continuous_reference, fused_states  # noqa: E402
-from coordinator.simulate import simulate_network  # noqa: E402
+from coordinator.analysis.reference import continuous_ode, continuous_reference, fused_states  # noqa: E402
+from coordinator.analysis.simulate import simulate_network  # noqa: E402
 from shared.design import design_fleet  # noqa: E402
 from shared.scenario import load_scenario  # noqa: E402
 

@@ -20,7 +20,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from coordinator.certify import DIVERGE_TOL, families, paper_class, scenario_class  # noqa: E402
+from coordinator.analysis.certify import DIVERGE_TOL, families, paper_class, scenario_class  # noqa: E402
 from shared.class_certificate import candidate_metrics, interval_edges, worst_case_lower  # noqa: E402
 from shared.cycle_ratio import max_cycle_ratio_constrained  # noqa: E402
 from shared.design import design_fleet  # noqa: E402

@@ -17,8 +17,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from coordinator.certify import critical_empty_share, discrete_certificate, empty_graph_growth, with_empty_share  # noqa: E402
-from coordinator.reference import simulate_fused  # noqa: E402
+from coordinator.analysis.certify import critical_empty_share, discrete_certificate, empty_graph_growth, with_empty_share  # noqa: E402
+from coordinator.analysis.reference import simulate_fused  # noqa: E402
 from shared.design import design_fleet  # noqa: E402
 from shared.scenario import Switching, load_scenario  # noqa: E402
 

@@ -19,21 +19,21 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 # command -> (module, function, one-line help); function(argv: list[str]) -> int
 COMMANDS = {
-    "design": ("coordinator.design_cmd", "main", "design every agent's observer and controller, print the report"),
-    "simulate": ("coordinator.simulate_cmd", "main", "simulate the whole network in one process"),
-    "certify": ("coordinator.certify_cmd", "main", "monodromy certificate of the switched error dynamics"),
-    "run": ("coordinator.fleet", "main", "run a whole fleet of processes on loopback over Zenoh"),
+    "design": ("coordinator.analysis.design_cmd", "main", "design every agent's observer and controller, print the report"),
+    "simulate": ("coordinator.analysis.simulate_cmd", "main", "simulate the whole network in one process"),
+    "certify": ("coordinator.analysis.certify_cmd", "main", "monodromy certificate of the switched error dynamics"),
+    "run": ("coordinator.launch.run_cmd", "main", "run a whole fleet of processes on loopback over Zenoh"),
     "leader": ("agent.leader_process", "main", "run the leader (group exosystem) process"),
     "agent": ("agent.process", "main", "run one agent process"),
     "host": ("agent.host", "main", "run several agents in one process (one Zenoh session)"),
-    "router": ("coordinator.router_cmd", "main", "run a Zenoh router (no application logic)"),
-    "switch": ("coordinator.switch_cmd", "main", "switch a live fleet to another graph"),
+    "router": ("coordinator.launch.router_cmd", "main", "run a Zenoh router (no application logic)"),
+    "switch": ("coordinator.runtime.switch_cmd", "main", "switch a live fleet to another graph"),
     "plant": ("agent.plant_process", "main", "run one agent's plant as its own process (docs/plants.md)"),
-    "coordinator": ("coordinator.coordinator_cmd", "main", "run the switching coordinator process"),
-    "pki": ("coordinator.pki_cmd", "main", "a fleet CA and node certificates for a trusted fleet"),
-    "configs": ("coordinator.configs_cmd", "main", "every process's Zenoh config of a secure fleet on real hosts"),
+    "coordinator": ("coordinator.runtime.coordinator_cmd", "main", "run the switching coordinator process"),
+    "pki": ("coordinator.launch.pki_cmd", "main", "a fleet CA and node certificates for a trusted fleet"),
+    "configs": ("coordinator.launch.configs_cmd", "main", "every process's Zenoh config of a secure fleet on real hosts"),
     "sweep": ("coordinator.sweep.sweep_cmd", "main", "a study: many jobs of a scenario's parameters on Dask (docs/studies.md)"),
-    "report": ("coordinator.report", "main", "compare many studies' or runs' results (summaries, recordings)"),
+    "report": ("coordinator.analysis.report", "main", "compare many studies' or runs' results (summaries, recordings)"),
 }
 
 

@@ -286,7 +286,7 @@ def experienced_adjacency(adjacency: np.ndarray, ids: list[int], removed: set) -
 
 
 def simulated_effect(f: Fault) -> tuple[bool, str]:
-    """(exact, what) of fault `f` in `cornet simulate` (coordinator/simulate.py, `removed_edges`):
+    """(exact, what) of fault `f` in `cornet simulate` (coordinator/analysis/simulate.py, `removed_edges`):
     exact when the lockstep runtime enacts nothing else (the run of the same plan equals the
     simulation bit for bit), else what the simulation leaves out."""
     if f.kind in ("drop_link", "partition"):

@@ -1,5 +1,5 @@
 """The paper's continuous closed loop written directly from its equations, as an
-independent reference for `coordinator.reference` (which builds its generator from the
+independent reference for `coordinator.analysis.reference` (which builds its generator from the
 project's generic observer form, `shared/observers.py`, and `shared/certificate.py`).
 
 Only the *gains* come from the design under test (F_i, Pi_i, Gamma_i, P, L_i, K_ai, K_si),

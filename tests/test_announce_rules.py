@@ -1,11 +1,11 @@
-"""The coordinator's announcement rules (coordinator/announce.py), pure: an assignment
+"""The coordinator's announcement rules (coordinator/runtime/announce.py), pure: an assignment
 planned for a step the realtime coordinator has already passed (it was stalled, or took the
 fleet over) comes into force at one later step for every agent of the switch, and the
 switching report says the step the fleet experienced, not the planned one."""
 from hypothesis import given, strategies as st
 
-from coordinator.announce import Announcements
-from coordinator.faults import plan_assignments
+from coordinator.runtime.announce import Announcements
+from coordinator.runtime.faults import plan_assignments
 from scenario_util import example_path
 from shared.scenario import load_scenario
 from shared.switching import SwitchSchedule

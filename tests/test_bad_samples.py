@@ -20,7 +20,7 @@ from zenoh_util import listening_peer
 from shared.design import design_fleet
 from shared.keys import FleetKeys
 from shared.scenario import load_scenario
-from coordinator.simulate import simulate
+from coordinator.analysis.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 SCEN = "scenarios/paper-example-1.toml"

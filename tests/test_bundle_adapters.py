@@ -9,7 +9,7 @@ import uuid
 import pytest
 
 from agent.adapters import network_adapter_refusal
-from coordinator.fleet import free_ports
+from coordinator.launch.run_cmd import free_ports
 from scenario_util import ROOT
 
 

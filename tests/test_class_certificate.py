@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from coordinator.certify import class_certificate, families, paper_class, scenario_class
+from coordinator.analysis.certify import class_certificate, families, paper_class, scenario_class
 from coordinator.cli import main as cli_main
 from shared.certificate import _normalise, _rho, _scaled_power, discrete_monodromy, log_rho_product, step_matrix
 from shared.cycle_ratio import max_cycle_ratio, max_cycle_ratio_constrained

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from agent.step import AgentStep
-from coordinator.certify import experienced_certificate
-from coordinator.simulate import simulate, simulate_network
+from coordinator.analysis.certify import experienced_certificate
+from coordinator.analysis.simulate import simulate, simulate_network
 from scenario_util import example_path, modified, write
 from shared.design import EPS_GRID, THETA_MARGIN, design_fleet
 from shared.faults import parse_faults

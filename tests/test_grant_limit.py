@@ -1,9 +1,9 @@
-"""The lockstep grant rule (coordinator/grant.py): each term binds where it should.
+"""The lockstep grant rule (coordinator/runtime/grant.py): each term binds where it should.
 
 Integers only: every assert is exact."""
 from hypothesis import given, settings, strategies as st
 
-from coordinator.grant import grant_due, grant_limit, ring_length
+from coordinator.runtime.grant import grant_due, grant_limit, ring_length
 
 
 def test_window_ahead_of_the_frontier():

@@ -182,7 +182,7 @@ def write_text(tmp_path, text: str, name: str = "s.toml") -> Path:
 
 # --------------------------------------------------------------------------- fault plan reader
 def _load_faults(path):
-    from coordinator.faults import load_fault_file
+    from coordinator.runtime.faults import load_fault_file
     return load_fault_file(str(path), [1, 2, 3], 0.01)
 
 

@@ -21,8 +21,8 @@ import pytest
 from proc_util import children
 from scenario_util import ROOT, example_path, generated_fleet, write
 from agent.host import format_agent_list, parse_agent_list
-from coordinator.simulate import simulate
-from coordinator.topology import Topology, agent_groups, split
+from coordinator.analysis.simulate import simulate
+from coordinator.launch.topology import Topology, agent_groups, split
 from shared.design import design_fleet
 from shared.errors import ScenarioError
 from shared.scenario import load_scenario
@@ -155,7 +155,7 @@ def _wait_progress(endpoint, fleet, node, step, timeout):
 
 
 def test_router_killed_and_restarted_its_group_reconnects_and_the_lockstep_run_resumes(tmp_path):
-    from coordinator.fleet import free_ports
+    from coordinator.launch.run_cmd import free_ports
     r0, r1 = (f"tcp/127.0.0.1:{p}" for p in free_ports(2))
     fleet = f"rt{uuid.uuid4().hex[:8]}"
     scen = example_path(1)
@@ -223,7 +223,7 @@ def test_cut_off_names_the_nodes_behind_a_failed_router_whose_own_process_ran_on
     behind = {n: topo.group[2 + j] for j, g in enumerate(groups) for n in g}
     r1 = [n for n, r in behind.items() if r == 1]
     assert r1, topo.group
-    from coordinator.topology import cut_off
+    from coordinator.launch.topology import cut_off
     assert cut_off([1, 2, 3], {"router-1": -9}, topo, groups, names) == {n: "router-1" for n in r1}
     # a node whose own process failed too died; a router that did not fail cuts nobody off
     assert cut_off(r1, {"router-1": -9, f"agent-{r1[0]}": 1}, topo, groups, names) == {

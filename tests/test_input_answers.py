@@ -136,8 +136,8 @@ def test_undecodable_progress_telemetry_and_clock_are_counted_by_the_status_line
     import uuid
     import zenoh
     from zenoh_util import listening_peer
-    from coordinator.injector import FaultInjector
-    from coordinator.status import FleetStatus
+    from coordinator.launch.injector import FaultInjector
+    from coordinator.launch.status import FleetStatus
     from shared.design import design_fleet
     from shared.faults import parse_faults
     from shared.keys import FleetKeys

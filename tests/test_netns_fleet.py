@@ -11,7 +11,7 @@ ways are shown to work here:
   substituted), loaded with `-c FILE` and through $ZENOH_CONFIG;
 - gossip scouting alone: every process dials only the coordinator.
 
-Lockstep runs are compared with `coordinator.simulate.simulate` for exact equality: the
+Lockstep runs are compared with `coordinator.analysis.simulate.simulate` for exact equality: the
 processes run the simulator's code on bit-exact float64 (docs/runtime.md), so any
 difference means a lost or misordered message, not rounding. The bundles come from
 `cornet design --bundle DIR` (files) and, for some nodes, from the coordinator's
@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 import netns_util as nu
-from coordinator.simulate import simulate
+from coordinator.analysis.simulate import simulate
 from shared.design import design_fleet
 from shared.scenario import load_scenario
 

@@ -21,7 +21,7 @@ import pytest
 import netns_util as nu
 from exact import assert_run_equals_simulation
 from scenario_util import ROOT, example_path, generated_fleet, write
-from coordinator.simulate import simulate
+from coordinator.analysis.simulate import simulate
 from shared.bundle import to_bytes
 from shared.design import design_fleet
 from shared.scenario import load_scenario

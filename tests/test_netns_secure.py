@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 import netns_util as nu
-from coordinator.secure_config import process_config, render, tls_files
+from coordinator.launch.secure_config import process_config, render, tls_files
 from shared import pki
 from shared.keys import FleetKeys
 from shared.policy import layout_of

@@ -20,7 +20,7 @@ from proc_util import child_with
 from scenario_util import ROOT, modified, write
 from shared.design import design_fleet
 from shared.scenario import load_scenario
-from coordinator.simulate import simulate
+from coordinator.analysis.simulate import simulate
 
 TESTS = Path(__file__).resolve().parent
 
@@ -87,7 +87,7 @@ def test_user_adapter_runs_a_fleet_without_ground_truth(tmp_path):
     assert a2["e_available"] is False and a2["max_abs_e_tail"] is None, a2
     assert a2["max_abs_residual_tail"] is not None and a2["steps"] == 300, a2
     assert a1["e_available"] is True and a1["max_abs_e_tail"] is not None
-    from coordinator.results import summary_table
+    from coordinator.runtime.results import summary_table
     assert "agent 2: e: n/a (no ground truth from its plant)" in summary_table(doc)
 
 

@@ -16,7 +16,7 @@ from shared.design import design_fleet
 from shared.errors import ScenarioError
 from shared.plant_options import PlantOptions, parse_plant, perturbed
 from shared.scenario import parse_scenario
-from coordinator.simulate import simulate
+from coordinator.analysis.simulate import simulate
 
 
 def _short(doc, seconds=5.0):
@@ -291,8 +291,8 @@ def test_mujoco_model_that_does_not_fit_the_agent_is_refused(tmp_path):
 def test_mujoco_bodies_are_posed_in_the_recording_from_the_plant_state(tmp_path):
     import mujoco  # noqa: F401  (the test extra installs it: a missing MuJoCo fails, not skips)
     from rerun.chunk import RrdReader
-    from coordinator.recorder import FleetRecorder
-    from coordinator.record_sim import record_simulation
+    from coordinator.record.recorder import FleetRecorder
+    from coordinator.record.record_sim import record_simulation
     from shared.scenario import load_scenario
     sc = load_scenario(SCEN / "mujoco-sliders.toml").with_overrides(duration=1.0)
     fd = design_fleet(sc)

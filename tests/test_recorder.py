@@ -22,7 +22,7 @@ from rerun.chunk import RrdReader  # a required dependency (pyproject.toml): imp
 
 from agent.plant import tracking_error
 from agent.rerun_log import AgentSideLogger
-from coordinator.recorder import FleetRecorder
+from coordinator.record.recorder import FleetRecorder
 from zenoh_util import free_port  # noqa: F401 (also used by test_recorder_live)
 from shared.bundle import AgentBundle, LeaderBundle
 
@@ -291,7 +291,7 @@ def test_agent_side_logger_writes_into_the_same_recording(tmp_path):
 
 
 def test_recorder_module_imports_rerun_only_when_recording():
-    code = "import sys, coordinator.recorder; assert 'rerun' not in sys.modules, 'rerun imported'"
+    code = "import sys, coordinator.record.recorder; assert 'rerun' not in sys.modules, 'rerun imported'"
     subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True, timeout=60)
 
 
@@ -299,7 +299,7 @@ def test_recorder_module_imports_rerun_only_when_recording():
 def test_rrd_is_complete_after_signal_midway(tmp_path, sig):
     path = tmp_path / "stopped.rrd"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "coordinator.recorder", "--steps", "1000000", "--rate", "2000",
+        [sys.executable, "-m", "coordinator.record.recorder", "--steps", "1000000", "--rate", "2000",
          "--batch-steps", "100", "--rrd", str(path)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -331,8 +331,8 @@ def test_paper_example_1_recording_equals_the_simulation(tmp_path):
     """A recording of Example 1 fed step by step holds what the reference simulator
     computes: y_d and u bit for bit, e (computed by the recorder) to rounding."""
     from shared import design
-    from coordinator.record_sim import feed_simulation
-    from coordinator.simulate import simulate
+    from coordinator.record.record_sim import feed_simulation
+    from coordinator.analysis.simulate import simulate
     from shared.scenario import load_scenario
 
     fleet = design.design_fleet(load_scenario(ROOT / "scenarios" / "paper-example-1.toml"))

@@ -8,7 +8,7 @@ import numpy as np
 
 from rerun.chunk import RrdReader
 
-from coordinator.recorder import FleetRecorder
+from coordinator.record.recorder import FleetRecorder
 from test_recorder import RERUN, read_rrd, small_fleet, telemetry, verify
 
 
@@ -94,13 +94,13 @@ def test_rotation_by_time_splits_at_multiples_of_the_period(tmp_path):
 
 
 def test_trajectories_keep_every_nth_step_and_count_every_step():
-    """coordinator.telemetry.TelemetryStore with every = N: rows of steps 0, N, 2N, ... hold
+    """coordinator.runtime.telemetry.TelemetryStore with every = N: rows of steps 0, N, 2N, ... hold
     exactly what was sent (e from them), `have` still counts every step, and the metrics'
     row spacing is N dt."""
     import numpy as np
 
     from agent.plant import tracking_error
-    from coordinator.telemetry import TelemetryStore
+    from coordinator.runtime.telemetry import TelemetryStore
 
     fleet = small_fleet()
     K, N = 230, 7
@@ -151,8 +151,8 @@ def _telemetry_messages(fleet, K):
 def test_rotated_trajectories_are_written_as_the_run_passes_and_read_back_whole(tmp_path):
     import numpy as np
 
-    from coordinator.telemetry import TelemetryStore
-    from coordinator.trajectories import TrajectorySlots, read_saved
+    from coordinator.runtime.telemetry import TelemetryStore
+    from coordinator.analysis.trajectories import TrajectorySlots, read_saved
 
     fleet = small_fleet()
     K, N, S = 400, 3, 60                       # 7 slots of 60 steps (the last one 40)

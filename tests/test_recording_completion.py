@@ -1,5 +1,5 @@
 """A recording whose writer was killed (no footer) is found and completed, nothing lost
-(coordinator/rrd_repair.py): unit-level on a SIGKILLed recorder, and through `cornet run`
+(coordinator/record/rrd_repair.py): unit-level on a SIGKILLed recorder, and through `cornet run`
 when its coordinator is killed by hand (not by a fault plan)."""
 import os
 import signal
@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from coordinator.rrd_repair import complete_recording, complete_recordings, incomplete_path, rerun_cli, verify
+from coordinator.record.rrd_repair import complete_recording, complete_recordings, incomplete_path, rerun_cli, verify
 from proc_util import child_with
 from test_recorder import read_rrd
 
@@ -18,7 +18,7 @@ KILLED_WRITER = """
 import os, signal, sys
 sys.path.insert(0, {tests!r})
 import test_recorder_long_runs as t
-from coordinator.recorder import FleetRecorder
+from coordinator.record.recorder import FleetRecorder
 fleet = t.small_fleet()
 rec = FleetRecorder(fleet, "killed", rrd=sys.argv[1], batch_steps=100)
 t.feed(rec, fleet, 1050, switch_every=700)

@@ -7,7 +7,7 @@ from shared.design import design_fleet, report
 from shared.errors import DesignError
 from shared.scenario import load_scenario
 
-from coordinator.simulate import simulate
+from coordinator.analysis.simulate import simulate
 
 
 def _single_agent(agent: dict) -> dict:

@@ -19,7 +19,7 @@ import pytest
 
 from shared.design import design_fleet
 from shared.scenario import load_scenario
-from coordinator.simulate import simulate
+from coordinator.analysis.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -97,7 +97,7 @@ def _start_long_run(duration="2000", run_for=2.0):
 
 def test_ctrl_c_stops_every_child_within_its_grace_period():
     """`cornet run` passes SIGINT on and SIGKILLs a child still there after a 1.5 s grace
-    (coordinator/fleet.py stop_all): every child is gone when it exits. Measured at load
+    (coordinator/launch/run_cmd.py stop_all): every child is gone when it exits. Measured at load
     11-22: 0.74-1.04 s. The bound is the grace plus 1.5 s for a loaded 2-core machine
     (scheduling `cornet run` itself, delivering SIGKILL, reaping); a child that ignored
     the signals and survived would fail the liveness check whatever the time. The time is

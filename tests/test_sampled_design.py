@@ -11,9 +11,9 @@ from shared.design import _bundles, design_fleet
 from shared.scenario import load_scenario
 
 from agent.step import AgentStep
-from coordinator.certify import critical_empty_share, discrete_certificate, empty_graph_growth
-from coordinator.reference import simulate_fused
-from coordinator.simulate import simulate
+from coordinator.analysis.certify import critical_empty_share, discrete_certificate, empty_graph_growth
+from coordinator.analysis.reference import simulate_fused
+from coordinator.analysis.simulate import simulate
 
 
 def _fleet(n, dt, delay, disc="exact"):

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 
-from coordinator.secure_config import process_config, render, tls_files
+from coordinator.launch.secure_config import process_config, render, tls_files
 from scenario_util import example_doc, write
 from shared import pki
 from shared.keys import FleetKeys

@@ -6,9 +6,9 @@ from scenario_util import example_path, modified, write
 from shared.design import design_fleet
 from shared.scenario import load_scenario
 
-from coordinator.certify import continuous_certificate, discrete_certificate
-from coordinator.reference import continuous_ode, continuous_reference, simulate_fused
-from coordinator.simulate import simulate
+from coordinator.analysis.certify import continuous_certificate, discrete_certificate
+from coordinator.analysis.reference import continuous_ode, continuous_reference, simulate_fused
+from coordinator.analysis.simulate import simulate
 from paper_closed_loop import PaperClosedLoop
 from test_design_bad_input import cornet
 
@@ -65,7 +65,7 @@ def _paper_loop_radau(fd, T, t_eval):
 
 @pytest.mark.parametrize("n", [1, 2, 3])
 def test_continuous_reference_agrees_with_the_paper_equations_integrated_by_radau(fleets, n):
-    """coordinator.reference (expm of the project's generator) against the right-hand side
+    """coordinator.analysis.reference (expm of the project's generator) against the right-hand side
     written from the paper's equations in the test (unified, Case I, Case II on Examples 1,
     2, 3), integrated by Radau at rtol 1e-10, over a whole period (every graph, the empty
     one included). 1e-6 on |e| <= ~3.4e3: Radau's global error on the high-gain loop
@@ -153,7 +153,7 @@ def test_example1_eps_sweep_and_the_papers_dwell_time_bound(fleets):
     ln(rho)/period of exact monodromies (measured +0.13916, -0.30098): 5e-4 is rounding
     of the printed three decimals; kappa* (1.00423e6) and the eps bound (1.5184e-4) to the
     printed two digits (1 %, 2 %)."""
-    from coordinator.certify import eps_sweep
+    from coordinator.analysis.certify import eps_sweep
     sc = fleets[1].scenario
     grid = np.round(np.arange(0.05, 1.0001, 0.05), 4)
     verdicts = {float(e): continuous_certificate(design_fleet(sc.with_overrides(eps=float(e)))).converges

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from coordinator.configs_cmd import load_hosts
+from coordinator.launch.configs_cmd import load_hosts
 from scenario_util import ROOT, example_doc, write
 from shared.errors import ScenarioError
 from shared.faults import FAULT_KEYS, parse_faults

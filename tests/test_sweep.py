@@ -1,4 +1,4 @@
-"""`cornet sweep` and `cornet report` (coordinator/sweep/, coordinator/report.py; docs/studies.md).
+"""`cornet sweep` and `cornet report` (coordinator/sweep/, coordinator/analysis/report.py; docs/studies.md).
 
 Study files are expanded by pure functions (checked here without running anything); the
 runs use a real `distributed.LocalCluster` in a `cornet sweep` process of its own (no mocks),

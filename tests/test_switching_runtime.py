@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import zenoh
 
-from coordinator.simulate import simulate
-from coordinator.switch_cmd import send_switches
+from coordinator.analysis.simulate import simulate
+from coordinator.runtime.switch_cmd import send_switches
 from shared.design import design_fleet, design_for_replay
 from shared.keys import FleetKeys
 from shared.scenario import load_scenario
@@ -135,7 +135,7 @@ def test_cornet_switch_without_a_coordinator_says_so_and_exits_1():
 def test_a_switch_a_stalled_realtime_coordinator_passed_comes_into_force_later_for_all_and_is_reported(tmp_path):
     """The coordinator paused (SIGSTOP) from 10 s to 14 s of a realtime run: the switch to g3
     planned at 12 s is announced when it is back, for one step ahead of the clock and for
-    every agent alike (coordinator/announce.py until(floor)), and switching.csv says that step.
+    every agent alike (coordinator/runtime/announce.py until(floor)), and switching.csv says that step.
     Checked against what the agents did, step by step: every telemetry row an agent flagged
     exact (tests/test_runtime_realtime.py) is the lockstep computation under the signal of
     switching.csv; under the planned signal, the steps from 12 s to the real switch are not.

@@ -1,6 +1,6 @@
 """One job of a study, computed exactly as the command a user would type:
 
-- ``simulate``: `cornet simulate JOB.toml` (coordinator/simulate_cmd.py `run_simulation`, the
+- ``simulate``: `cornet simulate JOB.toml` (coordinator/analysis/simulate_cmd.py `run_simulation`, the
   one definition of what the command computes), then the study's metrics of its result;
 - ``certify``: `cornet certify JOB.toml --json` itself (its document, captured), then the
   metrics read from that document;
@@ -45,7 +45,7 @@ def _worst(values) -> float:
 def simulate_metrics(fd, res, doc: dict) -> dict:
     """The study metrics of one `cornet simulate` result (docs/studies.md, metrics): the worst
     agent of each per-agent figure, the fitted decay rate and the certificate's rate."""
-    from coordinator.certify import measured_decay_rate
+    from coordinator.analysis.certify import measured_decay_rate
     agents = doc["agents"].values()
     never = any(m["convergence_time"] is None for m in agents if m["e_available"])
     cert = doc["certificate"]
@@ -102,10 +102,10 @@ def run_job(spec: dict, out_dir: str) -> dict:
 def _simulate(path: Path, spec: dict, out: Path) -> dict:
     import numpy as np
 
-    from coordinator.simulate_cmd import run_simulation
+    from coordinator.analysis.simulate_cmd import run_simulation
     from shared.limits import check_memory
     from shared.scenario import load_scenario
-    from coordinator.faults import load_plan
+    from coordinator.runtime.faults import load_plan
     sc = load_scenario(path)
     check_memory(sc, sc.steps, hint="; shorten the study's time.duration")
     plan = load_plan(sc, None)                  # the scenario's own [[fault]] tables, as cornet simulate reads them
@@ -122,8 +122,8 @@ def _simulate(path: Path, spec: dict, out: Path) -> dict:
 
 def _record(fd, res, spec: dict, rrd: str) -> None:
     """One .rrd per job, the study's parameters attached as recording properties."""
-    from coordinator.record_sim import feed_simulation
-    from coordinator.recorder import FleetRecorder
+    from coordinator.record.record_sim import feed_simulation
+    from coordinator.record.recorder import FleetRecorder
     Path(rrd).parent.mkdir(parents=True, exist_ok=True)
     rec = FleetRecorder(fd, f"sweep-{spec['key']}", rrd=rrd)
     props = {k: (v if isinstance(v, (int, float, str, bool)) else json_dumps(v)) for k, v in spec["params"].items()}
@@ -133,7 +133,7 @@ def _record(fd, res, spec: dict, rrd: str) -> None:
 
 def run_metrics(doc: dict, dt: float, errors: dict) -> dict:
     """The study metrics of one `cornet run --json` summary and its saved e_i."""
-    from coordinator.certify import measured_decay_rate
+    from coordinator.analysis.certify import measured_decay_rate
     agents = doc["agents"].values()
     never = any(m["convergence_time"] is None for m in agents if m["e_available"])
     rate = measured_decay_rate(dt, errors) if errors else None
@@ -185,7 +185,7 @@ def _run(path: Path, spec: dict) -> dict:
 
 
 def _certify(path: Path, spec: dict, out: Path) -> dict:
-    from coordinator.certify_cmd import main as certify_main
+    from coordinator.analysis.certify_cmd import main as certify_main
     argv = [str(path), "--json", "--samples", str(spec["settings"]["samples"]),
             "--counterexample", str(out / JOBFILES / f"{spec['key']}.counterexample.csv")]
     buf = io.StringIO()

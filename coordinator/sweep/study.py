@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from coordinator.faults import load_plan
+from coordinator.runtime.faults import load_plan
 from shared.errors import ScenarioError
 from shared.limits import MAX_SCENARIO_NUMBERS, check_memory
 from shared.reader import describe, is_finite_number, read_toml
@@ -61,7 +61,7 @@ METRICS = {
         "tail_abs_e": "max over agents of max |e_i| over the last 10 % of the steps",
         "convergence_time": "the latest agent's first time after which |e_i| < 1e-3 stays (NaN: never)",
         "peak_abs_u": "max over agents of max |u_i|",
-        "decay_rate": "fitted decay rate of max_i |e_i(t)| (1/s; coordinator/certify.py measured_decay_rate)",
+        "decay_rate": "fitted decay rate of max_i |e_i(t)| (1/s; coordinator/analysis/certify.py measured_decay_rate)",
         "cert_decay_rate": "the executed design's certificate over one period (1/s; NaN without a period)",
         "diverged": "the run stopped at a non-finite state",
         "ripple": "max |e| between samples over the last 10 % (cornet simulate's inter-sample ripple)",
@@ -71,7 +71,7 @@ METRICS = {
         "tail_abs_e": "max over agents of max |e_i| over the last 10 % of the steps",
         "convergence_time": "the latest agent's first time after which |e_i| < 1e-3 stays (NaN: never)",
         "peak_abs_u": "max over agents of max |u_i|",
-        "decay_rate": "fitted decay rate of max_i |e_i(t)| (1/s; coordinator/certify.py measured_decay_rate)",
+        "decay_rate": "fitted decay rate of max_i |e_i(t)| (1/s; coordinator/analysis/certify.py measured_decay_rate)",
         "stale": "absent neighbour values, summed over agents",
         "invalid": "invalid samples received, summed over agents",
         "steps_per_s": "lockstep steps per second of the whole fleet",
@@ -229,7 +229,7 @@ CERTIFY_S, SAMPLE_S = 0.5, 0.05
 
 
 def _per_agent_plant(p) -> bool:
-    """A plant that is not the model (coordinator/simulate.py fused_unavailable's rule, on the
+    """A plant that is not the model (coordinator/analysis/simulate.py fused_unavailable's rule, on the
     options, before any design): noise, saturation, a disturbance, mismatch, another adapter."""
     return (p.adapter != "sim" or p.noise_std > 0 or p.u_max is not None or p.input_disturbance is not None
             or p.mismatch > 0)

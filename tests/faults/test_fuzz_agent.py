@@ -28,7 +28,7 @@ from shared import wire
 from shared.design import design_fleet
 from shared.keys import FleetKeys
 from shared.scenario import load_scenario
-from coordinator.simulate import simulate
+from coordinator.analysis.simulate import simulate
 
 DURATION = 300.0          # 30,000 lockstep steps: ~10 s at ~3,000 steps/s (twice this ran 31 s at load 11); sending ~1-3 s
 NODES = (0, 1, 2, 3)

@@ -24,7 +24,7 @@ from shared.design import design_fleet
 from shared.faults import parse_faults
 from shared.scenario import load_scenario
 from shared.toml_out import dumps
-from coordinator.simulate import simulate
+from coordinator.analysis.simulate import simulate
 
 SCEN = str(example_path(1))
 

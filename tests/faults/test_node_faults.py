@@ -12,8 +12,8 @@ from shared.faults import announced_cuts, parse_faults, removed_edges
 from shared.scenario import load_scenario
 from agent.plant import LeaderStep
 
-from coordinator.certify import experienced_certificate
-from coordinator.simulate import simulate
+from coordinator.analysis.certify import experienced_certificate
+from coordinator.analysis.simulate import simulate
 
 
 @pytest.fixture(scope="module")

@@ -48,7 +48,7 @@ FACTOR = 15.0
 
 
 def _fault_free_tails() -> dict[str, float]:
-    from coordinator.simulate import simulate
+    from coordinator.analysis.simulate import simulate
     from shared.design import design_fleet
     from shared.metrics import error_metrics
     from shared.scenario import load_scenario

@@ -1,4 +1,4 @@
-"""The protocol rules of a coordinator taking over a running fleet (coordinator/resume.py),
+"""The protocol rules of a coordinator taking over a running fleet (coordinator/runtime/resume.py),
 of realtime agents past the announced horizon (agent/horizon.py) and of the journal, as
 pure functions: no processes."""
 import pytest
@@ -9,9 +9,9 @@ from shared.errors import ScenarioError
 from shared.scenario import load_scenario
 from shared.switching import SwitchSchedule
 from agent.horizon import beyond_horizon, due
-from coordinator.faults import plan_assignments
-from coordinator.journal import Journal, frame, read_journal
-from coordinator.resume import lockstep_frontier, next_advance_step, realtime_step, resume_assignments
+from coordinator.runtime.faults import plan_assignments
+from coordinator.runtime.journal import Journal, frame, read_journal
+from coordinator.runtime.resume import lockstep_frontier, next_advance_step, realtime_step, resume_assignments
 
 SC = load_scenario(example_path(1))
 K = 6000
@@ -100,7 +100,7 @@ def test_a_journal_with_flipped_bytes_refuses_the_resume_naming_the_record(tmp_p
 
 
 def test_announcements_of_a_resumed_coordinator_confirm_what_is_in_force_and_announce_the_rest_ahead():
-    from coordinator.announce import Announcements
+    from coordinator.runtime.announce import Announcements
     sent = []
     ann = Announcements(PLAN, SC.agent_ids, lambda i, s, g, nb: sent.append((s, i, g, nb)))
     # 7 s into Example 1: g2 since 6 s, g3 from 12 s; entries only where an agent's

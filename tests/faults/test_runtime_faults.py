@@ -21,7 +21,7 @@ from shared.design import design_fleet
 from shared.faults import parse_faults
 from shared.scenario import load_scenario
 from shared.toml_out import dumps
-from coordinator.simulate import simulate
+from coordinator.analysis.simulate import simulate
 
 SCEN = str(example_path(1))
 
@@ -140,7 +140,7 @@ def test_lockstep_follower_cut_off_for_good_is_predicted_and_seen_not_to_converg
     assert th["measured_converges"] is False and th["agree"] is True
     assert not th["per_agent"]["3"]["converging"]
     assert "does not converge" in subprocess.run(
-        [sys.executable, "-c", "import json,sys; from coordinator.results import summary_table; "
+        [sys.executable, "-c", "import json,sys; from coordinator.runtime.results import summary_table; "
          "print(summary_table(json.load(sys.stdin)))"], input=r.stdout, cwd=ROOT, capture_output=True,
         text=True, timeout=30).stdout
 

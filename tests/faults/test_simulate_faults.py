@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from coordinator.simulate import simulate
+from coordinator.analysis.simulate import simulate
 from scenario_util import ROOT, example_path, modified, write
 from shared.design import design_fleet
 from shared.faults import parse_faults, simulated_effect

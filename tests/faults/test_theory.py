@@ -8,8 +8,8 @@ from shared.errors import ScenarioError
 from shared.faults import parse_faults, removed_edges
 from shared.scenario import load_scenario
 
-from coordinator.certify import experienced_certificate
-from coordinator.simulate import simulate
+from coordinator.analysis.certify import experienced_certificate
+from coordinator.analysis.simulate import simulate
 
 
 @pytest.fixture(scope="module")

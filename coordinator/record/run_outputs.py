@@ -7,13 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .simulate import SimResult
+from coordinator.analysis.simulate import SimResult
 
 
 def result_from_saved(fd, npz_path: str | Path) -> SimResult:
     """A SimResult view of the .npz the coordinator saves (e, x, w, u, z per agent, x0)."""
     sc = fd.scenario
-    from .trajectories import read_saved
+    from coordinator.analysis.trajectories import read_saved
     data = read_saved(str(npz_path))          # one file, or the slot files of a rotated run
     rows = data["x0"].shape[0]
     every = data["every"]                     # --record-every N: one row per N steps
@@ -28,5 +28,5 @@ def result_from_saved(fd, npz_path: str | Path) -> SimResult:
 
 
 def write_figures(fd, npz_path: str | Path, out_png: str | Path) -> list[Path]:
-    from .plots import save_figures
+    from coordinator.analysis.plots import save_figures
     return save_figures(fd, result_from_saved(fd, npz_path), out_png)

@@ -15,10 +15,10 @@ from shared.design import design_for_replay
 from shared.limits import check_certificate_size
 from shared.errors import ScenarioError
 
-from .certify import (class_certificate, continuous_certificate, critical_empty_share, discrete_certificate,
+from coordinator.analysis.certify import (class_certificate, continuous_certificate, critical_empty_share, discrete_certificate,
                       empty_graph_growth, eps_sweep, intervals_certificate, paper_class, repeat_to, require_periodic,
                       scenario_class)
-from .cliutil import add_time_overrides, dumps, load_with_overrides, parser, with_switching_trace, write_atomic
+from coordinator.cliutil import add_time_overrides, dumps, load_with_overrides, parser, with_switching_trace, write_atomic
 
 
 def main(argv: list[str]) -> int:
@@ -122,7 +122,7 @@ def _fmt_bound(v) -> str:
 def _default_path(name: str):
     from pathlib import Path
 
-    from .recorder import new_run_id
+    from coordinator.record.recorder import new_run_id
     return Path("runs") / new_run_id(f"certify-{name}") / "counterexample.csv"
 
 

@@ -1,11 +1,11 @@
 """The switching coordinator of a fleet, its own process (`cornet coordinator SCENARIO`,
-options and `main` in coordinator/coordinator_cmd.py).
+options and `main` in coordinator/runtime/coordinator_cmd.py).
 
 It follows the scenario's switching signal and tells each agent its in-neighbours, ahead
 of time; it serves every node its bundle (queryable cornet/<fleet>/bundle/...); it paces
 a lockstep run (grant window) and starts a realtime one (common epoch); and it collects
 the ground-truth telemetry, joins it by step and computes e_i = Ds x + Dw w + D0 x0
-(coordinator/telemetry.py). The protocol is in docs/runtime.md:
+(coordinator/runtime/telemetry.py). The protocol is in docs/runtime.md:
 
     barrier   wait for the liveliness token of the leader and of every agent
     announce  ASSIGN (s, graph, neighbours) to agent i before step s; agent i subscribes
@@ -21,7 +21,7 @@ the ground-truth telemetry, joins it by step and computes e_i = Ds x + Dw w + D0
               (docs/faults.md): what the journal holds (epoch, telemetry, injector reports),
               the telemetry the nodes' caches still hold, each node's step from PROGRESS;
               the assignment in force announced again, the schedule continued from there
-              (coordinator/resume.py)
+              (coordinator/runtime/resume.py)
 """
 from __future__ import annotations
 
@@ -43,13 +43,13 @@ from shared.reader import read_bytes
 from shared.errors import ScenarioError
 from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_ids, node_of_key, parse_alive
 from shared.switching import SwitchSchedule
-from coordinator.announce import Announcements
-from coordinator.faults import FaultBook, plan_assignments
-from coordinator.journal import Journal
-from coordinator.resume import lockstep_frontier, next_advance_step, realtime_step
-from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_due, grant_limit, ring_length
-from coordinator.results import run_results
-from coordinator.telemetry import TelemetryStore
+from coordinator.runtime.announce import Announcements
+from coordinator.runtime.faults import FaultBook, plan_assignments
+from coordinator.runtime.journal import Journal
+from coordinator.runtime.resume import lockstep_frontier, next_advance_step, realtime_step
+from coordinator.runtime.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_due, grant_limit, ring_length
+from coordinator.runtime.results import run_results
+from coordinator.runtime.telemetry import TelemetryStore
 from shared import json_out
 
 T_PROGRESS, T_REPORT, T_TELEM, T_LV, T_FAULT, T_SWITCH = range(6)
@@ -312,7 +312,7 @@ class Coordinator:
 
     # ------------------------------------------------------------------ resume
     def replay(self, records: list) -> float | None:
-        """What the coordinator before this one journaled (coordinator/journal.py): its
+        """What the coordinator before this one journaled (coordinator/runtime/journal.py): its
         telemetry (into the store and the recording) and the injector's reports. Returns
         the realtime epoch t0 it had announced (None in lockstep)."""
         t0 = None

@@ -1,7 +1,7 @@
 """Rotation of a recording into several .rrd files, each complete on its own (docs/rerun.md,
 long runs): when the next file is due (`Rotation`), and the recorder's calls sent to every
 stream at once (`Fanout`: the rotated file's and the live sinks'). Used by
-coordinator/recorder.py; no Rerun import here."""
+coordinator/record/recorder.py; no Rerun import here."""
 from __future__ import annotations
 
 import math

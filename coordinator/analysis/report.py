@@ -30,7 +30,7 @@ from shared.errors import ScenarioError
 from shared.json_out import dumps as json_dumps, strict
 from shared.reader import read_bytes
 
-from .cliutil import check_writable, dumps, parser, write_atomic
+from coordinator.cliutil import check_writable, dumps, parser, write_atomic
 
 METRICS = ("final_abs_e", "tail_abs_e", "convergence_time", "decay_rate")
 E_COLUMN = re.compile(r"^/agents/(\d+)/e:Scalars:scalars$")
@@ -109,7 +109,7 @@ def recording_rows(paths: list[Path]) -> list[dict]:
 def _e_metrics(table, segment: str, cols: list[str]) -> dict:
     """final and tail (last 10 %) max_i |e_i|, the fitted decay rate, from one segment's rows."""
     import pyarrow.compute as pc
-    from coordinator.certify import measured_decay_rate
+    from coordinator.analysis.certify import measured_decay_rate
     t = table.filter(pc.equal(table["rerun_segment_id"], segment)).sort_by("step")
     steps = np.array(t["step"].to_pylist())
     if not len(steps):

@@ -2,7 +2,7 @@
 the assignments it changes, and the coordinator's fault bookkeeping (`FaultBook`).
 
 The fault plan format and the experienced signal are shared/faults.py; who enacts what
-(the injector of `cornet run`) is coordinator/injector.py.
+(the injector of `cornet run`) is coordinator/launch/injector.py.
 """
 from __future__ import annotations
 
@@ -104,7 +104,7 @@ class FaultBook:
         self.rejoined_at: dict[int, list] = {}      # node -> [(wall t, step)] first progress >= J
         self.resumed: list[tuple[float, int]] = []  # (wall t, step) a resumed coordinator took over
 
-    journal = None                                  # coordinator.journal.Journal: notes go there too
+    journal = None                                  # coordinator.runtime.journal.Journal: notes go there too
 
     def note(self, what: str, node: int, t: float, step: int, record: bool = True) -> None:
         """Node `node` "lost" (after its last step), "back" (rejoins at step J) or "rejoined"

@@ -1,5 +1,5 @@
 """`cornet coordinator SCENARIO`: parse the options, open the session and the recorder,
-run the `Coordinator` (coordinator/switcher.py), print and write its result."""
+run the `Coordinator` (coordinator/runtime/coordinator.py), print and write its result."""
 from __future__ import annotations
 
 import sys
@@ -14,22 +14,22 @@ from shared.limits import check_memory
 from shared.names import safe_name
 from agent.secure_io import setup as setup_secure
 from agent.zenoh_io import add_zenoh_args, make_config
-from coordinator.faults import load_plan
-from coordinator.journal import Journal, read_journal
-from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
-from coordinator.results import summary_table
-from coordinator.switcher import Coordinator, load_fleet
-from coordinator.trajectories import TrajectorySlots, slot_steps_for
+from coordinator.runtime.faults import load_plan
+from coordinator.runtime.journal import Journal, read_journal
+from coordinator.runtime.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
+from coordinator.runtime.results import summary_table
+from coordinator.runtime.coordinator import Coordinator, load_fleet
+from coordinator.analysis.trajectories import TrajectorySlots, slot_steps_for
 from shared import json_out
 
 
 def open_recorder(fleet, run_id: str, rrd=None, connect=None, serve=False, **long_run):
-    """The Rerun recorder (coordinator/recorder.py) when a sink is asked for; else None.
+    """The Rerun recorder (coordinator/record/recorder.py) when a sink is asked for; else None.
     `long_run`: record_every, rotate_bytes, rotate_seconds (docs/rerun.md, long runs)."""
     if not (rrd or connect or serve):
         return None
     try:
-        from coordinator.recorder import FleetRecorder
+        from coordinator.record.recorder import FleetRecorder
     except ImportError as exc:
         print(f"cornet: recorder unavailable ({exc}); running without it", file=sys.stderr)
         return None
@@ -39,7 +39,7 @@ def open_recorder(fleet, run_id: str, rrd=None, connect=None, serve=False, **lon
 def main(argv: list[str]) -> int:
     from coordinator.cliutil import (add_time_overrides, check_writable, int_in, load_with_overrides, parser,
                                      positive_float)
-    from coordinator.recorder import add_decimation_arguments, check_recording_options, rotate_bytes_of
+    from coordinator.record.recorder import add_decimation_arguments, check_recording_options, rotate_bytes_of
     p = parser("cornet coordinator", "run the switching coordinator of a fleet")
     p.add_argument("scenario", help="scenario TOML file")
     add_time_overrides(p)
@@ -95,7 +95,7 @@ def main(argv: list[str]) -> int:
     journal = Journal(args.journal, resume=args.resume) if args.journal else None
     conf = make_config(args)
     secure = setup_secure(args, "coordinator", conf)     # files and config checked before anything starts
-    from coordinator.recorder import stop_on_signals
+    from coordinator.record.recorder import stop_on_signals
     rec = open_recorder(fleet, safe_name(args.run_id) if args.run_id else uuid.uuid4().hex[:12], args.rrd,
                         args.rerun_connect, args.rerun_serve, **long_run)
     try:
@@ -139,7 +139,7 @@ def main(argv: list[str]) -> int:
     if args.result:
         Path(args.result).write_text(json_out.dumps(res, indent=1))
     if args.switching_out:
-        from coordinator.fleet import write_switching
+        from coordinator.launch.run_cmd import write_switching
         write_switching(res, sc.dt, Path(args.switching_out))
     print(json_out.dumps(res, indent=1) if args.json else summary_table(res))
     # a node whose telemetry never arrived did not run (e.g. no link to it): fail loudly

@@ -37,7 +37,7 @@ def slot_steps_for(store, dt: float, rotate_seconds: float | None, rotate_bytes:
 
 
 class TrajectorySlots:
-    """Writes the rows of `store` (coordinator.telemetry.TelemetryStore) in slot files."""
+    """Writes the rows of `store` (coordinator.runtime.telemetry.TelemetryStore) in slot files."""
 
     def __init__(self, store, path: str, slot_steps: int):
         self.store, self.S = store, int(slot_steps)

@@ -6,7 +6,7 @@ an observer for a viewer, a router allowed to relay, a host for the fault inject
 The CA is ephemeral (made for this run, its key deleted once the certificates are issued:
 nobody can mint another member) unless ``--ca DIR`` names an existing fleet CA
 (`cornet pki init`), which then issues them. Under ``<run dir>/zenoh``: every process's
-config (shared/policy.py via coordinator/secure_config.py): its tls/ listener, tls/
+config (shared/policy.py via coordinator/launch/secure_config.py): its tls/ listener, tls/
 links to the processes it dials, mutual TLS and its access-control policy.
 
 Everything is checked before any process starts (`prepare` raises ScenarioError: the
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from coordinator.cliutil import write_atomic
-from coordinator.secure_config import process_config, render, tls_files
+from coordinator.launch.secure_config import process_config, render, tls_files
 from shared import pki
 from shared.errors import ScenarioError
 from shared.policy import check_node, layout_of

@@ -21,10 +21,10 @@ import numpy as np
 from shared.design import certificate_doc, design_for_replay, require_convergent
 from shared.limits import check_memory
 
-from . import recorder
-from .cliutil import (add_force, add_time_overrides, check_writable, dumps, load_with_overrides, parser,
+from coordinator.record import recorder
+from coordinator.cliutil import (add_force, add_time_overrides, check_writable, dumps, load_with_overrides, parser,
                       with_switching_trace, write_atomic)
-from .simulate import fused_unavailable, inter_sample_ripple, simulate, simulate_network
+from coordinator.analysis.simulate import fused_unavailable, inter_sample_ripple, simulate, simulate_network
 
 DIVERGED = 3          # exit status of a simulation stopped at a non-finite state
 
@@ -52,7 +52,7 @@ def main(argv: list[str]) -> int:
     base = load_with_overrides(args.scenario, args)
     sc = with_switching_trace(base, args.switching_trace)
     check_memory(sc, sc.steps, hint="; shorten --duration")   # before any work
-    from .faults import load_plan
+    from coordinator.runtime.faults import load_plan
     plan = load_plan(sc, args.faults)        # checked before any work
     fd, res, doc = run_simulation(sc, force=args.force, agent_path=args.agent_path, verbose=not args.json, base=base,
                                   plan=plan)
@@ -63,11 +63,11 @@ def main(argv: list[str]) -> int:
             write_atomic(args.switching_out, format_trace(fd.schedule.switch_steps(res.steps), sc.dt))
         rec = recorder.from_args(fd, args, run_id=args.run_id or recorder.new_run_id(f"sim-{sc.name}"))
         if rec is not None:
-            from .record_sim import record_simulation
+            from coordinator.record.record_sim import record_simulation
             record_simulation(fd, res, rec)
         figs = []
         if args.plot:
-            from .plots import save_figures
+            from coordinator.analysis.plots import save_figures
             figs = [str(f) for f in save_figures(fd, res, args.plot)]
             doc["figures"] = figs
     if res.stopped is not None:
@@ -102,7 +102,7 @@ def run_simulation(sc, force: bool = False, agent_path: bool = False, verbose: b
     (coordinator/sweep/jobs.py), so that a study's job equals the command run by hand.
     `base`: the scenario before a replayed switching trace replaced its signal (its executed
     design is kept: shared.design.design_for_replay); None: `sc` itself. `plan`: the fault
-    plan (coordinator/faults.py load_plan), simulated on the per-agent path; its faults that
+    plan (coordinator/runtime/faults.py load_plan), simulated on the per-agent path; its faults that
     are modelled only in part are named on stderr. `verbose`: the per-agent path's note and
     progress bar on stderr."""
     fd = design_for_replay(sc if base is None else base, sc)

@@ -26,7 +26,7 @@ import re
 from pathlib import Path
 
 from coordinator.cliutil import load_with_overrides, parser, write_atomic
-from coordinator.secure_config import process_config, render, tls_files
+from coordinator.launch.secure_config import process_config, render, tls_files
 from shared.errors import ScenarioError
 from shared.reader import read_toml
 from shared.keys import check_fleet

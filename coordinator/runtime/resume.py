@@ -2,10 +2,10 @@
 functions (the coordinator's I/O is elsewhere; docs/faults.md, "The coordinator").
 
 A coordinator announces a schedule every node could compute: the per-agent assignments
-(`coordinator.faults.plan_assignments`: the switching signal less the plan's announced
+(`coordinator.runtime.faults.plan_assignments`: the switching signal less the plan's announced
 cuts) are a pure function of the scenario and the plan. A resumed coordinator therefore
 needs only where each node is, which it learns from PROGRESS (the last completed step
-`done`), and, in realtime, the run's epoch t0 (from its journal, `coordinator/journal.py`):
+`done`), and, in realtime, the run's epoch t0 (from its journal, `coordinator/runtime/journal.py`):
 
     agent i's next advance uses m_i = done_i + 1 - delay_i        (agent/step.py, eq:protocol)
     in force   the latest assignment with s <= m_i: announced again (the agent may have run

@@ -12,7 +12,7 @@ when recording).
 
 With a fault plan (`--faults FILE` and/or the scenario's [[fault]]), the coordinator
 enacts the link drops and logs every fault; kill, pause and inject faults are enacted by
-`coordinator.injector.FaultInjector` in this process (it owns the children), through its
+`coordinator.launch.injector.FaultInjector` in this process (it owns the children), through its
 own Zenoh session in the mesh. A child killed by the plan is not a failure.
 """
 from __future__ import annotations
@@ -29,9 +29,9 @@ from pathlib import Path
 
 from agent.zenoh_io import zenoh_argv
 from coordinator.cliutil import add_force, add_time_overrides, check_writable, int_in, load_with_overrides, parser, positive_float
-from coordinator.status import FleetStatus, on_terminal
-from coordinator.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
-from coordinator.topology import TOPOLOGIES, Topology, agent_groups, check_hosts
+from coordinator.launch.status import FleetStatus, on_terminal
+from coordinator.runtime.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
+from coordinator.launch.topology import TOPOLOGIES, Topology, agent_groups, check_hosts
 from agent.host import format_agent_list
 from shared.bundle import to_bytes
 from shared.names import bundle_file
@@ -147,11 +147,11 @@ def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
     from coordinator.cliutil import write_atomic
     write_atomic(out / "summary.json", json_out.dumps(res, indent=1))
     write_switching(res, fd.scenario.dt, out / "switching.csv")
-    from coordinator.trajectories import saved_files
+    from coordinator.analysis.trajectories import saved_files
     figs = []
     saved = saved_files(args.save)
     if saved:
-        from coordinator.run_outputs import write_figures
+        from coordinator.record.run_outputs import write_figures
         figs = write_figures(fd, args.save, out / "outputs.png")
     rrd = recording_pattern(args)
     if not quiet:
@@ -161,10 +161,10 @@ def _write_outputs(fd, res: dict, out: Path, args, quiet: bool) -> None:
 
 
 def _certificate(fd, res: dict, npz: str) -> dict:
-    """The run against the certificate of its (non-periodic) signal: coordinator/certify.py."""
+    """The run against the certificate of its (non-periodic) signal: coordinator/analysis/certify.py."""
     import numpy as np
 
-    from coordinator.certify import run_against_certificate
+    from coordinator.analysis.certify import run_against_certificate
     data = np.load(npz)
     errors = {i: data[f"e_{i}"] for i in fd.scenario.agent_ids}
     return run_against_certificate(fd, errors, res["switching"]["switches"])
@@ -183,9 +183,9 @@ def _node_of(name: str) -> str:
 
 
 def _prepare_secure(args, sc, fleet, names, ports, run_dir: Path, extra=()):
-    """Certificates and configs of every child (coordinator/secure_run.py): each listens
+    """Certificates and configs of every child (coordinator/launch/secure_run.py): each listens
     on its own tls/ port and dials the ones before it (and --peer endpoints)."""
-    from coordinator.secure_run import prepare
+    from coordinator.launch.secure_run import prepare
     from shared.policy import tls_endpoint
     nodes = [_node_of(n) for n in names]
     listen = {n: f"tls/127.0.0.1:{port}" for n, port in zip(nodes, ports) if n != "host/injector"}
@@ -226,7 +226,7 @@ def main(argv: list[str]) -> int:
                    "(transport/link/tx/lease; default Zenoh's 10000): a paused peer is lost within it")
     p.add_argument("--fault-seed", type=int_in(0, 2 ** 63 - 1), default=0, help="seed of the injector's bad samples")
     add_force(p)
-    from coordinator.recorder import add_decimation_arguments
+    from coordinator.record.recorder import add_decimation_arguments
     add_decimation_arguments(p.add_argument_group("long runs (recording and trajectories)"))
     p.add_argument("--plants", choices=("agent", "process"), default="agent",
                    help="agent: each agent runs its plant (the scenario's adapter) itself; process: one "
@@ -257,14 +257,14 @@ def main(argv: list[str]) -> int:
                             "control are per agent process (no --agents-per-process, no --topology routed)")
     if args.plants == "process" and args.agents_per_process > 1:
         raise ScenarioError("--plants process needs one process per agent (cornet host runs simulated plants)")
-    from coordinator.recorder import stop_on_signals
+    from coordinator.record.recorder import stop_on_signals
     with stop_on_signals():      # SIGTERM like Ctrl-C: forwarded to the children, who are waited for
         return _run(args)
 
 
 def _check_options(args) -> None:
     """Every option and output path, before anything is designed, written or started."""
-    from coordinator.recorder import check_recording_options, rotate_bytes_of
+    from coordinator.record.recorder import check_recording_options, rotate_bytes_of
     from shared.keys import check_fleet
     check_recording_options(record_every=args.record_every, rotate_bytes=rotate_bytes_of(args),
                             rotate_seconds=args.rotate_seconds, connect=args.connect)
@@ -288,10 +288,10 @@ def _run(args) -> int:
     from shared.limits import check_memory
     check_memory(sc, sc.steps, stride=args.record_every,        # the coordinator's trajectories
                  hint="; shorten --duration or keep every N-th step with --record-every N", suggest_stride=True)
-    from coordinator.faults import load_plan
+    from coordinator.runtime.faults import load_plan
     plan = load_plan(sc, args.faults)          # checked here, before anything starts
     if args.secure:                            # the CA and the members too
-        from coordinator.secure_run import fleet_of_ca, member_names
+        from coordinator.launch.secure_run import fleet_of_ca, member_names
         member_names(args.member)
         if args.ca:
             args.fleet = fleet_of_ca(args.ca, args.fleet)
@@ -323,7 +323,7 @@ def _run(args) -> int:
     hosted = args.agents_per_process > 1
     proc_names = [f"host-{format_agent_list(g)}" if hosted else f"agent-{g[0]}" for g in groups]
     plants = args.plants == "process"
-    show = on_terminal(args.json)           # live status (coordinator/status.py): a terminal, no --json
+    show = on_terminal(args.json)           # live status (coordinator/launch/status.py): a terminal, no --json
     # the launcher's own session (fault injector, live status) is one more node of the mesh
     names = (["coordinator", "leader"] + proc_names + ([f"plant-{i}" for i in sc.agent_ids] if plants else [])
              + (["injector"] if active or show else []))
@@ -369,7 +369,7 @@ def _run(args) -> int:
     if args.serve:
         co_argv += ["--rerun-serve"]
     if any(f.agent is None for f in plan.of_kind("kill", "pause")):
-        co_argv += ["--journal", str(work / "coordinator.journal")]    # what --resume takes over from
+        co_argv += ["--journal", str(work / "coordinator.runtime.journal")]    # what --resume takes over from
     children: list[Child] = []
     bundle_arg = lambda node: [] if args.bundles == "zenoh" else ["--bundle", str(work / bundle_file(node))]
     agent_argv = {}      # first agent of each process -> its argv
@@ -425,7 +425,7 @@ def _run(args) -> int:
         if show:
             status = FleetStatus(session, FleetKeys(fleet), fd, K)
         if active:
-            from coordinator.injector import FaultInjector
+            from coordinator.launch.injector import FaultInjector
             restarts = {}
 
             def restart(name):
@@ -487,7 +487,7 @@ def _run(args) -> int:
         if co.p.returncode not in (0, 1) or not result_path.exists():
             print(f"cornet run: the coordinator failed (status {co.p.returncode})\n{co.tail()}", file=sys.stderr)
             if args.rrd:                  # a killed coordinator wrote no footer: say so, and complete it
-                from coordinator.rrd_repair import complete_recordings
+                from coordinator.record.rrd_repair import complete_recordings
                 for line in complete_recordings(recording_pattern(args)):
                     print(f"cornet run: {line}", file=sys.stderr)
             return 1
@@ -499,7 +499,7 @@ def _run(args) -> int:
             res["injector"] = {"events": injector.log, "bad_samples_sent": injector.sent,
                                "invalid_received": injector.invalid}
         res["failed"] = failed
-        from coordinator.topology import cut_off
+        from coordinator.launch.topology import cut_off
         res["unreachable"] = {str(n): r for n, r in sorted(cut_off(res["died"], failed, topo, groups, proc_names).items())}
         res["died"] = [n for n in res["died"] if str(n) not in res["unreachable"]]
         if sc.switching.kind != "periodic" and args.save and Path(args.save).exists():
@@ -507,7 +507,7 @@ def _run(args) -> int:
             res["certificate"] = best_effort("certifying the run's switching signal", _certificate, fd, res, args.save)
         if plants:
             res["plants"] = {str(aid): _plant_stats(c) for aid, c in plant_procs.items()}
-        from coordinator.results import summary_table
+        from coordinator.runtime.results import summary_table
         print(json_out.dumps(res, indent=1) if args.json else summary_table(res))
         if out is not None:
             _write_outputs(fd, res, out, args, quiet=args.json)

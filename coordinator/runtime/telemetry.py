@@ -40,7 +40,7 @@ class TelemetryStore:
         self.have = {n: np.zeros(K, bool) for n in node_ids(ids)}
         self.computed0 = np.zeros(K, bool)       # x0 of these steps from the model, not telemetry
         self.truth = {i: np.zeros(nr, bool) for i in ids}              # the kept row had ground truth
-        self.slots = None          # coordinator.trajectories.TrajectorySlots of a rotated run
+        self.slots = None          # coordinator.analysis.trajectories.TrajectorySlots of a rotated run
         self.dims = {i: wire.agent_row_widths(A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2) for i in ids}
         self.dims_m = {i: wire.agent_row_widths(A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2, truth=False)
                        for i in ids}

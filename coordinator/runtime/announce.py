@@ -8,13 +8,13 @@ has reported (i, s), or i itself is not alive (`first_unconfirmed`, docs/runtime
 """
 from __future__ import annotations
 
-from coordinator.resume import resume_assignments
+from coordinator.runtime.resume import resume_assignments
 
 Assignment = tuple[int, int, str, tuple]       # (first step s, agent i, graph, ((j, a_ij), ...))
 
 
 class Announcements:
-    """`plan[i]`: agent i's [(s, graph, neighbours)] (coordinator.faults.plan_assignments);
+    """`plan[i]`: agent i's [(s, graph, neighbours)] (coordinator.runtime.faults.plan_assignments);
     `send(i, s, graph, neighbours)` publishes one ASSIGN."""
 
     def __init__(self, plan: dict, ids, send):
@@ -109,7 +109,7 @@ class Announcements:
         """A coordinator taking over a running fleet (`cornet coordinator --resume`): each
         agent gets the assignment in force at the step of its next advance again, counted
         confirmed (the fleet is past it), and everything after it is announced ahead as
-        usual (coordinator/resume.py). Returns how many were announced again."""
+        usual (coordinator/runtime/resume.py). Returns how many were announced again."""
         in_force, todo = resume_assignments(self.plan, next_m)
         for s, i, g, nb in in_force:
             self._announce(s, i, g, nb)

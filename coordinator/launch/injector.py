@@ -1,7 +1,7 @@
 """The fault injector of `cornet run --faults FILE` (docs/faults.md).
 
 The fault plan itself (format, experienced signal) is shared/faults.py; its occurrences
-and the coordinator's bookkeeping are coordinator/faults.py. Who enacts what:
+and the coordinator's bookkeeping are coordinator/runtime/faults.py. Who enacts what:
 
     drop_link   the coordinator: the dropped edge is left out of the receiver's assignments,
                 announced ahead like a switch, so the receiver undeclares its subscription
@@ -45,7 +45,7 @@ from shared import wire
 from shared.faults import FaultPlan
 from shared.besteffort import best_effort
 from shared.keys import FleetKeys, node_of_key
-from coordinator.faults import occurrences
+from coordinator.runtime.faults import occurrences
 
 # --------------------------------------------------------------------------- bad samples
 def bad_payloads(kind: str, node: int, k: int, p2: int, rng: random.Random, genuine: list[bytes]) -> list[bytes]:

@@ -19,7 +19,7 @@ Rerun is imported lazily (`_rerun`), so parsing the command line of `cornet run`
 load it; the agent side (`agent.rerun_log.AgentSideLogger`) is what an agent process
 imports, only when it is given ``--rerun URL``.
 
-A small harness, ``python -m coordinator.recorder``, records a synthetic fleet or a
+A small harness, ``python -m coordinator.record.recorder``, records a synthetic fleet or a
 scenario run in one process; it is what the SIGINT/SIGTERM test stops midway.
 """
 from __future__ import annotations
@@ -43,7 +43,7 @@ from shared.names import run_id as make_run_id
 from shared.names import safe_name
 from agent.rerun_log import APPLICATION_ID, DEFAULT_CONNECT_URL, DEFAULT_GRPC_PORT, _rerun, _time_columns
 from agent.plant import tracking_error_rows
-from coordinator.rrd_rotation import Fanout, Rotation
+from coordinator.record.rrd_rotation import Fanout, Rotation
 
 LEVELS = ("TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL")
 
@@ -64,7 +64,7 @@ def entity_paths(agent_id: int) -> dict[str, str]:
 def default_blueprint(agent_ids: list[int], bodies: bool = False):
     """Time series per quantity (y, e, u, estimate_error), the topology graph, the event
     log, and the time panel on `step`; with `bodies`, a 3D view of the MuJoCo bodies
-    (coordinator/bodies3d.py) beside the plots."""
+    (coordinator/record/bodies3d.py) beside the plots."""
     _, rrb = _rerun()
     paths = [entity_paths(i) for i in agent_ids]
     y = rrb.TimeSeriesView(name="y: outputs y_d,i and reference y_d0",
@@ -80,7 +80,7 @@ def default_blueprint(agent_ids: list[int], bodies: bool = False):
                           contents=["events"] + [f"agents/{i}/agent/events" for i in agent_ids])
     side = [graph, log]
     if bodies:
-        from .bodies3d import ROOT
+        from coordinator.record.bodies3d import ROOT
         side.insert(0, rrb.Spatial3DView(name="bodies (MuJoCo)", origin=ROOT))
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -156,7 +156,7 @@ class FleetRecorder:
         (keyword only). Topology and events are always recorded, at their own steps.
     rotate_bytes, rotate_seconds
         Rotation of the .rrd file (keyword only): a new file before the next batch would take
-        the current one past `rotate_bytes` (coordinator/rrd_rotation.py), or once the run's
+        the current one past `rotate_bytes` (coordinator/record/rrd_rotation.py), or once the run's
         time (k * dt) has passed the next multiple of `rotate_seconds`, checked at every batch sent. Files are named ``<stem>-0000.rrd``,
         ``<stem>-0001.rrd``, ... (`files`), each a complete recording of its own (footer,
         blueprint, entity names, the topology in force) with the same recording id, so that
@@ -186,7 +186,7 @@ class FleetRecorder:
         self.max_pending = int(max_pending_steps or max(4 * batch_steps, 2000))
         self.C0 = np.asarray(fleet.leader.C0, float)
         self._agents = {i: _AgentBuffer(fleet.agents[i], batch_steps) for i in self.agent_ids}
-        from .bodies3d import MujocoBodies
+        from coordinator.record.bodies3d import MujocoBodies
         self._bodies = MujocoBodies({i: fleet.agents[i] for i in self.agent_ids})
         self._l_k = np.zeros(batch_steps, np.int64)
         self._l_x0 = np.zeros((batch_steps, self.C0.shape[1]))
@@ -752,7 +752,7 @@ def _feed_synthetic(rec: FleetRecorder, fleet, steps: int, rate: float, seed: in
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m coordinator.recorder",
+    p = argparse.ArgumentParser(prog="python -m coordinator.record.recorder",
                                 description="Record a synthetic fleet or a scenario run to Rerun (test harness).")
     p.add_argument("--scenario", metavar="FILE", help="design this scenario and run it in lockstep "
                    "(default: random telemetry of a synthetic 3-agent fleet)")
@@ -773,8 +773,8 @@ def main(argv: list[str] | None = None) -> int:
         try:
             print(f"recording {rec.run_id}", flush=True)
             if args.scenario:
-                from .record_sim import feed_simulation
-                from .simulate import simulate
+                from coordinator.record.record_sim import feed_simulation
+                from coordinator.analysis.simulate import simulate
                 feed_simulation(fleet, simulate(fleet, steps=args.steps), rec, args.rate)
             else:
                 _feed_synthetic(rec, fleet, args.steps, args.rate)

@@ -9,7 +9,7 @@ from shared.bundle import to_bytes
 from shared.design import design_fleet, report, require_convergent
 from shared.names import bundle_file
 
-from .cliutil import add_force, add_time_overrides, check_writable, dumps, fmt_matrix, load_with_overrides, parser, write_atomic
+from coordinator.cliutil import add_force, add_time_overrides, check_writable, dumps, fmt_matrix, load_with_overrides, parser, write_atomic
 
 
 def main(argv: list[str]) -> int:

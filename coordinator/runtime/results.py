@@ -1,6 +1,6 @@
 """The result of a fleet run: the result document, the fault report, the theory check and
 the summary table. Pure functions of what the coordinator collected (no process, no Zenoh):
-`cornet run` (coordinator/fleet.py) imports `summary_table` from here.
+`cornet run` (coordinator/launch/run_cmd.py) imports `summary_table` from here.
 """
 from __future__ import annotations
 
@@ -133,7 +133,7 @@ def theory(co, E: dict) -> dict:
     max over the period before (or below 1e-6). Whole periods, because |e| need not
     decrease within one (an empty graph lets it grow)."""
     try:
-        from coordinator.certify import experienced_certificate
+        from coordinator.analysis.certify import experienced_certificate
         fd = co.fleet
         if not hasattr(fd, "dwell"):          # bundles from a directory: design for the theory
             from shared.design import design_fleet

@@ -9,7 +9,7 @@ the agent processes, in the same order per step:
 
 so a lockstep distributed run equals it bit for bit (`simulate`, `cornet simulate
 --agent-path`). `simulate_network` (the default of `cornet simulate`) propagates the whole
-network with one matrix per graph instead (coordinator/reference.py::fused_states, ~100x
+network with one matrix per graph instead (coordinator/analysis/reference.py::fused_states, ~100x
 faster, equal to rounding) and returns the same `SimResult`.
 
 Both stop at the first non-finite state (a design run with --force that diverges): the
@@ -30,7 +30,7 @@ from shared.faults import removed_edges
 from shared.metrics import error_metrics, with_measured
 from shared.scenario import Scenario
 
-from .reference import BLOCK, fused_states, segment_of_steps
+from coordinator.analysis.reference import BLOCK, fused_states, segment_of_steps
 
 
 
@@ -128,7 +128,7 @@ def _simulate(target, steps, progress, keep_states, faults) -> SimResult:
     seg_of_step = np.array([fd.schedule.segment_index(k) for k in range(steps)], dtype=np.int64)
     segs = fd.schedule.segments          # after segment_index: a drawn signal is extended to `steps`
     if progress:
-        from coordinator.status import StepBar
+        from coordinator.launch.status import StepBar
     bar = StepBar(steps, "simulating") if progress else None
     checked = 0
     _id = (lambda j: 0 if j < 0 else ids[j])
@@ -225,7 +225,7 @@ def fused_unavailable(fd: FleetDesign) -> str | None:
 
 def simulate_network(target: Scenario | FleetDesign, steps: int | None = None) -> SimResult:
     """The fused path: the same fixed-step system as `simulate` (the bundles' maps as one
-    matrix per graph, coordinator/reference.py::fused_states), every recorded quantity
+    matrix per graph, coordinator/analysis/reference.py::fused_states), every recorded quantity
     derived from the states afterwards. Equal to the per-agent path to rounding (another
     summation order); no fault plan (use `simulate`)."""
     fd = _fleet(target)

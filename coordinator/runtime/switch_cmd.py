@@ -20,7 +20,7 @@ from shared.cli_args import positive_float
 from shared.keys import FleetKeys
 from shared.switching import check_graph_name
 
-from .cliutil import parser
+from coordinator.cliutil import parser
 from shared import json_out
 
 
