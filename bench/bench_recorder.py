@@ -30,7 +30,8 @@ import time
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from coordinator.record.record_sim import feed_simulation  # noqa: E402
-from coordinator.record.recorder import FleetRecorder, _feed_synthetic, synthetic_fleet  # noqa: E402
+from coordinator.record.harness import _feed_synthetic, synthetic_fleet  # noqa: E402
+from coordinator.record.recorder import FleetRecorder  # noqa: E402
 from coordinator.analysis.simulate import simulate  # noqa: E402
 
 

@@ -291,7 +291,7 @@ def test_agent_side_logger_writes_into_the_same_recording(tmp_path):
 
 
 def test_recorder_module_imports_rerun_only_when_recording():
-    code = "import sys, coordinator.record.recorder; assert 'rerun' not in sys.modules, 'rerun imported'"
+    code = "import sys, coordinator.record.recorder, coordinator.record.harness; assert 'rerun' not in sys.modules, 'rerun imported'"
     subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True, timeout=60)
 
 
@@ -299,7 +299,7 @@ def test_recorder_module_imports_rerun_only_when_recording():
 def test_rrd_is_complete_after_signal_midway(tmp_path, sig):
     path = tmp_path / "stopped.rrd"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "coordinator.record.recorder", "--steps", "1000000", "--rate", "2000",
+        [sys.executable, "-m", "coordinator.record.harness", "--steps", "1000000", "--rate", "2000",
          "--batch-steps", "100", "--rrd", str(path)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

@@ -122,8 +122,8 @@ def _fmt_bound(v) -> str:
 def _default_path(name: str):
     from pathlib import Path
 
-    from coordinator.record.recorder import new_run_id
-    return Path("runs") / new_run_id(f"certify-{name}") / "counterexample.csv"
+    from shared.names import run_id
+    return Path("runs") / run_id(f"certify-{name}") / "counterexample.csv"
 
 
 def _trace(fd, args) -> int:

@@ -21,7 +21,7 @@ import numpy as np
 from shared.design import certificate_doc, design_for_replay, require_convergent
 from shared.limits import check_memory
 
-from coordinator.record import recorder
+from coordinator.record import options as recording
 from coordinator.cliutil import (add_force, add_time_overrides, check_writable, dumps, load_with_overrides, parser,
                       with_switching_trace, write_atomic)
 from coordinator.analysis.simulate import fused_unavailable, inter_sample_ripple, simulate, simulate_network
@@ -44,11 +44,11 @@ def main(argv: list[str]) -> int:
     p.add_argument("--faults", metavar="FILE", help="fault plan ([[fault]] tables, docs/faults.md), in addition to "
                    "the scenario's [[fault]]: simulated as the lockstep runtime enacts it")
     add_force(p)
-    recorder.add_arguments(p)          # the same recording options as `cornet run`
+    recording.add_arguments(p)          # the same recording options as `cornet run`
     args = p.parse_args(argv)
     check_writable(args.plot, "--plot")
     check_writable(args.switching_out, "--switching-out")
-    recorder.check_arguments(args)
+    recording.check_arguments(args)
     base = load_with_overrides(args.scenario, args)
     sc = with_switching_trace(base, args.switching_trace)
     check_memory(sc, sc.steps, hint="; shorten --duration")   # before any work
@@ -61,7 +61,9 @@ def main(argv: list[str]) -> int:
         if args.switching_out:
             from shared.trace import format_trace
             write_atomic(args.switching_out, format_trace(fd.schedule.switch_steps(res.steps), sc.dt))
-        rec = recorder.from_args(fd, args, run_id=args.run_id or recorder.new_run_id(f"sim-{sc.name}"))
+        from coordinator.record.recorder import recorder_from_args
+        from shared.names import run_id as make_run_id
+        rec = recorder_from_args(fd, args, run_id=args.run_id or make_run_id(f"sim-{sc.name}"))
         if rec is not None:
             from coordinator.record.record_sim import record_simulation
             record_simulation(fd, res, rec)

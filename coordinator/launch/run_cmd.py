@@ -226,7 +226,7 @@ def main(argv: list[str]) -> int:
                    "(transport/link/tx/lease; default Zenoh's 10000): a paused peer is lost within it")
     p.add_argument("--fault-seed", type=int_in(0, 2 ** 63 - 1), default=0, help="seed of the injector's bad samples")
     add_force(p)
-    from coordinator.record.recorder import add_decimation_arguments
+    from coordinator.record.options import add_decimation_arguments
     add_decimation_arguments(p.add_argument_group("long runs (recording and trajectories)"))
     p.add_argument("--plants", choices=("agent", "process"), default="agent",
                    help="agent: each agent runs its plant (the scenario's adapter) itself; process: one "
@@ -257,14 +257,14 @@ def main(argv: list[str]) -> int:
                             "control are per agent process (no --agents-per-process, no --topology routed)")
     if args.plants == "process" and args.agents_per_process > 1:
         raise ScenarioError("--plants process needs one process per agent (cornet host runs simulated plants)")
-    from coordinator.record.recorder import stop_on_signals
+    from coordinator.signals import stop_on_signals
     with stop_on_signals():      # SIGTERM like Ctrl-C: forwarded to the children, who are waited for
         return _run(args)
 
 
 def _check_options(args) -> None:
     """Every option and output path, before anything is designed, written or started."""
-    from coordinator.record.recorder import check_recording_options, rotate_bytes_of
+    from coordinator.record.options import check_recording_options, rotate_bytes_of
     from shared.keys import check_fleet
     check_recording_options(record_every=args.record_every, rotate_bytes=rotate_bytes_of(args),
                             rotate_seconds=args.rotate_seconds, connect=args.connect)

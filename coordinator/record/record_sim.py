@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import time
 
-from coordinator.record.recorder import FleetRecorder, stop_on_signals
+from coordinator.record.recorder import FleetRecorder
+from coordinator.signals import stop_on_signals
 
 
 def record_simulation(fd, res, rec: FleetRecorder, rate: float = 0.0) -> None:

@@ -19,106 +19,35 @@ Rerun is imported lazily (`_rerun`), so parsing the command line of `cornet run`
 load it; the agent side (`agent.rerun_log.AgentSideLogger`) is what an agent process
 imports, only when it is given ``--rerun URL``.
 
-A small harness, ``python -m coordinator.record.recorder``, records a synthetic fleet or a
-scenario run in one process; it is what the SIGINT/SIGTERM test stops midway.
+The blueprint is coordinator/record/blueprint.py, the options `cornet run`, `simulate` and
+`coordinator` share are coordinator/record/options.py, and a one-process harness is
+``python -m coordinator.record.harness``.
 """
 from __future__ import annotations
 
-import argparse
 import atexit
 import contextlib
 import heapq
-import signal
 import socket
 import sys
 import threading
-import time
-import uuid
-from typing import Iterator
 
 import numpy as np
 
 from shared.errors import ScenarioError
 from shared.names import run_id as make_run_id
 from shared.names import safe_name
-from agent.rerun_log import APPLICATION_ID, DEFAULT_CONNECT_URL, DEFAULT_GRPC_PORT, _rerun, _time_columns
+from agent.rerun_log import APPLICATION_ID, DEFAULT_GRPC_PORT, _rerun, _time_columns
 from agent.plant import tracking_error_rows
 from coordinator.record.rrd_rotation import Fanout, Rotation
 
 LEVELS = ("TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL")
 
+from coordinator.record.agent_buffer import AgentBuffer
+from coordinator.record.blueprint import default_blueprint, log_topology, _names
+from coordinator.signals import _critical
+from coordinator.record.options import check_recording_options, rotate_bytes_of
 
-def _names(prefix: str, dim: int) -> list[str]:
-    return [prefix] if dim == 1 else [f"{prefix}[{j}]" for j in range(dim)]
-
-
-def entity_paths(agent_id: int) -> dict[str, str]:
-    """The entities one agent's telemetry goes to (see docs/rerun.md)."""
-    base = f"agents/{agent_id}"
-    return {"y": f"{base}/y", "yhat": f"{base}/yhat", "e": f"{base}/e", "u": f"{base}/u",
-            "residual": f"{base}/residual",
-            "estimate_error": f"{base}/estimate_error",
-            "estimate_error_components": f"{base}/estimate_error/components"}
-
-
-def default_blueprint(agent_ids: list[int], bodies: bool = False):
-    """Time series per quantity (y, e, u, estimate_error), the topology graph, the event
-    log, and the time panel on `step`; with `bodies`, a 3D view of the MuJoCo bodies
-    (coordinator/record/bodies3d.py) beside the plots."""
-    _, rrb = _rerun()
-    paths = [entity_paths(i) for i in agent_ids]
-    y = rrb.TimeSeriesView(name="y: outputs y_d,i and reference y_d0",
-                           contents=["leader/y"] + [p["y"] for p in paths])
-    e = rrb.TimeSeriesView(name="e: tracking errors", contents=[p["e"] for p in paths])
-    u = rrb.TimeSeriesView(name="u: control inputs", contents=[p["u"] for p in paths])
-    est = rrb.TimeSeriesView(name="estimate error |W[x;w;x0] - E z|",
-                             contents=[p["estimate_error"] for p in paths])
-    res = rrb.TimeSeriesView(name="r: residuals y_d,i - yhat_i (measured)", contents=[p["residual"] for p in paths])
-    graph = rrb.GraphView(name="topology", origin="topology")
-    # the recorder's events, and those agents log themselves (AgentSideLogger.text)
-    log = rrb.TextLogView(name="events", origin="/",
-                          contents=["events"] + [f"agents/{i}/agent/events" for i in agent_ids])
-    side = [graph, log]
-    if bodies:
-        from coordinator.record.bodies3d import ROOT
-        side.insert(0, rrb.Spatial3DView(name="bodies (MuJoCo)", origin=ROOT))
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Grid(y, e, u, est, res),
-            rrb.Vertical(*side, row_shares=[1] * len(side)),
-            column_shares=[3, 1],
-        ),
-        # "following": the cursor stays on the newest step, live and when a file is opened
-        rrb.TimePanel(timeline="step", play_state="following"),
-        collapse_panels=False,
-    )
-
-
-class _AgentBuffer:
-    """One agent's samples since the last send, one row [x, w, u, z, y_d, yhat] per sample
-    in arrival order, and the rows (`late`) whose leader sample had not arrived by then."""
-
-    def __init__(self, bundle, cap: int):
-        b = bundle
-        self.b = b
-        self.id = b.agent_id
-        self.paths = entity_paths(b.agent_id)
-        self.Ds, self.Dw, self.D0 = (np.asarray(b.Ds, float), np.asarray(b.Dw, float), np.asarray(b.D0, float))
-        self.W, self.E = np.asarray(b.W, float), np.asarray(b.E, float)
-        self.q = b.q
-        sizes = {"x": b.n, "w": b.q, "u": b.m, "z": self.E.shape[1], "y_d": b.p2, "yhat": b.p2}
-        self.sizes = sizes
-        off, self.sl = 0, {}
-        for name, s in sizes.items():
-            self.sl[name] = slice(off, off + s)
-            off += s
-        self.rows = np.zeros((cap, off))
-        self.ks = np.zeros(cap, np.int64)
-        self.count = 0
-        self.late_k = np.zeros(0, np.int64)
-        self.late = np.zeros((0, off))
-        self.no_x, self.no_w = np.full(b.n, np.nan), np.full(b.q, np.nan)   # no ground truth
-        self.said_no_truth = False
 
 
 class FleetRecorder:
@@ -185,7 +114,7 @@ class FleetRecorder:
         self.batch_steps = batch_steps
         self.max_pending = int(max_pending_steps or max(4 * batch_steps, 2000))
         self.C0 = np.asarray(fleet.leader.C0, float)
-        self._agents = {i: _AgentBuffer(fleet.agents[i], batch_steps) for i in self.agent_ids}
+        self._agents = {i: AgentBuffer(fleet.agents[i], batch_steps) for i in self.agent_ids}
         from coordinator.record.bodies3d import MujocoBodies
         self._bodies = MujocoBodies({i: fleet.agents[i] for i in self.agent_ids})
         self._l_k = np.zeros(batch_steps, np.int64)
@@ -381,19 +310,7 @@ class FleetRecorder:
             self._release_topologies(k)
 
     def _log_topology(self, k: int, graph: str, edges, to, note: str = "") -> None:
-        rr = self._rr
-        nodes = [0] + self.agent_ids
-        nodes += sorted({v for e in edges for v in e[:2]} - set(nodes))
-        labels = ["leader" if v == 0 else f"agent {v}" for v in nodes]
-        # a fixed circle, leader on the left, so that the picture does not jump at a switch
-        ang = np.pi + 2 * np.pi * np.arange(len(nodes)) / len(nodes)
-        pos = np.stack([120 * np.cos(ang), -120 * np.sin(ang)], axis=1)
-        desc = ", ".join(f"{p}->{c}" + ("" if float(wt) == 1.0 else f" ({float(wt):g})") for p, c, wt in edges)
-        to.set_time("step", sequence=int(k))
-        to.set_time("sim_time", duration=np.timedelta64(int(round(k * self.dt * 1e9)), "ns"))
-        to.log("topology", rr.GraphNodes([str(v) for v in nodes], labels=labels, positions=pos),
-               rr.GraphEdges([(str(p), str(c)) for p, c, _ in edges], graph_type="directed"))
-        to.log("events", rr.TextLog(f"k={k}: topology {graph}: {desc or 'no edges'}{note}", level="INFO"))
+        log_topology(self._rr, to, k, self.dt, graph, edges, self.agent_ids, note)
 
     def event(self, k: int, text: str, level: str = "INFO") -> None:
         """A text entry under `events` at step k (switches, faults, detections)."""
@@ -571,220 +488,12 @@ class FleetRecorder:
     def __exit__(self, *exc) -> None:
         self.close()
 
-
-# --------------------------------------------------------------------------- signals
-_CRITICAL = 0        # depth of recorder sections in which a stop signal is deferred
-_PENDING = None      # the signal that arrived meanwhile
-
-
-@contextlib.contextmanager
-def _critical():
-    global _CRITICAL, _PENDING
-    _CRITICAL += 1
-    try:
-        yield
-    finally:
-        _CRITICAL -= 1
-        if _CRITICAL == 0 and _PENDING is not None:
-            signum, _PENDING = _PENDING, None
-            raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
-
-
-@contextlib.contextmanager
-def stop_on_signals(signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[None]:
-    """Within the block, the first SIGINT or SIGTERM raises KeyboardInterrupt in the main
-    thread, so that ``finally`` blocks and ``with FleetRecorder(...)`` run and the .rrd is
-    completed; further signals are ignored while it is being completed. Handlers are
-    restored on exit. Only usable from the main thread (a no-op elsewhere).
-
-        with stop_on_signals(), FleetRecorder(fleet, run_id, rrd="run.rrd") as rec:
-            ...   # the run
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    stopping = False
-
-    def handler(signum, frame):
-        nonlocal stopping
-        global _PENDING
-        if stopping:
-            return
-        stopping = True
-        if _CRITICAL:                 # inside the recorder: raise when the section ends
-            _PENDING = signum
-            return
-        raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
-
-    old = {s: signal.signal(s, handler) for s in signals}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-
-# --------------------------------------------------------------------------- command line
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The recording options `cornet run` and `cornet simulate` share."""
-    g = parser.add_argument_group("recording (Rerun)")
-    g.add_argument("--rrd", metavar="FILE", help="write the run to a Rerun .rrd file (headless)")
-    g.add_argument("--connect", metavar="URL",
-                   help=f"stream to a running Rerun viewer, e.g. {DEFAULT_CONNECT_URL}")
-    g.add_argument("--serve", action="store_true",
-                   help="serve the recording over gRPC for viewers to connect later (URL printed)")
-    g.add_argument("--serve-port", metavar="PORT", type=int, default=DEFAULT_GRPC_PORT,
-                   help=f"port of --serve (default {DEFAULT_GRPC_PORT})")
-    g.add_argument("--run-id", metavar="ID", help="Rerun recording id (default: a new one); "
-                   "agents logging with the same id merge into the same recording")
-    g.add_argument("--batch-steps", metavar="N", type=int, default=500,
-                   help="steps per send_columns batch (default 500)")
-    add_decimation_arguments(g)
-
-
-def add_decimation_arguments(g) -> None:
-    """--record-every, --rotate-mb, --rotate-seconds (the recording of `cornet run`,
-    `cornet simulate` and `cornet coordinator`)."""
-    g.add_argument("--record-every", metavar="N", type=int, default=1,
-                   help="record the samples of every N-th step only (topology and events: always); default 1")
-    g.add_argument("--rotate-mb", metavar="MB", type=float, default=None,
-                   help="at most MB MiB per .rrd file: a new one (FILE-0000.rrd, FILE-0001.rrd, ...) before the next batch would pass it")
-    g.add_argument("--rotate-seconds", metavar="S", type=float, default=None,
-                   help="start a new .rrd file every S seconds of the run's time")
-
-
-def rotate_bytes_of(args) -> int | None:
-    """--rotate-mb as bytes (None when not given); a value that is not a positive finite
-    number of MiB is a ScenarioError."""
-    mb = getattr(args, "rotate_mb", None)
-    if mb is None:
-        return None
-    if not (mb == mb and 0 < mb < float("inf")):
-        raise ScenarioError(f"--rotate-mb {mb!r}: expected a positive finite number of MiB")
-    return int(mb * 2 ** 20)
-
-
-def check_recording_options(batch_steps: int = 500, record_every: int = 1, rotate_bytes: int | None = None,
-                            rotate_seconds: float | None = None, serve_port: int = DEFAULT_GRPC_PORT,
-                            connect: str | None = None) -> None:
-    """The recording options, checked before any work (one ScenarioError each)."""
-    import math
-    if isinstance(batch_steps, bool) or not isinstance(batch_steps, int) or not 1 <= batch_steps <= 10 ** 6:
-        raise ScenarioError(f"--batch-steps {batch_steps!r}: expected an integer from 1 to 1000000")
-    if isinstance(record_every, bool) or not isinstance(record_every, int) or not 1 <= record_every <= 10 ** 9:
-        raise ScenarioError(f"--record-every {record_every!r}: expected an integer from 1 to 1000000000")
-    if rotate_bytes is not None and not (isinstance(rotate_bytes, int) and rotate_bytes >= 2 ** 18):
-        raise ScenarioError(f"--rotate-mb: {rotate_bytes!r} bytes is too small; at least 0.25 MiB (every file "
-                            f"starts with ~90 KB of blueprint and entity names)")
-    if rotate_seconds is not None and not (math.isfinite(rotate_seconds) and rotate_seconds > 0):
-        raise ScenarioError(f"--rotate-seconds {rotate_seconds!r}: expected a positive finite number of seconds")
-    if isinstance(serve_port, bool) or not isinstance(serve_port, int) or not 0 <= serve_port <= 65535:
-        raise ScenarioError(f"--serve-port {serve_port!r}: expected a TCP port from 0 to 65535")
-    if connect is not None and not connect.startswith(("rerun://", "rerun+http://", "rerun+https://")):
-        raise ScenarioError(f"--connect {connect!r} is not a Rerun URL like {DEFAULT_CONNECT_URL}")
-
-
-def check_arguments(args: argparse.Namespace) -> None:
-    """The options of `add_arguments`, checked before any work."""
-    from coordinator.cliutil import check_writable
-    check_writable(args.rrd, "--rrd", parent_exists=True)      # rerun's FileSink creates no directory
-    check_recording_options(batch_steps=args.batch_steps, record_every=getattr(args, "record_every", 1),
-                            rotate_bytes=rotate_bytes_of(args), rotate_seconds=getattr(args, "rotate_seconds", None),
-                            serve_port=args.serve_port, connect=args.connect)
-
-
-def new_run_id(name: str = "run") -> str:
-    """A fresh run id for a scenario name (through shared.names: never a path)."""
-    return make_run_id(name, f"{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}")
-
-
-def from_args(fleet, args: argparse.Namespace, run_id: str | None = None) -> FleetRecorder | None:
+def recorder_from_args(fleet, args, run_id: str | None = None) -> FleetRecorder | None:
     """A recorder for the options of `add_arguments`, or None when no sink is asked for."""
     if not (args.rrd or args.connect or args.serve):
         return None
-    rid = run_id or args.run_id or new_run_id(fleet.scenario.name)
+    rid = run_id or args.run_id or make_run_id(fleet.scenario.name)
     return FleetRecorder(fleet, rid, rrd=args.rrd, connect=args.connect, serve=args.serve,
                          batch_steps=args.batch_steps, serve_port=args.serve_port,
                          record_every=getattr(args, "record_every", 1), rotate_bytes=rotate_bytes_of(args),
                          rotate_seconds=getattr(args, "rotate_seconds", None))
-
-
-# --------------------------------------------------------------------------- harness
-def synthetic_fleet(n_agents: int = 3, dt: float = 0.01, seed: int = 0):
-    """A shape-correct fleet of random matrices (no design): for the harness and the bench.
-    Agent i has n = 2 + i % 2 states, q = 1, m = 1, p2 = 1, nz = n + q + n0; n0 = 2."""
-    from types import SimpleNamespace
-
-    from shared.bundle import AgentBundle, LeaderBundle
-
-    rng = np.random.default_rng(seed)
-    n0, p2 = 2, 1
-    C0 = np.array([[1.0, 0.0]])
-    agents = {}
-    for i in range(1, n_agents + 1):
-        n, q, m = 2 + i % 2, 1, 1
-        nz, nx = n + q + n0, n + q + n0
-        agents[i] = AgentBundle(
-            agent_id=i, dt=dt, delay=0, discretization="exact", own_ref="residual",
-            Ad=np.eye(n), Bd=rng.normal(size=(n, m)), Sd=np.eye(q), Cs=rng.normal(size=(1, n)),
-            Cw=rng.normal(size=(1, q)), Cd=rng.normal(size=(p2, n)), Ds=rng.normal(size=(p2, n)),
-            Dw=rng.normal(size=(p2, q)), D0=-C0, x_init=np.zeros(n), w_init=np.zeros(q),
-            degrees=np.array([1.0]), Phi=np.eye(nz)[None], Gamma=np.zeros((1, nz, m)),
-            Gs=np.zeros((1, nz, 1)), Gd=np.zeros((1, nz, p2)), Ku=rng.normal(size=(m, nz)),
-            Hd=rng.normal(size=(p2, nz)), W=rng.normal(size=(nx, n + q + n0)), E=rng.normal(size=(nx, nz)))
-    leader = LeaderBundle(dt=dt, A0d=np.eye(n0), C0=C0, x_init=np.array([1.0, 0.0]))
-    sc = SimpleNamespace(name="synthetic", dt=dt, agent_ids=list(agents))
-    return SimpleNamespace(scenario=sc, agents=agents, leader=leader, schedule=None)
-
-
-def _feed_synthetic(rec: FleetRecorder, fleet, steps: int, rate: float, seed: int = 1) -> None:
-    rng = np.random.default_rng(seed)
-    for k in range(steps):
-        rec.add_leader_sample(k, np.array([np.cos(k * fleet.scenario.dt), -np.sin(k * fleet.scenario.dt)]))
-        for i, b in fleet.agents.items():
-            rec.add_agent_sample(i, k, rng.normal(size=b.n), rng.normal(size=b.q), rng.normal(size=b.m),
-                                 rng.normal(size=b.nz), rng.normal(size=b.p1), rng.normal(size=b.p2),
-                                 rng.normal(size=b.p2))
-        if k == steps // 2:
-            rec.event(k, "half way", "INFO")
-        if rate:
-            time.sleep(1.0 / rate)
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m coordinator.record.recorder",
-                                description="Record a synthetic fleet or a scenario run to Rerun (test harness).")
-    p.add_argument("--scenario", metavar="FILE", help="design this scenario and run it in lockstep "
-                   "(default: random telemetry of a synthetic 3-agent fleet)")
-    p.add_argument("--steps", type=int, default=1000)
-    p.add_argument("--rate", type=float, default=0.0, help="steps per second (default: as fast as possible)")
-    add_arguments(p)
-    args = p.parse_args(argv)
-    if args.scenario:
-        from shared.design import design_fleet
-        from shared.scenario import load_scenario
-        fleet = design_fleet(load_scenario(args.scenario))
-    else:
-        fleet = synthetic_fleet()
-    with stop_on_signals():
-        rec = from_args(fleet, args)
-        if rec is None:
-            raise ScenarioError("give at least one of --rrd FILE, --connect URL, --serve")
-        try:
-            print(f"recording {rec.run_id}", flush=True)
-            if args.scenario:
-                from coordinator.record.record_sim import feed_simulation
-                from coordinator.analysis.simulate import simulate
-                feed_simulation(fleet, simulate(fleet, steps=args.steps), rec, args.rate)
-            else:
-                _feed_synthetic(rec, fleet, args.steps, args.rate)
-        except KeyboardInterrupt as exc:
-            print(f"interrupted ({exc}); completing the recording", file=sys.stderr, flush=True)
-            return 130
-        finally:
-            rec.close()
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -39,7 +39,7 @@ def open_recorder(fleet, run_id: str, rrd=None, connect=None, serve=False, **lon
 def main(argv: list[str]) -> int:
     from coordinator.cliutil import (add_time_overrides, check_writable, int_in, load_with_overrides, parser,
                                      positive_float)
-    from coordinator.record.recorder import add_decimation_arguments, check_recording_options, rotate_bytes_of
+    from coordinator.record.options import add_decimation_arguments, check_recording_options, rotate_bytes_of
     p = parser("cornet coordinator", "run the switching coordinator of a fleet")
     p.add_argument("scenario", help="scenario TOML file")
     add_time_overrides(p)
@@ -95,7 +95,7 @@ def main(argv: list[str]) -> int:
     journal = Journal(args.journal, resume=args.resume) if args.journal else None
     conf = make_config(args)
     secure = setup_secure(args, "coordinator", conf)     # files and config checked before anything starts
-    from coordinator.record.recorder import stop_on_signals
+    from coordinator.signals import stop_on_signals
     rec = open_recorder(fleet, safe_name(args.run_id) if args.run_id else uuid.uuid4().hex[:12], args.rrd,
                         args.rerun_connect, args.rerun_serve, **long_run)
     try:
