@@ -28,8 +28,6 @@ from __future__ import annotations
 import queue
 import sys
 import time
-from pathlib import Path
-from types import SimpleNamespace
 
 import msgpack
 import zenoh
@@ -37,47 +35,23 @@ import zenoh.ext as zext
 
 from shared import wire
 from shared.besteffort import best_effort
-from shared.bundle import MAX_BUNDLE_BYTES, AgentBundle, BundleError, LeaderBundle, from_bytes, to_bytes
-from shared.names import bundle_file
-from shared.reader import read_bytes
+from shared.bundle import to_bytes
 from shared.errors import ScenarioError
 from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_ids, node_of_key, parse_alive
-from shared.switching import SwitchSchedule
 from coordinator.runtime.announce import Announcements
 from coordinator.runtime.faults import FaultBook, plan_assignments
 from coordinator.runtime.journal import Journal
+from coordinator.runtime.live_switch import LiveSwitching
 from coordinator.runtime.resume import lockstep_frontier, next_advance_step, realtime_step
 from coordinator.runtime.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_due, grant_limit, ring_length
 from coordinator.runtime.results import run_results
 from coordinator.runtime.telemetry import TelemetryStore
-from shared import json_out
 
 T_PROGRESS, T_REPORT, T_TELEM, T_LV, T_FAULT, T_SWITCH = range(6)
 HORIZON_EVERY = 0.1        # s between two realtime CLOCK "horizon" messages
 RESUME_LISTEN = 2.0        # s a resumed coordinator listens for the nodes before it takes over
 STOP_DRAIN = 2.0           # s at most the coordinator waits for the last telemetry before "stop"
 
-
-def load_fleet(scenario, bundle_dir: str | None):
-    """(fleet-like object with .scenario .agents .leader .schedule). Bundles from DIR
-    (agent-<id>.bundle, leader.bundle: `cornet design --bundle DIR`) or designed here."""
-    if bundle_dir is None:
-        from shared.design import design_fleet
-        return design_fleet(scenario)
-    d = Path(bundle_dir)
-
-    def read(node: int):
-        path = d / bundle_file(node)
-        data = read_bytes(path, "bundle file", MAX_BUNDLE_BYTES)
-        try:
-            return from_bytes(data)
-        except BundleError as exc:
-            raise ScenarioError(f"bundle file {path} does not decode: {exc}") from None
-    agents = {i: read(i) for i in scenario.agent_ids}
-    leader = read(LEADER_ID)
-    if not all(isinstance(b, AgentBundle) for b in agents.values()) or not isinstance(leader, LeaderBundle):
-        raise ScenarioError(f"bundle directory {d}: wrong bundle kinds")
-    return SimpleNamespace(scenario=scenario, agents=agents, leader=leader, schedule=SwitchSchedule(scenario))
 
 
 class Coordinator:
@@ -135,8 +109,7 @@ class Coordinator:
             session.declare_subscriber(keys.faults, cb(T_FAULT)),
             session.declare_subscriber(keys.switch, cb(T_SWITCH)),
         ]
-        self.pub_decision = session.declare_publisher(keys.switch_decision)
-        self.live_log: list[dict] = []          # every live switch command and what became of it
+        self.live = LiveSwitching(self, session.declare_publisher(keys.switch_decision))
         self._bundles = {i: to_bytes(A[i]) for i in self.ids}
         self._bundles[LEADER_ID] = to_bytes(fleet.leader)
         self._qs = [session.declare_queryable(keys.bundle(n), self._serve(n)) for n in self.nodes]
@@ -206,7 +179,7 @@ class Coordinator:
                                "ERROR")
             return
         if tag == T_SWITCH:
-            self.live_command(data)
+            self.live.command(data)
             return
         if tag == T_FAULT:
             try:
@@ -252,57 +225,9 @@ class Coordinator:
             self.invalid += 1
 
     # ------------------------------------------------------------------ live switching
-    def live_command(self, data: bytes) -> None:
-        """A switch command (keys.switch): refused (unknown graph, not a live signal, past
-        the end), or scheduled at the first step that can still be announced ahead and is
-        dwell_min after the previous switch; the plan is re-made from that step, the
-        switch logged and the decision published (keys.switch_decision)."""
-
-        from shared.switching import CommandRefused, decide_live_switch, parse_switch_command
-        sch = self.fleet.schedule
-        now = self.grant + 1 if self.mode == "lockstep" else self._realtime_k
-        try:
-            graph, cid = parse_switch_command(data)
-        except CommandRefused as exc:
-            self.invalid += 1
-            self.event(f"live switch command refused: {exc}", "WARN")
-            if exc.cid is not None:       # the sender can be told why (cornet switch waits for it)
-                d = {"graph": None, "accepted": False, "step": None, "deferred": False, "asked_at": now,
-                     "message": f"refused: {exc}", "id": exc.cid}
-                self.live_log.append(d)
-                best_effort("publishing a live switch decision", self.pub_decision.put, json_out.dumps(d))
-            return
-        if sch.kind != "live":
-            d = {"graph": graph, "accepted": False, "step": None, "deferred": False, "asked_at": now,
-                 "message": f"refused: this fleet's switching signal is {sch.kind!r}, not live"}
-        else:
-            # announced ahead: after every step already granted (lockstep) or a lookahead
-            # ahead of the clock (realtime), and after everything announced so far
-            base = now if self.mode == "lockstep" else now + self.lookahead
-            announced = max((a[0] for a in self.ann.announced), default=0)
-            d = decide_live_switch(graph, self.sc.graphs, now, max(base, announced + 1), sch.last_switch_step,
-                                   sch.dwell_min_steps, self.K)
-        d["id"] = cid
-        self.live_log.append(d)
-        if d["accepted"]:
-            s, g = d["step"], d["graph"]
-            sch.add_switch(s, g)
-            self.ann.replan(plan_assignments(sch, self.ids, self.K, self.faults))
-            self.plan = self.ann.plan
-            if self.rec is not None:
-                best_effort("logging the live switch to the recording", self.rec.topology, s, g,
-                            self.experienced_edges(s, g))
-        self.event(f"live switch command at step {now}: {d['message']}", "INFO" if d["accepted"] else "WARN")
-        best_effort("publishing a live switch decision", self.pub_decision.put, json_out.dumps(d))
-
     def switching_report(self) -> dict:
         """The signal the fleet experienced (trace rows) and the live commands."""
-        sch = self.fleet.schedule
-        planned = sch.switch_steps(self.K)
-        return {"kind": sch.kind, "switches": [[s, g] for s, g in self.ann.experienced(planned, self.K)],
-                "moved": [[s, J] for s, J in sorted(self.ann.moved.items())],
-                "live": self.live_log,
-                "refused": sum(1 for d in self.live_log if not d["accepted"])}
+        return self.live.report()
 
     def event(self, text: str, level: str = "INFO") -> None:
         print(f"cornet coordinator: {text}", file=sys.stderr, flush=True)

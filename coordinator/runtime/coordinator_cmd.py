@@ -18,7 +18,8 @@ from coordinator.runtime.faults import load_plan
 from coordinator.runtime.journal import Journal, read_journal
 from coordinator.runtime.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW
 from coordinator.runtime.results import summary_table
-from coordinator.runtime.coordinator import Coordinator, load_fleet
+from coordinator.runtime.bundles import load_fleet
+from coordinator.runtime.coordinator import Coordinator
 from coordinator.analysis.trajectories import TrajectorySlots, slot_steps_for
 from shared import json_out
 
