@@ -34,6 +34,7 @@ import zenoh
 
 from shared import wire
 from shared.bundle import AgentBundle
+from shared.cli_args import check_rerun_sink
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 from agent import loop
@@ -309,7 +310,8 @@ def _bundles(session, keys: FleetKeys, ids: list[int], bundle_dir: str | None, w
     return out
 
 
-def main(argv: list[str]) -> int:
+def build_parser():
+    """The command line of this node: what its main parses and what a launch plan writes."""
     from shared.cli_args import OneLineParser
     p = OneLineParser(prog="cornet host", description="run several agents in one process (one Zenoh session)")
     p.add_argument("--agents", required=True, metavar="LIST", help="agent ids, e.g. 1,2,5-9")
@@ -320,9 +322,16 @@ def main(argv: list[str]) -> int:
                    "DIR/agent-<id>.ckpt every 25 steps; with --rejoin, restore it")
     p.add_argument("--rejoin", action="store_true", help="this process restarts a dead host: every agent waits "
                    "for the coordinator's rejoin step (docs/faults.md)")
-    p.add_argument("--rerun", metavar="URL", help="log each agent's own entities to a Rerun viewer URL or FILE.rrd")
-    p.add_argument("--run-id", default=None, help="Rerun recording id of the run (with --rerun)")
+    p.add_argument("--rerun-connect", metavar="URL", help="log each agent's own entities to a Rerun viewer URL "
+                   "or FILE.rrd")
+    p.add_argument("--run-id", default=None, help="Rerun recording id of the run (with --rerun-connect)")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    p = build_parser()
     args = p.parse_args(argv)
+    check_rerun_sink(args.rerun_connect)
     if args.bundle:
         raise ScenarioError("cornet host takes --bundle-dir DIR (one bundle per agent), not --bundle")
     ids = parse_agent_list(args.agents)
@@ -345,7 +354,7 @@ def main(argv: list[str]) -> int:
             return 3
         info = host.all[0].start_info
         K = int(info["steps"])
-        k0 = {n.id: prepare_run(n, args.run_mode, args.rejoin, args.rerun, args.run_id or args.fleet)
+        k0 = {n.id: prepare_run(n, args.run_mode, args.rejoin, args.rerun_connect, args.run_id or args.fleet)
               for n in host.all}
         print(f"cornet host: agents {format_agent_list(ids)} {'rejoin' if args.rejoin else 'start'} "
               f"({args.run_mode}, {K} steps)", file=sys.stderr, flush=True)

@@ -68,11 +68,17 @@ class LeaderNode(Node):
         loop.run_realtime(self, K, self._execute, self._skip, k0=k0)
 
 
-def main(argv: list[str]) -> int:
+def build_parser():
+    """The command line of this node: what its main parses and what a launch plan writes."""
     p = OneLineParser(prog="cornet leader", description="run the leader (group exosystem) process")
     add_node_args(p)
     p.add_argument("--rejoin", action="store_true", help="this process restarts a dead leader: wait for the "
                    "coordinator's rejoin step J, take x0[J] from the model and go on (docs/faults.md)")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    p = build_parser()
     args = p.parse_args(argv)
     keys = FleetKeys(args.fleet)
     conf = make_config(args)

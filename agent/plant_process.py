@@ -327,8 +327,8 @@ class _SubstepView:
         return self.p.x, self.p.w
 
 
-def main(argv: list[str]) -> int:
-    from .node import fetch_bundle, load_bundle_file
+def build_parser():
+    """The command line of this node: what its main parses and what a launch plan writes."""
     p = argparse.ArgumentParser(prog="cornet plant", description="run one agent's plant as its own process")
     p.add_argument("--id", type=int, required=True, help="agent id (as in the scenario)")
     add_zenoh_args(p)
@@ -338,6 +338,12 @@ def main(argv: list[str]) -> int:
                    help="what this process runs: sim (default: the scenario's adapter), mujoco:FILE.xml, MODULE:FACTORY")
     p.add_argument("--idle", type=float, default=30.0, help="lockstep: exit after this many s without a command")
     p.add_argument("--json", action="store_true", help="print the final counters and latency figures as JSON")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    from .node import fetch_bundle, load_bundle_file
+    p = build_parser()
     args = p.parse_args(argv)
     refuse_pki("cornet plant", args)
     keys = FleetKeys(args.fleet)

@@ -37,7 +37,7 @@ import zenoh
 
 from shared import wire
 from shared.bundle import AgentBundle
-from shared.cli_args import OneLineParser, check_writable, int_in
+from shared.cli_args import OneLineParser, check_rerun_sink, check_writable, int_in
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 from agent import checkpoint, loop
@@ -451,7 +451,7 @@ def prepare_run(node: AgentNode, run_mode: str, rejoin: bool, rerun: str | None 
     node.set_window(int(info["ring"]))
     if info.get("mode", run_mode) != run_mode:
         raise ScenarioError(f"agent {node.id}: the coordinator runs {info.get('mode')}, this agent {run_mode}")
-    if rerun:     # imported only here: without --rerun the agent never loads rerun
+    if rerun:     # imported only here: without --rerun-connect the agent never loads rerun
         from agent.rerun_log import AgentSideLogger
         node.log = AgentSideLogger(node.id, run_id, rerun, dt=float(info["dt"]))
     node.plant_options.timeout = float(info["timeout"]) if "timeout" in info else node.plant_options.timeout
@@ -469,7 +469,8 @@ def prepare_run(node: AgentNode, run_mode: str, rejoin: bool, rerun: str | None 
     return k0
 
 
-def main(argv: list[str]) -> int:
+def build_parser():
+    """The command line of this node: what its main parses and what a launch plan writes."""
     p = OneLineParser(prog="cornet agent", description="run one agent process")
     p.add_argument("--id", type=int_in(1, 2 ** 31 - 1), required=True, help="agent id (as in the scenario)")
     add_node_args(p)
@@ -477,22 +478,25 @@ def main(argv: list[str]) -> int:
                    "(atomically: tmp file + rename); with --rejoin, restore it")
     p.add_argument("--rejoin", action="store_true", help="this process restarts a dead agent: wait for the "
                    "coordinator's rejoin step instead of the start of the run (docs/faults.md)")
-    p.add_argument("--rerun", metavar="URL", help="log this agent's own entities (agents/<id>/agent/...) to a "
-                   "Rerun viewer URL or FILE.rrd, into the run's recording (--run-id)")
-    p.add_argument("--run-id", default=None, help="Rerun recording id of the run (with --rerun)")
+    p.add_argument("--rerun-connect", metavar="URL", help="log this agent's own entities (agents/<id>/agent/...) "
+                   "to a Rerun viewer URL or FILE.rrd, into the run's recording (--run-id)")
+    p.add_argument("--run-id", default=None, help="Rerun recording id of the run (with --rerun-connect)")
     p.add_argument("--plant", metavar="SPEC", default=None,
                    help="the plant adapter: sim, zenoh (a `cornet plant` process), mujoco:FILE.xml or MODULE:FACTORY "
                         "(default: the scenario's [agent.plant] adapter, else sim; docs/plants.md)")
     p.add_argument("--meas-stale", type=int, default=DEFAULT_MEAS_STALE, metavar="STEPS",
                    help="realtime: use a measurement at most this many steps old (default "
                         f"{DEFAULT_MEAS_STALE}); older: the on_plant_loss action")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    p = build_parser()
     args = p.parse_args(argv)
     if args.meas_stale < 0:
         raise ScenarioError(f"--meas-stale {args.meas_stale} must be >= 0")
     check_writable(args.checkpoint, "--checkpoint", parent_exists=True)
-    if args.rerun and not (args.rerun.startswith(("rerun://", "rerun+http://", "rerun+https://"))
-                           or args.rerun.endswith(".rrd")):
-        raise ScenarioError(f"--rerun {args.rerun!r}: give a Rerun URL like rerun+http://HOST:9876/proxy or a FILE.rrd")
+    check_rerun_sink(args.rerun_connect)
     keys = FleetKeys(args.fleet)
     conf = make_config(args)
     secure = setup_secure(args, f"agent/{args.id}", conf)   # files and config checked before the session
@@ -520,7 +524,7 @@ def main(argv: list[str]) -> int:
             return 3
         info = node.start_info
         K = int(info["steps"])
-        k0 = prepare_run(node, args.run_mode, args.rejoin, args.rerun, args.run_id or args.fleet)
+        k0 = prepare_run(node, args.run_mode, args.rejoin, args.rerun_connect, args.run_id or args.fleet)
         try:
             if node.lockstep:
                 node.run_lockstep(K, float(info["timeout"]), k0)

@@ -1,4 +1,4 @@
-"""The agent side of the run's Rerun recording: what `cornet agent --rerun URL` logs from
+"""The agent side of the run's Rerun recording: what `cornet agent --rerun-connect URL` logs from
 the agent's own process (entities agents/<id>/agent/...), and the recording constants the
 fleet recorder (coordinator/record/recorder.py) shares with it.
 
@@ -39,14 +39,14 @@ def _time_columns(rr, ks: np.ndarray, dt: float | None) -> list:
 
 
 class AgentSideLogger:
-    """What `cornet agent --rerun URL` logs from the agent's own process into the run's
+    """What `cornet agent --rerun-connect URL` logs from the agent's own process into the run's
     recording (same application id and recording id, so the viewer merges it).
 
     Entities go under ``agents/<id>/agent/<name>``, apart from the recorder's. `url` is a
     viewer or server URL (``rerun+http://HOST:PORT/proxy``) or, on a headless host, a path
     ending in ``.rrd`` (merge later with ``rerun recorder.rrd agent-2.rrd``). Scalars are
     buffered and sent as columns every `batch_steps` steps. Import this class lazily, only
-    when --rerun is given: the agent process otherwise never loads rerun.
+    when --rerun-connect is given: the agent process otherwise never loads rerun.
 
         log = AgentSideLogger(agent_id, run_id, url)
         log.scalar(k, "r", step.r); log.scalar(k, "degree", degree)
@@ -69,7 +69,7 @@ class AgentSideLogger:
         elif url.endswith(".rrd"):
             rec.set_sinks(rr.FileSink(url))
         else:
-            raise ScenarioError(f"--rerun {url!r}: give a Rerun URL like {DEFAULT_CONNECT_URL} or a FILE.rrd")
+            raise ScenarioError(f"--rerun-connect {url!r}: give a Rerun URL like {DEFAULT_CONNECT_URL} or a FILE.rrd")
         self._rec = rec
         self._buf: dict[str, tuple[list[int], list[np.ndarray]]] = {}
         self._n = 0

@@ -44,7 +44,7 @@ def run(mode: str, faults: list, duration: float) -> dict:
         plan.write_text(dumps({"fault": faults}))
         npz = Path(d) / "r.npz"
         r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", "scenarios/paper-example-1.toml",
-                            "--mode", mode, "--duration", str(duration), "--faults", str(plan), "--lease", "500",
+                            "--run-mode", mode, "--duration", str(duration), "--faults", str(plan), "--lease", "500",
                             "--json", "--save", str(npz)], cwd=ROOT, capture_output=True, text=True,
                            timeout=duration * 3 + 120)
         doc = json.loads(r.stdout)

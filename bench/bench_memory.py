@@ -2,7 +2,7 @@
 
     python bench/bench_memory.py [--scenario FILE] [--duration 1800] [--every 30]
 
-Starts ``cornet run SCENARIO --mode realtime --duration D --json`` (nothing written to
+Starts ``cornet run SCENARIO --run-mode realtime --duration D --json`` (nothing written to
 runs/), samples the resident set size (VmRSS of /proc/PID/status) of every child process
 (coordinator, leader, agents) every `--every` seconds, and prints per process: RSS at the
 first sample after warm-up, at the end, and the least-squares slope in KB/s over the
@@ -79,7 +79,7 @@ def main() -> int:
     ap.add_argument("--json-out", metavar="FILE", help="also write the samples as JSON")
     args = ap.parse_args()
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-m", "coordinator.cli", "run", args.scenario, "--mode", "realtime",
+    cmd = [sys.executable, "-m", "coordinator.cli", "run", args.scenario, "--run-mode", "realtime",
            "--duration", str(args.duration), "--json"]
     t_start = time.monotonic()
     p = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,

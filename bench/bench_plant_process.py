@@ -49,7 +49,7 @@ def main() -> int:
     for k, v in rates.items():
         print(f"  {k:>9} plants: {', '.join(f'{x:.0f}' for x in v)} steps/s (median {med[k]:.0f})")
     print(f"  plant processes / in-agent: {med['process'] / med['in-agent']:.2f}")
-    doc = run(a.scenario, "--duration", str(a.realtime_s), "--mode", "realtime", "--plants", "process")
+    doc = run(a.scenario, "--duration", str(a.realtime_s), "--run-mode", "realtime", "--plants", "process")
     print(f"realtime, {a.scenario}, {a.realtime_s:g} s at dt = {doc['dt']:g} s ({1 / doc['dt']:.0f} Hz), plant processes:")
     for i, pl in sorted(doc["plants"].items()):
         lat = pl["latency"]

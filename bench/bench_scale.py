@@ -145,7 +145,7 @@ def main() -> int:
     if args.realtime:
         scen = tmp / "fleet-100.toml"
         scen.write_text(dumps(generated_fleet(100)))
-        doc = run(scen, ["--mode", "realtime", "--duration", "60", *SHAPES["routed"](100)], 300)
+        doc = run(scen, ["--run-mode", "realtime", "--duration", "60", *SHAPES["routed"](100)], 300)
         if "error" not in doc:
             over = sum(a["overruns"] for a in doc["agents"].values()) + doc["leader"].get("overruns", 0)
             rt = {"overruns": over, "steps": 101 * doc["steps"], "rate": over / (101 * doc["steps"]),

@@ -23,6 +23,7 @@ COMMANDS = {
     "simulate": ("coordinator.analysis.simulate_cmd", "main", "simulate the whole network in one process"),
     "certify": ("coordinator.analysis.certify_cmd", "main", "monodromy certificate of the switched error dynamics"),
     "run": ("coordinator.launch.run_cmd", "main", "run a whole fleet of processes on loopback over Zenoh"),
+    "plan": ("coordinator.launch.plan_cmd", "main", "print the launch plan of `cornet run` (every process as data)"),
     "leader": ("agent.leader_process", "main", "run the leader (group exosystem) process"),
     "agent": ("agent.process", "main", "run one agent process"),
     "host": ("agent.host", "main", "run several agents in one process (one Zenoh session)"),

@@ -76,3 +76,53 @@ def check_writable(path: str | Path | None, what: str, directory: bool = False, 
         raise ScenarioError(f"{what} {p}: {anc} is not a directory")
     if not os.access(anc, os.W_OK | os.X_OK):
         raise ScenarioError(f"{what} {p}: {anc} is not writable")
+
+
+# --------------------------------------------------------------------------- one flag convention
+# Zenoh's flags (-m/--mode, -e/--connect, -l/--listen, -c/--config) mean Zenoh's flags in
+# every command; the run mode is --run-mode and the Rerun sink is --rerun-connect /
+# --rerun-serve everywhere (run, simulate, coordinator, agent, host, leader).
+RERUN_URL_EXAMPLE = "rerun+http://127.0.0.1:9876/proxy"
+
+
+def add_rerun_sink(g, serve: bool = True, what: str = "the recording") -> None:
+    """--rerun-connect URL (and --rerun-serve): the Rerun sinks besides --rrd FILE."""
+    g.add_argument("--rerun-connect", metavar="URL", help=f"stream {what} to a running Rerun viewer, "
+                   f"e.g. {RERUN_URL_EXAMPLE}")
+    if serve:
+        g.add_argument("--rerun-serve", action="store_true",
+                       help=f"serve {what} over gRPC for Rerun viewers to connect later (URL printed)")
+
+
+def add_run_mode(p, default: str = "lockstep") -> None:
+    p.add_argument("--run-mode", choices=("lockstep", "realtime"), default=default,
+                   help="lockstep (deterministic, waits for neighbours; equals cornet simulate) or realtime "
+                        "(wall clock, absolute deadlines)")
+
+
+# old spellings, refused with the new one named (a renamed flag never silently means another thing)
+RENAMED = {"--rerun": "--rerun-connect URL", "--serve": "--rerun-serve", "--peer": "-e/--connect ENDPOINT"}
+
+
+def refuse_renamed(argv, prog: str) -> None:
+    """A flag of the old convention is one ScenarioError naming its new spelling: --rerun,
+    --serve, --peer, and --mode/--connect given a run mode or a Rerun URL."""
+    for a in argv:
+        flag, _, value = a.partition("=")
+        if flag in RENAMED:
+            raise ScenarioError(f"{prog}: {flag} is now {RENAMED[flag]} (one flag convention, README 'Commands')")
+    for j, a in enumerate(argv):
+        flag, _, value = a.partition("=")
+        value = value or (argv[j + 1] if j + 1 < len(argv) else "")
+        if flag in ("--mode", "-m") and value in ("lockstep", "realtime"):
+            raise ScenarioError(f"{prog}: -m/--mode is Zenoh's session mode (peer|client|router) in every cornet "
+                                f"command; the run mode is --run-mode {value}")
+        if flag in ("--connect", "-e") and value.startswith(("rerun://", "rerun+http://", "rerun+https://")):
+            raise ScenarioError(f"{prog}: -e/--connect is a Zenoh endpoint in every cornet command; a Rerun "
+                                f"viewer is --rerun-connect {value}")
+
+
+def check_rerun_sink(url: str | None) -> None:
+    """An agent's --rerun-connect: a Rerun URL or a FILE.rrd."""
+    if url and not (url.startswith(("rerun://", "rerun+http://", "rerun+https://")) or url.endswith(".rrd")):
+        raise ScenarioError(f"--rerun-connect {url!r}: give a Rerun URL like {RERUN_URL_EXAMPLE} or a FILE.rrd")

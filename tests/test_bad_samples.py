@@ -61,7 +61,7 @@ def test_bad_samples_are_counted_and_dropped_while_the_run_goes_on(tmp_path):
         th.start()
         try:
             r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", SCEN, "--duration", "40", "--json",
-                                "--fleet", fleet, "--peer", ep, "--save", str(npz)],
+                                "--fleet", fleet, "--connect", ep, "--save", str(npz)],
                                cwd=ROOT, capture_output=True, text=True, timeout=90)
         finally:
             stop.set()

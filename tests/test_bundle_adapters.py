@@ -9,7 +9,7 @@ import uuid
 import pytest
 
 from agent.adapters import network_adapter_refusal
-from coordinator.launch.run_cmd import free_ports
+from coordinator.launch.supervisor import free_ports
 from scenario_util import ROOT
 
 

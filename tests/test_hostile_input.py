@@ -490,8 +490,8 @@ def test_bad_recording_options_refused_before_work(tmp_path):
 # --------------------------------------------------------------------------- every CLI option
 OPTIONS = ["--dt", "--duration", "--delay", "--discretization", "--eps", "--json", "--bundle", "--plot", "--rrd",
            "--record-every", "--rotate-mb", "--rotate-seconds", "--batch-steps", "--serve-port", "--run-id",
-           "--window", "--timeout", "--stale", "--lease", "--fault-seed", "--faults", "--mode", "--fleet",
-           "--wait", "--cfg", "-m", "-e", "-l", "-c", "--bundles", "--connect", "--bogus"]
+           "--window", "--timeout", "--stale", "--lease", "--fault-seed", "--faults", "--mode", "--run-mode", "--fleet",
+           "--wait", "--cfg", "-m", "-e", "-l", "-c", "--bundles", "--connect", "--rerun-connect", "--peer", "--bogus"]
 VALUES = st.one_of(st.sampled_from(["nan", "inf", "-inf", "-1", "0", "1e400", "1e308", "abc", "", "10" * 30,
                                     "../../x", "a\x01b", "Ωμέγα", "2", "0.5", "lockstep"]),
                    st.text(alphabet=st.characters(blacklist_categories=("Cs",), blacklist_characters="\0"),
@@ -524,7 +524,7 @@ def test_unwritable_outputs_refused_before_work(tmp_path):
 
 def test_day_long_run_refused_with_the_decimation_that_fits(tmp_path):
     """Example 1 for a day at dt = 10 ms: 8.64 million steps x 352 bytes ~ 2.8 GiB > 2 GiB."""
-    r = cli_in("run", example_path(1), "--mode", "realtime", "--duration", "86400", "--out", tmp_path / "out")
+    r = cli_in("run", example_path(1), "--run-mode", "realtime", "--duration", "86400", "--out", tmp_path / "out")
     assert_refused(r, "--record-every 2 fits")
     assert not (tmp_path / "out").exists()
 
@@ -533,7 +533,7 @@ def test_day_long_run_refused_with_the_decimation_that_fits(tmp_path):
     (["agent", "--id", "0"], "--id"),
     (["agent", "--id", "1", "--wait", "nan"], "--wait"),
     (["agent", "--id", "1", "--checkpoint", "/nonexistent-dir/x.ckpt"], "--checkpoint"),
-    (["agent", "--id", "1", "--rerun", "somewhere"], "--rerun"),
+    (["agent", "--id", "1", "--rerun-connect", "somewhere"], "--rerun-connect"),
     (["agent", "--id", "1", "--cfg", 'mode:"banana"'], "expected one of"),
     (["agent", "--id", "1", "--bogus"], "unrecognized"),
     (["leader", "-c", "/nonexistent.json5"], "not found"),

@@ -84,7 +84,7 @@ def test_realtime_hosts_start_without_waiting_out_the_edge_confirmation(tmp_path
     first switches and step 0 comes ~1.5 s after the launch (measured 1.50-1.65 s). Before, only
     the first hosted agent reported: the barrier waited out its 10 s and counted step 0 as a
     late switch (measured 11.1 s). The bound is that timeout, not a speed target."""
-    r = cornet("run", example_path(1), "--mode", "realtime", "--agents-per-process", "3", "--duration", "3", "--json")
+    r = cornet("run", example_path(1), "--run-mode", "realtime", "--agents-per-process", "3", "--duration", "3", "--json")
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
     assert doc["late_switches"] == 0, doc["late_switches"]
@@ -155,7 +155,7 @@ def _wait_progress(endpoint, fleet, node, step, timeout):
 
 
 def test_router_killed_and_restarted_its_group_reconnects_and_the_lockstep_run_resumes(tmp_path):
-    from coordinator.launch.run_cmd import free_ports
+    from coordinator.launch.supervisor import free_ports
     r0, r1 = (f"tcp/127.0.0.1:{p}" for p in free_ports(2))
     fleet = f"rt{uuid.uuid4().hex[:8]}"
     scen = example_path(1)

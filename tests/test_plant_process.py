@@ -108,8 +108,8 @@ def test_killed_plant_process_in_realtime_triggers_the_safe_action(tmp_path):
     with zenoh.open(conf) as s:
         sub = s.declare_subscriber("cornet/*/agent/3/plant/meas",
                                    lambda smp: seen.append(wire.decode(smp.payload.to_bytes())[3]))
-        p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "run", str(path), "--mode", "realtime",
-                              "--plants", "process", "--duration", "6", "--json", "--peer", ep,
+        p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "run", str(path), "--run-mode", "realtime",
+                              "--plants", "process", "--duration", "6", "--json", "--connect", ep,
                               "--meas-stale", "10"],
                              cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:

@@ -1,5 +1,5 @@
 """A live viewer: `cornet run --connect URL` streams the coordinator's recording and each
-agent's own entities (`cornet agent --rerun URL --run-id ID`) into one recording."""
+agent's own entities (`cornet agent --rerun-connect URL --run-id ID`) into one recording."""
 import signal
 import subprocess
 import sys
@@ -20,7 +20,7 @@ def test_run_connect_merges_recorder_and_agent_side_entities(tmp_path):
     try:
         wait_for_port(port)
         r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", "scenarios/paper-example-2.toml",
-                            "--duration", "3", "--json", "--connect", f"rerun+http://127.0.0.1:{port}/proxy"],
+                            "--duration", "3", "--json", "--rerun-connect", f"rerun+http://127.0.0.1:{port}/proxy"],
                            cwd=ROOT, capture_output=True, text=True, timeout=120)
         assert r.returncode == 0, r.stderr
     finally:
@@ -57,8 +57,8 @@ def test_run_stopped_with_sigterm_leaves_a_complete_recording(tmp_path):
         sub = monitor.declare_subscriber(FleetKeys(fleet).telemetry(1), lambda smp: seen.__setitem__(
             "k", max(seen["k"], msgpack.unpackb(smp.payload.to_bytes())[3])))
         p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "run", "scenarios/paper-example-1.toml",
-                              "--mode", "realtime", "--duration", "60", "--json", "--rrd", str(rrd), "--fleet", fleet,
-                              "--peer", ep], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                              "--run-mode", "realtime", "--duration", "60", "--json", "--rrd", str(rrd), "--fleet", fleet,
+                              "--connect", ep], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             deadline = time.monotonic() + 90
             while seen["k"] < 300 and time.monotonic() < deadline and p.poll() is None:

@@ -97,7 +97,7 @@ def _start_long_run(duration="2000", run_for=2.0):
 
 def test_ctrl_c_stops_every_child_within_its_grace_period():
     """`cornet run` passes SIGINT on and SIGKILLs a child still there after a 1.5 s grace
-    (coordinator/launch/run_cmd.py stop_all): every child is gone when it exits. Measured at load
+    (coordinator/launch/supervisor.py stop_all): every child is gone when it exits. Measured at load
     11-22: 0.74-1.04 s. The bound is the grace plus 1.5 s for a loaded 2-core machine
     (scheduling `cornet run` itself, delivering SIGKILL, reaping); a child that ignored
     the signals and survived would fail the liveness check whatever the time. The time is

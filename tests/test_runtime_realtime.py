@@ -32,7 +32,7 @@ SCEN = "scenarios/paper-example-1.toml"
 
 def _run(tmp_path, *extra, timeout=120):
     npz = tmp_path / "rt.npz"
-    r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", SCEN, "--mode", "realtime", "--json",
+    r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", SCEN, "--run-mode", "realtime", "--json",
                         "--save", str(npz), *extra], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout), np.load(npz)

@@ -84,7 +84,7 @@ def _live_run(tmp_path, mode: str, duration: float, dwell_min: float):
     fleet = "live" + os.urandom(4).hex()
     out = tmp_path / "out"
     with zenoh.open(conf) as s:
-        proc = _run(path, "--mode", mode, "--fleet", fleet, "--peer", ep, "--json", "--out", out)
+        proc = _run(path, "--run-mode", mode, "--fleet", fleet, "--connect", ep, "--json", "--out", out)
         try:
             keys = FleetKeys(fleet)
             # back to back: g3 reaches the coordinator long before g2's dwell has passed
@@ -146,7 +146,7 @@ def test_a_switch_a_stalled_realtime_coordinator_passed_comes_into_force_later_f
     plan = tmp_path / "faults.toml"
     plan.write_text(dumps({"fault": [{"kind": "pause", "node": "coordinator", "start": 10.0, "end": 14.0}]}))
     out = tmp_path / "out"
-    r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", "scenarios/paper-example-1.toml", "--mode",
+    r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", "scenarios/paper-example-1.toml", "--run-mode",
                         "realtime", "--duration", "17", "--faults", str(plan), "--json", "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=150)
     assert r.returncode == 0, r.stderr[-3000:]
     doc = json.loads(r.stdout)

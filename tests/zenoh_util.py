@@ -12,7 +12,7 @@ def free_port() -> int:
 
 def listening_peer() -> tuple[zenoh.Config, str]:
     """A peer config listening on a free loopback port, no multicast scouting; the fleet
-    joins it with `cornet run --peer ENDPOINT`."""
+    joins it with `cornet run --connect ENDPOINT`."""
     ep = f"tcp/127.0.0.1:{free_port()}"
     conf = zenoh.Config()
     conf.insert_json5("mode", '"peer"')

@@ -30,6 +30,8 @@ DIVERGED = 3          # exit status of a simulation stopped at a non-finite stat
 
 
 def main(argv: list[str]) -> int:
+    from shared.cli_args import refuse_renamed
+    refuse_renamed(argv, "cornet simulate")
     p = parser("cornet simulate", "Simulate the whole network in one process at the fixed step.")
     p.add_argument("scenario")
     add_time_overrides(p)

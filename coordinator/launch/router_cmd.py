@@ -16,10 +16,16 @@ from agent.zenoh_io import add_zenoh_args, make_config, open_session, refuse_pki
 from shared.errors import ScenarioError
 
 
-def main(argv: list[str]) -> int:
+def build_parser():
+    """The command line of this node: what its main parses and what a launch plan writes."""
     from coordinator.cliutil import parser
     p = parser("cornet router", "run a Zenoh router (no application logic)")
     add_zenoh_args(p)
+    return p
+
+
+def main(argv: list[str]) -> int:
+    p = build_parser()
     args = p.parse_args(argv)
     refuse_pki("cornet router", args)
     args.mode = "router"

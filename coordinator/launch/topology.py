@@ -72,14 +72,16 @@ class Topology:
         return Topology("mesh", flags)
 
     @staticmethod
-    def routed(n_procs: int, n_agent_procs: int, router_ports: list[int], peer=(), cfg=()) -> "Topology":
+    def routed(n_procs: int, n_agent_procs: int, router_ports: list[int], peer=(), cfg=(),
+               first_agent: int = 2) -> "Topology":
         K = len(router_ports)
         check_hosts(K, n_agent_procs)
         ends = [endpoint(p) for p in router_ports]
         routers = [zenoh_argv(mode="router", listen=[ends[g]], connect=ends[:g] + (list(peer) if g == 0 else []),
                               cfg=cfg) for g in range(K)]
         agent_group = split(n_agent_procs, K)
-        group = [0, 0] + agent_group + [0] * (n_procs - 2 - n_agent_procs)
+        # the agent processes from index `first_agent` on; everything else on router 0
+        group = [0] * first_agent + agent_group + [0] * (n_procs - first_agent - n_agent_procs)
         flags = [zenoh_argv(mode="client", connect=[ends[g]], cfg=cfg) for g in group]
         return Topology("routed", flags, routers, group)
 

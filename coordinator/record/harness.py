@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     with stop_on_signals():
         rec = recorder_from_args(fleet, args)
         if rec is None:
-            raise ScenarioError("give at least one of --rrd FILE, --connect URL, --serve")
+            raise ScenarioError("give at least one of --rrd FILE, --rerun-connect URL, --rerun-serve")
         try:
             print(f"recording {rec.run_id}", flush=True)
             if args.scenario:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from agent.rerun_log import DEFAULT_CONNECT_URL, DEFAULT_GRPC_PORT
+from shared.cli_args import add_rerun_sink
 from shared.errors import ScenarioError
 
 
@@ -12,12 +13,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The recording options `cornet run` and `cornet simulate` share."""
     g = parser.add_argument_group("recording (Rerun)")
     g.add_argument("--rrd", metavar="FILE", help="write the run to a Rerun .rrd file (headless)")
-    g.add_argument("--connect", metavar="URL",
-                   help=f"stream to a running Rerun viewer, e.g. {DEFAULT_CONNECT_URL}")
-    g.add_argument("--serve", action="store_true",
-                   help="serve the recording over gRPC for viewers to connect later (URL printed)")
+    add_rerun_sink(g)
     g.add_argument("--serve-port", metavar="PORT", type=int, default=DEFAULT_GRPC_PORT,
-                   help=f"port of --serve (default {DEFAULT_GRPC_PORT})")
+                   help=f"port of --rerun-serve (default {DEFAULT_GRPC_PORT})")
     g.add_argument("--run-id", metavar="ID", help="Rerun recording id (default: a new one); "
                    "agents logging with the same id merge into the same recording")
     g.add_argument("--batch-steps", metavar="N", type=int, default=500,
@@ -64,7 +62,7 @@ def check_recording_options(batch_steps: int = 500, record_every: int = 1, rotat
     if isinstance(serve_port, bool) or not isinstance(serve_port, int) or not 0 <= serve_port <= 65535:
         raise ScenarioError(f"--serve-port {serve_port!r}: expected a TCP port from 0 to 65535")
     if connect is not None and not connect.startswith(("rerun://", "rerun+http://", "rerun+https://")):
-        raise ScenarioError(f"--connect {connect!r} is not a Rerun URL like {DEFAULT_CONNECT_URL}")
+        raise ScenarioError(f"--rerun-connect {connect!r} is not a Rerun URL like {DEFAULT_CONNECT_URL}")
 
 
 def check_arguments(args: argparse.Namespace) -> None:
@@ -73,4 +71,4 @@ def check_arguments(args: argparse.Namespace) -> None:
     check_writable(args.rrd, "--rrd", parent_exists=True)      # rerun's FileSink creates no directory
     check_recording_options(batch_steps=args.batch_steps, record_every=getattr(args, "record_every", 1),
                             rotate_bytes=rotate_bytes_of(args), rotate_seconds=getattr(args, "rotate_seconds", None),
-                            serve_port=args.serve_port, connect=args.connect)
+                            serve_port=args.serve_port, connect=args.rerun_connect)

@@ -103,7 +103,7 @@ class FleetRecorder:
                  max_pending_steps: int | None = None, record_every: int = 1,
                  rotate_bytes: int | None = None, rotate_seconds: float | None = None):
         if not (rrd or connect or serve):
-            raise ScenarioError("recorder: no sink; give at least one of --rrd FILE, --connect URL, --serve")
+            raise ScenarioError("recorder: no sink; give at least one of --rrd FILE, --rerun-connect URL, --rerun-serve")
         check_recording_options(batch_steps=batch_steps, record_every=record_every, rotate_bytes=rotate_bytes,
                                 rotate_seconds=rotate_seconds, serve_port=serve_port, connect=connect)
         rr, _ = _rerun()
@@ -490,10 +490,10 @@ class FleetRecorder:
 
 def recorder_from_args(fleet, args, run_id: str | None = None) -> FleetRecorder | None:
     """A recorder for the options of `add_arguments`, or None when no sink is asked for."""
-    if not (args.rrd or args.connect or args.serve):
+    if not (args.rrd or args.rerun_connect or args.rerun_serve):
         return None
     rid = run_id or args.run_id or make_run_id(fleet.scenario.name)
-    return FleetRecorder(fleet, rid, rrd=args.rrd, connect=args.connect, serve=args.serve,
+    return FleetRecorder(fleet, rid, rrd=args.rrd, connect=args.rerun_connect, serve=args.rerun_serve,
                          batch_steps=args.batch_steps, serve_port=args.serve_port,
                          record_every=getattr(args, "record_every", 1), rotate_bytes=rotate_bytes_of(args),
                          rotate_seconds=getattr(args, "rotate_seconds", None))

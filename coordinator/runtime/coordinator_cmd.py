@@ -37,10 +37,10 @@ def open_recorder(fleet, run_id: str, rrd=None, connect=None, serve=False, **lon
     return FleetRecorder(fleet, run_id, rrd=rrd, connect=connect, serve=serve, **long_run)
 
 
-def main(argv: list[str]) -> int:
-    from coordinator.cliutil import (add_time_overrides, check_writable, int_in, load_with_overrides, parser,
-                                     positive_float)
-    from coordinator.record.options import add_decimation_arguments, check_recording_options, rotate_bytes_of
+def build_parser():
+    """The command line of this node: what its main parses and what a launch plan writes."""
+    from coordinator.cliutil import add_time_overrides, int_in, parser, positive_float
+    from coordinator.record.options import add_decimation_arguments
     p = parser("cornet coordinator", "run the switching coordinator of a fleet")
     p.add_argument("scenario", help="scenario TOML file")
     add_time_overrides(p)
@@ -71,6 +71,13 @@ def main(argv: list[str]) -> int:
     p.add_argument("--resume", action="store_true", help="take over a running fleet whose coordinator died: read "
                    "--journal FILE, learn each node's step from PROGRESS, announce what is in force again and "
                    "continue the schedule (docs/faults.md)")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    from coordinator.cliutil import check_writable, load_with_overrides
+    from coordinator.record.options import check_recording_options, rotate_bytes_of
+    p = build_parser()
     args = p.parse_args(argv)
     # everything checked before any work: options, output paths, the scenario, memory, the plan
     long_run = dict(record_every=args.record_every, rotate_bytes=rotate_bytes_of(args),
@@ -140,7 +147,7 @@ def main(argv: list[str]) -> int:
     if args.result:
         Path(args.result).write_text(json_out.dumps(res, indent=1))
     if args.switching_out:
-        from coordinator.launch.run_cmd import write_switching
+        from coordinator.launch.outputs import write_switching
         write_switching(res, sc.dt, Path(args.switching_out))
     print(json_out.dumps(res, indent=1) if args.json else summary_table(res))
     # a node whose telemetry never arrived did not run (e.g. no link to it): fail loudly

@@ -4,7 +4,7 @@
   one definition of what the command computes), then the study's metrics of its result;
 - ``certify``: `cornet certify JOB.toml --json` itself (its document, captured), then the
   metrics read from that document;
-- ``run``: `cornet run JOB.toml --mode lockstep --json --save FILE.npz` as a process of its own
+- ``run``: `cornet run JOB.toml --run-mode lockstep --json --save FILE.npz` as a process of its own
   (a whole fleet on loopback: a fresh fleet name and free ports, so that workers' runs do not
   meet), then the metrics of its summary and of its trajectories (the decay rate).
 
@@ -160,7 +160,7 @@ def _run(path: Path, spec: dict) -> dict:
     sc = load_scenario(path)
     with tempfile.TemporaryDirectory(prefix="cornet-sweep-run-") as tmp:
         npz = Path(tmp) / "trajectories.npz"
-        argv = [sys.executable, "-m", "coordinator.cli", "run", str(path), "--mode", "lockstep", "--json",
+        argv = [sys.executable, "-m", "coordinator.cli", "run", str(path), "--run-mode", "lockstep", "--json",
                 "--save", str(npz)] + (["--force"] if spec["settings"]["force"] else [])
         timeout = 120.0 + 5.0 * spec.get("estimate_s", 60.0)
         try:

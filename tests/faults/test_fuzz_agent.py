@@ -134,7 +134,7 @@ def test_agents_survive_ten_thousand_fuzzed_payloads_with_correct_results(tmp_pa
             "k", max(now["k"], msgpack.unpackb(s.payload.to_bytes())[3])))
         pubs = {n: rogue.declare_publisher(keys.out(n)) for n in NODES}
         proc = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "run", str(example_path(1)),
-                                 "--duration", str(DURATION), "--json", "--fleet", fleet, "--peer", ep,
+                                 "--duration", str(DURATION), "--json", "--fleet", fleet, "--connect", ep,
                                  "--save", str(npz)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True)
         try:

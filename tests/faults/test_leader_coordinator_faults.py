@@ -34,7 +34,7 @@ def _run(tmp_path, faults, mode, duration, timeout):
     plan.write_text(dumps({"fault": faults}))
     npz, rrd = tmp_path / "run.npz", tmp_path / "run.rrd"
     r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", SCEN, "--faults", str(plan), "--json",
-                        "--lease", "500", "--mode", mode, "--duration", str(duration), "--save", str(npz),
+                        "--lease", "500", "--run-mode", mode, "--duration", str(duration), "--save", str(npz),
                         "--rrd", str(rrd), "--timeout", "2"], cwd=ROOT, capture_output=True, text=True,
                        timeout=timeout)
     assert r.stdout, r.stderr[-3000:]

@@ -153,7 +153,7 @@ def test_realtime_fault_of_every_kind_survived_counted_detected_and_reconverged(
               {"kind": "pause", "agent": 3, "start": 5.0, "end": 6.0},
               {"kind": "inject", "agent": 2, "start": 1.0, "end": 9.0, "rate": 200, "payloads": ALL_BAD},
               {"kind": "drop_link", "from": 2, "to": 1, "start": 7.0, "end": 8.0}]
-    r, doc, got = _run(tmp_path, faults, "--mode", "realtime", "--duration", "25")
+    r, doc, got = _run(tmp_path, faults, "--run-mode", "realtime", "--duration", "25")
     assert r.returncode == 0, r.stderr
     assert doc["failed"] == {} and doc["died"] == []
     kill, pause, inject, drop = doc["faults"]

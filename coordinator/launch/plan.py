@@ -1,0 +1,303 @@
+"""The launch plan of `cornet run`: scenario + options -> every process as data (pure).
+
+`make_plan` starts nothing, opens nothing and writes nothing: given the scenario, the run's
+options (`RunOptions`, parsed once by the run command) and the ports and directories the
+launcher chose, it says which processes a fleet is, in which order they start, what each
+one holds (its agents, its plant binding), how it joins Zenoh (mode, endpoints or its
+secure config), its certificate directory, what it runs again when a fault plan kills it,
+and where the run's outputs go. The supervisor (coordinator/launch/supervisor.py) starts,
+watches and stops what the plan lists; `cornet plan ... --json` prints it.
+
+The plan is the one place a child's command line is written: each argv is what that
+node's own parser takes (tests/test_launch_plan.py parses every argv of every combination
+with the node's parser).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from agent.host import format_agent_list
+from agent.zenoh_io import zenoh_argv
+from coordinator.launch.topology import Topology, agent_groups, check_hosts
+from shared.keys import LEADER_ID
+from shared.names import bundle_file
+from shared.errors import ScenarioError
+
+# grace (s) a child has between SIGINT and SIGKILL when the fleet stops
+GRACE = 1.5
+RECORDING_GRACE = 10.0          # the coordinator completing a recording
+
+PLAN_VERSION = 1
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """The options of `cornet run` that shape the plan, typed (built once from the parsed
+    command line by `RunOptions.of`)."""
+    scenario: str
+    run_mode: str = "lockstep"
+    overrides: tuple[tuple[str, str], ...] = ()    # (dt|duration|delay|discretization, value)
+    bundles: str = "file"
+    window: int = 0
+    timeout: float = 0.0
+    stale: int = 0
+    record_every: int = 1
+    rotate_mb: float | None = None
+    rotate_seconds: float | None = None
+    faults: str | None = None
+    save: str | None = None
+    rrd: str | None = None
+    rerun_connect: str | None = None
+    rerun_serve: bool = False
+    meas_stale: int | None = None
+    plants: str = "agent"
+    agents_per_process: int = 1
+    topology: str = "mesh"
+    routers: int | None = None
+    lease_ms: int | None = None
+    connect: tuple[str, ...] = ()                   # every child also dials these endpoints
+    secure: bool = False
+    members: tuple[str, ...] = ()
+
+    @staticmethod
+    def of(args) -> "RunOptions":
+        ov = tuple((k, str(getattr(args, k))) for k in ("dt", "duration", "delay", "discretization")
+                   if getattr(args, k, None) is not None)
+        return RunOptions(
+            scenario=args.scenario, run_mode=args.run_mode, overrides=ov, bundles=args.bundles,
+            window=args.window, timeout=args.timeout, stale=args.stale, record_every=args.record_every,
+            rotate_mb=args.rotate_mb, rotate_seconds=args.rotate_seconds, faults=args.faults, save=args.save,
+            rrd=args.rrd, rerun_connect=args.rerun_connect, rerun_serve=args.rerun_serve,
+            meas_stale=args.meas_stale, plants=args.plants, agents_per_process=args.agents_per_process,
+            topology=args.topology, routers=args.hosts, lease_ms=args.lease, connect=tuple(args.connect),
+            secure=args.secure, members=tuple(args.member))
+
+
+@dataclass(frozen=True)
+class NodePlan:
+    """One process of the fleet."""
+    name: str                       # child name (logs: <name>.out/.err): coordinator, agent-3, host-1-2, ...
+    role: str                       # router | coordinator | leader | agent | host | plant | launcher
+    node: str                       # its name in fault plans and the policy: agent/3, plant/3, router/0, ...
+    agents: tuple[int, ...] = ()    # the agents it holds (agent, host) or serves (plant)
+    argv: tuple[str, ...] = ()      # after `cornet` (the launcher: its Zenoh flags only)
+    restart_argv: tuple[str, ...] | None = None    # when a fault plan kills it: --rejoin / --resume
+    plant: str | None = None        # what is behind each of its agents' controller
+    zenoh: dict = field(default_factory=dict)      # mode, listen, connect, config
+    pki: str | None = None          # its certificate directory (a secure fleet)
+    grace: float = GRACE
+
+
+@dataclass(frozen=True)
+class LaunchPlan:
+    version: int
+    scenario: str
+    fleet: str
+    run_id: str
+    run_mode: str
+    steps: int
+    work_dir: str                   # bundles, result, checkpoints, journal (deleted after the run)
+    out_dir: str | None             # what the run leaves behind
+    result: str                     # the coordinator's result document
+    topology: str
+    nodes: tuple[NodePlan, ...]     # in start order (routers first); the launcher last, if any
+    budget_s: float                 # no result after this long: the fleet is stopped
+    secure: dict | None = None      # node -> {"listen": [...], "dial": [...]} for the secure set-up
+
+    def children(self) -> list[NodePlan]:
+        return [n for n in self.nodes if n.role != "launcher"]
+
+    def node(self, name: str) -> NodePlan:
+        for n in self.nodes:
+            if n.name == name:
+                return n
+        raise KeyError(name)
+
+    def by_role(self, role: str) -> list[NodePlan]:
+        return [n for n in self.nodes if n.role == role]
+
+    def launcher(self) -> NodePlan | None:
+        got = self.by_role("launcher")
+        return got[0] if got else None
+
+    def doc(self) -> dict:
+        """The plan as a JSON document (`cornet plan --json`)."""
+        d = asdict(self)
+        d["nodes"] = [asdict(n) for n in self.nodes]
+        return d
+
+
+def node_of_child(name: str) -> str:
+    """Child name -> policy node: agent-3 -> agent/3, injector -> host/injector."""
+    return "host/injector" if name == "injector" else name.replace("-", "/", 1)
+
+
+def _secure_links(names: list[str], ports: list[int], connect) -> dict:
+    """Each secure child listens on its own tls/ port and dials the ones before it (and the
+    --connect endpoints); the launcher's session (host/injector) and extra members dial all."""
+    from shared.policy import tls_endpoint
+    nodes = [node_of_child(n) for n in names]
+    listen = {n: f"tls/127.0.0.1:{port}" for n, port in zip(nodes, ports) if n != "host/injector"}
+    order = [n for n in nodes if n in listen]
+    peers = [tls_endpoint(e) for e in connect]
+    out = {n: {"listen": [listen[n]], "dial": [listen[m] for m in order[:order.index(n)]] + peers} for n in order}
+    return out
+
+
+def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Path, out: Path | None,
+              ports: list[int], router_ports: list[int], live_status: bool = False,
+              secure_dir: Path | None = None) -> LaunchPlan:
+    """The fleet of `opts` for scenario `sc` and fault plan `faults` (coordinator/runtime/
+    faults.py FaultPlan). `ports`: one free loopback port per process of the mesh (see
+    `process_count`); `router_ports`: one per router of a routed topology. `live_status`:
+    the launcher keeps a session of its own for the status line. `secure_dir`: where the
+    secure set-up writes pki/ and zenoh/ (a secure run)."""
+    if opts.routers is not None and opts.topology != "routed":
+        raise ScenarioError("--hosts K is for --topology routed")
+    groups = agent_groups(sc.agent_ids, opts.agents_per_process)
+    hosted = opts.agents_per_process > 1
+    plants = opts.plants == "process"
+    if plants and hosted:
+        raise ScenarioError("--plants process needs one process per agent (cornet host runs simulated plants)")
+    if opts.topology == "routed":
+        check_hosts(opts.routers or 1, len(groups))
+    adapters = {a.id: a.plant.adapter for a in sc.agents}
+    active = faults.of_kind("kill", "pause", "inject")
+    kills = bool(faults.of_kind("kill"))
+    launcher = bool(active) or live_status
+    proc_names = [f"host-{format_agent_list(g)}" if hosted else f"agent-{g[0]}" for g in groups]
+    plant_names = [f"plant-{i}" for i in sc.agent_ids] if plants else []
+    # process index = start order: each process dials the ones before it
+    names = ["coordinator", "leader"] + plant_names + proc_names + (["injector"] if launcher else [])
+    first_agent = 2 + len(plant_names)
+    if len(ports) != len(names):
+        raise ValueError(f"make_plan: {len(names)} ports needed, {len(ports)} given")
+    cfg = [f"transport/link/tx/lease:{opts.lease_ms}"] if opts.lease_ms else []
+    if opts.topology == "routed":
+        if len(router_ports) != (opts.routers or 1):
+            raise ValueError(f"make_plan: {opts.routers or 1} router ports needed, {len(router_ports)} given")
+        topo = Topology.routed(len(names), len(groups), router_ports, opts.connect, cfg, first_agent)
+    else:
+        topo = Topology.mesh(ports, opts.connect, cfg)
+    secure = _secure_links(names, ports, opts.connect) if opts.secure else None
+    if secure is not None:
+        from shared import pki
+        for m in opts.members:               # extra members dial every process
+            secure[m] = {"listen": [], "dial": [v["listen"][0] for v in secure.values() if v["listen"]]}
+        if launcher:
+            secure["host/injector"] = {"listen": [], "dial": [v["listen"][0] for k, v in secure.items()
+                                                              if v["listen"] and k not in opts.members]}
+    run_flags = ["--fleet", fleet, "--run-mode", opts.run_mode]
+
+    def zflags(idx: int) -> tuple[list[str], dict, str | None]:
+        """(argv, zenoh description, pki dir) of process `idx` of `names`."""
+        if secure is not None:
+            node = node_of_child(names[idx])
+            conf = str(secure_dir / "zenoh" / f"{pki.file_stem(node)}.json5")
+            pki_dir = str(secure_dir / "pki")
+            return (zenoh_argv(config=conf) + run_flags + ["--pki", pki_dir],
+                    {"config": conf, **secure[node]}, pki_dir)
+        f = topo.flags[idx]
+        return f + run_flags, _describe(f), None
+
+    work = Path(work)
+    bundle_arg = (lambda node: []) if opts.bundles == "zenoh" else (lambda node: ["--bundle", str(work / bundle_file(node))])
+    overrides = [x for k, v in opts.overrides for x in (f"--{k}", v)]
+    result = str(work / "result.json")
+    recording = bool(opts.rrd or opts.rerun_connect or opts.rerun_serve)
+    nodes: list[NodePlan] = []
+    for r, rargv in enumerate(topo.routers):        # routers first: every process attaches to one
+        nodes.append(NodePlan(f"router-{r}", "router", f"router/{r}", argv=("router", *rargv), zenoh=_describe(rargv)))
+
+    z, zd, pk = zflags(0)
+    co = ["coordinator", opts.scenario, *overrides, *z, "--bundle-dir", str(work), "--window", str(opts.window),
+          "--timeout", str(opts.timeout), "--stale", str(opts.stale), "--result", result, "--run-id", run_id,
+          "--record-every", str(opts.record_every)]
+    co += ["--rotate-mb", repr(opts.rotate_mb)] if opts.rotate_mb is not None else []
+    co += ["--rotate-seconds", repr(opts.rotate_seconds)] if opts.rotate_seconds is not None else []
+    co += ["--faults", opts.faults] if opts.faults else []
+    co += ["--save", opts.save] if opts.save else []
+    co += ["--rrd", opts.rrd] if opts.rrd else []
+    co += ["--rerun-connect", opts.rerun_connect] if opts.rerun_connect else []
+    co += ["--rerun-serve"] if opts.rerun_serve else []
+    if any(f.agent is None for f in faults.of_kind("kill", "pause")):
+        co += ["--journal", str(work / "coordinator.journal")]    # what --resume takes over from
+    nodes.append(NodePlan("coordinator", "coordinator", "coordinator", argv=tuple(co),
+                          restart_argv=tuple(co + ["--resume"]), zenoh=zd, pki=pk,
+                          grace=RECORDING_GRACE if recording else GRACE))
+    z, zd, pk = zflags(1)
+    leader = ["leader", *z, *bundle_arg(LEADER_ID)]
+    nodes.append(NodePlan("leader", "leader", "leader", argv=tuple(leader), restart_argv=tuple(leader + ["--rejoin"]),
+                          zenoh=zd, pki=pk))
+    if plants:
+        for j, aid in enumerate(sc.agent_ids):
+            z, zd, pk = zflags(2 + j)
+            a = ["plant", "--id", str(aid), *z, *bundle_arg(aid)]
+            a += ["--plant", adapters[aid]] if opts.bundles == "zenoh" else []
+            nodes.append(NodePlan(f"plant-{aid}", "plant", f"plant/{aid}", agents=(aid,), argv=tuple(a + ["--json"]),
+                                  plant=adapters[aid], zenoh=zd, pki=pk))
+    for j, g in enumerate(groups):
+        z, zd, pk = zflags(first_agent + j)
+        if hosted:
+            a = ["host", "--agents", format_agent_list(g), *z]
+            a += [] if opts.bundles == "zenoh" else ["--bundle-dir", str(work)]
+            a += ["--checkpoint-dir", str(work)] if kills else []
+            plant = "sim"
+        else:
+            a = ["agent", "--id", str(g[0]), *z, *bundle_arg(g[0])]
+            a += ["--checkpoint", str(work / f"agent-{g[0]}.ckpt")] if kills else []
+            if plants:
+                a += ["--plant", "zenoh"]
+                plant = "zenoh"
+            else:
+                plant = adapters[g[0]]
+                if opts.bundles == "zenoh" and plant not in ("sim", ""):
+                    # a bundle served over the network never chooses code or files (agent/adapters.py
+                    # network_adapter_refusal): the launcher names the scenario's adapter itself
+                    a += ["--plant", plant]
+        if opts.rerun_connect:        # the agents log their own entities into the same recording
+            a += ["--rerun-connect", opts.rerun_connect, "--run-id", run_id]
+        if opts.meas_stale is not None:
+            a += ["--meas-stale", str(opts.meas_stale)]
+        nodes.append(NodePlan(proc_names[j], "host" if hosted else "agent", f"agent/{g[0]}", agents=tuple(g),
+                              argv=tuple(a), restart_argv=tuple(a + ["--rejoin"]), plant=plant, zenoh=zd, pki=pk))
+    if launcher:
+        z, zd, pk = zflags(len(names) - 1)
+        nodes.append(NodePlan("injector", "launcher", "host/injector", argv=tuple(z), zenoh=zd, pki=pk))
+    K = sc.steps
+    budget = 60.0 + (K * sc.dt if opts.run_mode == "realtime" else K / 200.0) + 0.5 * len(names)   # start-up
+    budget += sum(10.0 for f in faults.faults if f.kind in ("kill", "pause"))
+    return LaunchPlan(PLAN_VERSION, opts.scenario, fleet, run_id, opts.run_mode, K, str(work),
+                      None if out is None else str(out), result, opts.topology, tuple(nodes), budget, secure)
+
+
+def process_count(opts: RunOptions, sc, faults, live_status: bool = False) -> tuple[int, int]:
+    """(ports for the processes of the mesh, ports for the routers) `make_plan` needs."""
+    n = 2 + len(agent_groups(sc.agent_ids, opts.agents_per_process))
+    n += len(sc.agent_ids) if opts.plants == "process" else 0
+    n += 1 if (faults.of_kind("kill", "pause", "inject") or live_status) else 0
+    return n, ((opts.routers or 1) if opts.topology == "routed" else 0)
+
+
+def _describe(flags: list[str]) -> dict:
+    """Zenoh flags -> {"mode", "listen", "connect", "cfg"} (the plan's description)."""
+    d = {"mode": "peer", "listen": [], "connect": [], "cfg": []}
+    it = iter(flags)
+    for f in it:
+        if f in ("-m", "--mode"):
+            d["mode"] = next(it)
+        elif f in ("-l", "--listen"):
+            d["listen"].append(next(it))
+        elif f in ("-e", "--connect"):
+            d["connect"].append(next(it))
+        elif f == "--cfg":
+            d["cfg"].append(next(it))
+        elif f in ("-c", "--config"):
+            d["config"] = next(it)
+    return d
+
+
+def groups_of(plan: LaunchPlan) -> list[list[int]]:
+    """The agents of each agent process, in order."""
+    return [list(n.agents) for n in plan.nodes if n.role in ("agent", "host")]
