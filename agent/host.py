@@ -34,13 +34,13 @@ import zenoh
 
 from shared import wire
 from shared.bundle import AgentBundle
-from shared.cli_args import check_rerun_sink
+from shared.cli_args import check_rerun_sink, int_in
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 from agent import loop
 from agent.counters import Counters
 from agent.node import T_ASSIGN, T_CLOCK, T_LV, T_OUT, add_node_args, fetch_bundle, load_bundle_file
-from agent.process import PLANT_LOST_EXIT, AgentNode, NonFinite, PlantLost, prepare_run
+from agent.process import DEFAULT_MEAS_STALE, PLANT_LOST_EXIT, AgentNode, NonFinite, PlantLost, prepare_run
 from agent.zenoh_io import make_config, open_session
 
 
@@ -80,7 +80,8 @@ def format_agent_list(ids) -> str:
 class AgentHost:
     """The shared session side of several AgentNodes (see the module doc)."""
 
-    def __init__(self, session: zenoh.Session, keys: FleetKeys, bundles: list[AgentBundle], run_mode: str):
+    def __init__(self, session: zenoh.Session, keys: FleetKeys, bundles: list[AgentBundle], run_mode: str,
+                 plant: str | None = None, meas_stale: int = 2):
         self.s, self.keys = session, keys
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.readers: dict[int, list[AgentNode]] = {}      # source -> hosted agents subscribed to it
@@ -96,7 +97,8 @@ class AgentHost:
         self.local = {b.agent_id for b in bundles}
         self.nodes: dict[int, AgentNode] = {}
         for b in bundles:
-            self.nodes[b.agent_id] = AgentNode(session, keys, b, run_mode, host=self)
+            self.nodes[b.agent_id] = AgentNode(session, keys, b, run_mode, plant=plant, meas_stale=meas_stale,
+                                               host=self)
         self.all = list(self.nodes.values())
 
     # ------------------------------------------------------------------ routing
@@ -322,6 +324,12 @@ def build_parser():
                    "DIR/agent-<id>.ckpt every 25 steps; with --rejoin, restore it")
     p.add_argument("--rejoin", action="store_true", help="this process restarts a dead host: every agent waits "
                    "for the coordinator's rejoin step (docs/faults.md)")
+    p.add_argument("--plant", choices=("zenoh",), default=None,
+                   help="zenoh: each agent's plant is a `cornet plant --id I` process (docs/plants.md); default: "
+                        "each agent's scenario adapter, from its bundle file (a served bundle's adapter is refused)")
+    p.add_argument("--meas-stale", type=int_in(0, 10 ** 6), default=DEFAULT_MEAS_STALE, metavar="STEPS",
+                   help=f"realtime, with --plant zenoh: use a measurement at most this many steps old (default "
+                        f"{DEFAULT_MEAS_STALE})")
     p.add_argument("--rerun-connect", metavar="URL", help="log each agent's own entities to a Rerun viewer URL "
                    "or FILE.rrd")
     p.add_argument("--run-id", default=None, help="Rerun recording id of the run (with --rerun-connect)")
@@ -341,8 +349,14 @@ def main(argv: list[str]) -> int:
                             "are per agent process (docs/security.md); run `cornet agent --id I` for each agent")
     conf = make_config(args)
     with open_session(conf) as session:
-        host = AgentHost(session, keys, _bundles(session, keys, ids, args.bundle_dir, args.wait), args.run_mode)
+        host = AgentHost(session, keys, _bundles(session, keys, ids, args.bundle_dir, args.wait), args.run_mode,
+                         plant=args.plant, meas_stale=args.meas_stale)
         for n in host.all:
+            ready = getattr(n.plant, "wait_ready", None)
+            if ready is not None and not ready(args.wait):   # plant processes: alive before their agents are
+                print(f"cornet host: no plant process (cornet plant --id {n.id}) within {args.wait:g} s",
+                      file=sys.stderr)
+                return 3
             if args.checkpoint_dir:
                 n.ckpt_path = str(Path(args.checkpoint_dir) / f"agent-{n.id}.ckpt")
             n.coordinator_wait = args.wait

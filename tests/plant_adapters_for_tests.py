@@ -24,3 +24,9 @@ def exit_once(bundle, options):
             f.write(str(os.getpid()))
         os._exit(17)
     return SimPlant(bundle, options)
+
+
+def exact(bundle, options):
+    """The exact plant with its ground truth, behind a user's MODULE:FACTORY adapter: a fleet
+    of these equals the simulation bit for bit (tests/test_combinations.py)."""
+    return SimPlant(bundle, options)

@@ -34,8 +34,6 @@ def _refusal(sec, proc, plants):
     """What parse_run_args refuses today (None: the combination is planned)."""
     if sec == "secure" and proc != "one per agent":
         return "--secure is for one process per agent"
-    if plants == "plant processes" and proc != "one per agent":
-        return "--plants process needs one process per agent"
     if sec == "secure" and plants == "plant processes":
         return "--secure with --plants process"
     return None
@@ -82,7 +80,7 @@ def test_every_combination_is_planned_or_refused_by_name(tmp_path, sec, proc, pl
     assert plan.nodes[0].role == ("router" if proc == "routed" else "coordinator"), "routers start first"
     if plants == "plant processes":
         assert sorted(n.agents[0] for n in plan.by_role("plant")) == sc.agent_ids
-        assert all(n.plant == "zenoh" for n in plan.by_role("agent"))
+        assert all(set(n.plants) == {"zenoh"} and "--plant" in n.argv for n in plan.by_role("agent") + plan.by_role("host"))
     listens = [e for n in plan.nodes for e in n.zenoh.get("listen", [])]
     assert len(listens) == len(set(listens)), "every listener on its own port"
     started = set()
@@ -154,5 +152,5 @@ def test_adapter_named_on_the_command_line_when_bundles_are_served(tmp_path):
     plan = make_plan(opts, sc, fp, fleet="f", run_id="r", work=tmp_path, out=None, ports=list(range(1, n + 1)),
                      router_ports=[])
     a2 = plan.node("agent-2")
-    assert a2.plant == "plant_adapters_for_tests:no_truth" and "--plant" in a2.argv
+    assert a2.plants == ("plant_adapters_for_tests:no_truth",) and "--plant" in a2.argv
     assert "--plant" not in plan.node("agent-1").argv

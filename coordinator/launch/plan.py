@@ -83,7 +83,7 @@ class NodePlan:
     agents: tuple[int, ...] = ()    # the agents it holds (agent, host) or serves (plant)
     argv: tuple[str, ...] = ()      # after `cornet` (the launcher: its Zenoh flags only)
     restart_argv: tuple[str, ...] | None = None    # when a fault plan kills it: --rejoin / --resume
-    plant: str | None = None        # what is behind each of its agents' controller
+    plants: tuple[str, ...] = ()    # what is behind each of its agents' controller (aligned with agents)
     zenoh: dict = field(default_factory=dict)      # mode, listen, connect, config
     pki: str | None = None          # its certificate directory (a secure fleet)
     grace: float = GRACE
@@ -158,11 +158,15 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
     groups = agent_groups(sc.agent_ids, opts.agents_per_process)
     hosted = opts.agents_per_process > 1
     plants = opts.plants == "process"
-    if plants and hosted:
-        raise ScenarioError("--plants process needs one process per agent (cornet host runs simulated plants)")
     if opts.topology == "routed":
         check_hosts(opts.routers or 1, len(groups))
     adapters = {a.id: a.plant.adapter for a in sc.agents}
+    if hosted and opts.bundles == "zenoh" and not plants:
+        named = {i: s for i, s in adapters.items() if s not in ("sim", "")}
+        if named:
+            raise ScenarioError(f"--bundles zenoh with --agents-per-process: agents {sorted(named)} name plant "
+                                f"adapters ({', '.join(sorted(set(named.values())))}), and a bundle served over the "
+                                f"network never chooses code; hosts read them from bundle files (--bundles file)")
     active = faults.of_kind("kill", "pause", "inject")
     kills = bool(faults.of_kind("kill"))
     launcher = bool(active) or live_status
@@ -236,20 +240,21 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
             a = ["plant", "--id", str(aid), *z, *bundle_arg(aid)]
             a += ["--plant", adapters[aid]] if opts.bundles == "zenoh" else []
             nodes.append(NodePlan(f"plant-{aid}", "plant", f"plant/{aid}", agents=(aid,), argv=tuple(a + ["--json"]),
-                                  plant=adapters[aid], zenoh=zd, pki=pk))
+                                  plants=(adapters[aid],), zenoh=zd, pki=pk))
     for j, g in enumerate(groups):
         z, zd, pk = zflags(first_agent + j)
         if hosted:
             a = ["host", "--agents", format_agent_list(g), *z]
             a += [] if opts.bundles == "zenoh" else ["--bundle-dir", str(work)]
             a += ["--checkpoint-dir", str(work)] if kills else []
-            plant = "sim"
+            a += ["--plant", "zenoh"] if plants else []
+            held = tuple("zenoh" if plants else adapters[i] for i in g)
         else:
             a = ["agent", "--id", str(g[0]), *z, *bundle_arg(g[0])]
             a += ["--checkpoint", str(work / f"agent-{g[0]}.ckpt")] if kills else []
+            held = ("zenoh" if plants else adapters[g[0]],)
             if plants:
                 a += ["--plant", "zenoh"]
-                plant = "zenoh"
             else:
                 plant = adapters[g[0]]
                 if opts.bundles == "zenoh" and plant not in ("sim", ""):
@@ -261,7 +266,7 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
         if opts.meas_stale is not None:
             a += ["--meas-stale", str(opts.meas_stale)]
         nodes.append(NodePlan(proc_names[j], "host" if hosted else "agent", f"agent/{g[0]}", agents=tuple(g),
-                              argv=tuple(a), restart_argv=tuple(a + ["--rejoin"]), plant=plant, zenoh=zd, pki=pk))
+                              argv=tuple(a), restart_argv=tuple(a + ["--rejoin"]), plants=held, zenoh=zd, pki=pk))
     if launcher:
         z, zd, pk = zflags(len(names) - 1)
         nodes.append(NodePlan("injector", "launcher", "host/injector", argv=tuple(z), zenoh=zd, pki=pk))

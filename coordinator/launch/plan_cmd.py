@@ -25,7 +25,7 @@ def main(argv: list[str]) -> int:
         how = f"config {z['config']}" if "config" in z else \
             f"{z.get('mode', 'peer')} listen {','.join(z.get('listen', [])) or '-'} connect {len(z.get('connect', []))}"
         held = f" agents {','.join(map(str, n.agents))}" if n.agents else ""
-        plant = f" plant {n.plant}" if n.plant else ""
+        plant = f" plants {','.join(n.plants)}" if n.plants else ""
         print(f"  {n.name:<16} {n.role:<11} {n.node:<14}{held}{plant}  [{how}]")
         print(f"  {'':<16} cornet {' '.join(n.argv)}")
     return 0

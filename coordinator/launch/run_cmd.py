@@ -102,8 +102,6 @@ def parse_run_args(prog: str, argv: list[str], description: str):
     if args.secure and (args.topology == "routed" or args.agents_per_process > 1):
         raise ScenarioError("--secure is for one process per agent in a mesh: its certificates and access "
                             "control are per agent process (no --agents-per-process, no --topology routed)")
-    if args.plants == "process" and args.agents_per_process > 1:
-        raise ScenarioError("--plants process needs one process per agent (cornet host runs simulated plants)")
     if args.secure and args.plants == "process":
         raise ScenarioError("--secure with --plants process: plant processes have no role in the secure "
                             "fleet's policy yet (docs/security.md); run the plants in the agents")
