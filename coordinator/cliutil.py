@@ -53,15 +53,16 @@ def with_switching_trace(sc: Scenario, path: str | None) -> Scenario:
     return sc.with_overrides(switching=Switching(kind="trace", trace=read_trace(path, sc.graphs), file=str(path)))
 
 
-def write_atomic(path: str | Path, data: bytes | str) -> None:
-    """Write to a temporary file in the same directory, then rename over the target."""
+def write_atomic(path: str | Path, data: bytes | str, mode: int | None = None) -> None:
+    """Write to a temporary file in the same directory, then rename over the target (with
+    `mode`, the file has it from the start: a private key is never readable by others)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         umask = os.umask(0)
         os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)          # as a plain open() would (mkstemp makes it 0600)
+        os.fchmod(fd, (0o666 & ~umask) if mode is None else mode)   # as open() would (mkstemp: 0600)
         with os.fdopen(fd, "wb") as f:
             f.write(data.encode() if isinstance(data, str) else data)
         os.replace(tmp, path)

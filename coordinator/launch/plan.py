@@ -20,6 +20,7 @@ from pathlib import Path
 from agent.host import format_agent_list
 from agent.zenoh_io import zenoh_argv
 from coordinator.launch.topology import Topology, agent_groups, check_hosts
+from shared import pki
 from shared.keys import LEADER_ID
 from shared.names import bundle_file
 from shared.errors import ScenarioError
@@ -145,9 +146,30 @@ def _secure_links(names: list[str], ports: list[int], connect) -> dict:
     return out
 
 
+@dataclass(frozen=True)
+class Placement:
+    """Processes on real hosts (`cornet plan --deploy HOSTS.toml`): each node's listen
+    endpoint, and where every host keeps its Zenoh configs and certificates. Every process
+    then joins Zenoh through its config file (-c), which holds its endpoints."""
+    listen: dict                    # node -> "tcp/ADDR:PORT" (members without a port: absent)
+    config_dir: str = "/etc/cornet/zenoh"
+    pki_dir: str | None = None      # a secure fleet: where each host keeps ca.crt and its nodes' files
+
+
+def _placed_links(names: list[str], placement: Placement) -> dict:
+    """Each placed process listens on its endpoint and dials the ones started before it;
+    the members the hosts file names without a port dial every listener."""
+    nodes = [node_of_child(n) for n in names]
+    missing = [n for n in nodes if n not in placement.listen]
+    if missing:
+        raise ScenarioError(f"the hosts file places no process for {missing} (each needs host and port)")
+    order = [placement.listen[n] for n in nodes]
+    return {n: {"listen": [placement.listen[n]], "dial": order[:j]} for j, n in enumerate(nodes)}
+
+
 def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Path, out: Path | None,
               ports: list[int], router_ports: list[int], live_status: bool = False,
-              secure_dir: Path | None = None) -> LaunchPlan:
+              secure_dir: Path | None = None, placement: Placement | None = None) -> LaunchPlan:
     """The fleet of `opts` for scenario `sc` and fault plan `faults` (coordinator/runtime/
     faults.py FaultPlan). `ports`: one free loopback port per process of the mesh (see
     `process_count`); `router_ports`: one per router of a routed topology. `live_status`:
@@ -184,9 +206,11 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
         topo = Topology.routed(len(names), len(groups), router_ports, opts.connect, cfg, first_agent)
     else:
         topo = Topology.mesh(ports, opts.connect, cfg)
-    secure = _secure_links(names, ports, opts.connect) if opts.secure else None
-    if secure is not None:
-        from shared import pki
+    if placement is not None:
+        secure = _placed_links(names, placement)
+    else:
+        secure = _secure_links(names, ports, opts.connect) if opts.secure else None
+    if secure is not None and placement is None:
         for m in opts.members:               # extra members dial every process
             secure[m] = {"listen": [], "dial": [v["listen"][0] for v in secure.values() if v["listen"]]}
         if launcher:
@@ -196,6 +220,11 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
 
     def zflags(idx: int) -> tuple[list[str], dict, str | None]:
         """(argv, zenoh description, pki dir) of process `idx` of `names`."""
+        if placement is not None:
+            node = node_of_child(names[idx])
+            conf = f"{placement.config_dir}/{pki.file_stem(node)}.json5"
+            extra = ["--pki", placement.pki_dir] if placement.pki_dir else []
+            return zenoh_argv(config=conf) + run_flags + extra, {"config": conf, **secure[node]}, placement.pki_dir
         if secure is not None:
             node = node_of_child(names[idx])
             conf = str(secure_dir / "zenoh" / f"{pki.file_stem(node)}.json5")
@@ -215,7 +244,9 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
         nodes.append(NodePlan(f"router-{r}", "router", f"router/{r}", argv=("router", *rargv), zenoh=_describe(rargv)))
 
     z, zd, pk = zflags(0)
-    co = ["coordinator", opts.scenario, *overrides, *z, "--bundle-dir", str(work), "--window", str(opts.window),
+    # on loopback the launcher has designed the fleet into work/; a deployed coordinator designs it
+    bundle_dir = ["--bundle-dir", str(work)] if placement is None else []
+    co = ["coordinator", opts.scenario, *overrides, *z, *bundle_dir, "--window", str(opts.window),
           "--timeout", str(opts.timeout), "--stale", str(opts.stale), "--result", result, "--run-id", run_id,
           "--record-every", str(opts.record_every)]
     co += ["--rotate-mb", repr(opts.rotate_mb)] if opts.rotate_mb is not None else []

@@ -90,10 +90,13 @@ def add_run_arguments(p) -> None:
                    "hosts) the agent processes are split over (default 1)")
 
 
-def parse_run_args(prog: str, argv: list[str], description: str):
+def parse_run_args(prog: str, argv: list[str], description: str, more=None):
+    """The options of `cornet run` (and `more(parser)`'s), checked together."""
     refuse_renamed(argv, prog)
     p = parser(prog, description)
     add_run_arguments(p)
+    if more is not None:
+        more(p)
     args = p.parse_args(argv)
     if (args.ca or args.member) and not args.secure:
         raise ScenarioError("--ca and --member need --secure")
