@@ -140,3 +140,39 @@ def test_gossip_scouting_completes_the_mesh_from_the_coordinators_endpoint(bundl
     assert doc["died"] == [] and doc["stale"] == 0, doc
     assert all(a["timeouts"] == 0 and a["steps"] == 1300 for a in doc["agents"].values()), doc
     _assert_equals_simulation(npz, _sim(13.0), [1, 2, 3])
+
+
+def test_generated_deployment_runs_across_three_namespaces_and_equals_the_simulation(tmp_path):
+    """`cornet plan --deploy` (coordinator/launch/deploy.py), lockstep: each host's
+    commands.sh run as written in its own namespace (only the documentation addresses and
+    the /etc, /var/lib and /opt paths replaced by the test's), every process from its
+    generated config, agents and leader with their bundles from the coordinator's queryable
+    across the namespaces: the run equals the simulation bit for bit."""
+    import shlex
+
+    from coordinator.cli import main as cli
+    dep, etc, var = tmp_path / "dep", tmp_path / "etc", tmp_path / "var"
+    var.mkdir()
+    hosts_file = ROOT / "deploy" / "secure" / "hosts.toml"
+    assert cli(["plan", str(SCEN), "--duration", "20", "--deploy", str(hosts_file), "--out", str(dep)]) == 0
+    (etc / "zenoh").mkdir(parents=True)
+    (etc / "scenario.toml").write_text(SCEN.read_text())
+    with nu.Testbed(["A", "B", "C"], logdir=tmp_path / "logs") as net:
+        for host in ("A", "B", "C"):
+            for conf in (dep / host / "zenoh").glob("*.json5"):
+                nu.render_deploy_config(conf, etc / "zenoh" / conf.name, net.addr)
+        procs = []
+        for host in ("A", "B", "C"):
+            for line in (dep / host / "commands.sh").read_text().splitlines():
+                if not line.startswith("/"):
+                    continue
+                argv = shlex.split(line.rstrip(" &").replace("/etc/cornet", str(etc)).replace("/var/lib/cornet", str(var)))
+                argv = nu.cornet_argv() + argv[1:]
+                name = argv[len(nu.cornet_argv())] + (f"-{argv[argv.index('--id') + 1]}" if "--id" in argv else "")
+                procs.append(name)
+                net.run_in(host, argv, log=name, cwd=ROOT)
+        rcs = net.wait_all(90)
+        assert all(rc == 0 for rc in rcs.values()), f"exit statuses {rcs}\n{net.logs()}"
+    doc = json.loads((var / "result.json").read_text())
+    assert doc["steps"] == 2000 and doc["died"] == [], doc
+    _assert_equals_simulation(var / "trajectories.npz", _sim(20.0), [1, 2, 3])
