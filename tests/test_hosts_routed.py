@@ -81,14 +81,18 @@ def test_hosted_example_1_in_lockstep_equals_simulation(tmp_path):
 def test_realtime_hosts_start_without_waiting_out_the_edge_confirmation(tmp_path):
     """A host reports the confirmed out-edges of every agent it holds while it waits for the
     start (agent/node.py _wait_until peers): the coordinator's readiness barrier confirms the
-    first switches and step 0 comes ~1.5 s after the launch (measured 1.50-1.65 s). Before, only
-    the first hosted agent reported: the barrier waited out its 10 s and counted step 0 as a
-    late switch (measured 11.1 s). The bound is that timeout, not a speed target."""
-    r = cornet("run", example_path(1), "--run-mode", "realtime", "--agents-per-process", "3", "--duration", "3", "--json")
+    first switches and step 0 comes ~1.5 s after the launch (measured 1.50-1.65 s on an idle
+    machine: ~1 s of process start-up, imports and design, then the coordinator's 0.5 s lead).
+    Before, only the first hosted agent reported: the barrier waited out its 10 s and counted
+    step 0 as a late switch (measured 11.1 s). The bound, 3.5 s, is the 2 s goal plus 1.5 s
+    for process start-up on a loaded 2-core CI machine, far below the 10 s a regression
+    would show. A 4-agent fleet, two agents per host."""
+    scen = write(tmp_path, generated_fleet(4, period=1.0))
+    r = cornet("run", scen, "--run-mode", "realtime", "--agents-per-process", "2", "--duration", "3", "--json")
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
     assert doc["late_switches"] == 0, doc["late_switches"]
-    assert doc["launch_to_first_step_s"] < 10.0, doc["launch_to_first_step_s"]
+    assert doc["launch_to_first_step_s"] < 3.5, doc["launch_to_first_step_s"]
 
 
 def test_generated_fleet_of_hosts_behind_three_routers_in_lockstep_equals_simulation(tmp_path):
