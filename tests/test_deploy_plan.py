@@ -9,27 +9,14 @@ import shlex
 import stat
 from pathlib import Path
 
-import pytest
-
 from coordinator.cli import main as cli
-from shared import pki
 from test_launch_plan import _node_parser
 
+from test_configs import HOSTS, SCEN, pki_dir  # noqa: F401  (pki_dir: the module's fixture, shared)
+
 ROOT = Path(__file__).resolve().parents[1]
-HOSTS = ROOT / "deploy/secure/hosts.toml"
-SCEN = ROOT / "scenarios/paper-example-1.toml"
-NODES = ("coordinator", "leader", "agent/1", "agent/2", "agent/3", "observer/viewer")
 PLACES = {"coordinator": ("A", "192.0.2.1:7447"), "leader": ("A", "192.0.2.1:7448"), "agent/1": ("B", "192.0.2.2:7451"),
           "agent/2": ("C", "192.0.2.3:7452"), "agent/3": ("C", "192.0.2.3:7453")}
-
-
-@pytest.fixture(scope="module")
-def pki_dir(tmp_path_factory):
-    d = tmp_path_factory.mktemp("pki")
-    pki.init_ca(d, "example1")
-    for n in NODES:
-        pki.issue(d, n)
-    return d
 
 
 def _json(path: Path) -> dict:
