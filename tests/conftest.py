@@ -54,3 +54,14 @@ def pytest_runtest_setup(item):
     if verdict is not None:
         what, reason = verdict
         (pytest.fail if what == "fail" else pytest.skip)(reason)
+
+
+@pytest.fixture(scope="session")
+def example1_pki(tmp_path_factory):
+    """A fleet CA "example1" and a certificate for every process of deploy/secure/hosts.toml."""
+    from shared import pki
+    d = tmp_path_factory.mktemp("pki")
+    pki.init_ca(d, "example1")
+    for n in ("coordinator", "leader", "agent/1", "agent/2", "agent/3", "observer/viewer"):
+        pki.issue(d, n)
+    return d

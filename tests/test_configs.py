@@ -18,12 +18,8 @@ NODES = ("coordinator", "leader", "agent/1", "agent/2", "agent/3", "observer/vie
 
 
 @pytest.fixture(scope="module")
-def pki_dir(tmp_path_factory):
-    d = tmp_path_factory.mktemp("pki")
-    pki.init_ca(d, "example1")
-    for n in NODES:
-        pki.issue(d, n)
-    return d
+def pki_dir(example1_pki):
+    return example1_pki
 
 
 def _doc(path):

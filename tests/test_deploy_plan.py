@@ -12,7 +12,7 @@ from pathlib import Path
 from coordinator.cli import main as cli
 from test_launch_plan import _node_parser
 
-from test_configs import HOSTS, SCEN, pki_dir  # noqa: F401  (pki_dir: the module's fixture, shared)
+from test_configs import HOSTS, SCEN
 
 ROOT = Path(__file__).resolve().parents[1]
 PLACES = {"coordinator": ("A", "192.0.2.1:7447"), "leader": ("A", "192.0.2.1:7448"), "agent/1": ("B", "192.0.2.2:7451"),
@@ -60,7 +60,8 @@ def test_plain_deployment_places_the_plan_on_its_hosts(tmp_path):
     assert "observer-viewer.json5" in {p.name for p in (out / "A" / "zenoh").iterdir()}
 
 
-def test_secure_deployment_gives_each_host_its_own_keys_and_the_configs_cornet_configs_writes(tmp_path, pki_dir):
+def test_secure_deployment_gives_each_host_its_own_keys_and_the_configs_cornet_configs_writes(tmp_path, example1_pki):
+    pki_dir = example1_pki
     out, ref = tmp_path / "dep", tmp_path / "configs"
     assert cli(["plan", str(SCEN), "--deploy", str(HOSTS), "--pki", str(pki_dir), "--out", str(out)]) == 0
     assert cli(["configs", str(SCEN), "--hosts", str(HOSTS), "--pki", str(pki_dir), "--out", str(ref)]) == 0
