@@ -9,7 +9,6 @@ import pytest
 import zenoh
 
 from coordinator.cli import main as cli
-from shared import pki
 
 ROOT = Path(__file__).resolve().parents[1]
 HOSTS = ROOT / "deploy/secure/hosts.toml"
