@@ -126,3 +126,31 @@ def check_rerun_sink(url: str | None) -> None:
     """An agent's --rerun-connect: a Rerun URL or a FILE.rrd."""
     if url and not (url.startswith(("rerun://", "rerun+http://", "rerun+https://")) or url.endswith(".rrd")):
         raise ScenarioError(f"--rerun-connect {url!r}: give a Rerun URL like {RERUN_URL_EXAMPLE} or a FILE.rrd")
+
+
+def argv_of(parser: argparse.ArgumentParser, **values) -> list[str]:
+    """The command line that `parser` parses into `values` (dest -> value): the inverse of
+    parse_args, so that a launcher writes a node's command line from the node's own parser and
+    no flag is spelled twice. None, False and [] are left out (the parser's defaults); a
+    positional comes first, in the parser's order; a list is its flag repeated."""
+    actions = {a.dest: a for a in parser._actions if not isinstance(a, argparse._HelpAction)}
+    unknown = sorted(set(values) - set(actions))
+    if unknown:
+        raise ValueError(f"{parser.prog}: no option for {unknown}")
+    pos, opt = [], []
+    for dest, a in actions.items():
+        v = values.get(dest)
+        if dest not in values or v is None or v is False or (isinstance(v, (list, tuple)) and not v):
+            continue
+        if not a.option_strings:
+            pos.append(str(v))
+            continue
+        flag = max(a.option_strings, key=len)              # the long spelling
+        if isinstance(a, argparse._StoreTrueAction):
+            opt.append(flag)
+        elif isinstance(a, argparse._AppendAction):
+            for x in v:
+                opt += [flag, str(x)]
+        else:
+            opt += [flag, str(v)]
+    return pos + opt

@@ -106,9 +106,10 @@ def test_every_combination_is_planned_or_refused_by_name(tmp_path, sec, proc, pl
             assert args.agents == ",".join(map(str, n.agents)) or "-" in args.agents
         if n.role == "coordinator":
             assert (args.journal is not None) == (fault == "coordinator outage")
-            assert n.restart_argv == n.argv + ("--resume",)
-        if n.role in ("leader", "agent", "host"):
-            assert n.restart_argv == n.argv + ("--rejoin",)
+        if n.role in ("coordinator", "leader", "agent", "host"):     # restarted: the same, taking over
+            again = vars(_node_parser(n.role).parse_args(list(n.restart_argv[1:])))
+            flag = "resume" if n.role == "coordinator" else "rejoin"
+            assert again.pop(flag) is True and not vars(args).pop(flag) and again == vars(args)
         if proc == "routed" and n.role != "router":
             assert args.mode == "client" and len(args.connect) == 1
     assert (plan.launcher() is not None) == (fault in ("kill and restart", "leader outage", "coordinator outage")
@@ -154,3 +155,19 @@ def test_adapter_named_on_the_command_line_when_bundles_are_served(tmp_path):
     a2 = plan.node("agent-2")
     assert a2.plants == ("plant_adapters_for_tests:no_truth",) and "--plant" in a2.argv
     assert "--plant" not in plan.node("agent-1").argv
+
+
+def test_argv_of_writes_what_the_parser_reads():
+    """shared.cli_args.argv_of: the inverse of parse_args, so that no flag is spelled twice."""
+    from shared.cli_args import argv_of
+    p = _node_parser("agent")
+    values = {"id": 3, "bundle": "b x.bundle", "rejoin": True, "connect": ["tcp/1.2.3.4:5", "tcp/[::1]:6"],
+              "cfg": ["a:1"], "meas_stale": 4, "run_mode": "realtime", "checkpoint": None}
+    args = p.parse_args(argv_of(p, **values))
+    for k, v in values.items():
+        assert getattr(args, k) == v, k
+    assert argv_of(p, id=1, rejoin=False, bundle=None) == ["--id", "1"]
+    with pytest.raises(ValueError, match="no option for"):
+        argv_of(p, id=1, bogus=2)
+    c = _node_parser("coordinator")
+    assert argv_of(c, window=8, scenario="s.toml")[:1] == ["s.toml"], "positionals first"

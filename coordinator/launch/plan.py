@@ -14,6 +14,7 @@ with the node's parser).
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -21,6 +22,7 @@ from agent.host import format_agent_list
 from agent.zenoh_io import zenoh_argv
 from coordinator.launch.topology import Topology, agent_groups, check_hosts
 from shared import pki
+from shared.cli_args import argv_of
 from shared.keys import LEADER_ID
 from shared.names import bundle_file
 from shared.errors import ScenarioError
@@ -129,6 +131,24 @@ class LaunchPlan:
         return d
 
 
+@functools.lru_cache(maxsize=None)
+def node_parser(role: str):
+    """The parser of a node's command (`cornet <role>`): the one place its flags are spelled."""
+    import importlib
+    from coordinator.cli import COMMANDS
+    return importlib.import_module(COMMANDS[role][0]).build_parser()
+
+
+@functools.lru_cache(maxsize=None)
+def launcher_parser():
+    """The launcher's own session (fault injector, live status): Zenoh's flags and the fleet's."""
+    from agent.zenoh_io import add_zenoh_args
+    from shared.cli_args import OneLineParser
+    p = OneLineParser(prog="launcher")
+    add_zenoh_args(p)
+    return p
+
+
 def node_of_child(name: str) -> str:
     """Child name -> policy node: agent-3 -> agent/3, injector -> host/injector."""
     return "host/injector" if name == "injector" else name.replace("-", "/", 1)
@@ -216,91 +236,77 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
         if launcher:
             secure["host/injector"] = {"listen": [], "dial": [v["listen"][0] for k, v in secure.items()
                                                               if v["listen"] and k not in opts.members]}
-    run_flags = ["--fleet", fleet, "--run-mode", opts.run_mode]
+    run = {"fleet": fleet, "run_mode": opts.run_mode}
 
-    def zflags(idx: int) -> tuple[list[str], dict, str | None]:
-        """(argv, zenoh description, pki dir) of process `idx` of `names`."""
+    def zflags(idx: int) -> tuple[list[str], dict, dict]:
+        """(Zenoh flags, zenoh description, the node's fleet options) of process `idx` of `names`."""
         if placement is not None:
             node = node_of_child(names[idx])
             conf = f"{placement.config_dir}/{pki.file_stem(node)}.json5"
-            extra = ["--pki", placement.pki_dir] if placement.pki_dir else []
-            return zenoh_argv(config=conf) + run_flags + extra, {"config": conf, **secure[node]}, placement.pki_dir
+            return zenoh_argv(config=conf), {"config": conf, **secure[node]}, {**run, "pki": placement.pki_dir}
         if secure is not None:
             node = node_of_child(names[idx])
             conf = str(secure_dir / "zenoh" / f"{pki.file_stem(node)}.json5")
-            pki_dir = str(secure_dir / "pki")
-            return (zenoh_argv(config=conf) + run_flags + ["--pki", pki_dir],
-                    {"config": conf, **secure[node]}, pki_dir)
+            return zenoh_argv(config=conf), {"config": conf, **secure[node]}, {**run, "pki": str(secure_dir / "pki")}
         f = topo.flags[idx]
-        return f + run_flags, _describe(f), None
+        return f, _describe(f), dict(run)
+
+    def node(name, role, node_name, z, zd, values, restart=None, **kw) -> NodePlan:
+        """A process whose command line its own parser writes (shared.cli_args.argv_of)."""
+        p = node_parser(role)
+        argv = (role, *z, *argv_of(p, **values))
+        again = None if restart is None else (role, *z, *argv_of(p, **values, **restart))
+        return NodePlan(name, role, node_name, argv=argv, restart_argv=again, zenoh=zd, pki=values.get("pki"), **kw)
 
     work = Path(work)
-    bundle_arg = (lambda node: []) if opts.bundles == "zenoh" else (lambda node: ["--bundle", str(work / bundle_file(node))])
-    overrides = [x for k, v in opts.overrides for x in (f"--{k}", v)]
+    bundle = (lambda n: None) if opts.bundles == "zenoh" else (lambda n: str(work / bundle_file(n)))
     result = str(work / "result.json")
     recording = bool(opts.rrd or opts.rerun_connect or opts.rerun_serve)
     nodes: list[NodePlan] = []
     for r, rargv in enumerate(topo.routers):        # routers first: every process attaches to one
         nodes.append(NodePlan(f"router-{r}", "router", f"router/{r}", argv=("router", *rargv), zenoh=_describe(rargv)))
 
-    z, zd, pk = zflags(0)
-    # on loopback the launcher has designed the fleet into work/; a deployed coordinator designs it
-    bundle_dir = ["--bundle-dir", str(work)] if placement is None else []
-    co = ["coordinator", opts.scenario, *overrides, *z, *bundle_dir, "--window", str(opts.window),
-          "--timeout", str(opts.timeout), "--stale", str(opts.stale), "--result", result, "--run-id", run_id,
-          "--record-every", str(opts.record_every)]
-    co += ["--rotate-mb", repr(opts.rotate_mb)] if opts.rotate_mb is not None else []
-    co += ["--rotate-seconds", repr(opts.rotate_seconds)] if opts.rotate_seconds is not None else []
-    co += ["--faults", opts.faults] if opts.faults else []
-    co += ["--save", opts.save] if opts.save else []
-    co += ["--rrd", opts.rrd] if opts.rrd else []
-    co += ["--rerun-connect", opts.rerun_connect] if opts.rerun_connect else []
-    co += ["--rerun-serve"] if opts.rerun_serve else []
-    if any(f.agent is None for f in faults.of_kind("kill", "pause")):
-        co += ["--journal", str(work / "coordinator.journal")]    # what --resume takes over from
-    nodes.append(NodePlan("coordinator", "coordinator", "coordinator", argv=tuple(co),
-                          restart_argv=tuple(co + ["--resume"]), zenoh=zd, pki=pk,
-                          grace=RECORDING_GRACE if recording else GRACE))
-    z, zd, pk = zflags(1)
-    leader = ["leader", *z, *bundle_arg(LEADER_ID)]
-    nodes.append(NodePlan("leader", "leader", "leader", argv=tuple(leader), restart_argv=tuple(leader + ["--rejoin"]),
-                          zenoh=zd, pki=pk))
+    z, zd, v = zflags(0)
+    v.update(scenario=opts.scenario, **dict(opts.overrides), window=opts.window, timeout=opts.timeout,
+             stale=opts.stale, result=result, run_id=run_id, record_every=opts.record_every, rotate_mb=opts.rotate_mb,
+             rotate_seconds=opts.rotate_seconds, faults=opts.faults, save=opts.save, rrd=opts.rrd,
+             rerun_connect=opts.rerun_connect, rerun_serve=opts.rerun_serve,
+             # on loopback the launcher has designed the fleet into work/; a deployed coordinator designs it
+             bundle_dir=str(work) if placement is None else None,
+             # what --resume takes over from
+             journal=str(work / "coordinator.journal") if any(f.agent is None for f in faults.of_kind("kill", "pause"))
+             else None)
+    nodes.append(node("coordinator", "coordinator", "coordinator", z, zd, v, {"resume": True},
+                      grace=RECORDING_GRACE if recording else GRACE))
+    z, zd, v = zflags(1)
+    nodes.append(node("leader", "leader", "leader", z, zd, {**v, "bundle": bundle(LEADER_ID)}, {"rejoin": True}))
     if plants:
         for j, aid in enumerate(sc.agent_ids):
-            z, zd, pk = zflags(2 + j)
-            a = ["plant", "--id", str(aid), *z, *bundle_arg(aid)]
-            a += ["--plant", adapters[aid]] if opts.bundles == "zenoh" else []
-            nodes.append(NodePlan(f"plant-{aid}", "plant", f"plant/{aid}", agents=(aid,), argv=tuple(a + ["--json"]),
-                                  plants=(adapters[aid],), zenoh=zd, pki=pk))
+            z, zd, v = zflags(2 + j)
+            v.update(id=aid, bundle=bundle(aid), json=True, plant=adapters[aid] if opts.bundles == "zenoh" else None)
+            nodes.append(node(f"plant-{aid}", "plant", f"plant/{aid}", z, zd, v, agents=(aid,), plants=(adapters[aid],)))
     for j, g in enumerate(groups):
-        z, zd, pk = zflags(first_agent + j)
+        z, zd, v = zflags(first_agent + j)
+        # the agents log their own entities into the same recording
+        v.update(rerun_connect=opts.rerun_connect, run_id=run_id if opts.rerun_connect else None,
+                 meas_stale=opts.meas_stale)
         if hosted:
-            a = ["host", "--agents", format_agent_list(g), *z]
-            a += [] if opts.bundles == "zenoh" else ["--bundle-dir", str(work)]
-            a += ["--checkpoint-dir", str(work)] if kills else []
-            a += ["--plant", "zenoh"] if plants else []
+            v.update(agents=format_agent_list(g), bundle_dir=None if opts.bundles == "zenoh" else str(work),
+                     checkpoint_dir=str(work) if kills else None, plant="zenoh" if plants else None)
             held = tuple("zenoh" if plants else adapters[i] for i in g)
         else:
-            a = ["agent", "--id", str(g[0]), *z, *bundle_arg(g[0])]
-            a += ["--checkpoint", str(work / f"agent-{g[0]}.ckpt")] if kills else []
             held = ("zenoh" if plants else adapters[g[0]],)
-            if plants:
-                a += ["--plant", "zenoh"]
-            else:
-                plant = adapters[g[0]]
-                if opts.bundles == "zenoh" and plant not in ("sim", ""):
-                    # a bundle served over the network never chooses code or files (agent/adapters.py
-                    # network_adapter_refusal): the launcher names the scenario's adapter itself
-                    a += ["--plant", plant]
-        if opts.rerun_connect:        # the agents log their own entities into the same recording
-            a += ["--rerun-connect", opts.rerun_connect, "--run-id", run_id]
-        if opts.meas_stale is not None:
-            a += ["--meas-stale", str(opts.meas_stale)]
-        nodes.append(NodePlan(proc_names[j], "host" if hosted else "agent", f"agent/{g[0]}", agents=tuple(g),
-                              argv=tuple(a), restart_argv=tuple(a + ["--rejoin"]), plants=held, zenoh=zd, pki=pk))
+            # a bundle served over the network never chooses code or files (agent/adapters.py
+            # network_adapter_refusal): the launcher names the scenario's adapter itself
+            named = adapters[g[0]] if opts.bundles == "zenoh" and adapters[g[0]] not in ("sim", "") else None
+            v.update(id=g[0], bundle=bundle(g[0]), checkpoint=str(work / f"agent-{g[0]}.ckpt") if kills else None,
+                     plant="zenoh" if plants else named)
+        nodes.append(node(proc_names[j], "host" if hosted else "agent", f"agent/{g[0]}", z, zd, v, {"rejoin": True},
+                          agents=tuple(g), plants=held))
     if launcher:
-        z, zd, pk = zflags(len(names) - 1)
-        nodes.append(NodePlan("injector", "launcher", "host/injector", argv=tuple(z), zenoh=zd, pki=pk))
+        z, zd, v = zflags(len(names) - 1)
+        nodes.append(NodePlan("injector", "launcher", "host/injector", argv=tuple(z + argv_of(launcher_parser(), **v)),
+                              zenoh=zd, pki=v.get("pki")))
     K = sc.steps
     budget = 60.0 + (K * sc.dt if opts.run_mode == "realtime" else K / 200.0) + 0.5 * len(names)   # start-up
     budget += sum(10.0 for f in faults.faults if f.kind in ("kill", "pause"))
