@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import ScenarioError
+from .keys import node_label
 from .limits import MAX_FAULTS, MAX_STEPS
 from .reader import describe, is_finite_number
 from .scenario import node_index
@@ -78,11 +79,6 @@ class Fault:
             return f"inject {list(self.payloads)} on {who} at {self.rate:g}/s, {span}"
         extra = f", restart after {self.restart_after} steps" if self.kind == "kill" and self.restart_after else ""
         return f"{self.kind} {who}, {span}{extra}"
-
-
-def node_label(name: str | None) -> str:
-    """For messages: "agent/2" -> "agent 2"."""
-    return str(name).replace("/", " ")
 
 
 def parse_node(doc: dict, agent_ids: list[int], allow_coordinator: bool, where: str) -> tuple[str, int | None]:

@@ -18,6 +18,14 @@ def node_ids(agent_ids) -> list[int]:
     GraphSpec): the leader, then the agents in file order."""
     return [LEADER_ID] + list(agent_ids)
 
+def node_label(node) -> str:
+    """A node as people read it, from its id (0: "leader", i: "agent i") or its name in a
+    fault plan or policy ("agent/2": "agent 2", "coordinator")."""
+    if isinstance(node, int) and not isinstance(node, bool):
+        return "leader" if node == LEADER_ID else f"agent {node}"
+    return str(node).replace("/", " ")
+
+
 _FLEET_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from agent.rerun_log import _rerun
+from shared.keys import node_ids, node_label
 
 
 def _names(prefix: str, dim: int) -> list[str]:
@@ -55,9 +56,9 @@ def default_blueprint(agent_ids: list[int], bodies: bool = False):
 def log_topology(rr, to, k: int, dt: float, graph: str, edges, agent_ids, note: str = "") -> None:
     """The graph in force from step k on under `topology` (leader on the left of a fixed
     circle, so the picture does not jump at a switch) and a text entry under `events`."""
-    nodes = [0] + agent_ids
+    nodes = node_ids(agent_ids)
     nodes += sorted({v for e in edges for v in e[:2]} - set(nodes))
-    labels = ["leader" if v == 0 else f"agent {v}" for v in nodes]
+    labels = [node_label(v) for v in nodes]
     # a fixed circle, leader on the left, so that the picture does not jump at a switch
     ang = np.pi + 2 * np.pi * np.arange(len(nodes)) / len(nodes)
     pos = np.stack([120 * np.cos(ang), -120 * np.sin(ang)], axis=1)

@@ -37,7 +37,7 @@ from shared import wire
 from shared.besteffort import best_effort
 from shared.bundle import to_bytes
 from shared.errors import ScenarioError
-from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_ids, node_of_key, parse_alive
+from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_ids, node_label, node_of_key, parse_alive
 from coordinator.runtime.announce import Announcements
 from coordinator.runtime.faults import FaultBook, plan_assignments
 from coordinator.runtime.journal import Journal
@@ -161,7 +161,7 @@ class Coordinator:
             role, nid = a
             if nid not in self.progress or (role == "leader") != (nid == LEADER_ID):
                 return
-            name = "leader" if nid == 0 else f"agent {nid}"
+            name = node_label(nid)
             if data:
                 if nid in self.alive:
                     return
@@ -214,7 +214,7 @@ class Coordinator:
                 if J is not None and msg.step >= J - 1 and nid in self.alive:
                     del self.rejoining[nid]
                     self.book.note("rejoined", nid, time.time(), msg.step)
-                    self.event(f"{'leader' if nid == 0 else f'agent {nid}'} is back in step with the fleet "
+                    self.event(f"{node_label(nid)} is back in step with the fleet "
                                f"(at step {msg.step})")
                 self.edges[nid] = {(int(d), int(s)) for d, s in body.get("edges", [])}
             elif tag == T_REPORT:
@@ -280,7 +280,7 @@ class Coordinator:
             if n not in self.alive and n not in self.died:
                 self.died.append(n)
                 self.book.note("lost", n, time.time(), self.progress[n])
-                self.event(f"resume: {'leader' if n == 0 else f'agent {n}'} is not alive", "ERROR")
+                self.event(f"resume: {node_label(n)} is not alive", "ERROR")
         if self.mode == "realtime":
             k = realtime_step(self._t0_wall, time.time(), self.dt)
             self._realtime_k = k
@@ -343,7 +343,7 @@ class Coordinator:
         self.progress[n] = max(self.progress[n], J - 1)
         self.ann.rejoin(n, J)
         self.send_rejoin(force=True)
-        self.event(f"{'leader' if n == 0 else f'agent {n}'} alive again: rejoins at step {J}")
+        self.event(f"{node_label(n)} alive again: rejoins at step {J}")
 
     def send_rejoin(self, force: bool = False) -> None:
         now = time.monotonic()

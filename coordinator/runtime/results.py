@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.faults import node_label
+from shared.keys import node_label
 from shared.metrics import error_metrics, with_measured
 
 
@@ -199,7 +199,7 @@ def summary_table(res: dict) -> str:
     if res["died"]:
         lines.append(f"DIED: {res['died']} (0 = leader)")
     for n, router in res.get("unreachable", {}).items():
-        lines.append(f"UNREACHABLE: {'leader' if n == '0' else f'agent {n}'} (its process ran on; {router}, "
+        lines.append(f"UNREACHABLE: {node_label(int(n))} (its process ran on; {router}, "
                      f"the router it is a client of, failed)")
     if res.get("lost_by_fault"):
         lines.append(f"lost to the fault plan and not back: {res['lost_by_fault']}")

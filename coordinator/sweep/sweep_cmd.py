@@ -153,10 +153,11 @@ def _warm_imports() -> None:
 
 
 def _steps(job: Job) -> int:
+    from shared.limits import run_steps
     t = job.doc.get("time", {})
     try:
-        return int(round(float(t["duration"]) / float(t["dt"])))
-    except (KeyError, TypeError, ValueError, ZeroDivisionError):
+        return run_steps(float(t["duration"]), float(t["dt"]))
+    except (KeyError, TypeError, ValueError, ZeroDivisionError, ScenarioError):
         return 0
 
 
