@@ -90,11 +90,17 @@ def add_run_arguments(p) -> None:
                    "hosts) the agent processes are split over (default 1)")
 
 
+def run_parser(prog: str = "cornet run", description: str = "run a whole fleet of processes on loopback over Zenoh"):
+    """The parser of `cornet run`'s options (what a sweep job's command line is written from)."""
+    p = parser(prog, description)
+    add_run_arguments(p)
+    return p
+
+
 def parse_run_args(prog: str, argv: list[str], description: str, more=None):
     """The options of `cornet run` (and `more(parser)`'s), checked together."""
     refuse_renamed(argv, prog)
-    p = parser(prog, description)
-    add_run_arguments(p)
+    p = run_parser(prog, description)
     if more is not None:
         more(p)
     args = p.parse_args(argv)

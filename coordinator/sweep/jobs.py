@@ -160,8 +160,11 @@ def _run(path: Path, spec: dict) -> dict:
     sc = load_scenario(path)
     with tempfile.TemporaryDirectory(prefix="cornet-sweep-run-") as tmp:
         npz = Path(tmp) / "trajectories.npz"
-        argv = [sys.executable, "-m", "coordinator.cli", "run", str(path), "--run-mode", "lockstep", "--json",
-                "--save", str(npz)] + (["--force"] if spec["settings"]["force"] else [])
+        from coordinator.launch.run_cmd import run_parser
+        from shared.cli_args import argv_of
+        argv = [sys.executable, "-m", "coordinator.cli", "run", *argv_of(
+            run_parser(), scenario=str(path), run_mode="lockstep", json=True, save=str(npz),
+            force=bool(spec["settings"]["force"]))]
         timeout = 120.0 + 5.0 * spec.get("estimate_s", 60.0)
         try:
             r = subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
