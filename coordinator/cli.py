@@ -33,6 +33,7 @@ COMMANDS = {
     "pki": ("coordinator.pki_cmd", "main", "a fleet CA and node certificates for a trusted fleet"),
     "configs": ("coordinator.configs_cmd", "main", "every process's Zenoh config of a secure fleet on real hosts"),
     "sweep": ("coordinator.sweep.sweep_cmd", "main", "a study: many jobs of a scenario's parameters on Dask (docs/studies.md)"),
+    "codegen": ("coordinator.codegen_cmd", "main", "agent I as a self-contained C program on zenoh-pico (docs/embedded.md)"),
     "report": ("coordinator.report", "main", "compare many studies' or runs' results (summaries, recordings)"),
 }
 

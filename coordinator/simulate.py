@@ -79,20 +79,21 @@ def _fleet(target) -> FleetDesign:
 
 
 def simulate(target: Scenario | FleetDesign, steps: int | None = None, progress: bool = False,
-             keep_states: bool = True, faults=None) -> SimResult:
+             keep_states: bool = True, faults=None, c_agents=()) -> SimResult:
     """The per-agent path. `faults` (a shared.faults.FaultPlan): run the signal the plan
     leaves the fleet with - edges of dropped links, partitions and dead or paused senders are
     absent at those steps (the topological effect only; process restarts are the runtime's
-    business). Stops at the first non-finite state (of x, w, z, e or u per agent; of e and u
+    business). `c_agents`: agents whose step and plant run the generated C kernel
+    (agent/c_kernel.py), as a compiled C agent does. Stops at the first non-finite state (of x, w, z, e or u per agent; of e and u
     only when keep_states is False), checked every CHECK_EVERY steps on what was recorded."""
     with np.errstate(over="ignore", invalid="ignore"):
-        return _simulate(target, steps, progress, keep_states, faults)
+        return _simulate(target, steps, progress, keep_states, faults, c_agents)
 
 
 CHECK_EVERY = 256        # steps between finiteness checks of the per-agent path (exact: rows are kept)
 
 
-def _simulate(target, steps, progress, keep_states, faults) -> SimResult:
+def _simulate(target, steps, progress, keep_states, faults, c_agents=()) -> SimResult:
     fd = _fleet(target)
     sc = fd.scenario
     steps = sc.steps if steps is None else int(steps)
@@ -101,6 +102,11 @@ def _simulate(target, steps, progress, keep_states, faults) -> SimResult:
     slots = delay + 1
     agents = [AgentStep(fd.agents[i]) for i in ids]
     plants = [open_plant(None, fd.agents[i]) for i in ids]   # the scenario's plant (agent/adapters.py)
+    if c_agents:
+        from agent.c_kernel import step_and_plant
+        for a, i in enumerate(ids):
+            if i in c_agents:
+                agents[a], plants[a] = step_and_plant(fd.agents[i], "c")
     leader = LeaderStep(fd.leader)
     node = {0: -1, **{aid: j for j, aid in enumerate(ids)}}
     p2 = fd.leader.C0.shape[0]

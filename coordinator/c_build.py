@@ -1,0 +1,227 @@
+"""Building C agents: the generated sources (shared/codegen.py) with the templates of agent/c/,
+zenoh-pico built once from its tarball, the C agent program, the test-vector harness; and the
+command line a fleet starts a C agent with (coordinator/fleet.py calls `c_agent_argv`).
+
+Caches, keyed by content so that repeated runs and tests reuse them:
+
+    $CORNET_CACHE/zenoh-pico/<tarball sha256[:16]>/install   zenoh-pico, static, Release
+    $CORNET_CACHE/c-agents/<bundle sha256[:20]>/            one agent's sources and program
+
+($CORNET_CACHE defaults to ~/.cache/cornet.) The zenoh-pico tarball is $ZENOH_PICO_SRC (a
+tarball or an unpacked source tree), else <repo>/../shared/vendor/zenoh-pico-1.9.0.tar.gz.
+"""
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import os
+import shutil
+import subprocess
+import tarfile
+from pathlib import Path
+
+import numpy as np
+
+from shared.codegen import bundle_sha256, kernel_sources
+from shared.errors import ScenarioError
+
+ROOT = Path(__file__).resolve().parent.parent
+TEMPLATES = ROOT / "agent" / "c"
+ZENOH_PICO_TARBALL = "zenoh-pico-1.9.0.tar.gz"
+TEMPLATE_FILES = ("cornet_harness.c",)
+# the flags of agent/c_kernel.py CFLAGS: the cffi kernel and the C agent compute the same bits
+KERNEL_CFLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-fno-fast-math")
+
+
+def cache_root() -> Path:
+    return Path(os.environ.get("CORNET_CACHE") or Path.home() / ".cache" / "cornet")
+
+
+def _run(cmd: list[str], what: str, cwd: Path | None = None, log: Path | None = None) -> None:
+    p = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+    if log is not None:
+        log.write_text(p.stdout + p.stderr)
+    if p.returncode != 0:
+        tail = "\n".join((p.stdout + p.stderr).strip().splitlines()[-12:])
+        raise ScenarioError(f"{what} failed (exit {p.returncode}): {' '.join(cmd)}\n{tail}")
+
+
+class _Lock:
+    """An exclusive file lock on DIR/.lock (several processes of a fleet or tests build at once)."""
+
+    def __init__(self, d: Path):
+        d.mkdir(parents=True, exist_ok=True)
+        self.f = open(d / ".lock", "w")
+
+    def __enter__(self):
+        fcntl.flock(self.f, fcntl.LOCK_EX)
+        return self
+
+    def __exit__(self, *exc):
+        self.f.close()
+
+
+# --------------------------------------------------------------------------- sources
+def write_sources(bundle, out: Path, templates=TEMPLATE_FILES) -> dict[str, Path]:
+    """The generated kernel and plant hook plus the templates (codec, main, CMake) in `out`."""
+    out.mkdir(parents=True, exist_ok=True)
+    written = {}
+    for name, text in kernel_sources(bundle).items():
+        (out / name).write_text(text)
+        written[name] = out / name
+    for name in templates:
+        shutil.copyfile(TEMPLATES / name, out / name)
+        written[name] = out / name
+    return written
+
+
+# --------------------------------------------------------------------------- zenoh-pico
+def zenoh_pico_source() -> Path:
+    env = os.environ.get("ZENOH_PICO_SRC")
+    cands = [Path(env)] if env else [ROOT.parent / "shared" / "vendor" / ZENOH_PICO_TARBALL,
+                                      Path("/work/shared/vendor") / ZENOH_PICO_TARBALL]
+    for c in cands:
+        if c.exists():
+            return c
+    raise ScenarioError(f"zenoh-pico source not found (tried {', '.join(map(str, cands))}): set ZENOH_PICO_SRC "
+                        f"to the tarball or a source tree")
+
+
+def _tree_hash(p: Path) -> str:
+    if p.is_file():
+        return hashlib.sha256(p.read_bytes()).hexdigest()
+    h = hashlib.sha256()
+    for f in sorted(p.rglob("*")):
+        if f.is_file() and "build" not in f.relative_to(p).parts[:1]:
+            h.update(str(f.relative_to(p)).encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def zenoh_pico(jobs: int = 2) -> Path:
+    """The install prefix of zenoh-pico built from its source (static library, Release),
+    built once per source hash and cached."""
+    src = zenoh_pico_source()
+    key = _tree_hash(src)[:16]
+    d = cache_root() / "zenoh-pico" / key
+    inst = d / "install"
+    if (inst / "lib" / "libzenohpico.a").exists():
+        return inst
+    with _Lock(d):
+        if (inst / "lib" / "libzenohpico.a").exists():
+            return inst
+        work = d / "src"
+        if work.exists():
+            shutil.rmtree(work)
+        if src.is_file():
+            with tarfile.open(src) as tf:
+                tf.extractall(work, filter="data")
+            tops = [p for p in work.iterdir() if p.is_dir()]
+            tree = tops[0] if len(tops) == 1 else work
+        else:
+            tree = src
+        build = d / "build"
+        _run(["cmake", "-S", str(tree), "-B", str(build), "-DBUILD_SHARED_LIBS=OFF", "-DBUILD_EXAMPLES=OFF",
+              "-DBUILD_TESTING=OFF", "-DBUILD_INTEGRATION=OFF", "-DCMAKE_BUILD_TYPE=Release",
+              f"-DCMAKE_INSTALL_PREFIX={inst}"], "configuring zenoh-pico", log=d / "configure.log")
+        _run(["cmake", "--build", str(build), "-j", str(jobs)], "building zenoh-pico", log=d / "build.log")
+        _run(["cmake", "--install", str(build)], "installing zenoh-pico", log=d / "install.log")
+        shutil.rmtree(work, ignore_errors=True)
+    return inst
+
+
+# --------------------------------------------------------------------------- programs
+def harness(bundle, cc: str = "cc", extra=(), suffix: str = "host") -> Path:
+    """The test-vector driver of this bundle's kernel (agent/c/cornet_harness.c), compiled with
+    `cc` (cached per bundle hash and suffix)."""
+    d = cache_root() / "c-agents" / bundle_sha256(bundle)[:20]
+    exe = d / f"cornet_harness-{suffix}"
+    if exe.exists():
+        return exe
+    with _Lock(d):
+        if not exe.exists():
+            write_sources(bundle, d / "src", ("cornet_harness.c",))
+            s = d / "src"
+            _run([cc, *KERNEL_CFLAGS, *extra, "-o", str(exe), str(s / "cornet_harness.c"), str(s / "cornet_kernel.c"),
+                  str(s / "cornet_plant.c")], f"compiling the kernel harness with {cc}")
+    return exe
+
+
+def c_agent(bundle, jobs: int = 2) -> Path:
+    """The C agent program of this bundle (agent/c/cornet_agent.c on zenoh-pico), built with
+    CMake against the cached zenoh-pico; cached per bundle hash."""
+    zp = zenoh_pico(jobs)
+    d = cache_root() / "c-agents" / bundle_sha256(bundle)[:20]
+    exe = d / "build" / "cornet_c_agent"
+    if exe.exists():
+        return exe
+    with _Lock(d):
+        if not exe.exists():
+            write_sources(bundle, d / "src")
+            _run(["cmake", "-S", str(d / "src"), "-B", str(d / "build"), f"-DZENOH_PICO_DIR={zp}",
+                  "-DCMAKE_BUILD_TYPE=Release"], "configuring the C agent", log=d / "configure.log")
+            _run(["cmake", "--build", str(d / "build"), "-j", str(jobs), "--target", "cornet_c_agent"],
+                 "building the C agent", log=d / "build.log")
+    return exe
+
+
+# --------------------------------------------------------------------------- test vectors
+def vectors(fd, res, agent_id: int, skip=()) -> tuple[bytes, list[tuple[int, list[tuple[float, np.ndarray]]]]]:
+    """Agent `agent_id`'s neighbour inputs in the simulation `res` (the per-agent path of
+    coordinator/simulate.py, keep_states): per step k the (weight, r_j[k - delay]) of its
+    in-neighbours in the graph of step k - delay, as the harness's VECTORS bytes and as a
+    list. Steps in `skip` are not executed (count -1: predict)."""
+    sc = fd.scenario
+    b = fd.agents[agent_id]
+    delay = sc.delay
+    r = {j: res.y_d[j] - res.yhat[j] for j in sc.agent_ids}
+    r[0] = res.y0
+    segs = fd.schedule.segments
+    out, steps = bytearray(), []
+    for k in range(res.steps):
+        if k in skip:
+            out += np.int32(-1).tobytes()
+            steps.append((-1, []))
+            continue
+        m = k - delay
+        nb = []
+        if m >= 0:
+            g = segs[fd.schedule.segment_index(m)].graph
+            nb = [(float(w), r[j][m]) for j, w in fd.schedule.neighbours_in_graph(g, agent_id)]
+        out += np.int32(len(nb)).tobytes()
+        out += np.array([w for w, _ in nb], dtype="<f8").tobytes()
+        out += np.array([v for _, v in nb], dtype="<f8").reshape(len(nb), b.p2).tobytes()
+        steps.append((len(nb), nb))
+    return bytes(out), steps
+
+
+def drive(step, plant, b, steps) -> np.ndarray:
+    """The harness's loop in Python on (step, plant): the same OUT rows the harness writes."""
+    rows = []
+    ys, yd = np.zeros(b.p1), np.zeros(b.p2)
+    w = np.zeros(64)
+    rn = np.zeros((64, b.p2))
+    for k, (count, nb) in enumerate(steps):
+        if count < 0:
+            step.predict()
+        else:
+            plant.measure(k, ys, yd)
+            step.observe(k, ys, yd)
+        x, wv = plant.truth()
+        rows.append(np.concatenate([step.z, step.u, step.yhat, step.r, x, wv]))
+        if count >= 0:
+            for c, (wt, v) in enumerate(nb):
+                w[c] = wt
+                rn[c] = v
+            step.advance(count, w, rn)
+        plant.actuate(k, step.u)
+    return np.array(rows)
+
+
+def run_harness(exe: Path, vec: bytes, b, workdir: Path, runner=()) -> np.ndarray:
+    """Run a compiled harness (under `runner`, e.g. qemu-arm) on VECTORS; its rows."""
+    vin, vout = workdir / "vectors.bin", workdir / "out.bin"
+    vin.write_bytes(vec)
+    _run([*runner, str(exe), str(vin), str(vout)], f"running {exe.name}")
+    width = b.nz + b.m + 2 * b.p2 + b.n + b.q
+    return np.frombuffer(vout.read_bytes(), dtype="<f8").reshape(-1, width)
