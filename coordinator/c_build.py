@@ -28,7 +28,8 @@ from shared.errors import ScenarioError
 ROOT = Path(__file__).resolve().parent.parent
 TEMPLATES = ROOT / "agent" / "c"
 ZENOH_PICO_TARBALL = "zenoh-pico-1.9.0.tar.gz"
-TEMPLATE_FILES = ("cornet_harness.c",)
+TEMPLATE_FILES = ("cornet_wire.c", "cornet_wire.h", "cornet_sha256.c", "cornet_sha256.h", "cornet_agent.c",
+                  "cornet_harness.c", "CMakeLists.txt")
 # the flags of agent/c_kernel.py CFLAGS: the cffi kernel and the C agent compute the same bits
 KERNEL_CFLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-fno-fast-math")
 

@@ -68,7 +68,8 @@ class Child:
         self.out = open(self.out_path, "wb")
         self.err_path = logdir / f"{name}.err"
         self.err = open(self.err_path, "wb")
-        self.p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", *argv], stdout=self.out,
+        cmd = argv if Path(argv[0]).is_absolute() else [sys.executable, "-m", "coordinator.cli", *argv]  # a C agent
+        self.p = subprocess.Popen(cmd, stdout=self.out,
                                   stderr=self.err, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
 
     def tail(self, n: int = 15) -> str:
@@ -247,6 +248,8 @@ def main(argv: list[str]) -> int:
                    "other (default); routed: --hosts K routers, each process a client of its group's router")
     p.add_argument("--hosts", type=int, default=None, metavar="K", help="routed: number of routers (simulated "
                    "hosts) the agent processes are split over (default 1)")
+    p.add_argument("--c-agents", metavar="IDS", help="run these agents (e.g. 2,3) as the compiled C program on "
+                   "zenoh-pico (cornet codegen; docs/embedded.md)")
     args = p.parse_args(argv)
     if (args.ca or args.member) and not args.secure:
         raise ScenarioError("--ca and --member need --secure")
@@ -301,6 +304,8 @@ def _run(args) -> int:
     fd = design_fleet(sc)
     if not args.force:
         require_convergent(fd)          # before anything starts: exit 2 with the certificate's numbers
+    from coordinator.c_fleet import prepare as prepare_c_agents
+    c_fleet = prepare_c_agents(args, fd)      # builds (or reuses) them; a mesh gets a router for them
     from shared.names import run_id as make_run_id
     run_id = make_run_id(sc.name)             # never a path: safe characters, bounded, hashed
     K = sc.steps
@@ -378,6 +383,8 @@ def _run(args) -> int:
             a = ["host", "--agents", format_agent_list(g), *zargs(2 + j)]
             a += [] if args.bundles == "zenoh" else ["--bundle-dir", str(work)]
             a += ["--checkpoint-dir", str(work)] if plan.of_kind("kill") else []
+        elif c_fleet is not None and g[0] in c_fleet.ids:
+            a = c_fleet.argv(g[0], fleet, args.mode, zargs(2 + j))
         else:
             a = ["agent", "--id", str(g[0]), *zargs(2 + j), *bundle_arg(g[0])]
             a += ["--checkpoint", str(work / f"agent-{g[0]}.ckpt")] if plan.of_kind("kill") else []
@@ -401,6 +408,8 @@ def _run(args) -> int:
     try:
         for r, rargv in enumerate(topo.routers):     # routers first: every process attaches to one
             children.append(Child(f"router-{r}", ["router", *rargv], logdir))
+        if c_fleet is not None and c_fleet.router_argv:
+            children.append(Child("router-c", c_fleet.router_argv, logdir))
         routers = list(children)
         if active or show:
             from agent.zenoh_io import add_zenoh_args, make_config, open_session
