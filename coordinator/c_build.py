@@ -5,7 +5,8 @@ command line a fleet starts a C agent with (coordinator/fleet.py calls `c_agent_
 Caches, keyed by content so that repeated runs and tests reuse them:
 
     $CORNET_CACHE/zenoh-pico/<tarball sha256[:16]>/install   zenoh-pico, static, Release
-    $CORNET_CACHE/c-agents/<bundle sha256[:20]>/            one agent's sources and program
+    $CORNET_CACHE/c-agents/agent<I>-<hash>/                 one agent's sources and programs (the
+                                                             hash: bundle, templates and flags)
 
 ($CORNET_CACHE defaults to ~/.cache/cornet.) The zenoh-pico tarball is $ZENOH_PICO_SRC (a
 tarball or an unpacked source tree), else <repo>/../shared/vendor/zenoh-pico-1.9.0.tar.gz.
@@ -99,11 +100,18 @@ def _tree_hash(p: Path) -> str:
     return h.hexdigest()
 
 
+# zenoh-pico's build options: Release, static; batches of 64 KiB instead of its 2 KiB default
+# (a flood of large samples through a router - the fault plans' "oversized" kind at 600/s -
+# otherwise backs the router's queue to this client up until the lockstep fleet stalls)
+ZENOH_PICO_OPTIONS = ("-DBUILD_SHARED_LIBS=OFF", "-DBUILD_EXAMPLES=OFF", "-DBUILD_TESTING=OFF",
+                      "-DBUILD_INTEGRATION=OFF", "-DCMAKE_BUILD_TYPE=Release", "-DBATCH_UNICAST_SIZE=65535")
+
+
 def zenoh_pico(jobs: int = 2) -> Path:
     """The install prefix of zenoh-pico built from its source (static library, Release),
     built once per source hash and cached."""
     src = zenoh_pico_source()
-    key = _tree_hash(src)[:16]
+    key = hashlib.sha256((_tree_hash(src) + " ".join(ZENOH_PICO_OPTIONS)).encode()).hexdigest()[:16]
     d = cache_root() / "zenoh-pico" / key
     inst = d / "install"
     if (inst / "lib" / "libzenohpico.a").exists():
@@ -122,9 +130,8 @@ def zenoh_pico(jobs: int = 2) -> Path:
         else:
             tree = src
         build = d / "build"
-        _run(["cmake", "-S", str(tree), "-B", str(build), "-DBUILD_SHARED_LIBS=OFF", "-DBUILD_EXAMPLES=OFF",
-              "-DBUILD_TESTING=OFF", "-DBUILD_INTEGRATION=OFF", "-DCMAKE_BUILD_TYPE=Release",
-              f"-DCMAKE_INSTALL_PREFIX={inst}"], "configuring zenoh-pico", log=d / "configure.log")
+        _run(["cmake", "-S", str(tree), "-B", str(build), *ZENOH_PICO_OPTIONS, f"-DCMAKE_INSTALL_PREFIX={inst}"],
+             "configuring zenoh-pico", log=d / "configure.log")
         _run(["cmake", "--build", str(build), "-j", str(jobs)], "building zenoh-pico", log=d / "build.log")
         _run(["cmake", "--install", str(build)], "installing zenoh-pico", log=d / "install.log")
         shutil.rmtree(work, ignore_errors=True)
@@ -132,10 +139,20 @@ def zenoh_pico(jobs: int = 2) -> Path:
 
 
 # --------------------------------------------------------------------------- programs
+def build_dir(bundle) -> Path:
+    """$CORNET_CACHE/c-agents/<key>: the key hashes the bundle and every template, so an edited
+    codec or main is rebuilt, not reused."""
+    h = hashlib.sha256(bundle_sha256(bundle).encode())
+    for name in TEMPLATE_FILES:
+        h.update((TEMPLATES / name).read_bytes())
+    h.update(" ".join(KERNEL_CFLAGS + ZENOH_PICO_OPTIONS).encode())
+    return cache_root() / "c-agents" / f"agent{bundle.agent_id}-{h.hexdigest()[:16]}"
+
+
 def harness(bundle, cc: str = "cc", extra=(), suffix: str = "host") -> Path:
     """The test-vector driver of this bundle's kernel (agent/c/cornet_harness.c), compiled with
     `cc` (cached per bundle hash and suffix)."""
-    d = cache_root() / "c-agents" / bundle_sha256(bundle)[:20]
+    d = build_dir(bundle)
     exe = d / f"cornet_harness-{suffix}"
     if exe.exists():
         return exe
@@ -152,7 +169,7 @@ def c_agent(bundle, jobs: int = 2) -> Path:
     """The C agent program of this bundle (agent/c/cornet_agent.c on zenoh-pico), built with
     CMake against the cached zenoh-pico; cached per bundle hash."""
     zp = zenoh_pico(jobs)
-    d = cache_root() / "c-agents" / bundle_sha256(bundle)[:20]
+    d = build_dir(bundle)
     exe = d / "build" / "cornet_c_agent"
     if exe.exists():
         return exe
@@ -226,3 +243,29 @@ def run_harness(exe: Path, vec: bytes, b, workdir: Path, runner=()) -> np.ndarra
     _run([*runner, str(exe), str(vin), str(vout)], f"running {exe.name}")
     width = b.nz + b.m + 2 * b.p2 + b.n + b.q
     return np.frombuffer(vout.read_bytes(), dtype="<f8").reshape(-1, width)
+
+
+def wire_codec():
+    """agent/c/cornet_wire.c through cffi (the C agent's decoder, for tests against
+    shared/wire.py): a module with lib.cw_decode_out; built once per source hash."""
+    import importlib.util
+    import sys
+    import cffi
+    src = (TEMPLATES / "cornet_wire.c").read_bytes() + (TEMPLATES / "cornet_wire.h").read_bytes()
+    key = hashlib.sha256(src).hexdigest()[:16]
+    name = f"_cornet_wire_{key}"
+    d = cache_root() / "wire" / key
+    with _Lock(d):
+        built = sorted(d.glob(f"{name}*.so"))
+        if not built:
+            ffi = cffi.FFI()
+            ffi.cdef("typedef struct { ...; } cw_doc; int cw_decode_out(cw_doc *d, const uint8_t *data, size_t len, "
+                     "int64_t src, int p2, double *out, int64_t *k); extern const char *const CW_REASONS[13];")
+            ffi.set_source(name, '#include "cornet_wire.h"', sources=[str(TEMPLATES / "cornet_wire.c")],
+                           include_dirs=[str(TEMPLATES)], extra_compile_args=list(KERNEL_CFLAGS))
+            built = [Path(ffi.compile(tmpdir=str(d)))]
+    spec = importlib.util.spec_from_file_location(name, built[0])
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    sys.modules[name] = mod
+    return mod

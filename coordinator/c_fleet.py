@@ -20,12 +20,14 @@ def parse_ids(text: str) -> list[int]:
 
 
 class CFleet:
-    def __init__(self, ids, programs: dict, router_endpoint: str | None):
+    def __init__(self, ids, programs: dict, router_endpoint: str | None, peers=()):
         self.ids = set(ids)
         self.programs = programs
         self.endpoint = router_endpoint
-        self.router_argv = (["router", "-l", router_endpoint, "--no-multicast-scouting"]
-                            if router_endpoint else None)
+        # the router dials the --peer endpoints too (a monitor or test session): what they
+        # publish reaches the C agents through it, as it reaches every Python peer directly
+        self.router_argv = (["router", "-l", router_endpoint, "--no-multicast-scouting",
+                             *[x for e in peers for x in ("-e", e)]] if router_endpoint else None)
 
     def argv(self, aid: int, fleet: str, run_mode: str, zflags: list[str]) -> list[str]:
         """The C agent's command line (an absolute program path: coordinator/fleet.py Child
@@ -68,10 +70,10 @@ def prepare(args, fd) -> CFleet | None:
         programs = {i: c_build.c_agent(fd.agents[i]) for i in ids}
     except CodegenError as exc:
         raise ScenarioError(f"--c-agents: {exc}") from None
-    endpoint = None
+    endpoint, peers = None, list(args.peer)
     if args.topology == "mesh":
         from coordinator.fleet import free_ports
         from coordinator.topology import endpoint as ep
         endpoint = ep(free_ports(1)[0])
-        args.peer = list(args.peer) + [endpoint]
-    return CFleet(ids, programs, endpoint)
+        args.peer = peers + [endpoint]
+    return CFleet(ids, programs, endpoint, peers)

@@ -496,30 +496,12 @@ static void receive(int32_t src, const uint8_t *data, size_t len)
     ring_t *r = ring_of(src);
     if (r == NULL)
         return;
-    uint32_t f[8];
-    int nf, reason;
-    if (cw_parse(&doc, data, len) < 0) { bad(CW_R_DECODE); return; }
-    if (cw_header(&doc, &reason, f, &nf) < 0) { bad(reason); return; }
-    if (doc.n[f[1]].v.i != CW_OUT) { bad(CW_R_KIND); return; }
-    const cw_node *snd = &doc.n[f[2]];
-    if (snd->type != CW_INT || snd->v.i != src) { bad(CW_R_SENDER); return; }
-    int64_t k = doc.n[f[3]].v.i;
-    if (k < 0) { bad(CW_R_STEP); return; }
-    const cw_node *y = &doc.n[f[4]], *yh = &doc.n[f[5]];
-    if (y->type != CW_BIN || y->len != 8u * CORNET_P2) { bad(CW_R_DIMS); return; }
-    double yv[CORNET_DIM(CORNET_P2)], hv[CORNET_DIM(CORNET_P2)];
-    cw_read_f64(y->v.p, yv, CORNET_P2);
-    for (int i = 0; i < CORNET_P2; i++)
-        if (!isfinite(yv[i])) { bad(CW_R_NONFINITE); return; }
-    if (src == 0) {
-        if (yh->type != CW_BIN || yh->len != 0) { bad(CW_R_DIMS); return; }
-    } else {
-        if (yh->type != CW_BIN || yh->len != 8u * CORNET_P2) { bad(CW_R_DIMS); return; }
-        cw_read_f64(yh->v.p, hv, CORNET_P2);
-        for (int i = 0; i < CORNET_P2; i++)
-            if (!isfinite(hv[i])) { bad(CW_R_NONFINITE); return; }
-        for (int i = 0; i < CORNET_P2; i++)
-            yv[i] = yv[i] - hv[i];
+    double yv[CORNET_DIM(CORNET_P2)];
+    int64_t k;
+    int reason = cw_decode_out(&doc, data, len, src, CORNET_P2, yv, &k);
+    if (reason >= 0) {
+        bad(reason);
+        return;
     }
     if (k < lo) {
         if (k >= r->first_needed)

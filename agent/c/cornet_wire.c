@@ -1,5 +1,6 @@
 /* The msgpack subset of cornet's wire format: see cornet_wire.h. */
 #include "cornet_wire.h"
+#include <math.h>
 #include <string.h>
 
 const char *const CW_REASONS[CW_NREASONS] = {"decode", "version", "kind", "sender", "step", "dims", "nonfinite",
@@ -217,6 +218,51 @@ int cw_header(const cw_doc *d, int *reason, uint32_t *idx, int *nfields)
     }
     *nfields = n;
     return 0;
+}
+
+static int finite_bin(const cw_node *b, int p2, double *v)
+{
+    if (b->type != CW_BIN || b->len != 8u * (uint32_t)p2)
+        return CW_R_DIMS;
+    cw_read_f64(b->v.p, v, (uint32_t)p2);
+    for (int i = 0; i < p2; i++)
+        if (!isfinite(v[i]))
+            return CW_R_NONFINITE;
+    return -1;
+}
+
+int cw_decode_out(cw_doc *d, const uint8_t *data, size_t len, int64_t src, int p2, double *out, int64_t *k)
+{
+    uint32_t f[8];
+    int nf, reason;
+    if (cw_parse(d, data, len) < 0)
+        return CW_R_DECODE;
+    if (cw_header(d, &reason, f, &nf) < 0)
+        return reason;
+    if (d->n[f[1]].v.i != CW_OUT)
+        return CW_R_KIND;
+    const cw_node *snd = &d->n[f[2]];
+    if (snd->type != CW_INT || snd->v.i != src)
+        return CW_R_SENDER;
+    if (d->n[f[3]].v.i < 0)
+        return CW_R_STEP;
+    if ((reason = finite_bin(&d->n[f[4]], p2, out)) >= 0)
+        return reason;
+    const cw_node *yh = &d->n[f[5]];
+    if (src == 0) {
+        if (yh->type != CW_BIN || yh->len != 0)
+            return CW_R_DIMS;
+    } else {
+        double h[64];
+        if (p2 > 64)
+            return CW_R_DIMS;
+        if ((reason = finite_bin(yh, p2, h)) >= 0)
+            return reason;
+        for (int i = 0; i < p2; i++)
+            out[i] = out[i] - h[i];
+    }
+    *k = d->n[f[3]].v.i;
+    return -1;
 }
 
 /* ---------------------------------------------------------------- writer */

@@ -52,6 +52,10 @@ uint32_t cw_map_get(const cw_doc *d, uint32_t map, const char *key);
  * of the fields in idx[0..nfields-1] (nfields <= 8). */
 int cw_header(const cw_doc *d, int *reason, uint32_t *idx, int *nfields);
 
+/* An OUT sample of node `src` (shared/wire.py decode_out): -1 and the step in *k, with
+ * r = y_d - yhat (leader: y_d0) in out[p2]; else the reason it is dropped (CW_R_*). */
+int cw_decode_out(cw_doc *d, const uint8_t *data, size_t len, int64_t src, int p2, double *out, int64_t *k);
+
 /* ---------------------------------------------------------------- writer */
 typedef struct { uint8_t *buf; size_t cap, len; int overflow; } cw_writer;
 void cw_init(cw_writer *w, uint8_t *buf, size_t cap);
