@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 TEMPLATES = ROOT / "agent" / "c"
 ZENOH_PICO_TARBALL = "zenoh-pico-1.9.0.tar.gz"
 TEMPLATE_FILES = ("cornet_wire.c", "cornet_wire.h", "cornet_sha256.c", "cornet_sha256.h", "cornet_agent.c",
+                  "cornet_qemu_harness.c", "cornet_sizes.c",
                   "cornet_harness.c", "CMakeLists.txt")
 # the flags of agent/c_kernel.py CFLAGS: the cffi kernel and the C agent compute the same bits
 KERNEL_CFLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-fno-fast-math")
@@ -269,3 +270,66 @@ def wire_codec():
     spec.loader.exec_module(mod)
     sys.modules[name] = mod
     return mod
+
+
+# --------------------------------------------------------------------------- Cortex-M4
+ARM_CC = "arm-none-eabi-gcc"
+ARM_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16")
+
+
+def arm_toolchain_missing() -> str | None:
+    """Why the Cortex-M4 build cannot run here (None: arm-none-eabi-gcc and qemu-arm exist)."""
+    missing = [t for t in (ARM_CC, "arm-none-eabi-size", "qemu-arm") if shutil.which(t) is None]
+    return (f"{', '.join(missing)} not installed (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi "
+            f"qemu-user)") if missing else None
+
+
+def cross_harness(bundle) -> Path:
+    """The kernel and agent/c/cornet_qemu_harness.c for a Cortex-M4 (no C library; Linux
+    system calls, so that qemu-arm user mode runs it on test vectors); cached."""
+    d = build_dir(bundle)
+    exe = d / "cornet_harness-cortex-m4.elf"
+    if exe.exists():
+        return exe
+    with _Lock(d):
+        if not exe.exists():
+            s = d / "src-arm"
+            write_sources(bundle, s, ("cornet_qemu_harness.c",))
+            _run([ARM_CC, *ARM_FLAGS, *KERNEL_CFLAGS, "-ffreestanding", "-nostdlib", "-static", "-Wl,-Ttext=0x10000",
+                  "-Wl,-e,_start", "-o", str(exe), str(s / "cornet_qemu_harness.c"), str(s / "cornet_kernel.c"),
+                  str(s / "cornet_plant.c"), "-lgcc"], "cross-compiling the kernel harness for a Cortex-M4")
+    return exe
+
+
+def footprint(bundle) -> dict:
+    """Flash and RAM of the step kernel, plant hook and wire codec compiled for a Cortex-M4
+    (-O2, the kernel flags; arm-none-eabi-size of each object): flash = text + data, RAM =
+    data + bss + the state a board allocates (cornet_step_t, cornet_plant_t, one cw_doc to
+    decode into). The SHA-256 check and zenoh-pico are not counted (the network's part)."""
+    import struct
+    d = build_dir(bundle) / "footprint"
+    write_sources(bundle, d, ("cornet_wire.c", "cornet_wire.h", "cornet_sizes.c"))
+    out = {}
+    for name in ("cornet_kernel", "cornet_plant", "cornet_wire", "cornet_sizes"):
+        obj = d / f"{name}.o"
+        _run([ARM_CC, *ARM_FLAGS, *KERNEL_CFLAGS, "-c", "-o", str(obj), str(d / f"{name}.c")],
+             f"cross-compiling {name}.c")
+        p = subprocess.run(["arm-none-eabi-size", "-B", str(obj)], capture_output=True, text=True, check=True)
+        text, data, bss = (int(x) for x in p.stdout.splitlines()[1].split()[:3])
+        out[name] = {"text": text, "data": data, "bss": bss}
+    _run(["arm-none-eabi-objcopy", "-O", "binary", "-j", ".rodata", str(d / "cornet_sizes.o"), str(d / "sizes.bin")],
+         "reading the state sizes")
+    step, plant, doc = struct.unpack("<3I", (d / "sizes.bin").read_bytes()[:12])
+    parts = ("cornet_kernel", "cornet_plant", "cornet_wire")
+    # a whole linked program (the qemu harness: kernel, plant, its loop and libgcc's soft-float
+    # double routines, no C library) for what the objects leave out
+    p = subprocess.run(["arm-none-eabi-size", "-B", str(cross_harness(bundle))], capture_output=True, text=True,
+                       check=True)
+    ht, hd, hb = (int(x) for x in p.stdout.splitlines()[1].split()[:3])
+    return {"agent": bundle.agent_id,
+            "flash": sum(out[n]["text"] + out[n]["data"] for n in parts),
+            "flash_kernel": out["cornet_kernel"]["text"] + out["cornet_kernel"]["data"],
+            "flash_plant": out["cornet_plant"]["text"] + out["cornet_plant"]["data"],
+            "flash_codec": out["cornet_wire"]["text"] + out["cornet_wire"]["data"],
+            "ram": sum(out[n]["data"] + out[n]["bss"] for n in parts) + step + plant + doc,
+            "ram_state": step + plant, "ram_decode": doc, "harness_flash": ht + hd, "harness_ram": hd + hb}

@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 
+from shared.errors import ScenarioError
 from shared.design import certificate_doc, design_for_replay, require_convergent
 from shared.limits import check_memory
 
@@ -43,6 +44,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--switching-out", metavar="FILE.csv", help="write the switching signal simulated, as a trace")
     p.add_argument("--faults", metavar="FILE", help="fault plan ([[fault]] tables, docs/faults.md), in addition to "
                    "the scenario's [[fault]]: simulated as the lockstep runtime enacts it")
+    p.add_argument("--c-agents", metavar="IDS", help="with --agent-path: these agents (e.g. 2,3) run the generated "
+                   "C kernel (agent/c_kernel.py, needs cffi), as `cornet run --c-agents` does")
     add_force(p)
     recorder.add_arguments(p)          # the same recording options as `cornet run`
     args = p.parse_args(argv)
@@ -54,8 +57,14 @@ def main(argv: list[str]) -> int:
     check_memory(sc, sc.steps, hint="; shorten --duration")   # before any work
     from .faults import load_plan
     plan = load_plan(sc, args.faults)        # checked before any work
+    c_agents = ()
+    if args.c_agents:
+        from .c_fleet import parse_ids
+        if not args.agent_path:
+            raise ScenarioError("--c-agents needs --agent-path (the fused path has no per-agent step)")
+        c_agents = set(parse_ids(args.c_agents))
     fd, res, doc = run_simulation(sc, force=args.force, agent_path=args.agent_path, verbose=not args.json, base=base,
-                                  plan=plan)
+                                  plan=plan, c_agents=c_agents)
     sc, wall = fd.scenario, doc["wall_time_s"]
     with np.errstate(over="ignore", invalid="ignore"):      # a stopped run's last values may be huge
         if args.switching_out:
@@ -96,7 +105,8 @@ def main(argv: list[str]) -> int:
     return DIVERGED if res.stopped is not None else 0
 
 
-def run_simulation(sc, force: bool = False, agent_path: bool = False, verbose: bool = False, base=None, plan=None):
+def run_simulation(sc, force: bool = False, agent_path: bool = False, verbose: bool = False, base=None, plan=None,
+                   c_agents=()):
     """What `cornet simulate` computes for a checked scenario: (fleet design, SimResult, the
     document `--json` prints). The one definition used by the command and by `cornet sweep`
     (coordinator/sweep/jobs.py), so that a study's job equals the command run by hand.
@@ -117,7 +127,7 @@ def run_simulation(sc, force: bool = False, agent_path: bool = False, verbose: b
     if why_not_fused and verbose:
         print(f"cornet simulate: the per-agent path, since {why_not_fused}", file=sys.stderr)
     per_agent = agent_path or why_not_fused is not None
-    res = simulate(fd, progress=verbose, faults=plan or None) if per_agent else simulate_network(fd)
+    res = simulate(fd, progress=verbose, faults=plan or None, c_agents=c_agents) if per_agent else simulate_network(fd)
     wall = time.perf_counter() - t0
     with np.errstate(over="ignore", invalid="ignore"):      # a stopped run's last values may be huge
         doc = {"scenario": sc.name, "dt": sc.dt, "duration": sc.duration, "steps": res.steps, "path": res.path,

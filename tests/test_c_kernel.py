@@ -59,6 +59,21 @@ def test_cffi_kernel_equals_compiled_c_bit_for_bit(example, tmp_path):
         assert np.array_equal(h, c), (i, np.max(np.abs(h - c)))
 
 
+def test_cortex_m4_kernel_under_qemu_equals_the_host_kernel_bit_for_bit(example, tmp_path):
+    """The kernel cross-compiled for a Cortex-M4 (hard-float ABI; doubles in libgcc's
+    soft-float, correctly rounded IEEE like the host's SSE2) computes what the host computes."""
+    why = c_build.arm_toolchain_missing()
+    if why:
+        pytest.skip(why)
+    fd, res = example
+    i = fd.scenario.agent_ids[-1]
+    b = fd.agents[i]
+    vec, steps = c_build.vectors(fd, res, i, skip=SKIP)
+    arm = c_build.run_harness(c_build.cross_harness(b), vec, b, tmp_path, runner=("qemu-arm",))
+    c = c_build.drive(*step_and_plant(b, "c"), b, steps)
+    assert np.array_equal(arm, c), (i, np.max(np.abs(arm - c)))
+
+
 def test_generated_matrices_are_the_bundles_exactly(example):
     fd, _ = example
     b = fd.agents[fd.scenario.agent_ids[0]]
