@@ -41,7 +41,6 @@
 #define MAX_TOKENS 256          /* edge tokens held (neighbour, switch step) */
 #define MAX_EDGES 256           /* out-edges confirmed by receivers */
 #define SLOT_BYTES 1024         /* an inbox item's payload at most */
-#define INBOX_SLOTS 256
 #define TEL_BATCH 16            /* shared/wire.py TELEMETRY_BATCH */
 #define NEVER ((int64_t)1 << 62)
 #define PROGRESS_EVERY 0.02
@@ -75,41 +74,91 @@ static double wall(void)
 }
 
 /* ------------------------------------------------------------------ inbox */
+/* One FIFO of bytes: items [header, payload] back to back, so that a burst of small samples
+ * (an OUT is ~40 bytes) does not take a fixed slot each; the memory touched is the FIFO's. */
+typedef struct { int32_t tag, put, src; uint32_t len, size; } item_hdr;   /* size: the item's bytes in the FIFO */
 typedef struct { int tag, put; int32_t src; uint32_t len; uint8_t data[SLOT_BYTES]; } item_t;
-static item_t inbox[INBOX_SLOTS];
-static unsigned ib_head, ib_count;
+#define FIFO_BYTES (64 * 1024)
+#define WRAP_TAG (-1)
+static uint8_t fifo[FIFO_BYTES];
+static size_t f_head, f_tail, f_used;       /* read at head, write at tail; bytes in use */
 static pthread_mutex_t ib_mu = PTHREAD_MUTEX_INITIALIZER;
 static pthread_cond_t ib_cv;
 static long long ib_full, ib_oversize;   /* dropped before decoding: counted */
 
 static void enqueue(int tag, int32_t src, int put, const z_loaned_bytes_t *payload, const char *key, size_t keylen)
 {
-    pthread_mutex_lock(&ib_mu);
-    if (ib_count == INBOX_SLOTS) {
-        ib_full++;
-        pthread_mutex_unlock(&ib_mu);
-        return;
-    }
-    item_t *it = &inbox[(ib_head + ib_count) % INBOX_SLOTS];
-    it->tag = tag;
-    it->src = src;
-    it->put = put;
     size_t n = payload ? z_bytes_len(payload) : keylen;
+    pthread_mutex_lock(&ib_mu);
     if (n > SLOT_BYTES) {
         ib_oversize++;
         pthread_mutex_unlock(&ib_mu);
         return;
     }
+    size_t need_ = (sizeof(item_hdr) + n + 7) & ~(size_t)7;
+    size_t at = f_tail, waste = 0;
+    if (FIFO_BYTES - at < need_) {          /* no room before the end: wrap to 0 */
+        waste = FIFO_BYTES - at;
+        at = 0;
+    }
+    if (f_used + waste + need_ > FIFO_BYTES) {
+        ib_full++;
+        pthread_mutex_unlock(&ib_mu);
+        return;
+    }
+    if (waste) {
+        if (waste >= sizeof(item_hdr)) {
+            item_hdr w = {WRAP_TAG, 0, 0, 0, 0};
+            memcpy(fifo + f_tail, &w, sizeof w);
+        }
+        f_used += waste;
+    }
+    item_hdr h = {tag, put, src, (uint32_t)n, (uint32_t)need_};
+    memcpy(fifo + at, &h, sizeof h);
     if (payload) {
         z_bytes_reader_t r = z_bytes_get_reader(payload);
-        n = z_bytes_reader_read(&r, it->data, n);
+        h.len = (uint32_t)z_bytes_reader_read(&r, fifo + at + sizeof h, n);
+        memcpy(fifo + at, &h, sizeof h);
     } else {
-        memcpy(it->data, key, n);
+        memcpy(fifo + at + sizeof h, key, n);
     }
-    it->len = (uint32_t)n;
-    ib_count++;
+    f_tail = at + need_;
+    if (f_tail == FIFO_BYTES)
+        f_tail = 0;
+    f_used += need_;
     pthread_cond_signal(&ib_cv);
     pthread_mutex_unlock(&ib_mu);
+}
+
+/* the next item into *it (caller holds the lock); 0 if none */
+static int dequeue(item_t *it)
+{
+    while (f_used) {
+        if (FIFO_BYTES - f_head < sizeof(item_hdr)) {      /* a tail too short for a header */
+            f_used -= FIFO_BYTES - f_head;
+            f_head = 0;
+            continue;
+        }
+        item_hdr h;
+        memcpy(&h, fifo + f_head, sizeof h);
+        if (h.tag == WRAP_TAG) {
+            f_used -= FIFO_BYTES - f_head;
+            f_head = 0;
+            continue;
+        }
+        size_t need_ = h.size;
+        it->tag = h.tag;
+        it->put = h.put;
+        it->src = h.src;
+        it->len = h.len;
+        memcpy(it->data, fifo + f_head + sizeof h, h.len);
+        f_head += need_;
+        if (f_head == FIFO_BYTES)
+            f_head = 0;
+        f_used -= need_;
+        return 1;
+    }
+    return 0;
 }
 
 static void on_sample_out(z_loaned_sample_t *s, void *ctx)
@@ -263,7 +312,7 @@ static int has(const ring_t *r, int64_t k) { return r->steps[k % H] == k; }
 
 static void ring_clear(ring_t *r)
 {
-    for (int i = 0; i < RING_MAX; i++)
+    for (int i = 0; i < RING_MAX; i++)     /* every slot: a ring made before the start uses MIN_RING */
         r->steps[i] = -1;
 }
 
@@ -694,20 +743,17 @@ static void handle(const item_t *it)
 static int pump(double timeout)
 {
     pthread_mutex_lock(&ib_mu);
-    if (ib_count == 0 && timeout > 0) {
+    if (f_used == 0 && timeout > 0) {
         struct timespec t;
         clock_gettime(CLOCK_MONOTONIC, &t);
         double end = (double)t.tv_sec + 1e-9 * (double)t.tv_nsec + timeout;
         t.tv_sec = (time_t)end;
         t.tv_nsec = (long)((end - (double)t.tv_sec) * 1e9);
-        while (ib_count == 0 && pthread_cond_timedwait(&ib_cv, &ib_mu, &t) != ETIMEDOUT) {
+        while (f_used == 0 && pthread_cond_timedwait(&ib_cv, &ib_mu, &t) != ETIMEDOUT) {
         }
     }
     int got = 0;
-    while (ib_count) {
-        cur_item = inbox[ib_head];     /* copied out: the callbacks go on filling the ring */
-        ib_head = (ib_head + 1) % INBOX_SLOTS;
-        ib_count--;
+    while (dequeue(&cur_item)) {       /* copied out: the callbacks go on filling the FIFO */
         pthread_mutex_unlock(&ib_mu);
         handle(&cur_item);
         got = 1;
@@ -1314,9 +1360,10 @@ int main(int argc, char **argv)
         return 2;
     }
     H = info.ring;
-    for (int i = 0; i < CORNET_NMAX; i++)
-        ring_clear(&rings[i]);
-    for (int i = 0; i < RING_MAX; i++)
+    for (int i = 0; i < CORNET_NMAX; i++)     /* rebuilt empty (NeighbourTable.set_window); unused rings untouched */
+        if (rings[i].used)
+            ring_clear(&rings[i]);
+    for (int i = 0; i < H; i++)
         own_steps[i] = -1;
     int64_t k0 = 0;
     if (opt.rejoin) {

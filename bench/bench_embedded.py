@@ -1,0 +1,135 @@
+"""Figures of the C agent (docs/embedded.md), measured, not asserted:
+
+  footprint   the step kernel + plant hook + wire codec built for a Cortex-M4 (flash, RAM), per
+              agent of the paper's examples (coordinator/c_build.py footprint)
+  x86-64      the C agent program's size, and its peak RSS (VmHWM) in a lockstep run of
+              Example 1 beside a Python agent's
+  lockstep    steps/s of Example 1 with agent 2 in C against the all-Python fleet
+  realtime    Example 1 at --dt DT with agent 2 in C: its overruns, and every agent's final |e|
+
+    python bench/bench_embedded.py [--only footprint x86 lockstep realtime] [--dt 0.001] [--duration 10]
+
+Prints `uptime` beside the figures: the machine is shared.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from coordinator import c_build  # noqa: E402
+from shared.design import design_fleet  # noqa: E402
+from shared.scenario import load_scenario  # noqa: E402
+
+
+def load() -> str:
+    return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+
+
+def footprint() -> None:
+    why = c_build.arm_toolchain_missing()
+    if why:
+        print(f"footprint: skipped: {why}")
+        return
+    print("| example | agent | flash: kernel + plant + codec (B) | RAM: data/bss + state + decode buffer (B) | linked harness flash / RAM (B) |")
+    print("|---|---|---|---|---|")
+    for n in (1, 2, 3):
+        fd = design_fleet(load_scenario(ROOT / "scenarios" / f"paper-example-{n}.toml"))
+        for i in fd.scenario.agent_ids:
+            f = c_build.footprint(fd.agents[i])
+            print(f"| {n} | {i} | {f['flash']:,} = {f['flash_kernel']:,} + {f['flash_plant']:,} + {f['flash_codec']:,} "
+                  f"| {f['ram']:,} (state {f['ram_state']:,}, decode {f['ram_decode']:,}) "
+                  f"| {f['harness_flash']:,} / {f['harness_ram']:,} |")
+
+
+def _peak_rss(pattern: str, stop: threading.Event, out: dict) -> None:
+    while not stop.is_set():
+        pids = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True).stdout.split()
+        for pid in pids:
+            try:
+                for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+                    if line.startswith("VmHWM:"):
+                        out[pid] = max(out.get(pid, 0), int(line.split()[1]))
+                priv = 0
+                for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
+                    if line.startswith(("Private_Clean:", "Private_Dirty:")):
+                        priv += int(line.split()[1])
+                out[f"private-{pid}"] = max(out.get(f"private-{pid}", 0), priv)
+            except OSError:
+                pass
+        stop.wait(0.2)
+
+
+def _run(extra: list[str], timeout: float = 600) -> dict:
+    r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", str(ROOT / "scenarios" / "paper-example-1.toml"),
+                        "--json", *extra], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    if r.returncode != 0:
+        raise SystemExit(f"cornet run {' '.join(extra)} failed:\n{r.stderr[-2000:]}")
+    return json.loads(r.stdout)
+
+
+def x86(duration: float) -> None:
+    fd = design_fleet(load_scenario(ROOT / "scenarios" / "paper-example-1.toml"))
+    exe = c_build.c_agent(fd.agents[2])
+    stripped = exe.parent / "cornet_c_agent.stripped"
+    subprocess.run(["strip", "-o", str(stripped), str(exe)], check=True)
+    size = subprocess.run(["size", "-B", str(exe)], capture_output=True, text=True).stdout.splitlines()[1].split()
+    print(f"C agent program (x86-64, -O2, zenoh-pico static): {exe.stat().st_size:,} B on disk, "
+          f"{stripped.stat().st_size:,} B stripped; text {int(size[0]):,} data {int(size[1]):,} bss {int(size[2]):,}")
+    for pattern, what in (("cornet_c_agent", "C agent 2"), ("coordinator.cli agent --id 1 -m", "Python agent 1")):
+        stop, peaks = threading.Event(), {}
+        th = threading.Thread(target=_peak_rss, args=(pattern, stop, peaks), daemon=True)
+        th.start()
+        _run(["--c-agents", "2", "--duration", str(duration)])
+        stop.set()
+        th.join()
+        rss = [v for k, v in peaks.items() if not str(k).startswith("private-")]
+        priv = [v for k, v in peaks.items() if str(k).startswith("private-")]
+        print(f"{what}: peak RSS (VmHWM) {max(rss, default=0) / 1024:.2f} MB, of which private (not shared with other "
+              f"processes: smaps_rollup Private_*) {max(priv, default=0) / 1024:.2f} MB, over a {duration:g} s lockstep run "
+              f"of Example 1 ({len(rss)} process(es) seen); load: {load()}")
+
+
+def lockstep(duration: float) -> None:
+    for extra, what in (([], "all Python"), (["--c-agents", "2"], "agent 2 in C")):
+        rates = [_run(extra + ["--duration", str(duration)])["steps_per_s"] for _ in range(2)]
+        print(f"lockstep Example 1, {what}: {', '.join(f'{r:,.0f}' for r in rates)} steps/s; load: {load()}")
+
+
+def realtime(dt: float, duration: float) -> None:
+    for extra, what in ((["--c-agents", "2"], "agent 2 in C"), ([], "all Python")):
+        doc = _run(["--mode", "realtime", "--dt", str(dt), "--duration", str(duration), *extra])
+        a = doc["agents"]
+        steps = doc["steps"]
+        print(f"realtime Example 1 at dt {dt:g} s for {duration:g} s, {what}: overruns "
+              + ", ".join(f"agent {i} {v['overruns']} ({100 * v['overruns'] / steps:.2f} %)" for i, v in a.items())
+              + "; final |e| " + ", ".join(f"{v['final_abs_e']:.2g}" for v in a.values()) + f"; load: {load()}")
+
+
+def main() -> int:
+    p = argparse.ArgumentParser()
+    p.add_argument("--only", nargs="*", default=["footprint", "x86", "lockstep", "realtime"])
+    p.add_argument("--dt", type=float, default=0.001)
+    p.add_argument("--duration", type=float, default=10.0)
+    args = p.parse_args()
+    os.chdir(ROOT)
+    if "footprint" in args.only:
+        footprint()
+    if "x86" in args.only:
+        x86(args.duration)
+    if "lockstep" in args.only:
+        lockstep(args.duration)
+    if "realtime" in args.only:
+        realtime(args.dt, args.duration)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
