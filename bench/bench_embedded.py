@@ -1,5 +1,6 @@
 """Figures of the C agent (docs/embedded.md), measured, not asserted:
 
+  kernel      us per step of agent 2's step + plant: numpy, cffi, x86-64 and Cortex-M4 (qemu) builds
   footprint   the step kernel + plant hook + wire codec built for a Cortex-M4 (flash, RAM), per
               agent of the paper's examples (coordinator/c_build.py footprint)
   x86-64      the C agent program's size, and its peak RSS (VmHWM) in a lockstep run of
@@ -7,7 +8,7 @@
   lockstep    steps/s of Example 1 with agent 2 in C against the all-Python fleet
   realtime    Example 1 at --dt DT with agent 2 in C: its overruns, and every agent's final |e|
 
-    python bench/bench_embedded.py [--only footprint x86 lockstep realtime] [--dt 0.001] [--duration 10]
+    python bench/bench_embedded.py [--only footprint kernel x86 lockstep realtime] [--dt 0.001] [--duration 10]
 
 Prints `uptime` beside the figures: the machine is shared.
 """
@@ -47,6 +48,36 @@ def footprint() -> None:
             print(f"| {n} | {i} | {f['flash']:,} = {f['flash_kernel']:,} + {f['flash_plant']:,} + {f['flash_codec']:,} "
                   f"| {f['ram']:,} (state {f['ram_state']:,}, decode {f['ram_decode']:,}) "
                   f"| {f['harness_flash']:,} / {f['harness_ram']:,} |")
+
+
+def kernel(duration: float) -> None:
+    """Per-step cost of agent 2's step + plant (Example 1) on the same test vectors: numpy
+    (agent/step.py), the C kernel through cffi, the compiled harness (x86-64), the Cortex-M4
+    build under qemu-arm (an emulator: not the board's speed). The harness figures include
+    reading the vectors and writing every state (file I/O) and the process start."""
+    import tempfile
+    import time as _t
+    from agent.c_kernel import step_and_plant
+    from coordinator.simulate import simulate
+    sc = load_scenario(ROOT / "scenarios" / "paper-example-1.toml").with_overrides(duration=duration)
+    fd = design_fleet(sc)
+    res = simulate(fd)
+    b = fd.agents[2]
+    vec, steps = c_build.vectors(fd, res, 2)
+    n = len(steps)
+    for kern in ("numpy", "c"):
+        st, pl = step_and_plant(b, kern)
+        t = _t.perf_counter()
+        c_build.drive(st, pl, b, steps)
+        print(f"kernel {kern:5s} from Python: {1e6 * (_t.perf_counter() - t) / n:.2f} us/step ({n} steps; load: {load()})")
+    w = Path(tempfile.mkdtemp())
+    runs = [("x86-64 harness", c_build.harness(b), ())]
+    if not c_build.arm_toolchain_missing():
+        runs.append(("Cortex-M4 build under qemu-arm", c_build.cross_harness(b), ("qemu-arm",)))
+    for what, exe, runner in runs:
+        t = _t.perf_counter()
+        c_build.run_harness(exe, vec, b, w, runner)
+        print(f"kernel {what}: {1e6 * (_t.perf_counter() - t) / n:.2f} us/step with its I/O ({n} steps; load: {load()})")
 
 
 def _peak_rss(pattern: str, stop: threading.Event, out: dict) -> None:
@@ -115,13 +146,15 @@ def realtime(dt: float, duration: float) -> None:
 
 def main() -> int:
     p = argparse.ArgumentParser()
-    p.add_argument("--only", nargs="*", default=["footprint", "x86", "lockstep", "realtime"])
+    p.add_argument("--only", nargs="*", default=["footprint", "kernel", "x86", "lockstep", "realtime"])
     p.add_argument("--dt", type=float, default=0.001)
     p.add_argument("--duration", type=float, default=10.0)
     args = p.parse_args()
     os.chdir(ROOT)
     if "footprint" in args.only:
         footprint()
+    if "kernel" in args.only:
+        kernel(100.0)
     if "x86" in args.only:
         x86(args.duration)
     if "lockstep" in args.only:
