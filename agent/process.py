@@ -70,13 +70,17 @@ class AgentNode(Node):
     role = "agent"
 
     def __init__(self, session, keys, bundle: AgentBundle, run_mode: str, plant: str | None = None,
-                 meas_stale: int = 2, host=None):
+                 meas_stale: int = 2, host=None, kernel: str = "numpy"):
         super().__init__(session, keys, bundle.agent_id, run_mode, host)
         b = bundle
         self.b = b
-        self.step = AgentStep(b)
         self.plant_options = AdapterOptions(run_mode=run_mode, session=session, keys=keys, meas_stale=meas_stale)
-        self.plant = open_plant(plant, b, self.plant_options)
+        if kernel == "c":        # the generated C step and plant through cffi (agent/c_kernel.py)
+            from agent.c_kernel import step_and_plant
+            self.step, self.plant = step_and_plant(b, "c", plant, self.plant_options)
+        else:
+            self.step = AgentStep(b)
+            self.plant = open_plant(plant, b, self.plant_options)
         self.sim = self.plant.plant if isinstance(self.plant, SimPlant) else None   # state in this process
         self._hold = getattr(self.plant, "hold", self.plant.actuate)
         self._zero_on_loss = b.on_plant_loss == "zero"
@@ -486,6 +490,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--meas-stale", type=int, default=DEFAULT_MEAS_STALE, metavar="STEPS",
                    help="realtime: use a measurement at most this many steps old (default "
                         f"{DEFAULT_MEAS_STALE}); older: the on_plant_loss action")
+    p.add_argument("--kernel", choices=("numpy", "c"), default="numpy",
+                   help="the step: numpy (agent/step.py, the reference) or the C kernel generated from the bundle "
+                        "(needs cffi and a C compiler; what a C agent computes, bit for bit; docs/embedded.md)")
     args = p.parse_args(argv)
     if args.meas_stale < 0:
         raise ScenarioError(f"--meas-stale {args.meas_stale} must be >= 0")
@@ -503,7 +510,8 @@ def main(argv: list[str]) -> int:
             bundle = fetch_bundle(session, keys, args.id, args.wait, plant=args.plant)
         if not isinstance(bundle, AgentBundle) or bundle.agent_id != args.id:
             raise ScenarioError(f"bundle is not agent {args.id}'s")
-        node = AgentNode(session, keys, bundle, args.run_mode, plant=args.plant, meas_stale=args.meas_stale)
+        node = AgentNode(session, keys, bundle, args.run_mode, plant=args.plant, meas_stale=args.meas_stale,
+                         kernel=args.kernel)
         node.verifier = secure and secure.verifier
         node.ckpt_path = args.checkpoint
         node.coordinator_wait = args.wait

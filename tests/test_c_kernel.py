@@ -107,3 +107,33 @@ def test_noise_is_refused_with_the_agent_named(tmp_path):
     b = design_fleet(sc).agents[sc.agent_ids[0]]
     with pytest.raises(CodegenError, match=f"agent {b.agent_id}: measurement noise"):
         kernel_sources(b)
+
+
+def test_python_agent_runs_the_c_kernel_with_kernel_c():
+    """`cornet agent --kernel c`: the agent process's step and in-agent plant are the C
+    kernel's (agent/c_kernel.py), so its steps are what a C agent computes: here the agent's
+    own first steps without neighbours against the kernel driven directly."""
+    import zenoh
+    from agent.c_kernel import CSimPlant, CStep
+    from agent.process import AgentNode
+    from shared.keys import FleetKeys
+    sc = load_scenario(example_path(1))
+    b = design_fleet(sc).agents[2]
+    conf = zenoh.Config()
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    with zenoh.open(conf) as s:
+        node = AgentNode(s, FleetKeys("kernel-c-test"), b, "lockstep", kernel="c")
+        assert isinstance(node.step, CStep) and isinstance(node.plant, CSimPlant)
+        node.set_window(64)
+        node.begin_lockstep(0.1)
+        ref_step, ref_plant = step_and_plant(b, "c")
+        ys, yd = np.zeros(b.p1), np.zeros(b.p2)
+        for k in range(50):
+            node.publish_lockstep(k)
+            node.complete_lockstep(k)
+            ref_plant.measure(k, ys, yd)
+            ref_step.observe(k, ys, yd)
+            ref_step.advance(0, np.zeros(1), np.zeros((1, b.p2)))
+            ref_plant.actuate(k, ref_step.u)
+        assert np.array_equal(node.step.z, ref_step.z) and np.array_equal(node.plant.plant.x, ref_plant.plant.x)
+        node.tel.flush()
