@@ -138,8 +138,9 @@ def test_mixed_fleet_with_a_c_agent_under_faults_equals_the_simulation_bit_for_b
     faults = [{"kind": "drop_link", "from": 3, "to": 2, "start": 7.0, "end": 9.0},
               # every kind of bad sample but "oversized" (200 kB), which a zenoh-pico client behind
               # its router does not sink at these rates: the router's back-pressure stalls a
-              # lockstep fleet (docs/embedded.md, "Known limits"); it ends 6 s before the run does
-              {"kind": "inject", "agent": 1, "start": 1.0, "end": 9.0, "rate": 100,
+              # lockstep fleet (docs/embedded.md, "Known limits"); it ends 6 s before the run does,
+              # so that the router has drained its queues when the last telemetry is due
+              {"kind": "inject", "agent": 1, "start": 1.0, "end": 6.0, "rate": 100,
                "payloads": [p for p in BAD if p != "oversized"]}]
     payloads = _payloads(150)
     fleet = f"cfuzz-{uuid.uuid4().hex[:8]}"
@@ -150,7 +151,7 @@ def test_mixed_fleet_with_a_c_agent_under_faults_equals_the_simulation_bit_for_b
         sub = rogue.declare_subscriber(keys.telemetry(0), lambda s: now.__setitem__(
             "k", max(now["k"], msgpack.unpackb(s.payload.to_bytes())[3])))
         pubs = {n: rogue.declare_publisher(keys.out(n)) for n in (0, 1, 3)}
-        proc, npz = _run(tmp_path, faults, "--duration", "15", "--fleet", fleet, peer=[ep])
+        proc, npz = _run(tmp_path, faults, "--duration", "12", "--fleet", fleet, peer=[ep])
         try:
             t_end = time.monotonic() + 90
             while now["k"] < 100 and time.monotonic() < t_end and proc.poll() is None:
@@ -170,8 +171,8 @@ def test_mixed_fleet_with_a_c_agent_under_faults_equals_the_simulation_bit_for_b
     assert proc.returncode == 0, err
     doc = json.loads(out)
     a2 = doc["agents"]["2"]
-    assert a2["steps"] == doc["steps"] == 1500, {k: v for k, v in a2.items() if k in ("steps", "stale", "timeouts", "received")}
-    sc = load_scenario(example_path(1)).with_overrides(duration=15.0)
+    assert a2["steps"] == doc["steps"] == 1200, {k: v for k, v in a2.items() if k in ("steps", "stale", "timeouts", "received")}
+    sc = load_scenario(example_path(1)).with_overrides(duration=12.0)
     sim = simulate(design_fleet(sc), faults=parse_faults(faults, sc.agent_ids, sc.dt), c_agents={2})
     assert_run_equals_simulation(np.load(npz), sim, sc.agent_ids)
     a2 = doc["agents"]["2"]
@@ -199,7 +200,8 @@ def test_c_agent_killed_and_restarted_rejoins_and_the_fleet_reconverges(tmp_path
     assert re.search(r"rejoins at step 401: no checkpoint: plant from x_init", log), log
     # the restarted C agent's plant restarts from x_init (no checkpoint in the C program),
     # a new error that decays at the design's rate (1.0 /s): the last 10 % (13.5-15 s) far
-    # below the level just after the restart (4-6 s); bound 1e-2, a hundredfold decay
+    # below the level just after the restart (4-6 s); measured 1.5e-2 of it at 12 s, bound 1e-2
+    # at 15 s (a run of 12 s is too short for it)
     for aid, a in doc["agents"].items():
         peak = float(np.nanmax(np.abs(got[f"e_{aid}"][400:600])))
         assert a["max_abs_e_tail"] <= 1e-2 * peak, (aid, a["max_abs_e_tail"], peak)

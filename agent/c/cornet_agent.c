@@ -27,6 +27,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 #include <zenoh-pico.h>
 
@@ -189,6 +190,17 @@ static void on_sample_lv(z_loaned_sample_t *s, void *ctx)
 
 /* ------------------------------------------------------------------ zenoh */
 static z_owned_session_t session;
+static int session_open;
+
+/* Leave with `code`: the session closed first (its background task stopped), so that nothing
+ * runs while the process's memory is torn down; the liveliness token goes with it. */
+static void die(int code)
+{
+    fflush(stderr);
+    if (session_open)
+        z_close(z_loan_mut(session), NULL);
+    _exit(code);
+}
 static z_owned_publisher_t pub_out, pub_tel, pub_progress;
 static z_owned_subscriber_t sub_clock, sub_lv, sub_assign;
 static z_owned_liveliness_token_t alive_token;
@@ -625,7 +637,7 @@ static int take_start_info(uint32_t map)
     if (mode && !cw_str_eq(&doc.n[mode], opt.run_mode)) {
         fprintf(stderr, "cornet_c_agent %d: error: the coordinator runs another mode than this agent (%s)\n",
                 opt.id, opt.run_mode);
-        exit(2);
+        die(2);
     }
     return 0;
 }
@@ -906,7 +918,7 @@ static void check_finite(int64_t k)
         fprintf(stderr, "cornet_c_agent %d: error: own state became non-finite at step %lld (observer z or plant x; "
                 "the design diverges at this dt/eps); stopping\n", opt.id, (long long)k);
         tel_flush();
-        exit(EXIT_NONFINITE);
+        die(EXIT_NONFINITE);
     }
 }
 
@@ -915,7 +927,7 @@ static void advance(int count, int64_t k, int exact)
     if (cornet_advance(&st, count, weights, r_nb) != 0) {
         fprintf(stderr, "cornet_c_agent %d: error: step %lld: no observer matrices for the in-degree\n", opt.id,
                 (long long)k);
-        exit(2);
+        die(2);
     }
     if (exact)
         exact_step = k + 1;
@@ -1126,7 +1138,7 @@ static void usage(const char *why)
 {
     fprintf(stderr, "cornet_c_agent: error: %s\nusage: cornet_c_agent --id I [--fleet F] [--run-mode lockstep|realtime] "
             "[-m client|peer] [-e ENDPOINT]... [-l ENDPOINT]... [--no-multicast-scouting] [--wait S] [--rejoin]\n", why);
-    exit(2);
+    die(2);
 }
 
 static void parse_args(int argc, char **argv)
@@ -1234,12 +1246,12 @@ static void check_bundle(void)
             fprintf(stderr, "cornet_c_agent %d: error: the fleet's bundle at %s has SHA-256 %s, this program was "
                     "generated from %s: regenerate it (cornet codegen) for this fleet\n", opt.id, key, bundle_got,
                     CORNET_BUNDLE_SHA256);
-            exit(2);
+            die(2);
         }
         if (mono() > deadline) {
             fprintf(stderr, "cornet_c_agent %d: error: no bundle at %s within %g s: is the coordinator of fleet "
                     "'%s' running and reachable?\n", opt.id, key, opt.wait, opt.fleet);
-            exit(2);
+            die(2);
         }
     }
 }
@@ -1250,7 +1262,7 @@ static void wait_for(int *flag, int64_t *val, const char *what)
     while (flag ? !*flag : *val < 0) {
         if (mono() > deadline) {
             fprintf(stderr, "cornet_c_agent: agent %d: no %s from the coordinator within %g s\n", opt.id, what, opt.wait);
-            exit(3);
+            die(3);
         }
         pump(0.02);
         progress(0);
@@ -1315,6 +1327,7 @@ int main(int argc, char **argv)
         if (opt.no_multicast)
             zp_config_insert(z_loan_mut(config), Z_CONFIG_MULTICAST_SCOUTING_KEY, "false");
     }
+    session_open = 1;
     char key[256];
     /* subscribers first, the liveliness token last (agent/node.py) */
     snprintf(key, sizeof key, "%s/clock", key_root);
@@ -1357,7 +1370,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "cornet_c_agent %d: error: the coordinator's ring of %lld slots is more than this program's "
                 "%d (RING_MAX): a smaller --window, or rebuild with a larger RING_MAX\n", opt.id, (long long)info.ring,
                 RING_MAX);
-        return 2;
+        die(2);
     }
     H = info.ring;
     for (int i = 0; i < CORNET_NMAX; i++)     /* rebuilt empty (NeighbourTable.set_window); unused rings untouched */
@@ -1390,9 +1403,22 @@ int main(int argc, char **argv)
         run_realtime(info.steps, k0);
     tel_flush();
     finish();
-    z_drop(z_move(alive_token));
+    /* undeclare while the session is open (the peers drop our edges and subscriptions at
+     * once), then close it, which stops its background task, then free it */
+    for (int i = 0; i < CORNET_NMAX; i++)
+        if (rings[i].used && rings[i].subscribed)
+            unsubscribe(&rings[i]);
     for (int i = 0; i < n_tokens; i++)
         z_liveliness_undeclare_token(z_move(tokens[i].tok));
+    z_drop(z_move(sub_assign));
+    z_drop(z_move(sub_lv));
+    z_drop(z_move(sub_clock));
+    z_drop(z_move(pub_out));
+    z_drop(z_move(pub_tel));
+    z_drop(z_move(pub_progress));
+    z_drop(z_move(alive_token));
+    z_close(z_loan_mut(session), NULL);
+    session_open = 0;
     z_drop(z_move(session));
     return 0;
 }
