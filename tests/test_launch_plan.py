@@ -74,7 +74,7 @@ def test_every_combination_is_planned_or_refused_by_name(tmp_path, sec, proc, pl
             _plan(tmp_path, argv, FAULTS[fault])
         return
     sc, plan = _plan(tmp_path, argv, FAULTS[fault], status=(fault == "none"))
-    held = [a for n in plan.nodes if n.role in ("agent", "host") for a in n.agents]
+    held = [a for n in plan.agent_processes() for a in n.agents]
     assert sorted(held) == sc.agent_ids and len(held) == len(set(held)), "every agent in exactly one process"
     assert [n.role for n in plan.nodes if n.role == "router"] == ["router"] * (2 if proc == "routed" else 0)
     assert plan.nodes[0].role == ("router" if proc == "routed" else "coordinator"), "routers start first"
@@ -171,3 +171,31 @@ def test_argv_of_writes_what_the_parser_reads():
         argv_of(p, id=1, bogus=2)
     c = _node_parser("coordinator")
     assert argv_of(c, window=8, scenario="s.toml")[:1] == ["s.toml"], "positionals first"
+
+
+@pytest.mark.parametrize("extra", [[], ["--topology", "routed", "--hosts", "2"]])
+def test_c_agents_are_clients_of_a_router_in_the_plan(tmp_path, extra):
+    """--c-agents 2 (docs/embedded.md): in a mesh a router more, dialed by every Python process,
+    the C agent its client; routed, the C agent is a client of its group's router."""
+    from coordinator.launch.plan import RunOptions
+    args = parse_run_args("cornet plan", [str(example_path(1)), "--c-agents", "2", *extra], "test")
+    sc = load_scenario(args.scenario)
+    fp = load_plan(sc, None)
+    opts = RunOptions.of(args)
+    n, r = process_count(opts, sc, fp)
+    plan = make_plan(opts, sc, fp, fleet="f", run_id="r", work=tmp_path, out=None, ports=list(range(30000, 30000 + n)),
+                     router_ports=list(range(31000, 31000 + r)), c_programs={2: "/opt/c/agent2"})
+    c = plan.node("agent-2")
+    assert c.role == "c-agent" and c.argv[0] == "/opt/c/agent2" and c.restart_argv == c.argv + ("--rejoin",)
+    assert c.zenoh["mode"] == "client" and len(c.zenoh["connect"]) == 1
+    routers = {n.zenoh["listen"][0] for n in plan.by_role("router")}
+    assert c.zenoh["connect"][0] in routers
+    if not extra:
+        assert plan.node("router-c").zenoh["listen"] == c.zenoh["connect"]
+        for n in plan.children():
+            if n.role not in ("router", "c-agent"):
+                assert c.zenoh["connect"][0] in n.zenoh["connect"], f"{n.name} does not dial the C agents' router"
+    with pytest.raises(ScenarioError, match="--c-agents with --agents-per-process"):
+        parse = parse_run_args("cornet plan", [str(example_path(1)), "--c-agents", "2", "--agents-per-process", "2"], "t")
+        make_plan(RunOptions.of(parse), sc, fp, fleet="f", run_id="r", work=tmp_path, out=None, ports=list(range(9)),
+                  router_ports=[1], c_programs={2: "/x"})

@@ -32,6 +32,7 @@ GRACE = 1.5
 RECORDING_GRACE = 10.0          # the coordinator completing a recording
 
 PLAN_VERSION = 1
+AGENT_ROLES = ("agent", "c-agent", "host")      # the processes that hold agents
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,7 @@ class RunOptions:
     connect: tuple[str, ...] = ()                   # every child also dials these endpoints
     secure: bool = False
     members: tuple[str, ...] = ()
+    c_agents: tuple[int, ...] = ()                  # agents run as the compiled C program (docs/embedded.md)
 
     @staticmethod
     def of(args) -> "RunOptions":
@@ -74,14 +76,14 @@ class RunOptions:
             rrd=args.rrd, rerun_connect=args.rerun_connect, rerun_serve=args.rerun_serve,
             meas_stale=args.meas_stale, plants=args.plants, agents_per_process=args.agents_per_process,
             topology=args.topology, routers=args.hosts, lease_ms=args.lease, connect=tuple(args.connect),
-            secure=args.secure, members=tuple(args.member))
+            secure=args.secure, members=tuple(args.member), c_agents=tuple(_c_ids(getattr(args, "c_agents", None))))
 
 
 @dataclass(frozen=True)
 class NodePlan:
     """One process of the fleet."""
     name: str                       # child name (logs: <name>.out/.err): coordinator, agent-3, host-1-2, ...
-    role: str                       # router | coordinator | leader | agent | host | plant | launcher
+    role: str                       # router | coordinator | leader | agent | c-agent | host | plant | launcher
     node: str                       # its name in fault plans and the policy: agent/3, plant/3, router/0, ...
     agents: tuple[int, ...] = ()    # the agents it holds (agent, host) or serves (plant)
     argv: tuple[str, ...] = ()      # after `cornet` (the launcher: its Zenoh flags only)
@@ -120,6 +122,9 @@ class LaunchPlan:
     def by_role(self, role: str) -> list[NodePlan]:
         return [n for n in self.nodes if n.role == role]
 
+    def agent_processes(self) -> list[NodePlan]:
+        return [n for n in self.nodes if n.role in AGENT_ROLES]
+
     def launcher(self) -> NodePlan | None:
         got = self.by_role("launcher")
         return got[0] if got else None
@@ -147,6 +152,13 @@ def launcher_parser():
     p = OneLineParser(prog="launcher")
     add_zenoh_args(p)
     return p
+
+
+def _c_ids(text: str | None) -> list[int]:
+    if not text:
+        return []
+    from coordinator.embedded.c_fleet import parse_ids
+    return parse_ids(text)
 
 
 def node_of_child(name: str) -> str:
@@ -189,10 +201,13 @@ def _placed_links(names: list[str], placement: Placement) -> dict:
 
 def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Path, out: Path | None,
               ports: list[int], router_ports: list[int], live_status: bool = False,
-              secure_dir: Path | None = None, placement: Placement | None = None) -> LaunchPlan:
+              secure_dir: Path | None = None, placement: Placement | None = None,
+              c_programs: dict[int, str] | None = None) -> LaunchPlan:
     """The fleet of `opts` for scenario `sc` and fault plan `faults` (coordinator/runtime/
     faults.py FaultPlan). `ports`: one free loopback port per process of the mesh (see
-    `process_count`); `router_ports`: one per router of a routed topology. `live_status`:
+    `process_count`); `router_ports`: one per router of a routed topology (and, for C agents
+    in a mesh, one more: the router they are clients of). `c_programs`: the built program of
+    each of `opts.c_agents` (coordinator/embedded/c_fleet.py). `live_status`:
     the launcher keeps a session of its own for the status line. `secure_dir`: where the
     secure set-up writes pki/ and zenoh/ (a secure run)."""
     if opts.routers is not None and opts.topology != "routed":
@@ -203,6 +218,11 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
     if opts.topology == "routed":
         check_hosts(opts.routers or 1, len(groups))
     adapters = {a.id: a.plant.adapter for a in sc.agents}
+    if opts.c_agents:
+        from coordinator.embedded.c_fleet import check_c_agents
+        check_c_agents(opts, sc)
+        if set(opts.c_agents) - set(c_programs or {}):
+            raise ValueError("make_plan: a program is needed for every C agent")
     if hosted and opts.bundles == "zenoh" and not plants:
         named = {i: s for i, s in adapters.items() if s not in ("sim", "")}
         if named:
@@ -220,12 +240,21 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
     if len(ports) != len(names):
         raise ValueError(f"make_plan: {len(names)} ports needed, {len(ports)} given")
     cfg = [f"transport/link/tx/lease:{opts.lease_ms}"] if opts.lease_ms else []
+    c_router = None
+    n_routers = (opts.routers or 1) if opts.topology == "routed" else 0
+    if len(router_ports) != n_routers + (1 if opts.c_agents and opts.topology == "mesh" else 0):
+        raise ValueError(f"make_plan: {n_routers} router ports needed (+1 for C agents in a mesh), "
+                         f"{len(router_ports)} given")
+    connect = tuple(opts.connect)
+    if opts.c_agents and opts.topology == "mesh":
+        # zenoh-pico is a client: the C agents' router, dialed by every Python process too
+        from coordinator.launch.topology import endpoint
+        c_router = endpoint(router_ports[-1])
+        connect += (c_router,)
     if opts.topology == "routed":
-        if len(router_ports) != (opts.routers or 1):
-            raise ValueError(f"make_plan: {opts.routers or 1} router ports needed, {len(router_ports)} given")
-        topo = Topology.routed(len(names), len(groups), router_ports, opts.connect, cfg, first_agent)
+        topo = Topology.routed(len(names), len(groups), router_ports, connect, cfg, first_agent)
     else:
-        topo = Topology.mesh(ports, opts.connect, cfg)
+        topo = Topology.mesh(ports, connect, cfg)
     if placement is not None:
         secure = _placed_links(names, placement)
     else:
@@ -265,6 +294,9 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
     nodes: list[NodePlan] = []
     for r, rargv in enumerate(topo.routers):        # routers first: every process attaches to one
         nodes.append(NodePlan(f"router-{r}", "router", f"router/{r}", argv=("router", *rargv), zenoh=_describe(rargv)))
+    if c_router is not None:      # it dials the --connect endpoints too: what they publish reaches the C agents
+        rargv = zenoh_argv(mode="router", listen=[c_router], connect=list(opts.connect))
+        nodes.append(NodePlan("router-c", "router", "router/c", argv=("router", *rargv), zenoh=_describe(rargv)))
 
     z, zd, v = zflags(0)
     v.update(scenario=opts.scenario, **dict(opts.overrides), window=opts.window, timeout=opts.timeout,
@@ -274,7 +306,7 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
              # on loopback the launcher has designed the fleet into work/; a deployed coordinator designs it
              bundle_dir=str(work) if placement is None else None,
              # what --resume takes over from
-             journal=str(work / "coordinator.journal") if any(f.agent is None for f in faults.of_kind("kill", "pause"))
+             journal=str(work / "coordinator.runtime.journal") if any(f.agent is None for f in faults.of_kind("kill", "pause"))
              else None)
     nodes.append(node("coordinator", "coordinator", "coordinator", z, zd, v, {"resume": True},
                       grace=RECORDING_GRACE if recording else GRACE))
@@ -287,6 +319,13 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
             nodes.append(node(f"plant-{aid}", "plant", f"plant/{aid}", z, zd, v, agents=(aid,), plants=(adapters[aid],)))
     for j, g in enumerate(groups):
         z, zd, v = zflags(first_agent + j)
+        if g[0] in opts.c_agents:
+            from coordinator.embedded.c_fleet import c_agent_argv
+            cz = zenoh_argv(mode="client", connect=[c_router]) if c_router is not None else z
+            argv = tuple(c_agent_argv(c_programs[g[0]], g[0], cz, fleet, opts.run_mode))
+            nodes.append(NodePlan(proc_names[j], "c-agent", f"agent/{g[0]}", agents=(g[0],), argv=argv,
+                                  restart_argv=argv + ("--rejoin",), plants=("c",), zenoh=_describe(cz)))
+            continue
         # the agents log their own entities into the same recording
         v.update(rerun_connect=opts.rerun_connect, run_id=run_id if opts.rerun_connect else None,
                  meas_stale=opts.meas_stale)
@@ -319,7 +358,8 @@ def process_count(opts: RunOptions, sc, faults, live_status: bool = False) -> tu
     n = 2 + len(agent_groups(sc.agent_ids, opts.agents_per_process))
     n += len(sc.agent_ids) if opts.plants == "process" else 0
     n += 1 if (faults.of_kind("kill", "pause", "inject") or live_status) else 0
-    return n, ((opts.routers or 1) if opts.topology == "routed" else 0)
+    routers = (opts.routers or 1) if opts.topology == "routed" else 0
+    return n, routers + (1 if opts.c_agents and opts.topology == "mesh" else 0)
 
 
 def _describe(flags: list[str]) -> dict:
@@ -342,4 +382,4 @@ def _describe(flags: list[str]) -> dict:
 
 def groups_of(plan: LaunchPlan) -> list[list[int]]:
     """The agents of each agent process, in order."""
-    return [list(n.agents) for n in plan.nodes if n.role in ("agent", "host")]
+    return [list(n.agents) for n in plan.agent_processes()]

@@ -88,6 +88,8 @@ def add_run_arguments(p) -> None:
                    "other (default); routed: --hosts K routers, each process a client of its group's router")
     p.add_argument("--hosts", type=int, default=None, metavar="K", help="routed: number of routers (simulated "
                    "hosts) the agent processes are split over (default 1)")
+    p.add_argument("--c-agents", metavar="IDS", help="run these agents (e.g. 2,3) as the compiled C program on "
+                   "zenoh-pico (cornet codegen; docs/embedded.md)")
 
 
 def run_parser(prog: str = "cornet run", description: str = "run a whole fleet of processes on loopback over Zenoh"):
@@ -173,12 +175,18 @@ def prepare_run(args, *, writes: bool = True):
     return sc, faults, fd, run_id, out
 
 
-def plan_of(args, sc, faults, run_id: str, work: Path, out: Path | None, show: bool) -> LaunchPlan:
-    """The launch plan of the parsed options, with free loopback ports."""
+def plan_of(args, sc, faults, run_id: str, work: Path, out: Path | None, show: bool, fd=None) -> LaunchPlan:
+    """The launch plan of the parsed options, with free loopback ports (and, with --c-agents,
+    the C programs built from `fd`'s bundles)."""
     opts = RunOptions.of(args)
     n, r = process_count(opts, sc, faults, live_status=show)
+    programs = None
+    if opts.c_agents:
+        from coordinator.embedded.c_fleet import build_c_agents, check_c_agents
+        check_c_agents(opts, sc)                  # before anything is built
+        programs = build_c_agents(fd, opts.c_agents) if fd is not None else {i: f"<C agent {i}>" for i in opts.c_agents}
     return make_plan(opts, sc, faults, fleet=args.fleet, run_id=run_id, work=work, out=out, ports=free_ports(n),
-                     router_ports=free_ports(r), live_status=show,
+                     router_ports=free_ports(r), live_status=show, c_programs=programs,
                      secure_dir=(out if out is not None else work) if args.secure else None)
 
 
@@ -199,7 +207,7 @@ def _run(args) -> int:
     tmp = tempfile.TemporaryDirectory(prefix="cornet-run-")
     work = Path(tmp.name)
     show = on_terminal(args.json)           # live status (coordinator/launch/status.py): a terminal, no --json
-    plan = plan_of(args, sc, faults, run_id, work, out, show)
+    plan = plan_of(args, sc, faults, run_id, work, out, show, fd)
     logdir = Path(args.logs) if args.logs else work
     logdir.mkdir(parents=True, exist_ok=True)
     for aid, b in fd.agents.items():
@@ -209,7 +217,7 @@ def _run(args) -> int:
         _secure_setup(args, sc, plan)
     fleet, K = plan.fleet, plan.steps
     groups = groups_of(plan)
-    agent_nodes = [n for n in plan.nodes if n.role in ("agent", "host")]
+    agent_nodes = plan.agent_processes()
     proc_names = [n.name for n in agent_nodes]
     result_path = Path(plan.result)
     active = faults.of_kind("kill", "pause", "inject")
@@ -356,6 +364,6 @@ def plan_topology(plan: LaunchPlan):
     routers = plan.by_role("router")
     index = {r.zenoh["listen"][0]: j for j, r in enumerate(routers)} if routers else {}
     # process index: 0 coordinator, 1 leader, 2.. agent processes (topology.Topology's order)
-    order = [plan.node("coordinator"), plan.node("leader")] + [n for n in plan.nodes if n.role in ("agent", "host")]
+    order = [plan.node("coordinator"), plan.node("leader")] + plan.agent_processes()
     group = [index.get((n.zenoh.get("connect") or [None])[0], 0) for n in order]
     return SimpleNamespace(kind=plan.topology, routers=routers, group=group)

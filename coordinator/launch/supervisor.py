@@ -40,7 +40,9 @@ class Child:
         self.out = open(self.out_path, "wb")
         self.err_path = logdir / f"{name}.err"
         self.err = open(self.err_path, "wb")
-        self.p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", *argv], stdout=self.out,
+        # a cornet command, or a program by its absolute path (a C agent, docs/embedded.md)
+        cmd = list(argv) if Path(argv[0]).is_absolute() else [sys.executable, "-m", "coordinator.cli", *argv]
+        self.p = subprocess.Popen(cmd, stdout=self.out,
                                   stderr=self.err, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
 
     def tail(self, n: int = 15) -> str:
