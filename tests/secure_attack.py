@@ -12,9 +12,13 @@ SPEC: {"fleet", "endpoints": [fleet tls/ endpoints], "seconds", "K" (steps of th
 "stop_file": the attacks stop when it exists (the run is over), at the latest after "seconds"}.
 
 Attackers (none uses an access-control policy of its own: the fleet must enforce):
-  nocert   TLS with the CA but no certificate of its own (mutual TLS must refuse it)
+  nocert   TLS that trusts the fleet CA, presents no certificate (mutual TLS must refuse it)
   plain    plain tcp/ to the tls/ listeners
-  other    a valid-looking agent/1 certificate of another CA
+  other    trusts the fleet CA (so its own side accepts the fleet), presents a valid-looking
+           agent/1 certificate of another CA (same fleet name) that the fleet must refuse
+The first two are also probed with a bare TLS handshake (`tls_probe`): the alert the fleet
+sends back names the refusal (certificate required; a certificate that does not verify),
+and a probe with a valid certificate, as a control, is accepted (it waits for Zenoh).
   expired  an expired agent/2 certificate of the fleet CA
   agent2   a valid agent/2 certificate: puts agent 1's out, assign, clock, serves bundles,
            declares agent 1's liveliness tokens (and, as a control, an edge token of agent 2's
@@ -31,6 +35,8 @@ agent2 attacker only, so what reaches it shows the policy at work with positive 
 from __future__ import annotations
 
 import json
+import socket
+import ssl
 import sys
 import threading
 import time
@@ -66,6 +72,48 @@ def node_tls(d, stem):
     return tls_config(str(d / "ca.crt"), str(d / f"{stem}.crt"), str(d / f"{stem}.key"))
 
 
+def tls_probe(endpoint: str, ca, cert=None, key=None) -> str:
+    """One TLS handshake to a fleet listener as a client trusting `ca` and presenting
+    `cert`/`key` (or nothing): the fleet's alert ("alert:<reason>") or "accepted" (no alert
+    within a second: the listener waits for Zenoh's first message). With TLS 1.3 the server
+    checks the client's certificate after the client's side of the handshake is done, so its
+    verdict is the first thing read."""
+    host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
+    deadline = time.monotonic() + 20.0
+    while True:              # the listener may not be up yet when the attack starts
+        try:
+            socket.create_connection((host, int(port)), timeout=1.0).close()
+            break
+        except ConnectionRefusedError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
+    ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+    ctx.check_hostname = False
+    ctx.load_verify_locations(str(ca))
+    if cert is not None:
+        ctx.load_cert_chain(str(cert), str(key))
+    with socket.create_connection((host, int(port)), timeout=5.0) as raw, ctx.wrap_socket(raw) as t:
+        t.settimeout(1.0)
+        try:
+            t.recv(1)
+        except ssl.SSLError as exc:
+            return f"alert:{exc.reason}"
+        except TimeoutError:
+            return "accepted"
+        return "closed"
+
+
+def assert_fleet_refused(probes: dict) -> None:
+    """The refusals are the fleet's: a handshake without a certificate is answered
+    "certificate required"; one with another CA's certificate "decrypt error" (same issuer
+    name, its signature does not verify) or "unknown CA"; the control with a valid
+    certificate is accepted."""
+    assert probes["nocert"] == "alert:TLSV13_ALERT_CERTIFICATE_REQUIRED", probes
+    assert probes["other"] in ("alert:TLSV1_ALERT_DECRYPT_ERROR", "alert:TLSV1_ALERT_UNKNOWN_CA"), probes
+    assert probes["valid"] == "accepted", probes
+
+
 class Tap:
     """Counts samples on a key expression (callback only counts)."""
 
@@ -87,12 +135,20 @@ def main(spec_path: str) -> int:
     eps = spec["endpoints"]
     K_steps = int(spec["K"])
     plain_eps = [e.replace("tls/", "tcp/") for e in eps]
-    tls_nocert = {"root_ca_certificate": str(Path(spec["pki"]) / "ca.crt"), "enable_mtls": True,
-                  "verify_name_on_connect": False}
+    fleet_ca = Path(spec["pki"]) / "ca.crt"
+    # an attacker's own client is set up to reach the fleet: it trusts the fleet CA (so its
+    # side accepts the fleet's certificates) and the fleet's side must do the refusing
+    tls_nocert = {"root_ca_certificate": str(fleet_ca), "enable_mtls": False, "verify_name_on_connect": False}
+    tls_other = dict(node_tls(spec["other"], "agent-1"), root_ca_certificate=str(fleet_ca))
+    probes = {"nocert": tls_probe(eps[0], fleet_ca),
+              "other": tls_probe(eps[0], fleet_ca, Path(spec["other"]) / "agent-1.crt",
+                                 Path(spec["other"]) / "agent-1.key"),
+              "valid": tls_probe(eps[0], fleet_ca, Path(spec["pki"]) / "observer-tap.crt",
+                                 Path(spec["pki"]) / "observer-tap.key")}
     sessions = {
         "nocert": zenoh.open(conf(eps, tls_nocert)),
         "plain": zenoh.open(conf(plain_eps, None)),
-        "other": zenoh.open(conf(eps, node_tls(spec["other"], "agent-1"))),
+        "other": zenoh.open(conf(eps, tls_other)),
         "expired": zenoh.open(conf(eps, node_tls(spec["expired"], "agent-2"))),
         "agent2": zenoh.open(conf(eps, node_tls(spec["pki"], "agent-2"), listen=[spec["attacker_listen"]])),
         "observer": zenoh.open(conf(eps, node_tls(spec["pki"], "observer-tap"))),
@@ -190,6 +246,7 @@ def main(spec_path: str) -> int:
                       "assign3": w_assign.n, "clock": w_clock.n, "tokens": sorted(w_lv.keys)}
     obs["relay"] = {"replayed": replayed}
     obs["sent"] = sent
+    obs["tls_probes"] = probes
     # the witness's own bundle query, answered by the attacker only if the policy let it
     obs["witness"]["bundle_replies"] = sum(1 for r in witness.get(K.bundle(3), timeout=1.0) if r.ok is not None)
     for t in tokens:

@@ -17,6 +17,7 @@ from shared import pki
 from shared.keys import FleetKeys
 from shared.policy import layout_of
 from shared.scenario import load_scenario
+from secure_attack import assert_fleet_refused
 from test_secure_fleet import make_pki, scenario
 from test_runtime_lockstep import _compare
 
@@ -94,6 +95,7 @@ def test_secure_fleet_across_namespaces_with_cornet_configs_resists_attackers(tm
         reasons
     for name in ("nocert", "plain", "other", "expired"):
         assert obs[name] == {"peers": 0, "samples": 0, "tokens": 0}, (name, obs[name])
+    assert_fleet_refused(obs["tls_probes"])
     assert obs["agent2"]["clock_received"] > 0 and obs["agent2"]["bundle_queries_answered"] == 0, obs
     assert obs["observer"]["telemetry"] > 0 and obs["observer"]["clock"] == 0 and obs["observer"]["assign"] == 0
     k = FleetKeys(FLEET)

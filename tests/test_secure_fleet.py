@@ -19,6 +19,7 @@ from pathlib import Path
 
 
 from coordinator.secure_config import process_config, render, tls_files
+from secure_attack import assert_fleet_refused
 from scenario_util import example_doc, write
 from shared import pki
 from shared.keys import FleetKeys
@@ -130,6 +131,7 @@ def test_secure_lockstep_run_resists_every_attacker_and_equals_simulation(tmp_pa
     assert obs["sent"]["out1"] > 20 and obs["sent"]["replay"] > 0 and obs["relay"]["replayed"] > 0, obs
     for name in ("nocert", "plain", "other", "expired"):
         assert obs[name] == {"peers": 0, "samples": 0, "tokens": 0}, (name, obs[name])
+    assert_fleet_refused(obs["tls_probes"])
     # agent/2: connected and served what agent 2 may receive (the clock), never asked for a bundle
     assert obs["agent2"]["peers"] >= 1 and obs["agent2"]["clock_received"] > 0, obs["agent2"]
     assert obs["agent2"]["bundle_queries_answered"] == 0, obs["agent2"]
