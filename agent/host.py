@@ -321,7 +321,6 @@ def main(argv: list[str]) -> int:
     p.add_argument("--rejoin", action="store_true", help="this process restarts a dead host: every agent waits "
                    "for the coordinator's rejoin step (docs/faults.md)")
     p.add_argument("--rerun", metavar="URL", help="log each agent's own entities to a Rerun viewer URL or FILE.rrd")
-    p.add_argument("--run-id", default=None, help="Rerun recording id of the run (with --rerun)")
     args = p.parse_args(argv)
     if args.bundle:
         raise ScenarioError("cornet host takes --bundle-dir DIR (one bundle per agent), not --bundle")

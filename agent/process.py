@@ -479,7 +479,6 @@ def main(argv: list[str]) -> int:
                    "coordinator's rejoin step instead of the start of the run (docs/faults.md)")
     p.add_argument("--rerun", metavar="URL", help="log this agent's own entities (agents/<id>/agent/...) to a "
                    "Rerun viewer URL or FILE.rrd, into the run's recording (--run-id)")
-    p.add_argument("--run-id", default=None, help="Rerun recording id of the run (with --rerun)")
     p.add_argument("--plant", metavar="SPEC", default=None,
                    help="the plant adapter: sim, zenoh (a `cornet plant` process), mujoco:FILE.xml or MODULE:FACTORY "
                         "(default: the scenario's [agent.plant] adapter, else sim; docs/plants.md)")

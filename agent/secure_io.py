@@ -62,7 +62,8 @@ def setup(args, node: str, conf: zenoh.Config) -> Secure | None:
     check_config(conf, args.config or "the zenoh config")
     conf.insert_json5("transport/link/tls", json.dumps(tls_config(
         str(ident.ca.path), str(ident.cert_path), str(ident.key_path))))
+    run = getattr(args, "run_id", None) or ""          # part of every signature (shared/signing.py)
     if node == "coordinator":
-        return Secure(ident, signer=Signer(ident.key, COORDINATOR_ID))
+        return Secure(ident, signer=Signer(ident.key, COORDINATOR_ID, run=run))
     co = pki.load_node(args.pki, "coordinator", fleet=args.fleet, with_key=False)
-    return Secure(ident, verifier=Verifier(pki.public_key_of(co), COORDINATOR_ID))
+    return Secure(ident, verifier=Verifier(pki.public_key_of(co), COORDINATOR_ID, run=run))

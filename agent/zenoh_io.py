@@ -42,6 +42,8 @@ def add_zenoh_args(p: argparse.ArgumentParser) -> None:
                    help="lockstep (deterministic, waits for neighbours) or realtime (wall clock)")
     c.add_argument("--pki", metavar="DIR", help="secure fleet: DIR holds ca.crt, this node's certificate and key, "
                    "and coordinator.crt (docs/security.md); the config must carry the node's access control")
+    c.add_argument("--run-id", default=None, help="the run's id: the Rerun recording id (with --rerun) and, in a "
+                   "secure fleet, part of every signature (the same on every process of the run; default none)")
 
 
 # the commands that have no use for --pki, and why: each refuses it rather than ignore it

@@ -58,7 +58,6 @@ def main(argv: list[str]) -> int:
     p.add_argument("--json", action="store_true", help="print the result document instead of the table")
     p.add_argument("--switching-out", metavar="FILE.csv",
                    help="write the switching signal the fleet experienced (trace rows time,graph)")
-    p.add_argument("--run-id", default=None, help="Rerun recording id (default: random)")
     p.add_argument("--rrd", metavar="FILE", help="record telemetry to a Rerun .rrd file")
     p.add_argument("--rerun-connect", metavar="URL", help="stream telemetry to a Rerun viewer")
     p.add_argument("--rerun-serve", action="store_true", help="serve the recording over gRPC")

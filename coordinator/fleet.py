@@ -195,7 +195,8 @@ def _prepare_secure(args, sc, fleet, names, ports, run_dir: Path, extra=()):
     members = tuple(dict.fromkeys(tuple(args.member) + tuple(extra)))
     for m in members:                # dial every process
         dial[m] = [listen[n] for n in order]
-    return prepare(run_dir, sc, fleet, listen, dial, members=members, ca_dir=args.ca, lease_ms=args.lease)
+    return prepare(run_dir, sc, fleet, listen, dial, members=members, ca_dir=args.ca, lease_ms=args.lease,
+                   cert_hours=args.cert_hours)
 
 
 def main(argv: list[str]) -> int:
@@ -238,6 +239,8 @@ def main(argv: list[str]) -> int:
                    "(default deny), ASSIGN and CLOCK signed by the coordinator")
     p.add_argument("--ca", metavar="DIR", help="with --secure: issue the certificates from this fleet CA "
                    "(cornet pki init) instead of an ephemeral one; the fleet name is the CA's")
+    p.add_argument("--cert-hours", type=float, default=12.0, metavar="H",
+                   help="with --secure: the run's certificates expire after H hours (default 12)")
     p.add_argument("--member", action="append", default=[], metavar="NODE",
                    help="with --secure: an extra member of the policy with its certificate, e.g. observer/viewer "
                    "(receives telemetry), router/<name>, host/<name>; its config is <out>/zenoh/<node>.json5")
@@ -297,6 +300,8 @@ def _run(args) -> int:
             args.fleet = fleet_of_ca(args.ca, args.fleet)
             from shared import pki
             pki.check_ca_key(args.ca)
+        from coordinator.secure_run import check_cert_hours
+        check_cert_hours(args.cert_hours, sc.steps * sc.dt)
     from shared.design import design_fleet, require_convergent
     fd = design_fleet(sc)
     if not args.force:
@@ -342,7 +347,8 @@ def _run(args) -> int:
     def zargs(idx: int) -> list[str]:
         if secure is not None:       # endpoints, TLS and policy are in the generated config
             return zenoh_argv(config=str(secure.configs[_node_of(names[idx])])) + [
-                "--fleet", fleet, "--run-mode", args.mode, "--pki", str(secure.pki_dir)]
+                "--fleet", fleet, "--run-mode", args.mode, "--pki", str(secure.dirs[_node_of(names[idx])]),
+                "--run-id", run_id]
         return topo.flags[idx] + ["--fleet", fleet, "--run-mode", args.mode]
 
     overrides = []
@@ -534,4 +540,7 @@ def _run(args) -> int:
             session.close()
         for c in children:
             c.close()
+        if secure is not None:
+            from coordinator.secure_run import finish
+            print(f"cornet run: {finish(secure)}", file=sys.stderr)
         tmp.cleanup()

@@ -9,11 +9,18 @@ nobody can mint another member) unless ``--ca DIR`` names an existing fleet CA
 config (shared/policy.py via coordinator/secure_config.py): its tls/ listener, tls/
 links to the processes it dials, mutual TLS and its access-control policy.
 
+Each process is then given a directory of its own, ``<run dir>/pki/<node>/``
+(shared/node_pki.py): the CA certificate, the coordinator's certificate and its own
+certificate and key, nothing else; the keys are removed when the run ends (`finish`).
+Certificates live `cert_hours` (`cornet run --cert-hours`), from an ephemeral or an
+existing CA alike: a certificate of an earlier run is soon useless.
+
 Everything is checked before any process starts (`prepare` raises ScenarioError: the
 CA's files, the fleet name, every issued certificate).
 """
 from __future__ import annotations
 
+import datetime as dt
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +29,10 @@ from coordinator.cliutil import write_atomic
 from coordinator.secure_config import process_config, render, tls_files
 from shared import pki
 from shared.errors import ScenarioError
+from shared.node_pki import node_pki_dir, remove_keys
 from shared.policy import check_node, layout_of
+
+CERT_HOURS = 12.0            # default life of a run's certificates (cornet run --cert-hours)
 
 
 @dataclass(frozen=True)
@@ -30,6 +40,25 @@ class SecureRun:
     pki_dir: Path
     configs: dict[str, Path]        # node -> its Zenoh config
     fleet: str
+    dirs: dict[str, Path]           # node -> its own pki directory (all it is given)
+
+
+def check_cert_hours(hours: float, run_seconds: float) -> None:
+    """A run's certificates must outlive it (a link closes when its peer's certificate expires)."""
+    if not 0 < hours <= 24 * 366:
+        raise ScenarioError(f"--cert-hours {hours:g} must be in (0, 8784]")
+    if hours * 3600.0 < run_seconds + 600.0:
+        raise ScenarioError(f"--cert-hours {hours:g}: the certificates would expire before the run ends "
+                            f"({run_seconds:g} s of run and 10 minutes of start-up); give at least "
+                            f"{(run_seconds + 600.0) / 3600.0:.2f}")
+
+
+def finish(secure: SecureRun | None) -> str | None:
+    """At the end of a run: remove every private key of it; the line saying so."""
+    if secure is None:
+        return None
+    gone = remove_keys(secure.pki_dir)
+    return f"removed the run's {len(gone)} private keys under {secure.pki_dir}"
 
 
 def member_names(members) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
@@ -53,7 +82,8 @@ def fleet_of_ca(ca_dir: str | Path, fleet: str | None) -> str:
 
 
 def prepare(run_dir: Path, sc, fleet: str, listen: dict[str, str], dial: dict[str, list[str]],
-            members=(), ca_dir: str | Path | None = None, lease_ms: int | None = None) -> SecureRun:
+            members=(), ca_dir: str | Path | None = None, lease_ms: int | None = None,
+            cert_hours: float = CERT_HOURS) -> SecureRun:
     """Issue every certificate and write every config; `listen` {node: tcp/ or tls/ endpoint}
     and `dial` {node: endpoints it connects to} for node in coordinator, leader, agent/<i>,
     and the members (dialing only)."""
@@ -67,18 +97,22 @@ def prepare(run_dir: Path, sc, fleet: str, listen: dict[str, str], dial: dict[st
     else:
         src = Path(ca_dir)
         shutil.copyfile(pki.ca_cert_path(src), pki.ca_cert_path(d))
+    until = dt.datetime.now(dt.timezone.utc) + dt.timedelta(hours=cert_hours)
     for node in layout.nodes:
-        pki.issue(src, node, days=1 if ca_dir is None else pki.NODE_DAYS, out_dir=d)
+        pki.issue(src, node, not_after=until, out_dir=d)
     if ca_dir is None:
         pki.ca_key_path(d).unlink()            # ephemeral: nobody mints another member
+    dirs = {}
     for node in layout.nodes:                  # what each process will trust, checked once here
         pki.load_node(d, node, fleet)
+    for node in layout.nodes:                  # and what it is given: its own key only
+        dirs[node] = node_pki_dir(d, node, d / pki.file_stem(node))
     zdir = Path(run_dir) / "zenoh"
     configs = {}
     for node in layout.nodes:
         doc = process_config(layout, node, [listen[node]] if node in listen else [], dial.get(node, []),
-                             tls_files(d, node), lease_ms=lease_ms, gossip=False)
+                             tls_files(dirs[node], node), lease_ms=lease_ms, gossip=False)
         path = zdir / f"{pki.file_stem(node)}.json5"
         write_atomic(path, render(doc, f"cornet run --secure, fleet {fleet!r}: {node}. Generated; see docs/security.md."))
         configs[node] = path
-    return SecureRun(d, configs, fleet)
+    return SecureRun(d, configs, fleet, dirs)

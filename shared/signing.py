@@ -11,7 +11,11 @@ Envelope (shared/wire.py kind SIGNED):
 existing decoders read it), `step` repeats the inner step (for logs), and the signature
 covers
 
-    b"cornet-sig/1\\0" || key expression || b"\\0" || seq (8 bytes, big endian) || inner
+    b"cornet-sig/2\\0" || run id || b"\\0" || key expression || b"\\0" || seq (8 bytes, big endian) || inner
+
+The run id (`cornet run` passes its own to every child as --run-id; a deployment names it
+the same way on every process, "" when none) makes a previous run's envelope useless in the
+next one, even where the coordinator's certificate is the same.
 
 Binding the key expression stops a signed assignment for agent 2 from being replayed on
 agent 1's key (the ASSIGN body does not name its receiver), and the fleet name is in the
@@ -31,18 +35,21 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey,
 
 from . import wire
 
-_DOMAIN = b"cornet-sig/1\0"
+_DOMAIN = b"cornet-sig/2\0"
 SIG_LEN = 64
 
 
-def signed_bytes(key: str, seq: int, inner: bytes) -> bytes:
+def signed_bytes(key: str, seq: int, inner: bytes, run: str = "") -> bytes:
     """The bytes a signature covers (module doc)."""
-    return b"".join((_DOMAIN, key.encode(), b"\0", int(seq).to_bytes(8, "big"), inner))
+    if "\0" in run:
+        raise ValueError("a run id has no NUL")
+    return b"".join((_DOMAIN, run.encode(), b"\0", key.encode(), b"\0", int(seq).to_bytes(8, "big"), inner))
 
 
-def seal(private_key: Ed25519PrivateKey, key: str, seq: int, inner: bytes, sender: int, step: int) -> bytes:
-    """The SIGNED envelope of `inner`, to be put on `key`."""
-    sig = private_key.sign(signed_bytes(key, seq, inner))
+def seal(private_key: Ed25519PrivateKey, key: str, seq: int, inner: bytes, sender: int, step: int,
+         run: str = "") -> bytes:
+    """The SIGNED envelope of `inner`, to be put on `key` in run `run`."""
+    sig = private_key.sign(signed_bytes(key, seq, inner, run))
     return wire.encode(wire.SIGNED, sender, step, inner, int(seq), sig)
 
 
@@ -61,19 +68,21 @@ def envelope_fields(data: bytes, key: str, sender: int) -> tuple[bytes, int, byt
     return inner, seq, sig
 
 
-def verify_envelope(public_key: Ed25519PublicKey, key: str, inner: bytes, seq: int, sig: bytes) -> None:
+def verify_envelope(public_key: Ed25519PublicKey, key: str, inner: bytes, seq: int, sig: bytes,
+                    run: str = "") -> None:
     """The signature check (the expensive part, ~100 us). Raises wire.Invalid ("signature")."""
     try:
-        public_key.verify(sig, signed_bytes(key, seq, inner))
+        public_key.verify(sig, signed_bytes(key, seq, inner, run))
     except InvalidSignature:
         raise wire.Invalid("signature", f"does not verify for {key}") from None
 
 
-def open_envelope(data: bytes, key: str, public_key: Ed25519PublicKey, sender: int) -> tuple[bytes, int]:
-    """Verify a SIGNED envelope received on `key` from `sender`: (inner bytes, seq).
+def open_envelope(data: bytes, key: str, public_key: Ed25519PublicKey, sender: int,
+                  run: str = "") -> tuple[bytes, int]:
+    """Verify a SIGNED envelope received on `key` from `sender` in run `run`: (inner bytes, seq).
     Raises wire.Invalid ("unsigned", "signature"); replay is the caller's (`Verifier`)."""
     inner, seq, sig = envelope_fields(data, key, sender)
-    verify_envelope(public_key, key, inner, seq, sig)
+    verify_envelope(public_key, key, inner, seq, sig, run)
     return inner, seq
 
 
@@ -86,8 +95,8 @@ class Signer:
     """The coordinator's side: seals messages with strictly increasing sequence numbers
     (`clock` in ns; one more than the last when the clock has not moved)."""
 
-    def __init__(self, private_key: Ed25519PrivateKey, sender: int, clock=time.time_ns):
-        self.key, self.sender, self.clock = private_key, sender, clock
+    def __init__(self, private_key: Ed25519PrivateKey, sender: int, clock=time.time_ns, run: str = ""):
+        self.key, self.sender, self.clock, self.run = private_key, sender, clock, run
         self.last = 0
         self.sealed = 0          # messages signed (reported in the run's result)
 
@@ -98,14 +107,14 @@ class Signer:
     def seal(self, key: str, inner: bytes) -> bytes:
         step = wire.decode(inner)[3]
         self.sealed += 1
-        return seal(self.key, key, self.next_seq(), inner, self.sender, step)
+        return seal(self.key, key, self.next_seq(), inner, self.sender, step, self.run)
 
 
 class Verifier:
     """A receiver's side: the last accepted sequence number per key expression."""
 
-    def __init__(self, public_key: Ed25519PublicKey, sender: int):
-        self.public_key, self.sender = public_key, sender
+    def __init__(self, public_key: Ed25519PublicKey, sender: int, run: str = ""):
+        self.public_key, self.sender, self.run = public_key, sender, run
         self.last: dict[str, int] = {}
 
     def open(self, key: str, data: bytes) -> bytes:
@@ -118,6 +127,6 @@ class Verifier:
         last = self.last.get(key, 0)
         if not fresh(seq, last):
             raise wire.Invalid("replay", f"seq {seq} <= last accepted {last} on {key}")
-        verify_envelope(self.public_key, key, inner, seq, sig)
+        verify_envelope(self.public_key, key, inner, seq, sig, self.run)
         self.last[key] = seq
         return inner

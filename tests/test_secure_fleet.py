@@ -11,7 +11,6 @@ refuses everything from a second holder of its own name).
 """
 import datetime as dt
 import json
-import os
 import subprocess
 import sys
 import time
@@ -23,6 +22,7 @@ from secure_attack import assert_fleet_refused
 from scenario_util import example_doc, write
 from shared import pki
 from shared.keys import FleetKeys
+from shared.node_pki import node_files, private_keys
 from shared.policy import layout_of
 from shared.scenario import load_scenario
 from test_runtime_lockstep import _compare
@@ -97,6 +97,20 @@ def test_secure_lockstep_run_resists_every_attacker_and_equals_simulation(tmp_pa
     try:
         nodes = ["coordinator", "leader"] + [f"agent/{i}" for i in sc.agent_ids]
         eps = wait_configs(out, nodes, run)
+        # least privilege: each process's directory holds the CA's and the coordinator's
+        # certificates and its own certificate and key, nothing else; no key elsewhere
+        for n in nodes + list(MEMBERS) + ["host/injector"]:
+            nd = out / "pki" / pki.file_stem(n)
+            if nd.exists():
+                assert sorted(p.name for p in nd.iterdir()) == sorted(node_files(n)), n
+            else:
+                assert n == "host/injector", n          # only with a fault plan or a live status
+        # certificates of a --ca run live hours (--cert-hours, default 12), not the CA's year
+        cert = pki.load_node(out / "pki" / "agent-1", "agent/1", FLEET, with_key=False).cert
+        left = cert.not_valid_after_utc - dt.datetime.now(dt.timezone.utc)
+        assert dt.timedelta(hours=11.9) < left <= dt.timedelta(hours=12), left
+        assert {p.relative_to(out / "pki").parts[0] for p in private_keys(out / "pki")} == \
+            {pki.file_stem(n) for n in nodes + list(MEMBERS)}
         spec = {"fleet": FLEET, "endpoints": eps, "seconds": 60, "K": K, "pki": str(files["ca"]),
                 "other": str(files["other"]), "expired": str(files["expired"]),
                 "attacker_listen": files["listen"], "witness_config": str(files["witness"]),
@@ -145,8 +159,8 @@ def test_secure_lockstep_run_resists_every_attacker_and_equals_simulation(tmp_pa
     assert K_.edge_token(1, 2, 10**9) in w["tokens"], w
     assert K_.alive("agent", 1) not in w["tokens"] and K_.edge_token(2, 1, 10**9) not in w["tokens"], w
     assert w["out1"] == 0 and w["assign3"] == 0 and w["clock"] == 0 and w["bundle_replies"] == 0, w
-    # the run's own pki: keys 0600, no CA key left for an ephemeral CA is checked below
-    assert oct(os.stat(out / "pki" / "agent-1.key").st_mode & 0o777) == "0o600"
+    # the run's private keys are gone when it ends, and it says so
+    assert private_keys(out) == [] and f"removed the run's {len(nodes) + len(MEMBERS)} private keys" in stderr, stderr
 
 
 def test_bad_ca_or_fleet_is_one_message_exit_2_and_nothing_started(tmp_path):
@@ -159,7 +173,9 @@ def test_bad_ca_or_fleet_is_one_message_exit_2_and_nothing_started(tmp_path):
     r = cornet("run", str(scp), "--secure", "--ca", str(ca), "--out", str(tmp_path / "o2"))
     assert r.returncode == 2 and "ca.key" in r.stderr and "not found" in r.stderr, r.stderr
     assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
-    for o in ("o1", "o2"):
+    r = cornet("run", str(scp), "--secure", "--cert-hours", "0.1", "--out", str(tmp_path / "o3"))
+    assert r.returncode == 2 and "--cert-hours 0.1" in r.stderr and "expire before the run ends" in r.stderr, r.stderr
+    for o in ("o1", "o2", "o3"):
         assert not (tmp_path / o / "zenoh").exists() and not (tmp_path / o / "summary.json").exists()
 
 

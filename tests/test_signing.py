@@ -130,3 +130,16 @@ def test_a_stale_sequence_number_is_refused_before_the_signature_is_checked():
         v.open(K.clock, msgpack.packb(forged, use_bin_type=True))
     assert e.value.reason == "signature"
     v.open(K.clock, s.seal(K.clock, wire.encode(wire.CLOCK, -1, 3, "grant", 3)))   # the bound did not move
+
+
+def test_an_envelope_of_another_run_does_not_verify():
+    """The run id is part of what a signature covers: the same coordinator key, key
+    expression and a fresh sequence number, but sealed in run "r1", is refused in run "r2"."""
+    t = iter(range(1000, 10**6, 10))
+    old = signing.Signer(CO, COORDINATOR_ID, clock=lambda: next(t), run="r1").seal(K.assign(1), _assign())
+    assert signing.Verifier(CO.public_key(), COORDINATOR_ID, run="r1").open(K.assign(1), old) == _assign()
+    v = signing.Verifier(CO.public_key(), COORDINATOR_ID, run="r2")
+    with pytest.raises(wire.Invalid) as e:
+        v.open(K.assign(1), old)
+    assert e.value.reason == "signature"
+    assert v.last == {}                     # a refused envelope moves no bound
