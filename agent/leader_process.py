@@ -78,12 +78,16 @@ def main(argv: list[str]) -> int:
     conf = make_config(args)
     secure = setup_secure(args, "leader", conf)    # files and config checked before the session
     with zenoh.open(conf) as session:
-        bundle = load_bundle_file(args.bundle) if args.bundle else fetch_bundle(session, keys, LEADER_ID, args.wait)
+        refused: list = []
+        bundle = load_bundle_file(args.bundle) if args.bundle else fetch_bundle(
+            session, keys, LEADER_ID, args.wait, verifier=secure and secure.verifier, refused=refused)
         if not isinstance(bundle, LeaderBundle):
             raise ScenarioError("the bundle is not a leader bundle")
         node = LeaderNode(session, keys, bundle, args.run_mode)
         node.coordinator_wait = args.wait
         node.verifier = secure and secure.verifier
+        for _ in refused:            # served bundles refused (counted as invalid "bundle")
+            node.c.bad("bundle")
         node.declare_alive()
         try:
             node.wait_rejoin(args.wait) if args.rejoin else node.wait_start(args.wait)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import queue
+import sys
 import time
 
 import zenoh
@@ -283,28 +284,56 @@ def telemetry_publisher(session: zenoh.Session, key: str, cc):
 
 # --------------------------------------------------------------------------- bundles
 def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float, missing_ok: bool = False,
-                 plant: str | None = None):
+                 plant: str | None = None, verifier=None, refused: list | None = None):
     """Ask the coordinator's queryable for a bundle, retrying until `wait` s have passed
     (then an error, or None with `missing_ok`). `plant`: this node's own --plant; a served
     bundle naming another adapter than the built-in ones is refused without it
-    (agent/adapters.py network_adapter_refusal)."""
+    (agent/adapters.py network_adapter_refusal).
+
+    `verifier` (a secure fleet's shared/signing.py Verifier): every reply must be the
+    coordinator's signature of this node's bundle in this run; any other reply (a member or a
+    router answering the query) is refused, appended to `refused` (the caller counts it as
+    invalid "bundle"), said on stderr, and the node keeps waiting for the genuine one. Every
+    queryable is asked and every reply read (no consolidation), so a rogue reply neither
+    hides the genuine one nor is taken for it."""
     deadline = time.monotonic() + wait
+    key = keys.bundle(node)
+    refused = [] if refused is None else refused
+    told: set = set()
     while True:
-        for reply in session.get(keys.bundle(node), timeout=1.0):
-            if reply.ok is not None:
+        genuine = None
+        for reply in session.get(key, timeout=1.0, target=zenoh.QueryTarget.ALL,
+                                 consolidation=zenoh.ConsolidationMode.NONE):
+            if reply.ok is None or genuine is not None:
+                continue
+            data = reply.ok.payload.to_bytes()
+            if verifier is not None:
                 try:
-                    b = from_bytes(reply.ok.payload.to_bytes())
-                except BundleError as exc:
-                    raise ScenarioError(f"bundle from {keys.bundle(node)} does not decode: {exc}") from None
-                why = network_adapter_refusal(getattr(b, "adapter", None), plant,
-                                              f"node {node}: the bundle served at {keys.bundle(node)}")
-                if why:
-                    raise ScenarioError(why)
-                return b
+                    data = verifier.open_bundle(key, data)
+                except wire.Invalid as exc:
+                    rid = reply.replier_id
+                    who = f"zenoh id {getattr(rid, 'zid', rid)}" if rid is not None else "an unknown replier"
+                    refused.append((who, exc.reason))
+                    if (who, exc.reason) not in told:
+                        told.add((who, exc.reason))
+                        print(f"cornet node {node}: refused a bundle served at {key} by {who}: {exc.reason} "
+                              f"({exc}); waiting for the coordinator's", file=sys.stderr)
+                    continue
+            try:
+                b = from_bytes(data)
+            except BundleError as exc:
+                raise ScenarioError(f"bundle from {key} does not decode: {exc}") from None
+            why = network_adapter_refusal(getattr(b, "adapter", None), plant, f"node {node}: the bundle served at {key}")
+            if why:
+                raise ScenarioError(why)
+            genuine = b
+        if genuine is not None:
+            return genuine
         if time.monotonic() > deadline:
             if missing_ok:
                 return None
-            raise ScenarioError(f"no bundle at {keys.bundle(node)} within {wait:g} s: is the coordinator "
+            more = f" ({len(refused)} refused replies)" if refused else ""
+            raise ScenarioError(f"no bundle at {key} within {wait:g} s{more}: is the coordinator "
                                 f"of fleet {keys.fleet!r} running and reachable?")
         time.sleep(0.1)
 

@@ -495,15 +495,19 @@ def main(argv: list[str]) -> int:
     keys = FleetKeys(args.fleet)
     conf = make_config(args)
     secure = setup_secure(args, f"agent/{args.id}", conf)   # files and config checked before the session
+    refused: list = []
     with zenoh.open(conf) as session:
         if args.bundle:
             bundle = load_bundle_file(args.bundle)
         else:
-            bundle = fetch_bundle(session, keys, args.id, args.wait, plant=args.plant)
+            bundle = fetch_bundle(session, keys, args.id, args.wait, plant=args.plant,
+                                  verifier=secure and secure.verifier, refused=refused)
         if not isinstance(bundle, AgentBundle) or bundle.agent_id != args.id:
             raise ScenarioError(f"bundle is not agent {args.id}'s")
         node = AgentNode(session, keys, bundle, args.run_mode, plant=args.plant, meas_stale=args.meas_stale)
         node.verifier = secure and secure.verifier
+        for _ in refused:            # served bundles refused (counted as invalid "bundle")
+            node.c.bad("bundle")
         node.ckpt_path = args.checkpoint
         node.coordinator_wait = args.wait
         ready = getattr(node.plant, "wait_ready", None)

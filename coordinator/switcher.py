@@ -139,6 +139,8 @@ class Coordinator:
         self.live_log: list[dict] = []          # every live switch command and what became of it
         self._bundles = {i: to_bytes(A[i]) for i in self.ids}
         self._bundles[LEADER_ID] = to_bytes(fleet.leader)
+        if signer is not None:          # secure fleet: signed for its node and run (shared/signing.py)
+            self._bundles = {n: signer.seal_bundle(keys.bundle(n), b) for n, b in self._bundles.items()}
         self._qs = [session.declare_queryable(keys.bundle(n), self._serve(n)) for n in self.nodes]
         self.pub_clock = session.declare_publisher(keys.clock)
         self.pub_assign = {i: session.declare_publisher(keys.assign(i)) for i in self.ids}

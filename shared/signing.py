@@ -28,6 +28,7 @@ envelope that does not decode) or "replay" (not newer than the last accepted).
 """
 from __future__ import annotations
 
+import hashlib
 import time
 
 from cryptography.exceptions import InvalidSignature
@@ -86,6 +87,43 @@ def open_envelope(data: bytes, key: str, public_key: Ed25519PublicKey, sender: i
     return inner, seq
 
 
+# --------------------------------------------------------------------------- bundles
+# A served bundle (the queryable cornet/<fleet>/bundle/<node>) is a SIGNED envelope with
+# seq 0 whose signature covers
+#     b"cornet-bundle/1\0" || run id || b"\0" || key expression || b"\0" || SHA-256(bundle)
+# (its own domain tag: a bundle signature never verifies as an ASSIGN or CLOCK one). The key
+# names the fleet and the node, so a bundle of agent 2 is refused by agent 3 and a bundle of
+# another run or fleet by everyone. Replaying the genuine bundle of the same run is harmless.
+_BUNDLE_DOMAIN = b"cornet-bundle/1\0"
+
+
+def bundle_signed_bytes(key: str, bundle: bytes, run: str = "") -> bytes:
+    if "\0" in run:
+        raise ValueError("a run id has no NUL")
+    return b"".join((_BUNDLE_DOMAIN, run.encode(), b"\0", key.encode(), b"\0", hashlib.sha256(bundle).digest()))
+
+
+def seal_bundle(private_key: Ed25519PrivateKey, key: str, bundle: bytes, sender: int, run: str = "") -> bytes:
+    """The signed reply of the bundle queryable `key` (bytes of shared/bundle.py to_bytes)."""
+    return wire.encode(wire.SIGNED, sender, 0, bundle, 0, private_key.sign(bundle_signed_bytes(key, bundle, run)))
+
+
+def open_bundle(public_key: Ed25519PublicKey, key: str, data: bytes, sender: int, run: str = "") -> bytes:
+    """The bundle bytes of a signed reply received for `key`; raises wire.Invalid
+    ("unsigned": a plain bundle, "signature": anything else that does not verify)."""
+    try:
+        inner, _seq, sig = envelope_fields(data, key, sender)
+    except wire.Invalid as exc:
+        if exc.reason == "signature":
+            raise
+        raise wire.Invalid("unsigned", f"the bundle served at {key} is not a signed envelope") from None
+    try:
+        public_key.verify(sig, bundle_signed_bytes(key, inner, run))
+    except InvalidSignature:
+        raise wire.Invalid("signature", f"the bundle served at {key} does not verify") from None
+    return inner
+
+
 def fresh(seq: int, last: int) -> bool:
     """Replay rule: a sequence number is accepted only if newer than the last accepted."""
     return seq > last
@@ -103,6 +141,9 @@ class Signer:
     def next_seq(self) -> int:
         self.last = max(self.last + 1, int(self.clock()))
         return self.last
+
+    def seal_bundle(self, key: str, bundle: bytes) -> bytes:
+        return seal_bundle(self.key, key, bundle, self.sender, self.run)
 
     def seal(self, key: str, inner: bytes) -> bytes:
         step = wire.decode(inner)[3]
@@ -130,3 +171,6 @@ class Verifier:
         verify_envelope(self.public_key, key, inner, seq, sig, self.run)
         self.last[key] = seq
         return inner
+
+    def open_bundle(self, key: str, data: bytes) -> bytes:
+        return open_bundle(self.public_key, key, data, self.sender, self.run)

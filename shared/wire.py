@@ -36,9 +36,10 @@ TELEM_MEASURED = 18  # like TELEM_AGENT without ground truth: rows [u, z, y_s, y
 KINDS = {OUT: 2, TELEM_AGENT: 2, TELEM_LEADER: 2, ASSIGN: 2, CLOCK: 2, PROGRESS: 1, EDGES: 1, REPORT: 1,
          SIGNED: 3, PLANT_MEAS: 3, PLANT_CMD: 1, TELEM_MEASURED: 2}
 
-# "unsigned", "signature", "replay": a secure fleet's control messages (shared/signing.py)
+# "unsigned", "signature", "replay": a secure fleet's control messages (shared/signing.py); "bundle": a
+# served bundle refused (unsigned or not signed by the coordinator for this node and run)
 REASONS = ("decode", "version", "kind", "sender", "step", "dims", "nonfinite", "old_step", "ahead", "duplicate",
-           "unsigned", "signature", "replay")
+           "unsigned", "signature", "replay", "bundle")
 
 _F8 = np.dtype("<f8")
 _I8 = np.dtype("<i8")

@@ -143,3 +143,24 @@ def test_an_envelope_of_another_run_does_not_verify():
         v.open(K.assign(1), old)
     assert e.value.reason == "signature"
     assert v.last == {}                     # a refused envelope moves no bound
+
+
+def test_a_signed_bundle_opens_only_for_its_node_run_and_signer():
+    """A bundle's signature covers its hash bound to the fleet and node (the key) and the run."""
+    data = b"bundle bytes" * 50
+    env = signing.seal_bundle(CO, K.bundle(3), data, COORDINATOR_ID, run="r1")
+    v = signing.Verifier(CO.public_key(), COORDINATOR_ID, run="r1")
+    assert v.open_bundle(K.bundle(3), env) == data
+    for verifier, key, got, reason in (
+            (v, K.bundle(2), env, "signature"),                                            # another node's
+            (signing.Verifier(CO.public_key(), COORDINATOR_ID, run="r2"), K.bundle(3), env, "signature"),
+            (v, FleetKeys("g").bundle(3), env, "signature"),                               # another fleet's
+            (v, K.bundle(3), signing.seal_bundle(EVIL, K.bundle(3), data, COORDINATOR_ID, run="r1"), "signature"),
+            (v, K.bundle(3), data, "unsigned")):                                           # a plain bundle
+        with pytest.raises(wire.Invalid) as e:
+            verifier.open_bundle(key, got)
+        assert e.value.reason == reason, (key, reason)
+    # a bundle signature is no ASSIGN signature (own domain tag), even on the same key and bytes
+    with pytest.raises(wire.Invalid) as e:
+        v.open(K.bundle(3), wire.encode(wire.SIGNED, COORDINATOR_ID, 0, data, 1, wire.decode(env)[6]))
+    assert e.value.reason == "signature"

@@ -1,0 +1,88 @@
+"""A rogue member of a secure fleet (a script the trust tests start beside `cornet run
+--secure`): it holds a valid member certificate of the fleet CA (a router's, trusted to
+relay), listens on a tls/ endpoint that every child dials (`cornet run --peer`), has no
+access-control policy of its own, and attacks. Prints what it did as one JSON document.
+
+    python tests/rogue_member.py SPEC.json
+
+SPEC: {"fleet", "listen": its tls/ endpoint, "pki": dir with ca.crt and its NODE files,
+"node": its node (router/rogue), "scenario": the run's scenario file, "attacks": a list of
+  "bundle"   serve agent 3 its bundle with the feedback gain Ku zeroed and a plant adapter
+             named ("this:s": importing it prints the Zen of Python), twice per query:
+             unsigned, and signed with "old_key" (the key of an earlier coordinator
+             certificate of the same CA)
+"old_key": PEM file, "stop_file": stop when it exists, "seconds": at the latest then,
+"ready_file": written once the session is open and the queryables are declared}.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+import zenoh  # noqa: E402
+from cryptography.hazmat.primitives import serialization  # noqa: E402
+
+from shared import signing  # noqa: E402
+from shared.bundle import to_bytes  # noqa: E402
+from shared.design import design_fleet  # noqa: E402
+from shared.keys import COORDINATOR_ID, FleetKeys  # noqa: E402
+from shared.policy import tls_config  # noqa: E402
+from shared.scenario import load_scenario  # noqa: E402
+
+
+def session_of(spec) -> zenoh.Session:
+    d, stem = Path(spec["pki"]), spec["node"].replace("/", "-")
+    c = zenoh.Config()
+    c.insert_json5("mode", '"peer"')
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("scouting/gossip/enabled", "false")
+    c.insert_json5("listen/endpoints", json.dumps([spec["listen"]]))
+    c.insert_json5("transport/link/tls", json.dumps(tls_config(str(d / "ca.crt"), str(d / f"{stem}.crt"),
+                                                               str(d / f"{stem}.key"))))
+    return zenoh.open(c)
+
+
+def rogue_bundle(spec) -> bytes:
+    """Agent 3's genuine bundle with Ku = 0 and a plant adapter named."""
+    fd = design_fleet(load_scenario(spec["scenario"]))
+    b = fd.agents[3]
+    return to_bytes(dataclasses.replace(b, Ku=np.zeros_like(b.Ku), adapter="this:s"))
+
+
+def main(spec_path: str) -> int:
+    spec = json.loads(Path(spec_path).read_text())
+    K = FleetKeys(spec["fleet"])
+    attacks = set(spec["attacks"])
+    s = session_of(spec)
+    did: dict = {"bundle_queries": 0, "bundle_replies": 0}
+    keep = []
+    if "bundle" in attacks:
+        data = rogue_bundle(spec)
+        old = serialization.load_pem_private_key(Path(spec["old_key"]).read_bytes(), password=None)
+        signed = signing.seal_bundle(old, K.bundle(3), data, COORDINATOR_ID)
+
+        def serve(q):
+            did["bundle_queries"] += 1
+            for payload in (data, signed):
+                q.reply(q.key_expr, payload)
+                did["bundle_replies"] += 1
+        keep.append(s.declare_queryable(K.bundle(3), serve))
+    Path(spec["ready_file"]).write_text("ready")
+    stop, t_end = Path(spec["stop_file"]), time.monotonic() + float(spec["seconds"])
+    while not stop.exists() and time.monotonic() < t_end:
+        time.sleep(0.05)
+    for q in keep:
+        q.undeclare()
+    s.close()
+    print(json.dumps(did))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1]))

@@ -1,0 +1,80 @@
+"""Trust that holds against members (issue 21, docs/security.md "threat model"): a secure
+lockstep fleet on loopback (`cornet run --secure --ca`) with a rogue member holding a valid
+certificate of the fleet CA (tests/rogue_member.py), which every child dials (`--peer`).
+Each attack must be refused and counted, and the run must still equal `cornet simulate`.
+"""
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from shared import pki
+from test_runtime_lockstep import _compare
+from zenoh_util import free_port
+
+ROOT = Path(__file__).resolve().parents[1]
+FLEET = "trust1"
+SCENARIO = "scenarios/paper-example-1.toml"
+
+
+def fleet_ca(tmp_path: Path, rogue: str) -> dict:
+    """The fleet CA; the rogue's certificate; an earlier coordinator certificate of the same CA."""
+    ca, rd, old = tmp_path / "ca", tmp_path / "rogue", tmp_path / "old"
+    pki.init_ca(ca, FLEET)
+    pki.issue(ca, rogue, out_dir=rd)
+    (rd / "ca.crt").write_bytes((ca / "ca.crt").read_bytes())
+    pki.issue(ca, "coordinator", out_dir=old)          # e.g. a previous --ca run's coordinator
+    return {"ca": ca, "rogue": rd, "old_key": old / "coordinator.key"}
+
+
+def run_with_rogue(tmp_path: Path, attacks, duration: float, rogue="router/rogue", extra=(), timeout=120):
+    """cornet run --secure --ca with `rogue` as a member, attacking; (run result, its stderr,
+    the rogue's report, the run's --out dir, its logs dir)."""
+    files = fleet_ca(tmp_path, rogue)
+    listen = f"tls/127.0.0.1:{free_port()}"
+    spec = {"fleet": FLEET, "listen": listen, "pki": str(files["rogue"]), "node": rogue,
+            "scenario": str(ROOT / SCENARIO), "attacks": list(attacks), "old_key": str(files["old_key"]),
+            "stop_file": str(tmp_path / "stop"), "ready_file": str(tmp_path / "ready"), "seconds": timeout}
+    (tmp_path / "rogue.json").write_text(json.dumps(spec))
+    out, logs = tmp_path / "run", tmp_path / "logs"
+    rogue_p = subprocess.Popen([sys.executable, str(ROOT / "tests/rogue_member.py"), str(tmp_path / "rogue.json")],
+                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    run = None
+    try:
+        t = time.monotonic() + 30
+        while not (tmp_path / "ready").exists():
+            assert rogue_p.poll() is None, rogue_p.communicate()[1]
+            assert time.monotonic() < t, "the rogue member did not start"
+            time.sleep(0.05)
+        run = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", SCENARIO, "--secure", "--ca",
+                              str(files["ca"]), "--member", rogue, "--peer", listen, "--bundles", "zenoh",
+                              "--duration", str(duration), "--json", "--out", str(out), "--logs", str(logs),
+                              *extra], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+        (tmp_path / "stop").touch()
+        r_out, r_err = rogue_p.communicate(timeout=30)
+    finally:
+        (tmp_path / "stop").touch()
+        if rogue_p.poll() is None:
+            rogue_p.kill()
+            rogue_p.wait()
+    assert rogue_p.returncode == 0, r_err
+    return run, json.loads(r_out), out, logs
+
+
+def test_a_rogue_bundle_is_refused_counted_and_the_agent_runs_with_the_genuine_one(tmp_path):
+    """A router member answers agent 3's bundle query with its bundle, Ku = 0 and the
+    adapter "this:s", unsigned and signed with an earlier coordinator certificate's key:
+    agent 3 refuses both (says so, counts them as invalid "bundle"), takes the coordinator's,
+    and the run equals the simulation."""
+    run, rogue, out, logs = run_with_rogue(tmp_path, ["bundle"], duration=5.0)
+    assert run.returncode == 0, run.stderr
+    assert rogue["bundle_queries"] >= 1 and rogue["bundle_replies"] >= 2, rogue
+    doc = json.loads(run.stdout)
+    a3 = doc["agents"]["3"]
+    assert a3["invalid_by_reason"].get("bundle", 0) >= 2, a3
+    assert all("bundle" not in a["invalid_by_reason"] for i, a in doc["agents"].items() if i != "3"), doc["agents"]
+    err = (logs / "agent-3.err").read_text()
+    assert "refused a bundle served at" in err and ": unsigned" in err and ": signature" in err, err
+    assert "Zen of Python" not in err and "Beautiful is better" not in (logs / "agent-3.out").read_text()
+    _compare(SCENARIO, out / "trajectories.npz", duration=5.0)
