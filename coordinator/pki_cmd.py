@@ -3,6 +3,7 @@
     cornet pki init DIR --fleet NAME [--days D] [--force]
     cornet pki issue DIR NODE [--days D] [--san ADDR ...]
     cornet pki check DIR NODE
+    cornet pki revoke DIR NODE [--cert FILE]
 
 NODE is coordinator, leader, agent/<i>, host/<name>, router/<name> or observer/<name>;
 its files are DIR/<NODE>.crt and DIR/<NODE>.key with '/' written '-'.
@@ -29,7 +30,13 @@ def main(argv: list[str]) -> int:
     c = sub.add_parser("check", help="check NODE's certificate and key against the CA in DIR")
     c.add_argument("dir")
     c.add_argument("node")
-    for q in (i, s, c):
+    r = sub.add_parser("revoke", help="add NODE's certificate (DIR/<NODE>.crt, or --cert FILE) to the fleet's "
+                       "revocation list DIR/ca.crl (signed by the CA); every process refuses it from then on")
+    r.add_argument("dir")
+    r.add_argument("node")
+    r.add_argument("--cert", metavar="FILE", help="the certificate to revoke (default DIR/<NODE>.crt): e.g. one "
+                   "issued to a run or a host and lost")
+    for q in (i, s, c, r):
         q.error = p.error          # bad arguments: one message, exit 2
     args = p.parse_args(argv)
     from shared import pki
@@ -41,6 +48,10 @@ def main(argv: list[str]) -> int:
         ident = pki.load_node(args.dir, args.node)
         print(f"{ident.common_name}: {cp} (key {kp}, mode 0600), valid to "
               f"{ident.cert.not_valid_after_utc:%Y-%m-%d %H:%M} UTC")
+    elif args.cmd == "revoke":
+        serial, node = pki.revoke(args.dir, args.cert or pki.cert_path(args.dir, args.node), args.node)
+        print(f"{node}: certificate serial {serial:x} revoked in {pki.crl_path(args.dir)}; copy it beside ca.crt "
+              "in every process's pki directory (cornet configs and cornet run --ca do)")
     else:
         ident = pki.load_node(args.dir, args.node)
         print(f"{ident.common_name}: {ident.cert_path} and {ident.key_path} verify against {ident.ca.path}")

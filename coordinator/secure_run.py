@@ -97,6 +97,8 @@ def prepare(run_dir: Path, sc, fleet: str, listen: dict[str, str], dial: dict[st
     else:
         src = Path(ca_dir)
         shutil.copyfile(pki.ca_cert_path(src), pki.ca_cert_path(d))
+        if pki.crl_path(src).exists():         # its revocation list goes wherever ca.crt goes
+            shutil.copyfile(pki.crl_path(src), pki.crl_path(d))
     until = dt.datetime.now(dt.timezone.utc) + dt.timedelta(hours=cert_hours)
     for node in layout.nodes:
         pki.issue(src, node, not_after=until, out_dir=d)

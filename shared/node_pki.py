@@ -1,6 +1,7 @@
 """Least privilege per process: the directory a process of a secure fleet is given holds
-the fleet CA certificate, the coordinator's certificate (what it verifies signed control
-against) and its own certificate and key, and nothing else (docs/security.md).
+the fleet CA certificate (and its revocation list, ca.crl, when there is one), the
+coordinator's certificate (what it verifies signed control against) and its own
+certificate and key, and nothing else (docs/security.md).
 
     node_files("agent/3")  -> ("ca.crt", "coordinator.crt", "agent-3.crt", "agent-3.key")
     node_pki_dir(run_pki, "agent/3", run_pki / "agent-3")
@@ -19,6 +20,7 @@ from .policy import check_node
 
 CA_CERT = "ca.crt"
 COORDINATOR_CERT = "coordinator.crt"
+CRL = "ca.crl"          # the CA's revocation list, copied when there is one (shared/pki.py revoke)
 
 
 def node_files(node: str) -> tuple[str, ...]:
@@ -35,6 +37,8 @@ def node_pki_dir(run_pki: str | Path, node: str, dest: str | Path) -> Path:
     if any(d.iterdir()):
         raise FileExistsError(f"{d}: a node's pki directory must start empty")
     *certs, key = node_files(node)
+    if (src / CRL).exists():                   # the fleet's revocation list travels with the CA
+        certs.append(CRL)
     for name in certs:
         shutil.copyfile(src / name, d / name)
         os.chmod(d / name, 0o644)

@@ -60,6 +60,10 @@ def ca_key_path(pki_dir: str | Path) -> Path:
     return Path(pki_dir) / "ca.key"
 
 
+def crl_path(pki_dir: str | Path) -> Path:
+    return Path(pki_dir) / "ca.crl"
+
+
 # --------------------------------------------------------------------------- writing
 def _write_private(path: Path, data: bytes, mode: int) -> None:
     """Atomic write with `mode` from the first byte on (mkstemp creates 0600)."""
@@ -179,6 +183,56 @@ def _check_days(days) -> None:
         raise ScenarioError(f"--days {days!r} must be a whole number of days from 1 to 36500")
 
 
+# --------------------------------------------------------------------------- revocation
+CRL_DAYS = 3650
+
+
+def revoke(pki_dir: str | Path, cert_file: str | Path, node: str | None = None) -> tuple[int, str]:
+    """Add the certificate in `cert_file` (issued by the CA of DIR) to DIR/ca.crl, the fleet's
+    certificate revocation list, signed by the CA key and rewritten atomically; returns its
+    (serial, node); `node`, when given, must be the certificate's. Revoking an already revoked
+    certificate changes nothing."""
+    d = Path(pki_dir)
+    ca, ca_key = check_ca_key(d)
+    cp = Path(cert_file)
+    cert = _load_cert(cp)
+    node = verify_node_cert(ca, cert, cp, node, check_revoked=False, check_date=False)
+    old = load_crl(ca) if crl_path(d).exists() else None
+    now = _now()
+    b = (x509.CertificateRevocationListBuilder().issuer_name(ca.cert.subject)
+         .last_update(now - _dt.timedelta(minutes=5)).next_update(now + _dt.timedelta(days=CRL_DAYS)))
+    serials = set()
+    for r in (old or []):
+        serials.add(r.serial_number)
+        b = b.add_revoked_certificate(r)
+    if cert.serial_number not in serials:
+        b = b.add_revoked_certificate(x509.RevokedCertificateBuilder().serial_number(cert.serial_number)
+                                      .revocation_date(now).build())
+    crl = b.sign(ca_key, None)
+    _write_private(crl_path(d), crl.public_bytes(serialization.Encoding.PEM), 0o644)
+    return cert.serial_number, node
+
+
+def load_crl(ca: "FleetCA") -> x509.CertificateRevocationList | None:
+    """The CRL beside the CA certificate (None without one), checked: signed by this CA."""
+    path = crl_path(ca.path.parent)
+    if not path.exists():
+        return None
+    data = _read(path, "revocation list")
+    try:
+        crl = x509.load_pem_x509_crl(data)
+    except ValueError as exc:
+        raise ScenarioError(f"{path}: not a PEM revocation list ({exc})") from None
+    if crl.issuer != ca.cert.subject or not crl.is_signature_valid(ca.cert.public_key()):
+        raise ScenarioError(f"{path}: not signed by the fleet CA {ca.path}")
+    return crl
+
+
+def revoked_serials(ca: "FleetCA") -> frozenset[int]:
+    crl = load_crl(ca)
+    return frozenset(r.serial_number for r in crl) if crl is not None else frozenset()
+
+
 # --------------------------------------------------------------------------- loading
 def _read(path: Path, what: str) -> bytes:
     try:
@@ -260,14 +314,18 @@ class NodeIdentity:
 
 
 def verify_node_cert(ca: FleetCA, cert: x509.Certificate, path: Path, node: str | None,
-                     now: _dt.datetime | None = None) -> str:
-    """Check that `cert` (read from `path`) was issued by `ca`, is in date and names a node of
-    ca's fleet (`node` when given); return the node name."""
+                     now: _dt.datetime | None = None, check_revoked: bool = True, check_date: bool = True) -> str:
+    """Check that `cert` (read from `path`) was issued by `ca`, is in date, is not on the CA's
+    revocation list (ca.crl beside ca.crt, when there is one) and names a node of ca's fleet
+    (`node` when given); return the node name."""
     try:
         cert.verify_directly_issued_by(ca.cert)
     except (ValueError, TypeError, InvalidSignature):
         raise ScenarioError(f"{path}: not issued by the fleet CA {ca.path} (another CA?)") from None
-    _check_validity(cert, path, now)
+    if check_date:
+        _check_validity(cert, path, now)
+    if check_revoked and cert.serial_number in revoked_serials(ca):
+        raise ScenarioError(f"{path}: revoked (serial {cert.serial_number:x} is on {crl_path(ca.path.parent)})")
     got = parse_common_name(_cn(cert))
     if got is None:
         raise ScenarioError(f"{path}: common name {_cn(cert)!r} is not a cornet node (cornet/<fleet>/<node>)")

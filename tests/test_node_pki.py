@@ -32,3 +32,16 @@ def test_each_node_directory_holds_only_its_own_key_and_verifies(tmp_path):
     with pytest.raises(FileExistsError):
         node_pki_dir(d, "agent/1", dirs["agent/2"])
     assert len(remove_keys(d)) == len(nodes) and private_keys(d) == []
+
+
+def test_the_revocation_list_travels_with_the_ca_certificate(tmp_path):
+    d = tmp_path / "pki"
+    pki.init_ca(d, "f1")
+    for n in ("coordinator", "agent/1", "agent/2"):
+        pki.issue(d, n)
+    pki.revoke(d, pki.cert_path(d, "agent/2"))
+    nd = node_pki_dir(d, "agent/1", d / "agent-1")
+    assert sorted(p.name for p in nd.iterdir()) == sorted(node_files("agent/1") + ("ca.crl",))
+    pki.load_node(nd, "agent/1", "f1")
+    with pytest.raises(pki.ScenarioError, match="revoked"):
+        pki.load_node(node_pki_dir(d, "agent/2", d / "agent-2"), "agent/2", "f1")
