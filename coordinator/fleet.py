@@ -241,6 +241,10 @@ def main(argv: list[str]) -> int:
                    "(cornet pki init) instead of an ephemeral one; the fleet name is the CA's")
     p.add_argument("--cert-hours", type=float, default=12.0, metavar="H",
                    help="with --secure: the run's certificates expire after H hours (default 12)")
+    from coordinator.attack_report import DEFAULT_MAX_REJECTED
+    p.add_argument("--max-rejected", type=int_in(0, 10 ** 12), default=DEFAULT_MAX_REJECTED, metavar="N",
+                   help="a run whose nodes refused more than N control messages (forged, replayed, rate-limited, "
+                   f"rogue bundles) fails with exit 1 (default {DEFAULT_MAX_REJECTED})")
     p.add_argument("--member", action="append", default=[], metavar="NODE",
                    help="with --secure: an extra member of the policy with its certificate, e.g. observer/viewer "
                    "(receives telemetry), router/<name>, host/<name>; its config is <out>/zenoh/<node>.json5")
@@ -513,10 +517,16 @@ def _run(args) -> int:
             res["certificate"] = best_effort("certifying the run's switching signal", _certificate, fd, res, args.save)
         if plants:
             res["plants"] = {str(aid): _plant_stats(c) for aid, c in plant_procs.items()}
+        from coordinator.attack_report import rejected_control, verdict
+        res["rejected_control"] = rejected_control(res)
+        attacked = verdict(res["rejected_control"], args.max_rejected)
         from coordinator.results import summary_table
         print(json_out.dumps(res, indent=1) if args.json else summary_table(res))
         if out is not None:
             _write_outputs(fd, res, out, args, quiet=args.json)
+        if attacked:
+            print(f"cornet run: {attacked}", file=sys.stderr)
+            return 1
         if failed or res["died"] or res["unreachable"]:
             print(f"cornet run: children failed, died or were cut off: {failed or res['died'] or res['unreachable']}",
                   file=sys.stderr)

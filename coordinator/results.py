@@ -196,6 +196,11 @@ def summary_table(res: dict) -> str:
         else:
             lines.append(f"plant {pid}: {pl['commands']} commands, {pl['repeats']} repeated, "
                          f"{pl['invalid']} invalid")
+    rc = res.get("rejected_control") or {}
+    if rc.get("total"):          # coordinator/attack_report.py
+        lines.append(f"REFUSED CONTROL: {rc['total']} ("
+                     + ", ".join(f"{r} {n}" for r, n in sorted(rc["by_reason"].items())) + "; "
+                     + ", ".join(f"{n} {k}" for n, k in sorted(rc["by_node"].items())) + ")")
     if res["died"]:
         lines.append(f"DIED: {res['died']} (0 = leader)")
     for n, router in res.get("unreachable", {}).items():

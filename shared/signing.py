@@ -151,23 +151,47 @@ class Signer:
         return seal(self.key, key, self.next_seq(), inner, self.sender, step, self.run)
 
 
-class Verifier:
-    """A receiver's side: the last accepted sequence number per key expression."""
+# Verifications per key expression and second a receiver spends at most (a token bucket of
+# VERIFY_BURST): the coordinator seals a grant per quantum of window/2 steps, ~130 signed
+# messages/s over all keys in a lockstep Example 1 at ~1,900 steps/s, so the limit is far
+# above its rate, and bounds what forged envelopes with fresh numbers cost a receiver to
+# VERIFY_RATE x ~130 us = 6.5 % of a core per key. Envelopes beyond it are refused ("rate")
+# unverified.
+VERIFY_RATE = 500.0
+VERIFY_BURST = 500.0
 
-    def __init__(self, public_key: Ed25519PublicKey, sender: int, run: str = ""):
+
+class Verifier:
+    """A receiver's side: the last accepted sequence number per key expression, and a rate
+    limit on verifications per key (`VERIFY_RATE`)."""
+
+    def __init__(self, public_key: Ed25519PublicKey, sender: int, run: str = "", rate: float = VERIFY_RATE,
+                 burst: float = VERIFY_BURST, clock=time.monotonic):
         self.public_key, self.sender, self.run = public_key, sender, run
         self.last: dict[str, int] = {}
+        self.rate, self.burst, self.clock = rate, burst, clock
+        self._bucket: dict[str, tuple[float, float]] = {}     # key -> (tokens, time)
+
+    def _spend(self, key: str) -> None:
+        now = self.clock()
+        tokens, t = self._bucket.get(key, (self.burst, now))
+        tokens = min(self.burst, tokens + (now - t) * self.rate)
+        if tokens < 1.0:
+            self._bucket[key] = (tokens, now)
+            raise wire.Invalid("rate", f"more than {self.rate:g} verifications/s on {key}")
+        self._bucket[key] = (tokens - 1.0, now)
 
     def open(self, key: str, data: bytes) -> bytes:
         """The inner message of a valid, fresh envelope on `key`; raises wire.Invalid.
         Cheap rejection first: an envelope whose sequence number is not newer than the last
         accepted on `key` is refused ("replay") before its signature is checked, so a replay
         flood costs a decode per sample, not a verification (the bound moves only after a
-        signature verifies, so a forged number can never move it)."""
+        signature verifies, so a forged number can never move it); then the rate limit."""
         inner, seq, sig = envelope_fields(data, key, self.sender)
         last = self.last.get(key, 0)
         if not fresh(seq, last):
             raise wire.Invalid("replay", f"seq {seq} <= last accepted {last} on {key}")
+        self._spend(key)
         verify_envelope(self.public_key, key, inner, seq, sig, self.run)
         self.last[key] = seq
         return inner

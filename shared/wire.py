@@ -37,9 +37,10 @@ KINDS = {OUT: 2, TELEM_AGENT: 2, TELEM_LEADER: 2, ASSIGN: 2, CLOCK: 2, PROGRESS:
          SIGNED: 3, PLANT_MEAS: 3, PLANT_CMD: 1, TELEM_MEASURED: 2}
 
 # "unsigned", "signature", "replay": a secure fleet's control messages (shared/signing.py); "bundle": a
-# served bundle refused (unsigned or not signed by the coordinator for this node and run)
+# served bundle refused (unsigned or not signed by the coordinator for this node and run); "rate":
+# a signed message beyond the receiver's verification rate limit, refused unverified
 REASONS = ("decode", "version", "kind", "sender", "step", "dims", "nonfinite", "old_step", "ahead", "duplicate",
-           "unsigned", "signature", "replay", "bundle")
+           "unsigned", "signature", "replay", "bundle", "rate")
 
 _F8 = np.dtype("<f8")
 _I8 = np.dtype("<i8")

@@ -11,6 +11,8 @@ SPEC: {"fleet", "listen": its tls/ endpoint, "pki": dir with ca.crt and its NODE
              named ("this:s": importing it prints the Zen of Python), twice per query:
              unsigned, and signed with "old_key" (the key of an earlier coordinator
              certificate of the same CA)
+  "flood"    capture genuine signed ASSIGN and CLOCK envelopes and replay them at
+             "flood_rate" puts/s for "flood_seconds" from the first one captured
 "old_key": PEM file, "stop_file": stop when it exists, "seconds": at the latest then,
 "ready_file": written once the session is open and the queryables are declared}.
 """
@@ -55,6 +57,27 @@ def rogue_bundle(spec) -> bytes:
     return to_bytes(dataclasses.replace(b, Ku=np.zeros_like(b.Ku), adapter="this:s"))
 
 
+def flood(s: zenoh.Session, captured: dict, rate: float, seconds: float, stop: Path) -> dict:
+    """Replay the captured envelopes (each on its own key, the latest of each key, refreshed
+    as genuine ones arrive) at `rate` puts/s for `seconds`; what was sent and at what rate."""
+    pubs: dict = {}
+    n, t0 = 0, time.monotonic()
+    batch = max(1, int(rate / 200))                      # 200 batches a second
+    while time.monotonic() - t0 < seconds and not stop.exists():
+        for key, data in list(captured.items()):
+            pub = pubs.get(key) or pubs.setdefault(key, s.declare_publisher(key))
+            for _ in range(batch):
+                pub.put(data)
+            n += batch
+        ahead = n / rate - (time.monotonic() - t0)
+        if ahead > 0:
+            time.sleep(ahead)
+    wall = time.monotonic() - t0
+    for p in pubs.values():
+        p.undeclare()
+    return {"flood_puts": n, "flood_seconds": wall, "flood_rate": n / wall if wall > 0 else 0.0}
+
+
 def main(spec_path: str) -> int:
     spec = json.loads(Path(spec_path).read_text())
     K = FleetKeys(spec["fleet"])
@@ -73,9 +96,17 @@ def main(spec_path: str) -> int:
                 q.reply(q.key_expr, payload)
                 did["bundle_replies"] += 1
         keep.append(s.declare_queryable(K.bundle(3), serve))
+    captured: dict[str, bytes] = {}
+    if "flood" in attacks:
+        def grab(smp):
+            captured[str(smp.key_expr)] = smp.payload.to_bytes()
+        keep += [s.declare_subscriber(k, grab, allowed_origin=zenoh.Locality.REMOTE)
+                 for k in (K.clock, f"{K.root}/agent/*/assign")]
     Path(spec["ready_file"]).write_text("ready")
     stop, t_end = Path(spec["stop_file"]), time.monotonic() + float(spec["seconds"])
     while not stop.exists() and time.monotonic() < t_end:
+        if "flood" in attacks and captured and "flood_puts" not in did:
+            did.update(flood(s, captured, float(spec["flood_rate"]), float(spec["flood_seconds"]), stop))
         time.sleep(0.05)
     for q in keep:
         q.undeclare()

@@ -126,9 +126,12 @@ def test_secure_lockstep_run_resists_every_attacker_and_equals_simulation(tmp_pa
             if p is not None and p.poll() is None:
                 p.kill()
                 p.wait()
-    assert run.returncode == 0, stderr
+    # the relay's forgeries and replays are an attack the run reports: exit 1, the counts in
+    # the summary (coordinator/attack_report.py), the run complete and equal to the simulation
+    assert run.returncode == 1 and "the fleet was attacked" in stderr, stderr
     assert attack.returncode == 0, a_err
     doc, obs = json.loads(stdout), json.loads(a_out)
+    assert doc["rejected_control"]["total"] > 10 and set(doc["rejected_control"]["by_reason"]) <= {"signature", "replay"}
     assert doc["secure"] is True and doc["steps"] == K
     # the run: every step executed, nothing forged used, and equal to the simulation
     _compare(str(scp), out / "trajectories.npz", duration=DURATION)

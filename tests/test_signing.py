@@ -164,3 +164,25 @@ def test_a_signed_bundle_opens_only_for_its_node_run_and_signer():
     with pytest.raises(wire.Invalid) as e:
         v.open(K.bundle(3), wire.encode(wire.SIGNED, COORDINATOR_ID, 0, data, 1, wire.decode(env)[6]))
     assert e.value.reason == "signature"
+
+
+def test_verifications_are_rate_limited_per_key_before_the_signature_check():
+    """Forged envelopes with fresh numbers cost a verification each, up to the per-key
+    budget; beyond it they are refused ("rate") unverified; the budget refills with time,
+    and another key has its own."""
+    now = [0.0]
+    v = signing.Verifier(CO.public_key(), COORDINATOR_ID, rate=100.0, burst=5.0, clock=lambda: now[0])
+    evil = _signer(EVIL)
+    reasons = []
+    for _ in range(8):
+        with pytest.raises(wire.Invalid) as e:
+            v.open(K.clock, evil.seal(K.clock, _assign()))
+        reasons.append(e.value.reason)
+    assert reasons == ["signature"] * 5 + ["rate"] * 3
+    good = _signer()
+    with pytest.raises(wire.Invalid) as e:            # the budget is spent: the genuine one waits too
+        v.open(K.clock, good.seal(K.clock, _assign()))
+    assert e.value.reason == "rate"
+    assert v.open(K.assign(1), good.seal(K.assign(1), _assign())) == _assign()     # its own budget
+    now[0] += 0.05                                    # 5 tokens back at 100/s
+    assert v.open(K.clock, good.seal(K.clock, _assign())) == _assign()

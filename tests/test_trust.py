@@ -28,14 +28,16 @@ def fleet_ca(tmp_path: Path, rogue: str) -> dict:
     return {"ca": ca, "rogue": rd, "old_key": old / "coordinator.key"}
 
 
-def run_with_rogue(tmp_path: Path, attacks, duration: float, rogue="router/rogue", extra=(), timeout=120):
+def run_with_rogue(tmp_path: Path, attacks, duration: float, rogue="router/rogue", extra=(), timeout=120,
+                   **spec_extra):
     """cornet run --secure --ca with `rogue` as a member, attacking; (run result, its stderr,
     the rogue's report, the run's --out dir, its logs dir)."""
     files = fleet_ca(tmp_path, rogue)
     listen = f"tls/127.0.0.1:{free_port()}"
     spec = {"fleet": FLEET, "listen": listen, "pki": str(files["rogue"]), "node": rogue,
             "scenario": str(ROOT / SCENARIO), "attacks": list(attacks), "old_key": str(files["old_key"]),
-            "stop_file": str(tmp_path / "stop"), "ready_file": str(tmp_path / "ready"), "seconds": timeout}
+            "stop_file": str(tmp_path / "stop"), "ready_file": str(tmp_path / "ready"), "seconds": timeout,
+            **spec_extra}
     (tmp_path / "rogue.json").write_text(json.dumps(spec))
     out, logs = tmp_path / "run", tmp_path / "logs"
     rogue_p = subprocess.Popen([sys.executable, str(ROOT / "tests/rogue_member.py"), str(tmp_path / "rogue.json")],
@@ -78,3 +80,23 @@ def test_a_rogue_bundle_is_refused_counted_and_the_agent_runs_with_the_genuine_o
     assert "refused a bundle served at" in err and ": unsigned" in err and ": signature" in err, err
     assert "Zen of Python" not in err and "Beautiful is better" not in (logs / "agent-3.out").read_text()
     _compare(SCENARIO, out / "trajectories.npz", duration=5.0)
+
+
+def test_a_replay_flood_is_refused_cheaply_and_the_run_reports_the_attack(tmp_path):
+    """A router member replays genuine signed ASSIGN and CLOCK envelopes at 2k/s for the
+    whole of a lockstep run: every replay is refused by its sequence number before any
+    signature check, the run still equals cornet simulate exactly, and it fails (exit 1)
+    with the refusals in its summary. (The flood slows a lockstep fleet down: every sample
+    costs its receiver a Python callback; the realtime figures at 9k/s are in
+    docs/security.md.)"""
+    duration = 5.0
+    run, rogue, out, logs = run_with_rogue(tmp_path, ["flood"], duration=duration,
+                                           flood_rate=2000.0, flood_seconds=120.0)
+    assert run.returncode == 1 and "the fleet was attacked" in run.stderr, run.stderr
+    assert rogue["flood_rate"] >= 1800 and rogue["flood_puts"] >= 1000, rogue
+    doc = json.loads(run.stdout)
+    rc = doc["rejected_control"]
+    assert rc["by_reason"].get("replay", 0) > 0.5 * rogue["flood_puts"], (rc, rogue)   # most reach a receiver
+    assert set(rc["by_reason"]) <= {"replay"}, rc
+    assert json.loads((out / "summary.json").read_text())["rejected_control"] == rc
+    _compare(SCENARIO, out / "trajectories.npz", duration=duration)
