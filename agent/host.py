@@ -92,6 +92,7 @@ class AgentHost:
                 keys.alive_all, lambda smp: q.put((T_LV, str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT)),
                 history=True),
         ]
+        self.verifier = None        # secure fleet: ASSIGN and CLOCK verified once here (shared/signing.py)
         self.local = {b.agent_id for b in bundles}
         self.nodes: dict[int, AgentNode] = {}
         for b in bundles:
@@ -104,8 +105,21 @@ class AgentHost:
         if tag == T_OUT:
             self.deliver(src, data)
         elif tag == T_ASSIGN:
-            self.nodes[src].handle(item)     # verified and decoded as a lone agent does
+            if self.verifier is not None:    # a secure host verifies once, its agents take the inner message
+                try:
+                    item = (tag, src, self.verifier.open(self.keys.assign(src), data))
+                except wire.Invalid as exc:
+                    self.nodes[src].c.bad(exc.reason)
+                    return
+            self.nodes[src].handle(item)     # decoded as a lone agent does
         elif tag in (T_CLOCK, T_LV):
+            if tag == T_CLOCK and self.verifier is not None:
+                try:
+                    item = (tag, src, self.verifier.open(self.keys.clock, data))
+                except wire.Invalid as exc:
+                    for n in self.all:       # each agent counts it, as lone agents do
+                        n.c.bad(exc.reason)
+                    return
             for n in self.all:
                 n.handle(item)
 
@@ -286,9 +300,11 @@ class _Group:
             n.progress(force)
 
 
-def _bundles(session, keys: FleetKeys, ids: list[int], bundle_dir: str | None, wait: float) -> list[AgentBundle]:
-    """Each agent's bundle, from DIR/agent-<id>.bundle or the coordinator's queryable. An id
-    the fleet does not know is an error naming it."""
+def _bundles(session, keys: FleetKeys, ids: list[int], bundle_dir: str | None, wait: float,
+             verifier=None, refused: dict | None = None) -> list[AgentBundle]:
+    """Each agent's bundle, from DIR/agent-<id>.bundle or the coordinator's queryable (signed
+    in a secure fleet: `verifier`; refused replies per agent in `refused`). An id the fleet
+    does not know is an error naming it."""
     out = []
     for i in ids:
         if bundle_dir:
@@ -299,7 +315,8 @@ def _bundles(session, keys: FleetKeys, ids: list[int], bundle_dir: str | None, w
         else:
             # once the coordinator has answered for one agent, it answers at once for any:
             # no reply then means the fleet has no such agent
-            b = fetch_bundle(session, keys, i, wait if not out else 2.0, missing_ok=bool(out))
+            b = fetch_bundle(session, keys, i, wait if not out else 2.0, missing_ok=bool(out), verifier=verifier,
+                             refused=None if refused is None else refused.setdefault(i, []))
             if b is None:
                 raise ScenarioError(f"--agents: agent {i} is not in fleet {keys.fleet!r} (the coordinator "
                                     f"serves no bundle for it)")
@@ -326,13 +343,19 @@ def main(argv: list[str]) -> int:
         raise ScenarioError("cornet host takes --bundle-dir DIR (one bundle per agent), not --bundle")
     ids = parse_agent_list(args.agents)
     keys = FleetKeys(args.fleet)
-    if getattr(args, "pki", None):
-        raise ScenarioError("cornet host does not take --pki: a secure fleet's certificates and access control "
-                            "are per agent process (docs/security.md); run `cornet agent --id I` for each agent")
     conf = make_config(args)
+    from agent.secure_io import setup as setup_secure
+    from shared.policy import host_node
+    # a secure host holds the roles of the agents it runs: its certificate is host/agents-<list>'s
+    secure = setup_secure(args, host_node(ids), conf)
+    refused: dict = {}
     with open_session(conf) as session:
-        host = AgentHost(session, keys, _bundles(session, keys, ids, args.bundle_dir, args.wait), args.run_mode)
+        host = AgentHost(session, keys, _bundles(session, keys, ids, args.bundle_dir, args.wait,
+                                                 secure and secure.verifier, refused), args.run_mode)
+        host.verifier = secure and secure.verifier
         for n in host.all:
+            for _ in refused.get(n.id, ()):      # served bundles refused (invalid "bundle")
+                n.c.bad("bundle")
             if args.checkpoint_dir:
                 n.ckpt_path = str(Path(args.checkpoint_dir) / f"agent-{n.id}.ckpt")
             n.coordinator_wait = args.wait

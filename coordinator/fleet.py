@@ -178,7 +178,12 @@ def write_switching(res: dict, dt: float, path: Path) -> None:
     if sw:
         write_atomic(path, format_trace([(int(k), g) for k, g in sw["switches"]], dt))
 def _node_of(name: str) -> str:
-    """Child name -> policy node: agent-3 -> agent/3, injector -> host/injector."""
+    """Child name -> policy node: agent-3 -> agent/3, injector -> host/injector, host-1-2 ->
+    host/agents-1-2 (a host holds the roles of its agents, shared/policy.py host_node)."""
+    if name.startswith("host-"):
+        from agent.host import parse_agent_list
+        from shared.policy import host_node
+        return host_node(parse_agent_list(name[len("host-"):]))
     return "host/injector" if name == "injector" else name.replace("-", "/")
 
 
@@ -259,9 +264,9 @@ def main(argv: list[str]) -> int:
         raise ScenarioError("--ca and --member need --secure")
     if args.hosts is not None and args.topology != "routed":
         raise ScenarioError("--hosts K is for --topology routed")
-    if args.secure and (args.topology == "routed" or args.agents_per_process > 1):
-        raise ScenarioError("--secure is for one process per agent in a mesh: its certificates and access "
-                            "control are per agent process (no --agents-per-process, no --topology routed)")
+    if args.secure and args.topology == "routed":
+        raise ScenarioError("--secure is for a mesh: routers have no TLS config of their own in cornet run yet "
+                            "(no --topology routed; cornet configs writes them for real hosts)")
     if args.plants == "process" and args.agents_per_process > 1:
         raise ScenarioError("--plants process needs one process per agent (cornet host runs simulated plants)")
     from coordinator.recorder import stop_on_signals

@@ -30,7 +30,7 @@ from coordinator.secure_config import process_config, render, tls_files
 from shared import pki
 from shared.errors import ScenarioError
 from shared.node_pki import node_pki_dir, remove_keys
-from shared.policy import check_node, layout_of
+from shared.policy import agents_of_host, check_node, layout_of
 
 CERT_HOURS = 12.0            # default life of a run's certificates (cornet run --cert-hours)
 
@@ -89,7 +89,8 @@ def prepare(run_dir: Path, sc, fleet: str, listen: dict[str, str], dial: dict[st
     and the members (dialing only)."""
     d = Path(run_dir) / "pki"
     observers, hosts, routers = member_names(members)
-    layout = layout_of(sc, fleet, observers=observers, hosts=hosts, routers=routers)
+    agent_hosts = tuple(n.split("/", 1)[1] for n in listen if agents_of_host(n) is not None)
+    layout = layout_of(sc, fleet, observers=observers, hosts=agent_hosts + hosts, routers=routers)
     d.mkdir(parents=True, exist_ok=True)
     if ca_dir is None:
         pki.init_ca(d, fleet, days=1, force=True)

@@ -22,7 +22,9 @@ Roles (node names of shared/pki.py):
                     reports, telemetry, faults and switch commands; serves every bundle; its
                     alive token
     observer/<n>    subscribes to telemetry, nothing else (a recorder, a viewer bridge)
-    host/<n>        the launcher's own session (fault injector) or an operator (`cornet switch`):
+    host/agents-<list>  a process running several agents (`cornet host --agents LIST`, `host_node`):
+                    exactly the union of the roles of the agents it runs, nothing else
+    host/<n>        (any other name) the launcher's own session (fault injector) or an operator (`cornet switch`):
                     put on the faults and switch keys, reads switch decisions; reads
                     progress, the clock and the agents' outputs (it never puts on them: its bad
                     samples of an "inject" fault are dropped by the policy)
@@ -84,9 +86,16 @@ class FleetLayout:
         object.__setattr__(self, "keys", FleetKeys(self.fleet))
 
     @property
+    def hosted(self) -> dict[int, str]:
+        """Agent id -> the host node running it (a host/agents-<list> of `hosts`)."""
+        return {i: f"host/{n}" for n in self.hosts for i in (agents_of_host(f"host/{n}") or ())}
+
+    @property
     def nodes(self) -> tuple[str, ...]:
-        """Every member's node name (shared/pki.py), in a fixed order."""
-        return (("coordinator", "leader") + tuple(f"agent/{i}" for i in self.agents)
+        """Every member's node name (shared/pki.py), in a fixed order; an agent run by a host
+        is no node of its own (its host is)."""
+        held = self.hosted
+        return (("coordinator", "leader") + tuple(f"agent/{i}" for i in self.agents if i not in held)
                 + tuple(f"observer/{n}" for n in self.observers) + tuple(f"host/{n}" for n in self.hosts)
                 + tuple(f"router/{n}" for n in self.routers))
 
@@ -135,6 +144,11 @@ def capabilities(layout: FleetLayout, node: str) -> Capabilities:
             queryable=(k.bundle(LEADER_ID),) + tuple(k.bundle(i) for i in layout.agents))
     if role == "observer":
         return Capabilities(sub=(k.telemetry_all,))
+    if role == "host" and agents_of_host(node) is not None:
+        caps = Capabilities()
+        for i in agents_of_host(node):
+            caps = caps.union(capabilities(layout, f"agent/{i}"))
+        return caps
     if role == "host":
         return Capabilities(put=(k.faults, k.switch),
                             sub=(k.progress_all, k.clock, k.switch_decision) + tuple(k.out(i) for i in layout.agents))
@@ -206,6 +220,36 @@ def check_node(node: str) -> str:
         raise ScenarioError(f"node {node!r} must be one of coordinator, leader, agent/<i> (i >= 1), "
                             "host/<name>, router/<name>, observer/<name> (names: letters, digits, '_', '-')")
     return node
+
+
+_HOST_PREFIX = "host/agents-"
+
+
+def host_node(ids) -> str:
+    """The node of a process running agents `ids`: host/agents-1-3_7 for [1, 2, 3, 7]
+    (runs as ranges, '_' between them)."""
+    ids = sorted(int(i) for i in ids)
+    parts, a = [], 0
+    while a < len(ids):
+        b = a
+        while b + 1 < len(ids) and ids[b + 1] == ids[b] + 1:
+            b += 1
+        parts.append(str(ids[a]) if a == b else f"{ids[a]}-{ids[b]}")
+        a = b + 1
+    return check_node(_HOST_PREFIX + "_".join(parts))
+
+
+def agents_of_host(node: str) -> tuple[int, ...] | None:
+    """The agents a host/agents-<list> node runs (None for any other node)."""
+    if not node.startswith(_HOST_PREFIX):
+        return None
+    out = []
+    for part in node[len(_HOST_PREFIX):].split("_"):
+        lo, _, hi = part.partition("-")
+        if not lo.isdigit() or (hi and not hi.isdigit()):
+            return None
+        out += range(int(lo), int(hi or lo) + 1)
+    return tuple(out)
 
 
 def common_name(fleet: str, node: str) -> str:

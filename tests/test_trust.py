@@ -100,3 +100,19 @@ def test_a_replay_flood_is_refused_cheaply_and_the_run_reports_the_attack(tmp_pa
     assert set(rc["by_reason"]) <= {"replay"}, rc
     assert json.loads((out / "summary.json").read_text())["rejected_control"] == rc
     _compare(SCENARIO, out / "trajectories.npz", duration=duration)
+
+
+def test_secure_agent_hosts_hold_their_agents_roles_and_equal_simulation(tmp_path):
+    """--secure --agents-per-process 2: each host process has one certificate,
+    host/agents-<list>, whose policy is the union of its agents' roles; signed control is
+    verified once per host; the lockstep run equals cornet simulate --agent-path exactly."""
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", SCENARIO, "--secure", "--agents-per-process",
+                        "2", "--duration", "5", "--json", "--out", str(out)], cwd=ROOT, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["secure"] is True and doc["rejected_control"]["total"] == 0, doc["rejected_control"]
+    assert sorted(p.name for p in (out / "zenoh").iterdir()) == [
+        "coordinator.json5", "host-agents-1-2.json5", "host-agents-3.json5", "leader.json5"]
+    _compare(SCENARIO, out / "trajectories.npz", duration=5.0)
