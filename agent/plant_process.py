@@ -39,7 +39,7 @@ from shared.keys import FleetKeys
 
 from .adapters import AdapterOptions, open_plant
 from .plant import SimulatedPlant
-from .zenoh_io import add_zenoh_args, make_config, refuse_pki
+from .zenoh_io import add_zenoh_args, make_config
 from shared import json_out
 
 T_CMD, T_CLOCK, T_LV = range(3)
@@ -109,6 +109,7 @@ class PlantServer:
             raise ScenarioError("the plant process cannot itself be a zenoh plant (use sim, "
                                 "mujoco:FILE.xml or MODULE:FACTORY)")
         self.c = PlantCounters()
+        self.verifier = None        # secure fleet: the clock's signature checked (shared/signing.py)
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.started = self.stopped = False
         self.start_info: dict = {}
@@ -134,6 +135,8 @@ class PlantServer:
     # ------------------------------------------------------------------ messages
     def _clock(self, data: bytes) -> None:
         try:
+            if self.verifier is not None:        # secure fleet: the coordinator's signature
+                data = self.verifier.open(self.keys.clock, data)
             msg = wire.decode(data, wire.CLOCK, -1)
         except wire.Invalid as exc:
             self.c.bad(exc.reason)
@@ -339,14 +342,21 @@ def main(argv: list[str]) -> int:
     p.add_argument("--idle", type=float, default=30.0, help="lockstep: exit after this many s without a command")
     p.add_argument("--json", action="store_true", help="print the final counters and latency figures as JSON")
     args = p.parse_args(argv)
-    refuse_pki("cornet plant", args)
     keys = FleetKeys(args.fleet)
-    with zenoh.open(make_config(args)) as session:
+    conf = make_config(args)
+    from .secure_io import setup as setup_secure
+    secure = setup_secure(args, f"plant/{args.id}", conf)    # role plant/<i>: its meas and cmd keys only
+    refused: list = []
+    with zenoh.open(conf) as session:
         bundle = (load_bundle_file(args.bundle) if args.bundle
-                  else fetch_bundle(session, keys, args.id, args.wait, plant=args.plant))
+                  else fetch_bundle(session, keys, args.id, args.wait, plant=args.plant,
+                                    verifier=secure and secure.verifier, refused=refused))
         if not isinstance(bundle, AgentBundle) or bundle.agent_id != args.id:
             raise ScenarioError(f"bundle is not agent {args.id}'s")
         srv = PlantServer(session, keys, bundle, args.run_mode, args.plant)
+        srv.verifier = secure and secure.verifier
+        for _ in refused:
+            srv.c.bad("bundle")
         try:
             if srv.lockstep:
                 srv.run_lockstep(args.idle)

@@ -52,8 +52,6 @@ PKI_NOT_HONOURED = {
                      "(`cornet configs --pki DIR` writes one for each router/<name> of the hosts file, docs/security.md)",
     "cornet switch": "a switch command is not signed; in a secure fleet run it with a host member's Zenoh "
                      "config (-c FILE: TLS and the host/<name> role, which may put on switch; docs/security.md)",
-    "cornet plant": "plant processes have no role in a secure fleet's policy yet (docs/security.md, "
-                    "'What is not yet'); a secure run refuses --plants process",
 }
 
 

@@ -282,9 +282,6 @@ def _check_options(args) -> None:
                             rotate_seconds=args.rotate_seconds, connect=args.connect)
     if args.fleet is not None:
         check_fleet(args.fleet)
-    if args.secure and args.plants == "process":
-        raise ScenarioError("--secure with --plants process: plant processes have no role in the secure "
-                            "fleet's policy yet (docs/security.md); run the plants in the agents")
     check_writable(args.out, "--out", directory=True)
     check_writable(args.logs, "--logs", directory=True)
     check_writable(args.save, "--save")

@@ -90,7 +90,8 @@ def prepare(run_dir: Path, sc, fleet: str, listen: dict[str, str], dial: dict[st
     d = Path(run_dir) / "pki"
     observers, hosts, routers = member_names(members)
     agent_hosts = tuple(n.split("/", 1)[1] for n in listen if agents_of_host(n) is not None)
-    layout = layout_of(sc, fleet, observers=observers, hosts=agent_hosts + hosts, routers=routers)
+    plants = tuple(int(n.split("/")[1]) for n in listen if n.startswith("plant/"))
+    layout = layout_of(sc, fleet, observers=observers, hosts=agent_hosts + hosts, routers=routers, plants=plants)
     d.mkdir(parents=True, exist_ok=True)
     if ca_dir is None:
         pki.init_ca(d, fleet, days=1, force=True)

@@ -21,6 +21,10 @@ Roles (node names of shared/pki.py):
     coordinator     put every assign, the clock and switch decisions; subscribes to progress,
                     reports, telemetry, faults and switch commands; serves every bundle; its
                     alive token
+    plant/<i>       agent i's plant in its own process (`cornet plant`): puts its measurements
+                    and its final stats, subscribes to agent i's commands and the clock, its
+                    liveliness token; queries agent i's bundle (agent i, in turn, puts the
+                    commands and subscribes to the measurements of its own plant only)
     observer/<n>    subscribes to telemetry, nothing else (a recorder, a viewer bridge)
     host/agents-<list>  a process running several agents (`cornet host --agents LIST`, `host_node`):
                     exactly the union of the roles of the agents it runs, nothing else
@@ -80,6 +84,7 @@ class FleetLayout:
     observers: tuple[str, ...] = ()
     hosts: tuple[str, ...] = ()
     routers: tuple[str, ...] = ()
+    plants: tuple[int, ...] = ()            # agents whose plant runs in a process of its own
     keys: FleetKeys = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -97,7 +102,7 @@ class FleetLayout:
         held = self.hosted
         return (("coordinator", "leader") + tuple(f"agent/{i}" for i in self.agents if i not in held)
                 + tuple(f"observer/{n}" for n in self.observers) + tuple(f"host/{n}" for n in self.hosts)
-                + tuple(f"router/{n}" for n in self.routers))
+                + tuple(f"router/{n}" for n in self.routers) + tuple(f"plant/{i}" for i in self.plants))
 
 
 def hears_from_scenario(sc) -> dict[int, tuple[int, ...]]:
@@ -112,9 +117,9 @@ def hears_from_scenario(sc) -> dict[int, tuple[int, ...]]:
     return {i: tuple(sorted(v)) for i, v in out.items()}
 
 
-def layout_of(sc, fleet: str, observers=(), hosts=(), routers=()) -> FleetLayout:
+def layout_of(sc, fleet: str, observers=(), hosts=(), routers=(), plants=()) -> FleetLayout:
     return FleetLayout(fleet, tuple(sc.agent_ids), hears_from_scenario(sc), tuple(observers), tuple(hosts),
-                       tuple(routers))
+                       tuple(routers), tuple(plants))
 
 
 def capabilities(layout: FleetLayout, node: str) -> Capabilities:
@@ -125,9 +130,11 @@ def capabilities(layout: FleetLayout, node: str) -> Capabilities:
         i = int(node.split("/", 1)[1])
         if i not in layout.agents:
             raise ValueError(f"agent {i} is not in fleet {layout.fleet!r} (agents {list(layout.agents)})")
+        own_plant = i in layout.plants
         return Capabilities(
-            put=(k.out(i), k.telemetry(i), k.progress(i), k.report(i)),
-            sub=tuple(k.out(j) for j in layout.hears.get(i, ())) + (k.assign(i), k.clock),
+            put=(k.out(i), k.telemetry(i), k.progress(i), k.report(i)) + ((k.plant_cmd(i),) if own_plant else ()),
+            sub=tuple(k.out(j) for j in layout.hears.get(i, ())) + (k.assign(i), k.clock)
+            + ((k.plant_meas(i),) if own_plant else ()),
             token=(k.alive("agent", i), k.edge_token_of(i)),
             lv_sub=(k.alive_all,),
             query=(k.bundle(i),))
@@ -142,6 +149,12 @@ def capabilities(layout: FleetLayout, node: str) -> Capabilities:
             sub=(k.progress_all, k.report_all, k.telemetry_all, k.faults, k.switch),
             token=(k.alive("coordinator"),), lv_sub=(k.alive_all,),
             queryable=(k.bundle(LEADER_ID),) + tuple(k.bundle(i) for i in layout.agents))
+    if role == "plant":
+        i = int(node.split("/", 1)[1])
+        if i not in layout.plants:
+            raise ValueError(f"agent {i}'s plant is not a process of fleet {layout.fleet!r}")
+        return Capabilities(put=(k.plant_meas(i), k.plant_stats(i)), sub=(k.plant_cmd(i), k.clock),
+                            token=(k.plant_alive(i),), query=(k.bundle(i),))
     if role == "observer":
         return Capabilities(sub=(k.telemetry_all,))
     if role == "host" and agents_of_host(node) is not None:
@@ -210,14 +223,14 @@ def acl_config(layout: FleetLayout, node: str, peers: tuple[str, ...] | None = N
 
 
 # --------------------------------------------------------------------------- node names
-_NODE_RE = re.compile(r"^(coordinator|leader|agent/[1-9][0-9]*|(host|router|observer)/[A-Za-z0-9_\-]+)$")
+_NODE_RE = re.compile(r"^(coordinator|leader|(agent|plant)/[1-9][0-9]*|(host|router|observer)/[A-Za-z0-9_\-]+)$")
 
 
 def check_node(node: str) -> str:
-    """A node name: coordinator, leader, agent/<i> (i >= 1), host/<name>, router/<name>,
-    observer/<name> (names of letters, digits, '_' and '-')."""
+    """A node name: coordinator, leader, agent/<i> (i >= 1), plant/<i>, host/<name>,
+    router/<name>, observer/<name> (names of letters, digits, '_' and '-')."""
     if not isinstance(node, str) or not _NODE_RE.match(node):
-        raise ScenarioError(f"node {node!r} must be one of coordinator, leader, agent/<i> (i >= 1), "
+        raise ScenarioError(f"node {node!r} must be one of coordinator, leader, agent/<i> (i >= 1), plant/<i>, "
                             "host/<name>, router/<name>, observer/<name> (names: letters, digits, '_', '-')")
     return node
 

@@ -163,10 +163,11 @@ def test_undecodable_progress_telemetry_and_clock_are_counted_by_the_status_line
             inj.stop()
 
 
-@pytest.mark.parametrize("argv", [["router"], ["switch", "g1"], ["plant", "--id", "1"]])
+@pytest.mark.parametrize("argv", [["router"], ["switch", "g1"]])
 def test_commands_that_do_not_use_pki_refuse_it_with_the_reason(argv, tmp_path):
-    """A command either honours --pki or refuses it (issue 20): router, switch and plant
-    accepted it and ignored it; now exit 2, one line, with what to do instead."""
+    """A command either honours --pki or refuses it (issue 20): router and switch accepted
+    it and ignored it; now exit 2, one line, with what to do instead (cornet plant and cornet
+    host honour it: tests/test_trust.py)."""
     r = subprocess.run([sys.executable, "-m", "coordinator.cli", *argv, "--pki", str(tmp_path)], cwd=ROOT,
                        capture_output=True, text=True, timeout=30)
     lines = r.stderr.strip().splitlines()

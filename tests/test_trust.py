@@ -10,6 +10,9 @@ import time
 from pathlib import Path
 
 from shared import pki
+from shared.keys import FleetKeys
+from shared.policy import agents_of_host, capabilities, host_node, layout_of
+from shared.scenario import load_scenario
 from test_runtime_lockstep import _compare
 from zenoh_util import free_port
 
@@ -116,3 +119,36 @@ def test_secure_agent_hosts_hold_their_agents_roles_and_equal_simulation(tmp_pat
     assert sorted(p.name for p in (out / "zenoh").iterdir()) == [
         "coordinator.json5", "host-agents-1-2.json5", "host-agents-3.json5", "leader.json5"]
     _compare(SCENARIO, out / "trajectories.npz", duration=5.0)
+
+
+def test_secure_plant_processes_have_their_own_role_and_equal_simulation(tmp_path):
+    """--secure --plants process: each plant process runs as plant/<i> (its meas and cmd keys,
+    the clock, its bundle; nothing else), verifies the signed clock and its signed bundle;
+    the lockstep run equals cornet simulate exactly."""
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", SCENARIO, "--secure", "--plants", "process",
+                        "--bundles", "zenoh", "--duration", "5", "--json", "--out", str(out)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["secure"] is True and doc["rejected_control"]["total"] == 0, doc["rejected_control"]
+    assert {f"plant-{i}.json5" for i in (1, 2, 3)} <= {p.name for p in (out / "zenoh").iterdir()}
+    assert all(not p.get("lost") for p in doc["plants"].values()), doc["plants"]
+    _compare(SCENARIO, out / "trajectories.npz", duration=5.0)
+
+
+def test_roles_of_hosts_and_plant_processes_are_exactly_their_agents_and_keys():
+    sc = load_scenario(ROOT / SCENARIO)
+    lay = layout_of(sc, FLEET, hosts=("agents-1-2",), plants=(1, 2, 3))
+    K = FleetKeys(FLEET)
+    assert host_node([1, 2]) == "host/agents-1-2" and agents_of_host("host/agents-1-2") == (1, 2)
+    assert agents_of_host("host/injector") is None
+    assert "agent/1" not in lay.nodes and "host/agents-1-2" in lay.nodes and "plant/3" in lay.nodes
+    h = capabilities(lay, "host/agents-1-2")
+    assert set(h.put) == set(capabilities(lay, "agent/1").put) | set(capabilities(lay, "agent/2").put)
+    assert K.out(3) not in h.put and K.assign(3) not in h.sub and K.faults not in h.put
+    p2 = capabilities(lay, "plant/2")
+    assert set(p2.put) == {K.plant_meas(2), K.plant_stats(2)} and set(p2.sub) == {K.plant_cmd(2), K.clock}
+    assert p2.token == (K.plant_alive(2),) and p2.query == (K.bundle(2),) and p2.queryable == ()
+    a1 = capabilities(lay, "agent/1")
+    assert K.plant_cmd(1) in a1.put and K.plant_cmd(2) not in a1.put and K.plant_meas(2) not in a1.sub
