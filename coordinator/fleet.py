@@ -187,17 +187,23 @@ def _node_of(name: str) -> str:
     return "host/injector" if name == "injector" else name.replace("-", "/")
 
 
-def _prepare_secure(args, sc, fleet, names, ports, run_dir: Path, extra=()):
+def _prepare_secure(args, sc, fleet, names, ports, run_dir: Path, extra=(), topo=None):
     """Certificates and configs of every child (coordinator/secure_run.py): each listens
-    on its own tls/ port and dials the ones before it (and --peer endpoints)."""
-    from coordinator.secure_run import prepare
+    on its own tls/ port and dials the ones before it (and --peer endpoints); routed: each
+    is a client of its group's router (secure_run.routed_links)."""
+    from coordinator.secure_run import prepare, routed_links
     from shared.policy import tls_endpoint
     nodes = [_node_of(n) for n in names]
+    members = tuple(dict.fromkeys(tuple(args.member) + tuple(extra)))
+    if topo is not None and topo.kind == "routed":
+        listen, dial, modes, acl = routed_links(nodes, topo.group, [r[r.index("-l") + 1] for r in topo.routers],
+                                                members)
+        return prepare(run_dir, sc, fleet, listen, dial, members=members, ca_dir=args.ca, lease_ms=args.lease,
+                       cert_hours=args.cert_hours, modes=modes, acl_peers=acl)
     listen = {n: f"tls/127.0.0.1:{port}" for n, port in zip(nodes, ports) if n != "host/injector"}
     peers = [tls_endpoint(e) for e in args.peer]
     order = [n for n in nodes if n in listen]
     dial = {n: [listen[m] for m in order[:order.index(n)]] + peers for n in order}
-    members = tuple(dict.fromkeys(tuple(args.member) + tuple(extra)))
     for m in members:                # dial every process
         dial[m] = [listen[n] for n in order]
     return prepare(run_dir, sc, fleet, listen, dial, members=members, ca_dir=args.ca, lease_ms=args.lease,
@@ -264,9 +270,6 @@ def main(argv: list[str]) -> int:
         raise ScenarioError("--ca and --member need --secure")
     if args.hosts is not None and args.topology != "routed":
         raise ScenarioError("--hosts K is for --topology routed")
-    if args.secure and args.topology == "routed":
-        raise ScenarioError("--secure is for a mesh: routers have no TLS config of their own in cornet run yet "
-                            "(no --topology routed; cornet configs writes them for real hosts)")
     if args.plants == "process" and args.agents_per_process > 1:
         raise ScenarioError("--plants process needs one process per agent (cornet host runs simulated plants)")
     from coordinator.recorder import stop_on_signals
@@ -348,11 +351,12 @@ def _run(args) -> int:
     secure = None
     if args.secure:
         secure = _prepare_secure(args, sc, fleet, names, ports, out if out is not None else work,
-                                 ("host/injector",) if active or show else ())
+                                 ("host/injector",) if active or show else (), topo)
 
     def zargs(idx: int) -> list[str]:
         if secure is not None:       # endpoints, TLS and policy are in the generated config
-            return zenoh_argv(config=str(secure.configs[_node_of(names[idx])])) + [
+            node = _node_of(names[idx])
+            return zenoh_argv(mode=secure.zenoh_mode(node), config=str(secure.configs[node])) + [
                 "--fleet", fleet, "--run-mode", args.mode, "--pki", str(secure.dirs[_node_of(names[idx])]),
                 "--run-id", run_id]
         return topo.flags[idx] + ["--fleet", fleet, "--run-mode", args.mode]
@@ -412,6 +416,8 @@ def _run(args) -> int:
     injector = session = status = None
     try:
         for r, rargv in enumerate(topo.routers):     # routers first: every process attaches to one
+            if secure is not None:                   # its TLS and access control are its config
+                rargv = zenoh_argv(mode="router", config=str(secure.configs[f"router/r{r}"]))
             children.append(Child(f"router-{r}", ["router", *rargv], logdir))
         routers = list(children)
         if active or show:

@@ -29,17 +29,19 @@ def tls_files(pki_dir: str | Path, node: str) -> TlsFiles:
 
 
 def process_config(layout: FleetLayout, node: str, listen: list[str], connect: list[str], files: TlsFiles,
-                   lease_ms: int | None = 3000, gossip: bool = True) -> dict:
-    """The whole Zenoh config (a JSON document, valid JSON5) of `node`."""
+                   lease_ms: int | None = 3000, gossip: bool = True, mode: str = "peer",
+                   peers: tuple[str, ...] | None = None) -> dict:
+    """The whole Zenoh config (a JSON document, valid JSON5) of `node`; `peers`: the nodes
+    its policy names (default every other member; a router's client: its router only)."""
     doc: dict = {
-        "mode": "peer",
+        "mode": mode,
         "listen": {"endpoints": [tls_endpoint(e) for e in listen]},
         "connect": {"endpoints": [tls_endpoint(e) for e in connect], "timeout_ms": -1,
                     "retry": {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}},
         "open": {"return_conditions": {"connect_scouted": False}},
         "scouting": {"multicast": {"enabled": False}},
         "transport": {"link": {"tls": tls_config(files.ca, files.cert, files.key)}},
-        "access_control": acl_config(layout, node),
+        "access_control": acl_config(layout, node, peers),
     }
     if gossip:
         doc["scouting"]["gossip"] = {

@@ -41,6 +41,28 @@ class SecureRun:
     configs: dict[str, Path]        # node -> its Zenoh config
     fleet: str
     dirs: dict[str, Path]           # node -> its own pki directory (all it is given)
+    modes: dict[str, str] = None    # node -> its Zenoh mode (peer unless routed: client, router)
+
+    def zenoh_mode(self, node: str) -> str:
+        return (self.modes or {}).get(node, "peer")
+
+
+def routed_links(nodes: list[str], group: list[int], router_listen: list[str], members=()):
+    """The links of a routed secure fleet (coordinator/topology.py Topology.routed): router
+    r<g> listens on router_listen[g] and dials the routers before it; every process (node i
+    of `nodes`, in group[i]) and every extra member (group 0) is a client of its group's
+    router and talks to it only. Returns (listen, dial, modes, acl peers), each by node."""
+    from shared.policy import tls_endpoint
+    rs = [f"router/r{g}" for g in range(len(router_listen))]
+    ends = [tls_endpoint(e) for e in router_listen]
+    listen = dict(zip(rs, ends))
+    dial = {r: ends[:g] for g, r in enumerate(rs)}
+    modes = dict.fromkeys(rs, "router")
+    clients = list(zip(nodes, group)) + [(m, 0) for m in members if m not in nodes]
+    peers = {r: tuple(n for n, g2 in clients if g2 == g) + tuple(x for x in rs if x != r) for g, r in enumerate(rs)}
+    for n, g in clients:
+        dial[n], modes[n], peers[n] = [ends[g]], "client", (rs[g],)
+    return listen, dial, modes, peers
 
 
 def check_cert_hours(hours: float, run_seconds: float) -> None:
@@ -83,14 +105,16 @@ def fleet_of_ca(ca_dir: str | Path, fleet: str | None) -> str:
 
 def prepare(run_dir: Path, sc, fleet: str, listen: dict[str, str], dial: dict[str, list[str]],
             members=(), ca_dir: str | Path | None = None, lease_ms: int | None = None,
-            cert_hours: float = CERT_HOURS) -> SecureRun:
+            cert_hours: float = CERT_HOURS, modes: dict | None = None, acl_peers: dict | None = None) -> SecureRun:
     """Issue every certificate and write every config; `listen` {node: tcp/ or tls/ endpoint}
     and `dial` {node: endpoints it connects to} for node in coordinator, leader, agent/<i>,
     and the members (dialing only)."""
     d = Path(run_dir) / "pki"
     observers, hosts, routers = member_names(members)
-    agent_hosts = tuple(n.split("/", 1)[1] for n in listen if agents_of_host(n) is not None)
-    plants = tuple(int(n.split("/")[1]) for n in listen if n.startswith("plant/"))
+    routers = tuple(n.split("/", 1)[1] for n in (modes or {}) if n.startswith("router/")) + routers
+    procs = list(dict.fromkeys(list(listen) + list(dial)))       # every process of the run
+    agent_hosts = tuple(n.split("/", 1)[1] for n in procs if agents_of_host(n) is not None)
+    plants = tuple(int(n.split("/")[1]) for n in procs if n.startswith("plant/"))
     layout = layout_of(sc, fleet, observers=observers, hosts=agent_hosts + hosts, routers=routers, plants=plants)
     d.mkdir(parents=True, exist_ok=True)
     if ca_dir is None:
@@ -115,8 +139,9 @@ def prepare(run_dir: Path, sc, fleet: str, listen: dict[str, str], dial: dict[st
     configs = {}
     for node in layout.nodes:
         doc = process_config(layout, node, [listen[node]] if node in listen else [], dial.get(node, []),
-                             tls_files(dirs[node], node), lease_ms=lease_ms, gossip=False)
+                             tls_files(dirs[node], node), lease_ms=lease_ms, gossip=False,
+                             mode=(modes or {}).get(node, "peer"), peers=(acl_peers or {}).get(node))
         path = zdir / f"{pki.file_stem(node)}.json5"
         write_atomic(path, render(doc, f"cornet run --secure, fleet {fleet!r}: {node}. Generated; see docs/security.md."))
         configs[node] = path
-    return SecureRun(d, configs, fleet, dirs)
+    return SecureRun(d, configs, fleet, dirs, modes)

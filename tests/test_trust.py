@@ -152,3 +152,20 @@ def test_roles_of_hosts_and_plant_processes_are_exactly_their_agents_and_keys():
     assert p2.token == (K.plant_alive(2),) and p2.query == (K.bundle(2),) and p2.queryable == ()
     a1 = capabilities(lay, "agent/1")
     assert K.plant_cmd(1) in a1.put and K.plant_cmd(2) not in a1.put and K.plant_meas(2) not in a1.sub
+
+
+def test_secure_routed_hosts_equal_simulation(tmp_path):
+    """--secure --agents-per-process 2 --topology routed --hosts 2: two routers with their own
+    certificates and policies (router/r0, router/r1), every process a client of its group's
+    router whose policy names that router only; the lockstep run equals cornet simulate."""
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", SCENARIO, "--secure", "--agents-per-process",
+                        "2", "--topology", "routed", "--hosts", "2", "--duration", "5", "--json", "--out", str(out)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["secure"] is True and doc["rejected_control"]["total"] == 0, doc["rejected_control"]
+    cfg = {p.stem: json.loads(p.read_text()[p.read_text().index("{"):]) for p in (out / "zenoh").iterdir()}
+    assert cfg["router-r0"]["mode"] == "router" and cfg["host-agents-3"]["mode"] == "client"
+    assert [s["id"] for s in cfg["host-agents-3"]["access_control"]["subjects"]] == ["router-r1"]
+    _compare(SCENARIO, out / "trajectories.npz", duration=5.0)
