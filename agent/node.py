@@ -292,8 +292,9 @@ def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float
 
     `verifier` (a secure fleet's shared/signing.py Verifier): every reply must be the
     coordinator's signature of this node's bundle in this run; any other reply (a member or a
-    router answering the query) is refused, appended to `refused` (the caller counts it as
-    invalid "bundle"), said on stderr, and the node keeps waiting for the genuine one. Every
+    router answering the query) is refused, appended to `refused` once per distinct reply
+    (the caller counts it as invalid "bundle"), said on stderr, and the node keeps waiting
+    for the genuine one. Every
     queryable is asked and every reply read (no consolidation), so a rogue reply neither
     hides the genuine one nor is taken for it."""
     deadline = time.monotonic() + wait
@@ -304,7 +305,7 @@ def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float
         genuine = None
         for reply in session.get(key, timeout=1.0, target=zenoh.QueryTarget.ALL,
                                  consolidation=zenoh.ConsolidationMode.NONE):
-            if reply.ok is None or genuine is not None:
+            if reply.ok is None:
                 continue
             data = reply.ok.payload.to_bytes()
             if verifier is not None:
@@ -313,12 +314,15 @@ def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float
                 except wire.Invalid as exc:
                     rid = reply.replier_id
                     who = f"zenoh id {getattr(rid, 'zid', rid)}" if rid is not None else "an unknown replier"
-                    refused.append((who, exc.reason))
-                    if (who, exc.reason) not in told:
-                        told.add((who, exc.reason))
+                    seen = (who, exc.reason, hash(data))
+                    if seen not in told:          # the same reply again at a retry is not counted again
+                        told.add(seen)
+                        refused.append((who, exc.reason))
                         print(f"cornet node {node}: refused a bundle served at {key} by {who}: {exc.reason} "
                               f"({exc}); waiting for the coordinator's", file=sys.stderr)
                     continue
+            if genuine is not None:               # the genuine one again (another path): read once
+                continue
             try:
                 b = from_bytes(data)
             except BundleError as exc:

@@ -126,12 +126,38 @@ def sign_out_cost(n: int) -> dict:
     return {"sign_us": t_sign * 1e6, "verify_us": t_verify * 1e6, "bytes": len(sealed[0]) - len(msgs[0])}
 
 
+def mac_out_cost(n: int) -> dict:
+    """The alternatives to an Ed25519 signature per OUT sample (docs/security.md, routers):
+    a keyed BLAKE2b tag (16 bytes) and an HMAC-SHA256 tag per sample and receiver, and one
+    Ed25519 verification of a host's batch of 10 outputs; microseconds, best of 3."""
+    import hashlib
+    import hmac
+    import timeit
+
+    import numpy as np
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+    from shared import wire
+    y = np.ones(1)
+    m = wire.encode_out(1, 1234, y, y)
+    key = os.urandom(32)
+    tag = hashlib.blake2b(m, key=key, digest_size=16).digest()
+    best = lambda f, k=n: min(timeit.repeat(f, number=k, repeat=3)) / k * 1e6
+    sk = Ed25519PrivateKey.generate()
+    batch = m * 10
+    sig = sk.sign(batch)
+    return {"decode_us": best(lambda: wire.decode(m)),
+            "blake2b_us": best(lambda: hmac.compare_digest(hashlib.blake2b(m, key=key, digest_size=16).digest(), tag)),
+            "hmac_sha256_us": best(lambda: hmac.digest(key, m, "sha256")),
+            "batch10_verify_us": best(lambda: sk.public_key().verify(sig, batch), max(1, n // 10))}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="shorter runs, fewer rounds")
     a = ap.parse_args()
     rounds = 3 if a.quick else 5
-    print(f"cores: {os.cpu_count()}; {rounds} alternating rounds of plain and secure, medians")
+    print(f"cores: {os.cpu_count()}; load average {os.getloadavg()[0]:.1f} at the start; {rounds} alternating "
+          "rounds of plain and secure, medians")
     d1 = "30" if a.quick else "60"
     e1 = side_by_side("scenarios/paper-example-1.toml", d1, rounds)
     print(f"lockstep Example 1: plain {e1['plain']:.0f} steps/s, secure {e1['secure']:.0f} steps/s, "
@@ -156,6 +182,11 @@ def main() -> int:
           f"(+{so['bytes']} bytes); Example 1 agents hear 1-2 outputs a step, a lockstep step is "
           f"{per_step_us:.0f} us of the fleet's wall time: about "
           f"{100 * (so['sign_us'] + 2 * so['verify_us']) / per_step_us:.0f} % per agent-step")
+    mc = mac_out_cost(20000)
+    print(f"alternatives per OUT sample: decode {mc['decode_us']:.1f} us; keyed BLAKE2b tag {mc['blake2b_us']:.1f} us, "
+          f"HMAC-SHA256 {mc['hmac_sha256_us']:.1f} us (per receiver); one Ed25519 verification of a host's "
+          f"10-output batch {mc['batch10_verify_us']:.0f} us")
+    print(f"load average {os.getloadavg()[0]:.1f} at the end")
     return 0
 
 

@@ -77,8 +77,10 @@ def test_a_rogue_bundle_is_refused_counted_and_the_agent_runs_with_the_genuine_o
     assert rogue["bundle_queries"] >= 1 and rogue["bundle_replies"] >= 2, rogue
     doc = json.loads(run.stdout)
     a3 = doc["agents"]["3"]
-    assert a3["invalid_by_reason"].get("bundle", 0) >= 2, a3
+    assert a3["invalid_by_reason"].get("bundle", 0) == 2, a3          # two distinct rogue replies
     assert all("bundle" not in a["invalid_by_reason"] for i, a in doc["agents"].items() if i != "3"), doc["agents"]
+    # the run says what happened: the refusals in its summary (2, under --max-rejected 10)
+    assert doc["rejected_control"]["by_node"] == {"agent/3": a3["invalid_by_reason"]["bundle"]}, doc["rejected_control"]
     err = (logs / "agent-3.err").read_text()
     assert "refused a bundle served at" in err and ": unsigned" in err and ": signature" in err, err
     assert "Zen of Python" not in err and "Beautiful is better" not in (logs / "agent-3.out").read_text()
