@@ -38,7 +38,7 @@ from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 from agent import loop
 from agent.counters import Counters
-from agent.node import T_ASSIGN, T_CLOCK, T_LV, T_OUT, add_node_args, fetch_bundle, load_bundle_file
+from agent.node import T_ASSIGN, T_CLOCK, T_LV, T_OUT, add_node_args, fetch_bundle, load_bundle_file, out_keys, out_sample
 from agent.process import PLANT_LOST_EXIT, AgentNode, NonFinite, PlantLost, prepare_run
 from agent.zenoh_io import make_config, open_session
 
@@ -127,8 +127,10 @@ class AgentHost:
         self.readers.setdefault(j, []).append(node)
         if j not in self.local and j not in self._remote:
             q = self.inbox
+            # secure fleet: checked against the tag of the agent subscribing first (the key of
+            # edge j -> node is known to j and node only, shared/out_mac.py)
             self._remote[j] = self.s.declare_subscriber(
-                self.keys.out(j), lambda smp, j=j: q.put((T_OUT, j, smp.payload.to_bytes())),
+                self.keys.out(j), out_sample(node, j, q, (node.out_recv or {}).get(j), node.id),
                 allowed_origin=zenoh.Locality.REMOTE)     # co-hosted sources come in memory
 
     def unsubscribe(self, node: AgentNode, j: int) -> None:
@@ -353,9 +355,12 @@ def main(argv: list[str]) -> int:
         host = AgentHost(session, keys, _bundles(session, keys, ids, args.bundle_dir, args.wait,
                                                  secure and secure.verifier, refused), args.run_mode)
         host.verifier = secure and secure.verifier
+        keyed = out_keys(args, ids)
         for n in host.all:
             for _ in refused.get(n.id, ()):      # served bundles refused (invalid "bundle")
                 n.c.bad("bundle")
+            if n.id in keyed:                    # OUT authenticated end to end (shared/out_mac.py)
+                n.out_send, n.out_recv = keyed[n.id]
             if args.checkpoint_dir:
                 n.ckpt_path = str(Path(args.checkpoint_dir) / f"agent-{n.id}.ckpt")
             n.coordinator_wait = args.wait

@@ -21,9 +21,10 @@ from shared.bundle import LeaderBundle
 from shared.cli_args import OneLineParser
 from shared.errors import ScenarioError
 from shared.keys import LEADER_ID, FleetKeys
+from shared.out_mac import attach
 from agent.plant import LeaderStep
 from agent import loop
-from agent.node import Node, add_node_args, fetch_bundle, load_bundle_file
+from agent.node import Node, add_node_args, fetch_bundle, load_bundle_file, out_keys
 from agent.secure_io import setup as setup_secure
 from agent.zenoh_io import make_config
 
@@ -39,7 +40,11 @@ class LeaderNode(Node):
     def _execute(self, k: int) -> None:
         """Step k of the leader: publish y_d0[k] (and its telemetry), advance x0."""
         ld = self.leader
-        self.pub_out.put(wire.encode_out(0, k, ld.output(), None))
+        data = wire.encode_out(0, k, ld.output(), None)
+        if self.out_send is None:
+            self.pub_out.put(data)
+        else:                        # a tag per receiver (shared/out_mac.py)
+            self.pub_out.put(data, attachment=attach(self.out_send, data))
         self.tel.add(k, ld.x0)
         ld.advance()
         self.done = k
@@ -88,6 +93,9 @@ def main(argv: list[str]) -> int:
         node.verifier = secure and secure.verifier
         for _ in refused:            # served bundles refused (counted as invalid "bundle")
             node.c.bad("bundle")
+        keyed = out_keys(args, [LEADER_ID])
+        if keyed:
+            node.out_send = keyed[LEADER_ID][0]
         node.declare_alive()
         try:
             node.wait_rejoin(args.wait) if args.rejoin else node.wait_start(args.wait)

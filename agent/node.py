@@ -62,6 +62,8 @@ class Node:
         self.coordinator_wait = DEFAULT_WAIT
         self._last_progress = 0.0
         self.verifier = None        # secure fleet: ASSIGN and CLOCK verified (shared/signing.py)
+        self.out_send = None        # secure fleet: receiver -> key of its OUT edge (shared/out_mac.py)
+        self.out_recv = None        # source -> key of its OUT edge to this node
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
         q = self.inbox
         # subscribers first, liveliness token last: whoever sees the token knows these
@@ -342,6 +344,43 @@ def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float
         time.sleep(0.1)
 
 
+def out_keys(args, nodes) -> dict:
+    """{node: (send keys, recv keys)} for the nodes this process runs, from --out-keys FILE
+    or, in a secure process, the key file of its --pki directory when there is one ({}
+    without either: OUT is then bound to its sender by TLS and the ACL only); an unreadable
+    file is a ScenarioError."""
+    from pathlib import Path
+    from shared.out_mac import KEY_FILE, load_keys
+    path = getattr(args, "out_keys", None)
+    if not path and getattr(args, "pki", None) and (Path(args.pki) / KEY_FILE).exists():
+        path = str(Path(args.pki) / KEY_FILE)
+    if not path:
+        return {}
+    try:
+        send, recv = load_keys(path)
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+    return {n: (send.get(n, {}), recv.get(n, {})) for n in nodes}
+
+
+def out_sample(node, j: int, q, key: bytes | None, me: int):
+    """The subscriber callback of node's OUT subscription to j: with an edge key, a sample
+    whose tag for `me` does not verify is counted ("mac") and dropped here, in the Zenoh
+    thread, before it is queued."""
+    if node.out_recv is None:
+        return lambda smp: q.put((T_OUT, j, smp.payload.to_bytes()))
+    from shared.out_mac import verify
+
+    def cb(smp):
+        data = smp.payload.to_bytes()
+        att = smp.attachment
+        if key is None or not verify(att.to_bytes() if att is not None else None, me, key, data):
+            node.c.bad("mac")
+            return
+        q.put((T_OUT, j, data))
+    return cb
+
+
 def load_bundle_file(path: str):
     """A bundle file (outside data: size, then shapes and values checked by from_bytes)."""
     data = read_bytes(path, "bundle file", MAX_BUNDLE_BYTES)
@@ -357,3 +396,6 @@ def add_node_args(p: argparse.ArgumentParser) -> None:
                    "default: ask the coordinator's queryable cornet/<fleet>/bundle/...")
     p.add_argument("--wait", type=positive_float, default=DEFAULT_WAIT,
                    help=f"seconds to wait for the coordinator (default {DEFAULT_WAIT:g})")
+    p.add_argument("--out-keys", metavar="FILE", help="secure fleet: this process's OUT edge keys "
+                   "(shared/out_mac.py; default: out-macs.key of the --pki directory, which cornet run --secure "
+                   "writes): every OUT sent carries a tag per receiver, every OUT heard must carry one for this node")

@@ -40,10 +40,11 @@ from shared.bundle import AgentBundle
 from shared.cli_args import OneLineParser, check_writable, int_in
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys
+from shared.out_mac import attach
 from agent import checkpoint, loop
 from agent.horizon import beyond_horizon
 from agent.neighbours import NeighbourTable
-from agent.node import T_ASSIGN, T_OUT, Node, add_node_args, fetch_bundle, load_bundle_file
+from agent.node import T_ASSIGN, Node, add_node_args, fetch_bundle, load_bundle_file, out_keys, out_sample
 from agent.adapters import AdapterOptions, SimPlant, open_plant
 from agent.step import AgentStep
 from agent.secure_io import setup as setup_secure
@@ -128,7 +129,7 @@ class AgentNode(Node):
             return
         q = self.inbox
         self.nb_subs[j] = self.s.declare_subscriber(
-            self.keys.out(j), lambda smp, j=j: q.put((T_OUT, j, smp.payload.to_bytes())))
+            self.keys.out(j), out_sample(self, j, q, (self.out_recv or {}).get(j), self.id))
 
     def _unsubscribe(self, j: int) -> None:
         if self.host is not None:
@@ -137,8 +138,12 @@ class AgentNode(Node):
         self.nb_subs.pop(j).undeclare()
 
     def send_out(self, data: bytes) -> None:
-        """Publish OUT; a host also hands it in memory to its own agents hearing this one."""
-        self.pub_out.put(data)
+        """Publish OUT (with a tag per receiver in a secure fleet, shared/out_mac.py); a host
+        also hands it in memory to its own agents hearing this one."""
+        if self.out_send is None:
+            self.pub_out.put(data)
+        else:
+            self.pub_out.put(data, attachment=attach(self.out_send, data))
         if self.host is not None:
             self.host.deliver(self.id, data)
 
@@ -508,6 +513,9 @@ def main(argv: list[str]) -> int:
         node.verifier = secure and secure.verifier
         for _ in refused:            # served bundles refused (counted as invalid "bundle")
             node.c.bad("bundle")
+        keyed = out_keys(args, [args.id])
+        if keyed:                    # OUT authenticated end to end (before any subscription)
+            node.out_send, node.out_recv = keyed[args.id]
         node.ckpt_path = args.checkpoint
         node.coordinator_wait = args.wait
         ready = getattr(node.plant, "wait_ready", None)

@@ -5,8 +5,9 @@ fails (exit 1) instead of reporting success, with the counts in its summary.
 """
 from __future__ import annotations
 
-# invalid_by_reason reasons that are refused control (shared/wire.py REASONS)
-CONTROL_REASONS = ("unsigned", "signature", "replay", "rate", "bundle")
+# invalid_by_reason reasons that are refused control (shared/wire.py REASONS), and OUT samples
+# without a valid tag of their edge ("mac": a forgery, shared/out_mac.py)
+CONTROL_REASONS = ("unsigned", "signature", "replay", "rate", "bundle", "mac")
 DEFAULT_MAX_REJECTED = 10
 
 

@@ -21,6 +21,7 @@ CA's files, the fleet name, every issued certificate).
 from __future__ import annotations
 
 import datetime as dt
+import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +31,7 @@ from coordinator.secure_config import process_config, render, tls_files
 from shared import pki
 from shared.errors import ScenarioError
 from shared.node_pki import node_pki_dir, remove_keys
+from shared.out_mac import KEY_FILE, keys_for, write_keys
 from shared.policy import agents_of_host, check_node, layout_of
 
 CERT_HOURS = 12.0            # default life of a run's certificates (cornet run --cert-hours)
@@ -73,6 +75,21 @@ def check_cert_hours(hours: float, run_seconds: float) -> None:
         raise ScenarioError(f"--cert-hours {hours:g}: the certificates would expire before the run ends "
                             f"({run_seconds:g} s of run and 10 minutes of start-up); give at least "
                             f"{(run_seconds + 600.0) / 3600.0:.2f}")
+
+
+def out_senders(layout) -> dict[str, tuple[int, ...]]:
+    """The processes that send or hear OUT and the nodes (agent ids, 0 the leader) each runs."""
+    from shared.keys import LEADER_ID
+    out = {}
+    for node in layout.nodes:
+        held = agents_of_host(node)
+        if node == "leader":
+            out[node] = (LEADER_ID,)
+        elif node.startswith("agent/"):
+            out[node] = (int(node.split("/")[1]),)
+        elif held is not None:
+            out[node] = held
+    return out
 
 
 def finish(secure: SecureRun | None) -> str | None:
@@ -135,6 +152,9 @@ def prepare(run_dir: Path, sc, fleet: str, listen: dict[str, str], dial: dict[st
         pki.load_node(d, node, fleet)
     for node in layout.nodes:                  # and what it is given: its own key only
         dirs[node] = node_pki_dir(d, node, d / pki.file_stem(node))
+    secret = os.urandom(32)                    # OUT edge keys (shared/out_mac.py): this process's only
+    for node, ids in out_senders(layout).items():
+        write_keys(dirs[node] / KEY_FILE, keys_for(secret, layout.hears, ids))
     zdir = Path(run_dir) / "zenoh"
     configs = {}
     for node in layout.nodes:

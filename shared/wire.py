@@ -38,9 +38,10 @@ KINDS = {OUT: 2, TELEM_AGENT: 2, TELEM_LEADER: 2, ASSIGN: 2, CLOCK: 2, PROGRESS:
 
 # "unsigned", "signature", "replay": a secure fleet's control messages (shared/signing.py); "bundle": a
 # served bundle refused (unsigned or not signed by the coordinator for this node and run); "rate":
-# a signed message beyond the receiver's verification rate limit, refused unverified
+# a signed message beyond the receiver's verification rate limit, refused unverified; "mac": an
+# OUT sample without a valid tag of its edge (shared/out_mac.py)
 REASONS = ("decode", "version", "kind", "sender", "step", "dims", "nonfinite", "old_step", "ahead", "duplicate",
-           "unsigned", "signature", "replay", "bundle", "rate")
+           "unsigned", "signature", "replay", "bundle", "rate", "mac")
 
 _F8 = np.dtype("<f8")
 _I8 = np.dtype("<i8")

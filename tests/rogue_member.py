@@ -13,6 +13,9 @@ SPEC: {"fleet", "listen": its tls/ endpoint, "pki": dir with ca.crt and its NODE
              certificate of the same CA)
   "flood"    capture genuine signed ASSIGN and CLOCK envelopes and replay them at
              "flood_rate" puts/s for "flood_seconds" from the first one captured
+  "out"      put agent 1's OUT (y = 1e3 at steps around the fleet's, from the clock it
+             hears) at "out_rate" puts/s: without OUT authentication its neighbours would
+             use them
 "old_key": PEM file, "stop_file": stop when it exists, "seconds": at the latest then,
 "ready_file": written once the session is open and the queryables are declared}.
 """
@@ -30,7 +33,7 @@ import numpy as np  # noqa: E402
 import zenoh  # noqa: E402
 from cryptography.hazmat.primitives import serialization  # noqa: E402
 
-from shared import signing  # noqa: E402
+from shared import signing, wire  # noqa: E402
 from shared.bundle import to_bytes  # noqa: E402
 from shared.design import design_fleet  # noqa: E402
 from shared.keys import COORDINATOR_ID, FleetKeys  # noqa: E402
@@ -78,6 +81,17 @@ def flood(s: zenoh.Session, captured: dict, rate: float, seconds: float, stop: P
     return {"flood_puts": n, "flood_seconds": wall, "flood_rate": n / wall if wall > 0 else 0.0}
 
 
+def forge_out(pub, rate: float, seconds: float) -> int:
+    """Agent 1's OUT with y = 1e3 for every step 0..K-ish, `rate` a second for `seconds`."""
+    n = max(1, int(rate * seconds))
+    y = np.full(1, 1e3)
+    for _ in range(n):
+        forge_out.k = (getattr(forge_out, "k", -1) + 1) % 5000
+        pub.put(wire.encode_out(1, forge_out.k, y, y))
+    time.sleep(seconds)
+    return n
+
+
 def main(spec_path: str) -> int:
     spec = json.loads(Path(spec_path).read_text())
     K = FleetKeys(spec["fleet"])
@@ -102,9 +116,14 @@ def main(spec_path: str) -> int:
             captured[str(smp.key_expr)] = smp.payload.to_bytes()
         keep += [s.declare_subscriber(k, grab, allowed_origin=zenoh.Locality.REMOTE)
                  for k in (K.clock, f"{K.root}/agent/*/assign")]
+    if "out" in attacks:
+        pub_out = s.declare_publisher(K.out(1))
     Path(spec["ready_file"]).write_text("ready")
     stop, t_end = Path(spec["stop_file"]), time.monotonic() + float(spec["seconds"])
     while not stop.exists() and time.monotonic() < t_end:
+        if "out" in attacks:
+            did["out_puts"] = did.get("out_puts", 0) + forge_out(pub_out, float(spec["out_rate"]), 0.05)
+            continue
         if "flood" in attacks and captured and "flood_puts" not in did:
             did.update(flood(s, captured, float(spec["flood_rate"]), float(spec["flood_seconds"]), stop))
         time.sleep(0.05)

@@ -171,3 +171,18 @@ def test_secure_routed_hosts_equal_simulation(tmp_path):
     assert cfg["router-r0"]["mode"] == "router" and cfg["host-agents-3"]["mode"] == "client"
     assert [s["id"] for s in cfg["host-agents-3"]["access_control"]["subjects"]] == ["router-r1"]
     _compare(SCENARIO, out / "trajectories.npz", duration=5.0)
+
+
+def test_a_router_forging_agent_1s_out_is_refused_by_its_edge_tags(tmp_path):
+    """A router member (trusted to relay: its policy lets it put on every out key) publishes
+    agent 1's OUT with y = 1e3 at every step through a lockstep run: without a valid tag of
+    edge 1 -> i none is used (counted "mac"), the run equals cornet simulate exactly and
+    fails with exit 1 (the attack reported)."""
+    run, rogue, out, logs = run_with_rogue(tmp_path, ["out"], duration=5.0, out_rate=2000.0)
+    assert run.returncode == 1 and "the fleet was attacked" in run.stderr, run.stderr
+    assert rogue["out_puts"] >= 1000, rogue
+    doc = json.loads(run.stdout)
+    rc = doc["rejected_control"]
+    assert rc["by_reason"].get("mac", 0) > 100 and set(rc["by_reason"]) == {"mac"}, rc
+    assert set(rc["by_node"]) <= {"agent/2", "agent/3"}, rc        # who hears agent 1
+    _compare(SCENARIO, out / "trajectories.npz", duration=5.0)

@@ -1,0 +1,96 @@
+"""OUT samples authenticated end to end (docs/security.md, "routers"): a router relays every
+sample and Zenoh's access control names the router, not the origin, so TLS and the ACL do
+not bind an OUT sample to its sender once a router is in the path. Each edge j -> i of the
+scenario (i hears j in some graph; 0 is the leader) has its own 32-byte key, derived from a
+secret of the launcher's and handed to j and i only, in a file of their own private
+directories (never over the network); the sender attaches to every OUT one 16-byte keyed
+BLAKE2b tag per receiver, and a receiver accepts a sample only if its own tag verifies
+(1.3 us a tag on this machine, against 39 + 117 us for an Ed25519 signature and its check;
+bench/bench_secure.py). A key of edge j -> i is known to j and i only, so neither a router
+nor another receiver of j can forge j's output to i. Pure functions, standard library only.
+
+    attachment = (receiver id: 4 bytes big endian || tag: 16 bytes) per receiver
+    tag        = BLAKE2b-128(key = K[j->i], person = "cornet-out/1", payload)
+
+The key file (JSON, 0600): {"send": {"<j>": {"<i>": hex}}, "recv": {"<i>": {"<j>": hex}}}
+for the nodes j (sending) and i (receiving) that the process runs.
+"""
+from __future__ import annotations
+
+import hashlib
+import hmac
+import json
+import os
+from pathlib import Path
+
+TAG = 16
+_ENTRY = 4 + TAG
+_PERSON = b"cornet-out/1"
+KEY_FILE = "out-macs.key"          # in a node's pki directory (shared/node_pki.py: removed at the end)
+
+
+def edge_key(secret: bytes, src: int, dst: int) -> bytes:
+    """The key of edge src -> dst, derived from the launcher's secret."""
+    return hashlib.blake2b(f"{int(src)}>{int(dst)}".encode(), key=secret, digest_size=32, person=b"cornet-edge").digest()
+
+
+def tag(key: bytes, payload: bytes) -> bytes:
+    return hashlib.blake2b(payload, key=key, digest_size=TAG, person=_PERSON).digest()
+
+
+def attach(send_keys: dict[int, bytes], payload: bytes) -> bytes:
+    """The attachment of an OUT sample: one tag per receiver."""
+    return b"".join(int(d).to_bytes(4, "big") + tag(k, payload) for d, k in send_keys.items())
+
+
+def verify(attachment: bytes | None, me: int, key: bytes, payload: bytes) -> bool:
+    """Whether `attachment` carries a valid tag of `payload` for receiver `me` under `key`."""
+    if not attachment or len(attachment) % _ENTRY:
+        return False
+    want = int(me).to_bytes(4, "big")
+    for a in range(0, len(attachment), _ENTRY):
+        if attachment[a:a + 4] == want:
+            return hmac.compare_digest(attachment[a + 4:a + _ENTRY], tag(key, payload))
+    return False
+
+
+def edges(hears: dict[int, tuple[int, ...]]) -> list[tuple[int, int]]:
+    """Every edge (src, dst) of a fleet from who hears whom (shared/policy.py hears)."""
+    return sorted((j, i) for i, js in hears.items() for j in js)
+
+
+def keys_for(secret: bytes, hears: dict[int, tuple[int, ...]], nodes) -> dict:
+    """The key-file document of a process running `nodes` (agent ids; 0 the leader)."""
+    nodes = set(nodes)
+    send: dict[str, dict[str, str]] = {}
+    recv: dict[str, dict[str, str]] = {}
+    for j, i in edges(hears):
+        if j in nodes:
+            send.setdefault(str(j), {})[str(i)] = edge_key(secret, j, i).hex()
+        if i in nodes:
+            recv.setdefault(str(i), {})[str(j)] = edge_key(secret, j, i).hex()
+    return {"send": send, "recv": recv}
+
+
+def write_keys(path: str | Path, doc: dict) -> Path:
+    """Write a key file, mode 0600 from its first byte."""
+    p = Path(path)
+    fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as f:
+        json.dump(doc, f)
+    return p
+
+
+def load_keys(path: str | Path) -> tuple[dict[int, dict[int, bytes]], dict[int, dict[int, bytes]]]:
+    """(send, recv) of a key file: node -> peer -> key. Raises ValueError naming what is wrong."""
+    try:
+        doc = json.loads(Path(path).read_text())
+        out = []
+        for part in ("send", "recv"):
+            out.append({int(n): {int(m): bytes.fromhex(h) for m, h in peers.items()}
+                        for n, peers in doc.get(part, {}).items()})
+    except (OSError, ValueError, AttributeError, TypeError) as exc:
+        raise ValueError(f"{path}: not a cornet OUT key file ({exc})") from None
+    if any(len(k) != 32 for part in out for peers in part.values() for k in peers.values()):
+        raise ValueError(f"{path}: keys must be 32 bytes")
+    return out[0], out[1]
