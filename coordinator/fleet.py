@@ -250,12 +250,13 @@ def main(argv: list[str]) -> int:
                    "(default deny), ASSIGN and CLOCK signed by the coordinator")
     p.add_argument("--ca", metavar="DIR", help="with --secure: issue the certificates from this fleet CA "
                    "(cornet pki init) instead of an ephemeral one; the fleet name is the CA's")
-    p.add_argument("--cert-hours", type=float, default=12.0, metavar="H",
-                   help="with --secure: the run's certificates expire after H hours (default 12)")
+    from coordinator.secure_run import CERT_HOURS
+    p.add_argument("--cert-hours", type=float, default=CERT_HOURS, metavar="H",
+                   help=f"with --secure: the run's certificates expire after H hours (default {CERT_HOURS:g})")
     from coordinator.attack_report import DEFAULT_MAX_REJECTED
     p.add_argument("--max-rejected", type=int_in(0, 10 ** 12), default=DEFAULT_MAX_REJECTED, metavar="N",
                    help="a run whose nodes refused more than N control messages (forged, replayed, rate-limited, "
-                   f"rogue bundles) fails with exit 1 (default {DEFAULT_MAX_REJECTED})")
+                   f"rogue bundles) and forged outputs fails with exit 1 (default {DEFAULT_MAX_REJECTED})")
     p.add_argument("--member", action="append", default=[], metavar="NODE",
                    help="with --secure: an extra member of the policy with its certificate, e.g. observer/viewer "
                    "(receives telemetry), router/<name>, host/<name>; its config is <out>/zenoh/<node>.json5")
@@ -357,7 +358,7 @@ def _run(args) -> int:
         if secure is not None:       # endpoints, TLS and policy are in the generated config
             node = _node_of(names[idx])
             return zenoh_argv(mode=secure.zenoh_mode(node), config=str(secure.configs[node])) + [
-                "--fleet", fleet, "--run-mode", args.mode, "--pki", str(secure.dirs[_node_of(names[idx])]),
+                "--fleet", fleet, "--run-mode", args.mode, "--pki", str(secure.dirs[node]),
                 "--run-id", run_id]
         return topo.flags[idx] + ["--fleet", fleet, "--run-mode", args.mode]
 
