@@ -35,7 +35,8 @@ def _one_run(scenario: str, duration: str, *extra: str) -> tuple[float | None, f
         try:
             d = cornet_run(scenario, "--duration", duration, *extra)
         except RuntimeError as exc:
-            print(f"  (a run failed: {str(exc).strip().splitlines()[-1]}; again)", flush=True)
+            why = [ln for ln in str(exc).strip().splitlines() if "private keys" not in ln] or ["?"]
+            print(f"  (a run failed: {why[-1]}; again)", flush=True)
             continue
         r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         if "--secure" in extra:
