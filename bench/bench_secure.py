@@ -146,7 +146,34 @@ def mac_out_cost(n: int) -> dict:
     sk = Ed25519PrivateKey.generate()
     batch = m * 10
     sig = sk.sign(batch)
-    return {"decode_us": best(lambda: wire.decode(m)),
+    # the receiving path as it runs: agent.node.out_sample's callback, without and with the tag check
+    import queue
+    from agent.node import out_sample
+    from shared import out_mac
+
+    class _B:
+        def __init__(self, b):
+            self.b = b
+
+        def to_bytes(self):
+            return self.b
+
+    class _Smp:
+        def __init__(self, p, a):
+            self.payload, self.attachment = _B(p), (_B(a) if a else None)
+
+    class _Node:
+        def __init__(self, recv):
+            self.out_recv, self.c = recv, None
+    q = queue.SimpleQueue()
+    ek = out_mac.edge_key(key, 1, 2)
+    att = out_mac.attach({2: ek, 3: out_mac.edge_key(key, 1, 3)}, m)
+    plain_cb, keyed_cb = out_sample(_Node(None), 1, q, None, 2), out_sample(_Node({1: ek}), 1, q, ek, 2)
+    s0, s1 = _Smp(m, None), _Smp(m, att)
+    return {"callback_plain_us": best(lambda: (plain_cb(s0), q.get_nowait())),
+            "callback_tagged_us": best(lambda: (keyed_cb(s1), q.get_nowait())),
+            "attach2_us": best(lambda: out_mac.attach({2: ek, 3: ek}, m)),
+            "decode_us": best(lambda: wire.decode(m)),
             "blake2b_us": best(lambda: hmac.compare_digest(hashlib.blake2b(m, key=key, digest_size=16).digest(), tag)),
             "hmac_sha256_us": best(lambda: hmac.digest(key, m, "sha256")),
             "batch10_verify_us": best(lambda: sk.public_key().verify(sig, batch), max(1, n // 10))}
@@ -186,7 +213,9 @@ def main() -> int:
     mc = mac_out_cost(20000)
     print(f"alternatives per OUT sample: decode {mc['decode_us']:.1f} us; keyed BLAKE2b tag {mc['blake2b_us']:.1f} us, "
           f"HMAC-SHA256 {mc['hmac_sha256_us']:.1f} us (per receiver); one Ed25519 verification of a host's "
-          f"10-output batch {mc['batch10_verify_us']:.0f} us")
+          f"10-output batch {mc['batch10_verify_us']:.0f} us\n"
+          f"  as cornet runs it: tagging an OUT for 2 receivers {mc['attach2_us']:.1f} us at the sender; the "
+          f"receiver's callback {mc['callback_plain_us']:.2f} us plain, {mc['callback_tagged_us']:.2f} us with the tag check")
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
     return 0
 
