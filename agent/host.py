@@ -39,7 +39,7 @@ from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 from agent import loop
 from agent.counters import Counters
-from agent.node import T_ASSIGN, T_CLOCK, T_LV, T_OUT, add_node_args, fetch_bundle, load_bundle_file
+from agent.node import T_ASSIGN, T_CLOCK, T_LV, T_OUT, add_node_args, fetch_bundle, load_bundle_file, out_keys, out_sample
 from agent.process import DEFAULT_MEAS_STALE, PLANT_LOST_EXIT, AgentNode, NonFinite, PlantLost, prepare_run
 from agent.zenoh_io import make_config, open_session
 
@@ -94,6 +94,7 @@ class AgentHost:
                 keys.alive_all, lambda smp: q.put((T_LV, str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT)),
                 history=True),
         ]
+        self.verifier = None        # secure fleet: ASSIGN and CLOCK verified once here (shared/signing.py)
         self.local = {b.agent_id for b in bundles}
         self.nodes: dict[int, AgentNode] = {}
         for b in bundles:
@@ -107,8 +108,21 @@ class AgentHost:
         if tag == T_OUT:
             self.deliver(src, data)
         elif tag == T_ASSIGN:
-            self.nodes[src].handle(item)     # verified and decoded as a lone agent does
+            if self.verifier is not None:    # a secure host verifies once, its agents take the inner message
+                try:
+                    item = (tag, src, self.verifier.open(self.keys.assign(src), data))
+                except wire.Invalid as exc:
+                    self.nodes[src].c.bad(exc.reason)
+                    return
+            self.nodes[src].handle(item)     # decoded as a lone agent does
         elif tag in (T_CLOCK, T_LV):
+            if tag == T_CLOCK and self.verifier is not None:
+                try:
+                    item = (tag, src, self.verifier.open(self.keys.clock, data))
+                except wire.Invalid as exc:
+                    for n in self.all:       # each agent counts it, as lone agents do
+                        n.c.bad(exc.reason)
+                    return
             for n in self.all:
                 n.handle(item)
 
@@ -116,8 +130,10 @@ class AgentHost:
         self.readers.setdefault(j, []).append(node)
         if j not in self.local and j not in self._remote:
             q = self.inbox
+            # secure fleet: checked against the tag of the agent subscribing first (the key of
+            # edge j -> node is known to j and node only, shared/out_mac.py)
             self._remote[j] = self.s.declare_subscriber(
-                self.keys.out(j), lambda smp, j=j: q.put((T_OUT, j, smp.payload.to_bytes())),
+                self.keys.out(j), out_sample(node, j, q, (node.out_recv or {}).get(j), node.id),
                 allowed_origin=zenoh.Locality.REMOTE)     # co-hosted sources come in memory
 
     def unsubscribe(self, node: AgentNode, j: int) -> None:
@@ -289,9 +305,11 @@ class _Group:
             n.progress(force)
 
 
-def _bundles(session, keys: FleetKeys, ids: list[int], bundle_dir: str | None, wait: float) -> list[AgentBundle]:
-    """Each agent's bundle, from DIR/agent-<id>.bundle or the coordinator's queryable. An id
-    the fleet does not know is an error naming it."""
+def _bundles(session, keys: FleetKeys, ids: list[int], bundle_dir: str | None, wait: float,
+             verifier=None, refused: dict | None = None) -> list[AgentBundle]:
+    """Each agent's bundle, from DIR/agent-<id>.bundle or the coordinator's queryable (signed
+    in a secure fleet: `verifier`; refused replies per agent in `refused`). An id the fleet
+    does not know is an error naming it."""
     out = []
     for i in ids:
         if bundle_dir:
@@ -302,7 +320,8 @@ def _bundles(session, keys: FleetKeys, ids: list[int], bundle_dir: str | None, w
         else:
             # once the coordinator has answered for one agent, it answers at once for any:
             # no reply then means the fleet has no such agent
-            b = fetch_bundle(session, keys, i, wait if not out else 2.0, missing_ok=bool(out))
+            b = fetch_bundle(session, keys, i, wait if not out else 2.0, missing_ok=bool(out), verifier=verifier,
+                             refused=None if refused is None else refused.setdefault(i, []))
             if b is None:
                 raise ScenarioError(f"--agents: agent {i} is not in fleet {keys.fleet!r} (the coordinator "
                                     f"serves no bundle for it)")
@@ -332,7 +351,6 @@ def build_parser():
                         f"{DEFAULT_MEAS_STALE})")
     p.add_argument("--rerun-connect", metavar="URL", help="log each agent's own entities to a Rerun viewer URL "
                    "or FILE.rrd")
-    p.add_argument("--run-id", default=None, help="Rerun recording id of the run (with --rerun-connect)")
     return p
 
 
@@ -344,19 +362,28 @@ def main(argv: list[str]) -> int:
         raise ScenarioError("cornet host takes --bundle-dir DIR (one bundle per agent), not --bundle")
     ids = parse_agent_list(args.agents)
     keys = FleetKeys(args.fleet)
-    if getattr(args, "pki", None):
-        raise ScenarioError("cornet host does not take --pki: a secure fleet's certificates and access control "
-                            "are per agent process (docs/security.md); run `cornet agent --id I` for each agent")
     conf = make_config(args)
+    from agent.secure_io import setup as setup_secure
+    from shared.policy import host_node
+    # a secure host holds the roles of the agents it runs: its certificate is host/agents-<list>'s
+    secure = setup_secure(args, host_node(ids), conf)
+    refused: dict = {}
     with open_session(conf) as session:
-        host = AgentHost(session, keys, _bundles(session, keys, ids, args.bundle_dir, args.wait), args.run_mode,
+        host = AgentHost(session, keys, _bundles(session, keys, ids, args.bundle_dir, args.wait,
+                                                 secure and secure.verifier, refused), args.run_mode,
                          plant=args.plant, meas_stale=args.meas_stale)
+        host.verifier = secure and secure.verifier
+        keyed = out_keys(args, ids)
         for n in host.all:
             ready = getattr(n.plant, "wait_ready", None)
             if ready is not None and not ready(args.wait):   # plant processes: alive before their agents are
                 print(f"cornet host: no plant process (cornet plant --id {n.id}) within {args.wait:g} s",
                       file=sys.stderr)
                 return 3
+            for _ in refused.get(n.id, ()):      # served bundles refused (invalid "bundle")
+                n.c.bad("bundle")
+            if n.id in keyed:                    # OUT authenticated end to end (shared/out_mac.py)
+                n.out_send, n.out_recv = keyed[n.id]
             if args.checkpoint_dir:
                 n.ckpt_path = str(Path(args.checkpoint_dir) / f"agent-{n.id}.ckpt")
             n.coordinator_wait = args.wait

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import queue
+import sys
 import time
 
 import zenoh
@@ -61,6 +62,8 @@ class Node:
         self.coordinator_wait = DEFAULT_WAIT
         self._last_progress = 0.0
         self.verifier = None        # secure fleet: ASSIGN and CLOCK verified (shared/signing.py)
+        self.out_send = None        # secure fleet: receiver -> key of its OUT edge (shared/out_mac.py)
+        self.out_recv = None        # source -> key of its OUT edge to this node
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
         q = self.inbox
         # subscribers first, liveliness token last: whoever sees the token knows these
@@ -283,30 +286,99 @@ def telemetry_publisher(session: zenoh.Session, key: str, cc):
 
 # --------------------------------------------------------------------------- bundles
 def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float, missing_ok: bool = False,
-                 plant: str | None = None):
+                 plant: str | None = None, verifier=None, refused: list | None = None):
     """Ask the coordinator's queryable for a bundle, retrying until `wait` s have passed
     (then an error, or None with `missing_ok`). `plant`: this node's own --plant; a served
     bundle naming another adapter than the built-in ones is refused without it
-    (agent/adapters.py network_adapter_refusal)."""
+    (agent/adapters.py network_adapter_refusal).
+
+    `verifier` (a secure fleet's shared/signing.py Verifier): every reply must be the
+    coordinator's signature of this node's bundle in this run; any other reply (a member or a
+    router answering the query) is refused, appended to `refused` once per distinct reply
+    (the caller counts it as invalid "bundle"), said on stderr, and the node keeps waiting
+    for the genuine one. Every
+    queryable is asked and every reply read (no consolidation), so a rogue reply neither
+    hides the genuine one nor is taken for it."""
     deadline = time.monotonic() + wait
+    key = keys.bundle(node)
+    refused = [] if refused is None else refused
+    told: set = set()
     while True:
-        for reply in session.get(keys.bundle(node), timeout=1.0):
-            if reply.ok is not None:
+        genuine = None
+        for reply in session.get(key, timeout=1.0, target=zenoh.QueryTarget.ALL,
+                                 consolidation=zenoh.ConsolidationMode.NONE):
+            if reply.ok is None:
+                continue
+            data = reply.ok.payload.to_bytes()
+            if verifier is not None:
                 try:
-                    b = from_bytes(reply.ok.payload.to_bytes())
-                except BundleError as exc:
-                    raise ScenarioError(f"bundle from {keys.bundle(node)} does not decode: {exc}") from None
-                why = network_adapter_refusal(getattr(b, "adapter", None), plant,
-                                              f"node {node}: the bundle served at {keys.bundle(node)}")
-                if why:
-                    raise ScenarioError(why)
-                return b
+                    data = verifier.open_bundle(key, data)
+                except wire.Invalid as exc:
+                    rid = reply.replier_id
+                    who = f"zenoh id {getattr(rid, 'zid', rid)}" if rid is not None else "an unknown replier"
+                    seen = (who, exc.reason, hash(data))
+                    if seen not in told:          # the same reply again at a retry is not counted again
+                        told.add(seen)
+                        refused.append((who, exc.reason))
+                        print(f"cornet node {node}: refused a bundle served at {key} by {who}: {exc.reason} "
+                              f"({exc}); waiting for the coordinator's", file=sys.stderr)
+                    continue
+            if genuine is not None:               # the genuine one again (another path): read once
+                continue
+            try:
+                b = from_bytes(data)
+            except BundleError as exc:
+                raise ScenarioError(f"bundle from {key} does not decode: {exc}") from None
+            why = network_adapter_refusal(getattr(b, "adapter", None), plant, f"node {node}: the bundle served at {key}")
+            if why:
+                raise ScenarioError(why)
+            genuine = b
+        if genuine is not None:
+            return genuine
         if time.monotonic() > deadline:
             if missing_ok:
                 return None
-            raise ScenarioError(f"no bundle at {keys.bundle(node)} within {wait:g} s: is the coordinator "
+            more = f" ({len(refused)} refused replies)" if refused else ""
+            raise ScenarioError(f"no bundle at {key} within {wait:g} s{more}: is the coordinator "
                                 f"of fleet {keys.fleet!r} running and reachable?")
         time.sleep(0.1)
+
+
+def out_keys(args, nodes) -> dict:
+    """{node: (send keys, recv keys)} for the nodes this process runs, from --out-keys FILE
+    or, in a secure process, the key file of its --pki directory when there is one ({}
+    without either: OUT is then bound to its sender by TLS and the ACL only); an unreadable
+    file is a ScenarioError."""
+    from pathlib import Path
+    from shared.out_mac import KEY_FILE, load_keys
+    path = getattr(args, "out_keys", None)
+    if not path and getattr(args, "pki", None) and (Path(args.pki) / KEY_FILE).exists():
+        path = str(Path(args.pki) / KEY_FILE)
+    if not path:
+        return {}
+    try:
+        send, recv = load_keys(path)
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+    return {n: (send.get(n, {}), recv.get(n, {})) for n in nodes}
+
+
+def out_sample(node, j: int, q, key: bytes | None, me: int):
+    """The subscriber callback of node's OUT subscription to j: with an edge key, a sample
+    whose tag for `me` does not verify is counted ("mac") and dropped here, in the Zenoh
+    thread, before it is queued."""
+    if node.out_recv is None:
+        return lambda smp: q.put((T_OUT, j, smp.payload.to_bytes()))
+    from shared.out_mac import verify
+
+    def cb(smp):
+        data = smp.payload.to_bytes()
+        att = smp.attachment
+        if key is None or not verify(att.to_bytes() if att is not None else None, me, key, data):
+            node.c.bad("mac")
+            return
+        q.put((T_OUT, j, data))
+    return cb
 
 
 def load_bundle_file(path: str):
@@ -324,3 +396,6 @@ def add_node_args(p: argparse.ArgumentParser) -> None:
                    "default: ask the coordinator's queryable cornet/<fleet>/bundle/...")
     p.add_argument("--wait", type=positive_float, default=DEFAULT_WAIT,
                    help=f"seconds to wait for the coordinator (default {DEFAULT_WAIT:g})")
+    p.add_argument("--out-keys", metavar="FILE", help="secure fleet: this process's OUT edge keys "
+                   "(shared/out_mac.py; default: out-macs.key of the --pki directory, which cornet run --secure "
+                   "writes): every OUT sent carries a tag per receiver, every OUT heard must carry one for this node")

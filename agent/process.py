@@ -40,10 +40,11 @@ from shared.bundle import AgentBundle
 from shared.cli_args import OneLineParser, check_rerun_sink, check_writable, int_in
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys
+from shared.out_mac import attach
 from agent import checkpoint, loop
 from agent.horizon import beyond_horizon
 from agent.neighbours import NeighbourTable
-from agent.node import T_ASSIGN, T_OUT, Node, add_node_args, fetch_bundle, load_bundle_file
+from agent.node import T_ASSIGN, Node, add_node_args, fetch_bundle, load_bundle_file, out_keys, out_sample
 from agent.adapters import AdapterOptions, SimPlant, open_plant
 from agent.step import AgentStep
 from agent.secure_io import setup as setup_secure
@@ -132,7 +133,7 @@ class AgentNode(Node):
             return
         q = self.inbox
         self.nb_subs[j] = self.s.declare_subscriber(
-            self.keys.out(j), lambda smp, j=j: q.put((T_OUT, j, smp.payload.to_bytes())))
+            self.keys.out(j), out_sample(self, j, q, (self.out_recv or {}).get(j), self.id))
 
     def _unsubscribe(self, j: int) -> None:
         if self.host is not None:
@@ -141,8 +142,12 @@ class AgentNode(Node):
         self.nb_subs.pop(j).undeclare()
 
     def send_out(self, data: bytes) -> None:
-        """Publish OUT; a host also hands it in memory to its own agents hearing this one."""
-        self.pub_out.put(data)
+        """Publish OUT (with a tag per receiver in a secure fleet, shared/out_mac.py); a host
+        also hands it in memory to its own agents hearing this one."""
+        if self.out_send is None:
+            self.pub_out.put(data)
+        else:
+            self.pub_out.put(data, attachment=attach(self.out_send, data))
         if self.host is not None:
             self.host.deliver(self.id, data)
 
@@ -484,7 +489,6 @@ def build_parser():
                    "coordinator's rejoin step instead of the start of the run (docs/faults.md)")
     p.add_argument("--rerun-connect", metavar="URL", help="log this agent's own entities (agents/<id>/agent/...) "
                    "to a Rerun viewer URL or FILE.rrd, into the run's recording (--run-id)")
-    p.add_argument("--run-id", default=None, help="Rerun recording id of the run (with --rerun-connect)")
     p.add_argument("--plant", metavar="SPEC", default=None,
                    help="the plant adapter: sim, zenoh (a `cornet plant` process), mujoco:FILE.xml or MODULE:FACTORY "
                         "(default: the scenario's [agent.plant] adapter, else sim; docs/plants.md)")
@@ -507,16 +511,23 @@ def main(argv: list[str]) -> int:
     keys = FleetKeys(args.fleet)
     conf = make_config(args)
     secure = setup_secure(args, f"agent/{args.id}", conf)   # files and config checked before the session
+    refused: list = []
     with zenoh.open(conf) as session:
         if args.bundle:
             bundle = load_bundle_file(args.bundle)
         else:
-            bundle = fetch_bundle(session, keys, args.id, args.wait, plant=args.plant)
+            bundle = fetch_bundle(session, keys, args.id, args.wait, plant=args.plant,
+                                  verifier=secure and secure.verifier, refused=refused)
         if not isinstance(bundle, AgentBundle) or bundle.agent_id != args.id:
             raise ScenarioError(f"bundle is not agent {args.id}'s")
         node = AgentNode(session, keys, bundle, args.run_mode, plant=args.plant, meas_stale=args.meas_stale,
                          kernel=args.kernel)
         node.verifier = secure and secure.verifier
+        for _ in refused:            # served bundles refused (counted as invalid "bundle")
+            node.c.bad("bundle")
+        keyed = out_keys(args, [args.id])
+        if keyed:                    # OUT authenticated end to end (before any subscription)
+            node.out_send, node.out_recv = keyed[args.id]
         node.ckpt_path = args.checkpoint
         node.coordinator_wait = args.wait
         ready = getattr(node.plant, "wait_ready", None)

@@ -35,7 +35,8 @@ def _one_run(scenario: str, duration: str, *extra: str) -> tuple[float | None, f
         try:
             d = cornet_run(scenario, "--duration", duration, *extra)
         except RuntimeError as exc:
-            print(f"  (a run failed: {str(exc).strip().splitlines()[-1]}; again)", flush=True)
+            why = [ln for ln in str(exc).strip().splitlines() if "private keys" not in ln] or ["?"]
+            print(f"  (a run failed: {why[-1]}; again)", flush=True)
             continue
         r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         if "--secure" in extra:
@@ -126,12 +127,65 @@ def sign_out_cost(n: int) -> dict:
     return {"sign_us": t_sign * 1e6, "verify_us": t_verify * 1e6, "bytes": len(sealed[0]) - len(msgs[0])}
 
 
+def mac_out_cost(n: int) -> dict:
+    """The alternatives to an Ed25519 signature per OUT sample (docs/security.md, routers):
+    a keyed BLAKE2b tag (16 bytes) and an HMAC-SHA256 tag per sample and receiver, and one
+    Ed25519 verification of a host's batch of 10 outputs; microseconds, best of 3."""
+    import hashlib
+    import hmac
+    import timeit
+
+    import numpy as np
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+    from shared import wire
+    y = np.ones(1)
+    m = wire.encode_out(1, 1234, y, y)
+    key = os.urandom(32)
+    tag = hashlib.blake2b(m, key=key, digest_size=16).digest()
+    best = lambda f, k=n: min(timeit.repeat(f, number=k, repeat=3)) / k * 1e6
+    sk = Ed25519PrivateKey.generate()
+    batch = m * 10
+    sig = sk.sign(batch)
+    # the receiving path as it runs: agent.node.out_sample's callback, without and with the tag check
+    import queue
+    from agent.node import out_sample
+    from shared import out_mac
+
+    class _B:
+        def __init__(self, b):
+            self.b = b
+
+        def to_bytes(self):
+            return self.b
+
+    class _Smp:
+        def __init__(self, p, a):
+            self.payload, self.attachment = _B(p), (_B(a) if a else None)
+
+    class _Node:
+        def __init__(self, recv):
+            self.out_recv, self.c = recv, None
+    q = queue.SimpleQueue()
+    ek = out_mac.edge_key(key, 1, 2)
+    att = out_mac.attach({2: ek, 3: out_mac.edge_key(key, 1, 3)}, m)
+    plain_cb, keyed_cb = out_sample(_Node(None), 1, q, None, 2), out_sample(_Node({1: ek}), 1, q, ek, 2)
+    s0, s1 = _Smp(m, None), _Smp(m, att)
+    return {"callback_plain_us": best(lambda: (plain_cb(s0), q.get_nowait())),
+            "callback_tagged_us": best(lambda: (keyed_cb(s1), q.get_nowait())),
+            "attach2_us": best(lambda: out_mac.attach({2: ek, 3: ek}, m)),
+            "decode_us": best(lambda: wire.decode(m)),
+            "blake2b_us": best(lambda: hmac.compare_digest(hashlib.blake2b(m, key=key, digest_size=16).digest(), tag)),
+            "hmac_sha256_us": best(lambda: hmac.digest(key, m, "sha256")),
+            "batch10_verify_us": best(lambda: sk.public_key().verify(sig, batch), max(1, n // 10))}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="shorter runs, fewer rounds")
     a = ap.parse_args()
     rounds = 3 if a.quick else 5
-    print(f"cores: {os.cpu_count()}; {rounds} alternating rounds of plain and secure, medians")
+    print(f"cores: {os.cpu_count()}; load average {os.getloadavg()[0]:.1f} at the start; {rounds} alternating "
+          "rounds of plain and secure, medians")
     d1 = "30" if a.quick else "60"
     e1 = side_by_side("scenarios/paper-example-1.toml", d1, rounds)
     print(f"lockstep Example 1: plain {e1['plain']:.0f} steps/s, secure {e1['secure']:.0f} steps/s, "
@@ -156,6 +210,13 @@ def main() -> int:
           f"(+{so['bytes']} bytes); Example 1 agents hear 1-2 outputs a step, a lockstep step is "
           f"{per_step_us:.0f} us of the fleet's wall time: about "
           f"{100 * (so['sign_us'] + 2 * so['verify_us']) / per_step_us:.0f} % per agent-step")
+    mc = mac_out_cost(20000)
+    print(f"alternatives per OUT sample: decode {mc['decode_us']:.1f} us; keyed BLAKE2b tag {mc['blake2b_us']:.1f} us, "
+          f"HMAC-SHA256 {mc['hmac_sha256_us']:.1f} us (per receiver); one Ed25519 verification of a host's "
+          f"10-output batch {mc['batch10_verify_us']:.0f} us\n"
+          f"  as cornet runs it: tagging an OUT for 2 receivers {mc['attach2_us']:.1f} us at the sender; the "
+          f"receiver's callback {mc['callback_plain_us']:.2f} us plain, {mc['callback_tagged_us']:.2f} us with the tag check")
+    print(f"load average {os.getloadavg()[0]:.1f} at the end")
     return 0
 
 

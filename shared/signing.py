@@ -11,7 +11,11 @@ Envelope (shared/wire.py kind SIGNED):
 existing decoders read it), `step` repeats the inner step (for logs), and the signature
 covers
 
-    b"cornet-sig/1\\0" || key expression || b"\\0" || seq (8 bytes, big endian) || inner
+    b"cornet-sig/2\\0" || run id || b"\\0" || key expression || b"\\0" || seq (8 bytes, big endian) || inner
+
+The run id (`cornet run` passes its own to every child as --run-id; a deployment names it
+the same way on every process, "" when none) makes a previous run's envelope useless in the
+next one, even where the coordinator's certificate is the same.
 
 Binding the key expression stops a signed assignment for agent 2 from being replayed on
 agent 1's key (the ASSIGN body does not name its receiver), and the fleet name is in the
@@ -24,6 +28,7 @@ envelope that does not decode) or "replay" (not newer than the last accepted).
 """
 from __future__ import annotations
 
+import hashlib
 import time
 
 from cryptography.exceptions import InvalidSignature
@@ -31,18 +36,21 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey,
 
 from . import wire
 
-_DOMAIN = b"cornet-sig/1\0"
+_DOMAIN = b"cornet-sig/2\0"
 SIG_LEN = 64
 
 
-def signed_bytes(key: str, seq: int, inner: bytes) -> bytes:
+def signed_bytes(key: str, seq: int, inner: bytes, run: str = "") -> bytes:
     """The bytes a signature covers (module doc)."""
-    return b"".join((_DOMAIN, key.encode(), b"\0", int(seq).to_bytes(8, "big"), inner))
+    if "\0" in run:
+        raise ValueError("a run id has no NUL")
+    return b"".join((_DOMAIN, run.encode(), b"\0", key.encode(), b"\0", int(seq).to_bytes(8, "big"), inner))
 
 
-def seal(private_key: Ed25519PrivateKey, key: str, seq: int, inner: bytes, sender: int, step: int) -> bytes:
-    """The SIGNED envelope of `inner`, to be put on `key`."""
-    sig = private_key.sign(signed_bytes(key, seq, inner))
+def seal(private_key: Ed25519PrivateKey, key: str, seq: int, inner: bytes, sender: int, step: int,
+         run: str = "") -> bytes:
+    """The SIGNED envelope of `inner`, to be put on `key` in run `run`."""
+    sig = private_key.sign(signed_bytes(key, seq, inner, run))
     return wire.encode(wire.SIGNED, sender, step, inner, int(seq), sig)
 
 
@@ -61,20 +69,59 @@ def envelope_fields(data: bytes, key: str, sender: int) -> tuple[bytes, int, byt
     return inner, seq, sig
 
 
-def verify_envelope(public_key: Ed25519PublicKey, key: str, inner: bytes, seq: int, sig: bytes) -> None:
+def verify_envelope(public_key: Ed25519PublicKey, key: str, inner: bytes, seq: int, sig: bytes,
+                    run: str = "") -> None:
     """The signature check (the expensive part, ~100 us). Raises wire.Invalid ("signature")."""
     try:
-        public_key.verify(sig, signed_bytes(key, seq, inner))
+        public_key.verify(sig, signed_bytes(key, seq, inner, run))
     except InvalidSignature:
         raise wire.Invalid("signature", f"does not verify for {key}") from None
 
 
-def open_envelope(data: bytes, key: str, public_key: Ed25519PublicKey, sender: int) -> tuple[bytes, int]:
-    """Verify a SIGNED envelope received on `key` from `sender`: (inner bytes, seq).
+def open_envelope(data: bytes, key: str, public_key: Ed25519PublicKey, sender: int,
+                  run: str = "") -> tuple[bytes, int]:
+    """Verify a SIGNED envelope received on `key` from `sender` in run `run`: (inner bytes, seq).
     Raises wire.Invalid ("unsigned", "signature"); replay is the caller's (`Verifier`)."""
     inner, seq, sig = envelope_fields(data, key, sender)
-    verify_envelope(public_key, key, inner, seq, sig)
+    verify_envelope(public_key, key, inner, seq, sig, run)
     return inner, seq
+
+
+# --------------------------------------------------------------------------- bundles
+# A served bundle (the queryable cornet/<fleet>/bundle/<node>) is a SIGNED envelope with
+# seq 0 whose signature covers
+#     b"cornet-bundle/1\0" || run id || b"\0" || key expression || b"\0" || SHA-256(bundle)
+# (its own domain tag: a bundle signature never verifies as an ASSIGN or CLOCK one). The key
+# names the fleet and the node, so a bundle of agent 2 is refused by agent 3 and a bundle of
+# another run or fleet by everyone. Replaying the genuine bundle of the same run is harmless.
+_BUNDLE_DOMAIN = b"cornet-bundle/1\0"
+
+
+def bundle_signed_bytes(key: str, bundle: bytes, run: str = "") -> bytes:
+    if "\0" in run:
+        raise ValueError("a run id has no NUL")
+    return b"".join((_BUNDLE_DOMAIN, run.encode(), b"\0", key.encode(), b"\0", hashlib.sha256(bundle).digest()))
+
+
+def seal_bundle(private_key: Ed25519PrivateKey, key: str, bundle: bytes, sender: int, run: str = "") -> bytes:
+    """The signed reply of the bundle queryable `key` (bytes of shared/bundle.py to_bytes)."""
+    return wire.encode(wire.SIGNED, sender, 0, bundle, 0, private_key.sign(bundle_signed_bytes(key, bundle, run)))
+
+
+def open_bundle(public_key: Ed25519PublicKey, key: str, data: bytes, sender: int, run: str = "") -> bytes:
+    """The bundle bytes of a signed reply received for `key`; raises wire.Invalid
+    ("unsigned": a plain bundle, "signature": anything else that does not verify)."""
+    try:
+        inner, _seq, sig = envelope_fields(data, key, sender)
+    except wire.Invalid as exc:
+        if exc.reason == "signature":
+            raise
+        raise wire.Invalid("unsigned", f"the bundle served at {key} is not a signed envelope") from None
+    try:
+        public_key.verify(sig, bundle_signed_bytes(key, inner, run))
+    except InvalidSignature:
+        raise wire.Invalid("signature", f"the bundle served at {key} does not verify") from None
+    return inner
 
 
 def fresh(seq: int, last: int) -> bool:
@@ -86,8 +133,8 @@ class Signer:
     """The coordinator's side: seals messages with strictly increasing sequence numbers
     (`clock` in ns; one more than the last when the clock has not moved)."""
 
-    def __init__(self, private_key: Ed25519PrivateKey, sender: int, clock=time.time_ns):
-        self.key, self.sender, self.clock = private_key, sender, clock
+    def __init__(self, private_key: Ed25519PrivateKey, sender: int, clock=time.time_ns, run: str = ""):
+        self.key, self.sender, self.clock, self.run = private_key, sender, clock, run
         self.last = 0
         self.sealed = 0          # messages signed (reported in the run's result)
 
@@ -95,29 +142,59 @@ class Signer:
         self.last = max(self.last + 1, int(self.clock()))
         return self.last
 
+    def seal_bundle(self, key: str, bundle: bytes) -> bytes:
+        return seal_bundle(self.key, key, bundle, self.sender, self.run)
+
     def seal(self, key: str, inner: bytes) -> bytes:
         step = wire.decode(inner)[3]
         self.sealed += 1
-        return seal(self.key, key, self.next_seq(), inner, self.sender, step)
+        return seal(self.key, key, self.next_seq(), inner, self.sender, step, self.run)
+
+
+# Verifications per key expression and second a receiver spends at most (a token bucket of
+# VERIFY_BURST): the coordinator seals a grant per quantum of window/2 steps, ~130 signed
+# messages/s over all keys in a lockstep Example 1 at ~1,900 steps/s, so the limit is far
+# above its rate, and bounds what forged envelopes with fresh numbers cost a receiver to
+# VERIFY_RATE x ~130 us = 6.5 % of a core per key. Envelopes beyond it are refused ("rate")
+# unverified.
+VERIFY_RATE = 500.0
+VERIFY_BURST = 500.0
 
 
 class Verifier:
-    """A receiver's side: the last accepted sequence number per key expression."""
+    """A receiver's side: the last accepted sequence number per key expression, and a rate
+    limit on verifications per key (`VERIFY_RATE`)."""
 
-    def __init__(self, public_key: Ed25519PublicKey, sender: int):
-        self.public_key, self.sender = public_key, sender
+    def __init__(self, public_key: Ed25519PublicKey, sender: int, run: str = "", rate: float = VERIFY_RATE,
+                 burst: float = VERIFY_BURST, clock=time.monotonic):
+        self.public_key, self.sender, self.run = public_key, sender, run
         self.last: dict[str, int] = {}
+        self.rate, self.burst, self.clock = rate, burst, clock
+        self._bucket: dict[str, tuple[float, float]] = {}     # key -> (tokens, time)
+
+    def _spend(self, key: str) -> None:
+        now = self.clock()
+        tokens, t = self._bucket.get(key, (self.burst, now))
+        tokens = min(self.burst, tokens + (now - t) * self.rate)
+        if tokens < 1.0:
+            self._bucket[key] = (tokens, now)
+            raise wire.Invalid("rate", f"more than {self.rate:g} verifications/s on {key}")
+        self._bucket[key] = (tokens - 1.0, now)
 
     def open(self, key: str, data: bytes) -> bytes:
         """The inner message of a valid, fresh envelope on `key`; raises wire.Invalid.
         Cheap rejection first: an envelope whose sequence number is not newer than the last
         accepted on `key` is refused ("replay") before its signature is checked, so a replay
         flood costs a decode per sample, not a verification (the bound moves only after a
-        signature verifies, so a forged number can never move it)."""
+        signature verifies, so a forged number can never move it); then the rate limit."""
         inner, seq, sig = envelope_fields(data, key, self.sender)
         last = self.last.get(key, 0)
         if not fresh(seq, last):
             raise wire.Invalid("replay", f"seq {seq} <= last accepted {last} on {key}")
-        verify_envelope(self.public_key, key, inner, seq, sig)
+        self._spend(key)
+        verify_envelope(self.public_key, key, inner, seq, sig, self.run)
         self.last[key] = seq
         return inner
+
+    def open_bundle(self, key: str, data: bytes) -> bytes:
+        return open_bundle(self.public_key, key, data, self.sender, self.run)

@@ -47,11 +47,8 @@ KILL_AT = 1.5
 
 
 def supported(c: dict) -> bool:
-    """The combinations `cornet run` takes today. A secure fleet's policy has roles for one
-    process per agent with its plant inside (docs/security.md); a live switch in a secure
-    fleet comes from a member with the switch role, which this test has no certificate for."""
-    if c["security"] == "secure":
-        return c["processes"] == "agent" and c["plant"] != "process" and c["switching"] != "live"
+    """The combinations `cornet run` takes: all of them (a secure fleet's policy has a role for
+    hosts, plant processes, routers and the live-switch operator, docs/security.md)."""
     return True
 
 
@@ -119,6 +116,19 @@ def _argv(c: dict, path: Path, out: Path, plan: Path | None) -> list[str]:
     return a
 
 
+def _secure_switch(out: Path, fleet: str, graph: str) -> dict | None:
+    """`cornet switch GRAPH` as the secure fleet's operator, once the run has written its config."""
+    import time
+    conf = out / "zenoh" / "host-operator.json5"
+    deadline = time.monotonic() + 60
+    while not conf.exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    r = subprocess.run([sys.executable, "-m", "coordinator.cli", "switch", graph, "--fleet", fleet, "-c", str(conf),
+                        "--json", "--timeout", "60"], cwd=ROOT, env=ENV, text=True, capture_output=True, timeout=90)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads(r.stdout)
+
+
 def _label(c: dict) -> str:
     return "-".join(c.values())
 
@@ -133,7 +143,18 @@ def test_lockstep_combination_equals_the_simulation(tmp_path, c):
         plan = tmp_path / "faults.toml"
         plan.write_text(dumps({"fault": FAULT_TABLES[c["faults"]]}))
     argv = _argv(c, path, out, plan)
-    if c["switching"] == "live":
+    if c["switching"] == "live" and c["security"] == "secure":
+        # the operator is a member of the policy (host/operator: may put on the switch key) and
+        # runs `cornet switch` with the config the run wrote for it
+        fleet = "combo" + os.urandom(4).hex()
+        proc = subprocess.Popen(argv + ["--fleet", fleet, "--member", "host/operator"], cwd=ROOT, env=ENV, text=True,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        try:
+            decisions = [_secure_switch(out, fleet, g) for g in ("g2", "g3")]
+        finally:
+            stdout, stderr = proc.communicate(timeout=180)
+        assert all(d and d["accepted"] for d in decisions), (decisions, stderr[-2000:])
+    elif c["switching"] == "live":
         conf, ep = listening_peer()
         fleet = "combo" + os.urandom(4).hex()
         with zenoh.open(conf) as s:

@@ -77,6 +77,7 @@ def test_secure_deployment_gives_each_host_its_own_keys_and_the_configs_cornet_c
         for argv in _commands(out / host):
             args = _node_parser(argv[1]).parse_args(argv[2:])
             assert args.pki == "/etc/cornet/pki"
+            assert args.run_id == "paper-example-1-example1", "signatures cover the run id: every process knows it"
 
 
 def test_what_cannot_be_deployed_is_refused_by_name(tmp_path, capsys):

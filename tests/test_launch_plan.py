@@ -31,11 +31,7 @@ MODES = {"lockstep": [], "realtime": ["--run-mode", "realtime"]}
 
 
 def _refusal(sec, proc, plants):
-    """What parse_run_args refuses today (None: the combination is planned)."""
-    if sec == "secure" and proc != "one per agent":
-        return "--secure is for one process per agent"
-    if sec == "secure" and plants == "plant processes":
-        return "--secure with --plants process"
+    """What parse_run_args refuses of these combinations: nothing (every capability composes)."""
     return None
 
 
@@ -110,8 +106,9 @@ def test_every_combination_is_planned_or_refused_by_name(tmp_path, sec, proc, pl
             again = vars(_node_parser(n.role).parse_args(list(n.restart_argv[1:])))
             flag = "resume" if n.role == "coordinator" else "rejoin"
             assert again.pop(flag) is True and not vars(args).pop(flag) and again == vars(args)
-        if proc == "routed" and n.role != "router":
-            assert args.mode == "client" and len(args.connect) == 1
+        if proc == "routed" and n.role != "router":    # a client of its group's router only
+            dialed = n.zenoh["dial"] if sec == "secure" else args.connect
+            assert args.mode == "client" and len(dialed) == 1
     assert (plan.launcher() is not None) == (fault in ("kill and restart", "leader outage", "coordinator outage")
                                              or fault == "none")
     doc = json.loads(json.dumps(plan.doc()))

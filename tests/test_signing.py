@@ -130,3 +130,59 @@ def test_a_stale_sequence_number_is_refused_before_the_signature_is_checked():
         v.open(K.clock, msgpack.packb(forged, use_bin_type=True))
     assert e.value.reason == "signature"
     v.open(K.clock, s.seal(K.clock, wire.encode(wire.CLOCK, -1, 3, "grant", 3)))   # the bound did not move
+
+
+def test_an_envelope_of_another_run_does_not_verify():
+    """The run id is part of what a signature covers: the same coordinator key, key
+    expression and a fresh sequence number, but sealed in run "r1", is refused in run "r2"."""
+    t = iter(range(1000, 10**6, 10))
+    old = signing.Signer(CO, COORDINATOR_ID, clock=lambda: next(t), run="r1").seal(K.assign(1), _assign())
+    assert signing.Verifier(CO.public_key(), COORDINATOR_ID, run="r1").open(K.assign(1), old) == _assign()
+    v = signing.Verifier(CO.public_key(), COORDINATOR_ID, run="r2")
+    with pytest.raises(wire.Invalid) as e:
+        v.open(K.assign(1), old)
+    assert e.value.reason == "signature"
+    assert v.last == {}                     # a refused envelope moves no bound
+
+
+def test_a_signed_bundle_opens_only_for_its_node_run_and_signer():
+    """A bundle's signature covers its hash bound to the fleet and node (the key) and the run."""
+    data = b"bundle bytes" * 50
+    env = signing.seal_bundle(CO, K.bundle(3), data, COORDINATOR_ID, run="r1")
+    v = signing.Verifier(CO.public_key(), COORDINATOR_ID, run="r1")
+    assert v.open_bundle(K.bundle(3), env) == data
+    for verifier, key, got, reason in (
+            (v, K.bundle(2), env, "signature"),                                            # another node's
+            (signing.Verifier(CO.public_key(), COORDINATOR_ID, run="r2"), K.bundle(3), env, "signature"),
+            (v, FleetKeys("g").bundle(3), env, "signature"),                               # another fleet's
+            (v, K.bundle(3), signing.seal_bundle(EVIL, K.bundle(3), data, COORDINATOR_ID, run="r1"), "signature"),
+            (v, K.bundle(3), data, "unsigned")):                                           # a plain bundle
+        with pytest.raises(wire.Invalid) as e:
+            verifier.open_bundle(key, got)
+        assert e.value.reason == reason, (key, reason)
+    # a bundle signature is no ASSIGN signature (own domain tag), even on the same key and bytes
+    with pytest.raises(wire.Invalid) as e:
+        v.open(K.bundle(3), wire.encode(wire.SIGNED, COORDINATOR_ID, 0, data, 1, wire.decode(env)[6]))
+    assert e.value.reason == "signature"
+
+
+def test_verifications_are_rate_limited_per_key_before_the_signature_check():
+    """Forged envelopes with fresh numbers cost a verification each, up to the per-key
+    budget; beyond it they are refused ("rate") unverified; the budget refills with time,
+    and another key has its own."""
+    now = [0.0]
+    v = signing.Verifier(CO.public_key(), COORDINATOR_ID, rate=100.0, burst=5.0, clock=lambda: now[0])
+    evil = _signer(EVIL)
+    reasons = []
+    for _ in range(8):
+        with pytest.raises(wire.Invalid) as e:
+            v.open(K.clock, evil.seal(K.clock, _assign()))
+        reasons.append(e.value.reason)
+    assert reasons == ["signature"] * 5 + ["rate"] * 3
+    good = _signer()
+    with pytest.raises(wire.Invalid) as e:            # the budget is spent: the genuine one waits too
+        v.open(K.clock, good.seal(K.clock, _assign()))
+    assert e.value.reason == "rate"
+    assert v.open(K.assign(1), good.seal(K.assign(1), _assign())) == _assign()     # its own budget
+    now[0] += 0.05                                    # 5 tokens back at 100/s
+    assert v.open(K.clock, good.seal(K.clock, _assign())) == _assign()

@@ -162,7 +162,12 @@ def _c_ids(text: str | None) -> list[int]:
 
 
 def node_of_child(name: str) -> str:
-    """Child name -> policy node: agent-3 -> agent/3, injector -> host/injector."""
+    """Child name -> policy node: agent-3 -> agent/3, injector -> host/injector, host-1-2 ->
+    host/agents-1-2 (a host holds the roles of its agents, shared/policy.py host_node)."""
+    if name.startswith("host-"):
+        from agent.host import parse_agent_list
+        from shared.policy import host_node
+        return host_node(parse_agent_list(name[len("host-"):]))
     return "host/injector" if name == "injector" else name.replace("-", "/", 1)
 
 
@@ -259,7 +264,16 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
         secure = _placed_links(names, placement)
     else:
         secure = _secure_links(names, ports, opts.connect) if opts.secure else None
-    if secure is not None and placement is None:
+    if secure is not None and opts.topology == "routed":
+        # each process a client of its group's router, whose policy names that router only
+        from coordinator.launch.secure_run import routed_links
+        members = tuple(dict.fromkeys(tuple(opts.members) + (("host/injector",) if launcher else ())))
+        listen, dial, modes, acl = routed_links([node_of_child(n) for n in names], topo.group,
+                                                [r[r.index("-l") + 1] for r in topo.routers], members)
+        secure = {n: {"listen": [listen[n]] if n in listen else [], "dial": dial.get(n, []), "mode": modes.get(n, "peer"),
+                      "acl": list(acl[n]) if acl.get(n) is not None else None}
+                  for n in dict.fromkeys(list(listen) + list(dial))}
+    elif secure is not None and placement is None:
         for m in opts.members:               # extra members dial every process
             secure[m] = {"listen": [], "dial": [v["listen"][0] for v in secure.values() if v["listen"]]}
         if launcher:
@@ -272,11 +286,16 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
         if placement is not None:
             node = node_of_child(names[idx])
             conf = f"{placement.config_dir}/{pki.file_stem(node)}.json5"
-            return zenoh_argv(config=conf), {"config": conf, **secure[node]}, {**run, "pki": placement.pki_dir}
-        if secure is not None:
+            # a secure fleet's signatures cover the run id: every process is told it
+            return zenoh_argv(config=conf), {"config": conf, **secure[node]}, {
+                **run, "pki": placement.pki_dir, "run_id": run_id if placement.pki_dir else None}
+        if secure is not None:      # its own certificate directory; signatures cover the run id
             node = node_of_child(names[idx])
             conf = str(secure_dir / "zenoh" / f"{pki.file_stem(node)}.json5")
-            return zenoh_argv(config=conf), {"config": conf, **secure[node]}, {**run, "pki": str(secure_dir / "pki")}
+            own = str(secure_dir / "pki" / pki.file_stem(node))
+            mode = secure[node].get("mode", "peer")
+            return (zenoh_argv(mode=mode, config=conf), {"config": conf, **secure[node]},
+                    {**run, "pki": own, "run_id": run_id})
         f = topo.flags[idx]
         return f, _describe(f), dict(run)
 
@@ -293,7 +312,12 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
     recording = bool(opts.rrd or opts.rerun_connect or opts.rerun_serve)
     nodes: list[NodePlan] = []
     for r, rargv in enumerate(topo.routers):        # routers first: every process attaches to one
-        nodes.append(NodePlan(f"router-{r}", "router", f"router/{r}", argv=("router", *rargv), zenoh=_describe(rargv)))
+        if secure is not None:                      # its TLS and access control are its config
+            conf = str(secure_dir / "zenoh" / f"{pki.file_stem(f'router/r{r}')}.json5")
+            nodes.append(NodePlan(f"router-{r}", "router", f"router/r{r}", argv=("router", *zenoh_argv(
+                mode="router", config=conf)), zenoh={"config": conf, **secure[f"router/r{r}"]}))
+            continue
+        nodes.append(NodePlan(f"router-{r}", "router", f"router/r{r}", argv=("router", *rargv), zenoh=_describe(rargv)))
     if c_router is not None:      # it dials the --connect endpoints too: what they publish reaches the C agents
         rargv = zenoh_argv(mode="router", listen=[c_router], connect=list(opts.connect))
         nodes.append(NodePlan("router-c", "router", "router/c", argv=("router", *rargv), zenoh=_describe(rargv)))

@@ -79,6 +79,13 @@ def add_run_arguments(p) -> None:
                    "(default deny), ASSIGN and CLOCK signed by the coordinator")
     p.add_argument("--ca", metavar="DIR", help="with --secure: issue the certificates from this fleet CA "
                    "(cornet pki init) instead of an ephemeral one; the fleet name is the CA's")
+    from coordinator.launch.secure_run import CERT_HOURS
+    p.add_argument("--cert-hours", type=float, default=CERT_HOURS, metavar="H",
+                   help=f"with --secure: the run's certificates expire after H hours (default {CERT_HOURS:g})")
+    from coordinator.launch.attack_report import DEFAULT_MAX_REJECTED
+    p.add_argument("--max-rejected", type=int_in(0, 10 ** 12), default=DEFAULT_MAX_REJECTED, metavar="N",
+                   help="a run whose nodes refused more than N control messages (forged, replayed, rate-limited, "
+                   f"rogue bundles) and forged outputs fails with exit 1 (default {DEFAULT_MAX_REJECTED})")
     p.add_argument("--member", action="append", default=[], metavar="NODE",
                    help="with --secure: an extra member of the policy with its certificate, e.g. observer/viewer "
                    "(receives telemetry), router/<name>, host/<name>; its config is <out>/zenoh/<node>.json5")
@@ -110,12 +117,6 @@ def parse_run_args(prog: str, argv: list[str], description: str, more=None):
         raise ScenarioError("--ca and --member need --secure")
     if args.hosts is not None and args.topology != "routed":
         raise ScenarioError("--hosts K is for --topology routed")
-    if args.secure and (args.topology == "routed" or args.agents_per_process > 1):
-        raise ScenarioError("--secure is for one process per agent in a mesh: its certificates and access "
-                            "control are per agent process (no --agents-per-process, no --topology routed)")
-    if args.secure and args.plants == "process":
-        raise ScenarioError("--secure with --plants process: plant processes have no role in the secure "
-                            "fleet's policy yet (docs/security.md); run the plants in the agents")
     return args
 
 
@@ -158,6 +159,8 @@ def prepare_run(args, *, writes: bool = True):
             args.fleet = fleet_of_ca(args.ca, args.fleet)
             from shared import pki
             pki.check_ca_key(args.ca)
+        from coordinator.launch.secure_run import check_cert_hours
+        check_cert_hours(args.cert_hours, sc.steps * sc.dt)
     from shared.design import design_fleet, require_convergent
     fd = design_fleet(sc)
     if not args.force:
@@ -190,16 +193,19 @@ def plan_of(args, sc, faults, run_id: str, work: Path, out: Path | None, show: b
                      secure_dir=(out if out is not None else work) if args.secure else None)
 
 
-def _secure_setup(args, sc, plan: LaunchPlan) -> None:
-    """Certificates and configs of every child (coordinator/launch/secure_run.py) at the paths
-    the plan names."""
+def _secure_setup(args, sc, plan: LaunchPlan):
+    """Certificates, each process's own certificate directory and its config
+    (coordinator/launch/secure_run.py), at the paths the plan names."""
     from coordinator.launch.secure_run import prepare
     links = plan.secure
     listen = {n: v["listen"][0] for n, v in links.items() if v["listen"]}
     dial = {n: v["dial"] for n, v in links.items()}
+    modes = {n: v["mode"] for n, v in links.items() if "mode" in v}
+    acl = {n: tuple(v["acl"]) for n, v in links.items() if v.get("acl") is not None}
     members = tuple(dict.fromkeys(tuple(args.member) + (("host/injector",) if plan.launcher() else ())))
     run_dir = Path(plan.out_dir) if plan.out_dir is not None else Path(plan.work_dir)
-    prepare(run_dir, sc, plan.fleet, listen, dial, members=members, ca_dir=args.ca, lease_ms=args.lease)
+    return prepare(run_dir, sc, plan.fleet, listen, dial, members=members, ca_dir=args.ca, lease_ms=args.lease,
+                   cert_hours=args.cert_hours, modes=modes or None, acl_peers=acl or None)
 
 
 def _run(args) -> int:
@@ -213,8 +219,7 @@ def _run(args) -> int:
     for aid, b in fd.agents.items():
         (work / bundle_file(aid)).write_bytes(to_bytes(b))
     (work / bundle_file(0)).write_bytes(to_bytes(fd.leader))
-    if args.secure:
-        _secure_setup(args, sc, plan)
+    secure = _secure_setup(args, sc, plan) if args.secure else None
     fleet, K = plan.fleet, plan.steps
     groups = groups_of(plan)
     agent_nodes = plan.agent_processes()
@@ -328,10 +333,16 @@ def _run(args) -> int:
             res["certificate"] = best_effort("certifying the run's switching signal", run_certificate, fd, res, args.save)
         if plant_procs:
             res["plants"] = {str(aid): plant_stats(c) for aid, c in plant_procs.items()}
+        from coordinator.launch.attack_report import rejected_control, verdict
+        res["rejected_control"] = rejected_control(res)
+        attacked = verdict(res["rejected_control"], args.max_rejected)
         from coordinator.runtime.results import summary_table
         print(json_out.dumps(res, indent=1) if args.json else summary_table(res))
         if out is not None:
             write_outputs(fd, res, out, args, quiet=args.json)
+        if attacked:
+            print(f"cornet run: {attacked}", file=sys.stderr)
+            return 1
         if failed or res["died"] or res["unreachable"]:
             print(f"cornet run: children failed, died or were cut off: {failed or res['died'] or res['unreachable']}",
                   file=sys.stderr)
@@ -355,6 +366,9 @@ def _run(args) -> int:
             session.close()
         for c in children:
             c.close()
+        if secure is not None:
+            from coordinator.launch.secure_run import finish
+            print(f"cornet run: {finish(secure)}", file=sys.stderr)
         tmp.cleanup()
 
 
