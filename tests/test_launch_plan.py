@@ -90,7 +90,8 @@ def test_every_combination_is_planned_or_refused_by_name(tmp_path, sec, proc, pl
         if n.role != "router":
             assert args.fleet == "planfleet" and args.run_mode == plan.run_mode
             assert (args.pki is not None) == (sec == "secure")
-            if sec == "secure":
+            if sec == "secure":            # signatures cover the run id: every member is told it
+                assert args.run_id == "plan-run", n.name
                 assert args.config == str(tmp_path / "out" / "zenoh" / f"{node_of_child(n.name).replace('/', '-')}.json5")
         else:
             assert args.mode == "router"

@@ -351,8 +351,9 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
                                   restart_argv=argv + ("--rejoin",), plants=("c",), zenoh=_describe(cz)))
             continue
         # the agents log their own entities into the same recording
-        v.update(rerun_connect=opts.rerun_connect, run_id=run_id if opts.rerun_connect else None,
-                 meas_stale=opts.meas_stale)
+        v.update(rerun_connect=opts.rerun_connect, meas_stale=opts.meas_stale)
+        if opts.rerun_connect:
+            v["run_id"] = run_id
         if hosted:
             v.update(agents=format_agent_list(g), bundle_dir=None if opts.bundles == "zenoh" else str(work),
                      checkpoint_dir=str(work) if kills else None, plant="zenoh" if plants else None)
