@@ -1,6 +1,6 @@
 """A rogue member of a secure fleet (a script the trust tests start beside `cornet run
 --secure`): it holds a valid member certificate of the fleet CA (a router's, trusted to
-relay), listens on a tls/ endpoint that every child dials (`cornet run --peer`), has no
+relay), listens on a tls/ endpoint that every child dials (`cornet run -e/--connect`), has no
 access-control policy of its own, and attacks. Prints what it did as one JSON document.
 
     python tests/rogue_member.py SPEC.json

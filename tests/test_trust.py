@@ -1,6 +1,6 @@
 """Trust that holds against members (issue 21, docs/security.md "threat model"): a secure
 lockstep fleet on loopback (`cornet run --secure --ca`) with a rogue member holding a valid
-certificate of the fleet CA (tests/rogue_member.py), which every child dials (`--peer`).
+certificate of the fleet CA (tests/rogue_member.py), which every child dials (`-e/--connect`).
 Each attack must be refused and counted, and the run must still equal `cornet simulate`.
 """
 import json
@@ -53,7 +53,7 @@ def run_with_rogue(tmp_path: Path, attacks, duration: float, rogue="router/rogue
             assert time.monotonic() < t, "the rogue member did not start"
             time.sleep(0.05)
         run = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", SCENARIO, "--secure", "--ca",
-                              str(files["ca"]), "--member", rogue, "--peer", listen, "--bundles", "zenoh",
+                              str(files["ca"]), "--member", rogue, "--connect", listen, "--bundles", "zenoh",
                               "--duration", str(duration), "--json", "--out", str(out), "--logs", str(logs),
                               *extra], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
         (tmp_path / "stop").touch()
