@@ -114,7 +114,7 @@ def sign_out_cost(n: int) -> dict:
     key = Ed25519PrivateKey.generate()
     k = FleetKeys("bench").out(1)
     s = signing.Signer(key, 1)
-    v = signing.Verifier(key.public_key(), 1)
+    v = signing.Verifier(key.public_key(), 1, rate=float("inf"), burst=float("inf"))   # the cost, not the limit
     y = np.ones(1)
     msgs = [wire.encode_out(1, i, y, y) for i in range(n)]
     t = time.perf_counter()
