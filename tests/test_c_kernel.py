@@ -137,3 +137,32 @@ def test_python_agent_runs_the_c_kernel_with_kernel_c():
             ref_plant.actuate(k, ref_step.u)
         assert np.array_equal(node.step.z, ref_step.z) and np.array_equal(node.plant.plant.x, ref_plant.plant.x)
         node.tel.flush()
+
+
+def test_codegen_writes_a_project_cmake_builds_and_refuses_an_unknown_agent(tmp_path):
+    """`cornet codegen`: the sources and CMakeLists.txt of agent I; CMake builds the kernel
+    and the harness from them without zenoh-pico; an agent not in the scenario is one message
+    and exit status 2."""
+    if shutil.which("cmake") is None:
+        pytest.skip("no cmake")
+    import subprocess
+    import sys
+    from scenario_util import ROOT
+    out = tmp_path / "agent2"
+    r = subprocess.run([sys.executable, "-m", "coordinator.cli", "codegen", str(example_path(1)), "--agent", "2",
+                        "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    b = design_fleet(load_scenario(example_path(1))).agents[2]
+    assert f"bundle SHA-256 {bundle_sha256(b)}" in r.stdout
+    for name in ("cornet_kernel.c", "cornet_kernel.h", "cornet_plant.c", "cornet_wire.c", "cornet_agent.c",
+                 "CMakeLists.txt"):
+        assert (out / name).exists(), name
+    for cmd in (["cmake", "-S", str(out), "-B", str(out / "build")],
+                ["cmake", "--build", str(out / "build"), "--target", "cornet_harness"]):
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
+    assert (out / "build" / "cornet_harness").exists()
+    r = subprocess.run([sys.executable, "-m", "coordinator.cli", "codegen", str(example_path(1)), "--agent", "9",
+                        "--out", str(tmp_path / "x")], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--agent 9: the scenario's agents are [1, 2, 3]" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
