@@ -108,11 +108,38 @@ ZENOH_PICO_OPTIONS = ("-DBUILD_SHARED_LIBS=OFF", "-DBUILD_EXAMPLES=OFF", "-DBUIL
                       "-DBUILD_INTEGRATION=OFF", "-DCMAKE_BUILD_TYPE=Release", "-DBATCH_UNICAST_SIZE=65535")
 
 
+# Patches applied to the zenoh-pico source before it is built: (file, text, replacement, why).
+# 1.9.0 treats an UndeclareToken of a liveliness token it never saw as a fatal processing error:
+# the read task closes the session ("Connection compromised due to message processing error"),
+# and freeing the transport while the main thread publishes crashes the program (SIGSEGV in
+# _z_wbuf_put, seen on a restarted C agent at a graph switch, when edge tokens go). Such an
+# undeclare is harmless (there is nothing to remove): it is logged and ignored.
+ZENOH_PICO_PATCHES = (
+    ("src/session/liveliness.c",
+     "    } else {\n        _Z_ERROR_LOG(_Z_ERR_ENTITY_UNKNOWN);\n        ret = _Z_ERR_ENTITY_UNKNOWN;\n    }\n"
+     "    _z_session_mutex_unlock(zn);\n\n    if (_z_keyexpr_check(&key)) {",
+     "    } else {\n        _Z_INFO(\"cornet patch: undeclare of an unknown liveliness token %u ignored\", (unsigned)id);\n"
+     "    }\n    _z_session_mutex_unlock(zn);\n\n    if (_z_keyexpr_check(&key)) {",
+     "an undeclare of an unknown liveliness token is not fatal"),
+)
+
+
+def _patch(tree: Path) -> None:
+    for rel, old, new, why in ZENOH_PICO_PATCHES:
+        f = tree / rel
+        text = f.read_text()
+        if text.count(old) != 1:
+            raise ScenarioError(f"zenoh-pico patch '{why}': {rel} does not hold the expected code once "
+                                f"(another zenoh-pico version?); see coordinator/c_build.py ZENOH_PICO_PATCHES")
+        f.write_text(text.replace(old, new))
+
+
 def zenoh_pico(jobs: int = 2) -> Path:
     """The install prefix of zenoh-pico built from its source (static library, Release),
     built once per source hash and cached."""
     src = zenoh_pico_source()
-    key = hashlib.sha256((_tree_hash(src) + " ".join(ZENOH_PICO_OPTIONS)).encode()).hexdigest()[:16]
+    key = hashlib.sha256((_tree_hash(src) + " ".join(ZENOH_PICO_OPTIONS) + repr(ZENOH_PICO_PATCHES)).encode()
+                         ).hexdigest()[:16]
     d = cache_root() / "zenoh-pico" / key
     inst = d / "install"
     if (inst / "lib" / "libzenohpico.a").exists():
@@ -128,8 +155,10 @@ def zenoh_pico(jobs: int = 2) -> Path:
                 tf.extractall(work, filter="data")
             tops = [p for p in work.iterdir() if p.is_dir()]
             tree = tops[0] if len(tops) == 1 else work
-        else:
-            tree = src
+        else:                          # a source tree: patched in a copy, never in place
+            tree = work / "zenoh-pico"
+            shutil.copytree(src, tree, ignore=shutil.ignore_patterns("build"))
+        _patch(tree)
         build = d / "build"
         _run(["cmake", "-S", str(tree), "-B", str(build), *ZENOH_PICO_OPTIONS, f"-DCMAKE_INSTALL_PREFIX={inst}"],
              "configuring zenoh-pico", log=d / "configure.log")
@@ -146,7 +175,7 @@ def build_dir(bundle) -> Path:
     h = hashlib.sha256(bundle_sha256(bundle).encode())
     for name in TEMPLATE_FILES:
         h.update((TEMPLATES / name).read_bytes())
-    h.update(" ".join(KERNEL_CFLAGS + ZENOH_PICO_OPTIONS).encode())
+    h.update((" ".join(KERNEL_CFLAGS + ZENOH_PICO_OPTIONS) + repr(ZENOH_PICO_PATCHES)).encode())
     return cache_root() / "c-agents" / f"agent{bundle.agent_id}-{h.hexdigest()[:16]}"
 
 
