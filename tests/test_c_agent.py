@@ -188,7 +188,12 @@ def test_mixed_fleet_with_a_c_agent_under_faults_equals_the_simulation_bit_for_b
 def test_c_agent_killed_and_restarted_rejoins_and_the_fleet_reconverges(tmp_path):
     faults = [{"kind": "kill", "agent": 2, "start": 3.0, "restart_after": 1.0}]
     proc, npz = _run(tmp_path, faults, "--duration", "15", "--timeout", "2")
-    out, err = proc.communicate(timeout=150)
+    try:
+        out, err = proc.communicate(timeout=150)
+    finally:
+        if proc.poll() is None:      # cornet run stops its children on every exit path
+            proc.kill()
+            proc.wait()
     assert proc.returncode == 0, err
     doc = json.loads(out)
     got = np.load(npz)
