@@ -130,7 +130,7 @@ def _patch(tree: Path) -> None:
         text = f.read_text()
         if text.count(old) != 1:
             raise ScenarioError(f"zenoh-pico patch '{why}': {rel} does not hold the expected code once "
-                                f"(another zenoh-pico version?); see coordinator/c_build.py ZENOH_PICO_PATCHES")
+                                f"(another zenoh-pico version?); see coordinator/embedded/c_build.py ZENOH_PICO_PATCHES")
         f.write_text(text.replace(old, new))
 
 
