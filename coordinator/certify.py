@@ -226,10 +226,10 @@ def class_certificate(fd: FleetDesign, cls, which: str, samples: int = 0, horizo
     samples > 0, the sampled Lyapunov exponent, for one system."""
     from shared.class_certificate import sampled_exponent, worst_case_bound, worst_case_lower
     fams = families(fd, which, cls.graphs)
-    bounds = [worst_case_bound(f, cls) for f in fams]
+    lower = worst_case_lower(fams, cls, max_len=max_len)
+    bounds = [worst_case_bound(f, cls, target=lower["rate"]) for f in fams]
     ub = [b for b in bounds if b["rate_bound"] is not None]
     rate_bound = max(b["rate_bound"] for b in ub) if ub else None
-    lower = worst_case_lower(fams, cls, max_len=max_len)
     # rates within DIVERGE_TOL of zero are not resolved: a defective eigenvalue on the unit
     # circle (exosystem modes an observer runs open loop while its graph is empty) is moved
     # by rounding by ~eps**(1/m), which reads as a rate of order 1e-4 1/s over a few seconds

@@ -176,10 +176,38 @@ def lift_order(cls: SignalClass, budget: int = 20000) -> int:
     return m
 
 
-def worst_case_bound(fam: BlockFamily, cls: SignalClass, budget: int = 20000) -> dict:
+LMI_STEPS = (0.005, 0.02, 0.08)     # 1/s above the target rate: the SDP's tries (each 1-50 s of CPU)
+
+
+def lmi_bound(maps: list[np.ndarray], cls: SignalClass, target: float, best: float | None):
+    """(bound, rate tried, metrics) from the SDP's common switching metric (shared.lmi_metric), tried
+    at target + LMI_STEPS in turn until one is feasible; the bound is evaluated like every
+    other metric's, so it is valid whatever the solver's accuracy; when no try
+    is feasible or none could beat `best`: (None, None, None)."""
+    from .lmi_metric import common_metric, share_multiplier
+    _, mu = share_multiplier(maps, cls)
+    for step in LMI_STEPS:
+        r = target + step
+        if best is not None and r >= best:
+            break
+        P = common_metric(maps, cls, r, mu)
+        if P is None:
+            continue
+        try:
+            b = bound_with_metrics(maps, [P] * len(maps), cls)
+        except (np.linalg.LinAlgError, FloatingPointError):
+            continue
+        return b, r, [P] * len(maps)
+    return None, None, None
+
+
+def worst_case_bound(fam: BlockFamily, cls: SignalClass, budget: int = 20000, target: float | None = None) -> dict:
     """Certified upper bound on the growth rate of one block over the class (module
     docstring): the smallest over the candidate metric families, then the best family
-    again with words of as many intervals as `budget` words allow."""
+    again with words of as many intervals as `budget` words allow. Given `target` (the
+    worst member's rate found) and cvxpy, also the SDP's common switching metric
+    (`lmi_bound`), for blocks of at most lmi_metric.MAX_STATES states."""
+    from . import lmi_metric
     maps = [fam.maps[g] for g in cls.graphs]
     best, how, best_Ps = None, None, None
     for name, Ps in candidate_metrics(maps, cls.kmin, [not e for e in cls.empty]).items():
@@ -189,6 +217,11 @@ def worst_case_bound(fam: BlockFamily, cls: SignalClass, budget: int = 20000) ->
             continue                      # a metric that cannot be factored: the others still bound
         if r is not None and (best is None or r < best):
             best, how, best_Ps = r, name, Ps
+    if target is not None and np.isfinite(target) and lmi_metric.available() \
+            and maps[0].shape[0] <= lmi_metric.MAX_STATES:
+        b, _, Ps = lmi_bound(maps, cls, target, best)
+        if b is not None and (best is None or b < best):
+            best, how, best_Ps = b, "lmi", Ps
     m = lift_order(cls, budget)
     if m > 1 and best_Ps is not None:
         r = bound_with_metrics(maps, best_Ps, cls, m)
@@ -295,12 +328,37 @@ def refine_member(rate_of, cls: SignalClass, sig: list[tuple[int, int]], budget:
     return best, arg
 
 
+STRETCH = 256          # the longest stretch of a member's intervals tried (factor)
+
+
+def stretch_member(rate_of, cls: SignalClass, sig: list[tuple[int, int]], most: int = STRETCH):
+    """Every interval of a member stretched by 2, 4, ... (at most `most`, within kmax) as long
+    as the exact rate grows: the share is unchanged. Where the slowest connected mode is
+    defective (a plant pole and an observer pole on the same rate) the worst rate of a class
+    of long dwells is a limit of ever longer members, which the grid alone stops short of
+    (Example 1, dwell >= 10 s, share <= 0.3: -0.804 /s on the grid, -0.70 /s in the limit).
+    Returns (rate, member)."""
+    best, arg = rate_of(sig), list(sig)
+    f = 2
+    while f <= most:
+        c = [(g, k * f if cls.kmax is None else min(k * f, cls.kmax)) for g, k in sig]
+        if c == arg or not _admissible(cls, c):
+            break
+        r = rate_of(c)
+        if not r > best + 1e-12:
+            break
+        best, arg = r, c
+        f *= 2
+    return best, arg
+
+
 def worst_case_lower(fams: list[BlockFamily], cls: SignalClass, max_len: int = 3,
                      dwells: list[int] | None = None, refine: int = 3, budget: int = 400) -> dict:
     """The worst periodic member found: {"rate", "signal": [(graph, steps)]}. Exact rates.
     The members of `periodic_members` (a dwell grid), each made share-tight too; then the
-    `refine` best of them refined at the sampling step (`refine_member`, `budget` rates each).
-    Every rate is exact (the monodromy of the member), so the result is a member's true rate."""
+    `refine` best of them refined at the sampling step (`refine_member`, `budget` rates each)
+    and stretched (`stretch_member`). Every rate is exact (the monodromy of the member), so
+    the result is a member's true rate."""
     caches = [dict() for _ in fams]
     index = {g: i for i, g in enumerate(cls.graphs)}
 
@@ -321,6 +379,9 @@ def worst_case_lower(fams: list[BlockFamily], cls: SignalClass, max_len: int = 3
     best, arg = found[top[0]], list(top[0])
     for start in top[:refine]:
         r, c = refine_member(rate_of, cls, list(start), budget)
+        if r > best:
+            best, arg = r, c
+        r, c = stretch_member(rate_of, cls, c)
         if r > best:
             best, arg = r, c
     return {"rate": float(best), "signal": [(cls.graphs[g], k) for g, k in arg]}
