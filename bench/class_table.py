@@ -7,8 +7,10 @@ markdown table of docs/design.md.
 
 Cell: C = certified to converge (every member: rate bound < 0), D = a member diverges
 (found, exact), ? = neither; then the paper's verdict (L = Lemma 3 holds, - = it does
-not); the number is the rate bound (1/s). The edges of the bound depend on tau only, so
-they are computed once per tau and reused for every s.
+not); the numbers are the rate bound and, in brackets, the worst member found (1/s). The
+edges of the candidate metrics' bounds depend on tau only, so they are computed once per tau
+and reused for every s; the SDP's metric (shared.lmi_metric, when cvxpy is installed) is
+solved per cell, aimed at the worst member found, as `cornet certify` does.
 """
 from __future__ import annotations
 
@@ -21,7 +23,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from coordinator.certify import DIVERGE_TOL, families, paper_class, scenario_class  # noqa: E402
-from shared.class_certificate import candidate_metrics, interval_edges, worst_case_lower  # noqa: E402
+from shared import lmi_metric  # noqa: E402
+from shared.class_certificate import candidate_metrics, interval_edges, lmi_bound, worst_case_lower  # noqa: E402
 from shared.cycle_ratio import max_cycle_ratio_constrained  # noqa: E402
 from shared.design import design_fleet  # noqa: E402
 from shared.scenario import load_scenario  # noqa: E402
@@ -44,9 +47,16 @@ def cells(fd, which: str, taus, shares) -> dict:
             edges.append(per)
         for s in shares:
             cls = scenario_class(fd, dwell_min=tau, empty_share=s)
-            bound = max(min(b for b in (max_cycle_ratio_constrained(W, T, E, s)[0] for W, T, E in per)
-                            if b is not None) for per in edges)
             lower = worst_case_lower(fams, cls, max_len=2)["rate"]
+            bounds = []
+            for f, per in zip(fams, edges):
+                b = min(b for b in (max_cycle_ratio_constrained(W, T, E, s)[0] for W, T, E in per) if b is not None)
+                maps = [f.maps[g] for g in cls.graphs]
+                if lmi_metric.available() and maps[0].shape[0] <= lmi_metric.MAX_STATES:
+                    lb = lmi_bound(maps, cls, lower, b)[0]
+                    b = b if lb is None else min(b, lb)
+                bounds.append(b)
+            bound = max(bounds)
             verdict = "D" if lower is not None and lower > DIVERGE_TOL else ("C" if bound < 0 else "?")
             paper = "L" if paper_class(fd, cls)["holds"] else "-"
             out[(tau, s)] = (verdict, paper, bound, lower)
@@ -58,13 +68,15 @@ def main() -> int:
     ap.add_argument("--taus", default="1,2,5,10")
     ap.add_argument("--shares", default="0,0.1,0.2,0.3,0.5")
     ap.add_argument("--examples", default="1,2,3")
+    ap.add_argument("--systems", default="continuous,executed")
     args = ap.parse_args()
     taus = [float(x) for x in args.taus.split(",")]
     shares = [float(x) for x in args.shares.split(",")]
     for n in [int(x) for x in args.examples.split(",")]:
         fd = design_fleet(load_scenario(ROOT / f"scenarios/paper-example-{n}.toml"))
         sc = fd.scenario
-        for which, label in (("continuous", "continuous design"), (sc.discretization, f"executed ({sc.discretization}, dt = {sc.dt:g} s)")):
+        systems = (("continuous", "continuous design"), (sc.discretization, f"executed ({sc.discretization}, dt = {sc.dt:g} s)"))
+        for which, label in [w for w, key in zip(systems, ("continuous", "executed")) if key in args.systems.split(",")]:
             t0 = time.perf_counter()
             c = cells(fd, which, taus, shares)
             wall = time.perf_counter() - t0
@@ -75,7 +87,7 @@ def main() -> int:
                 row = []
                 for s in shares:
                     v, p, b, lo = c[(tau, s)]
-                    row.append(f"{v}/{p} {b:+.2f}")
+                    row.append(f"{v}/{p} {b:+.2f} ({lo:+.2f})")
                 print(f"| {tau:g} s | " + " | ".join(row) + " |")
             sys.stdout.flush()
     return 0

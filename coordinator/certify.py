@@ -224,16 +224,17 @@ def class_certificate(fd: FleetDesign, cls, which: str, samples: int = 0, horizo
                       max_len: int = 3) -> dict:
     """The worst case over the class (bound, worst member found, verdict) and, given
     samples > 0, the sampled Lyapunov exponent, for one system."""
-    from shared.class_certificate import sampled_exponent, worst_case_bound, worst_case_lower
+    from shared.class_certificate import growth_resolved, sampled_exponent, worst_case_bound, worst_case_lower
     fams = families(fd, which, cls.graphs)
     lower = worst_case_lower(fams, cls, max_len=max_len)
     bounds = [worst_case_bound(f, cls, target=lower["rate"]) for f in fams]
     ub = [b for b in bounds if b["rate_bound"] is not None]
     rate_bound = max(b["rate_bound"] for b in ub) if ub else None
-    # rates within DIVERGE_TOL of zero are not resolved: a defective eigenvalue on the unit
-    # circle (exosystem modes an observer runs open loop while its graph is empty) is moved
-    # by rounding by ~eps**(1/m), which reads as a rate of order 1e-4 1/s over a few seconds
-    if lower["rate"] is not None and lower["rate"] > DIVERGE_TOL:
+    # a rate within DIVERGE_TOL of zero is growth when its eigenvalue is simple and rounding
+    # cannot move it that far (shared.class_certificate.growth_resolved); a defective
+    # eigenvalue on the unit circle is not resolved and leaves the class "not certified"
+    if lower["rate"] is not None and lower["rate"] > 0 and (
+            lower["rate"] > DIVERGE_TOL or growth_resolved(fams, lower["signal"])["resolved"]):
         verdict = "diverges"
     elif rate_bound is not None and rate_bound < -1e-9:
         verdict = "converges"

@@ -423,3 +423,36 @@ def sampled_exponent(fams: list[BlockFamily], signals: list[list[tuple[str, int]
     else:
         half_w = float("inf")
     return {"rate_mean": mean, "rate_ci": [mean - half_w, mean + half_w], "n": n, "rates": rates}
+
+
+RESOLVE_REL = 1e-10    # relative rounding of a monodromy assumed by `growth_resolved` (1e6 unit roundoffs)
+
+
+def growth_resolved(fams: list[BlockFamily], signal: list[tuple[str, int]]) -> dict:
+    """Is the growth of one periodic member (intervals (graph, steps)) real, or could rounding
+    have put its top eigenvalue outside the unit circle? A simple eigenvalue lambda of the
+    monodromy M moves under a perturbation E by at most about kappa ||E|| (kappa =
+    ||x|| ||y|| / |y^H x|, x, y its right and left eigenvectors); with ||E|| <= RESOLVE_REL ||M||
+    the growth is resolved when |lambda| - 1 exceeds kappa RESOLVE_REL ||M||. A defective
+    eigenvalue (a Jordan block on the unit circle: kappa -> infinity) is never resolved.
+    Returns {"resolved", "abs_lambda", "kappa", "shift"} of the block with the largest rho."""
+    best = None
+    for f in fams:
+        Mono, ls = None, 0.0
+        for g, k in signal:
+            Mk, lk = _scaled_power(f.maps[g], k)
+            Mono = Mk if Mono is None else Mk @ Mono
+            Mono, l2 = _normalise(Mono)
+            ls += lk + l2
+        w, vl, vr = sla.eig(Mono, left=True, right=True)
+        i = int(np.argmax(np.abs(w)))
+        lr = float(np.log(abs(w[i])) + ls) if abs(w[i]) > 0 else -np.inf
+        if best is None or lr > best[0]:
+            x, y = vr[:, i], vl[:, i]
+            den = abs(np.vdot(y, x))
+            kappa = float(np.linalg.norm(x) * np.linalg.norm(y) / den) if den > 0 else float("inf")
+            best = (lr, kappa, float(np.linalg.norm(Mono, 2) * np.exp(min(ls, 700.0))))
+    lr, kappa, nrm = best
+    lam = float(np.exp(min(lr, 700.0)))
+    shift = kappa * RESOLVE_REL * nrm
+    return {"resolved": bool(lam - 1.0 > shift), "abs_lambda": lam, "kappa": kappa, "shift": shift}
