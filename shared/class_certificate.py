@@ -18,11 +18,15 @@ rate of a block-triangular product is the largest growth rate of its diagonal bl
   covered by pieces of kmin .. 2 kmin - 1 steps (submultiplicativity), so an unbounded
   dwell costs kmin values of k. Up to floating-point rounding of the norms (a margin of
   1e-9 is added to every ln c) the bound is rigorous; how tight it is depends on the
-  metrics and is measured against `worst_case_lower` (docs/design.md).
+  metrics and is measured against `worst_case_lower` (docs/design.md). Metrics: candidate
+  Lyapunov functions (`candidate_metrics`) and, with cvxpy, one switching metric proposed by
+  an SDP aimed at the worst member found (shared.lmi_metric, `lmi_bound`), evaluated like
+  the others.
 - `worst_case_lower`: the largest growth rate found among periodic members of the class
   (cycles of up to `max_len` intervals, dwells from a grid, each also made share-tight:
   its empty intervals stretched to the class's empty-share bound; the best few then
-  refined at the sampling step by a local search over every interval's length), exact
+  refined at the sampling step by a local search over every interval's length, then
+  stretched while the rate grows), exact
   (the monodromy's spectral radius). Above 0: the class has a diverging member, returned as the
   counterexample; the true worst rate lies in [lower, bound].
 - `sampled_exponent`: the top Lyapunov exponent of random members (random and markov
