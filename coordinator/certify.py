@@ -247,6 +247,7 @@ def class_certificate(fd: FleetDesign, cls, which: str, samples: int = 0, horizo
                        "max cycle ratio with the empty-share constraint by Lagrange duality; lower: worst periodic "
                        f"member of up to {max_len} intervals (exact monodromy): a dwell grid, share-tight cycles, the best "
                        "refined at the sampling step and stretched",
+             "gap": (rate_bound - lower["rate"]) if rate_bound is not None and lower["rate"] is not None else None,
              "counterexample": None, "blocks": len(fams),
              "words_of": max((b["words_of"] for b in ub), default=1)}
     out = {"worst_case": worst}

@@ -103,6 +103,10 @@ def _class(fd, args) -> int:
               f"{st:>28}")
     print("  rates in 1/s: the bound holds for every member of the class; 'worst found' is the fastest-growing "
           "periodic member found")
+    gaps = [f"{n} {_fmt_rate(r['worst_case']['gap'])}" for n, r in (("continuous", res["continuous"]), (runtime, ex))
+            if r["worst_case"].get("gap") is not None]
+    if gaps:
+        print("  gap, bound - worst found (the worst rate of the class lies in between): " + ", ".join(gaps))
     if worst["worst_member"]:
         print("  worst member found: " + ", ".join(f"{g} {t:g} s" for g, t in worst["worst_member"]) + " (repeated)")
     if worst["counterexample"]:

@@ -185,13 +185,18 @@ LMI_STEPS = (0.005, 0.02, 0.08)     # 1/s above the target rate: the SDP's tries
 
 def lmi_bound(maps: list[np.ndarray], cls: SignalClass, target: float, best: float | None):
     """(bound, rate tried, metrics) from the SDP's common switching metric (shared.lmi_metric), tried
-    at target + LMI_STEPS in turn until one is feasible; the bound is evaluated like every
+    at target + LMI_STEPS and at target / 2 (a negative target: convergence at least) in turn,
+    the target raised to the long-dwell rate for an unbounded dwell, until one is feasible; the bound is evaluated like every
     other metric's, so it is valid whatever the solver's accuracy; when no try
     is feasible or none could beat `best`: (None, None, None)."""
     from .lmi_metric import common_metric, share_multiplier
-    _, mu = share_multiplier(maps, cls)
-    for step in LMI_STEPS:
-        r = target + step
+    lim, mu = share_multiplier(maps, cls)
+    if cls.kmax is None:
+        # members with ever longer intervals approach the long-dwell rate (docs/design.md):
+        # aim no lower than it, whatever the search found (only where the SDP aims, not a bound)
+        target = max(target, lim)
+    tries = [target + step for step in LMI_STEPS] + ([target / 2] if target < 0 else [])
+    for r in sorted(tries):
         if best is not None and r >= best:
             break
         P = common_metric(maps, cls, r, mu)
@@ -386,6 +391,13 @@ def worst_case_lower(fams: list[BlockFamily], cls: SignalClass, max_len: int = 3
         if r > best:
             best, arg = r, c
         r, c = stretch_member(rate_of, cls, c)
+        if r > best:
+            best, arg = r, c
+    # the best member with empty time too: its long-dwell limit may be the class's worst even
+    # when connected-only members lead at the grid's dwells
+    with_empty = [c for c in sorted(found, key=found.get, reverse=True) if any(cls.empty[g] for g, _ in c)]
+    if with_empty:
+        r, c = stretch_member(rate_of, cls, list(with_empty[0]))
         if r > best:
             best, arg = r, c
     return {"rate": float(best), "signal": [(cls.graphs[g], k) for g, k in arg]}
