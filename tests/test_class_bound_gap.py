@@ -65,7 +65,7 @@ def test_example_1_dwell_10_s_share_0_3_bound_within_0_03_of_the_worst_member():
     and empty share <= 0.3 is certified with a bound within 0.03 /s of the worst member found.
     The worst rate is a limit: the slowest connected mode (-1 /s, plant pole and observer decay
     together) decays for 70 % of the time and nothing decays while the graph is empty, so
-    members with ever longer intervals approach -0.7 /s (measured -0.7004, the bound -0.6952)."""
+    members with ever longer intervals approach -0.7 /s (measured -0.7004, the bound -0.6946)."""
     fd = design_fleet(load_scenario(example_path(1)))
     cls = scenario_class(fd, dwell_min=10.0, empty_share=0.3)
     w = class_certificate(fd, cls, "exact")["worst_case"]
