@@ -44,7 +44,7 @@ def _small(graphs, dwell, share=None):
     # connected graphs only: the bound is the truth to 1e-3 (measured 0.0009 /s)
     (["g1", "g3"], [2.0, 2.2], None, 0.005),
     # with the empty graph and a short bounded dwell the transient at each switch is what a
-    # quadratic metric pays for: bound -0.259 against -0.484 (measured 0.224 /s); stated, and
+    # quadratic metric pays for: bound -0.298 against -0.484 (measured 0.185 /s); stated, and
     # asserted so that a looser bound fails
     (["g1", "g0"], [10.0, 10.4], 0.3, 0.25),
 ])
