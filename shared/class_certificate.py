@@ -341,22 +341,22 @@ STRETCH = 256          # the longest stretch of a member's intervals tried (fact
 
 
 def stretch_member(rate_of, cls: SignalClass, sig: list[tuple[int, int]], most: int = STRETCH):
-    """Every interval of a member stretched by 2, 4, ... (at most `most`, within kmax) as long
-    as the exact rate grows: the share is unchanged. Where the slowest connected mode is
+    """Every interval of a member stretched by 2, 4, ... (at most `most`, within kmax), the
+    fastest-growing kept: the share is unchanged. Where the slowest connected mode is
     defective (a plant pole and an observer pole on the same rate) the worst rate of a class
     of long dwells is a limit of ever longer members, which the grid alone stops short of
     (Example 1, dwell >= 10 s, share <= 0.3: -0.804 /s on the grid, -0.70 /s in the limit).
     Returns (rate, member)."""
     best, arg = rate_of(sig), list(sig)
-    f = 2
+    f, last = 2, list(sig)
     while f <= most:
         c = [(g, k * f if cls.kmax is None else min(k * f, cls.kmax)) for g, k in sig]
-        if c == arg or not _admissible(cls, c):
+        if c == last or not _admissible(cls, c):
             break
-        r = rate_of(c)
-        if not r > best + 1e-12:
-            break
-        best, arg = r, c
+        last = c
+        r = rate_of(c)           # every factor: a member's rate can sit on a floor (the plant's
+        if r > best + 1e-12:     # own modes) for a few doublings before the limit lifts it
+            best, arg = r, c
         f *= 2
     return best, arg
 
