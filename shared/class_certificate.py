@@ -18,11 +18,15 @@ rate of a block-triangular product is the largest growth rate of its diagonal bl
   covered by pieces of kmin .. 2 kmin - 1 steps (submultiplicativity), so an unbounded
   dwell costs kmin values of k. Up to floating-point rounding of the norms (a margin of
   1e-9 is added to every ln c) the bound is rigorous; how tight it is depends on the
-  metrics and is measured against `worst_case_lower` (docs/design.md).
+  metrics and is measured against `worst_case_lower` (docs/design.md). Metrics: candidate
+  Lyapunov functions (`candidate_metrics`) and, with cvxpy, one switching metric proposed by
+  an SDP aimed at the worst member found (shared.lmi_metric, `lmi_bound`), evaluated like
+  the others.
 - `worst_case_lower`: the largest growth rate found among periodic members of the class
   (cycles of up to `max_len` intervals, dwells from a grid, each also made share-tight:
   its empty intervals stretched to the class's empty-share bound; the best few then
-  refined at the sampling step by a local search over every interval's length), exact
+  refined at the sampling step by a local search over every interval's length, then
+  stretched while the rate grows), exact
   (the monodromy's spectral radius). Above 0: the class has a diverging member, returned as the
   counterexample; the true worst rate lies in [lower, bound].
 - `sampled_exponent`: the top Lyapunov exponent of random members (random and markov
@@ -176,10 +180,43 @@ def lift_order(cls: SignalClass, budget: int = 20000) -> int:
     return m
 
 
-def worst_case_bound(fam: BlockFamily, cls: SignalClass, budget: int = 20000) -> dict:
+LMI_STEPS = (0.005, 0.02, 0.08)     # 1/s above the target rate: the SDP's tries (each 1-50 s of CPU)
+
+
+def lmi_bound(maps: list[np.ndarray], cls: SignalClass, target: float, best: float | None):
+    """(bound, rate tried, metrics) from the SDP's common switching metric (shared.lmi_metric), tried
+    at target + LMI_STEPS and at target / 2 (a negative target: convergence at least) in turn,
+    the target raised to the long-dwell rate for an unbounded dwell, until one is feasible; the bound is evaluated like every
+    other metric's, so it is valid whatever the solver's accuracy; when no try
+    is feasible or none could beat `best`: (None, None, None)."""
+    from .lmi_metric import common_metric, share_multiplier
+    lim, mu = share_multiplier(maps, cls)
+    if cls.kmax is None:
+        # members with ever longer intervals approach the long-dwell rate (docs/design.md):
+        # aim no lower than it, whatever the search found (only where the SDP aims, not a bound)
+        target = max(target, lim)
+    tries = [target + step for step in LMI_STEPS] + ([target / 2] if target < 0 else [])
+    for r in sorted(tries):
+        if best is not None and r >= best:
+            break
+        P = common_metric(maps, cls, r, mu)
+        if P is None:
+            continue
+        try:
+            b = bound_with_metrics(maps, [P] * len(maps), cls)
+        except (np.linalg.LinAlgError, FloatingPointError):
+            continue
+        return b, r, [P] * len(maps)
+    return None, None, None
+
+
+def worst_case_bound(fam: BlockFamily, cls: SignalClass, budget: int = 20000, target: float | None = None) -> dict:
     """Certified upper bound on the growth rate of one block over the class (module
     docstring): the smallest over the candidate metric families, then the best family
-    again with words of as many intervals as `budget` words allow."""
+    again with words of as many intervals as `budget` words allow. Given `target` (the
+    worst member's rate found) and cvxpy, also the SDP's common switching metric
+    (`lmi_bound`), for blocks of at most lmi_metric.MAX_STATES states."""
+    from . import lmi_metric
     maps = [fam.maps[g] for g in cls.graphs]
     best, how, best_Ps = None, None, None
     for name, Ps in candidate_metrics(maps, cls.kmin, [not e for e in cls.empty]).items():
@@ -189,6 +226,11 @@ def worst_case_bound(fam: BlockFamily, cls: SignalClass, budget: int = 20000) ->
             continue                      # a metric that cannot be factored: the others still bound
         if r is not None and (best is None or r < best):
             best, how, best_Ps = r, name, Ps
+    if target is not None and np.isfinite(target) and lmi_metric.available() \
+            and maps[0].shape[0] <= lmi_metric.MAX_STATES:
+        b, _, Ps = lmi_bound(maps, cls, target, best)
+        if b is not None and (best is None or b < best):
+            best, how, best_Ps = b, "lmi", Ps
     m = lift_order(cls, budget)
     if m > 1 and best_Ps is not None:
         r = bound_with_metrics(maps, best_Ps, cls, m)
@@ -295,12 +337,37 @@ def refine_member(rate_of, cls: SignalClass, sig: list[tuple[int, int]], budget:
     return best, arg
 
 
+STRETCH = 256          # the longest stretch of a member's intervals tried (factor)
+
+
+def stretch_member(rate_of, cls: SignalClass, sig: list[tuple[int, int]], most: int = STRETCH):
+    """Every interval of a member stretched by 2, 4, ... (at most `most`, within kmax), the
+    fastest-growing kept: the share is unchanged. Where the slowest connected mode is
+    defective (a plant pole and an observer pole on the same rate) the worst rate of a class
+    of long dwells is a limit of ever longer members, which the grid alone stops short of
+    (Example 1, dwell >= 10 s, share <= 0.3: -0.804 /s on the grid, -0.70 /s in the limit).
+    Returns (rate, member)."""
+    best, arg = rate_of(sig), list(sig)
+    f, last = 2, list(sig)
+    while f <= most:
+        c = [(g, k * f if cls.kmax is None else min(k * f, cls.kmax)) for g, k in sig]
+        if c == last or not _admissible(cls, c):
+            break
+        last = c
+        r = rate_of(c)           # every factor: a member's rate can sit on a floor (the plant's
+        if r > best + 1e-12:     # own modes) for a few doublings before the limit lifts it
+            best, arg = r, c
+        f *= 2
+    return best, arg
+
+
 def worst_case_lower(fams: list[BlockFamily], cls: SignalClass, max_len: int = 3,
                      dwells: list[int] | None = None, refine: int = 3, budget: int = 400) -> dict:
     """The worst periodic member found: {"rate", "signal": [(graph, steps)]}. Exact rates.
     The members of `periodic_members` (a dwell grid), each made share-tight too; then the
-    `refine` best of them refined at the sampling step (`refine_member`, `budget` rates each).
-    Every rate is exact (the monodromy of the member), so the result is a member's true rate."""
+    `refine` best of them refined at the sampling step (`refine_member`, `budget` rates each)
+    and stretched (`stretch_member`). Every rate is exact (the monodromy of the member), so
+    the result is a member's true rate."""
     caches = [dict() for _ in fams]
     index = {g: i for i, g in enumerate(cls.graphs)}
 
@@ -321,6 +388,16 @@ def worst_case_lower(fams: list[BlockFamily], cls: SignalClass, max_len: int = 3
     best, arg = found[top[0]], list(top[0])
     for start in top[:refine]:
         r, c = refine_member(rate_of, cls, list(start), budget)
+        if r > best:
+            best, arg = r, c
+        r, c = stretch_member(rate_of, cls, c)
+        if r > best:
+            best, arg = r, c
+    # the best member with empty time too: its long-dwell limit may be the class's worst even
+    # when connected-only members lead at the grid's dwells
+    with_empty = [c for c in sorted(found, key=found.get, reverse=True) if any(cls.empty[g] for g, _ in c)]
+    if with_empty:
+        r, c = stretch_member(rate_of, cls, list(with_empty[0]))
         if r > best:
             best, arg = r, c
     return {"rate": float(best), "signal": [(cls.graphs[g], k) for g, k in arg]}
@@ -362,3 +439,36 @@ def sampled_exponent(fams: list[BlockFamily], signals: list[list[tuple[str, int]
     else:
         half_w = float("inf")
     return {"rate_mean": mean, "rate_ci": [mean - half_w, mean + half_w], "n": n, "rates": rates}
+
+
+RESOLVE_REL = 1e-10    # relative rounding of a monodromy assumed by `growth_resolved` (1e6 unit roundoffs)
+
+
+def growth_resolved(fams: list[BlockFamily], signal: list[tuple[str, int]]) -> dict:
+    """Is the growth of one periodic member (intervals (graph, steps)) real, or could rounding
+    have put its top eigenvalue outside the unit circle? A simple eigenvalue lambda of the
+    monodromy M moves under a perturbation E by at most about kappa ||E|| (kappa =
+    ||x|| ||y|| / |y^H x|, x, y its right and left eigenvectors); with ||E|| <= RESOLVE_REL ||M||
+    the growth is resolved when |lambda| - 1 exceeds kappa RESOLVE_REL ||M||. A defective
+    eigenvalue (a Jordan block on the unit circle: kappa -> infinity) is never resolved.
+    Returns {"resolved", "abs_lambda", "kappa", "shift"} of the block with the largest rho."""
+    best = None
+    for f in fams:
+        Mono, ls = None, 0.0
+        for g, k in signal:
+            Mk, lk = _scaled_power(f.maps[g], k)
+            Mono = Mk if Mono is None else Mk @ Mono
+            Mono, l2 = _normalise(Mono)
+            ls += lk + l2
+        w, vl, vr = sla.eig(Mono, left=True, right=True)
+        i = int(np.argmax(np.abs(w)))
+        lr = float(np.log(abs(w[i])) + ls) if abs(w[i]) > 0 else -np.inf
+        if best is None or lr > best[0]:
+            x, y = vr[:, i], vl[:, i]
+            den = abs(np.vdot(y, x))
+            kappa = float(np.linalg.norm(x) * np.linalg.norm(y) / den) if den > 0 else float("inf")
+            best = (lr, kappa, float(np.linalg.norm(Mono, 2) * np.exp(min(ls, 700.0))))
+    lr, kappa, nrm = best
+    lam = float(np.exp(min(lr, 700.0)))
+    shift = kappa * RESOLVE_REL * nrm
+    return {"resolved": bool(lam - 1.0 > shift), "abs_lambda": lam, "kappa": kappa, "shift": shift}
