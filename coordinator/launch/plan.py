@@ -204,6 +204,32 @@ def _placed_links(names: list[str], placement: Placement) -> dict:
     return {n: {"listen": [placement.listen[n]], "dial": order[:j]} for j, n in enumerate(nodes)}
 
 
+def _links(opts: RunOptions, names: list[str], ports: list[int], topo: Topology, launcher: bool,
+           placement: Placement | None) -> dict | None:
+    """node -> {"listen", "dial"[, "mode", "acl"]} of a fleet whose processes join Zenoh through a
+    config file (a secure run, a deployment), None otherwise (flags from the topology)."""
+    if placement is not None:
+        return _placed_links(names, placement)
+    if not opts.secure:
+        return None
+    if opts.topology == "routed":
+        # each process a client of its group's router, whose policy names that router only
+        from coordinator.launch.secure_run import routed_links
+        members = tuple(dict.fromkeys(tuple(opts.members) + (("host/injector",) if launcher else ())))
+        listen, dial, modes, acl = routed_links([node_of_child(n) for n in names], topo.group,
+                                                [r[r.index("-l") + 1] for r in topo.routers], members)
+        return {n: {"listen": [listen[n]] if n in listen else [], "dial": dial.get(n, []), "mode": modes.get(n, "peer"),
+                    "acl": list(acl[n]) if acl.get(n) is not None else None}
+                for n in dict.fromkeys(list(listen) + list(dial))}
+    links = _secure_links(names, ports, opts.connect)
+    for m in opts.members:               # extra members dial every process
+        links[m] = {"listen": [], "dial": [v["listen"][0] for v in links.values() if v["listen"]]}
+    if launcher:
+        links["host/injector"] = {"listen": [], "dial": [v["listen"][0] for k, v in links.items()
+                                                         if v["listen"] and k not in opts.members]}
+    return links
+
+
 def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Path, out: Path | None,
               ports: list[int], router_ports: list[int], live_status: bool = False,
               secure_dir: Path | None = None, placement: Placement | None = None,
@@ -260,25 +286,7 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
         topo = Topology.routed(len(names), len(groups), router_ports, connect, cfg, first_agent)
     else:
         topo = Topology.mesh(ports, connect, cfg)
-    if placement is not None:
-        secure = _placed_links(names, placement)
-    else:
-        secure = _secure_links(names, ports, opts.connect) if opts.secure else None
-    if secure is not None and opts.topology == "routed":
-        # each process a client of its group's router, whose policy names that router only
-        from coordinator.launch.secure_run import routed_links
-        members = tuple(dict.fromkeys(tuple(opts.members) + (("host/injector",) if launcher else ())))
-        listen, dial, modes, acl = routed_links([node_of_child(n) for n in names], topo.group,
-                                                [r[r.index("-l") + 1] for r in topo.routers], members)
-        secure = {n: {"listen": [listen[n]] if n in listen else [], "dial": dial.get(n, []), "mode": modes.get(n, "peer"),
-                      "acl": list(acl[n]) if acl.get(n) is not None else None}
-                  for n in dict.fromkeys(list(listen) + list(dial))}
-    elif secure is not None and placement is None:
-        for m in opts.members:               # extra members dial every process
-            secure[m] = {"listen": [], "dial": [v["listen"][0] for v in secure.values() if v["listen"]]}
-        if launcher:
-            secure["host/injector"] = {"listen": [], "dial": [v["listen"][0] for k, v in secure.items()
-                                                              if v["listen"] and k not in opts.members]}
+    secure = _links(opts, names, ports, topo, launcher, placement)
     run = {"fleet": fleet, "run_mode": opts.run_mode}
 
     def zflags(idx: int) -> tuple[list[str], dict, dict]:
