@@ -72,9 +72,11 @@ LOCKSTEP = {
 
 
 # Known intermittent bug, left open (docs/faults.md, "Known problems"): about one lockstep run
-# in six with a 1 s leader pause ends with agent 1 never hearing the leader again after the
+# in ten with a 1 s leader pause ends with agent 1 never hearing the leader again after the
 # pause (its error stays ~0.5 instead of reconverging), so the run differs from the plan's
-# simulation. Kill + restart (which waits for a route before publishing) and the coordinator
+# simulation. Diagnosed as agent 1's subscription lost in the woken leader's Zenoh routing
+# (its publisher's matching status False for good, both peers connected); a fresh
+# declaration by agent 1 does not survive it (issue 22). Kill + restart (which waits for a route before publishing) and the coordinator
 # cases are not affected and stay strict; this case still runs on every CI run and is
 # reported as XPASS when it passes.
 _PAUSE_RACE = pytest.mark.xfail(strict=False, raises=AssertionError, reason="intermittent: after a lockstep leader pause agent 1 may "
