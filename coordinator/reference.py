@@ -1,7 +1,7 @@
 """Whole-network propagation with one matrix per graph.
 
 - `simulate_fused`: the fixed-step system the runtime executes (the bundles' maps), as one
-  linear map per graph; equal to the per-agent simulator up to rounding, several times faster.
+  sparse linear map per graph; equal to the per-agent simulator up to rounding, faster.
 - `continuous_reference`: the paper's continuous closed loop (plants, exosystems, observers,
   controllers) propagated exactly with the matrix exponential between switching instants,
   sampled on a grid; `continuous_ode` is the same system for scipy's solve_ivp (Radau),
@@ -14,9 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from shared.certificate import _layout, continuous_generator, exo_layout, step_matrix
+from shared.certificate import _layout, continuous_generator, exo_layout
 from shared.design import FleetDesign
 from agent.plant import tracking_error_rows
+from coordinator.sparse_step import sparse_step_matrix
 
 
 def _state0(fd: FleetDesign, bundles, delay):
@@ -31,7 +32,8 @@ def _state0(fd: FleetDesign, bundles, delay):
     return s, offs, w_offs, x0_off
 
 
-BLOCK = 64
+BLOCK = 64        # steps per dense block of powers, and between two finiteness checks
+DENSE_MAX = 64    # states up to which each graph's map is dense and propagated by block powers
 
 
 def _powers(M: np.ndarray, B: int) -> np.ndarray:
@@ -72,7 +74,9 @@ class FusedLayout:
 
 def fused_states(fd: FleetDesign, steps: int | None = None) -> tuple[np.ndarray, FusedLayout]:
     """The whole network's state s[k], k = 0 .. steps - 1, of the fixed-step system the
-    runtime executes, one matrix-vector product per step (block powers of each graph's map).
+    runtime executes, one sparse matrix-vector product per step (each graph's map assembled
+    once by coordinator/sparse_step.py: memory and time linear in agents + edges); up to
+    DENSE_MAX states, dense block powers instead (one matmul per BLOCK steps).
     At the first non-finite state propagation stops: the rows from the first block that holds
     one are returned (the caller finds the first non-finite row; numpy's overflow warnings
     are the caller's to silence)."""
@@ -82,34 +86,49 @@ def fused_states(fd: FleetDesign, steps: int | None = None) -> tuple[np.ndarray,
     bundles = [fd.agents[i] for i in ids]
     delay = sc.delay
     s, offs, w_offs, x0_off = _state0(fd, bundles, delay)
-    mats = {g: step_matrix(bundles, g_spec.adjacency, delay, leader=fd.leader) for g, g_spec in sc.graphs.items()}
-    S = np.zeros((steps + 1, s.size))
+    mats = {g: sparse_step_matrix(bundles, g_spec.adjacency, delay, leader=fd.leader) for g, g_spec in sc.graphs.items()}
+    S = np.empty((steps + 1, s.size))
     sched = fd.schedule
     S[0] = s
     # at step k the innovation uses the graph of step k - delay (none before step `delay`)
     k = 0
+    if delay and steps:
+        M0 = sparse_step_matrix(bundles, np.zeros((len(bundles) + 1,) * 2), delay, leader=fd.leader)
     while k < min(delay, steps):
-        s = _no_innovation_matrix(fd, bundles, delay) @ s
+        s = M0 @ s
         k += 1
         S[k] = s
-    stacks = {}
     seg = segment_of_steps(sched, steps)
     names = [sg.graph for sg in sched.segments]
-    # runs of equal graphs of step m = k - delay: the innovation's graph (segments may repeat a graph)
-    graph_of_m = np.array([names.index(names[j]) for j in range(len(names))])[seg]
-    cuts = np.flatnonzero(np.diff(graph_of_m)) + 1
-    run_end = np.append(cuts, steps)                 # exclusive end (in m) of the run holding each m
+    if s.size <= DENSE_MAX:
+        # a small network: each graph's dense map, block powers, one matmul per BLOCK steps
+        # (9x faster than a sparse product per step on Example 1: no per-step Python)
+        graph_of_m = np.array([names.index(names[j]) for j in range(len(names))])[seg]
+        run_end = np.append(np.flatnonzero(np.diff(graph_of_m)) + 1, steps)   # exclusive end of each run
+        stacks = {}
+        while k < steps:
+            m = k - delay
+            g = names[seg[m]]
+            n = min(run_end[np.searchsorted(run_end, m, side="right")] - m, steps - k)
+            if g not in stacks:
+                stacks[g] = _powers(mats[g].toarray(), BLOCK)
+            s, done = _propagate(stacks[g], s, n, S, k, BLOCK)
+            k += done
+            if done < n:
+                break
+        return S[:min(k + 1, steps)], FusedLayout(offs=offs, w_offs=w_offs, x0_off=x0_off)
+    by_m = [mats[names[j]] for j in range(len(names))]
+    checked = k
+    # one sparse product per step (memory and time linear in agents + edges); the rows are
+    # checked every BLOCK steps and propagation stops after the block holding a non-finite state
     while k < steps:
-        m = k - delay
-        g = names[seg[m]]
-        end = run_end[np.searchsorted(run_end, m, side="right")]
-        n = min(end - m, steps - k)
-        if g not in stacks:
-            stacks[g] = _powers(mats[g], BLOCK)
-        s, done = _propagate(stacks[g], s, n, S, k, BLOCK)
-        k += done
-        if done < n:
-            break
+        s = by_m[seg[k - delay]] @ s
+        k += 1
+        S[k] = s
+        if k - checked >= BLOCK or k == steps:
+            if not np.isfinite(S[checked + 1:k + 1]).all():
+                break
+            checked = k
     return S[:min(k + 1, steps)], FusedLayout(offs=offs, w_offs=w_offs, x0_off=x0_off)
 
 
@@ -140,11 +159,6 @@ def simulate_fused(fd: FleetDesign, steps: int | None = None) -> dict:
         x = S[:, lay.offs[i]:lay.offs[i] + b.n]
         out["e"][aid] = tracking_error_rows(b.Ds, b.Dw, b.D0, x, S[:, lay.w_offs[i]:lay.w_offs[i] + b.q], X0)
     return out
-
-
-def _no_innovation_matrix(fd, bundles, delay):
-    n = len(bundles)
-    return step_matrix(bundles, np.zeros((n + 1, n + 1)), delay, leader=fd.leader)
 
 
 # ------------------------------------------------------------------ continuous design

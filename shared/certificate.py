@@ -63,60 +63,76 @@ def step_matrix(bundles: list[AgentBundle], adjacency: np.ndarray, delay: int, l
     """M with s[k+1] = M s[k] under one graph. Without `leader` the exosystems are dropped
     (they are inputs; the certificate needs only the rest); with the LeaderBundle they are
     appended as states (w_i, x0, leader history) and M propagates the whole network.
-    adjacency is the (n+1)x(n+1) leader-follower matrix, rows/cols in bundle order after 0."""
+    adjacency is the (n+1)x(n+1) leader-follower matrix, rows/cols in bundle order after 0.
+    Dense: the blocks of `step_blocks` added in their order (coordinator/sparse_step.py
+    assembles the same blocks as a sparse matrix)."""
+    N = step_dim(bundles, delay, leader)
+    M = np.zeros((N, N))
+    for r, c, blk in step_blocks(bundles, adjacency, delay, leader):
+        M[r:r + blk.shape[0], c:c + blk.shape[1]] += blk
+    return M
+
+
+def step_dim(bundles: list[AgentBundle], delay: int, leader=None) -> int:
+    """The dimension of `step_matrix`."""
+    _, _, N0 = _layout(bundles, delay)
+    if leader is None:
+        return N0
+    return exo_layout(bundles, delay, leader.A0d.shape[0], leader.C0.shape[0])[3]
+
+
+def step_blocks(bundles: list[AgentBundle], adjacency: np.ndarray, delay: int, leader=None):
+    """The blocks (first row, first column, block) of `step_matrix`, each added at its
+    place in this order (the one definition of the executed network's step map). Each
+    agent's neighbours are read from the nonzeros of its adjacency row: time and the
+    number of blocks linear in agents + edges."""
     offs, hist, N0 = _layout(bundles, delay)
     if leader is not None:
         n0, p2 = leader.A0d.shape[0], leader.C0.shape[0]
         w_offs, x0_off, h0, N = exo_layout(bundles, delay, n0, p2)
-    else:
-        N = N0
-    M = np.zeros((N, N))
+    A = np.asarray(adjacency)
     for i, b in enumerate(bundles):
-        row = adjacency[i + 1]
+        row = A[i + 1]
         d = float(np.sum(row))
+        nbrs = np.flatnonzero(row[1:] > 0)
         mode = b.mode_of(d)
         xo, zo = offs[i], offs[i] + b.n
-        xs, zs = slice(xo, xo + b.n), slice(zo, zo + b.nz)
         Phi, Gam, Gs, Gd = b.Phi[mode], b.Gamma[mode], b.Gs[mode], b.network_gain(d)
-        M[xs, xs] += b.Ad
-        M[xs, zs] += b.Bd @ b.Ku
-        M[zs, zs] += Phi + Gam @ b.Ku
-        M[zs, xs] += Gs @ b.Cs
+        yield xo, xo, b.Ad
+        yield xo, zo, b.Bd @ b.Ku
+        yield zo, zo, Phi + Gam @ b.Ku
+        yield zo, xo, Gs @ b.Cs
         # own and residual rows as linear maps of [x_i, z_i]
         own_x = b.Cd
         own_z = -b.Hd if b.own_ref == "residual" else np.zeros_like(b.Hd)
         if delay:
             ho = hist[i]
-            own_s, r_s = slice(ho, ho + b.p2), slice(ho + b.p2, ho + 2 * b.p2)
-            M[own_s, xs] += own_x; M[own_s, zs] += own_z
-            M[r_s, xs] += b.Cd; M[r_s, zs] += -b.Hd
-            M[zs, own_s] += d * Gd
-            for j, bj in enumerate(bundles):
-                if row[j + 1] > 0:
-                    hj = hist[j]
-                    M[zs, hj + bj.p2: hj + 2 * bj.p2] -= row[j + 1] * Gd
+            yield ho, xo, own_x
+            yield ho, zo, own_z
+            yield ho + b.p2, xo, b.Cd
+            yield ho + b.p2, zo, -b.Hd
+            yield zo, ho, d * Gd
+            for j in nbrs:
+                yield zo, hist[j] + bundles[j].p2, -(row[j + 1] * Gd)
         else:
-            M[zs, xs] += d * Gd @ own_x
-            M[zs, zs] += d * Gd @ own_z
-            for j, bj in enumerate(bundles):
-                if row[j + 1] > 0:
-                    xj, zj = offs[j], offs[j] + bj.n
-                    M[zs, xj:xj + bj.n] -= row[j + 1] * Gd @ bj.Cd
-                    M[zs, zj:zj + bj.nz] += row[j + 1] * Gd @ bj.Hd
+            yield zo, xo, d * Gd @ own_x
+            yield zo, zo, d * Gd @ own_z
+            for j in nbrs:
+                bj = bundles[j]
+                yield zo, offs[j], -(row[j + 1] * Gd @ bj.Cd)
+                yield zo, offs[j] + bj.n, row[j + 1] * Gd @ bj.Hd
         if leader is not None:
-            ws = slice(w_offs[i], w_offs[i] + b.q)
-            M[ws, ws] = b.Sd
-            M[zs, ws] += Gs @ b.Cw
+            yield w_offs[i], w_offs[i], b.Sd
+            yield zo, w_offs[i], Gs @ b.Cw
             if row[0] > 0:          # the leader's r_0 = y_d0 = C0 x0 enters nu with weight -a_i0
                 if delay:
-                    M[zs, h0:h0 + leader.C0.shape[0]] -= row[0] * Gd
+                    yield zo, h0, -(row[0] * Gd)
                 else:
-                    M[zs, x0_off:x0_off + n0] -= row[0] * Gd @ leader.C0
+                    yield zo, x0_off, -(row[0] * Gd @ leader.C0)
     if leader is not None:
-        M[x0_off:x0_off + n0, x0_off:x0_off + n0] = leader.A0d
+        yield x0_off, x0_off, leader.A0d
         if delay:
-            M[h0:h0 + p2, x0_off:x0_off + n0] = leader.C0
-    return M
+            yield h0, x0_off, leader.C0
 
 
 @dataclass
@@ -216,20 +232,27 @@ def log_rho_product(maps: dict, segments: list[tuple[str, int]], cache: dict | N
 
 
 def _named(segments):
-    """[(adjacency, steps)] -> ({key: adjacency}, [(key, steps)])."""
+    """[(adjacency, steps)] -> ({key: adjacency}, [(key, steps)]). The key is a digest of
+    the adjacency (equal adjacencies, one key; a collision gets a suffix): short, since
+    every diagonal block's signature names its graphs (a key of the whole (N+1)^2 matrix,
+    8 MB at 1,000 agents, repeated per block made the certificate O(N^3))."""
+    import hashlib
     named, seq = {}, []
     for adj, steps in segments:
-        key = np.asarray(adj, dtype=float).tobytes().hex()
-        named.setdefault(key, np.asarray(adj, dtype=float))
+        A = np.asarray(adj, dtype=float)
+        key = hashlib.sha256(A.tobytes()).hexdigest()
+        while key in named and not np.array_equal(named[key], A):
+            key += "+"
+        named.setdefault(key, A)
         seq.append((key, steps))
     return named, seq
 
 
-def _block_certificate(fams: list[BlockFamily], seq, period: float) -> Certificate:
+def _block_certificate(fams: list[BlockFamily], seq, period: float, named: dict) -> Certificate:
     log_rho = max(log_rho_product(f.maps, seq) for f in fams)
     per_graph = {}
     for key in dict.fromkeys(k for k, _ in seq):
-        per_graph[bytes.fromhex(key)] = max(_rho(f.maps[key]) for f in fams)
+        per_graph[named[key].tobytes()] = max(_rho(f.maps[key]) for f in fams)
     return _certificate_log(log_rho, period, per_graph)
 
 
@@ -239,7 +262,7 @@ def discrete_monodromy(bundles: list[AgentBundle], segments: list[tuple[np.ndarr
     is the largest rho of its diagonal blocks' monodromies (module docstring)."""
     named, seq = _named(segments)
     fams = discrete_families(bundles, named, delay)
-    return _block_certificate(fams, seq, dt * sum(s for _, s in segments))
+    return _block_certificate(fams, seq, dt * sum(s for _, s in segments), named)
 
 
 def _normalise(M: np.ndarray) -> tuple[np.ndarray, float]:
@@ -328,6 +351,6 @@ def continuous_monodromy(cos, plants, segments: list[tuple[np.ndarray, float]]) 
         r = _rho(Mono)
         log_rho = max(log_rho, float(np.log(r) + log_scale) if r > 0 else -np.inf)
         for key, G in gens.items():
-            b = bytes.fromhex(key)
+            b = named[key].tobytes()
             per_graph[b] = max(per_graph.get(b, -np.inf), float(np.max(np.linalg.eigvals(G).real)))
     return _certificate_log(log_rho, sum(T for _, T in segments), per_graph)

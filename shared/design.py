@@ -6,7 +6,7 @@ agent's observer and controller, and produce the bundles the agents will execute
 from __future__ import annotations
 
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -70,13 +70,29 @@ def choose_design(sc: Scenario) -> tuple[str, str]:
     return "unified", "auto: neither every (A_i, C_si) nor every (A_i, C_di) is observable, so the unified observer"
 
 
+def _design_key(a, F: np.ndarray) -> tuple:
+    """What agent a's exact design depends on besides the scenario's dt, delay and leader
+    (shared/sampled.py exact_design): its model matrices and its continuous F; not its id,
+    initial state or plant options (filled in per agent)."""
+    return tuple((x.shape, x.tobytes()) for x in (a.A, a.B, a.Cs, a.Cd, a.Ds, a.S, a.Cw, a.Dw, F))
+
+
 def _bundles(sc: Scenario, disc: str, cont: dict[int, ContinuousObserver], network_weight: float = 1.0,
              alpha: float = 0.0):
     bundles, sampled = {}, {}
+    # agents of one model share their exact design (a 1,000-agent fleet of three plant types
+    # solves three sets of Riccati equations, not 1,000): computed once, its id and initial
+    # state replaced
+    done: dict[tuple, tuple] = {}
     for a in sc.agents:
         with _numerics(f"agent {a.id}", f"the {disc} fixed-step design"):
             if disc == "exact":
-                bundles[a.id], sampled[a.id] = exact_design(sc, a, cont[a.id].F, network_weight, alpha)
+                key = _design_key(a, cont[a.id].F)
+                if key not in done:
+                    done[key] = exact_design(sc, a, cont[a.id].F, network_weight, alpha)
+                b, smp = done[key]
+                bundles[a.id] = replace(b, agent_id=a.id, x_init=a.x_init, w_init=a.w_init)
+                sampled[a.id] = smp
             else:
                 bundles[a.id] = emulate_bundle(sc, a, cont[a.id])
             bundles[a.id] = with_plant(bundles[a.id], a, sc.dt)     # the plant as it is run

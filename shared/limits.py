@@ -15,7 +15,8 @@ import os
 
 from .errors import ScenarioError
 
-MAX_AGENTS = 256
+# no count of agents is a limit: a fleet is refused when its fixed memory would not fit
+# (`check_fleet`, estimated from the number of agents and graphs before anything is parsed)
 MAX_NAME_CHARS = 1000       # a scenario's name (printable characters only)
 MAX_DIM = 64                 # n, m, q, p1, p2, r and the leader's n0, each
 MAX_GRAPHS = 1024
@@ -30,8 +31,9 @@ MAX_FAULTS = 10_000
 MAX_TRACE_BYTES = 8 * 2 ** 20          # ~400,000 rows of "123.45,g1"
 MAX_TRACE_ROWS = 200_000               # a switch every 10 ms for 2,000 s
 MAX_FAULT_PLAN_BYTES = 2 * 2 ** 20     # MAX_FAULTS faults of ~200 bytes
-# numbers in a scenario's arrays: 8 full MAX_DIM x MAX_DIM matrices per agent, MAX_AGENTS agents
-MAX_SCENARIO_NUMBERS = 8 * MAX_DIM ** 2 * MAX_AGENTS
+# numbers in a scenario's arrays: 8 full MAX_DIM x MAX_DIM matrices per agent for 256 agents
+# (or ~400,000 agents of Example 1's sizes; a dense adjacency of 1,000 agents is 1e6)
+MAX_SCENARIO_NUMBERS = 8 * MAX_DIM ** 2 * 256
 DEFAULT_MEMORY_MB = 2048
 
 
@@ -114,6 +116,41 @@ def check_memory(sc, steps: int, what: str = "", stride: int = 1, hint: str = ""
             f"trajectories ({per} bytes per {'kept ' if stride > 1 else ''}step); the limit is {_fmt_bytes(limit)} "
             f"(CORNET_MAX_MEMORY_MB): at most {fit:,} steps ({fit * sc.dt:.6g} s) fit{hint}"
             + (f" (--record-every {n} fits)" if suggest_stride and (n := fitting_stride(sc, steps)) else ""))
+    return need
+
+
+# the fleet's fixed memory (`fleet_bytes`), measured on generated fleets of Example 1's plant
+# types (bench/bench_simulate_scale.py): per agent its spec, continuous and executed design,
+# bundle, certificate blocks and sparse step maps; per graph the dense (N+1) x (N+1)
+# adjacency and the N x N Laplacian work of Lemma 3's quantities (a Lyapunov solve: ~12
+# N x N arrays at its peak, time ~N^3)
+FLEET_BYTES_PER_AGENT = 150 * 1024
+FLEET_SQUARES_PER_GRAPH = 16
+LYAPUNOV_FLOPS_PER_S = 2e9          # N^3 flops of a dense Lyapunov solve on one core (~25 N^3 flops)
+
+
+def fleet_bytes(n_agents: int, n_graphs: int) -> int:
+    """Estimated bytes a fleet of `n_agents` agents and `n_graphs` graphs holds whatever the
+    run length (the trajectories are `trajectory_bytes`)."""
+    return n_agents * FLEET_BYTES_PER_AGENT + n_graphs * FLEET_SQUARES_PER_GRAPH * 8 * (n_agents + 1) ** 2
+
+
+def check_fleet(n_agents: int, n_graphs: int) -> int:
+    """Refuse (ScenarioError) a fleet whose fixed memory (`fleet_bytes`) exceeds the memory
+    limit, with the estimate, the limit and the largest fleet that fits; the estimated time
+    of the O(N^3) part of the design is said too. Returns the estimate in bytes."""
+    need = fleet_bytes(n_agents, n_graphs)
+    limit = memory_limit_bytes()
+    if need > limit:
+        fit = n_agents
+        while fit > 1 and fleet_bytes(fit, n_graphs) > limit:
+            fit = int(fit * 0.9)
+        secs = n_graphs * 25 * float(n_agents) ** 3 / LYAPUNOV_FLOPS_PER_S
+        raise ScenarioError(
+            f"{n_agents:,} agents with {n_graphs} graph(s) need ~{_fmt_bytes(need)} before any run "
+            f"({_fmt_bytes(FLEET_BYTES_PER_AGENT)} per agent, {FLEET_SQUARES_PER_GRAPH} dense {n_agents + 1}x"
+            f"{n_agents + 1} arrays per graph; the design's Lemma 3 quantities ~{secs:.3g} s); the limit is "
+            f"{_fmt_bytes(limit)} (CORNET_MAX_MEMORY_MB): at most ~{fit:,} agents fit")
     return need
 
 

@@ -20,7 +20,7 @@ from typing import Any
 
 from .errors import ScenarioError
 
-MAX_TOML_BYTES = 64 * 1024 * 1024     # 64 MiB: 256 agents (the limit) with two full 64x64 matrices
+MAX_TOML_BYTES = 64 * 1024 * 1024     # 64 MiB: 256 agents with two full 64x64 matrices
                                       # each, 10 characters a number, are ~21 MB of TOML
 MAX_BINARY_BYTES = 256 * 1024 * 1024  # bundles and checkpoints
 

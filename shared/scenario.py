@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 
 from .errors import ScenarioError
-from .limits import (MAX_AGENTS, MAX_DIM, MAX_GRAPHS, MAX_NAME_CHARS, MAX_PERIOD_STEPS, MAX_SCENARIO_NUMBERS, MAX_SEQUENCE, check_dim,
+from .limits import (MAX_DIM, MAX_GRAPHS, MAX_NAME_CHARS, MAX_PERIOD_STEPS, MAX_SCENARIO_NUMBERS, MAX_SEQUENCE, check_dim,
+                     check_fleet,
                      run_steps)
 from .plant_options import PlantOptions, parse_plant, resolve_adapter
 from .reader import describe, finite_number, is_finite_number, read_toml, typed
@@ -212,8 +213,8 @@ def parse_scenario(doc: dict[str, Any], source: str = "<scenario>") -> Scenario:
     agent_docs = doc.get("agent")
     if not isinstance(agent_docs, list) or not agent_docs:
         raise ScenarioError("missing [[agent]] tables: a scenario needs at least one agent")
-    if len(agent_docs) > MAX_AGENTS:
-        raise ScenarioError(f"{len(agent_docs)} [[agent]] tables; cornet's limit is {MAX_AGENTS} (docs/scenario.md, Limits)")
+    graph_docs = doc.get("graph")
+    check_fleet(len(agent_docs), len(graph_docs) if isinstance(graph_docs, list) else 1)
     fleet_plant = parse_plant(doc.get("plant", {}), "[plant]")
     agents = tuple(_parse_agent(a, k, leader, fleet_plant, source) for k, a in enumerate(agent_docs))
     ids = [a.id for a in agents]
@@ -436,7 +437,7 @@ def _parse_graph(doc: dict, k: int, ids: list[int]) -> GraphSpec:
     if has_e == has_a:
         raise ScenarioError(f"{w}: give exactly one of 'edges' or 'adjacency'")
     if has_a:
-        Adj = _matrix(doc, "adjacency", w, rows=N, cols=N, limit=MAX_AGENTS + 1)
+        Adj = _matrix(doc, "adjacency", w, rows=N, cols=N, limit=N)
         if np.any(Adj < 0):
             raise ScenarioError(f"{w}: adjacency has negative entries")
         if np.any(np.diag(Adj) != 0):
