@@ -1,6 +1,6 @@
 """Memory growth of a long realtime run (not a test):
 
-    python bench/bench_memory.py [--scenario FILE] [--duration 1800] [--every 30]
+    python bench/bench_memory.py [--scenario FILE] [--duration 1800] [--every 30] [--bisect WHAT]
 
 Starts ``cornet run SCENARIO --mode realtime --duration D --json`` (nothing written to
 runs/), samples the resident set size (VmRSS of /proc/PID/status) of every child process
@@ -8,6 +8,10 @@ runs/), samples the resident set size (VmRSS of /proc/PID/status) of every child
 first sample after warm-up, at the end, and the least-squares slope in KB/s over the
 samples after warm-up (the first 10 % of the run: imports, Zenoh start-up, first batches),
 with its standard error, so that a slope within noise is shown as such.
+
+--bisect WHAT (comma list) runs the fleet with one part of cornet swapped in every process
+(bench/memory_bisect/sitecustomize.py: plain_telemetry, plain_history), to find which part
+grows; run it beside a run without it and compare the slopes.
 
 Bounded: the run is stopped (SIGINT, then SIGKILL of its process group) at D + 120 s at
 the latest, and on Ctrl-C. Only the processes this script started are signalled.
@@ -77,8 +81,11 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=1800.0)
     ap.add_argument("--every", type=float, default=30.0)
     ap.add_argument("--json-out", metavar="FILE", help="also write the samples as JSON")
+    ap.add_argument("--bisect", default="", help="parts swapped (bench/memory_bisect/sitecustomize.py)")
     args = ap.parse_args()
     env = dict(os.environ, PYTHONPATH=str(ROOT))
+    if args.bisect:
+        env.update(PYTHONPATH=f"{ROOT / 'bench' / 'memory_bisect'}{os.pathsep}{ROOT}", CORNET_BISECT=args.bisect)
     cmd = [sys.executable, "-m", "coordinator.cli", "run", args.scenario, "--mode", "realtime",
            "--duration", str(args.duration), "--json"]
     t_start = time.monotonic()
