@@ -101,8 +101,8 @@ def has_spanning_tree_from_leader(g: GraphSpec) -> bool:
     seen, stack = {0}, [0]
     while stack:
         j = stack.pop()
-        for i in range(N):
-            if A[i, j] > 0 and i not in seen:
+        for i in np.flatnonzero(A[:, j] > 0).tolist():     # who hears j (a column at once: O(N) per node)
+            if i not in seen:
                 seen.add(i); stack.append(i)
     return len(seen) == N
 

@@ -45,8 +45,25 @@ def unobservable_subspace(A: np.ndarray, C: np.ndarray, tol: float = RANK_TOL) -
     return Vt[r:].T.copy()
 
 
+_MODES_CACHE: dict = {}
+_MODES_CACHE_MAX = 4096
+
+
 def unobservable_modes(A: np.ndarray, C: np.ndarray, tol: float = 1e-7) -> list[complex]:
-    """Eigenvalues lam of A failing the PBH test rank [A - lam I; C] < n."""
+    """Eigenvalues lam of A failing the PBH test rank [A - lam I; C] < n. Remembered by the
+    matrices' bytes: a fleet of many agents of few models (1,000 agents of Example 1's three
+    types: 6,000 calls) computes each distinct pair once."""
+    A, C = np.asarray(A), np.asarray(C)
+    key = (A.shape, A.dtype.str, A.tobytes(), C.shape, C.dtype.str, C.tobytes(), tol)
+    hit = _MODES_CACHE.get(key)
+    if hit is None:
+        if len(_MODES_CACHE) >= _MODES_CACHE_MAX:
+            _MODES_CACHE.clear()
+        hit = _MODES_CACHE[key] = _unobservable_modes(A, C, tol)
+    return list(hit)
+
+
+def _unobservable_modes(A: np.ndarray, C: np.ndarray, tol: float) -> list[complex]:
     n = A.shape[0]
     out = []
     for lam in np.linalg.eigvals(A) if n else []:
