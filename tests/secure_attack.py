@@ -140,11 +140,18 @@ def main(spec_path: str) -> int:
     # side accepts the fleet's certificates) and the fleet's side must do the refusing
     tls_nocert = {"root_ca_certificate": str(fleet_ca), "enable_mtls": False, "verify_name_on_connect": False}
     tls_other = dict(node_tls(spec["other"], "agent-1"), root_ca_certificate=str(fleet_ca))
-    probes = {"nocert": tls_probe(eps[0], fleet_ca),
-              "other": tls_probe(eps[0], fleet_ca, Path(spec["other"]) / "agent-1.crt",
-                                 Path(spec["other"]) / "agent-1.key"),
-              "valid": tls_probe(eps[0], fleet_ca, Path(spec["pki"]) / "observer-tap.crt",
-                                 Path(spec["pki"]) / "observer-tap.key")}
+    # the TLS probes wait for the fleet's listener: in a thread, so that the sessions below
+    # are open and attacking from the fleet's first step on (a lockstep run may last 2 s)
+    probes: dict = {}
+
+    def probe_all():
+        probes["nocert"] = tls_probe(eps[0], fleet_ca)
+        probes["other"] = tls_probe(eps[0], fleet_ca, Path(spec["other"]) / "agent-1.crt",
+                                    Path(spec["other"]) / "agent-1.key")
+        probes["valid"] = tls_probe(eps[0], fleet_ca, Path(spec["pki"]) / "observer-tap.crt",
+                                    Path(spec["pki"]) / "observer-tap.key")
+    prober = threading.Thread(target=probe_all, daemon=True)
+    prober.start()
     sessions = {
         "nocert": zenoh.open(conf(eps, tls_nocert)),
         "plain": zenoh.open(conf(plain_eps, None)),
@@ -246,6 +253,7 @@ def main(spec_path: str) -> int:
                       "assign3": w_assign.n, "clock": w_clock.n, "tokens": sorted(w_lv.keys)}
     obs["relay"] = {"replayed": replayed}
     obs["sent"] = sent
+    prober.join(timeout=30)
     obs["tls_probes"] = probes
     # the witness's own bundle query, answered by the attacker only if the policy let it
     obs["witness"]["bundle_replies"] = sum(1 for r in witness.get(K.bundle(3), timeout=1.0) if r.ok is not None)

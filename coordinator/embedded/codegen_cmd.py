@@ -18,7 +18,7 @@ from shared.codegen import CodegenError, bundle_sha256
 from shared.design import design_fleet, require_convergent
 from shared.errors import ScenarioError
 
-from .cliutil import add_force, add_time_overrides, check_writable, load_with_overrides, parser
+from coordinator.cliutil import add_force, add_time_overrides, check_writable, load_with_overrides, parser
 
 
 def main(argv: list[str]) -> int:

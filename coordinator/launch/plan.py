@@ -310,8 +310,8 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
     def node(name, role, node_name, z, zd, values, restart=None, **kw) -> NodePlan:
         """A process whose command line its own parser writes (shared.cli_args.argv_of)."""
         p = node_parser(role)
-        argv = (role, *z, *argv_of(p, **values))
-        again = None if restart is None else (role, *z, *argv_of(p, **values, **restart))
+        argv = (role, *argv_of(p, **values), *z)           # its own options first: `agent --id 3 ...`
+        again = None if restart is None else (role, *argv_of(p, **values, **restart), *z)
         return NodePlan(name, role, node_name, argv=argv, restart_argv=again, zenoh=zd, pki=values.get("pki"), **kw)
 
     work = Path(work)
