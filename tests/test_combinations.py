@@ -7,7 +7,7 @@ README lists them). Each lockstep run equals `cornet simulate --agent-path` of t
 exactly (live: the simulation of the signal the run recorded). The one exception is stated:
 an agent's own outage (killed, restarted from its checkpoint) is not simulated
 (shared/faults.py simulated_effect), so that run equals the simulation up to the kill and then
-regulates on its own. Realtime gets a smaller matrix: completeness and convergence."""
+regulates on its own. Realtime: one more run (hosts with plant processes, a link drop, random switching) for completeness and convergence."""
 from __future__ import annotations
 
 import itertools
@@ -198,8 +198,9 @@ def test_lockstep_combination_equals_the_simulation(tmp_path, c):
         assert np.isfinite(e[k + 100:]).all(), f"agent {i}: steps missing or not finite after the restart"
 
 
-REALTIME = [{"security": "plain", "processes": "hosts", "plant": "process", "faults": "drop", "switching": "random"},
-            {"security": "secure", "processes": "agent", "plant": "adapter", "faults": "leader", "switching": "periodic"}]
+# one realtime run, of the options the lockstep rows exercise least in realtime elsewhere
+# (co-hosted agents with plant processes; the secure and plain realtime fleets have tests of their own)
+REALTIME = [{"security": "plain", "processes": "hosts", "plant": "process", "faults": "drop", "switching": "random"}]
 REALTIME_DURATION = 12.0     # Example 1 regulates within ~11 s (README: convergence time)
 MAX_MISSING = 0.05           # of the steps, per agent (an idle machine misses ~0.2 %: tests/test_runtime_realtime.py)
 

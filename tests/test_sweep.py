@@ -282,8 +282,10 @@ def test_a_killed_workers_job_is_retried(tmp_path):
 
 
 def test_an_interrupted_study_rerun_finishes_only_the_missing_jobs(tmp_path):
-    # long enough jobs (~0.5 s each, chunks of 3) that the interrupt comes while chunks remain
-    p = study_file(tmp_path, 'name = "int"\n[set]\n"time.duration" = 20.0\n'
+    # long enough jobs (10,000 steps on the per-agent path, ~0.5-1 s each; chunks of 3 on one
+    # worker thread) that the interrupt comes while chunks remain: at 400 or 2,000 steps an
+    # idle machine finished all 12 before the SIGINT was handled
+    p = study_file(tmp_path, 'name = "int"\n[set]\n"time.duration" = 100.0\n'
                              '[[grid]]\n"plant.noise_std" = [1e-3]\n"plant.seed" = {range = [1, 12]}\n')
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "sweep", str(p), "--out", str(out),
