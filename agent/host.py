@@ -66,15 +66,8 @@ def parse_agent_list(text: str) -> list[int]:
 
 def format_agent_list(ids) -> str:
     """The inverse of parse_agent_list, with runs as ranges: [1, 2, 3, 7] -> "1-3,7"."""
-    ids = list(ids)
-    parts, i = [], 0
-    while i < len(ids):
-        j = i
-        while j + 1 < len(ids) and ids[j + 1] == ids[j] + 1:
-            j += 1
-        parts.append(str(ids[i]) if j == i else f"{ids[i]}-{ids[j]}")
-        i = j + 1
-    return ",".join(parts)
+    from shared.names import id_ranges
+    return ",".join(id_ranges(ids))
 
 
 class AgentHost:

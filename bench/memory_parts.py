@@ -113,14 +113,7 @@ def node(variant: str, endpoint: str, duration: float, name: str) -> None:
         del tok
 
 
-def rss_kb(pid: int) -> int | None:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-    except OSError:
-        return None
-    return None
+from bench_memory import rss_kb  # noqa: E402  (one reader of /proc/PID/status)
 
 
 def main() -> int:

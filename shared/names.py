@@ -75,3 +75,16 @@ def bundle_file(node: int) -> str:
     if isinstance(node, bool) or not isinstance(node, int) or node < 0:
         raise ValueError(f"node id {node!r} must be a non-negative integer")
     return "leader.bundle" if node == 0 else f"{safe_name(f'agent-{node}')}.bundle"
+
+
+def id_ranges(ids) -> list[str]:
+    """Agent ids as runs: [1, 2, 3, 7] -> ["1-3", "7"] (cornet host --agents and host node names)."""
+    ids = list(ids)
+    parts, i = [], 0
+    while i < len(ids):
+        j = i
+        while j + 1 < len(ids) and ids[j + 1] == ids[j] + 1:
+            j += 1
+        parts.append(str(ids[i]) if j == i else f"{ids[i]}-{ids[j]}")
+        i = j + 1
+    return parts

@@ -241,15 +241,8 @@ _HOST_PREFIX = "host/agents-"
 def host_node(ids) -> str:
     """The node of a process running agents `ids`: host/agents-1-3_7 for [1, 2, 3, 7]
     (runs as ranges, '_' between them)."""
-    ids = sorted(int(i) for i in ids)
-    parts, a = [], 0
-    while a < len(ids):
-        b = a
-        while b + 1 < len(ids) and ids[b + 1] == ids[b] + 1:
-            b += 1
-        parts.append(str(ids[a]) if a == b else f"{ids[a]}-{ids[b]}")
-        a = b + 1
-    return check_node(_HOST_PREFIX + "_".join(parts))
+    from .names import id_ranges
+    return check_node(_HOST_PREFIX + "_".join(id_ranges(sorted(int(i) for i in ids))))
 
 
 def agents_of_host(node: str) -> tuple[int, ...] | None:
