@@ -15,9 +15,8 @@ import shutil
 import numpy as np
 import pytest
 
-pytest.importorskip("cffi")
-if shutil.which("cc") is None:
-    pytest.skip("no C compiler (cc) on this machine", allow_module_level=True)
+import cffi  # noqa: F401,E402  (in the test extra: a missing one is a failure, not a skip)
+assert shutil.which("cc") is not None, "the C agent tests need a C compiler (cc)"
 
 from scenario_util import example_path, modified, write
 from shared.codegen import CodegenError, bundle_sha256, kernel_sources

@@ -13,7 +13,7 @@ from shared.design import design_fleet
 from shared.scenario import load_scenario, parse_scenario
 from tests.scenario_util import example_doc, example_path
 
-pytest.importorskip("cvxpy")          # the SDP's metric (shared/lmi_metric.py): in the test extra
+import cvxpy  # noqa: F401,E402  (the SDP's metric, shared/lmi_metric.py: in the test extra, so never skipped)
 
 
 def _brute(fams, cls, max_len=3):
