@@ -30,7 +30,7 @@ Roles (node names of shared/pki.py):
                     exactly the union of the roles of the agents it runs, nothing else
     host/<n>        (any other name) the launcher's own session (fault injector) or an operator (`cornet switch`):
                     put on the faults and switch keys, reads switch decisions; reads
-                    progress, the clock and the agents' outputs (it never puts on them: its bad
+                    progress, the clock, liveliness and the agents' outputs (it never puts on them: its bad
                     samples of an "inject" fault are dropped by the policy)
     router/<n>      relays for its clients: every message any member may send (the clients'
                     own ACL is enforced by the router, whose ingress from each client is the
@@ -164,7 +164,8 @@ def capabilities(layout: FleetLayout, node: str) -> Capabilities:
         return caps
     if role == "host":
         return Capabilities(put=(k.faults, k.switch),
-                            sub=(k.progress_all, k.clock, k.switch_decision) + tuple(k.out(i) for i in layout.agents))
+                            sub=(k.progress_all, k.clock, k.switch_decision) + tuple(k.out(i) for i in layout.agents),
+                            lv_sub=(k.alive_all,))
     if role == "router":
         caps = Capabilities()
         for n in layout.nodes:

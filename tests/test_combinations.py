@@ -48,12 +48,8 @@ KILL_AT = 1.5
 
 def supported(c: dict) -> bool:
     """The combinations `cornet run` takes: all of them (a secure fleet's policy has a role for
-    hosts, plant processes, routers and the live-switch operator, docs/security.md). One triple
-    is left out of the covering, a known problem (README, "Every capability together"): a
-    secure fleet of agent hosts with an agent killed and restarted sometimes loses telemetry
-    steps of the other agents or brings a co-hosted agent back late (2 of 6 short runs); each
-    pair of it is still run (secure with hosts, secure with a kill, hosts with a kill)."""
-    return not (c["security"] == "secure" and c["processes"] == "hosts" and c["faults"] == "kill")
+    hosts, plant processes, routers and the live-switch operator, docs/security.md)."""
+    return True
 
 
 def pairwise(factors: dict, ok) -> list[dict]:
@@ -105,11 +101,9 @@ def _scenario(tmp_path: Path, c: dict, duration: float = DURATION) -> Path:
 FAULT_TABLES = {
     "none": [],
     "drop": [{"kind": "drop_link", "from": 0, "to": 1, "start": 1.0, "end": 2.5}],
-    # agent 3: alone in its process in every layout (hosts of 2 hold agents 1, 2 and 3); a
-    # restarted host of two agents sometimes brings one of them back too late in a 4 s secure
-    # run (seen once in ~6 runs, session 7's closing note; tests/test_hosts_routed.py tests
-    # the two-agent host's restart on its own)
-    "kill": [{"kind": "kill", "node": "agent/3", "start": KILL_AT, "restart_after": 0.5}],
+    # agent 1: with hosts of 2 (and routed) its process holds agent 2 as well, so both go down
+    # and come back (tests/test_hosts_routed.py tests a host's restart on its own too)
+    "kill": [{"kind": "kill", "node": "agent/1", "start": KILL_AT, "restart_after": 0.5}],
     "leader": [{"kind": "kill", "node": "leader", "start": KILL_AT, "restart_after": 0.5}],
 }
 

@@ -121,17 +121,42 @@ def test_ctrl_c_stops_every_child_within_its_grace_period():
 
 
 def test_a_dead_agent_is_reported_and_the_run_fails_without_hanging():
-    p, kids = _start_long_run(duration="60", run_for=1.0)
-    try:
-        # children: coordinator, leader, agents in scenario order -> the last one is an agent
-        os.kill(kids[-1], signal.SIGKILL)
-        # the survivors drop the dead node's edges (liveliness) and the fleet exits non-zero
-        # instead of hanging (the 6000 steps take a few seconds; 80 s is a generous bound)
-        out, err = p.communicate(timeout=80)
-        assert p.returncode == 1
-        assert "exited with status" in err or "DIED" in out
-    finally:
-        p.kill()
-        for k in kids:
-            if _alive(k):
-                os.kill(k, signal.SIGKILL)
+    """Killed once the fleet is under way (its PROGRESS past step 100, watched from a peer the
+    fleet joins): a kill before step 0 would test the start barrier instead (30 s)."""
+    import queue
+    import zenoh
+    from shared import wire
+    from shared.keys import FleetKeys
+    from tests.zenoh_util import listening_peer
+    conf, ep = listening_peer()
+    keys = FleetKeys("dead" + os.urandom(4).hex())
+    steps: queue.Queue = queue.Queue()
+    with zenoh.open(conf) as s:
+        sub = s.declare_subscriber(keys.progress_all, lambda smp: steps.put(smp.payload.to_bytes()))
+        p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "run", "scenarios/paper-example-1.toml",
+                              "--duration", "20", "--timeout", "1", "--fleet", keys.fleet, "--connect", ep], cwd=ROOT,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline, k = time.monotonic() + 60, -1
+            while k < 100 and time.monotonic() < deadline:
+                try:
+                    k = max(k, wire.decode_progress(steps.get(timeout=1.0)).step)
+                except queue.Empty:
+                    pass
+            assert k >= 100, "the fleet did not get under way"
+            kids = _children(p.pid)
+            assert len(kids) == 5
+            # children: coordinator, leader, agents in scenario order -> the last one is an agent
+            os.kill(kids[-1], signal.SIGKILL)
+            sub.undeclare()
+            # the survivors drop the dead node's edges (liveliness) and the fleet exits non-zero
+            # instead of hanging (the 2000 steps take a few seconds; 80 s is a generous bound)
+            out, err = p.communicate(timeout=80)
+            assert p.returncode == 1
+            assert "exited with status" in err or "DIED" in out
+        finally:
+            kids = _children(p.pid) if p.poll() is None else []
+            p.kill()
+            for c in kids:
+                if _alive(c):
+                    os.kill(c, signal.SIGKILL)

@@ -281,21 +281,21 @@ def test_a_killed_workers_job_is_retried(tmp_path):
     assert doc["ran"] == 2 and doc["summary"]["ok"] == 2   # and the job was run again, to the end
 
 
-# Regression of session 7, not diagnosed (its closing note): in the three fresh-clone CI
-# rehearsals of 25 Dec 2026 the sweep ran all 12 jobs to the end (exit 0) before the test
-# saw two results, while it passes in the development environment; kept running, reported.
-@pytest.mark.xfail(strict=False, raises=AssertionError, reason="fresh-clone CI: the study finishes before "
-                   "two results are seen (session 7 regression, not diagnosed)")
+def _sigint_default():
+    # Ctrl-C as a terminal delivers it: a test run started in the background by a shell without
+    # job control (CI) inherits SIGINT ignored, and Python keeps an ignored SIGINT ignored
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_an_interrupted_study_rerun_finishes_only_the_missing_jobs(tmp_path):
-    # long enough jobs (10,000 steps on the per-agent path, ~0.5-1 s each; chunks of 3 on one
-    # worker thread) that the interrupt comes while chunks remain: at 400 or 2,000 steps an
-    # idle machine finished all 12 before the SIGINT was handled
-    p = study_file(tmp_path, 'name = "int"\n[set]\n"time.duration" = 100.0\n'
+    # jobs of 2,000 steps (~0.1-0.2 s each, chunks of 3 on one worker thread): the interrupt
+    # comes while chunks remain
+    p = study_file(tmp_path, 'name = "int"\n[set]\n"time.duration" = 20.0\n'
                              '[[grid]]\n"plant.noise_std" = [1e-3]\n"plant.seed" = {range = [1, 12]}\n')
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "sweep", str(p), "--out", str(out),
                              "--workers", "1", "--quiet"], env=ENV, cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=_sigint_default)
     try:
         deadline = time.monotonic() + RUN_TIMEOUT
         finished = lambda: len(list((out / "results").glob("*.json"))) if (out / "results").is_dir() else 0

@@ -21,7 +21,10 @@ and the coordinator's bookkeeping are coordinator/runtime/faults.py. Who enacts 
                 output key at `rate` per second while the fault is active (`bad_payloads`)
     partition   transport level, needs network namespaces (deploy/, tests/faults/test_partition.py)
 
-The injector tells the coordinator what it did, when (wall clock), on the key
+Before step 0 the injector reports READY on the faults key, repeated, once every node's
+liveliness token has reached it (it then hears every node and is heard by the coordinator,
+which waits for that report: `cornet coordinator --await-injector`). The injector tells the
+coordinator what it did, when (wall clock), on the key
 cornet/<fleet>/faults (msgpack map); the coordinator logs it, times the liveliness
 detection against it and puts it in the run summary. It watches the coordinator's
 liveliness token too: its loss and return during a coordinator fault are reported
@@ -44,8 +47,8 @@ import zenoh
 from shared import wire
 from shared.faults import FaultPlan
 from shared.besteffort import best_effort
-from shared.keys import FleetKeys, node_of_key
-from coordinator.runtime.faults import occurrences
+from shared.keys import FleetKeys, node_of_key, parse_alive
+from coordinator.runtime.faults import READY, occurrences
 
 # --------------------------------------------------------------------------- bad samples
 def bad_payloads(kind: str, node: int, k: int, p2: int, rng: random.Random, genuine: list[bytes]) -> list[bytes]:
@@ -117,6 +120,12 @@ class FaultInjector:
                       session.liveliness().declare_subscriber(
                           keys.alive("coordinator"),
                           lambda smp: self._co_seen.append((smp.kind == zenoh.SampleKind.PUT, time.time())))]
+        # every node's token (history: those declared before this subscriber too); a token
+        # reaches this session over a link to its node (or its router), so all of them seen
+        # = the injector hears every node's PROGRESS and the coordinator hears the injector
+        self._seen_alive: set[tuple[str, int]] = set()
+        self._need_alive = {("coordinator", 0), ("leader", 0)} | {("agent", i) for i in self.ids}
+        self._subs.append(session.liveliness().declare_subscriber(keys.alive_all, self._on_alive, history=True))
         self._out_pubs = {}
         for f in plan.of_kind("inject"):
             a = f.agent
@@ -140,6 +149,18 @@ class FaultInjector:
             except wire.Invalid:
                 return     # not the agent's own sample (or one of ours): not kept
         return cb
+
+    def _on_alive(self, smp):
+        a = parse_alive(str(smp.key_expr))
+        if a is not None and smp.kind == zenoh.SampleKind.PUT:
+            self._seen_alive.add((a[0], 0 if a[0] == "coordinator" else a[1]))
+
+    def ready(self) -> bool:
+        """Whether every node's liveliness token has reached this session (module doc)."""
+        return self._need_alive <= self._seen_alive
+
+    def fleet_started(self) -> bool:
+        return self.t0 is not None if self.mode == "realtime" else max(self.progress.values()) >= 0
 
     def _on_progress(self, smp):
         try:
@@ -233,9 +254,14 @@ class FaultInjector:
                     todo.append((b, 1, f, "end", a))
         todo.sort(key=lambda t: (t[0], t[1]))
         active_inject: list = []
-        next_inject = 0.0
+        next_inject = next_ready = 0.0
         while not self._stop.is_set():
             self._coordinator_seen()
+            # READY, repeated until the fleet has started (the coordinator waits for it before step 0)
+            if time.monotonic() >= next_ready and not self.fleet_started() and self.ready():
+                next_ready = time.monotonic() + 0.2
+                best_effort("telling the coordinator the injector is ready", self._pub.put,
+                            msgpack.packb({"i": -1, "ev": READY, "t": time.time(), "k": -1}))
             while todo:
                 k_at, _, f, ev, a = todo[0]
                 # a fault starts when its node has done the step; ends when the fleet has

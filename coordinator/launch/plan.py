@@ -335,6 +335,8 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
              stale=opts.stale, result=result, run_id=run_id, record_every=opts.record_every, rotate_mb=opts.rotate_mb,
              rotate_seconds=opts.rotate_seconds, faults=opts.faults, save=opts.save, rrd=opts.rrd,
              rerun_connect=opts.rerun_connect, rerun_serve=opts.rerun_serve,
+             # the launcher's fault injector must reach every node before step 0 (runtime/coordinator.py)
+             await_injector=bool(active) and placement is None,
              # on loopback the launcher has designed the fleet into work/; a deployed coordinator designs it
              bundle_dir=str(work) if placement is None else None,
              # what --resume takes over from

@@ -25,6 +25,9 @@ def free_ports(n: int) -> list[int]:
 
 
 def _die_with_parent():
+    # the fleet is stopped with SIGINT: a child must not inherit an ignored SIGINT (a shell
+    # without job control starts background commands so: `cornet run ... &` in a script)
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
     try:   # Linux: the child gets SIGTERM if cornet run dies (no orphans)
         import ctypes
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)

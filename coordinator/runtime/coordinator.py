@@ -39,7 +39,7 @@ from shared.bundle import to_bytes
 from shared.errors import ScenarioError
 from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_ids, node_label, node_of_key, parse_alive
 from coordinator.runtime.announce import Announcements
-from coordinator.runtime.faults import FaultBook, plan_assignments
+from coordinator.runtime.faults import READY, FaultBook, plan_assignments
 from coordinator.runtime.journal import Journal
 from coordinator.runtime.live_switch import LiveSwitching
 from coordinator.runtime.resume import lockstep_frontier, next_advance_step, realtime_step
@@ -191,6 +191,9 @@ class Coordinator:
             except Exception:
                 self.invalid += 1
                 return
+            if doc.get("ev") == READY:        # the injector reaches every node (repeated until step 0)
+                self.book.injector_ready = True
+                return
             if self.journal is not None:
                 self.journal.append("fault", data)
             text = self.book.injector_event(doc)
@@ -312,12 +315,24 @@ class Coordinator:
             self.publish_clock("horizon", h)
 
     # ------------------------------------------------------------------ barrier
-    def wait_nodes(self, wait: float) -> None:
+    def wait_nodes(self, wait: float, injector: bool = False) -> None:
+        """Every node alive; with `injector` (cornet run's fault injector enacts kills, pauses
+        or bad samples of the plan), also the injector's report that it reaches every node:
+        it acts on the nodes' PROGRESS and tells this coordinator what it did, so a fleet
+        started before its links are up would have a fault enacted late or never (a kill whose
+        report is lost holds the fleet 3 x --timeout s). An injector not ready within `wait` s
+        is logged (WARN) and the fleet goes on, as a fault hold is released."""
         deadline = time.monotonic() + wait
         while not set(self.nodes) <= self.alive:
             if time.monotonic() > deadline:
                 missing = sorted(set(self.nodes) - self.alive)
                 raise TimeoutError(f"nodes {missing} (0 = leader) not alive after {wait:g} s")
+            self.pump(0.05)
+        while injector and not self.book.injector_ready:
+            if time.monotonic() > deadline:
+                self.event(f"the fault injector did not report every node reached within {wait:g} s: "
+                           f"the fleet goes on", "WARN")
+                return
             self.pump(0.05)
 
     def _send_assign(self, i: int, s: int, graph: str, nbrs: tuple) -> None:

@@ -54,6 +54,9 @@ def build_parser():
     p.add_argument("--stale", type=int_in(0, 10 ** 6), default=DEFAULT_STALE,
                    help=f"realtime staleness bound in steps (default {DEFAULT_STALE})")
     p.add_argument("--wait", type=positive_float, default=30.0, help="seconds to wait for every node to be alive")
+    p.add_argument("--await-injector", action="store_true",
+                   help="before step 0, wait (at most --wait s) for the fault injector of `cornet run` to report "
+                   "it reaches every node (set by cornet run when the plan kills, pauses or injects)")
     p.add_argument("--result", metavar="FILE", help="write the result document (JSON) to FILE")
     p.add_argument("--save", metavar="FILE.npz", help="save e, x, w, u, z per agent and x0 (from telemetry)")
     p.add_argument("--json", action="store_true", help="print the result document instead of the table")
@@ -124,7 +127,7 @@ def main(argv: list[str]) -> int:
                 for f in plan.faults:
                     co.event(f"fault plan: {f.describe()}")
                 try:
-                    co.wait_nodes(args.wait)
+                    co.wait_nodes(args.wait, injector=args.await_injector)
                 except TimeoutError as exc:
                     print(f"cornet coordinator: {exc}", file=sys.stderr)
                     return 3

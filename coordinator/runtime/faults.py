@@ -13,6 +13,7 @@ from shared.errors import ScenarioError
 from shared.faults import FaultPlan, announced_cuts, is_cut, parse_faults
 
 HOLD_TIMEOUTS = 3      # lockstep: a fault hold is released after this many --timeout
+READY = "ready"        # the injector's report (fault index -1) that it reaches every node
 
 
 def load_fault_file(path: str, agent_ids, dt: float) -> FaultPlan:
@@ -103,6 +104,7 @@ class FaultBook:
         self.back: dict[int, list] = {}             # node -> [(wall t, rejoin step J)]
         self.rejoined_at: dict[int, list] = {}      # node -> [(wall t, step)] first progress >= J
         self.resumed: list[tuple[float, int]] = []  # (wall t, step) a resumed coordinator took over
+        self.injector_ready = False                 # the injector reported every node reached (READY)
 
     journal = None                                  # coordinator.runtime.journal.Journal: notes go there too
 
