@@ -274,10 +274,13 @@ class Coordinator:
         then is lost; it rejoins when its token comes back. Returns the fleet's step
         (lockstep: the least completed step of the live nodes; realtime: the clock's)."""
         t_begin = time.monotonic()
+        # the nodes alive when the coordinator before this one last knew (its journal): waited
+        # for up to `wait` s; only the ones it knew lost may be missing after RESUME_LISTEN
+        expected = set(self.nodes) - self.book.known_lost()
         while True:
             now = time.monotonic()
             every = set(self.nodes) <= self.alive and self.alive <= self.heard
-            if every or now - t_begin > wait or (now - t_begin > RESUME_LISTEN and self.alive <= self.heard):
+            if every or now - t_begin > wait or (now - t_begin > RESUME_LISTEN and expected <= self.alive <= self.heard):
                 break
             self.pump(0.02)
         for n in self.nodes:

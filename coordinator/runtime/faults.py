@@ -117,6 +117,12 @@ class FaultBook:
         if record and self.journal is not None:
             self.journal.append("node", {"ev": what, "node": node, "t": t, "step": step})
 
+    def known_lost(self) -> set[int]:
+        """Nodes whose last note is a loss (not back since): what a resumed coordinator need
+        not wait for."""
+        last = lambda d, n: max((t for t, _ in d.get(n, ())), default=None)
+        return {n for n in self.lost if last(self.back, n) is None or last(self.back, n) < last(self.lost, n)}
+
     @property
     def planned_losses(self) -> set[int]:
         """Nodes a kill / pause of the plan takes down (0: the leader): lost is expected of them."""

@@ -112,3 +112,16 @@ def test_announcements_of_a_resumed_coordinator_confirm_what_is_in_force_and_ann
     ann.until(1200)                              # the next switch, announced ahead as usual
     assert [(s, i, g) for s, i, g, _ in sent[3:]] == [(1200, 2, "g3")]
     assert ann.first_unconfirmed(alive={0, 1, 2, 3}, edges={n: set() for n in range(4)}) == 1200
+
+
+def test_a_resumed_coordinator_need_not_wait_only_for_the_nodes_its_journal_knew_lost():
+    from coordinator.runtime.faults import FaultBook
+    book = FaultBook(None, K, 1.0, lambda *a: None)
+    assert book.known_lost() == set()
+    book.note("lost", 2, 10.0, 150)
+    book.note("lost", 3, 11.0, 160)
+    book.note("back", 3, 12.0, 170)          # 3 came back: expected alive again
+    book.note("lost", 0, 13.0, 180)
+    book.note("back", 0, 14.0, 190)
+    book.note("lost", 0, 15.0, 200)          # the leader lost a second time, not back
+    assert book.known_lost() == {2, 0}
