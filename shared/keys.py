@@ -125,6 +125,11 @@ class FleetKeys:
         """Queryable served by the coordinator: the node's msgpack bundle (shared/bundle.py)."""
         return f"{self.root}/bundle/leader" if node == LEADER_ID else f"{self.root}/bundle/agent/{node}"
 
+    @property
+    def bundle_all(self) -> str:
+        """The coordinator's one queryable for every node's bundle (it answers exact keys only)."""
+        return f"{self.root}/bundle/**"
+
     # ---------------------------------------------------------------- liveliness
     def alive(self, role: str, node: int | None = None) -> str:
         """One token per process: @cornet_lv/<fleet>/<role>/<id> (coordinator: .../coordinator/0)."""

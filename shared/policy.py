@@ -148,7 +148,7 @@ def capabilities(layout: FleetLayout, node: str) -> Capabilities:
             put=tuple(k.assign(i) for i in layout.agents) + (k.clock, k.switch_decision),
             sub=(k.progress_all, k.report_all, k.telemetry_all, k.faults, k.switch),
             token=(k.alive("coordinator"),), lv_sub=(k.alive_all,),
-            queryable=(k.bundle(LEADER_ID),) + tuple(k.bundle(i) for i in layout.agents))
+            queryable=(k.bundle_all,))
     if role == "plant":
         i = int(node.split("/", 1)[1])
         if i not in layout.plants:

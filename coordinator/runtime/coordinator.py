@@ -114,7 +114,11 @@ class Coordinator:
         self._bundles[LEADER_ID] = to_bytes(fleet.leader)
         if signer is not None:          # secure fleet: signed for its node and run (shared/signing.py)
             self._bundles = {n: signer.seal_bundle(keys.bundle(n), b) for n, b in self._bundles.items()}
-        self._qs = [session.declare_queryable(keys.bundle(n), self._serve(n)) for n in self.nodes]
+        # one queryable for every bundle (a Zenoh queryable with a Python callback is a thread of
+        # its own: one per node cost 1,001 threads and ~18 s of start-up at 1,000 agents)
+        self._bundle_of_key = {keys.bundle(n): self._bundles[n] for n in self.nodes}
+        self.bundle_queries_refused = 0         # queries for no node's exact bundle key: no reply
+        self._qs = [session.declare_queryable(keys.bundle_all, self._serve)]
         self.pub_clock = session.declare_publisher(keys.clock)
         self.pub_assign = {i: session.declare_publisher(keys.assign(i)) for i in self.ids}
         self.token = session.liveliness().declare_token(keys.alive("coordinator"))
@@ -137,9 +141,12 @@ class Coordinator:
         return [(j, i, a) for i in self.ids for j, a in sch.neighbours_in_graph(g, i)
                 if (j, i) not in cut and (j, "*") not in cut]
 
-    def _serve(self, n: int):
-        data = self._bundles[n]
-        return lambda query: query.reply(query.key_expr, data)
+    def _serve(self, query) -> None:
+        data = self._bundle_of_key.get(str(query.key_expr))
+        if data is None:
+            self.bundle_queries_refused += 1
+            return
+        query.reply(query.key_expr, data)
 
     # ------------------------------------------------------------------ inbox
     def pump(self, timeout: float) -> None:
