@@ -164,7 +164,7 @@ class AgentHost:
 
     def drop(self, node: AgentNode) -> None:
         """A hosted agent stops (its own state non-finite): its tokens go, as its process would."""
-        for tok in list(node.tokens.values()):
+        for _, tok in list(node.tokens.values()):
             tok.undeclare()
         node.tokens.clear()
         node.token.undeclare()

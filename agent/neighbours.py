@@ -128,8 +128,15 @@ class NeighbourTable:
     # ------------------------------------------------------------------ assignments
     def announce(self, s: int, graph: str, nbrs: tuple) -> bool:
         """An assignment in force from step s: kept pending until then. False if it repeats a
-        pending switch step or has more neighbours than the table holds."""
-        if any(p[0] == s for p in self.pending) or len(nbrs) > len(self.weights):
+        pending switch step or has more neighbours than the table holds; a repeat declares
+        the pending switch's edge tokens anew (a rejoin announces it again and the barrier
+        waits for a PUT after that, shared/edge_slots.py)."""
+        for p in self.pending:
+            if p[0] == s:
+                for j, _ in p[2]:
+                    self.confirm(j, s)
+                return False
+        if len(nbrs) > len(self.weights):
             return False
         self.pending.append((s, graph, nbrs))
         self.pending.sort(key=lambda p: p[0])

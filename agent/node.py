@@ -22,6 +22,7 @@ from shared.bundle import MAX_BUNDLE_BYTES, BundleError, from_bytes
 from shared.reader import read_bytes
 from shared.cli_args import positive_float
 from shared.errors import ScenarioError
+from shared.edge_slots import EdgeSightings
 from shared.keys import FleetKeys, parse_alive, parse_edge_token
 from agent.adapters import network_adapter_refusal
 from agent.counters import Counters
@@ -53,7 +54,7 @@ class Node:
         self.stopped = False
         self.start_info: dict = {}
         self.coordinator_alive = False
-        self.out_edges: set[tuple[int, int]] = set()   # (dst, switch step) tokens seen
+        self.out_edges = EdgeSightings()                # (dst, slot) tokens seen, with PUT counts
         self.done = -1                                  # last completed step
         self.rejoin_to: int | None = None               # coordinator: "continue at step J"
         self.horizon: int | None = None                 # realtime: the schedule is announced through here
@@ -135,9 +136,9 @@ class Node:
     def on_liveliness(self, key: str, put: bool) -> None:
         e = parse_edge_token(key)
         if e is not None:
-            src, dst, s = e
+            src, dst, slot = e
             if src == self.id:
-                (self.out_edges.add if put else self.out_edges.discard)((dst, s))
+                self.out_edges.seen(dst, slot, put)
             return
         a = parse_alive(key)
         if a is not None:
@@ -170,7 +171,8 @@ class Node:
 
     def _body(self) -> dict:
         body = self.c.as_dict()
-        body["edges"] = sorted(self.out_edges)
+        body["edges"] = self.out_edges.report()
+        body["edge_epoch"] = self.out_edges.epoch
         return body
 
     def progress(self, force: bool = False) -> None:

@@ -39,6 +39,7 @@ from shared import wire
 from shared.bundle import AgentBundle
 from shared.cli_args import OneLineParser, check_rerun_sink, check_writable, int_in
 from shared.errors import ScenarioError
+from shared.edge_slots import edge_slot
 from shared.keys import FleetKeys
 from shared.out_mac import attach
 from agent import checkpoint, loop
@@ -87,7 +88,7 @@ class AgentNode(Node):
         self._zero_on_loss = b.on_plant_loss == "zero"
         self.delay = int(b.delay)
         self.nb_subs: dict[int, object] = {}      # src -> subscriber
-        self.tokens: dict[tuple[int, int], object] = {}   # (src, switch step) -> edge token
+        self.tokens: dict[tuple[int, int], tuple] = {}   # (src, slot) -> (switch step, edge token)
         self.nt = NeighbourTable(b.p2, self.c, prepared=b.prepared, realtime=run_mode == "realtime",
                                  subscribe=self._subscribe, unsubscribe=self._unsubscribe,
                                  confirm=self._confirm, release=self._release)
@@ -152,12 +153,20 @@ class AgentNode(Node):
             self.host.deliver(self.id, data)
 
     def _confirm(self, j: int, s: int) -> None:
-        self.tokens[(j, s)] = self.s.liveliness().declare_token(self.keys.edge_token(j, self.id, s))
+        # one token per (source, slot): a token still held on the slot (a pending switch
+        # s - R, or s announced again) is declared anew, a new PUT (shared/edge_slots.py)
+        k = (j, edge_slot(s))
+        old = self.tokens.pop(k, None)
+        if old is not None:
+            old[1].undeclare()
+        self.tokens[k] = (s, self.s.liveliness().declare_token(self.keys.edge_token(j, self.id, s)))
 
     def _release(self, j: int, s: int) -> None:
-        tok = self.tokens.pop((j, s), None)
-        if tok is not None:
-            tok.undeclare()
+        k = (j, edge_slot(s))
+        held = self.tokens.get(k)
+        if held is not None and held[0] == s:     # not a later switch's token on the slot
+            del self.tokens[k]
+            held[1].undeclare()
 
     # ------------------------------------------------------------------ messages
     def on_out(self, src: int, data: bytes) -> None:

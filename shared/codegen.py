@@ -32,6 +32,7 @@ import hashlib
 import numpy as np
 
 from shared.bundle import AgentBundle, to_bytes
+from shared.edge_slots import EDGE_TOKEN_SLOTS
 
 MAX_NEIGHBOURS = 64          # = agent/neighbours.py MAX_NEIGHBOURS (the C agent's table)
 
@@ -95,6 +96,7 @@ _HEADER = """\
 #define CORNET_K {K}          /* prepared in-degrees */
 #define CORNET_DELAY {delay}      /* m = k - delay */
 #define CORNET_NMAX {nmax}       /* neighbours an advance takes at most */
+#define CORNET_EDGE_SLOTS {slots}  /* edge token keys per edge (shared/edge_slots.py) */
 #define CORNET_DIM(n) ((n) > 0 ? (n) : 1)
 #define CORNET_BUNDLE_SHA256 "{sha}"
 #define CORNET_DT {dt}
@@ -355,8 +357,8 @@ def kernel_sources(bundle: AgentBundle) -> dict[str, str]:
     check_supported(b)
     sha = bundle_sha256(b)
     dims = dict(aid=b.agent_id, n=b.n, q=b.q, m=b.m, p1=b.p1, p2=b.p2, nz=b.nz, nx=b.E.shape[0],
-                K=len(b.degrees), delay=int(b.delay), nmax=MAX_NEIGHBOURS, sha=sha, dt=_hex(b.dt),
-                residual=int(b.own_ref == "residual"))
+                K=len(b.degrees), delay=int(b.delay), nmax=MAX_NEIGHBOURS, slots=EDGE_TOKEN_SLOTS, sha=sha,
+                dt=_hex(b.dt), residual=int(b.own_ref == "residual"))
     has_open = b.Phi_open is not None
     arrays = [_array("DEGREES", b.degrees, "prepared in-degrees"), _array("PHI", b.Phi, "Phi[d]"),
               _array("GAMMA", b.Gamma, "Gamma[d]"), _array("GS", b.Gs, "Gs[d]"), _array("GD", b.Gd, "Gd[d]"),

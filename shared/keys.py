@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import re
 
+from .edge_slots import edge_slot
+
 COORDINATOR_ID = -1
 LEADER_ID = 0
 
@@ -131,7 +133,7 @@ class FleetKeys:
         return f"{self.lv_root}/{role}/{0 if node is None else node}"
 
     def edge_token_of(self, dst: int) -> str:
-        """Every edge token a receiver `dst` may declare (any source, any switch step)."""
+        """Every edge token a receiver `dst` may declare (any source, any slot)."""
         return f"{self.lv_root}/edge/*/{dst}/*"
 
     @property
@@ -140,8 +142,9 @@ class FleetKeys:
 
     def edge_token(self, src: int, dst: int, switch: int) -> str:
         """Declared by dst, after its subscriber to src's output, for the assignment that
-        takes effect at step `switch`; seen by src (readiness barrier, docs/runtime.md)."""
-        return f"{self.lv_root}/edge/{src}/{dst}/{switch}"
+        takes effect at step `switch`, on the slot `switch mod R` (a bounded set of keys per
+        edge, shared/edge_slots.py); seen by src (readiness barrier, docs/runtime.md)."""
+        return f"{self.lv_root}/edge/{src}/{dst}/{edge_slot(switch)}"
 
 
 def parse_alive(key: str) -> tuple[str, int] | None:
@@ -156,7 +159,7 @@ def parse_alive(key: str) -> tuple[str, int] | None:
 
 
 def parse_edge_token(key: str) -> tuple[int, int, int] | None:
-    """'@cornet_lv/<fleet>/edge/<src>/<dst>/<switch>' -> (src, dst, switch); None otherwise."""
+    """'@cornet_lv/<fleet>/edge/<src>/<dst>/<slot>' -> (src, dst, slot); None otherwise."""
     parts = str(key).split("/")
     if len(parts) != 6 or parts[2] != "edge":
         return None

@@ -4,6 +4,7 @@ import pytest
 import zenoh
 
 from shared.errors import ScenarioError
+from shared.edge_slots import EDGE_TOKEN_SLOTS
 from shared.keys import FleetKeys, parse_alive, parse_edge_token
 
 
@@ -17,7 +18,7 @@ def test_layout():
     assert k.bundle(3) == "cornet/f1/bundle/agent/3" and k.bundle(0) == "cornet/f1/bundle/leader"
     assert k.alive("agent", 3) == "@cornet_lv/f1/agent/3"
     assert k.alive("coordinator") == "@cornet_lv/f1/coordinator/0"
-    assert k.edge_token(0, 3, 600) == "@cornet_lv/f1/edge/0/3/600"
+    assert k.edge_token(0, 3, 600) == f"@cornet_lv/f1/edge/0/3/{600 % EDGE_TOKEN_SLOTS}"
 
 
 def _intersects(a, b):

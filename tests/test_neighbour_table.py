@@ -76,9 +76,10 @@ def test_assignment_in_force_only_from_its_step_and_subscriptions_follow():
     h.log.clear()
     assert t.announce(20, "g1", ((3, 2.0),))
     assert t.announce(40, "g2", ((2, 1.0),))
-    assert not t.announce(20, "again", ((4, 1.0),))  # a switch step already pending
+    assert not t.announce(20, "again", ((4, 1.0),))  # a switch step already pending: its tokens anew
     assert not t.announce(50, "big", tuple((j, 1.0) for j in range(1, 70)))   # more than the table holds
-    assert h.log == [("sub", 3), ("confirm", 3, 20), ("confirm", 2, 40)]   # 2 is subscribed already
+    assert h.log == [("sub", 3), ("confirm", 3, 20), ("confirm", 2, 40),       # 2 is subscribed already
+                     ("confirm", 3, 20)]
     h.log.clear()
     t.apply_assignments(19)
     assert t.cur == ((0, 1.0), (2, 1.0)) and h.log == []

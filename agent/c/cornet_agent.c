@@ -6,7 +6,8 @@
  *   - the bundle check: the coordinator's bundle of this agent (queryable) must have the
  *     SHA-256 compiled into the kernel, else exit 2 naming both hashes;
  *   - ASSIGN: assignments kept pending until their step; a subscriber to each neighbour's
- *     output and an edge token per (neighbour, switch step) as in the Python agent;
+ *     output and an edge token per (neighbour, switch step) as in the Python agent, on the
+ *     key's slot s mod CORNET_EDGE_SLOTS (shared/edge_slots.py);
  *   - lockstep: CLOCK grant, neighbour values of exactly step m = k - delay, a dead or silent
  *     neighbour an absent edge after --timeout; rejoin (after a pause, or --rejoin);
  *     realtime: absolute deadlines t0 + k dt, overruns skipped with the model predicted;
@@ -39,8 +40,11 @@
 #define MIN_RING 8
 #define MAX_PENDING 32          /* assignments announced and not yet in force */
 #define MAX_NODES 256           /* dead / rejoining nodes remembered */
-#define MAX_TOKENS 256          /* edge tokens held (neighbour, switch step) */
-#define MAX_EDGES 256           /* out-edges confirmed by receivers */
+#define MAX_TOKENS 256          /* edge tokens held (neighbour, slot) */
+#define MAX_EDGES 256           /* out-edge keys (dst, slot) seen, with their PUT counts */
+#ifndef CORNET_EDGE_SLOTS
+#error "cornet_kernel.h must define CORNET_EDGE_SLOTS (regenerate it: cornet codegen)"
+#endif
 #define SLOT_BYTES 1024         /* an inbox item's payload at most */
 #define TEL_BATCH 16            /* shared/wire.py TELEMETRY_BATCH */
 #define NEVER ((int64_t)1 << 62)
@@ -247,8 +251,10 @@ static void bad(int reason) { c.invalid[reason]++; }
 static int64_t grant = -1, done = -1, rejoin_to = -1, horizon = -1;
 static int started, stopped, coordinator_alive, lockstep = 1;
 static struct { int64_t steps, ring, stale; double timeout, dt, t0, linger; int has_t0; } info;
-static int64_t out_edges[MAX_EDGES][2];
+/* edge tokens naming this agent as source (shared/edge_slots.py EdgeSightings) */
+static struct { int64_t dst, slot, puts; int present; } out_edges[MAX_EDGES];
 static int n_out_edges;
+static int64_t edge_epoch;
 
 /* ------------------------------------------------------------------ neighbour table (agent/neighbours.py) */
 typedef struct {
@@ -346,18 +352,32 @@ static void unsubscribe(ring_t *r)
     r->subscribed = 0;
 }
 
+static int64_t edge_slot(int64_t s) { return s % CORNET_EDGE_SLOTS; }
+
+/* one token per (source, slot): one still held on the slot (a pending switch s - R, or s
+ * announced again) is declared anew, a new PUT (agent/process.py _confirm) */
 static void confirm(int32_t j, int64_t s)
 {
-    if (n_tokens == MAX_TOKENS)
+    int at = n_tokens;
+    for (int i = 0; i < n_tokens; i++)
+        if (tokens[i].j == j && edge_slot(tokens[i].s) == edge_slot(s)) {
+            z_liveliness_undeclare_token(z_move(tokens[i].tok));
+            at = i;
+            break;
+        }
+    if (at == MAX_TOKENS)
         return;
     char key[256];
-    snprintf(key, sizeof key, "%s/edge/%d/%d/%lld", lv_root, (int)j, opt.id, (long long)s);
+    snprintf(key, sizeof key, "%s/edge/%d/%d/%lld", lv_root, (int)j, opt.id, (long long)edge_slot(s));
     z_view_keyexpr_t ke;
     z_view_keyexpr_from_str(&ke, key);
-    if (z_liveliness_declare_token(z_loan(session), &tokens[n_tokens].tok, z_loan(ke), NULL) == 0) {
-        tokens[n_tokens].j = j;
-        tokens[n_tokens].s = s;
-        n_tokens++;
+    if (z_liveliness_declare_token(z_loan(session), &tokens[at].tok, z_loan(ke), NULL) == 0) {
+        tokens[at].j = j;
+        tokens[at].s = s;
+        if (at == n_tokens)
+            n_tokens++;
+    } else if (at < n_tokens) {
+        tokens[at] = tokens[--n_tokens];
     }
 }
 
@@ -393,8 +413,11 @@ static void need(int32_t j, int64_t s)
 static int announce(int64_t s, const assignment_t *a)
 {
     for (int i = 0; i < n_pending; i++)
-        if (pending[i].s == s)
+        if (pending[i].s == s) {      /* a repeat: the pending switch's tokens anew (agent/neighbours.py) */
+            for (int e = 0; e < pending[i].n; e++)
+                confirm(pending[i].e[e].j, s);
             return 0;
+        }
     if (a->n > CORNET_NMAX || n_pending == MAX_PENDING)
         return 0;
     int at = n_pending;
@@ -683,7 +706,7 @@ static void on_clock(const uint8_t *data, size_t len)
     }
 }
 
-/* '@cornet_lv/<fleet>/<role>/<id>' and '@cornet_lv/<fleet>/edge/<src>/<dst>/<switch>' (shared/keys.py) */
+/* '@cornet_lv/<fleet>/<role>/<id>' and '@cornet_lv/<fleet>/edge/<src>/<dst>/<slot>' (shared/keys.py) */
 static void on_liveliness(const char *key, int put_)
 {
     char buf[SLOT_BYTES + 1], *parts[8];
@@ -708,19 +731,22 @@ static void on_liveliness(const char *key, int put_)
         if (*endp) return;
         long dst = strtol(parts[4], &endp, 10);
         if (*endp) return;
-        long long sw = strtoll(parts[5], &endp, 10);
+        long long slot = strtoll(parts[5], &endp, 10);
         if (*endp || src != opt.id) return;
-        for (int i = 0; i < n_out_edges; i++)
-            if (out_edges[i][0] == dst && out_edges[i][1] == sw) {
-                if (!put_)
-                    memcpy(out_edges[i], out_edges[--n_out_edges], sizeof out_edges[i]);
+        int i;
+        for (i = 0; i < n_out_edges; i++)
+            if (out_edges[i].dst == dst && out_edges[i].slot == slot)
+                break;
+        if (i == n_out_edges) {        /* bounded: CORNET_EDGE_SLOTS keys per receiver */
+            if (!put_ || n_out_edges == MAX_EDGES)
                 return;
-            }
-        if (put_ && n_out_edges < MAX_EDGES) {
-            out_edges[n_out_edges][0] = dst;
-            out_edges[n_out_edges][1] = sw;
+            out_edges[i].dst = dst;
+            out_edges[i].slot = slot;
+            out_edges[i].puts = 0;
             n_out_edges++;
         }
+        out_edges[i].present = put_;
+        out_edges[i].puts += put_ ? 1 : 0;
         return;
     }
     if (n != 4 || (strcmp(parts[2], "leader") && strcmp(parts[2], "agent") && strcmp(parts[2], "coordinator")))
@@ -787,7 +813,7 @@ static void counters_body(cw_writer *w)
         nr += c.invalid[i] != 0;
     }
     nr += ib_oversize && !c.invalid[CW_R_DECODE];
-    cw_map(w, 13);
+    cw_map(w, 14);
     cw_str(w, "received"); cw_int64(w, c.received);
     cw_str(w, "invalid"); cw_int64(w, inv);
     cw_str(w, "invalid_by_reason");
@@ -806,13 +832,19 @@ static void counters_body(cw_writer *w)
     cw_str(w, "held"); cw_int64(w, c.held);
     cw_str(w, "plant_lost"); cw_int64(w, c.plant_lost);
     cw_str(w, "inbox_full"); cw_int64(w, ib_full);
-    cw_str(w, "edges");
-    cw_array(w, (uint32_t)n_out_edges);
-    for (int i = 0; i < n_out_edges; i++) {
-        cw_array(w, 2);
-        cw_int64(w, out_edges[i][0]);
-        cw_int64(w, out_edges[i][1]);
-    }
+    int np = 0;
+    for (int i = 0; i < n_out_edges; i++)
+        np += out_edges[i].present;
+    cw_str(w, "edges");              /* [[dst, slot, puts], ...] of the tokens present */
+    cw_array(w, (uint32_t)np);
+    for (int i = 0; i < n_out_edges; i++)
+        if (out_edges[i].present) {
+            cw_array(w, 3);
+            cw_int64(w, out_edges[i].dst);
+            cw_int64(w, out_edges[i].slot);
+            cw_int64(w, out_edges[i].puts);
+        }
+    cw_str(w, "edge_epoch"); cw_int64(w, edge_epoch);
 }
 
 static void send_counters(const z_loaned_publisher_t *p, int kind)
@@ -1293,6 +1325,12 @@ int main(int argc, char **argv)
 {
     parse_args(argc, argv);
     lockstep = strcmp(opt.run_mode, "lockstep") == 0;
+    {   /* this session's id for the edge reports: 31 bits, not repeated by a restart */
+        struct timespec ts;
+        clock_gettime(CLOCK_REALTIME, &ts);
+        edge_epoch = (int64_t)(((uint64_t)ts.tv_nsec * 2654435761u) ^ ((uint64_t)ts.tv_sec << 7)
+                               ^ ((uint64_t)getpid() << 11)) & 0x7FFFFFFF;
+    }
     snprintf(key_root, sizeof key_root, "cornet/%s", opt.fleet);
     snprintf(lv_root, sizeof lv_root, "@cornet_lv/%s", opt.fleet);
     pthread_condattr_t ca;

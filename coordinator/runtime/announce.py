@@ -2,12 +2,15 @@
 agent when, what has been announced, and which switches the readiness barrier confirmed.
 
 An assignment in force from step s is announced ahead of s (`until`); agent i then
-subscribes to each new in-neighbour j and declares the edge token (j, i, s); j reports the
-tokens it sees in its PROGRESS. A switch (s, i) is confirmed once every live source of it
-has reported (i, s), or i itself is not alive (`first_unconfirmed`, docs/runtime.md).
+subscribes to each new in-neighbour j and declares the edge token (j, i, s mod R); j reports
+the tokens it sees in its PROGRESS, with a count of PUTs per key. A switch (s, i) is
+confirmed once every live source of it has reported (i, s mod R) with a PUT counted after
+the announcement, or i itself is not alive (`first_unconfirmed`; the rule and why an old
+token on the slot is never taken for s: shared/edge_slots.py, docs/runtime.md).
 """
 from __future__ import annotations
 
+from shared.edge_slots import NO_BASE, NO_REPORT, baseline, confirms
 from coordinator.runtime.resume import resume_assignments
 
 Assignment = tuple[int, int, str, tuple]       # (first step s, agent i, graph, ((j, a_ij), ...))
@@ -15,10 +18,13 @@ Assignment = tuple[int, int, str, tuple]       # (first step s, agent i, graph, 
 
 class Announcements:
     """`plan[i]`: agent i's [(s, graph, neighbours)] (coordinator.runtime.faults.plan_assignments);
-    `send(i, s, graph, neighbours)` publishes one ASSIGN."""
+    `send(i, s, graph, neighbours)` publishes one ASSIGN; `edges[j]`: source j's last edge
+    report (shared/edge_slots.py), read for the baselines when an assignment is announced."""
 
-    def __init__(self, plan: dict, ids, send):
+    def __init__(self, plan: dict, ids, send, edges: dict | None = None):
         self.plan, self.send = plan, send
+        self.edges = edges if edges is not None else {}
+        self.base: dict[tuple[int, int], dict] = {}    # (s, i) -> {j: baseline at the announcement}
         self.todo: list[Assignment] = sorted((s, i, g, nb) for i in ids for (s, g, nb) in plan[i])
         self.next_todo = 0
         self.announced: list[Assignment] = []
@@ -26,6 +32,8 @@ class Announcements:
         self.moved: dict[int, int] = {}        # planned switch step -> the step it came into force
 
     def _announce(self, s: int, i: int, g: str, nb: tuple) -> None:
+        # the baseline before the ASSIGN goes out: a PUT counted above it came after
+        self.base[(s, i)] = {j: baseline(self.edges.get(j, NO_REPORT), i, s) for j, _ in nb}
         self.send(i, s, g, nb)
         self.announced.append((s, i, g, nb))
 
@@ -60,12 +68,14 @@ class Announcements:
 
     def first_unconfirmed(self, alive: set, edges: dict) -> int | None:
         """Earliest announced switch step whose new edges are not all routable yet; `edges[j]`:
-        the (dst, s) tokens source j reported."""
+        source j's last edge report (shared/edge_slots.py `confirms`)."""
         first = None
         for s, i, g, nb in self.announced:
             if (s, i) in self.confirmed or (first is not None and s >= first):
                 continue
-            ok = all(j not in alive or (i, s) in edges[j] for j, _ in nb) or i not in alive
+            base = self.base.get((s, i), {})
+            ok = all(j not in alive or confirms(base.get(j, NO_BASE), edges.get(j, NO_REPORT), i, s)
+                     for j, _ in nb) or i not in alive
             if ok:
                 self.confirmed.add((s, i))
             else:

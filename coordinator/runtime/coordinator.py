@@ -9,8 +9,9 @@ the ground-truth telemetry, joins it by step and computes e_i = Ds x + Dw w + D0
 
     barrier   wait for the liveliness token of the leader and of every agent
     announce  ASSIGN (s, graph, neighbours) to agent i before step s; agent i subscribes
-              and declares @cornet_lv/<fleet>/edge/<j>/<i>/<s>; source j reports the
-              tokens it sees in its PROGRESS: edge j->i is then routable at j
+              and declares @cornet_lv/<fleet>/edge/<j>/<i>/<s mod R>; source j reports
+              the tokens it sees in its PROGRESS: edge j->i is then routable at j
+              (a PUT counted after the announcement: shared/edge_slots.py)
     lockstep  grant G = min(frontier + window, K - 1, s - 1 for the first switch s whose
               edges are not all confirmed); frontier = min last completed step of the
               live nodes (a node whose token disappears is dropped and reported)
@@ -36,6 +37,7 @@ import zenoh.ext as zext
 from shared import wire
 from shared.besteffort import best_effort
 from shared.bundle import to_bytes
+from shared.edge_slots import NO_REPORT, parse_report
 from shared.errors import ScenarioError
 from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_ids, node_label, node_of_key, parse_alive
 from coordinator.runtime.announce import Announcements
@@ -81,7 +83,7 @@ class Coordinator:
         self.died: list[int] = []
         self.progress = {n: -1 for n in self.nodes}
         self.counters: dict[int, dict] = {}
-        self.edges: dict[int, set] = {n: set() for n in self.nodes}
+        self.edges: dict[int, tuple] = {n: NO_REPORT for n in self.nodes}   # shared/edge_slots.py
         self.reports: dict[int, dict] = {}
         self.invalid = 0
         self.late_switches = 0
@@ -92,7 +94,7 @@ class Coordinator:
         self.rejoining: dict[int, int] = {}         # node -> J, until it reports step >= J
         self._last_rejoin_msg = 0.0
         self._realtime_k = 0
-        self.ann = Announcements(self.plan, self.ids, self._send_assign)
+        self.ann = Announcements(self.plan, self.ids, self._send_assign, self.edges)
         self.tel = TelemetryStore(fleet, K, recorder, every=record_every)   # joined by step at the end
         A = fleet.agents
         q = self.inbox
@@ -218,7 +220,7 @@ class Coordinator:
                     self.book.note("rejoined", nid, time.time(), msg.step)
                     self.event(f"{node_label(nid)} is back in step with the fleet "
                                f"(at step {msg.step})")
-                self.edges[nid] = {(int(d), int(s)) for d, s in body.get("edges", [])}
+                self.edges[nid] = parse_report(body)
             elif tag == T_REPORT:
                 msg = wire.decode_progress(data, nid, wire.REPORT)
                 self.reports[nid] = msg.counters

@@ -108,7 +108,7 @@ def test_announcements_of_a_resumed_coordinator_confirm_what_is_in_force_and_ann
     next_m = {1: 700, 2: 699, 3: 700}
     assert ann.resume(next_m) == 3
     assert sorted((s, i, g) for s, i, g, _ in sent) == [(0, 3, "g1"), (600, 1, "g2"), (600, 2, "g2")]
-    assert ann.first_unconfirmed(alive={0, 1, 2, 3}, edges={n: set() for n in range(4)}) is None
+    assert ann.first_unconfirmed(alive={0, 1, 2, 3}, edges={}) is None
     ann.until(1200)                              # the next switch, announced ahead as usual
     assert [(s, i, g) for s, i, g, _ in sent[3:]] == [(1200, 2, "g3")]
-    assert ann.first_unconfirmed(alive={0, 1, 2, 3}, edges={n: set() for n in range(4)}) == 1200
+    assert ann.first_unconfirmed(alive={0, 1, 2, 3}, edges={}) == 1200
