@@ -129,3 +129,23 @@ def test_a_malformed_report_is_refused():
     for body in ({"edges": [[1, 2]]}, {"edges": [["a", 1, 1]]}, {"edges": [], "edge_epoch": "x"}, {"edges": 5}):
         with pytest.raises((TypeError, ValueError)):
             parse_report(body)
+
+
+def test_a_switch_at_the_rejoin_step_confirmed_while_its_source_was_lost_is_confirmed_again():
+    """The lockstep leader-pause bug (issue 22): the fault plan puts the leader's edges back
+    at step 500, the end of its outage; announced at ~440 while the leader was lost, the
+    switch counted as confirmed (its source not alive). The leader rejoins at J = 500: the
+    barrier must wait for the leader to see agent 1's token again, or the woken leader
+    publishes step 500 before agent 1's subscription has reached it (and agent 1 waits it out)."""
+    plan = {1: [(0, "g1", ((0, 1.0),)), (400, "cut", ()), (500, "g1", ((0, 1.0),))]}
+    edges: dict = {}
+    ann = Announcements(plan, [1], lambda *a: None, edges)
+    ann.until(500)
+    assert ann.first_unconfirmed({1}, edges) is None          # the leader (0) lost: nothing to wait for
+    leader = EdgeSightings()
+    edges[0] = report_of(leader)
+    ann.rejoin(0, 500)
+    assert ann.first_unconfirmed({0, 1}, edges) == 500
+    leader.seen(1, edge_slot(500), True)
+    edges[0] = report_of(leader)
+    assert ann.first_unconfirmed({0, 1}, edges) is None

@@ -100,7 +100,11 @@ class Announcements:
     def rejoin(self, n: int, J: int) -> None:
         """Node n continues at step J: it and every agent hearing it get their assignment in
         force at J again (and n what is announced for later), so the barrier re-confirms the
-        edges touching n; later switches confirmed while n was gone are confirmed again."""
+        edges touching n; switches from J on confirmed while n was gone are confirmed again.
+        J itself included: a switch planned at J (e.g. the end of n's outage in the fault
+        plan, its edges back) announced while n was lost was confirmed at once (n not alive),
+        and its re-announcement must not inherit that (the lockstep leader-pause bug, issue
+        22: the woken leader published step J before agent 1's subscription reached it)."""
         for i in self.plan:
             ent = [e for e in self.plan[i] if e[0] <= J]
             if not ent:
@@ -113,7 +117,8 @@ class Announcements:
                 for (s, ii, gg, nbb) in self.announced:
                     if ii == n and s > J:
                         self.send(n, s, gg, nbb)
-        self.confirmed -= {(s, i) for (s, i, g, nb) in self.announced if s > J and any(j == n for j, _ in nb)}
+        self.confirmed -= {(s, i) for (s, i, g, nb) in self.announced
+                           if s >= J and (i == n or any(j == n for j, _ in nb))}
 
     def resume(self, next_m: dict) -> int:
         """A coordinator taking over a running fleet (`cornet coordinator --resume`): each

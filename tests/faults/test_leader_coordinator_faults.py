@@ -71,20 +71,12 @@ LOCKSTEP = {
 }
 
 
-# Known intermittent bug, left open (docs/faults.md, "Known problems"): about one lockstep run
-# in ten with a 1 s leader pause ends with agent 1 never hearing the leader again after the
-# pause (its error stays ~0.5 instead of reconverging), so the run differs from the plan's
-# simulation. Diagnosed as agent 1's subscription lost in the woken leader's Zenoh routing
-# (its publisher's matching status False for good, both peers connected); a fresh
-# declaration by agent 1 does not survive it (issue 22). Kill + restart (which waits for a route before publishing) and the coordinator
-# cases are not affected and stay strict; this case still runs on every CI run and is
-# reported as XPASS when it passes.
-_PAUSE_RACE = pytest.mark.xfail(strict=False, raises=AssertionError, reason="intermittent: after a lockstep leader pause agent 1 may "
-                                "not hear the leader again (docs/faults.md, Known problems)")
-
-
-@pytest.mark.parametrize("case", [pytest.param(c, marks=_PAUSE_RACE) if c == "leader_pause" else c
-                                  for c in LOCKSTEP])
+# The leader pause was an intermittent failure (issue 22, about one run in six): the fault
+# plan puts the leader's edges back at step 500, announced while the leader was lost and so
+# confirmed at once; the rejoin at J = 500 did not confirm it again, so the woken leader
+# published step 500 before agent 1's new subscription had reached it. Fixed in
+# coordinator/runtime/announce.py `rejoin` (tests/test_edge_slots.py); strict since.
+@pytest.mark.parametrize("case", list(LOCKSTEP))
 def test_lockstep_leader_or_coordinator_fault_equals_the_simulation_complete_and_reconverged(tmp_path, case):
     faults, duration = LOCKSTEP[case], 30.0
     r, doc, got, rrd = _run(tmp_path, faults, "lockstep", duration, timeout=120)
