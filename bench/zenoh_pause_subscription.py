@@ -9,6 +9,11 @@ P's token go (lease), S undeclares its subscriber and declares it again (what ag
 when the edge from the leader leaves and re-enters its assignment during the outage); P is
 SIGCONTed 1 s after the stop. The run is bad when S receives nothing from P within 3 s of
 P's token coming back. Prints bad runs / runs and the load. Every process started is stopped.
+
+It never reproduced the bug, rightly: the cause was in cornet (a rejoin at step J did not
+confirm again the switch planned at J, so the woken leader published before agent 1's
+subscription reached it; fixed, docs/faults.md). Kept as the check that plain Zenoh peers
+re-establish a subscription declared during a peer's pause.
 """
 from __future__ import annotations
 
