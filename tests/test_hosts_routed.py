@@ -190,7 +190,9 @@ def test_router_killed_and_restarted_its_group_reconnects_and_the_lockstep_run_r
         for aid in (2, 3):
             assert f"agent {aid} lost (liveliness token gone)" in err
             assert f"agent {aid} alive again: rejoins at step" in err
-            assert doc["agents"][str(aid)]["rejoins"] >= 1
+            # back in step: whether it had to jump ahead (its `rejoins` counter) depends on how
+            # far the fleet went while it was cut off - on a loaded machine, not at all
+            assert f"agent {aid} is back in step with the fleet" in err, (err, {k: doc["agents"][k] for k in ("2", "3")})
         assert doc["died"] == [] and doc["steps"] == 40000
         for p in procs[2:]:
             p.wait(timeout=15)

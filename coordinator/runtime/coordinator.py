@@ -38,13 +38,11 @@ from shared import wire
 from shared.besteffort import best_effort
 from shared.bundle import to_bytes
 from shared.edge_slots import NO_REPORT, parse_report
-from shared.errors import ScenarioError
 from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_ids, node_label, node_of_key, parse_alive
 from coordinator.runtime.announce import Announcements
 from coordinator.runtime.faults import READY, FaultBook, plan_assignments
 from coordinator.runtime.journal import Journal
 from coordinator.runtime.live_switch import LiveSwitching
-from coordinator.runtime.resume import lockstep_frontier, next_advance_step, realtime_step
 from coordinator.runtime.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_due, grant_limit, ring_length
 from coordinator.runtime.results import run_results
 from coordinator.runtime.telemetry import TelemetryStore
@@ -249,71 +247,7 @@ class Coordinator:
             best_effort("logging an event to the recording", self.rec.event,
                         max(0, min(self.progress.values())), text, level)
 
-    # ------------------------------------------------------------------ resume
-    def replay(self, records: list) -> float | None:
-        """What the coordinator before this one journaled (coordinator/runtime/journal.py): its
-        telemetry (into the store and the recording) and the injector's reports. Returns
-        the realtime epoch t0 it had announced (None in lockstep)."""
-        t0 = None
-        journal, self.journal = self.journal, None      # what is replayed is journaled already
-        for rec in records:
-            kind = rec[0]
-            try:
-                if kind == "start":
-                    if rec[1].get("mode") != self.mode:
-                        raise ScenarioError(f"--resume: the journal is of a {rec[1].get('mode')} run, "
-                                            f"this coordinator runs {self.mode}")
-                    t0 = rec[1].get("t0")
-                elif kind == "tel":
-                    self.tel.add(int(rec[1]), rec[2])
-                elif kind == "fault":
-                    self._handle((T_FAULT, self.keys.faults, rec[1]))
-                elif kind == "node":
-                    d = rec[1]
-                    self.book.note(d["ev"], int(d["node"]), float(d["t"]), int(d["step"]), record=False)
-            except (wire.Invalid, TypeError, ValueError, IndexError, AttributeError, KeyError):
-                self.invalid += 1
-        self.journal = journal
-        return t0
-
-    def take_over(self, wait: float) -> int:
-        """`--resume`: learn where every node is from PROGRESS (listening RESUME_LISTEN s, or
-        until every node is alive and heard, at most `wait` s), announce the assignment in
-        force again and the schedule from there (Announcements.resume). A node not alive by
-        then is lost; it rejoins when its token comes back. Returns the fleet's step
-        (lockstep: the least completed step of the live nodes; realtime: the clock's)."""
-        t_begin = time.monotonic()
-        # the nodes alive when the coordinator before this one last knew (its journal): waited
-        # for up to `wait` s; only the ones it knew lost may be missing after RESUME_LISTEN
-        expected = set(self.nodes) - self.book.known_lost()
-        while True:
-            now = time.monotonic()
-            every = set(self.nodes) <= self.alive and self.alive <= self.heard
-            if every or now - t_begin > wait or (now - t_begin > RESUME_LISTEN and expected <= self.alive <= self.heard):
-                break
-            self.pump(0.02)
-        for n in self.nodes:
-            self.seen.add(n)
-            if n not in self.alive and n not in self.died:
-                self.died.append(n)
-                self.book.note("lost", n, time.time(), self.progress[n])
-                self.event(f"resume: {node_label(n)} is not alive", "ERROR")
-        if self.mode == "realtime":
-            k = realtime_step(self._t0_wall, time.time(), self.dt)
-            self._realtime_k = k
-            # a realtime agent's next advance is where the clock is (its PROGRESS lags up to 16 steps)
-            next_m = {i: max(next_advance_step(self.progress[i], self.fleet.agents[i].delay),
-                             k - 1 - self.fleet.agents[i].delay) for i in self.ids}
-        else:
-            k = lockstep_frontier(self.progress, [n for n in self.nodes if n in self.alive])
-            self.grant = k
-            next_m = {i: next_advance_step(self.progress[i], self.fleet.agents[i].delay) for i in self.ids}
-        n = self.ann.resume(next_m)
-        self.resuming = True
-        self.event(f"resumed: taking the fleet over at step {k} (last steps {self.progress}); "
-                   f"{n} assignment(s) in force announced again")
-        return k
-
+    # ------------------------------------------------------------------ resume (takeover.py)
     def _took_over(self, k: int) -> None:
         if self.resuming:
             self.resuming = False

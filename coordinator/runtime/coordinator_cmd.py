@@ -20,6 +20,7 @@ from coordinator.runtime.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WI
 from coordinator.runtime.results import summary_table
 from coordinator.runtime.bundles import load_fleet
 from coordinator.runtime.coordinator import Coordinator
+from coordinator.runtime.takeover import replay, take_over
 from coordinator.analysis.trajectories import TrajectorySlots, slot_steps_for
 from shared import json_out
 
@@ -118,11 +119,11 @@ def main(argv: list[str]) -> int:
             if args.save and slot_steps:      # rotated trajectories: slot files written as the run goes
                 co.tel.slots = TrajectorySlots(co.tel, args.save, slot_steps)
             if args.resume:
-                co._t0_wall = co.replay(records)
+                co._t0_wall = replay(co, records)
                 if args.run_mode == "realtime" and co._t0_wall is None:
                     raise ScenarioError(f"--resume: journal {args.journal} has no realtime epoch (the run "
                                         f"had not started)")
-                co.take_over(args.wait)
+                take_over(co, args.wait)
             else:
                 for f in plan.faults:
                     co.event(f"fault plan: {f.describe()}")
