@@ -57,6 +57,8 @@ class AdapterOptions:
     timeout: float = 1.0              # lockstep: s to wait for a measurement before the plant is lost
     startup: float = 30.0             # s to wait for a plant process to appear
     clock: Any = None                 # realtime: (t0 on time.monotonic(), dt)
+    link_key: Any = None              # secure fleet: the plant link's key (shared/out_mac.py), `zenoh` only
+    bad: Any = None                   # counts a refused sample at the agent (reason), `zenoh` only
 
 
 class SimPlant:

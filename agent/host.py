@@ -39,7 +39,8 @@ from shared.errors import ScenarioError
 from shared.keys import FleetKeys
 from agent import loop
 from agent.counters import Counters
-from agent.node import T_ASSIGN, T_CLOCK, T_LV, T_OUT, add_node_args, fetch_bundle, load_bundle_file, out_keys, out_sample
+from agent.node import (T_ASSIGN, T_CLOCK, T_LV, T_OUT, add_node_args, control_sample, fetch_bundle, link_keys, load_bundle_file,
+                        out_keys, out_sample)
 from agent.process import DEFAULT_MEAS_STALE, PLANT_LOST_EXIT, AgentNode, NonFinite, PlantLost, prepare_run
 from agent.zenoh_io import make_config, open_session
 
@@ -74,26 +75,32 @@ class AgentHost:
     """The shared session side of several AgentNodes (see the module doc)."""
 
     def __init__(self, session: zenoh.Session, keys: FleetKeys, bundles: list[AgentBundle], run_mode: str,
-                 plant: str | None = None, meas_stale: int = 2):
+                 plant: str | None = None, meas_stale: int = 2, plant_keys: dict | None = None):
         self.s, self.keys = session, keys
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.readers: dict[int, list[AgentNode]] = {}      # source -> hosted agents subscribed to it
         self._remote: dict[int, object] = {}               # remote source -> its one subscriber
         self._buf: dict[int, np.ndarray] = {}               # p2 -> decode buffer (no allocation per sample)
+        self.verifier = None        # secure fleet: ASSIGN and CLOCK verified once here (shared/signing.py)
+        self.all: list = []
         q = self.inbox
         self._subs = [
-            session.declare_subscriber(keys.clock, lambda smp: q.put((T_CLOCK, 0, smp.payload.to_bytes()))),
+            session.declare_subscriber(keys.clock, control_sample(self, T_CLOCK, 0, keys.clock, q, self._bad_all)),
             session.liveliness().declare_subscriber(
                 keys.alive_all, lambda smp: q.put((T_LV, str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT)),
                 history=True),
         ]
-        self.verifier = None        # secure fleet: ASSIGN and CLOCK verified once here (shared/signing.py)
         self.local = {b.agent_id for b in bundles}
         self.nodes: dict[int, AgentNode] = {}
         for b in bundles:
             self.nodes[b.agent_id] = AgentNode(session, keys, b, run_mode, plant=plant, meas_stale=meas_stale,
-                                               host=self)
+                                               host=self, plant_key=(plant_keys or {}).get(b.agent_id))
         self.all = list(self.nodes.values())
+
+    def _bad_all(self, reason: str) -> None:
+        """A refused clock message: each agent counts it, as lone agents do."""
+        for n in self.all:
+            n.c.bad(reason)
 
     # ------------------------------------------------------------------ routing
     def dispatch(self, item) -> None:
@@ -364,7 +371,7 @@ def main(argv: list[str]) -> int:
     with open_session(conf) as session:
         host = AgentHost(session, keys, _bundles(session, keys, ids, args.bundle_dir, args.wait,
                                                  secure and secure.verifier, refused), args.run_mode,
-                         plant=args.plant, meas_stale=args.meas_stale)
+                         plant=args.plant, meas_stale=args.meas_stale, plant_keys=link_keys(args, "plant"))
         host.verifier = secure and secure.verifier
         keyed = out_keys(args, ids)
         for n in host.all:

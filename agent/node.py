@@ -23,6 +23,7 @@ from shared.reader import read_bytes
 from shared.cli_args import positive_float
 from shared.errors import ScenarioError
 from shared.keys import FleetKeys, parse_alive, parse_edge_token
+from shared.peek import peek_step
 from agent.adapters import network_adapter_refusal
 from agent.counters import Counters
 from agent.zenoh_io import add_zenoh_args
@@ -69,7 +70,7 @@ class Node:
         # subscribers first, liveliness token last: whoever sees the token knows these
         # subscriptions are registered (declarations travel in order on a link)
         self._subs = [] if host is not None else [      # a host subscribes once for all its agents
-            session.declare_subscriber(keys.clock, lambda smp: q.put((T_CLOCK, 0, smp.payload.to_bytes()))),
+            session.declare_subscriber(keys.clock, control_sample(self, T_CLOCK, 0, keys.clock, q, self.c.bad)),
             session.liveliness().declare_subscriber(
                 keys.alive_all, lambda smp: q.put((T_LV, str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT)),
                 history=True),
@@ -344,16 +345,29 @@ def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float
         time.sleep(0.1)
 
 
+def control_sample(holder, tag: int, src, key: str, q, count):
+    """The subscriber callback of a signed control key (CLOCK, ASSIGN): in a secure fleet
+    (`holder.verifier`, read at each sample) a replayed envelope is refused here, in the
+    Zenoh thread, by its sequence number alone (shared/signing.py Verifier.stale: no decode,
+    no signature, not queued) and counted with `count("replay")`; anything else is queued
+    as (tag, src, payload) for the full check."""
+    def cb(smp):
+        data = smp.payload.to_bytes()
+        v = holder.verifier
+        if v is not None and v.stale(key, data):
+            count("replay")
+            return
+        q.put((tag, src, data))
+    return cb
+
+
 def out_keys(args, nodes) -> dict:
     """{node: (send keys, recv keys)} for the nodes this process runs, from --out-keys FILE
     or, in a secure process, the key file of its --pki directory when there is one ({}
     without either: OUT is then bound to its sender by TLS and the ACL only); an unreadable
     file is a ScenarioError."""
-    from pathlib import Path
-    from shared.out_mac import KEY_FILE, load_keys
-    path = getattr(args, "out_keys", None)
-    if not path and getattr(args, "pki", None) and (Path(args.pki) / KEY_FILE).exists():
-        path = str(Path(args.pki) / KEY_FILE)
+    from shared.out_mac import load_keys
+    path = key_file(args)
     if not path:
         return {}
     try:
@@ -363,22 +377,75 @@ def out_keys(args, nodes) -> dict:
     return {n: (send.get(n, {}), recv.get(n, {})) for n in nodes}
 
 
+def key_file(args) -> str | None:
+    """This process's link key file: --out-keys FILE, else out-macs.key of its --pki
+    directory when there is one (shared/out_mac.py), else None."""
+    from pathlib import Path
+    from shared.out_mac import KEY_FILE
+    path = getattr(args, "out_keys", None)
+    if not path and getattr(args, "pki", None) and (Path(args.pki) / KEY_FILE).exists():
+        path = str(Path(args.pki) / KEY_FILE)
+    return path or None
+
+
+def link_keys(args, kind: str) -> dict[int, bytes]:
+    """Part `kind` ("plant", "progress") of this process's key file ({} without one): the
+    plant links of its agents, the keys of its nodes' reports (shared/out_mac.py)."""
+    from shared.out_mac import load_link_keys
+    path = key_file(args)
+    if not path:
+        return {}
+    try:
+        return load_link_keys(path, kind)
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+
+
 def out_sample(node, j: int, q, key: bytes | None, me: int):
     """The subscriber callback of node's OUT subscription to j: with an edge key, a sample
     whose tag for `me` does not verify is counted ("mac") and dropped here, in the Zenoh
     thread, before it is queued."""
     if node.out_recv is None:
         return lambda smp: q.put((T_OUT, j, smp.payload.to_bytes()))
-    from shared.out_mac import verify
+    from shared.out_mac import attachment_of, verify
+    seen = SeenSteps()
 
     def cb(smp):
         data = smp.payload.to_bytes()
-        att = smp.attachment
-        if key is None or not verify(att.to_bytes() if att is not None else None, me, key, data):
-            node.c.bad("mac")
+        why = seen.refuse(data)           # cheapest first: a step already taken (a replay)
+        if why is None and (key is None or not verify(attachment_of(smp), me, key, data)):
+            why = "mac"
+        if why is not None:
+            node.c.bad(why)
             return
+        seen.took(data)
         q.put((T_OUT, j, data))
     return cb
+
+
+class SeenSteps:
+    """The steps lately taken from one source (a ring of `size`), for refusing a replayed
+    or duplicate sample by its step alone (shared/peek.py), before its tag is checked and
+    before it is decoded: "duplicate" (that step was taken), "old_step" (older than the
+    ring). A sample whose step does not peek goes the full way."""
+
+    def __init__(self, size: int = 64):
+        self.ring = [-1] * size
+        self.hi = -1
+
+    def refuse(self, data: bytes) -> str | None:
+        k = peek_step(data)
+        if k is None or k < 0:
+            return None
+        if k <= self.hi - len(self.ring):
+            return "old_step"
+        return "duplicate" if self.ring[k % len(self.ring)] == k else None
+
+    def took(self, data: bytes) -> None:
+        k = peek_step(data)
+        if k is not None and k >= 0:
+            self.ring[k % len(self.ring)] = k
+            self.hi = max(self.hi, k)
 
 
 def load_bundle_file(path: str):

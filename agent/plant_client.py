@@ -65,8 +65,9 @@ class ZenohPlant:
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         q = self.inbox
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
+        self.key = options.link_key      # secure fleet: the plant link's key (shared/out_mac.py)
         self._subs = [
-            s.declare_subscriber(keys.plant_meas(self.id), lambda smp: q.put((_MEAS, smp.payload.to_bytes()))),
+            s.declare_subscriber(keys.plant_meas(self.id), self._meas_sample(q)),
             s.liveliness().declare_subscriber(keys.plant_alive(self.id),
                                               lambda smp: q.put((_LV, smp.kind == zenoh.SampleKind.PUT)),
                                               history=True),
@@ -77,6 +78,39 @@ class ZenohPlant:
         self.lost_reason = ""
 
     # ------------------------------------------------------------------ messages
+    def _meas_sample(self, q):
+        """The measurement subscriber's callback. With a plant link key: cheapest first, a
+        step already here is a repeat (the plant's own resend, or a replay) dropped by its
+        step alone (shared/peek.py); then a sample without a valid tag of the link is
+        refused ("mac", counted at the agent: part of the run's refused total); only then
+        queued. Without a key: queued as it is."""
+        if self.key is None:
+            return lambda smp: q.put((_MEAS, smp.payload.to_bytes()))
+        from shared.out_mac import MEAS, attachment_of, verify
+        from shared.peek import peek_step
+        key, me, steps, H = self.key, self.id, self.steps, self.H
+        bad = self.o.bad or (lambda r: self.invalid.__setitem__(r, self.invalid[r] + 1))
+
+        def cb(smp):
+            data = smp.payload.to_bytes()
+            k = peek_step(data)
+            if k is not None and k >= 0 and steps[k % H] == k:
+                self.repeats += 1
+                return
+            if not verify(attachment_of(smp), me, key, data, MEAS):
+                bad("mac")
+                return
+            q.put((_MEAS, data))
+        return cb
+
+    def _put(self, data: bytes) -> None:
+        """A command (or request) to the plant, tagged for the plant link in a secure fleet."""
+        if self.key is None:
+            self.pub.put(data)
+        else:
+            from shared.out_mac import CMD, attach
+            self.pub.put(data, attachment=attach({self.id: self.key}, data, CMD))
+
     def _handle(self, item) -> None:
         tag, val = item
         if tag == _LV:
@@ -143,7 +177,7 @@ class ZenohPlant:
         if self.alive is None and not self.wait_ready(float(self.o.startup)):
             return -1
         if not self.requested:
-            self.pub.put(self.last_cmd)          # the request: "send meas of your step"
+            self._put(self.last_cmd)          # the request: "send meas of your step"
             self.requested = True
         now = time.monotonic()
         t_end, t_resend = now + float(self.o.timeout), now + RESEND
@@ -154,7 +188,7 @@ class ZenohPlant:
                                     else f"silent for {float(self.o.timeout):g} s")
                 return -1
             if now > t_resend:
-                self.pub.put(self.last_cmd)
+                self._put(self.last_cmd)
                 self.resent += 1
                 t_resend = now + RESEND
             self._pump(min(0.05, max(t_end - now, 0.0)))
@@ -175,7 +209,7 @@ class ZenohPlant:
 
     def actuate(self, k: int, u: np.ndarray) -> None:
         self.last_cmd = wire.encode_plant_cmd(self.id, k, u)
-        self.pub.put(self.last_cmd)
+        self._put(self.last_cmd)
 
     def hold(self, k: int, u: np.ndarray) -> None:
         """Period k passed unexecuted with u held: a lockstep plant is stepped (it is driven

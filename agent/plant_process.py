@@ -99,7 +99,7 @@ class PlantServer:
     u applied at the next period boundary."""
 
     def __init__(self, session: zenoh.Session, keys: FleetKeys, bundle: AgentBundle, run_mode: str,
-                 spec: str | None = None):
+                 spec: str | None = None, link_key: bytes | None = None):
         b = bundle
         self.s, self.keys, self.b, self.id = session, keys, b, b.agent_id
         self.run_mode = run_mode
@@ -123,16 +123,54 @@ class PlantServer:
         self.nlat = 0
         q = self.inbox
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
+        self.key = link_key          # secure fleet: the plant link's key (shared/out_mac.py)
         self._subs = [
-            session.declare_subscriber(keys.plant_cmd(self.id), lambda smp: q.put((T_CMD, time.monotonic(),
-                                                                                   smp.payload.to_bytes()))),
-            session.declare_subscriber(keys.clock, lambda smp: q.put((T_CLOCK, 0.0, smp.payload.to_bytes()))),
+            session.declare_subscriber(keys.plant_cmd(self.id), self._cmd_sample(q)),
+            session.declare_subscriber(keys.clock, self._clock_sample(q)),
         ]
         self.pub_meas = session.declare_publisher(keys.plant_meas(self.id), congestion_control=cc,
                                                   express=not self.lockstep)
         self.token = session.liveliness().declare_token(keys.plant_alive(self.id))
 
     # ------------------------------------------------------------------ messages
+    def _cmd_sample(self, q):
+        """Commands: with a plant link key, one without a valid tag of the link is refused
+        here ("mac", counted; shared/out_mac.py) before it is queued. A replayed genuine
+        command is the agent's own resend to the plant's rules (lockstep: a repeat answered
+        with the measurement again; older: "old_step"), so it is left to them."""
+        if self.key is None:
+            return lambda smp: q.put((T_CMD, time.monotonic(), smp.payload.to_bytes()))
+        from shared.out_mac import CMD, attachment_of, verify
+        key, me = self.key, self.id
+
+        def cb(smp):
+            t, data = time.monotonic(), smp.payload.to_bytes()
+            if not verify(attachment_of(smp), me, key, data, CMD):
+                self.c.bad("mac")
+                return
+            q.put((T_CMD, t, data))
+        return cb
+
+    def _clock_sample(self, q):
+        """The clock: a replayed envelope refused by its sequence number alone (shared/signing.py
+        Verifier.stale), before it is queued."""
+        def cb(smp):
+            data = smp.payload.to_bytes()
+            v = self.verifier
+            if v is not None and v.stale(self.keys.clock, data):
+                self.c.bad("replay")
+                return
+            q.put((T_CLOCK, 0.0, data))
+        return cb
+
+    def _put_meas(self, data: bytes) -> None:
+        """A measurement, tagged for the plant link in a secure fleet."""
+        if self.key is None:
+            self.pub_meas.put(data)
+        else:
+            from shared.out_mac import MEAS, attach
+            self.pub_meas.put(data, attachment=attach({self.id: self.key}, data, MEAS))
+
     def _clock(self, data: bytes) -> None:
         try:
             if self.verifier is not None:        # secure fleet: the coordinator's signature
@@ -177,7 +215,7 @@ class PlantServer:
             self.truth[:self.b.n] = x
             self.truth[self.b.n:] = w
         self.last_meas = wire.encode_plant_meas(self.id, k, self.y_s, self.y_d, None if tr is None else self.truth)
-        self.pub_meas.put(self.last_meas)
+        self._put_meas(self.last_meas)
 
     # ------------------------------------------------------------------ lockstep
     def run_lockstep(self, idle: float) -> None:
@@ -195,12 +233,12 @@ class PlantServer:
                 act = lockstep_action(kc, self.k)
                 if act == REQUEST:
                     self.c.requests += 1
-                    self.pub_meas.put(self.last_meas)
+                    self._put_meas(self.last_meas)
                 elif act == APPLY:
                     self._apply(plant, kc)
                 elif act == REPEAT:
                     self.c.repeats += 1
-                    self.pub_meas.put(self.last_meas)
+                    self._put_meas(self.last_meas)
                 elif act == OLD:
                     self.c.bad("old_step")
                 else:               # the agent went on without us (a rejoin): keep time, u held
@@ -345,7 +383,7 @@ def build_parser():
 
 
 def main(argv: list[str]) -> int:
-    from .node import fetch_bundle, load_bundle_file
+    from .node import fetch_bundle, link_keys, load_bundle_file
     p = build_parser()
     args = p.parse_args(argv)
     keys = FleetKeys(args.fleet)
@@ -359,7 +397,8 @@ def main(argv: list[str]) -> int:
                                     verifier=secure and secure.verifier, refused=refused))
         if not isinstance(bundle, AgentBundle) or bundle.agent_id != args.id:
             raise ScenarioError(f"bundle is not agent {args.id}'s")
-        srv = PlantServer(session, keys, bundle, args.run_mode, args.plant)
+        srv = PlantServer(session, keys, bundle, args.run_mode, args.plant,
+                          link_key=link_keys(args, "plant").get(args.id))
         srv.verifier = secure and secure.verifier
         for _ in refused:
             srv.c.bad("bundle")

@@ -44,7 +44,8 @@ from shared.out_mac import attach
 from agent import checkpoint, loop
 from agent.horizon import beyond_horizon
 from agent.neighbours import NeighbourTable
-from agent.node import T_ASSIGN, Node, add_node_args, fetch_bundle, load_bundle_file, out_keys, out_sample
+from agent.node import (T_ASSIGN, Node, add_node_args, control_sample, fetch_bundle, link_keys, load_bundle_file, out_keys,
+                        out_sample)
 from agent.adapters import AdapterOptions, SimPlant, open_plant
 from agent.step import AgentStep
 from agent.secure_io import setup as setup_secure
@@ -71,11 +72,14 @@ class AgentNode(Node):
     role = "agent"
 
     def __init__(self, session, keys, bundle: AgentBundle, run_mode: str, plant: str | None = None,
-                 meas_stale: int = 2, host=None, kernel: str = "numpy"):
+                 meas_stale: int = 2, host=None, kernel: str = "numpy", plant_key: bytes | None = None):
         super().__init__(session, keys, bundle.agent_id, run_mode, host)
         b = bundle
         self.b = b
-        self.plant_options = AdapterOptions(run_mode=run_mode, session=session, keys=keys, meas_stale=meas_stale)
+        # plant_key: a secure fleet's plant link key (a plant process's measurements and
+        # this agent's commands tagged, shared/out_mac.py); refusals counted at this agent
+        self.plant_options = AdapterOptions(run_mode=run_mode, session=session, keys=keys, meas_stale=meas_stale,
+                                            link_key=plant_key, bad=self.c.bad)
         if kernel == "c":        # the generated C step and plant through cffi (agent/c_kernel.py)
             from agent.c_kernel import step_and_plant
             self.step, self.plant = step_and_plant(b, "c", plant, self.plant_options)
@@ -113,8 +117,9 @@ class AgentNode(Node):
         self._stale = 0
         self._timeout = 0.0
         q, me = self.inbox, self.id
-        self._subs.append(session.declare_subscriber(keys.assign(self.id),
-                                                     lambda smp: q.put((T_ASSIGN, me, smp.payload.to_bytes()))))
+        holder = host if host is not None else self      # whoever verifies (a host: once for all)
+        self._subs.append(session.declare_subscriber(keys.assign(self.id), control_sample(
+            holder, T_ASSIGN, me, keys.assign(self.id), q, self.c.bad)))
 
     def set_window(self, H: int) -> None:
         self.nt.set_window(H)
@@ -521,7 +526,7 @@ def main(argv: list[str]) -> int:
         if not isinstance(bundle, AgentBundle) or bundle.agent_id != args.id:
             raise ScenarioError(f"bundle is not agent {args.id}'s")
         node = AgentNode(session, keys, bundle, args.run_mode, plant=args.plant, meas_stale=args.meas_stale,
-                         kernel=args.kernel)
+                         kernel=args.kernel, plant_key=link_keys(args, "plant").get(args.id))
         node.verifier = secure and secure.verifier
         for _ in refused:            # served bundles refused (counted as invalid "bundle")
             node.c.bad("bundle")

@@ -14,6 +14,18 @@ nor another receiver of j can forge j's output to i. Pure functions, standard li
 
 The key file (JSON, 0600): {"send": {"<j>": {"<i>": hex}}, "recv": {"<i>": {"<j>": hex}}}
 for the nodes j (sending) and i (receiving) that the process runs.
+
+The same scheme, one definition, tags every other link a router relays and a node acts on
+(docs/security.md), each under its own person string so that a tag of one kind never
+verifies as another:
+
+    plant link of agent i   key P[i], held by agent i's process and plant/<i>:
+                            measurements (person "cornet-meas/1", receiver i) and
+                            commands (person "cornet-cmd/1", receiver i)
+    node n -> coordinator   key R[n], held by n's process and the coordinator: PROGRESS
+                            and REPORT (person "cornet-prog/1", receiver COORDINATOR)
+
+in the key file's parts "plant": {"<i>": hex} and "progress": {"<n>": hex}.
 """
 from __future__ import annotations
 
@@ -26,6 +38,11 @@ from pathlib import Path
 TAG = 16
 _ENTRY = 4 + TAG
 _PERSON = b"cornet-out/1"
+MEAS = b"cornet-meas/1"             # plant -> agent measurements
+CMD = b"cornet-cmd/1"               # agent -> plant commands
+PROGRESS = b"cornet-prog/1"         # node -> coordinator PROGRESS and REPORT
+COORDINATOR = 0xFFFFFFFF            # the receiver id of a tag for the coordinator
+LINK_KINDS = ("plant", "progress")
 KEY_FILE = "out-macs.key"          # in a node's pki directory (shared/node_pki.py: removed at the end)
 
 
@@ -34,24 +51,39 @@ def edge_key(secret: bytes, src: int, dst: int) -> bytes:
     return hashlib.blake2b(f"{int(src)}>{int(dst)}".encode(), key=secret, digest_size=32, person=b"cornet-edge").digest()
 
 
-def tag(key: bytes, payload: bytes) -> bytes:
-    return hashlib.blake2b(payload, key=key, digest_size=TAG, person=_PERSON).digest()
+def link_key(secret: bytes, kind: str, n: int) -> bytes:
+    """The key of agent n's plant link (kind "plant") or of node n's reports to the
+    coordinator (kind "progress"), derived from the launcher's secret."""
+    if kind not in LINK_KINDS:
+        raise ValueError(f"link kind {kind!r} is not one of {LINK_KINDS}")
+    return hashlib.blake2b(f"{kind} {int(n)}".encode(), key=secret, digest_size=32, person=b"cornet-link").digest()
 
 
-def attach(send_keys: dict[int, bytes], payload: bytes) -> bytes:
-    """The attachment of an OUT sample: one tag per receiver."""
-    return b"".join(int(d).to_bytes(4, "big") + tag(k, payload) for d, k in send_keys.items())
+
+def tag(key: bytes, payload: bytes, person: bytes = _PERSON) -> bytes:
+    return hashlib.blake2b(payload, key=key, digest_size=TAG, person=person).digest()
 
 
-def verify(attachment: bytes | None, me: int, key: bytes, payload: bytes) -> bool:
+def attach(send_keys: dict[int, bytes], payload: bytes, person: bytes = _PERSON) -> bytes:
+    """The attachment of a sample: one tag per receiver (OUT: the default person)."""
+    return b"".join(int(d).to_bytes(4, "big") + tag(k, payload, person) for d, k in send_keys.items())
+
+
+def verify(attachment: bytes | None, me: int, key: bytes, payload: bytes, person: bytes = _PERSON) -> bool:
     """Whether `attachment` carries a valid tag of `payload` for receiver `me` under `key`."""
     if not attachment or len(attachment) % _ENTRY:
         return False
     want = int(me).to_bytes(4, "big")
     for a in range(0, len(attachment), _ENTRY):
         if attachment[a:a + 4] == want:
-            return hmac.compare_digest(attachment[a + 4:a + _ENTRY], tag(key, payload))
+            return hmac.compare_digest(attachment[a + 4:a + _ENTRY], tag(key, payload, person))
     return False
+
+
+def attachment_of(smp) -> bytes | None:
+    """A Zenoh sample's attachment as bytes (None without one)."""
+    att = smp.attachment
+    return att.to_bytes() if att is not None else None
 
 
 def edges(hears: dict[int, tuple[int, ...]]) -> list[tuple[int, int]]:
@@ -72,6 +104,11 @@ def keys_for(secret: bytes, hears: dict[int, tuple[int, ...]], nodes) -> dict:
     return {"send": send, "recv": recv}
 
 
+def link_keys_for(secret: bytes, kind: str, ids) -> dict[str, str]:
+    """The key-file part `kind` ("plant", "progress") for the agents / nodes `ids`."""
+    return {str(int(n)): link_key(secret, kind, n).hex() for n in sorted(set(ids))}
+
+
 def write_keys(path: str | Path, doc: dict) -> Path:
     """Write a key file, mode 0600 from its first byte."""
     p = Path(path)
@@ -79,6 +116,19 @@ def write_keys(path: str | Path, doc: dict) -> Path:
     with os.fdopen(fd, "w") as f:
         json.dump(doc, f)
     return p
+
+
+def load_link_keys(path: str | Path, kind: str) -> dict[int, bytes]:
+    """Part `kind` of a key file: agent / node id -> key ({} when the file has none).
+    Raises ValueError naming what is wrong."""
+    try:
+        part = json.loads(Path(path).read_text()).get(kind, {})
+        keys = {int(n): bytes.fromhex(h) for n, h in part.items()}
+    except (OSError, ValueError, AttributeError, TypeError) as exc:
+        raise ValueError(f"{path}: not a cornet link key file ({exc})") from None
+    if any(len(k) != 32 for k in keys.values()):
+        raise ValueError(f"{path}: keys must be 32 bytes")
+    return keys
 
 
 def load_keys(path: str | Path) -> tuple[dict[int, dict[int, bytes]], dict[int, dict[int, bytes]]]:

@@ -35,6 +35,7 @@ from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 
 from . import wire
+from .peek import peek_seq
 
 _DOMAIN = b"cornet-sig/2\0"
 SIG_LEN = 64
@@ -180,6 +181,14 @@ class Verifier:
             self._bucket[key] = (tokens, now)
             raise wire.Invalid("rate", f"more than {self.rate:g} verifications/s on {key}")
         self._bucket[key] = (tokens - 1.0, now)
+
+    def stale(self, key: str, data: bytes) -> bool:
+        """Cheapest rejection, for the subscriber callback: True if `data` is an envelope
+        whose sequence number (read at its fixed place, shared/peek.py) is not newer than
+        the last accepted on `key`: a replay, refused with no decode and no verification.
+        False means only "take the full path" (`open`), which judges everything else."""
+        seq = peek_seq(data)
+        return seq is not None and seq <= self.last.get(key, 0)
 
     def open(self, key: str, data: bytes) -> bytes:
         """The inner message of a valid, fresh envelope on `key`; raises wire.Invalid.

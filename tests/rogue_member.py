@@ -16,6 +16,12 @@ SPEC: {"fleet", "listen": its tls/ endpoint, "pki": dir with ca.crt and its NODE
   "out"      put agent 1's OUT (y = 1e3 at steps around the fleet's, from the clock it
              hears) at "out_rate" puts/s: without OUT authentication its neighbours would
              use them
+  "plant"    put agent 1's plant measurement (y = 1e3) on its plant/meas key and commands
+             (u = 1e3) on its plant/cmd key, a step further each put (cycling over the run's
+             steps), at "out_rate" puts/s each: without the plant link's tags agent 1 and
+             its plant process would use them
+  "tokens"   declare the liveliness tokens of agent 3 and of the coordinator, and agent 3's
+             edge tokens as a receiver of nodes 0, 1 and 2 at step 0, from the start
 "old_key": PEM file, "stop_file": stop when it exists, "seconds": at the latest then,
 "ready_file": written once the session is open and the queryables are declared}.
 """
@@ -92,6 +98,18 @@ def forge_out(pub, rate: float, seconds: float) -> int:
     return n
 
 
+def forge_plant(pubs, dims, rate: float, seconds: float) -> int:
+    """Agent 1's plant measurement and command, `rate` a second each for `seconds`."""
+    p1, p2, m = dims
+    n = max(1, int(rate * seconds))
+    for _ in range(n):
+        forge_plant.k = (getattr(forge_plant, "k", -1) + 1) % 5000
+        pubs[0].put(wire.encode_plant_meas(1, forge_plant.k, np.full(p1, 1e3), np.full(p2, 1e3), None))
+        pubs[1].put(wire.encode_plant_cmd(1, forge_plant.k, np.full(m, 1e3)))
+    time.sleep(seconds)
+    return n
+
+
 def main(spec_path: str) -> int:
     spec = json.loads(Path(spec_path).read_text())
     K = FleetKeys(spec["fleet"])
@@ -118,11 +136,22 @@ def main(spec_path: str) -> int:
                  for k in (K.clock, f"{K.root}/agent/*/assign")]
     if "out" in attacks:
         pub_out = s.declare_publisher(K.out(1))
+    if "plant" in attacks:
+        b1 = design_fleet(load_scenario(spec["scenario"])).agents[1]
+        plant_dims = (b1.p1, b1.p2, b1.m)
+        plant_pubs = (s.declare_publisher(K.plant_meas(1)), s.declare_publisher(K.plant_cmd(1)))
+    if "tokens" in attacks:
+        keep += [s.liveliness().declare_token(k) for k in (K.alive("agent", 3), K.alive("coordinator"),
+                                                           *(K.edge_token(j, 3, 0) for j in (0, 1, 2)))]
     Path(spec["ready_file"]).write_text("ready")
     stop, t_end = Path(spec["stop_file"]), time.monotonic() + float(spec["seconds"])
     while not stop.exists() and time.monotonic() < t_end:
         if "out" in attacks:
             did["out_puts"] = did.get("out_puts", 0) + forge_out(pub_out, float(spec["out_rate"]), 0.05)
+            continue
+        if "plant" in attacks:
+            did["plant_puts"] = did.get("plant_puts", 0) + forge_plant(plant_pubs, plant_dims,
+                                                                      float(spec["out_rate"]), 0.05)
             continue
         if "flood" in attacks and captured and "flood_puts" not in did:
             did.update(flood(s, captured, float(spec["flood_rate"]), float(spec["flood_seconds"]), stop))

@@ -188,3 +188,24 @@ def test_a_router_forging_agent_1s_out_is_refused_by_its_edge_tags(tmp_path):
     assert rc["by_reason"].get("mac", 0) > 100 and set(rc["by_reason"]) == {"mac"}, rc
     assert set(rc["by_node"]) <= {"agent/2", "agent/3"}, rc        # who hears agent 1
     _compare(SCENARIO, out / "trajectories.npz", duration=5.0)
+
+
+def test_a_router_forging_agent_1s_plant_measurements_and_commands_is_refused(tmp_path):
+    """--secure --plants process with a router member putting agent 1's plant measurement
+    (y = 1e3) and commands to its plant process (u = 1e3) at 2k/s each through a lockstep
+    run: without a valid tag of the plant link none is used (counted "mac" at agent 1 and at
+    plant/1), the run equals cornet simulate exactly and fails with exit 1 (the attack
+    reported)."""
+    run, rogue, out, logs = run_with_rogue(tmp_path, ["plant"], duration=5.0, out_rate=2000.0,
+                                           extra=("--plants", "process"))
+    assert run.returncode == 1 and "the fleet was attacked" in run.stderr, run.stderr
+    assert rogue["plant_puts"] >= 1000, rogue
+    doc = json.loads(run.stdout)
+    rc = doc["rejected_control"]
+    assert set(rc["by_reason"]) == {"mac"}, rc
+    # both ends refused what reached them (a forged measurement with a step agent 1 already
+    # has is dropped earlier still, as a repeat, by its step alone)
+    assert rc["by_node"].get("agent/1", 0) > 100 and rc["by_node"].get("plant/1", 0) > 100, rc
+    assert set(rc["by_node"]) <= {"agent/1", "plant/1"}, rc
+    assert all(not p.get("lost") for p in doc["plants"].values()), doc["plants"]
+    _compare(SCENARIO, out / "trajectories.npz", duration=5.0)

@@ -12,10 +12,14 @@ DEFAULT_MAX_REJECTED = 10
 
 
 def rejected_control(res: dict) -> dict:
-    """{"total", "by_reason": {reason: n}, "by_node": {node: n}} over the agents and the leader."""
+    """{"total", "by_reason": {reason: n}, "by_node": {node: n}} over the agents, the leader,
+    the plant processes (commands without a valid tag) and the coordinator (PROGRESS and
+    REPORT without one)."""
     by_reason: dict[str, int] = {}
     by_node: dict[str, int] = {}
     rows = [(f"agent/{i}", a) for i, a in res.get("agents", {}).items()] + [("leader", res.get("leader") or {})]
+    rows += [(f"plant/{i}", p) for i, p in (res.get("plants") or {}).items() if isinstance(p, dict)]
+    rows.append(("coordinator", {"invalid_by_reason": res.get("coordinator_invalid_by_reason") or {}}))
     for node, row in rows:
         for r, n in (row.get("invalid_by_reason") or {}).items():
             if r in CONTROL_REASONS and n:

@@ -31,7 +31,7 @@ from coordinator.launch.secure_config import process_config, render, tls_files
 from shared import pki
 from shared.errors import ScenarioError
 from shared.node_pki import node_pki_dir, remove_keys
-from shared.out_mac import KEY_FILE, keys_for, write_keys
+from shared.out_mac import KEY_FILE, keys_for, link_keys_for, write_keys
 from shared.policy import agents_of_host, check_node, layout_of
 
 CERT_HOURS = 12.0            # default life of a run's certificates (cornet run --cert-hours)
@@ -90,6 +90,30 @@ def out_senders(layout) -> dict[str, tuple[int, ...]]:
         elif held is not None:
             out[node] = held
     return out
+
+
+def link_key_docs(secret: bytes, layout) -> dict[str, dict]:
+    """Each process's key file (shared/out_mac.py): its OUT edges; the plant link of each
+    of its agents whose plant runs in a process of its own (and a plant process's own); the
+    key of each of its nodes' reports to the coordinator (the coordinator: all of them)."""
+    from shared.keys import LEADER_ID
+    senders = out_senders(layout)
+    every = [LEADER_ID] + sorted({i for ids in senders.values() for i in ids if i != LEADER_ID})
+    docs = {}
+    for node in layout.nodes:
+        ids = senders.get(node, ())
+        doc = keys_for(secret, layout.hears, ids) if ids else {}
+        plants = [i for i in ids if i in layout.plants]
+        if node.startswith("plant/"):
+            plants = [int(node.split("/")[1])]
+        if plants:
+            doc["plant"] = link_keys_for(secret, "plant", plants)
+        reporting = every if node == "coordinator" else ids
+        if reporting:
+            doc["progress"] = link_keys_for(secret, "progress", reporting)
+        if doc:
+            docs[node] = doc
+    return docs
 
 
 def finish(secure: SecureRun | None) -> str | None:
@@ -152,9 +176,9 @@ def prepare(run_dir: Path, sc, fleet: str, listen: dict[str, str], dial: dict[st
         pki.load_node(d, node, fleet)
     for node in layout.nodes:                  # and what it is given: its own key only
         dirs[node] = node_pki_dir(d, node, d / pki.file_stem(node))
-    secret = os.urandom(32)                    # OUT edge keys (shared/out_mac.py): this process's only
-    for node, ids in out_senders(layout).items():
-        write_keys(dirs[node] / KEY_FILE, keys_for(secret, layout.hears, ids))
+    secret = os.urandom(32)                    # OUT, plant and report keys (shared/out_mac.py): this process's only
+    for node, doc in link_key_docs(secret, layout).items():
+        write_keys(dirs[node] / KEY_FILE, doc)
     zdir = Path(run_dir) / "zenoh"
     configs = {}
     for node in layout.nodes:
