@@ -374,6 +374,7 @@ def main(argv: list[str]) -> int:
                          plant=args.plant, meas_stale=args.meas_stale, plant_keys=link_keys(args, "plant"))
         host.verifier = secure and secure.verifier
         keyed = out_keys(args, ids)
+        reports = link_keys(args, "progress")      # keys of each agent's reports to the coordinator
         for n in host.all:
             ready = getattr(n.plant, "wait_ready", None)
             if ready is not None and not ready(args.wait):   # plant processes: alive before their agents are
@@ -384,6 +385,7 @@ def main(argv: list[str]) -> int:
                 n.c.bad("bundle")
             if n.id in keyed:                    # OUT authenticated end to end (shared/out_mac.py)
                 n.out_send, n.out_recv = keyed[n.id]
+            n.report_key = reports.get(n.id)
             if args.checkpoint_dir:
                 n.ckpt_path = str(Path(args.checkpoint_dir) / f"agent-{n.id}.ckpt")
             n.coordinator_wait = args.wait

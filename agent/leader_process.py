@@ -24,7 +24,7 @@ from shared.keys import LEADER_ID, FleetKeys
 from shared.out_mac import attach
 from agent.plant import LeaderStep
 from agent import loop
-from agent.node import Node, add_node_args, fetch_bundle, load_bundle_file, out_keys
+from agent.node import Node, add_node_args, fetch_bundle, link_keys, load_bundle_file, out_keys
 from agent.secure_io import setup as setup_secure
 from agent.zenoh_io import make_config
 
@@ -102,6 +102,7 @@ def main(argv: list[str]) -> int:
         keyed = out_keys(args, [LEADER_ID])
         if keyed:
             node.out_send = keyed[LEADER_ID][0]
+        node.report_key = link_keys(args, "progress").get(LEADER_ID)
         node.declare_alive()
         try:
             node.wait_rejoin(args.wait) if args.rejoin else node.wait_start(args.wait)

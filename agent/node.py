@@ -65,6 +65,7 @@ class Node:
         self.verifier = None        # secure fleet: ASSIGN and CLOCK verified (shared/signing.py)
         self.out_send = None        # secure fleet: receiver -> key of its OUT edge (shared/out_mac.py)
         self.out_recv = None        # source -> key of its OUT edge to this node
+        self.report_key = None      # secure fleet: key of this node's PROGRESS / REPORT to the coordinator
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
         q = self.inbox
         # subscribers first, liveliness token last: whoever sees the token knows these
@@ -120,6 +121,12 @@ class Node:
         elif cmd == "horizon":
             if self.horizon is None or msg.step > self.horizon:
                 self.horizon = msg.step
+        elif cmd == "lost" and isinstance(val, dict):
+            n = val.get("node")          # the coordinator's verdict (signed): node n is gone
+            if type(n) is not int:
+                self.c.bad("decode")
+            elif n != self.id:
+                self.on_dead(n)
         elif cmd == "rejoin" and isinstance(val, dict):
             n, J = val.get("agent"), val.get("step")
             if type(n) is not int or type(J) is not int:
@@ -145,6 +152,8 @@ class Node:
             role, nid = a
             if role == "coordinator":
                 self.coordinator_alive = put
+            elif put and self.report_key is not None:
+                pass         # secure: a token is a hint; a node comes back by the coordinator's signed rejoin
             else:
                 (self.on_alive if put else self.on_dead)(nid)
 
@@ -178,7 +187,16 @@ class Node:
         now = time.monotonic()
         if force or now - self._last_progress > PROGRESS_EVERY:
             self._last_progress = now
-            self.pub_progress.put(wire.encode(wire.PROGRESS, self.id, self.done, self._body()))
+            self.put_report(self.pub_progress, wire.encode(wire.PROGRESS, self.id, self.done, self._body()))
+
+    def put_report(self, pub, data: bytes) -> None:
+        """A PROGRESS or REPORT, tagged for the coordinator in a secure fleet: what it
+        believes a node alive and ready by (coordinator/runtime/liveness.py)."""
+        if self.report_key is None:
+            pub.put(data)
+        else:
+            from shared.out_mac import COORDINATOR, PROGRESS, attach
+            pub.put(data, attachment=attach({COORDINATOR: self.report_key}, data, PROGRESS))
 
     def _wait_until(self, ready, wait: float, what: str, peers=()) -> None:
         """Handle messages until `ready()`, reporting PROGRESS (with the confirmed out-edges
@@ -256,7 +274,7 @@ class Node:
         while not self.stopped and now < deadline:
             if now - last > 0.2:     # repeated until the coordinator says stop
                 for n, pub, body in reports:
-                    pub.put(wire.encode(wire.REPORT, n.id, n.done, body))
+                    n.put_report(pub, wire.encode(wire.REPORT, n.id, n.done, body))
                 last = now
             self.pump(0.05)
             now = time.monotonic()

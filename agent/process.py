@@ -126,6 +126,7 @@ class AgentNode(Node):
 
     def _body(self) -> dict:
         body = super()._body()
+        body["confirmed"] = sorted(self.tokens)       # the edge tokens this receiver declared (src, s)
         more = getattr(self.plant, "counters", None)     # a plant process's client: its own counts
         if more is not None:
             body.update(more())
@@ -533,6 +534,7 @@ def main(argv: list[str]) -> int:
         keyed = out_keys(args, [args.id])
         if keyed:                    # OUT authenticated end to end (before any subscription)
             node.out_send, node.out_recv = keyed[args.id]
+        node.report_key = link_keys(args, "progress").get(args.id)
         node.ckpt_path = args.checkpoint
         node.coordinator_wait = args.wait
         ready = getattr(node.plant, "wait_ready", None)

@@ -38,6 +38,7 @@ from shared.besteffort import best_effort
 from shared.bundle import to_bytes
 from shared.errors import ScenarioError
 from shared.keys import COORDINATOR_ID, LEADER_ID, FleetKeys, node_ids, node_label, node_of_key, parse_alive
+from coordinator.runtime.liveness import Liveness
 from coordinator.runtime.announce import Announcements
 from coordinator.runtime.faults import FaultBook, plan_assignments
 from coordinator.runtime.journal import Journal
@@ -58,8 +59,9 @@ class Coordinator:
     def __init__(self, session, keys: FleetKeys, fleet, K: int, mode: str, window: int = DEFAULT_WINDOW,
                  timeout: float = DEFAULT_TIMEOUT, stale: int = DEFAULT_STALE, lookahead: int | None = None,
                  recorder=None, faults=None, record_every: int = 1, journal: Journal | None = None,
-                 signer=None):
+                 signer=None, report_keys: dict | None = None):
         self.s, self.keys, self.fleet, self.K, self.mode = session, keys, fleet, K, mode
+        self.liveness = Liveness(report_keys, timeout)   # secure: tokens are hints (runtime/liveness.py)
         self.journal = journal
         self.signer = signer        # secure fleet: ASSIGN and CLOCK sealed (shared/signing.py)
         sc = fleet.scenario
@@ -98,8 +100,8 @@ class Coordinator:
         q = self.inbox
         cb = lambda tag: (lambda smp: q.put((tag, str(smp.key_expr), smp.payload.to_bytes())))
         self._subs = [
-            session.declare_subscriber(keys.progress_all, cb(T_PROGRESS)),
-            session.declare_subscriber(keys.report_all, cb(T_REPORT)),
+            session.declare_subscriber(keys.progress_all, self.liveness.wrap(cb(T_PROGRESS))),
+            session.declare_subscriber(keys.report_all, self.liveness.wrap(cb(T_REPORT))),
             # history: a resumed coordinator gets what the nodes' caches hold (agent/node.py)
             zext.declare_advanced_subscriber(session, keys.telemetry_all, cb(T_TELEM),
                                              history=zext.HistoryConfig(detect_late_publishers=True)),
@@ -146,13 +148,16 @@ class Coordinator:
         try:
             item = self.inbox.get(timeout=timeout) if timeout > 0 else self.inbox.get_nowait()
         except queue.Empty:
-            return
-        while True:
+            item = None
+        while item is not None:
             self._handle(item)
             try:
                 item = self.inbox.get_nowait()
             except queue.Empty:
-                return
+                item = None
+        for nid in self.liveness.silent(self.alive, self.reports):     # secure: lost, token or not
+            self._lost(nid, f"silent for {self.liveness.silence:g} s (no authenticated PROGRESS)")
+            self.publish_clock("lost", max(self.progress.get(nid, -1), 0), {"node": nid})
 
     def _handle(self, item) -> None:
         tag, key, data = item
@@ -163,22 +168,12 @@ class Coordinator:
             role, nid = a
             if nid not in self.progress or (role == "leader") != (nid == LEADER_ID):
                 return
-            name = node_label(nid)
+            if not self.liveness.token(nid, data):       # secure: a PUT is believed with a report
+                return
             if data:
-                if nid in self.alive:
-                    return
-                self.alive.add(nid)
-                if nid in self.seen and nid in self.died:
-                    self.rejoin(nid)
-                self.seen.add(nid)
-            elif nid in self.alive:
-                self.alive.discard(nid)
-                if nid not in self.reports:
-                    self.died.append(nid)
-                    self.book.note("lost", nid, time.time(), self.progress.get(nid, -1))
-                    self.rejoining.pop(nid, None)
-                    self.event(f"{name} lost (liveliness token gone) after step {self.progress.get(nid, -1)}",
-                               "ERROR")
+                self._believe(nid)
+            else:
+                self._lost(nid, "liveliness token gone")
             return
         if tag == T_SWITCH:
             self.live.command(data)
@@ -219,12 +214,33 @@ class Coordinator:
                     self.event(f"{node_label(nid)} is back in step with the fleet "
                                f"(at step {msg.step})")
                 self.edges[nid] = {(int(d), int(s)) for d, s in body.get("edges", [])}
+                if self.liveness.heard(nid, body):
+                    self._believe(nid)
             elif tag == T_REPORT:
                 msg = wire.decode_progress(data, nid, wire.REPORT)
                 self.reports[nid] = msg.counters
                 self.progress[nid] = max(self.progress[nid], msg.step)
+                if self.liveness.heard(nid):
+                    self._believe(nid)
         except (wire.Invalid, TypeError, ValueError):
             self.invalid += 1
+
+    def _believe(self, nid: int) -> None:
+        if nid in self.alive:
+            return
+        self.alive.add(nid)
+        if nid in self.seen and nid in self.died:
+            self.rejoin(nid)
+        self.seen.add(nid)
+
+    def _lost(self, nid: int, why: str) -> None:
+        if nid in self.alive:
+            self.alive.discard(nid)
+            if nid not in self.reports:
+                self.died.append(nid)
+                self.book.note("lost", nid, time.time(), self.progress.get(nid, -1))
+                self.rejoining.pop(nid, None)
+                self.event(f"{node_label(nid)} lost ({why}) after step {self.progress.get(nid, -1)}", "ERROR")
 
     # ------------------------------------------------------------------ live switching
     def switching_report(self) -> dict:
@@ -329,7 +345,7 @@ class Coordinator:
         pub.put(data if self.signer is None else self.signer.seal(key, data))
 
     def first_unconfirmed(self) -> int | None:
-        return self.ann.first_unconfirmed(self.alive, self.edges)
+        return self.ann.first_unconfirmed(self.alive, self.liveness.confirmed(self.edges))
 
     # ------------------------------------------------------------------ rejoin
     def rejoin(self, n: int) -> None:

@@ -102,6 +102,7 @@ def main(argv: list[str]) -> int:
     journal = Journal(args.journal, resume=args.resume) if args.journal else None
     conf = make_config(args)
     secure = setup_secure(args, "coordinator", conf)     # files and config checked before anything starts
+    from agent.node import link_keys       # the keys of the nodes' reports (shared/out_mac.py)
     from coordinator.signals import stop_on_signals
     rec = open_recorder(fleet, safe_name(args.run_id) if args.run_id else uuid.uuid4().hex[:12], args.rrd,
                         args.rerun_connect, args.rerun_serve, **long_run)
@@ -110,7 +111,8 @@ def main(argv: list[str]) -> int:
         with stop_on_signals(), zenoh.open(conf) as session:
             co = Coordinator(session, keys, fleet, K, args.run_mode, window=args.window, timeout=args.timeout,
                              stale=args.stale, recorder=rec, faults=plan, record_every=args.record_every,
-                             journal=journal, signer=secure and secure.signer)
+                             journal=journal, signer=secure and secure.signer,
+                             report_keys=link_keys(args, "progress") if secure else None)
             slot_steps = slot_steps_for(co.tel, sc.dt, args.rotate_seconds, long_run["rotate_bytes"])
             if args.save and slot_steps:      # rotated trajectories: slot files written as the run goes
                 co.tel.slots = TrajectorySlots(co.tel, args.save, slot_steps)

@@ -1,0 +1,100 @@
+"""Who the coordinator of a secure fleet believes alive and ready (docs/security.md,
+"tokens are hints").
+
+Zenoh's liveliness tokens carry nothing to sign, a router relays every member's tokens
+under its own name (its access control cannot tell a relayed token from one it declares),
+and tokens of the same key from two sessions are one token to a subscriber: a router that
+declares agent 3's token makes agent 3 look alive, and keeps it alive after agent 3 died
+(the DELETE never comes while the router's copy stands). So in a secure fleet the
+coordinator acts on a token only together with what the node itself says under its own key:
+
+- every PROGRESS and REPORT carries a tag of its node's key to the coordinator
+  (shared/out_mac.py, person "cornet-prog/1"; keys only in the node's and the coordinator's
+  directories); one without a valid tag is refused in the subscriber callback ("mac") and
+  counted (`refused`, the run's summary);
+- a node is believed alive when its token is present *and* an authenticated report of it
+  arrives after the token did (`token`, `heard`);
+- a node believed alive that has sent no authenticated report for `silence` s is lost,
+  token or not (`silent`): the coordinator treats it as a lost token and tells the fleet
+  in a signed CLOCK "lost" message (agent/node.py), so no node waits on it;
+- an edge j -> i of an assignment is ready when the source j saw i's edge token (its
+  report) *and* the receiver i reports it declared it (`confirmed`): a token the router
+  declares for i does not make the edge ready.
+
+Without report keys (a plain fleet) every method answers as the token alone would.
+"""
+from __future__ import annotations
+
+import time
+
+from shared.keys import node_of_key
+
+SILENCE_TIMEOUTS = 3       # a node silent for this many --timeout (at least MIN_SILENCE s) is lost
+MIN_SILENCE = 2.0
+
+
+class Liveness:
+    def __init__(self, report_keys: dict[int, bytes] | None, timeout: float, clock=time.monotonic):
+        self.keys = report_keys or None
+        self.silence = max(MIN_SILENCE, SILENCE_TIMEOUTS * timeout)
+        self.clock = clock
+        self.tokens: set[int] = set()
+        self.last: dict[int, float] = {}
+        self.recv: dict[int, set] = {}          # receiver i -> the (src, switch step) tokens it reports
+        self.refused: dict[str, int] = {}
+        self._next_check = 0.0
+
+    @property
+    def secure(self) -> bool:
+        return self.keys is not None
+
+    def wrap(self, cb):
+        """The subscriber callback of PROGRESS / REPORT: a sample without a valid tag of its
+        node's key is refused here ("mac") before `cb` queues it."""
+        if self.keys is None:
+            return cb
+        from shared.out_mac import COORDINATOR, PROGRESS, attachment_of, verify
+        keys = self.keys
+
+        def checked(smp):
+            key = keys.get(node_of_key(str(smp.key_expr)))
+            if key is None or not verify(attachment_of(smp), COORDINATOR, key, smp.payload.to_bytes(), PROGRESS):
+                self.refused["mac"] = self.refused.get("mac", 0) + 1
+                return
+            cb(smp)
+        return checked
+
+    def token(self, nid: int, put: bool) -> bool:
+        """A token PUT or DELETE of node nid: whether to act on it now (a plain fleet: always;
+        a secure one: a DELETE only, a PUT waits for the node's next authenticated report)."""
+        if not self.secure:
+            return True
+        (self.tokens.add if put else self.tokens.discard)(nid)
+        return not put
+
+    def heard(self, nid: int, body: dict | None = None) -> bool:
+        """An authenticated report of nid was handled: whether nid may now be believed alive
+        (its token is present). `body`: a PROGRESS's counters (the edges it confirmed)."""
+        if not self.secure:
+            return False
+        self.last[nid] = self.clock()
+        if body is not None and "confirmed" in body:
+            self.recv[nid] = {(int(s), int(w)) for s, w in body["confirmed"]}
+        return nid in self.tokens
+
+    def silent(self, alive: set, done) -> list[int]:
+        """The nodes believed alive, not finished (`done`), silent for more than `silence` s."""
+        if not self.secure:
+            return []
+        now = self.clock()
+        if now < self._next_check:
+            return []
+        self._next_check = now + 0.1
+        return [n for n in sorted(alive) if n not in done and now - self.last.setdefault(n, now) > self.silence]
+
+    def confirmed(self, edges: dict) -> dict:
+        """`edges[j]` (the (dst, s) tokens source j saw) less those receiver dst does not
+        report itself (a secure fleet; else unchanged)."""
+        if not self.secure:
+            return edges
+        return {j: {(d, s) for d, s in e if (j, s) in self.recv.get(d, ())} for j, e in edges.items()}
