@@ -102,7 +102,8 @@ def test_secure_lockstep_run_resists_every_attacker_and_equals_simulation(tmp_pa
         for n in nodes + list(MEMBERS) + ["host/injector"]:
             nd = out / "pki" / pki.file_stem(n)
             if nd.exists():
-                edge_keys = ("out-macs.key",) if n == "leader" or n.startswith("agent/") else ()
+                # the link keys (shared/out_mac.py): OUT edges and reports; the coordinator's reports
+                edge_keys = ("out-macs.key",) if n in ("leader", "coordinator") or n.startswith("agent/") else ()
                 assert sorted(p.name for p in nd.iterdir()) == sorted(node_files(n) + edge_keys), n
             else:
                 assert n == "host/injector", n          # only with a fault plan or a live status

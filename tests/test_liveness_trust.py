@@ -1,0 +1,117 @@
+"""Tokens are hints and replays are refused cheaply (docs/security.md): the coordinator's
+belief in a node (coordinator/runtime/liveness.py), the fixed-place peeks that refuse a
+replay before any decode or check (shared/peek.py, Verifier.stale, agent/node.py SeenSteps)."""
+import os
+from types import SimpleNamespace
+
+import numpy as np
+import zenoh
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+from hypothesis import given, settings, strategies as st
+
+from coordinator.runtime.liveness import Liveness
+from agent.node import SeenSteps
+from shared import out_mac, peek, signing, wire
+from shared.keys import FleetKeys
+
+
+class Clock:
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self):
+        return self.t
+
+
+def test_a_token_alone_is_not_believed_an_authenticated_report_after_it_is():
+    clock = Clock()
+    lv = Liveness({3: os.urandom(32)}, timeout=1.0, clock=clock)
+    assert lv.silence == 3.0
+    assert lv.token(3, True) is False              # a PUT: not acted on by itself
+    assert lv.heard(3, {"confirmed": []}) is True   # the node's own word after it: believed
+    assert lv.heard(4) is False                     # a report without a token: not alive yet
+    assert lv.token(3, False) is True               # a DELETE: acted on
+    assert lv.heard(3) is False                     # its token gone: a late report revives nothing
+    lv.token(3, True)
+    lv.heard(3)
+    clock.t += 2.9
+    assert lv.silent({3}, done=()) == []
+    clock.t += 0.2                                  # 3.1 s without an authenticated report
+    assert lv.silent({3}, done=()) == [3]
+    clock.t += 0.2
+    assert lv.silent({3}, done={3: {}}) == []       # a node that reported its end is not lost
+
+
+def test_an_edge_is_ready_only_when_its_receiver_reports_its_token():
+    lv = Liveness({1: b"k" * 32, 3: b"k" * 32}, timeout=1.0, clock=Clock())
+    edges = {1: {(3, 0), (2, 0)}}                   # source 1 saw the tokens of 3 and 2 (step 0)
+    lv.heard(3, {"confirmed": [[1, 0]]})            # receiver 3 declared its token for 1 -> 3
+    assert lv.confirmed(edges) == {1: {(3, 0)}}     # 2's token (a router's, say) is not enough
+    plain = Liveness(None, timeout=1.0)
+    assert plain.confirmed(edges) is edges and plain.token(3, True) and plain.silent({3}, ()) == []
+
+
+def _sample(key: str, data: bytes, att: bytes | None):
+    return SimpleNamespace(key_expr=key, payload=zenoh.ZBytes(data),
+                           attachment=None if att is None else zenoh.ZBytes(att))
+
+
+def test_a_report_without_its_nodes_tag_is_refused_in_the_callback():
+    K = FleetKeys("t")
+    k2 = os.urandom(32)
+    lv = Liveness({2: k2}, timeout=1.0)
+    got = []
+    cb = lv.wrap(got.append)
+    data = wire.encode(wire.PROGRESS, 2, 7, {"edges": []})
+    good = out_mac.attach({out_mac.COORDINATOR: k2}, data, out_mac.PROGRESS)
+    cb(_sample(K.progress(2), data, good))
+    cb(_sample(K.progress(2), data, None))                                   # untagged
+    cb(_sample(K.progress(2), data, out_mac.attach({out_mac.COORDINATOR: k2}, data)))   # an OUT tag
+    cb(_sample(K.progress(3), data, good))                                   # another node's key
+    assert len(got) == 1 and lv.refused == {"mac": 3}
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(-2**31, 2**31 - 1), st.integers(-1, 2**62), st.sampled_from(["out", "meas", "cmd", "ctl"]))
+def test_peek_step_reads_the_step_of_every_message_cornet_writes(sender, k, kind):
+    v = np.zeros(2)
+    data = {"out": lambda: wire.encode_out(sender, k, v, v),
+            "meas": lambda: wire.encode_plant_meas(sender, k, v, v, None),
+            "cmd": lambda: wire.encode_plant_cmd(sender, k, v),
+            "ctl": lambda: wire.encode(wire.CLOCK, sender, k, "grant", 5)}[kind]()
+    assert peek.peek_step(data) == k
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.binary(max_size=200))
+def test_peeks_never_raise_on_any_bytes(data):
+    k = peek.peek_step(data)
+    assert k is None or isinstance(k, int)
+    s = peek.peek_seq(data)
+    assert s is None or 0 <= s < 2**64
+
+
+def test_a_replayed_envelope_is_stale_a_fresh_one_is_not():
+    sk = Ed25519PrivateKey.generate()
+    sig = signing.Signer(sk, -1, run="r")
+    ver = signing.Verifier(sk.public_key(), -1, run="r")
+    inner = wire.encode(wire.CLOCK, -1, 3, "grant", 3)
+    e1, e2 = sig.seal("c", inner), sig.seal("c", inner)
+    assert peek.peek_seq(e1) is not None and not ver.stale("c", e1)
+    ver.open("c", e1)
+    assert ver.stale("c", e1)                       # the same envelope again: refused unread
+    assert not ver.stale("c", e2) and not ver.stale("other", e1)
+    forged = e2[:-64] + bytes(64)                   # a fresh number with a bad signature
+    assert not ver.stale("c", forged)               # goes the full way (and fails there)
+
+
+def test_seen_steps_refuse_a_step_taken_and_the_steps_below_the_ring():
+    v = np.zeros(1)
+    s = SeenSteps(size=8)
+    m = [wire.encode_out(1, k, v, v) for k in range(20)]
+    assert s.refuse(m[3]) is None
+    s.took(m[3])
+    assert s.refuse(m[3]) == "duplicate" and s.refuse(m[4]) is None
+    s.took(m[19])
+    assert s.refuse(m[11]) == "old_step" and s.refuse(m[12]) is None
+    assert s.refuse(b"\x00junk") is None            # does not peek: the full path judges it
