@@ -3,12 +3,14 @@ config carrying its own node's certificate and policy; bad input refused with on
 (exit 2) and nothing written."""
 import json
 import shutil
+import stat
 from pathlib import Path
 
 import pytest
 import zenoh
 
 from coordinator.cli import main as cli
+from shared import out_mac
 
 ROOT = Path(__file__).resolve().parents[1]
 HOSTS = ROOT / "deploy/secure/hosts.toml"
@@ -29,7 +31,11 @@ def _doc(path):
 def test_every_process_gets_a_tls_config_with_its_own_node_and_policy(pki_dir, tmp_path):
     out = tmp_path / "out"
     assert cli(["configs", str(SCEN), "--hosts", str(HOSTS), "--pki", str(pki_dir), "--out", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == sorted(f"{n.replace('/', '-')}.json5" for n in NODES)
+    assert sorted(p.name for p in out.glob("*.json5")) == sorted(f"{n.replace('/', '-')}.json5" for n in NODES)
+    # each host's link keys (OUT edges, reports; shared/out_mac.py), 0600, its own processes' only
+    keys = {p.parent.name: p for p in out.glob("keys/*/out-macs.key")}
+    assert set(keys) == {"A", "B", "C"} and all(stat.S_IMODE(p.stat().st_mode) == 0o600 for p in keys.values())
+    assert set(out_mac.load_keys(keys["B"])[0]) == {1} and set(out_mac.load_link_keys(keys["B"], "progress")) == {1}
     dialed = {}
     for n in NODES:
         p = out / f"{n.replace('/', '-')}.json5"
@@ -84,6 +90,6 @@ def test_shipped_secure_configs_are_what_cornet_configs_generates(pki_dir, tmp_p
     out = tmp_path / "out"
     assert cli(["configs", str(SCEN), "--hosts", str(HOSTS), "--pki", str(pki_dir), "--out", str(out)]) == 0
     shipped = ROOT / "deploy/secure/zenoh"
-    assert sorted(p.name for p in shipped.iterdir()) == sorted(p.name for p in out.iterdir())
-    for p in out.iterdir():
+    assert sorted(p.name for p in shipped.iterdir()) == sorted(p.name for p in out.glob("*.json5"))
+    for p in out.glob("*.json5"):
         assert _doc(shipped / p.name) == _doc(p), p.name

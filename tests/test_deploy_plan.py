@@ -10,6 +10,7 @@ import stat
 from pathlib import Path
 
 from coordinator.cli import main as cli
+from shared import out_mac
 from test_launch_plan import _node_parser
 
 from test_configs import HOSTS, SCEN
@@ -71,7 +72,13 @@ def test_secure_deployment_gives_each_host_its_own_keys_and_the_configs_cornet_c
         for s in stems:
             assert (out / host / "zenoh" / f"{s}.json5").read_text() == (ref / f"{s}.json5").read_text()
         keys = sorted(p.name for p in (out / host / "pki").iterdir())
-        assert keys == sorted({"ca.crt", "coordinator.crt"} | {f"{s}.crt" for s in stems} | {f"{s}.key" for s in stems})
+        assert keys == sorted({"ca.crt", "coordinator.crt", "out-macs.key"} | {f"{s}.crt" for s in stems}
+                              | {f"{s}.key" for s in stems})
+        send, recv = out_mac.load_keys(out / host / "pki" / "out-macs.key")   # OUT keys of its own nodes only
+        ids = {0 if n == "leader" else int(n.split("/")[1]) for n in nodes if n == "leader" or n.startswith("agent/")}
+        assert set(send) == ids and set(recv) <= ids, (host, send.keys(), recv.keys())
+        reports = out_mac.load_link_keys(out / host / "pki" / "out-macs.key", "progress")
+        assert set(reports) == ({0, 1, 2, 3} if "coordinator" in nodes else ids), (host, reports.keys())
         for k in (out / host / "pki").glob("*.key"):
             assert stat.S_IMODE(k.stat().st_mode) == 0o600
         for argv in _commands(out / host):

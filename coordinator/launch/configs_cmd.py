@@ -17,7 +17,11 @@ command: ASSIGN and CLOCK stay signed end to end. The fleet itself is a peer mes
 
 Every certificate in --pki is checked first (issued by the CA, for this fleet and node, in
 date, its key present and matching): a bad one is one message naming the file, exit 2,
-nothing written. Then OUT/<node>.json5 for each process (node '/' written '-').
+nothing written. Then OUT/<node>.json5 for each process (node '/' written '-'), and
+OUT/keys/<host>/out-macs.key (0600) for each host: the link keys of the processes it runs
+(their OUT edges and their reports to the coordinator, shared/out_mac.py; the coordinator's
+host: every node's report key), made fresh for this fleet, to be copied into pki_path on
+that host, where each process finds it beside its certificate (--pki).
 """
 from __future__ import annotations
 
@@ -105,10 +109,7 @@ def plan_configs(sc, hosts: dict, pki_dir: str) -> dict[str, str]:
                             f"(agents {list(sc.agent_ids)})")
     for node in procs:               # every file checked before anything is written
         pki.load_node(pki_dir, node, fleet)
-    observers = tuple(n.split("/", 1)[1] for n in procs if n.startswith("observer/"))
-    hostnodes = tuple(n.split("/", 1)[1] for n in procs if n.startswith("host/"))
-    routers = tuple(n.split("/", 1)[1] for n in procs if n.startswith("router/"))
-    layout = layout_of(sc, fleet, observers=observers, hosts=hostnodes, routers=routers)
+    layout = layout_of_hosts(sc, hosts)
     listeners = [n for n in layout.nodes if procs.get(n, (None, None, None))[2] is not None]
     ep = {n: f"tls/{procs[n][1]}:{procs[n][2]}" for n in listeners}
     files = {}
@@ -131,6 +132,33 @@ def plan_configs(sc, hosts: dict, pki_dir: str) -> dict[str, str]:
     return files
 
 
+def layout_of_hosts(sc, hosts: dict):
+    """The fleet layout (shared/policy.py) of the processes a hosts file places."""
+    procs = hosts["processes"]
+    observers = tuple(n.split("/", 1)[1] for n in procs if n.startswith("observer/"))
+    hostnodes = tuple(n.split("/", 1)[1] for n in procs if n.startswith("host/"))
+    routers = tuple(n.split("/", 1)[1] for n in procs if n.startswith("router/"))
+    return layout_of(sc, hosts["fleet"], observers=observers, hosts=hostnodes, routers=routers)
+
+
+def link_key_files(sc, hosts: dict) -> dict[str, bytes]:
+    """{host: its out-macs.key} from a fresh secret: the union of the key files of the
+    processes it runs (coordinator/launch/secure_run.py link_key_docs; a host holds what its
+    processes hold, nothing of another host's)."""
+    import json
+    import os
+    from coordinator.launch.secure_run import link_key_docs
+    docs = link_key_docs(os.urandom(32), layout_of_hosts(sc, hosts))
+    out: dict[str, dict] = {}
+    for node, (host, _, _) in hosts["processes"].items():
+        merged = out.setdefault(host, {})
+        for part, val in docs.get(node, {}).items():
+            dst = merged.setdefault(part, {})
+            for n, v in val.items():
+                dst[n] = {**dst.get(n, {}), **v} if isinstance(v, dict) else v
+    return {h: json.dumps(d, sort_keys=True).encode() for h, d in sorted(out.items()) if d}
+
+
 DIAL_ORDER_NOTE = ("Each pair is dialed by one side only (coordinator, leader, agents in order; "
                    "observers dial everyone).")
 
@@ -143,9 +171,16 @@ def main(argv: list[str]) -> int:
     p.add_argument("--out", required=True, metavar="DIR", help="where to write <node>.json5")
     args = p.parse_args(argv)
     sc = load_with_overrides(args.scenario, args)
-    files = plan_configs(sc, load_hosts(args.hosts), args.pki)
+    hosts = load_hosts(args.hosts)
+    files = plan_configs(sc, hosts, args.pki)
     out = Path(args.out)
     for name, text in files.items():
         write_atomic(out / name, text)
     print(f"{len(files)} configs in {out}/: " + ", ".join(files))
+    from shared.out_mac import KEY_FILE
+    keys = link_key_files(sc, hosts)
+    for host, data in keys.items():
+        write_atomic(out / "keys" / host / KEY_FILE, data, 0o600)
+    print(f"link keys (OUT edges, reports) in {out}/keys/<host>/{KEY_FILE} for {', '.join(keys)}: copy each to "
+          f"{hosts['pki_path']}/ on its host (0600)")
     return 0

@@ -10,8 +10,9 @@ its config file; then, for each host H:
     DIR/H/systemd/cornet-<node>.service  a hardened unit per process (ExecStart = that command)
     DIR/H/zenoh/<node>.json5           its Zenoh config: listen on its endpoint, dial the
                                        processes before it (TLS and access control with --pki)
-    DIR/H/pki/                         with --pki: ca.crt (ca.crl), coordinator.crt and the
-                                       certificate and key of H's own nodes only
+    DIR/H/pki/                         with --pki: ca.crt (ca.crl), coordinator.crt, the
+                                       certificate and key of H's own nodes only, and
+                                       out-macs.key, their link keys (OUT edges, reports)
     DIR/H/README.txt                   where each file goes
 
 What a loopback run starts is what a deployment runs: the same processes, the same command
@@ -125,7 +126,9 @@ def deploy_files(plan: LaunchPlan, sc, hosts: dict, pki_dir: str | None) -> dict
     from coordinator.launch.configs_cmd import plan_configs
     procs = hosts["processes"]
     if pki_dir:
+        from coordinator.launch.configs_cmd import link_key_files
         configs = {name: text.encode() for name, text in plan_configs(sc, hosts, pki_dir).items()}
+        link_keys = link_key_files(sc, hosts)       # OUT edges and reports (shared/out_mac.py)
     else:
         configs = {}
         listeners = [n for n in procs if procs[n][2] is not None]
@@ -171,8 +174,11 @@ def deploy_files(plan: LaunchPlan, sc, hosts: dict, pki_dir: str | None) -> dict
                 own += [pki.cert_path(src, node), pki.key_path(src, node)]
             for f in dict.fromkeys(own):
                 files[f"{host}/pki/{f.name}"] = f.read_bytes()
+            if host in link_keys:
+                files[f"{host}/pki/out-macs.key"] = link_keys[host]
             readme.append(f"pki/ -> {hosts['pki_path']}/ (owned by cornet, keys 0600): the CA's certificate, the "
-                          f"coordinator's, and this host's own certificates and keys only.")
+                          f"coordinator's, and this host's own certificates and keys only (out-macs.key: the link "
+                          f"keys of its processes, made fresh by this command).")
         files[f"{host}/README.txt"] = ("\n".join(readme) + "\n").encode()
     return files
 
