@@ -307,6 +307,8 @@ class AgentNode(Node):
                 self.c.timeouts += 1
                 break
             self.pump(min(0.05, t_end - now))
+            for n in (self.host.all if self.host is not None else (self,)):
+                n.progress()       # still here while waiting (a secure coordinator's silence rule)
         return nt.take_lockstep(m)
 
     def _execute_lockstep(self, k: int) -> None:
