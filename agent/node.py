@@ -152,10 +152,10 @@ class Node:
             role, nid = a
             if role == "coordinator":
                 self.coordinator_alive = put
-            elif put and self.report_key is not None:
-                pass         # secure: a token is a hint; a node comes back by the coordinator's signed rejoin
-            else:
-                (self.on_alive if put else self.on_dead)(nid)
+            elif not put:
+                self.on_dead(nid)
+            elif self.report_key is None:   # secure: a token is a hint, a node comes back by the signed rejoin
+                self.on_alive(nid)
 
     def on_out(self, src: int, data: bytes) -> None: ...
     def on_assign(self, data: bytes) -> None: ...
@@ -430,13 +430,14 @@ def out_sample(node, j: int, q, key: bytes | None, me: int):
 
     def cb(smp):
         data = smp.payload.to_bytes()
-        why = seen.refuse(data)           # cheapest first: a step already taken (a replay)
+        k = peek_step(data)
+        why = seen.refuse(k)              # cheapest first: a step already taken (a replay)
         if why is None and (key is None or not verify(attachment_of(smp), me, key, data)):
             why = "mac"
         if why is not None:
             node.c.bad(why)
             return
-        seen.took(data)
+        seen.took(k)
         q.put((T_OUT, j, data))
     return cb
 
@@ -451,16 +452,15 @@ class SeenSteps:
         self.ring = [-1] * size
         self.hi = -1
 
-    def refuse(self, data: bytes) -> str | None:
-        k = peek_step(data)
+    def refuse(self, k: int | None) -> str | None:
+        """The reason to refuse a sample of step k (shared/peek.py peek_step), or None."""
         if k is None or k < 0:
             return None
         if k <= self.hi - len(self.ring):
             return "old_step"
         return "duplicate" if self.ring[k % len(self.ring)] == k else None
 
-    def took(self, data: bytes) -> None:
-        k = peek_step(data)
+    def took(self, k: int | None) -> None:
         if k is not None and k >= 0:
             self.ring[k % len(self.ring)] = k
             self.hi = max(self.hi, k)

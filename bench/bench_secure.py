@@ -164,14 +164,18 @@ def mac_out_cost(n: int) -> dict:
 
     class _Node:
         def __init__(self, recv):
-            self.out_recv, self.c = recv, None
+            from agent.counters import Counters
+            self.out_recv, self.c = recv, Counters()
     q = queue.SimpleQueue()
     ek = out_mac.edge_key(key, 1, 2)
-    att = out_mac.attach({2: ek, 3: out_mac.edge_key(key, 1, 3)}, m)
     plain_cb, keyed_cb = out_sample(_Node(None), 1, q, None, 2), out_sample(_Node({1: ek}), 1, q, ek, 2)
-    s0, s1 = _Smp(m, None), _Smp(m, att)
+    s0 = _Smp(m, None)
+    # a fresh step each (the tagged callback refuses a step it took already, a replay)
+    k3 = out_mac.edge_key(key, 1, 3)
+    fresh = iter([_Smp(mk, out_mac.attach({2: ek, 3: k3}, mk)) for mk in (wire.encode_out(1, i, y, y)
+                                                                           for i in range(3 * n))])
     return {"callback_plain_us": best(lambda: (plain_cb(s0), q.get_nowait())),
-            "callback_tagged_us": best(lambda: (keyed_cb(s1), q.get_nowait())),
+            "callback_tagged_us": best(lambda: (keyed_cb(next(fresh)), q.get_nowait())),
             "attach2_us": best(lambda: out_mac.attach({2: ek, 3: ek}, m)),
             "decode_us": best(lambda: wire.decode(m)),
             "blake2b_us": best(lambda: hmac.compare_digest(hashlib.blake2b(m, key=key, digest_size=16).digest(), tag)),
