@@ -66,6 +66,7 @@ class Node:
         self.out_send = None        # secure fleet: receiver -> key of its OUT edge (shared/out_mac.py)
         self.out_recv = None        # source -> key of its OUT edge to this node
         self.report_key = None      # secure fleet: key of this node's PROGRESS / REPORT to the coordinator
+        self._report_seq = 0
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
         q = self.inbox
         # subscribers first, liveliness token last: whoever sees the token knows these
@@ -194,9 +195,10 @@ class Node:
         believes a node alive and ready by (coordinator/runtime/liveness.py)."""
         if self.report_key is None:
             pub.put(data)
-        else:
-            from shared.out_mac import COORDINATOR, PROGRESS, attach
-            pub.put(data, attachment=attach({COORDINATOR: self.report_key}, data, PROGRESS))
+        else:           # numbered (the wall clock in ns, strictly increasing): a replay is refused
+            from shared.out_mac import report_attachment
+            self._report_seq = max(self._report_seq + 1, time.time_ns())
+            pub.put(data, attachment=report_attachment(self.report_key, data, self._report_seq))
 
     def _wait_until(self, ready, wait: float, what: str, peers=()) -> None:
         """Handle messages until `ready()`, reporting PROGRESS (with the confirmed out-edges

@@ -23,7 +23,8 @@ verifies as another:
                             measurements (person "cornet-meas/1", receiver i) and
                             commands (person "cornet-cmd/1", receiver i)
     node n -> coordinator   key R[n], held by n's process and the coordinator: PROGRESS
-                            and REPORT (person "cornet-prog/1", receiver COORDINATOR)
+                            and REPORT (person "cornet-prog/1", receiver COORDINATOR),
+                            the tag over seq || payload and seq after it (report_attachment)
 
 in the key file's parts "plant": {"<i>": hex} and "progress": {"<n>": hex}.
 """
@@ -78,6 +79,28 @@ def verify(attachment: bytes | None, me: int, key: bytes, payload: bytes, person
         if attachment[a:a + 4] == want:
             return hmac.compare_digest(attachment[a + 4:a + _ENTRY], tag(key, payload, person))
     return False
+
+
+def report_attachment(key: bytes, payload: bytes, seq: int) -> bytes:
+    """A PROGRESS / REPORT's attachment: the tag for the coordinator over seq || payload,
+    then seq (8 bytes, big endian; strictly increasing per node and key expression), so that
+    a replayed report, byte for byte a genuine one, is refused by its number."""
+    s8 = int(seq).to_bytes(8, "big")
+    return attach({COORDINATOR: key}, s8 + payload, PROGRESS) + s8
+
+
+def report_seq(attachment: bytes | None) -> int | None:
+    """The sequence number of a report's attachment (not verified), or None."""
+    if not attachment or len(attachment) != _ENTRY + 8:
+        return None
+    return int.from_bytes(attachment[_ENTRY:], "big")
+
+
+def verify_report(attachment: bytes | None, key: bytes, payload: bytes) -> bool:
+    """Whether a report's attachment carries a valid tag of its number and `payload`."""
+    seq = report_seq(attachment)
+    return seq is not None and verify(attachment[:_ENTRY], COORDINATOR, key,
+                                      attachment[_ENTRY:] + payload, PROGRESS)
 
 
 def attachment_of(smp) -> bytes | None:

@@ -21,7 +21,8 @@ SPEC: {"fleet", "listen": its tls/ endpoint, "pki": dir with ca.crt and its NODE
              steps), at "out_rate" puts/s each: without the plant link's tags agent 1 and
              its plant process would use them
   "tokens"   declare the liveliness tokens of agent 3 and of the coordinator, and agent 3's
-             edge tokens as a receiver of nodes 0, 1 and 2 at step 0, from the start
+             edge tokens as a receiver of nodes 0, 1 and 2 at step 0, from the start; and
+             replay agent 3's latest PROGRESS (tag and all) 100 times a second
 "old_key": PEM file, "stop_file": stop when it exists, "seconds": at the latest then,
 "ready_file": written once the session is open and the queryables are declared}.
 """
@@ -143,6 +144,13 @@ def main(spec_path: str) -> int:
     if "tokens" in attacks:
         keep += [s.liveliness().declare_token(k) for k in (K.alive("agent", 3), K.alive("coordinator"),
                                                            *(K.edge_token(j, 3, 0) for j in (0, 1, 2)))]
+        last3: dict = {}
+
+        def grab3(smp):
+            att = smp.attachment
+            last3["p"] = (smp.payload.to_bytes(), att.to_bytes() if att is not None else None)
+        keep.append(s.declare_subscriber(K.progress(3), grab3, allowed_origin=zenoh.Locality.REMOTE))
+        pub3 = s.declare_publisher(K.progress(3))
     Path(spec["ready_file"]).write_text("ready")
     stop, t_end = Path(spec["stop_file"]), time.monotonic() + float(spec["seconds"])
     while not stop.exists() and time.monotonic() < t_end:
@@ -153,6 +161,10 @@ def main(spec_path: str) -> int:
             did["plant_puts"] = did.get("plant_puts", 0) + forge_plant(plant_pubs, plant_dims,
                                                                       float(spec["out_rate"]), 0.05)
             continue
+        if "tokens" in attacks and "p" in last3:
+            for _ in range(5):
+                pub3.put(last3["p"][0], attachment=last3["p"][1])
+                did["progress_replays"] = did.get("progress_replays", 0) + 1
         if "flood" in attacks and captured and "flood_puts" not in did:
             did.update(flood(s, captured, float(spec["flood_rate"]), float(spec["flood_seconds"]), stop))
         time.sleep(0.05)

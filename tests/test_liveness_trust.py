@@ -56,19 +56,24 @@ def _sample(key: str, data: bytes, att: bytes | None):
                            attachment=None if att is None else zenoh.ZBytes(att))
 
 
-def test_a_report_without_its_nodes_tag_is_refused_in_the_callback():
+def test_a_report_without_its_nodes_tag_or_replayed_is_refused_in_the_callback():
     K = FleetKeys("t")
     k2 = os.urandom(32)
-    lv = Liveness({2: k2}, timeout=1.0)
+    lv = Liveness({2: k2, 3: os.urandom(32)}, timeout=1.0)
     got = []
     cb = lv.wrap(got.append)
     data = wire.encode(wire.PROGRESS, 2, 7, {"edges": []})
-    good = out_mac.attach({out_mac.COORDINATOR: k2}, data, out_mac.PROGRESS)
+    good = out_mac.report_attachment(k2, data, 1000)
     cb(_sample(K.progress(2), data, good))
+    cb(_sample(K.progress(2), data, good))                                   # replayed: refused by its number
     cb(_sample(K.progress(2), data, None))                                   # untagged
-    cb(_sample(K.progress(2), data, out_mac.attach({out_mac.COORDINATOR: k2}, data)))   # an OUT tag
-    cb(_sample(K.progress(3), data, good))                                   # another node's key
-    assert len(got) == 1 and lv.refused == {"mac": 3}
+    cb(_sample(K.progress(2), data, out_mac.attach({out_mac.COORDINATOR: k2}, data)))   # an OUT-style tag
+    cb(_sample(K.progress(3), data, out_mac.report_attachment(k2, data, 2000)))        # another node's key
+    forged = out_mac.report_attachment(k2, data, 999)[:-8] + (5000).to_bytes(8, "big")  # a number moved
+    cb(_sample(K.progress(2), data, forged))
+    assert lv.refused == {"replay": 1, "mac": 4} and len(got) == 1
+    cb(_sample(K.progress(2), data, out_mac.report_attachment(k2, data, 1001)))        # the next one
+    assert len(got) == 2 and lv.seq[K.progress(2)] == 1001
 
 
 @settings(max_examples=300, deadline=None)

@@ -215,19 +215,23 @@ def test_tokens_a_router_declares_are_not_believed(tmp_path):
     """A router member declares agent 3's liveliness token, the coordinator's and agent 3's
     edge tokens from before the start, and keeps them while agent 3 is killed for good at
     1.5 s of a lockstep run (a lone Zenoh subscriber then never sees agent 3's token go:
-    two sessions' tokens of one key are one token). The coordinator believes a node alive
-    only with its authenticated PROGRESS (coordinator/runtime/liveness.py): it finds agent 3
-    silent, says it is lost, tells the fleet (a signed "lost"), and the others run to the
-    end; the run reports agent 3 as the plan's loss, nothing refused."""
+    two sessions' tokens of one key are one token); it also replays agent 3's latest
+    PROGRESS, tag and all, 100 times a second. The coordinator believes a node alive only
+    with its authenticated, fresh PROGRESS (coordinator/runtime/liveness.py): it refuses
+    every replay by its number, finds agent 3 silent, says it is lost, tells the fleet (a
+    signed "lost"), and the others run to the end; the run reports agent 3 as the plan's
+    loss and fails for the refused replays (exit 1)."""
     plan = tmp_path / "kill3.toml"
     plan.write_text('[[fault]]\nkind = "kill"\nnode = "agent/3"\nstart = 1.5\n')
     duration = 4.0
     run, rogue, out, logs = run_with_rogue(tmp_path, ["tokens"], duration=duration,
                                            extra=("--faults", str(plan), "--timeout", "1"))
-    assert run.returncode == 0, run.stderr
+    assert run.returncode == 1 and "the fleet was attacked" in run.stderr, run.stderr
     doc = json.loads(run.stdout)
     assert doc["lost_by_fault"] == [3] and doc["died"] == [], (doc["lost_by_fault"], doc["died"])
-    assert doc["rejected_control"]["total"] == 0, doc["rejected_control"]
+    rc = doc["rejected_control"]
+    assert rogue["progress_replays"] >= 100 and set(rc["by_reason"]) == {"replay"}, (rc, rogue)
+    assert rc["by_node"] == {"coordinator": rc["total"]} and rc["total"] > 0.5 * rogue["progress_replays"], rc
     K = int(round(duration / 0.01))
     assert doc["agents"]["1"]["steps"] == K and doc["agents"]["2"]["steps"] == K, doc["agents"]
     err = (logs / "coordinator.err").read_text()

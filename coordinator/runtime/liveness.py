@@ -8,10 +8,12 @@ declares agent 3's token makes agent 3 look alive, and keeps it alive after agen
 (the DELETE never comes while the router's copy stands). So in a secure fleet the
 coordinator acts on a token only together with what the node itself says under its own key:
 
-- every PROGRESS and REPORT carries a tag of its node's key to the coordinator
-  (shared/out_mac.py, person "cornet-prog/1"; keys only in the node's and the coordinator's
-  directories); one without a valid tag is refused in the subscriber callback ("mac") and
-  counted (`refused`, the run's summary);
+- every PROGRESS and REPORT carries a tag of its node's key to the coordinator and a
+  strictly increasing number under it (shared/out_mac.py report_attachment; keys only in
+  the node's and the coordinator's directories); in the subscriber callback a report not
+  newer than the last accepted on its key is refused ("replay": a router replaying a dead
+  node's last report would otherwise keep it alive), one without a valid tag too ("mac"),
+  both counted (`refused`, the run's summary);
 - a node is believed alive when its token is present *and* an authenticated report of it
   arrives after the token did (`token`, `heard`);
 - a node believed alive that has sent no authenticated report for `silence` s is lost,
@@ -42,25 +44,38 @@ class Liveness:
         self.last: dict[int, float] = {}
         self.recv: dict[int, set] = {}          # receiver i -> the (src, switch step) tokens it reports
         self.refused: dict[str, int] = {}
+        self.seq: dict[str, int] = {}           # key expression -> last accepted report number
         self._next_check = 0.0
 
     @property
     def secure(self) -> bool:
         return self.keys is not None
 
+    def _refuse(self, why: str) -> None:
+        self.refused[why] = self.refused.get(why, 0) + 1
+
     def wrap(self, cb):
-        """The subscriber callback of PROGRESS / REPORT: a sample without a valid tag of its
-        node's key is refused here ("mac") before `cb` queues it."""
+        """The subscriber callback of PROGRESS / REPORT, cheapest first: a report whose
+        number is not newer than the last accepted on its key is a replay, refused by its
+        number alone ("replay"); one without a valid tag of its node's key is refused
+        ("mac"); the number moves only after the tag verified; then `cb` queues it."""
         if self.keys is None:
             return cb
-        from shared.out_mac import COORDINATOR, PROGRESS, attachment_of, verify
-        keys = self.keys
+        from shared.out_mac import attachment_of, report_seq, verify_report
+        keys, seen = self.keys, self.seq
 
         def checked(smp):
-            key = keys.get(node_of_key(str(smp.key_expr)))
-            if key is None or not verify(attachment_of(smp), COORDINATOR, key, smp.payload.to_bytes(), PROGRESS):
-                self.refused["mac"] = self.refused.get("mac", 0) + 1
+            ke = str(smp.key_expr)
+            att = attachment_of(smp)
+            seq = report_seq(att)
+            if seq is not None and seq <= seen.get(ke, 0):
+                self._refuse("replay")
                 return
+            key = keys.get(node_of_key(ke))
+            if key is None or not verify_report(att, key, smp.payload.to_bytes()):
+                self._refuse("mac")
+                return
+            seen[ke] = seq
             cb(smp)
         return checked
 
