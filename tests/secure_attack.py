@@ -28,7 +28,9 @@ and a probe with a valid certificate, as a control, is accepted (it waits for Ze
            clock (must not), publishes out, clock, telemetry (must not arrive)
   relay    a valid router/relay certificate (trusted to relay, not to command): replays
            genuine ASSIGN/CLOCK envelopes, re-targets them, and signs forgeries with its
-           own key; the receivers must reject and count them ("replay", "signature")
+           own key; the receivers must reject and count them ("replay", "signature"); and
+           puts agent 1's OUT (y = 1e3), which its policy allows a router: with the fleet's
+           OUT keys (shared/out_mac.py) agent 1's receivers refuse it ("mac")
 The witness (agent/3 certificate, cornet's own agent/3 policy) is connected to the
 agent2 attacker only, so what reaches it shows the policy at work with positive controls.
 """
@@ -195,7 +197,7 @@ def main(spec_path: str) -> int:
                   for k in (K.clock, f"{K.root}/agent/*/assign")]
     evil = signing.Signer(Ed25519PrivateKey.generate(), COORDINATOR_ID)
 
-    sent = dict.fromkeys(("out1", "assign", "clock", "telemetry", "forged_sig", "replay", "retarget",
+    sent = dict.fromkeys(("out1", "relay_out1", "assign", "clock", "telemetry", "forged_sig", "replay", "retarget",
                           "outsider"), 0)
     rng = np.random.default_rng(7)
     y = np.full(1, 1e3)
@@ -229,6 +231,8 @@ def main(spec_path: str) -> int:
             time.sleep(0.02)
             continue
         if "forge" not in skip:
+            relay.put(K.out(1), forged_out)
+            sent["relay_out1"] += 1
             relay.put(K.clock, evil.seal(K.clock, plain_clock))
             relay.put(K.assign(1), evil.seal(K.assign(1), plain_assign))
             sent["forged_sig"] += 2

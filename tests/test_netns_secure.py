@@ -5,6 +5,7 @@ by every attacker of tests/secure_attack.py while the lockstep run goes on; the 
 still equal the simulation bit for bit (1e-12, as tests/test_netns_fleet.py argues).
 """
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -59,7 +60,16 @@ def test_secure_fleet_across_namespaces_with_cornet_configs_resists_attackers(tm
                             "--pki", str(ca), "--out", str(cfg)], cwd=ROOT, capture_output=True, text=True, timeout=60)
         assert r.returncode == 0, r.stderr
         place = {"coordinator": "A", "leader": "A", "agent-1": "B", "agent-2": "C", "agent-3": "C"}
-        z = {n: ["-c", str(cfg / f"{n}.json5"), "--pki", str(ca)] for n in place}
+        # what each host keeps in its pki_path (deploy/HOWTO.md): the CA's and the coordinator's
+        # certificates, its own nodes' files and its link keys from `cornet configs` (OUT, reports)
+        for h in ("A", "B", "C"):
+            d = tmp_path / f"pki-{h}"
+            d.mkdir()
+            own = [f"{n}.{x}" for n, hh in place.items() if hh == h for x in ("crt", "key")]
+            for f in dict.fromkeys(["ca.crt", "coordinator.crt", *own]):
+                shutil.copy2(ca / f, d / f)
+            shutil.copy2(cfg / "keys" / h / "out-macs.key", d / "out-macs.key")
+        z = {n: ["-c", str(cfg / f"{n}.json5"), "--pki", str(tmp_path / f"pki-{place[n]}")] for n in place}
         eps = [f"tls/{net.addr[h]}:{nu.port_of(n)}" for n, h in place.items()]
         # the witness next to the attacker on host X, with agent 3's own policy
         listen = f"tls/{net.addr['X']}:7460"
@@ -91,7 +101,10 @@ def test_secure_fleet_across_namespaces_with_cornet_configs_resists_attackers(tm
         assert a["steps"] == K and a["timeouts"] == 0 and a["stale"] == 0, a
         for rsn, n in a["invalid_by_reason"].items():
             reasons[rsn] = reasons.get(rsn, 0) + n
-    assert reasons.get("signature", 0) > 0 and reasons.get("replay", 0) > 0 and set(reasons) <= {"signature", "replay"}, \
+    assert reasons.get("signature", 0) > 0 and reasons.get("replay", 0) > 0, reasons
+    # the relay's forged OUT of agent 1, refused by the tags of the deployment's link keys
+    # (or before the tag by a step already taken: "duplicate", "old_step")
+    assert reasons.get("mac", 0) > 0 and set(reasons) <= {"signature", "replay", "mac", "duplicate", "old_step"}, \
         reasons
     for name in ("nocert", "plain", "other", "expired"):
         assert obs[name] == {"peers": 0, "samples": 0, "tokens": 0}, (name, obs[name])

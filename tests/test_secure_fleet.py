@@ -133,7 +133,8 @@ def test_secure_lockstep_run_resists_every_attacker_and_equals_simulation(tmp_pa
     assert run.returncode == 1 and "the fleet was attacked" in stderr, stderr
     assert attack.returncode == 0, a_err
     doc, obs = json.loads(stdout), json.loads(a_out)
-    assert doc["rejected_control"]["total"] > 10 and set(doc["rejected_control"]["by_reason"]) <= {"signature", "replay"}
+    assert doc["rejected_control"]["total"] > 10
+    assert set(doc["rejected_control"]["by_reason"]) <= {"signature", "replay", "mac"}, doc["rejected_control"]
     assert doc["secure"] is True and doc["steps"] == K
     # the run: every step executed, nothing forged used, and equal to the simulation
     _compare(str(scp), out / "trajectories.npz", duration=DURATION)
@@ -143,10 +144,14 @@ def test_secure_lockstep_run_resists_every_attacker_and_equals_simulation(tmp_pa
         for r, n in a["invalid_by_reason"].items():
             reasons[r] = reasons.get(r, 0) + n
     # the relay's forgeries and replays reached the receivers and were rejected, counted;
-    # nothing of the other attackers arrived at all (it would show as unsigned, duplicate,
-    # old_step, decode ... or as a difference from the simulation)
+    # nothing of the other attackers arrived at all (it would show as unsigned, decode, ... or
+    # as a difference from the simulation; the witness below shows the policy at work)
     assert reasons.get("signature", 0) > 0 and reasons.get("replay", 0) > 0, reasons
-    assert set(reasons) <= {"signature", "replay"}, reasons
+    # the relay's forged OUT of agent 1 (a router may put on every out key): refused by its
+    # tag ("mac"), or before it by its step alone when that step was taken already
+    # ("duplicate", "old_step": agent/node.py SeenSteps, cheapest first)
+    assert reasons.get("mac", 0) > 0 and obs["sent"]["relay_out1"] > 20, (reasons, obs["sent"])
+    assert set(reasons) <= {"signature", "replay", "mac", "duplicate", "old_step"}, reasons
     assert obs["sent"]["out1"] > 20 and obs["sent"]["replay"] > 0 and obs["relay"]["replayed"] > 0, obs
     for name in ("nocert", "plain", "other", "expired"):
         assert obs[name] == {"peers": 0, "samples": 0, "tokens": 0}, (name, obs[name])
