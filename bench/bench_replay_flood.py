@@ -41,7 +41,7 @@ def one(attacks, duration: float, rate: float, flood_seconds: float) -> dict:
         except ValueError:
             return {"exit": run.returncode, "error": run.stderr[-800:], "load": (before, after)}
     return {"exit": run.returncode, "load": (before, after), "rogue": rogue,
-            "refused": doc["rejected_control"], "steps": doc["steps"],
+            "refused": doc["rejected_control"], "steps": doc["steps"], "died": doc["died"],
             "agents": {i: {"overruns": a["overruns"], "e_tail": a["max_abs_e_tail"]} for i, a in doc["agents"].items()}}
 
 
@@ -60,7 +60,7 @@ def main() -> int:
         ro = r["rogue"]
         if "flood_puts" in ro:
             print(f"  flood: {ro['flood_puts']} puts at {ro['flood_rate']:.0f}/s for {ro['flood_seconds']:.1f} s")
-        print(f"  refused: {r['refused']['by_reason']} (by node {r['refused']['by_node']})")
+        print(f"  refused: {r['refused']['by_reason']} (by node {r['refused']['by_node']}); nodes lost: {r['died']}")
         for i, a in r["agents"].items():
             print(f"  agent {i}: overruns {a['overruns']} of {r['steps']} steps, max |e| tail {a['e_tail']:.3g}")
     return 0
