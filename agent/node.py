@@ -446,9 +446,10 @@ def out_sample(node, j: int, q, key: bytes | None, me: int):
 
 class SeenSteps:
     """The steps lately taken from one source (a ring of `size`), for refusing a replayed
-    or duplicate sample by its step alone (shared/peek.py), before its tag is checked and
-    before it is decoded: "duplicate" (that step was taken), "old_step" (older than the
-    ring). A sample whose step does not peek goes the full way."""
+    sample by its step alone (shared/peek.py), before its tag is checked and before it is
+    decoded: a source publishes each step once (a rejoin goes on at a later step), so a
+    step taken already, or older than the ring, is a replay ("replay": refused control, a
+    run above --max-rejected fails). A sample whose step does not peek goes the full way."""
 
     def __init__(self, size: int = 64):
         self.ring = [-1] * size
@@ -458,9 +459,9 @@ class SeenSteps:
         """The reason to refuse a sample of step k (shared/peek.py peek_step), or None."""
         if k is None or k < 0:
             return None
-        if k <= self.hi - len(self.ring):
-            return "old_step"
-        return "duplicate" if self.ring[k % len(self.ring)] == k else None
+        if k <= self.hi - len(self.ring) or self.ring[k % len(self.ring)] == k:
+            return "replay"
+        return None
 
     def took(self, k: int | None) -> None:
         if k is not None and k >= 0:

@@ -105,7 +105,7 @@ def out_rows(n: int) -> dict:
     accepted = per_call(accept, smps, rounds=1)
     replay = [smps[-1]] * n
     now = per_call(cb, replay)
-    assert q.empty() and node.c.invalid["duplicate"] >= n
+    assert q.empty() and node.c.invalid["replay"] >= n
 
     def verify_only(smp):                            # the callback before: tag, then queued
         att = smp.attachment

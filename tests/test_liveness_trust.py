@@ -116,7 +116,7 @@ def test_seen_steps_refuse_a_step_taken_and_the_steps_below_the_ring():
     m = [peek.peek_step(wire.encode_out(1, k, v, v)) for k in range(20)]
     assert s.refuse(m[3]) is None
     s.took(m[3])
-    assert s.refuse(m[3]) == "duplicate" and s.refuse(m[4]) is None
+    assert s.refuse(m[3]) == "replay" and s.refuse(m[4]) is None
     s.took(m[19])
-    assert s.refuse(m[11]) == "old_step" and s.refuse(m[12]) is None
+    assert s.refuse(m[11]) == "replay" and s.refuse(m[12]) is None
     assert s.refuse(peek.peek_step(b"\x00junk")) is None   # does not peek: the full path judges it

@@ -103,8 +103,8 @@ def test_secure_fleet_across_namespaces_with_cornet_configs_resists_attackers(tm
             reasons[rsn] = reasons.get(rsn, 0) + n
     assert reasons.get("signature", 0) > 0 and reasons.get("replay", 0) > 0, reasons
     # the relay's forged OUT of agent 1, refused by the tags of the deployment's link keys
-    # (or before the tag by a step already taken: "duplicate", "old_step")
-    assert reasons.get("mac", 0) > 0 and set(reasons) <= {"signature", "replay", "mac", "duplicate", "old_step"}, \
+    # (or before the tag by a step already taken: "replay")
+    assert reasons.get("mac", 0) > 0 and set(reasons) <= {"signature", "replay", "mac"}, \
         reasons
     for name in ("nocert", "plain", "other", "expired"):
         assert obs[name] == {"peers": 0, "samples": 0, "tokens": 0}, (name, obs[name])

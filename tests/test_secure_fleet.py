@@ -149,9 +149,9 @@ def test_secure_lockstep_run_resists_every_attacker_and_equals_simulation(tmp_pa
     assert reasons.get("signature", 0) > 0 and reasons.get("replay", 0) > 0, reasons
     # the relay's forged OUT of agent 1 (a router may put on every out key): refused by its
     # tag ("mac"), or before it by its step alone when that step was taken already
-    # ("duplicate", "old_step": agent/node.py SeenSteps, cheapest first)
+    # ("replay": agent/node.py SeenSteps, cheapest first)
     assert reasons.get("mac", 0) > 0 and obs["sent"]["relay_out1"] > 20, (reasons, obs["sent"])
-    assert set(reasons) <= {"signature", "replay", "mac", "duplicate", "old_step"}, reasons
+    assert set(reasons) <= {"signature", "replay", "mac"}, reasons
     assert obs["sent"]["out1"] > 20 and obs["sent"]["replay"] > 0 and obs["relay"]["replayed"] > 0, obs
     for name in ("nocert", "plain", "other", "expired"):
         assert obs[name] == {"peers": 0, "samples": 0, "tokens": 0}, (name, obs[name])

@@ -185,7 +185,9 @@ def test_a_router_forging_agent_1s_out_is_refused_by_its_edge_tags(tmp_path):
     assert rogue["out_puts"] >= 1000, rogue
     doc = json.loads(run.stdout)
     rc = doc["rejected_control"]
-    assert rc["by_reason"].get("mac", 0) > 100 and set(rc["by_reason"]) == {"mac"}, rc
+    # refused by its tag ("mac"), or before it, by its step alone, when that step was taken
+    # already ("replay": the rogue cycles over the run's steps)
+    assert rc["by_reason"].get("mac", 0) > 100 and set(rc["by_reason"]) <= {"mac", "replay"}, rc
     assert set(rc["by_node"]) <= {"agent/2", "agent/3"}, rc        # who hears agent 1
     _compare(SCENARIO, out / "trajectories.npz", duration=5.0)
 
