@@ -24,6 +24,7 @@ from shared.cli_args import positive_float
 from shared.errors import ScenarioError
 from shared.edge_slots import EdgeSightings
 from shared.keys import FleetKeys, parse_alive, parse_edge_token
+from shared.peek import peek_step
 from agent.adapters import network_adapter_refusal
 from agent.counters import Counters
 from agent.zenoh_io import add_zenoh_args
@@ -65,12 +66,14 @@ class Node:
         self.verifier = None        # secure fleet: ASSIGN and CLOCK verified (shared/signing.py)
         self.out_send = None        # secure fleet: receiver -> key of its OUT edge (shared/out_mac.py)
         self.out_recv = None        # source -> key of its OUT edge to this node
+        self.report_key = None      # secure fleet: key of this node's PROGRESS / REPORT to the coordinator
+        self._report_seq = 0
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
         q = self.inbox
         # subscribers first, liveliness token last: whoever sees the token knows these
         # subscriptions are registered (declarations travel in order on a link)
         self._subs = [] if host is not None else [      # a host subscribes once for all its agents
-            session.declare_subscriber(keys.clock, lambda smp: q.put((T_CLOCK, 0, smp.payload.to_bytes()))),
+            session.declare_subscriber(keys.clock, control_sample(self, T_CLOCK, 0, keys.clock, q, self.c.bad)),
             session.liveliness().declare_subscriber(
                 keys.alive_all, lambda smp: q.put((T_LV, str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT)),
                 history=True),
@@ -120,6 +123,12 @@ class Node:
         elif cmd == "horizon":
             if self.horizon is None or msg.step > self.horizon:
                 self.horizon = msg.step
+        elif cmd == "lost" and isinstance(val, dict):
+            n = val.get("node")          # the coordinator's verdict (signed): node n is gone
+            if type(n) is not int:
+                self.c.bad("decode")
+            elif n != self.id:
+                self.on_dead(n)
         elif cmd == "rejoin" and isinstance(val, dict):
             n, J = val.get("agent"), val.get("step")
             if type(n) is not int or type(J) is not int:
@@ -145,8 +154,10 @@ class Node:
             role, nid = a
             if role == "coordinator":
                 self.coordinator_alive = put
-            else:
-                (self.on_alive if put else self.on_dead)(nid)
+            elif not put:
+                self.on_dead(nid)
+            elif self.report_key is None:   # secure: a token is a hint, a node comes back by the signed rejoin
+                self.on_alive(nid)
 
     def on_out(self, src: int, data: bytes) -> None: ...
     def on_assign(self, data: bytes) -> None: ...
@@ -179,7 +190,17 @@ class Node:
         now = time.monotonic()
         if force or now - self._last_progress > PROGRESS_EVERY:
             self._last_progress = now
-            self.pub_progress.put(wire.encode(wire.PROGRESS, self.id, self.done, self._body()))
+            self.put_report(self.pub_progress, wire.encode(wire.PROGRESS, self.id, self.done, self._body()))
+
+    def put_report(self, pub, data: bytes) -> None:
+        """A PROGRESS or REPORT, tagged for the coordinator in a secure fleet: what it
+        believes a node alive and ready by (coordinator/runtime/liveness.py)."""
+        if self.report_key is None:
+            pub.put(data)
+        else:           # numbered (the wall clock in ns, strictly increasing): a replay is refused
+            from shared.out_mac import report_attachment
+            self._report_seq = max(self._report_seq + 1, time.time_ns())
+            pub.put(data, attachment=report_attachment(self.report_key, data, self._report_seq))
 
     def _wait_until(self, ready, wait: float, what: str, peers=()) -> None:
         """Handle messages until `ready()`, reporting PROGRESS (with the confirmed out-edges
@@ -257,7 +278,7 @@ class Node:
         while not self.stopped and now < deadline:
             if now - last > 0.2:     # repeated until the coordinator says stop
                 for n, pub, body in reports:
-                    pub.put(wire.encode(wire.REPORT, n.id, n.done, body))
+                    n.put_report(pub, wire.encode(wire.REPORT, n.id, n.done, body))
                 last = now
             self.pump(0.05)
             now = time.monotonic()
@@ -346,16 +367,29 @@ def fetch_bundle(session: zenoh.Session, keys: FleetKeys, node: int, wait: float
         time.sleep(0.1)
 
 
+def control_sample(holder, tag: int, src, key: str, q, count):
+    """The subscriber callback of a signed control key (CLOCK, ASSIGN): in a secure fleet
+    (`holder.verifier`, read at each sample) a replayed envelope is refused here, in the
+    Zenoh thread, by its sequence number alone (shared/signing.py Verifier.stale: no decode,
+    no signature, not queued) and counted with `count("replay")`; anything else is queued
+    as (tag, src, payload) for the full check."""
+    def cb(smp):
+        data = smp.payload.to_bytes()
+        v = holder.verifier
+        if v is not None and v.stale(key, data):
+            count("replay")
+            return
+        q.put((tag, src, data))
+    return cb
+
+
 def out_keys(args, nodes) -> dict:
     """{node: (send keys, recv keys)} for the nodes this process runs, from --out-keys FILE
     or, in a secure process, the key file of its --pki directory when there is one ({}
     without either: OUT is then bound to its sender by TLS and the ACL only); an unreadable
     file is a ScenarioError."""
-    from pathlib import Path
-    from shared.out_mac import KEY_FILE, load_keys
-    path = getattr(args, "out_keys", None)
-    if not path and getattr(args, "pki", None) and (Path(args.pki) / KEY_FILE).exists():
-        path = str(Path(args.pki) / KEY_FILE)
+    from shared.out_mac import load_keys
+    path = key_file(args)
     if not path:
         return {}
     try:
@@ -365,22 +399,76 @@ def out_keys(args, nodes) -> dict:
     return {n: (send.get(n, {}), recv.get(n, {})) for n in nodes}
 
 
+def key_file(args) -> str | None:
+    """This process's link key file: --out-keys FILE, else out-macs.key of its --pki
+    directory when there is one (shared/out_mac.py), else None."""
+    from pathlib import Path
+    from shared.out_mac import KEY_FILE
+    path = getattr(args, "out_keys", None)
+    if not path and getattr(args, "pki", None) and (Path(args.pki) / KEY_FILE).exists():
+        path = str(Path(args.pki) / KEY_FILE)
+    return path or None
+
+
+def link_keys(args, kind: str) -> dict[int, bytes]:
+    """Part `kind` ("plant", "progress") of this process's key file ({} without one): the
+    plant links of its agents, the keys of its nodes' reports (shared/out_mac.py)."""
+    from shared.out_mac import load_link_keys
+    path = key_file(args)
+    if not path:
+        return {}
+    try:
+        return load_link_keys(path, kind)
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+
+
 def out_sample(node, j: int, q, key: bytes | None, me: int):
     """The subscriber callback of node's OUT subscription to j: with an edge key, a sample
     whose tag for `me` does not verify is counted ("mac") and dropped here, in the Zenoh
     thread, before it is queued."""
     if node.out_recv is None:
         return lambda smp: q.put((T_OUT, j, smp.payload.to_bytes()))
-    from shared.out_mac import verify
+    from shared.out_mac import attachment_of, verify
+    seen = SeenSteps()
 
     def cb(smp):
         data = smp.payload.to_bytes()
-        att = smp.attachment
-        if key is None or not verify(att.to_bytes() if att is not None else None, me, key, data):
-            node.c.bad("mac")
+        k = peek_step(data)
+        why = seen.refuse(k)              # cheapest first: a step already taken (a replay)
+        if why is None and (key is None or not verify(attachment_of(smp), me, key, data)):
+            why = "mac"
+        if why is not None:
+            node.c.bad(why)
             return
+        seen.took(k)
         q.put((T_OUT, j, data))
     return cb
+
+
+class SeenSteps:
+    """The steps lately taken from one source (a ring of `size`), for refusing a replayed
+    sample by its step alone (shared/peek.py), before its tag is checked and before it is
+    decoded: a source publishes each step once (a rejoin goes on at a later step), so a
+    step taken already, or older than the ring, is a replay ("replay": refused control, a
+    run above --max-rejected fails). A sample whose step does not peek goes the full way."""
+
+    def __init__(self, size: int = 64):
+        self.ring = [-1] * size
+        self.hi = -1
+
+    def refuse(self, k: int | None) -> str | None:
+        """The reason to refuse a sample of step k (shared/peek.py peek_step), or None."""
+        if k is None or k < 0:
+            return None
+        if k <= self.hi - len(self.ring) or self.ring[k % len(self.ring)] == k:
+            return "replay"
+        return None
+
+    def took(self, k: int | None) -> None:
+        if k is not None and k >= 0:
+            self.ring[k % len(self.ring)] = k
+            self.hi = max(self.hi, k)
 
 
 def load_bundle_file(path: str):

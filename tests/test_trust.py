@@ -185,6 +185,56 @@ def test_a_router_forging_agent_1s_out_is_refused_by_its_edge_tags(tmp_path):
     assert rogue["out_puts"] >= 1000, rogue
     doc = json.loads(run.stdout)
     rc = doc["rejected_control"]
-    assert rc["by_reason"].get("mac", 0) > 100 and set(rc["by_reason"]) == {"mac"}, rc
+    # refused by its tag ("mac"), or before it, by its step alone, when that step was taken
+    # already ("replay": the rogue cycles over the run's steps)
+    assert rc["by_reason"].get("mac", 0) > 100 and set(rc["by_reason"]) <= {"mac", "replay"}, rc
     assert set(rc["by_node"]) <= {"agent/2", "agent/3"}, rc        # who hears agent 1
     _compare(SCENARIO, out / "trajectories.npz", duration=5.0)
+
+
+def test_a_router_forging_agent_1s_plant_measurements_and_commands_is_refused(tmp_path):
+    """--secure --plants process with a router member putting agent 1's plant measurement
+    (y = 1e3) and commands to its plant process (u = 1e3) at 2k/s each through a lockstep
+    run: without a valid tag of the plant link none is used (counted "mac" at agent 1 and at
+    plant/1), the run equals cornet simulate exactly and fails with exit 1 (the attack
+    reported)."""
+    run, rogue, out, logs = run_with_rogue(tmp_path, ["plant"], duration=5.0, out_rate=2000.0,
+                                           extra=("--plants", "process"))
+    assert run.returncode == 1 and "the fleet was attacked" in run.stderr, run.stderr
+    assert rogue["plant_puts"] >= 1000, rogue
+    doc = json.loads(run.stdout)
+    rc = doc["rejected_control"]
+    assert set(rc["by_reason"]) == {"mac"}, rc
+    # both ends refused what reached them (a forged measurement with a step agent 1 already
+    # has is dropped earlier still, as a repeat, by its step alone)
+    assert rc["by_node"].get("agent/1", 0) > 100 and rc["by_node"].get("plant/1", 0) > 100, rc
+    assert set(rc["by_node"]) <= {"agent/1", "plant/1"}, rc
+    assert all(not p.get("lost") for p in doc["plants"].values()), doc["plants"]
+    _compare(SCENARIO, out / "trajectories.npz", duration=5.0)
+
+
+def test_tokens_a_router_declares_are_not_believed(tmp_path):
+    """A router member declares agent 3's liveliness token, the coordinator's and agent 3's
+    edge tokens from before the start, and keeps them while agent 3 is killed for good at
+    1.5 s of a lockstep run (a lone Zenoh subscriber then never sees agent 3's token go:
+    two sessions' tokens of one key are one token); it also replays agent 3's latest
+    PROGRESS, tag and all, 100 times a second. The coordinator believes a node alive only
+    with its authenticated, fresh PROGRESS (coordinator/runtime/liveness.py): it refuses
+    every replay by its number, finds agent 3 silent, says it is lost, tells the fleet (a
+    signed "lost"), and the others run to the end; the run reports agent 3 as the plan's
+    loss and fails for the refused replays (exit 1)."""
+    plan = tmp_path / "kill3.toml"
+    plan.write_text('[[fault]]\nkind = "kill"\nnode = "agent/3"\nstart = 1.5\n')
+    duration = 4.0
+    run, rogue, out, logs = run_with_rogue(tmp_path, ["tokens"], duration=duration,
+                                           extra=("--faults", str(plan), "--timeout", "1"))
+    assert run.returncode == 1 and "the fleet was attacked" in run.stderr, run.stderr
+    doc = json.loads(run.stdout)
+    assert doc["lost_by_fault"] == [3] and doc["died"] == [], (doc["lost_by_fault"], doc["died"])
+    rc = doc["rejected_control"]
+    assert rogue["progress_replays"] >= 100 and set(rc["by_reason"]) == {"replay"}, (rc, rogue)
+    assert rc["by_node"] == {"coordinator": rc["total"]} and rc["total"] > 0.5 * rogue["progress_replays"], rc
+    K = int(round(duration / 0.01))
+    assert doc["agents"]["1"]["steps"] == K and doc["agents"]["2"]["steps"] == K, doc["agents"]
+    err = (logs / "coordinator.err").read_text()
+    assert "agent 3 lost (silent for" in err and "no authenticated PROGRESS" in err, err
