@@ -4,11 +4,12 @@
   footprint   the step kernel + plant hook + wire codec built for a Cortex-M4 (flash, RAM), per
               agent of the paper's examples (coordinator/embedded/c_build.py footprint)
   x86-64      the C agent program's size, and its peak RSS (VmHWM) in a lockstep run of
-              Example 1 beside a Python agent's
+              Example 1 beside a Python agent's; the C agent's resident kB per kind of mapping
   lockstep    steps/s of Example 1 with agent 2 in C against the all-Python fleet
   realtime    Example 1 at --dt DT with agent 2 in C: its overruns, and every agent's final |e|
 
     python bench/bench_embedded.py [--only footprint kernel x86 lockstep realtime] [--dt 0.001] [--duration 10]
+                                   [--cc musl-gcc]
 
 Prints `uptime` beside the figures: the machine is shared.
 """
@@ -80,7 +81,23 @@ def kernel(duration: float) -> None:
         print(f"kernel {what}: {1e6 * (_t.perf_counter() - t) / n:.2f} us/step with its I/O ({n} steps; load: {load()})")
 
 
-def _peak_rss(pattern: str, stop: threading.Event, out: dict) -> None:
+def rss_parts(smaps: str, exe: str) -> dict:
+    """kB resident per kind of mapping in a /proc/PID/smaps text: the program's own file,
+    shared libraries (libc.so, ld.so), anonymous memory (heap, bss, stacks), the kernel's."""
+    parts, kind = {"program": 0, "libraries": 0, "anonymous": 0, "kernel": 0}, None
+    for line in smaps.splitlines():
+        f = line.split()
+        if f and "-" in f[0] and len(f) >= 5 and ":" not in f[0]:
+            name = f[5] if len(f) > 5 else ""
+            kind = ("program" if name.endswith(exe) else "kernel" if name in ("[vdso]", "[vvar]", "[vsyscall]")
+                    else "anonymous" if name in ("", "[heap]", "[stack]") or name.startswith("[anon")
+                    else "libraries")
+        elif f and f[0] == "Rss:":
+            parts[kind] += int(f[1])
+    return parts
+
+
+def _peak_rss(pattern: str, stop: threading.Event, out: dict, exe: str = "cornet_c_agent") -> None:
     while not stop.is_set():
         pids = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True).stdout.split()
         for pid in pids:
@@ -88,6 +105,9 @@ def _peak_rss(pattern: str, stop: threading.Event, out: dict) -> None:
                 for line in Path(f"/proc/{pid}/status").read_text().splitlines():
                     if line.startswith("VmHWM:"):
                         out[pid] = max(out.get(pid, 0), int(line.split()[1]))
+                    if line.startswith("VmRSS:") and int(line.split()[1]) >= out.get("parts-rss", 0):
+                        out["parts-rss"] = int(line.split()[1])
+                        out["parts"] = rss_parts(Path(f"/proc/{pid}/smaps").read_text(), str(exe))
                 priv = 0
                 for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
                     if line.startswith(("Private_Clean:", "Private_Dirty:")):
@@ -112,20 +132,27 @@ def x86(duration: float) -> None:
     stripped = exe.parent / "cornet_c_agent.stripped"
     subprocess.run(["strip", "-o", str(stripped), str(exe)], check=True)
     size = subprocess.run(["size", "-B", str(exe)], capture_output=True, text=True).stdout.splitlines()[1].split()
-    print(f"C agent program (x86-64, -O2, zenoh-pico static): {exe.stat().st_size:,} B on disk, "
+    cc = c_build.c_compiler() or "cc"
+    print(f"C agent program (x86-64, built with {cc}, static unless -DCORNET_STATIC=OFF): {exe.stat().st_size:,} B on disk, "
           f"{stripped.stat().st_size:,} B stripped; text {int(size[0]):,} data {int(size[1]):,} bss {int(size[2]):,}")
-    for pattern, what in (("cornet_c_agent", "C agent 2"), ("coordinator.cli agent --id 1 -m", "Python agent 1")):
+    import uuid
+    fleet = f"bench-x86-{uuid.uuid4().hex[:8]}"      # this run's processes only (the machine is shared)
+    for pattern, what in ((f"{exe} --id 2 .*--fleet {fleet}", "C agent 2"),
+                          (f"coordinator.cli agent --id 1 .*{fleet}", "Python agent 1")):
         stop, peaks = threading.Event(), {}
-        th = threading.Thread(target=_peak_rss, args=(pattern, stop, peaks), daemon=True)
+        th = threading.Thread(target=_peak_rss, args=(pattern, stop, peaks, str(exe)), daemon=True)
         th.start()
-        _run(["--c-agents", "2", "--duration", str(duration)])
+        _run(["--c-agents", "2", "--duration", str(duration), "--fleet", fleet])
         stop.set()
         th.join()
-        rss = [v for k, v in peaks.items() if not str(k).startswith("private-")]
+        rss = [v for k, v in peaks.items() if not str(k).startswith(("private-", "parts"))]
         priv = [v for k, v in peaks.items() if str(k).startswith("private-")]
         print(f"{what}: peak RSS (VmHWM) {max(rss, default=0) / 1024:.2f} MB, of which private (not shared with other "
               f"processes: smaps_rollup Private_*) {max(priv, default=0) / 1024:.2f} MB, over a {duration:g} s lockstep run "
               f"of Example 1 ({len(rss)} process(es) seen); load: {load()}")
+        if "parts" in peaks:
+            print(f"  {what} at its largest RSS ({peaks['parts-rss']:,} kB), resident kB per mapping: "
+                  + ", ".join(f"{k} {v:,}" for k, v in peaks["parts"].items()))
 
 
 def lockstep(duration: float) -> None:
@@ -149,7 +176,10 @@ def main() -> int:
     p.add_argument("--only", nargs="*", default=["footprint", "kernel", "x86", "lockstep", "realtime"])
     p.add_argument("--dt", type=float, default=0.001)
     p.add_argument("--duration", type=float, default=10.0)
+    p.add_argument("--cc", help="the C compiler of zenoh-pico and the C agent (CORNET_C_CC), e.g. musl-gcc")
     args = p.parse_args()
+    if args.cc:
+        os.environ["CORNET_C_CC"] = args.cc
     os.chdir(ROOT)
     if "footprint" in args.only:
         footprint()

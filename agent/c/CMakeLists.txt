@@ -23,12 +23,24 @@ set(ZENOH_PICO_DIR "" CACHE PATH "zenoh-pico install prefix (include/ and lib/li
 if(ZENOH_PICO_DIR)
   find_library(ZENOHPICO_LIB NAMES zenohpico PATHS ${ZENOH_PICO_DIR}/lib NO_DEFAULT_PATH REQUIRED)
   find_package(Threads REQUIRED)
+  # Static by default: a program linked against the shared glibc maps ~1.5 MB of libc.so and
+  # ld.so pages (the kernel faults them in 64 KiB at a time), a static one only its own pages:
+  # RSS ~1.1 MB against ~2.1 MB (docs/embedded.md). Stripped: the size on disk is what ships.
+  option(CORNET_STATIC "link cornet_c_agent statically, stripped (numeric endpoint addresses only)" ON)
   add_executable(cornet_c_agent cornet_agent.c)
-  target_compile_options(cornet_c_agent PRIVATE -O2 -Wall -Wextra -Wno-unused-parameter)
+  # the main's own code for size (-Os, unused functions dropped); the kernel keeps its -O2 above
+  target_compile_options(cornet_c_agent PRIVATE -Os -ffunction-sections -fdata-sections -Wall -Wextra
+                         -Wno-unused-parameter)
   target_compile_definitions(cornet_c_agent PRIVATE ZENOH_LINUX)
   target_include_directories(cornet_c_agent PRIVATE ${ZENOH_PICO_DIR}/include)
   target_link_libraries(cornet_c_agent cornet_kernel ${ZENOHPICO_LIB} Threads::Threads m)
-  set_target_properties(cornet_c_agent PROPERTIES LINK_FLAGS "-Wl,--gc-sections")
+  target_link_options(cornet_c_agent PRIVATE -Wl,--gc-sections)
+  if(CORNET_STATIC)
+    # glibc's getaddrinfo is ~120 kB of name service in a static program: cornet_resolve.c
+    # takes IP addresses (cornet run resolves names before it starts a C agent)
+    target_sources(cornet_c_agent PRIVATE cornet_resolve.c)
+    target_link_options(cornet_c_agent PRIVATE -static -s -Wl,--wrap=getaddrinfo -Wl,--wrap=freeaddrinfo)
+  endif()
 else()
   message(STATUS "no ZENOH_PICO_DIR: building the kernel and the harness only")
 endif()

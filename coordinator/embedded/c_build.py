@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parents[2]
 TEMPLATES = ROOT / "agent" / "c"
 ZENOH_PICO_TARBALL = "zenoh-pico-1.9.0.tar.gz"
 TEMPLATE_FILES = ("cornet_wire.c", "cornet_wire.h", "cornet_sha256.c", "cornet_sha256.h", "cornet_agent.c",
+                  "cornet_resolve.c",
                   "cornet_qemu_harness.c", "cornet_sizes.c",
                   "cornet_harness.c", "CMakeLists.txt")
 # the flags of agent/c_kernel.py CFLAGS: the cffi kernel and the C agent compute the same bits
@@ -40,8 +41,15 @@ def cache_root() -> Path:
     return Path(os.environ.get("CORNET_CACHE") or Path.home() / ".cache" / "cornet")
 
 
+def c_compiler() -> str:
+    """The C compiler of zenoh-pico and the C agent program: $CORNET_C_CC (e.g. musl-gcc: a
+    static program on musl's C library, docs/embedded.md), else CMake's default (cc)."""
+    return os.environ.get("CORNET_C_CC", "")
+
+
 def _run(cmd: list[str], what: str, cwd: Path | None = None, log: Path | None = None) -> None:
-    p = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+    env = dict(os.environ, CC=c_compiler()) if c_compiler() else None
+    p = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=env)
     if log is not None:
         log.write_text(p.stdout + p.stderr)
     if p.returncode != 0:
@@ -103,9 +111,16 @@ def _tree_hash(p: Path) -> str:
 
 # zenoh-pico's build options: Release, static; batches of 64 KiB instead of its 2 KiB default
 # (a flood of large samples through a router - the fault plans' "oversized" kind at 600/s -
-# otherwise backs the router's queue to this client up until the lockstep fleet stalls)
+# otherwise backs the router's queue to this client up until the lockstep fleet stalls); for
+# size (the C agent's binary and RSS, docs/embedded.md): -Os (a patch below) with a section per
+# function so that the program's --gc-sections drops what it does not call, and the features a
+# TCP client of a router does not use left out (UDP links, scouting, queryables, the encoding
+# table). Z_FEATURE_MATCHING and Z_FEATURE_MULTICAST_TRANSPORT stay: 1.9.0 does not link without.
 ZENOH_PICO_OPTIONS = ("-DBUILD_SHARED_LIBS=OFF", "-DBUILD_EXAMPLES=OFF", "-DBUILD_TESTING=OFF",
-                      "-DBUILD_INTEGRATION=OFF", "-DCMAKE_BUILD_TYPE=Release", "-DBATCH_UNICAST_SIZE=65535")
+                      "-DBUILD_INTEGRATION=OFF", "-DCMAKE_BUILD_TYPE=Release", "-DBATCH_UNICAST_SIZE=65535",
+                      "-DCMAKE_C_FLAGS=-ffunction-sections -fdata-sections", "-DZ_FEATURE_SCOUTING=0",
+                      "-DZ_FEATURE_LINK_UDP_MULTICAST=0", "-DZ_FEATURE_LINK_UDP_UNICAST=0",
+                      "-DZ_FEATURE_QUERYABLE=0", "-DZ_FEATURE_ENCODING_VALUES=0")
 
 
 # Patches applied to the zenoh-pico source before it is built: (file, text, replacement, why).
@@ -121,6 +136,9 @@ ZENOH_PICO_PATCHES = (
      "    } else {\n        _Z_INFO(\"cornet patch: undeclare of an unknown liveliness token %u ignored\", (unsigned)id);\n"
      "    }\n    _z_session_mutex_unlock(zn);\n\n    if (_z_keyexpr_check(&key)) {",
      "an undeclare of an unknown liveliness token is not fatal"),
+    # -Os instead of its -O3 for Release on Unix: 179 kB of program text instead of 357 kB
+    ("CMakeLists.txt", "  if(UNIX)\n    add_compile_options(-pipe -O3)", "  if(UNIX)\n    add_compile_options(-pipe -Os)",
+     "zenoh-pico built for size"),
 )
 
 
@@ -138,7 +156,7 @@ def zenoh_pico(jobs: int = 2) -> Path:
     """The install prefix of zenoh-pico built from its source (static library, Release),
     built once per source hash and cached."""
     src = zenoh_pico_source()
-    key = hashlib.sha256((_tree_hash(src) + " ".join(ZENOH_PICO_OPTIONS) + repr(ZENOH_PICO_PATCHES)).encode()
+    key = hashlib.sha256((_tree_hash(src) + " ".join(ZENOH_PICO_OPTIONS) + repr(ZENOH_PICO_PATCHES) + c_compiler()).encode()
                          ).hexdigest()[:16]
     d = cache_root() / "zenoh-pico" / key
     inst = d / "install"
@@ -175,7 +193,7 @@ def build_dir(bundle) -> Path:
     h = hashlib.sha256(bundle_sha256(bundle).encode())
     for name in TEMPLATE_FILES:
         h.update((TEMPLATES / name).read_bytes())
-    h.update((" ".join(KERNEL_CFLAGS + ZENOH_PICO_OPTIONS) + repr(ZENOH_PICO_PATCHES)).encode())
+    h.update((" ".join(KERNEL_CFLAGS + ZENOH_PICO_OPTIONS) + repr(ZENOH_PICO_PATCHES) + c_compiler()).encode())
     return cache_root() / "c-agents" / f"agent{bundle.agent_id}-{h.hexdigest()[:16]}"
 
 

@@ -49,7 +49,10 @@ def c_zenoh_flags(zflags: list[str]) -> list[str]:
     Python process's flags; --cfg KEY:VALUE is a zenoh-python setting, not zenoh-pico's."""
     z, i = [], 0
     while i < len(zflags):
-        if zflags[i] in ("-m", "-e", "-l"):
+        if zflags[i] in ("-e", "-l"):
+            z += [zflags[i], numeric_endpoint(zflags[i + 1])]
+            i += 2
+        elif zflags[i] == "-m":
             z += zflags[i:i + 2]
             i += 2
         elif zflags[i] == "--no-multicast-scouting":
@@ -58,6 +61,33 @@ def c_zenoh_flags(zflags: list[str]) -> list[str]:
         else:
             i += 2
     return z
+
+
+def numeric_endpoint(ep: str) -> str:
+    """`tcp/HOST:PORT[...]` with HOST as an IP address: the statically linked C agent does not
+    resolve names (agent/c/cornet_resolve.c), so the launcher does, as the Python process
+    would at the same moment."""
+    import ipaddress
+    import socket
+    proto, sep, rest = ep.partition("/")
+    addr, tail = rest, ""
+    for mark in ("?", "#"):
+        if mark in addr:
+            addr, tail = addr[:addr.index(mark)], addr[addr.index(mark):] + tail
+    host, _, port = addr.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        return ep
+    bare = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    try:
+        ipaddress.ip_address(bare)
+        return ep
+    except ValueError:
+        pass
+    try:
+        ip = socket.getaddrinfo(bare, int(port), type=socket.SOCK_STREAM)[0][4][0]
+    except OSError as exc:
+        raise ScenarioError(f"--c-agents: cannot resolve the host of endpoint {ep} ({exc})") from None
+    return f"{proto}/{'[' + ip + ']' if ':' in ip else ip}:{port}{tail}"
 
 
 def c_agent_argv(program: str, aid: int, zflags: list[str], fleet: str, run_mode: str) -> list[str]:
