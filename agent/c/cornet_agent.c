@@ -1289,6 +1289,10 @@ static void finish(void)
     z_drop(z_move(pub_report));
 }
 
+/* samples zenoh-pico dropped on a key expression id it no longer knew (a patch of the cached
+ * build, coordinator/embedded/c_build.py; weak: absent from an unpatched zenoh-pico) */
+extern size_t _z_cornet_unknown_keyexpr_drops __attribute__((weak));
+
 int main(int argc, char **argv)
 {
     parse_args(argc, argv);
@@ -1420,5 +1424,8 @@ int main(int argc, char **argv)
     z_close(z_loan_mut(session), NULL);
     session_open = 0;
     z_drop(z_move(session));
+    if (&_z_cornet_unknown_keyexpr_drops != NULL && _z_cornet_unknown_keyexpr_drops > 0)
+        fprintf(stderr, "cornet_c_agent %d: zenoh-pico dropped %zu message(s) on a key expression id undeclared "
+                "while they were in flight (unsubscribed neighbours)\n", opt.id, _z_cornet_unknown_keyexpr_drops);
     return 0;
 }

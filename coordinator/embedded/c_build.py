@@ -136,6 +136,59 @@ ZENOH_PICO_PATCHES = (
      "    } else {\n        _Z_INFO(\"cornet patch: undeclare of an unknown liveliness token %u ignored\", (unsigned)id);\n"
      "    }\n    _z_session_mutex_unlock(zn);\n\n    if (_z_keyexpr_check(&key)) {",
      "an undeclare of an unknown liveliness token is not fatal"),
+    # The race behind that crash, still in upstream's main (0ffe44a0, Jul 2026; open upstream: issues
+    # #1033 and #1293, PR #1205 unmerged): when the read or lease task finds the link broken it
+    # tears the transport down (_zp_unicast_failed_result: _z_transport_clear frees the TX
+    # buffer and destroys the TX mutex) holding only the session's transport mutex, while an
+    # application thread's put (_z_send_n_msg) writes into that buffer under the TX mutex alone.
+    # A client's send now takes the transport mutex (recursive; the teardown and the reconnect
+    # hold it) and finds the transport gone instead of freed memory: the put fails, the
+    # session reconnects. Peer mode is left as it is (its peers are dropped under the peer
+    # mutex its sends hold; taking the transport mutex there would invert that lock order).
+    ("src/transport/common/tx.c", '#include "zenoh-pico/transport/common/tx.h"\n',
+     '#include "zenoh-pico/transport/common/tx.h"\n#include "zenoh-pico/session/utils.h"\n',
+     "the transport mutex in tx.c"),
+    ("src/transport/common/tx.c",
+     "            if (zn->_mode == Z_WHATAMI_CLIENT) {\n"
+     "                ret = _z_transport_tx_send_n_msg(ztc, z_msg, reliability, cong_ctrl, NULL);\n"
+     "            } else if",
+     "            if (zn->_mode == Z_WHATAMI_CLIENT) {\n"
+     "                _z_session_transport_mutex_lock(zn);   /* cornet patch: not under a teardown */\n"
+     "                ret = zn->_tp._type == _Z_TRANSPORT_UNICAST_TYPE\n"
+     "                          ? _z_transport_tx_send_n_msg(ztc, z_msg, reliability, cong_ctrl, NULL)\n"
+     "                          : _Z_ERR_TRANSPORT_NOT_AVAILABLE;\n"
+     "                _z_session_transport_mutex_unlock(zn);\n"
+     "            } else if",
+     "a client's send excluded from the transport's teardown"),
+    # What tore the transport down in the fuzzed mixed-fleet test (diagnosed from zenoh-pico's
+    # debug log, CORNET_ZENOH_PICO_LOG=debug: "Handling _Z_N_PUSH" then "Connection compromised
+    # due to message processing error: -109", 2 runs of 4): at a graph switch the C agent
+    # unsubscribes from a neighbour, which undeclares the subscriber's local key expression id;
+    # samples the router had already sent on that id arrive after it and cannot be resolved
+    # (_Z_ERR_KEYEXPR_UNKNOWN), which 1.9.0 (and upstream main) treats as fatal for the whole
+    # session. A sample or declaration on a key expression id no longer known is dropped and
+    # counted instead (_z_cornet_unknown_keyexpr_drops; the C agent reports it at exit).
+    ("src/session/rx.c", '#include "zenoh-pico/utils/logging.h"\n',
+     '#include "zenoh-pico/utils/logging.h"\n\nsize_t _z_cornet_unknown_keyexpr_drops = 0;   /* cornet patch */\n',
+     "the unknown key expression counter"),
+    ("src/session/rx.c",
+     "            ret = _z_trigger_push(zn, &msg->_body._push, msg->_reliability, peer);\n            break;\n",
+     "            ret = _z_trigger_push(zn, &msg->_body._push, msg->_reliability, peer);\n"
+     "            if (ret == _Z_ERR_KEYEXPR_UNKNOWN) {   /* cornet patch: undeclared while in flight */\n"
+     "                _z_cornet_unknown_keyexpr_drops++;\n"
+     "                _Z_INFO(\"cornet patch: a sample on an unknown key expression id dropped\");\n"
+     "                ret = _Z_RES_OK;\n"
+     "            }\n            break;\n",
+     "a sample on an unknown key expression id is dropped"),
+    ("src/session/rx.c",
+     "            ret = _z_handle_declare(zn, &msg->_body._declare, peer);\n            break;\n",
+     "            ret = _z_handle_declare(zn, &msg->_body._declare, peer);\n"
+     "            if (ret == _Z_ERR_KEYEXPR_UNKNOWN) {   /* cornet patch */\n"
+     "                _z_cornet_unknown_keyexpr_drops++;\n"
+     "                _Z_INFO(\"cornet patch: a declaration on an unknown key expression id dropped\");\n"
+     "                ret = _Z_RES_OK;\n"
+     "            }\n            break;\n",
+     "a declaration on an unknown key expression id is dropped"),
     # -Os instead of its -O3 for Release on Unix: 179 kB of program text instead of 357 kB
     ("CMakeLists.txt", "  if(UNIX)\n    add_compile_options(-pipe -O3)", "  if(UNIX)\n    add_compile_options(-pipe -Os)",
      "zenoh-pico built for size"),
@@ -152,11 +205,20 @@ def _patch(tree: Path) -> None:
         f.write_text(text.replace(old, new))
 
 
+def zenoh_pico_options() -> tuple[str, ...]:
+    """ZENOH_PICO_OPTIONS, and zenoh-pico's log level from $CORNET_ZENOH_PICO_LOG (error, warn,
+    info, debug: its messages on the C agent's stdout; for diagnosis, off by default)."""
+    level = os.environ.get("CORNET_ZENOH_PICO_LOG", "")
+    if level and level.lower() not in ("error", "warn", "info", "debug"):
+        raise ScenarioError(f"CORNET_ZENOH_PICO_LOG={level}: expected error, warn, info or debug")
+    return ZENOH_PICO_OPTIONS + ((f"-DZENOH_LOG={level.upper()}",) if level else ())
+
+
 def zenoh_pico(jobs: int = 2) -> Path:
     """The install prefix of zenoh-pico built from its source (static library, Release),
     built once per source hash and cached."""
     src = zenoh_pico_source()
-    key = hashlib.sha256((_tree_hash(src) + " ".join(ZENOH_PICO_OPTIONS) + repr(ZENOH_PICO_PATCHES) + c_compiler()).encode()
+    key = hashlib.sha256((_tree_hash(src) + " ".join(zenoh_pico_options()) + repr(ZENOH_PICO_PATCHES) + c_compiler()).encode()
                          ).hexdigest()[:16]
     d = cache_root() / "zenoh-pico" / key
     inst = d / "install"
@@ -178,7 +240,7 @@ def zenoh_pico(jobs: int = 2) -> Path:
             shutil.copytree(src, tree, ignore=shutil.ignore_patterns("build"))
         _patch(tree)
         build = d / "build"
-        _run(["cmake", "-S", str(tree), "-B", str(build), *ZENOH_PICO_OPTIONS, f"-DCMAKE_INSTALL_PREFIX={inst}"],
+        _run(["cmake", "-S", str(tree), "-B", str(build), *zenoh_pico_options(), f"-DCMAKE_INSTALL_PREFIX={inst}"],
              "configuring zenoh-pico", log=d / "configure.log")
         _run(["cmake", "--build", str(build), "-j", str(jobs)], "building zenoh-pico", log=d / "build.log")
         _run(["cmake", "--install", str(build)], "installing zenoh-pico", log=d / "install.log")
@@ -193,7 +255,7 @@ def build_dir(bundle) -> Path:
     h = hashlib.sha256(bundle_sha256(bundle).encode())
     for name in TEMPLATE_FILES:
         h.update((TEMPLATES / name).read_bytes())
-    h.update((" ".join(KERNEL_CFLAGS + ZENOH_PICO_OPTIONS) + repr(ZENOH_PICO_PATCHES) + c_compiler()).encode())
+    h.update((" ".join(KERNEL_CFLAGS + zenoh_pico_options()) + repr(ZENOH_PICO_PATCHES) + c_compiler()).encode())
     return cache_root() / "c-agents" / f"agent{bundle.agent_id}-{h.hexdigest()[:16]}"
 
 
