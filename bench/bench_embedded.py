@@ -6,10 +6,11 @@
   x86-64      the C agent program's size, and its peak RSS (VmHWM) in a lockstep run of
               Example 1 beside a Python agent's; the C agent's resident kB per kind of mapping
   lockstep    steps/s of Example 1 with agent 2 in C against the all-Python fleet
-  realtime    Example 1 at --dt DT with agent 2 in C: its overruns, and every agent's final |e|
+  realtime    Example 1 at --dt DT with agent 2 in C, then all Python (--repeat N pairs, order
+              alternating): every agent's overruns and final |e|, agent 2's side by side
 
     python bench/bench_embedded.py [--only footprint kernel x86 lockstep realtime] [--dt 0.001] [--duration 10]
-                                   [--cc musl-gcc]
+                                   [--repeat N] [--cc musl-gcc]
 
 Prints `uptime` beside the figures: the machine is shared.
 """
@@ -161,14 +162,27 @@ def lockstep(duration: float) -> None:
         print(f"lockstep Example 1, {what}: {', '.join(f'{r:,.0f}' for r in rates)} steps/s; load: {load()}")
 
 
-def realtime(dt: float, duration: float) -> None:
-    for extra, what in ((["--c-agents", "2"], "agent 2 in C"), ([], "all Python")):
-        doc = _run(["--run-mode", "realtime", "--dt", str(dt), "--duration", str(duration), *extra])
-        a = doc["agents"]
-        steps = doc["steps"]
-        print(f"realtime Example 1 at dt {dt:g} s for {duration:g} s, {what}: overruns "
-              + ", ".join(f"agent {i} {v['overruns']} ({100 * v['overruns'] / steps:.2f} %)" for i, v in a.items())
-              + "; final |e| " + ", ".join(f"{v['final_abs_e']:.2g}" for v in a.values()) + f"; load: {load()}")
+def realtime(dt: float, duration: float, repeat: int = 1) -> None:
+    """Example 1 in realtime at `dt`, agent 2 in C and the all-Python fleet back to back (the
+    order alternating between repeats, so that a change of load favours neither), each line
+    with the load it ran at; then agent 2's overrun fraction side by side per pair."""
+    pairs = []
+    for r in range(repeat):
+        runs = [(["--c-agents", "2"], "agent 2 in C"), ([], "all Python")]
+        got = {}
+        for extra, what in (runs if r % 2 == 0 else runs[::-1]):
+            before = load()
+            doc = _run(["--run-mode", "realtime", "--dt", str(dt), "--duration", str(duration), *extra])
+            a = doc["agents"]
+            steps = doc["steps"]
+            got[what] = 100 * a["2"]["overruns"] / steps
+            print(f"realtime Example 1 at dt {dt:g} s for {duration:g} s, {what}: overruns "
+                  + ", ".join(f"agent {i} {v['overruns']} ({100 * v['overruns'] / steps:.2f} %)" for i, v in a.items())
+                  + "; final |e| " + ", ".join(f"{v['final_abs_e']:.2g}" for v in a.values())
+                  + f"; load before: {before}; after: {load()}", flush=True)
+        pairs.append((got["agent 2 in C"], got["all Python"]))
+    print(f"agent 2 overruns at dt {dt:g} s, C against Python, per pair: "
+          + "; ".join(f"{c:.2f} % / {py:.2f} %" for c, py in pairs))
 
 
 def main() -> int:
@@ -176,6 +190,7 @@ def main() -> int:
     p.add_argument("--only", nargs="*", default=["footprint", "kernel", "x86", "lockstep", "realtime"])
     p.add_argument("--dt", type=float, default=0.001)
     p.add_argument("--duration", type=float, default=10.0)
+    p.add_argument("--repeat", type=int, default=1, help="realtime: pairs of runs (C, Python), order alternating")
     p.add_argument("--cc", help="the C compiler of zenoh-pico and the C agent (CORNET_C_CC), e.g. musl-gcc")
     args = p.parse_args()
     if args.cc:
@@ -190,7 +205,7 @@ def main() -> int:
     if "lockstep" in args.only:
         lockstep(args.duration)
     if "realtime" in args.only:
-        realtime(args.dt, args.duration)
+        realtime(args.dt, args.duration, args.repeat)
     return 0
 
 

@@ -134,12 +134,11 @@ def _payloads(n_examples: int) -> list[tuple[int, bytes]]:
     return out
 
 
-# Known intermittent bug, left open (docs/embedded.md, "Known limits"): zenoh-pico 1.9.0's
-# background thread can free a transport while the C agent's main thread publishes on it
-# (SIGSEGV in _z_wbuf_put); the build patches the trigger found (an undeclare of an unknown
-# token), one crash in ~30 runs remains. The case still runs on every CI run (XPASS when it passes).
-@pytest.mark.xfail(strict=False, raises=AssertionError, reason="intermittent zenoh-pico 1.9.0 crash of the C agent "
-                   "(a transport freed under a publish; docs/embedded.md, Known limits)")
+# Was an expected failure: zenoh-pico closed the C agent's session on a sample for a key
+# expression id it had just undeclared (a switch unsubscribing a neighbour) and its teardown
+# raced the main thread's put (SIGSEGV); both patched in the cached build (docs/embedded.md,
+# Known limits). After the patches 20 of 20 runs passed, and 6 of 6 of the debug-log build
+# (CORNET_ZENOH_PICO_LOG=debug), which had failed 4 of 8 before.
 def test_mixed_fleet_with_a_c_agent_under_faults_equals_the_simulation_bit_for_bit(tmp_path):
     faults = [{"kind": "drop_link", "from": 3, "to": 2, "start": 7.0, "end": 9.0},
               # every kind of bad sample but "oversized" (200 kB), which a zenoh-pico client behind

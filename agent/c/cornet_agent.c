@@ -18,11 +18,20 @@
  *
  *   cornet_c_agent --id I [--fleet F] [--run-mode lockstep|realtime] [-m client|peer]
  *                  [-e ENDPOINT]... [-l ENDPOINT]... [--no-multicast-scouting] [--wait S] [--rejoin]
+ *                  [--priority P]
+ *
+ * --priority P (realtime runs, 1..99): the process under SCHED_FIFO at priority P, so that the
+ * fixed-rate loop and zenoh-pico's thread preempt the machine's ordinary processes (needs
+ * CAP_SYS_NICE or an rtprio limit; refused: one warning, run as before).
  */
 #define _POSIX_C_SOURCE 200809L
 #include <errno.h>
 #include <math.h>
 #include <pthread.h>
+#include <sched.h>
+#ifdef __linux__
+#include <sys/prctl.h>
+#endif
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -57,7 +66,8 @@ static struct {
     const char *connect[8], *listen[8];
     int nconnect, nlisten, no_multicast, rejoin;
     double wait;
-} opt = {0, "default", "client", "lockstep", {0}, {0}, 0, 0, 0, 0, 30.0};
+    int priority;
+} opt = {0, "default", "client", "lockstep", {0}, {0}, 0, 0, 0, 0, 30.0, 0};
 
 /* ------------------------------------------------------------------ time */
 static double mono(void)
@@ -1137,7 +1147,8 @@ static void run_realtime(int64_t K, int64_t k0)
 static void usage(const char *why)
 {
     fprintf(stderr, "cornet_c_agent: error: %s\nusage: cornet_c_agent --id I [--fleet F] [--run-mode lockstep|realtime] "
-            "[-m client|peer] [-e ENDPOINT]... [-l ENDPOINT]... [--no-multicast-scouting] [--wait S] [--rejoin]\n", why);
+            "[-m client|peer] [-e ENDPOINT]... [-l ENDPOINT]... [--no-multicast-scouting] [--wait S] [--rejoin] "
+            "[--priority P]\n", why);
     die(2);
 }
 
@@ -1182,6 +1193,10 @@ static void parse_args(int argc, char **argv)
         } else if (!strcmp(a, "-l") || !strcmp(a, "--listen")) {
             if (opt.nlisten == 8) usage("at most 8 -l endpoints");
             opt.listen[opt.nlisten++] = v;
+        } else if (!strcmp(a, "--priority")) {
+            long pr = strtol(v, &end, 10);
+            if (*end || pr < 1 || pr > 99) usage("--priority is a SCHED_FIFO priority, 1..99");
+            opt.priority = (int)pr;
         } else if (!strcmp(a, "--wait")) {
             opt.wait = strtod(v, &end);
             if (*end || !(opt.wait > 0)) usage("--wait must be a positive number of seconds");
@@ -1297,6 +1312,17 @@ int main(int argc, char **argv)
 {
     parse_args(argc, argv);
     lockstep = strcmp(opt.run_mode, "lockstep") == 0;
+    if (!lockstep) {
+#ifdef __linux__
+        prctl(PR_SET_TIMERSLACK, 1UL);     /* wake at the deadline, not up to 50 us after it */
+#endif
+        if (opt.priority) {                /* before z_open: zenoh-pico's thread inherits it */
+            struct sched_param sp = {.sched_priority = opt.priority};
+            if (sched_setscheduler(0, SCHED_FIFO, &sp) != 0)
+                fprintf(stderr, "cornet_c_agent %d: warning: --priority %d: SCHED_FIFO refused (%s): running at the "
+                        "ordinary priority\n", CORNET_AGENT_ID, opt.priority, strerror(errno));
+        }
+    }
     snprintf(key_root, sizeof key_root, "cornet/%s", opt.fleet);
     snprintf(lv_root, sizeof lv_root, "@cornet_lv/%s", opt.fleet);
     pthread_condattr_t ca;

@@ -92,4 +92,11 @@ def numeric_endpoint(ep: str) -> str:
 
 def c_agent_argv(program: str, aid: int, zflags: list[str], fleet: str, run_mode: str) -> list[str]:
     """The C agent's command line (an absolute program path: the supervisor runs it as it is)."""
-    return [program, "--id", str(aid), *c_zenoh_flags(zflags), "--fleet", fleet, "--run-mode", run_mode]
+    import os
+    argv = [program, "--id", str(aid), *c_zenoh_flags(zflags), "--fleet", fleet, "--run-mode", run_mode]
+    prio = os.environ.get("CORNET_C_RT_PRIORITY", "")      # SCHED_FIFO for realtime C agents (opt-in)
+    if prio and run_mode == "realtime":
+        if not (prio.isdigit() and 1 <= int(prio) <= 99):
+            raise ScenarioError(f"CORNET_C_RT_PRIORITY={prio}: a SCHED_FIFO priority is 1..99")
+        argv += ["--priority", prio]
+    return argv
