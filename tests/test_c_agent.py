@@ -167,6 +167,7 @@ def test_mixed_fleet_with_a_c_agent_under_faults_equals_the_simulation_bit_for_b
                 if j % 50 == 49:
                     time.sleep(0.005)
             assert proc.poll() is None, "the run ended before the fuzzing did"
+            hwm = c_agent_peak_rss_kb(fleet)       # after the fuzz: the inbox and buffers have been used
             out, err = proc.communicate(timeout=120)
         finally:
             if proc.poll() is None:
@@ -182,12 +183,60 @@ def test_mixed_fleet_with_a_c_agent_under_faults_equals_the_simulation_bit_for_b
     assert_run_equals_simulation(np.load(npz), sim, sc.agent_ids)
     a2 = doc["agents"]["2"]
     reasons = a2["invalid_by_reason"]
-    print(f"\nC agent 2: {len(payloads)} fuzz payloads sent, counted {a2['invalid']} invalid: {reasons}")
+    print(f"\nC agent 2: {len(payloads)} fuzz payloads sent, counted {a2['invalid']} invalid: {reasons}; "
+          f"peak RSS {hwm} kB")
     # the injector's kinds on agent 1's key (heard by agent 2 throughout) and the fuzz on
     # the leader's, 1's and 3's: every reason a receiver can give shows up in the C agent's count
     for reason in ("decode", "version", "kind", "dims", "nonfinite", "sender", "old_step"):
         assert reasons.get(reason, 0) > 0, reasons
     assert a2["invalid"] == sum(reasons.values()) >= len(payloads) // 3, a2
+    # the issue's footprint goal: a C agent process <= 2 MB resident (statically linked:
+    # measured 1.09-1.12 MB; linked against the shared glibc it was 2.1-2.2 MB)
+    assert hwm is not None and hwm <= 2048, f"C agent 2 peak RSS {hwm} kB (VmHWM), the goal is <= 2048 kB"
+
+
+def c_agent_peak_rss_kb(fleet: str) -> int | None:
+    """VmHWM (kB) of the running C agent of `fleet` (its command line names the program and
+    the fleet), None if there is none."""
+    from pathlib import Path
+    for d in Path("/proc").iterdir():
+        try:
+            argv = (d / "cmdline").read_bytes().split(b"\0")
+            if argv[0].endswith(b"cornet_c_agent") and fleet.encode() in argv:
+                for line in (d / "status").read_text().splitlines():
+                    if line.startswith("VmHWM:"):
+                        return int(line.split()[1])
+        except OSError:           # a process that ended meanwhile, or not ours to read
+            continue
+    return None
+
+
+def test_c_agent_program_is_static_under_1_mb_and_refuses_a_host_name():
+    """The program is one static file of at most 1 MB (no interpreter: nothing of libc.so or
+    ld.so mapped at run time); it takes IP addresses only and says so for a name, once."""
+    import struct
+    exe = c_build.c_agent(design_fleet(load_scenario(example_path(1))).agents[2])
+    data = exe.read_bytes()
+    assert len(data) <= 1_000_000, f"{exe}: {len(data):,} B, the goal is <= 1 MB"
+    phoff, = struct.unpack_from("<Q", data, 0x20)
+    phentsize, phnum = struct.unpack_from("<HH", data, 0x36)
+    types = [struct.unpack_from("<I", data, phoff + i * phentsize)[0] for i in range(phnum)]
+    assert 3 not in types, "the program has a PT_INTERP header: it is dynamically linked"
+    r = subprocess.run([str(exe), "--id", "2", "-m", "client", "-e", "tcp/no-such-host.invalid:7447", "--wait", "0.5"],
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2, r
+    assert r.stderr.count("endpoint host 'no-such-host.invalid' is not an IP address") == 1, r.stderr
+
+
+def test_cornet_run_gives_a_c_agent_ip_addresses():
+    from coordinator.embedded.c_fleet import numeric_endpoint
+    from shared.errors import ScenarioError
+    assert numeric_endpoint("tcp/localhost:7447") == "tcp/127.0.0.1:7447"
+    assert numeric_endpoint("tcp/localhost:7447#iface=lo") == "tcp/127.0.0.1:7447#iface=lo"
+    for ep in ("tcp/127.0.0.1:7447", "tcp/[::1]:7447"):
+        assert numeric_endpoint(ep) == ep
+    with pytest.raises(ScenarioError, match="cannot resolve the host of endpoint tcp/no-such-host.invalid:1"):
+        numeric_endpoint("tcp/no-such-host.invalid:1")
 
 
 def test_c_agent_killed_and_restarted_rejoins_and_the_fleet_reconverges(tmp_path):

@@ -49,9 +49,12 @@ int __wrap_getaddrinfo(const char *node, const char *service, const struct addri
         p->ai.ai_family = AF_INET6;
         p->ai.ai_addrlen = sizeof *v6;
     } else {
+        static int said;          /* once: zenoh-pico's open is retried until --wait */
         free(p);
-        fprintf(stderr, "cornet_c_agent: error: endpoint host '%s' is not an IP address: this statically linked "
-                "program does not resolve names (give the address, or build with -DCORNET_STATIC=OFF)\n", node);
+        if (!said++)
+            fprintf(stderr, "cornet_c_agent: error: endpoint host '%s' is not an IP address: this statically linked "
+                "program does not resolve names (give the address, or build with -DCORNET_STATIC=OFF)\n",
+                    node);
         return EAI_NONAME;
     }
     p->ai.ai_socktype = hints ? hints->ai_socktype : 0;
