@@ -1,0 +1,111 @@
+"""Does the router path deliver at 1 kHz? A zenoh-python peer publishes at RATE through a
+zenoh-python router (what `cornet router` is) to a zenoh-pico client (the cached build of
+coordinator/embedded/c_build.py, the C agent's), which also publishes at 1 kHz back to a
+second Python peer: the samples each side got (docs/embedded.md, the 1 kHz row).
+
+    python bench/zenoh_pico_router_rate.py [--rate 1000] [--seconds 5] [--size 48]
+
+Prints `uptime` beside the figures: the machine is shared.
+"""
+from __future__ import annotations
+
+import argparse
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+SUB_C = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include <unistd.h>
+#include <zenoh-pico.h>
+static volatile long n;
+static void cb(z_loaned_sample_t *s, void *a) { (void)s; (void)a; n++; }
+int main(int argc, char **argv) {
+    z_owned_config_t c; z_config_default(&c);
+    zp_config_insert(z_loan_mut(c), Z_CONFIG_MODE_KEY, "client");
+    zp_config_insert(z_loan_mut(c), Z_CONFIG_CONNECT_KEY, argv[1]);
+    z_owned_session_t s;
+    if (z_open(&s, z_move(c), NULL) < 0) { fprintf(stderr, "zenoh-pico: open failed\n"); return 1; }
+    z_owned_closure_sample_t cl; z_closure(&cl, cb, NULL, NULL);
+    z_view_keyexpr_t ke; z_view_keyexpr_from_str(&ke, "bench/**");
+    z_owned_subscriber_t sub;
+    if (z_declare_subscriber(z_loan(s), &sub, z_loan(ke), z_move(cl), NULL) < 0) return 1;
+    z_owned_publisher_t pub; z_view_keyexpr_t pk; z_view_keyexpr_from_str(&pk, "cbench/c");
+    z_publisher_options_t po; z_publisher_options_default(&po); po.congestion_control = Z_CONGESTION_CONTROL_DROP;
+    z_declare_publisher(z_loan(s), &pub, z_loan(pk), &po);
+    int ms = atoi(argv[2]), size = atoi(argv[3]);
+    static char buf[1024];
+    for (int i = 0; i < ms; i++) {
+        usleep(1000);
+        z_owned_bytes_t b; z_bytes_copy_from_buf(&b, (uint8_t *)buf, (size_t)size);
+        z_publisher_put(z_loan(pub), z_move(b), NULL);
+    }
+    printf("%ld\n", n);
+    z_drop(z_move(pub)); z_drop(z_move(sub)); z_drop(z_move(s));
+    return 0;
+}
+"""
+
+
+def main() -> int:
+    import zenoh
+    from coordinator.embedded import c_build
+    p = argparse.ArgumentParser()
+    p.add_argument("--rate", type=float, default=1000.0)
+    p.add_argument("--seconds", type=float, default=5.0)
+    p.add_argument("--size", type=int, default=48)
+    a = p.parse_args()
+    zp = c_build.zenoh_pico()
+    work = Path(tempfile.mkdtemp(prefix="zp-rate-"))
+    (work / "sub.c").write_text(SUB_C)
+    subprocess.run(["cc", "-O2", "-DZENOH_LINUX", f"-I{zp}/include", str(work / "sub.c"), str(zp / "lib" / "libzenohpico.a"),
+                    "-lpthread", "-Wl,--gc-sections", "-o", str(work / "sub")], check=True)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+
+    def conf(mode: str, key: str) -> zenoh.Config:
+        c = zenoh.Config()
+        c.insert_json5("mode", f'"{mode}"')
+        c.insert_json5(f"{key}/endpoints", f'["tcp/127.0.0.1:{port}"]')
+        c.insert_json5("scouting/multicast/enabled", "false")
+        return c
+    got = [0]
+    with zenoh.open(conf("router", "listen")), zenoh.open(conf("peer", "connect")) as peer, \
+            zenoh.open(conf("peer", "connect")) as peer2:
+        s2 = peer2.declare_subscriber("cbench/**", lambda _s: got.__setitem__(0, got[0] + 1))
+        run_ms = int(1000 * (a.seconds + 3))
+        sub = subprocess.Popen([str(work / "sub"), f"tcp/127.0.0.1:{port}", str(run_ms), str(a.size)],
+                               stdout=subprocess.PIPE, text=True)
+        try:
+            time.sleep(1.5)               # the client's subscription reaches the peer
+            pub = peer.declare_publisher("bench/out", congestion_control=zenoh.CongestionControl.DROP)
+            t0, k = time.monotonic(), 0
+            while time.monotonic() - t0 < a.seconds:
+                pub.put(b"x" * a.size)
+                k += 1
+                d = t0 + k / a.rate - time.monotonic()
+                if d > 0:
+                    time.sleep(d)
+            out, _ = sub.communicate(timeout=a.seconds + 30)
+        finally:
+            if sub.poll() is None:
+                sub.kill()
+                sub.wait()
+        del s2
+    load = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    print(f"Python peer -> router -> zenoh-pico client: {int(out.split()[-1]):,} of {k:,} samples at {a.rate:g}/s; "
+          f"zenoh-pico -> router -> Python peer: {got[0]:,} of ~{run_ms:,} at 1 kHz (the client publishes "
+          f"{a.seconds + 3:g} s, from before the peer's first sample to after its last); load: {load}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
