@@ -137,7 +137,7 @@ def _payloads(n_examples: int) -> list[tuple[int, bytes]]:
 # Was an expected failure: zenoh-pico closed the C agent's session on a sample for a key
 # expression id it had just undeclared (a switch unsubscribing a neighbour) and its teardown
 # raced the main thread's put (SIGSEGV); both patched in the cached build (docs/embedded.md,
-# Known limits). After the patches 20 of 20 runs passed, and 6 of 6 of the debug-log build
+# Known limits). After the patches 30 of 30 runs passed, and 6 of 6 of the debug-log build
 # (CORNET_ZENOH_PICO_LOG=debug), which had failed 4 of 8 before.
 def test_mixed_fleet_with_a_c_agent_under_faults_equals_the_simulation_bit_for_bit(tmp_path):
     faults = [{"kind": "drop_link", "from": 3, "to": 2, "start": 7.0, "end": 9.0},
