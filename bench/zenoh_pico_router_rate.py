@@ -1,9 +1,17 @@
 """Does the router path deliver at 1 kHz? A zenoh-python peer publishes at RATE through a
 zenoh-python router (what `cornet router` is) to a zenoh-pico client (the cached build of
 coordinator/embedded/c_build.py, the C agent's), which also publishes at 1 kHz back to a
-second Python peer: the samples each side got (docs/embedded.md, the 1 kHz row).
+second Python peer: the samples each side got, per second (docs/embedded.md, the 1 kHz row).
 
-    python bench/zenoh_pico_router_rate.py [--rate 1000] [--seconds 5] [--size 48]
+--burst N first puts N samples at once on each key: the router's queue to the client
+congests and drops (congestion control DROP). A zenoh-pico link has no QoS (zenoh-pico
+negotiates none on unicast), and on such a link the router then drops every later DROP
+sample for good: --client python-noqos shows the same with a zenoh-python client whose QoS is
+off (slow for its first 3,000 samples), --client python a QoS client recovering, and
+--heartbeat a 10/s congestion-BLOCK sample that unsticks the link.
+
+    python bench/zenoh_pico_router_rate.py [--rate 1000] [--seconds 5] [--size 48] [--publishers 3]
+        [--burst 20000] [--client zenoh-pico|python|python-noqos] [--heartbeat]
 
 Prints `uptime` beside the figures: the machine is shared.
 """
@@ -46,12 +54,63 @@ int main(int argc, char **argv) {
         usleep(1000);
         z_owned_bytes_t b; z_bytes_copy_from_buf(&b, (uint8_t *)buf, (size_t)size);
         z_publisher_put(z_loan(pub), z_move(b), NULL);
+        if (i % 1000 == 999) printf("%ld ", n);      /* received by each second */
     }
-    printf("%ld\n", n);
+    printf("\n%ld\n", n);
     z_drop(z_move(pub)); z_drop(z_move(sub)); z_drop(z_move(s));
     return 0;
 }
 """
+
+
+def steady(a, peer, pubs, mark) -> int:
+    """The burst, then every key at a.rate for a.seconds (and the heartbeat); mark() once a second."""
+    import zenoh
+    hb = peer.declare_publisher("bench/hb", congestion_control=zenoh.CongestionControl.BLOCK)
+    for _ in range(a.burst):
+        for pub in pubs:
+            pub.put(b"x" * a.size)
+    t0, k = time.monotonic(), 0
+    while time.monotonic() - t0 < a.seconds:
+        for pub in pubs:
+            pub.put(b"x" * a.size)
+        k += 1
+        if a.heartbeat and k % max(1, int(a.rate / 10)) == 0:
+            hb.put(b"hb")
+        if k % int(a.rate) == 0:
+            mark()
+        d = t0 + k / a.rate - time.monotonic()
+        if d > 0:
+            time.sleep(d)
+    return k
+
+
+def python_client(a, conf) -> int:
+    """The same with a zenoh-python client (QoS on, or off like a zenoh-pico link), slow for its
+    first 3,000 samples (2 ms each) so that the router's queue to it congests."""
+    import zenoh
+    cc = conf("client", "connect")
+    if a.client == "python-noqos":
+        cc.insert_json5("transport/unicast/qos/enabled", "false")
+    n, marks = [0], []
+
+    def cb(_s):
+        n[0] += 1
+        if n[0] < 3000:
+            time.sleep(0.002)
+    with zenoh.open(conf("router", "listen")), zenoh.open(conf("peer", "connect")) as peer, zenoh.open(cc) as cl:
+        sub = cl.declare_subscriber("bench/**", cb)
+        time.sleep(1.5)
+        pubs = [peer.declare_publisher(f"bench/out/{i}", congestion_control=zenoh.CongestionControl.DROP)
+                for i in range(a.publishers)]
+        k = steady(a, peer, pubs, lambda: marks.append(n[0]))
+        time.sleep(1.0)
+        del sub
+    load = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    print(f"{a.client} client, samples received by each second: {marks}; {n[0]:,} of {(k + a.burst) * a.publishers:,} "
+          f"({a.publishers} key(s), a burst of {a.burst} each, then {a.rate:g}/s{', heartbeat' if a.heartbeat else ''}); "
+          f"load: {load}")
+    return 0
 
 
 def main() -> int:
@@ -61,6 +120,10 @@ def main() -> int:
     p.add_argument("--rate", type=float, default=1000.0)
     p.add_argument("--seconds", type=float, default=5.0)
     p.add_argument("--size", type=int, default=48)
+    p.add_argument("--publishers", type=int, default=1, help="keys published at --rate each (bench/out/<i>)")
+    p.add_argument("--burst", type=int, default=0, help="samples put at once on each key before the steady rate")
+    p.add_argument("--client", choices=("zenoh-pico", "python", "python-noqos"), default="zenoh-pico")
+    p.add_argument("--heartbeat", action="store_true", help="also a congestion-BLOCK sample 10 times a second")
     a = p.parse_args()
     zp = c_build.zenoh_pico()
     work = Path(tempfile.mkdtemp(prefix="zp-rate-"))
@@ -77,6 +140,8 @@ def main() -> int:
         c.insert_json5(f"{key}/endpoints", f'["tcp/127.0.0.1:{port}"]')
         c.insert_json5("scouting/multicast/enabled", "false")
         return c
+    if a.client != "zenoh-pico":
+        return python_client(a, conf)
     got = [0]
     with zenoh.open(conf("router", "listen")), zenoh.open(conf("peer", "connect")) as peer, \
             zenoh.open(conf("peer", "connect")) as peer2:
@@ -86,14 +151,9 @@ def main() -> int:
                                stdout=subprocess.PIPE, text=True)
         try:
             time.sleep(1.5)               # the client's subscription reaches the peer
-            pub = peer.declare_publisher("bench/out", congestion_control=zenoh.CongestionControl.DROP)
-            t0, k = time.monotonic(), 0
-            while time.monotonic() - t0 < a.seconds:
-                pub.put(b"x" * a.size)
-                k += 1
-                d = t0 + k / a.rate - time.monotonic()
-                if d > 0:
-                    time.sleep(d)
+            pubs = [peer.declare_publisher(f"bench/out/{i}", congestion_control=zenoh.CongestionControl.DROP)
+                    for i in range(a.publishers)]
+            k = steady(a, peer, pubs, lambda: None)
             out, _ = sub.communicate(timeout=a.seconds + 30)
         finally:
             if sub.poll() is None:
@@ -101,7 +161,10 @@ def main() -> int:
                 sub.wait()
         del s2
     load = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
-    print(f"Python peer -> router -> zenoh-pico client: {int(out.split()[-1]):,} of {k:,} samples at {a.rate:g}/s; "
+    per_s = [int(x) for x in out.split()[:-1]]
+    print("zenoh-pico client, samples received by each second:", per_s)
+    print(f"Python peer -> router -> zenoh-pico client: {int(out.split()[-1]):,} of {(k + a.burst) * a.publishers:,} "
+          f"samples ({a.publishers} key(s), a burst of {a.burst} each, then {a.rate:g}/s); "
           f"zenoh-pico -> router -> Python peer: {got[0]:,} of ~{run_ms:,} at 1 kHz (the client publishes "
           f"{a.seconds + 3:g} s, from before the peer's first sample to after its last); load: {load}")
     return 0
