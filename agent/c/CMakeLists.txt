@@ -21,7 +21,7 @@ target_link_libraries(cornet_harness cornet_kernel)
 
 set(ZENOH_PICO_DIR "" CACHE PATH "zenoh-pico install prefix (include/ and lib/libzenohpico.a)")
 if(ZENOH_PICO_DIR)
-  find_library(ZENOHPICO_LIB NAMES zenohpico PATHS ${ZENOH_PICO_DIR}/lib NO_DEFAULT_PATH REQUIRED)
+  find_library(ZENOHPICO_LIB NAMES libzenohpico.a zenohpico PATHS ${ZENOH_PICO_DIR}/lib NO_DEFAULT_PATH REQUIRED)
   find_package(Threads REQUIRED)
   # Static by default: a program linked against the shared glibc maps ~1.5 MB of libc.so and
   # ld.so pages (the kernel faults them in 64 KiB at a time), a static one only its own pages:
