@@ -19,11 +19,20 @@
  *
  *   cornet_c_agent --id I [--fleet F] [--run-mode lockstep|realtime] [-m client|peer]
  *                  [-e ENDPOINT]... [-l ENDPOINT]... [--no-multicast-scouting] [--wait S] [--rejoin]
+ *                  [--priority P]
+ *
+ * --priority P (realtime runs, 1..99): the process under SCHED_FIFO at priority P, so that the
+ * fixed-rate loop and zenoh-pico's thread preempt the machine's ordinary processes (needs
+ * CAP_SYS_NICE or an rtprio limit; refused: one warning, run as before).
  */
 #define _POSIX_C_SOURCE 200809L
 #include <errno.h>
 #include <math.h>
 #include <pthread.h>
+#include <sched.h>
+#ifdef __linux__
+#include <sys/prctl.h>
+#endif
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -61,7 +70,8 @@ static struct {
     const char *connect[8], *listen[8];
     int nconnect, nlisten, no_multicast, rejoin;
     double wait;
-} opt = {0, "default", "client", "lockstep", {0}, {0}, 0, 0, 0, 0, 30.0};
+    int priority;
+} opt = {0, "default", "client", "lockstep", {0}, {0}, 0, 0, 0, 0, 30.0, 0};
 
 /* ------------------------------------------------------------------ time */
 static double mono(void)
@@ -1169,7 +1179,8 @@ static void run_realtime(int64_t K, int64_t k0)
 static void usage(const char *why)
 {
     fprintf(stderr, "cornet_c_agent: error: %s\nusage: cornet_c_agent --id I [--fleet F] [--run-mode lockstep|realtime] "
-            "[-m client|peer] [-e ENDPOINT]... [-l ENDPOINT]... [--no-multicast-scouting] [--wait S] [--rejoin]\n", why);
+            "[-m client|peer] [-e ENDPOINT]... [-l ENDPOINT]... [--no-multicast-scouting] [--wait S] [--rejoin] "
+            "[--priority P]\n", why);
     die(2);
 }
 
@@ -1214,6 +1225,10 @@ static void parse_args(int argc, char **argv)
         } else if (!strcmp(a, "-l") || !strcmp(a, "--listen")) {
             if (opt.nlisten == 8) usage("at most 8 -l endpoints");
             opt.listen[opt.nlisten++] = v;
+        } else if (!strcmp(a, "--priority")) {
+            long pr = strtol(v, &end, 10);
+            if (*end || pr < 1 || pr > 99) usage("--priority is a SCHED_FIFO priority, 1..99");
+            opt.priority = (int)pr;
         } else if (!strcmp(a, "--wait")) {
             opt.wait = strtod(v, &end);
             if (*end || !(opt.wait > 0)) usage("--wait must be a positive number of seconds");
@@ -1321,6 +1336,10 @@ static void finish(void)
     z_drop(z_move(pub_report));
 }
 
+/* samples zenoh-pico dropped on a key expression id it no longer knew (a patch of the cached
+ * build, coordinator/embedded/c_build.py; weak: absent from an unpatched zenoh-pico) */
+extern size_t _z_cornet_unknown_keyexpr_drops __attribute__((weak));
+
 int main(int argc, char **argv)
 {
     parse_args(argc, argv);
@@ -1330,6 +1349,17 @@ int main(int argc, char **argv)
         clock_gettime(CLOCK_REALTIME, &ts);
         edge_epoch = (int64_t)(((uint64_t)ts.tv_nsec * 2654435761u) ^ ((uint64_t)ts.tv_sec << 7)
                                ^ ((uint64_t)getpid() << 11)) & 0x7FFFFFFF;
+    }
+    if (!lockstep) {
+#ifdef __linux__
+        prctl(PR_SET_TIMERSLACK, 1UL);     /* wake at the deadline, not up to 50 us after it */
+#endif
+        if (opt.priority) {                /* before z_open: zenoh-pico's thread inherits it */
+            struct sched_param sp = {.sched_priority = opt.priority};
+            if (sched_setscheduler(0, SCHED_FIFO, &sp) != 0)
+                fprintf(stderr, "cornet_c_agent %d: warning: --priority %d: SCHED_FIFO refused (%s): running at the "
+                        "ordinary priority\n", CORNET_AGENT_ID, opt.priority, strerror(errno));
+        }
     }
     snprintf(key_root, sizeof key_root, "cornet/%s", opt.fleet);
     snprintf(lv_root, sizeof lv_root, "@cornet_lv/%s", opt.fleet);
@@ -1458,5 +1488,8 @@ int main(int argc, char **argv)
     z_close(z_loan_mut(session), NULL);
     session_open = 0;
     z_drop(z_move(session));
+    if (&_z_cornet_unknown_keyexpr_drops != NULL && _z_cornet_unknown_keyexpr_drops > 0)
+        fprintf(stderr, "cornet_c_agent %d: zenoh-pico dropped %zu message(s) on a key expression id undeclared "
+                "while they were in flight (unsubscribed neighbours)\n", opt.id, _z_cornet_unknown_keyexpr_drops);
     return 0;
 }

@@ -49,7 +49,10 @@ def c_zenoh_flags(zflags: list[str]) -> list[str]:
     Python process's flags; --cfg KEY:VALUE is a zenoh-python setting, not zenoh-pico's."""
     z, i = [], 0
     while i < len(zflags):
-        if zflags[i] in ("-m", "-e", "-l"):
+        if zflags[i] in ("-e", "-l"):
+            z += [zflags[i], numeric_endpoint(zflags[i + 1])]
+            i += 2
+        elif zflags[i] == "-m":
             z += zflags[i:i + 2]
             i += 2
         elif zflags[i] == "--no-multicast-scouting":
@@ -60,6 +63,40 @@ def c_zenoh_flags(zflags: list[str]) -> list[str]:
     return z
 
 
+def numeric_endpoint(ep: str) -> str:
+    """`tcp/HOST:PORT[...]` with HOST as an IP address: the statically linked C agent does not
+    resolve names (agent/c/cornet_resolve.c), so the launcher does, as the Python process
+    would at the same moment."""
+    import ipaddress
+    import socket
+    proto, sep, rest = ep.partition("/")
+    addr, tail = rest, ""
+    for mark in ("?", "#"):
+        if mark in addr:
+            addr, tail = addr[:addr.index(mark)], addr[addr.index(mark):] + tail
+    host, _, port = addr.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        return ep
+    bare = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    try:
+        ipaddress.ip_address(bare)
+        return ep
+    except ValueError:
+        pass
+    try:
+        ip = socket.getaddrinfo(bare, int(port), type=socket.SOCK_STREAM)[0][4][0]
+    except OSError as exc:
+        raise ScenarioError(f"--c-agents: cannot resolve the host of endpoint {ep} ({exc})") from None
+    return f"{proto}/{'[' + ip + ']' if ':' in ip else ip}:{port}{tail}"
+
+
 def c_agent_argv(program: str, aid: int, zflags: list[str], fleet: str, run_mode: str) -> list[str]:
     """The C agent's command line (an absolute program path: the supervisor runs it as it is)."""
-    return [program, "--id", str(aid), *c_zenoh_flags(zflags), "--fleet", fleet, "--run-mode", run_mode]
+    import os
+    argv = [program, "--id", str(aid), *c_zenoh_flags(zflags), "--fleet", fleet, "--run-mode", run_mode]
+    prio = os.environ.get("CORNET_C_RT_PRIORITY", "")      # SCHED_FIFO for realtime C agents (opt-in)
+    if prio and run_mode == "realtime":
+        if not (prio.isdigit() and 1 <= int(prio) <= 99):
+            raise ScenarioError(f"CORNET_C_RT_PRIORITY={prio}: a SCHED_FIFO priority is 1..99")
+        argv += ["--priority", prio]
+    return argv
