@@ -53,6 +53,15 @@ from shared.keys import COORDINATOR_ID, FleetKeys  # noqa: E402
 from shared.policy import tls_config  # noqa: E402
 
 
+
+def idle_edge_key(K, src: int, dst: int) -> str:
+    """An edge token key of src -> dst that no switch uses (the slot R + 1: slots are
+    0..R-1, shared/edge_slots.py) but that the access control treats as any edge token of
+    dst: a token on a real slot would be taken for dst's own (one holder of a key hides
+    another's PUT) and hold that switch of the barrier."""
+    from shared.edge_slots import EDGE_TOKEN_SLOTS
+    return f"{K.lv_root}/edge/{src}/{dst}/{EDGE_TOKEN_SLOTS + 1}"
+
 def conf(connect, tls: dict | None, listen=()) -> zenoh.Config:
     c = zenoh.Config()
     c.insert_json5("mode", '"peer"')
@@ -179,8 +188,8 @@ def main(spec_path: str) -> int:
     qs = [a2.declare_queryable(K.bundle(n), lambda q, n=n: (bundle_queries.append(n), q.reply(q.key_expr, b"junk")))
           for n in (1, 3)]
     tokens = [a2.liveliness().declare_token(K.alive("agent", 1)),
-              a2.liveliness().declare_token(K.edge_token(2, 1, 10**9)),      # agent 1's edge token
-              a2.liveliness().declare_token(K.edge_token(1, 2, 10**9))]      # control: its own edge token
+              a2.liveliness().declare_token(idle_edge_key(K, 2, 1)),        # agent 1's edge token
+              a2.liveliness().declare_token(idle_edge_key(K, 1, 2))]        # control: its own edge token
 
     # the relay: capture genuine envelopes to replay and re-target
     relay = sessions["relay"]

@@ -17,7 +17,7 @@ from shared import pki
 from shared.keys import FleetKeys
 from shared.policy import layout_of
 from shared.scenario import load_scenario
-from secure_attack import assert_fleet_refused
+from secure_attack import assert_fleet_refused, idle_edge_key
 from test_secure_fleet import make_pki, scenario
 from test_runtime_lockstep import _compare
 
@@ -100,5 +100,5 @@ def test_secure_fleet_across_namespaces_with_cornet_configs_resists_attackers(tm
     assert obs["observer"]["telemetry"] > 0 and obs["observer"]["clock"] == 0 and obs["observer"]["assign"] == 0
     k = FleetKeys(FLEET)
     w = obs["witness"]
-    assert k.edge_token(1, 2, 10**9) in w["tokens"] and k.alive("agent", 1) not in w["tokens"], w
+    assert idle_edge_key(k, 1, 2) in w["tokens"] and k.alive("agent", 1) not in w["tokens"], w
     assert w["out1"] == 0 and w["assign3"] == 0 and w["clock"] == 0 and w["bundle_replies"] == 0, w

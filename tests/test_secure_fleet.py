@@ -18,7 +18,7 @@ from pathlib import Path
 
 
 from coordinator.launch.secure_config import process_config, render, tls_files
-from secure_attack import assert_fleet_refused
+from secure_attack import assert_fleet_refused, idle_edge_key
 from scenario_util import example_doc, write
 from shared import pki
 from shared.keys import FleetKeys
@@ -160,8 +160,8 @@ def test_secure_lockstep_run_resists_every_attacker_and_equals_simulation(tmp_pa
     K_ = FleetKeys(FLEET)
     w = obs["witness"]
     assert w["peers"] == 1, w
-    assert K_.edge_token(1, 2, 10**9) in w["tokens"], w
-    assert K_.alive("agent", 1) not in w["tokens"] and K_.edge_token(2, 1, 10**9) not in w["tokens"], w
+    assert idle_edge_key(K_, 1, 2) in w["tokens"], w
+    assert K_.alive("agent", 1) not in w["tokens"] and idle_edge_key(K_, 2, 1) not in w["tokens"], w
     assert w["out1"] == 0 and w["assign3"] == 0 and w["clock"] == 0 and w["bundle_replies"] == 0, w
     # the run's private keys are gone when it ends, and it says so
     assert private_keys(out) == [] and "removed the run's" in stderr, stderr
