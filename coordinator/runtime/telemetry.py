@@ -37,16 +37,19 @@ class TelemetryStore:
         self.E = {i: np.full((nr, A[i].Ds.shape[0]), np.nan) for i in ids}
         self.X0 = np.full((nr, fleet.leader.A0d.shape[0]), np.nan)
         self.R = {i: np.full((nr, A[i].p2), np.nan) for i in ids}      # measured residual y_d - yhat
-        self.have = {n: np.zeros(K, bool) for n in node_ids(ids)}
-        self.computed0 = np.zeros(K, bool)       # x0 of these steps from the model, not telemetry
-        self.truth = {i: np.zeros(nr, bool) for i in ids}              # the kept row had ground truth
+        # np.full, not np.zeros: written now, so the whole store is resident from the start
+        # (np.zeros' untouched pages became resident step by step: ~10 B per step, a steady
+        # ~1 KB/s of RSS growth at 100 Hz in a realtime run, bench/bench_memory.py)
+        self.have = {n: np.full(K, False) for n in node_ids(ids)}
+        self.computed0 = np.full(K, False)       # x0 of these steps from the model, not telemetry
+        self.truth = {i: np.full(nr, False) for i in ids}              # the kept row had ground truth
         self.slots = None          # coordinator.analysis.trajectories.TrajectorySlots of a rotated run
         self.dims = {i: wire.agent_row_widths(A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2) for i in ids}
         self.dims_m = {i: wire.agent_row_widths(A[i].n, A[i].q, A[i].m, A[i].nz, A[i].p1, A[i].p2, truth=False)
                        for i in ids}
         # the row's `exact` flag (shared/wire.py agent_row_widths): z of the kept row reached
         # by the lockstep computation
-        self.exact = {i: np.zeros(nr, bool) for i in ids}
+        self.exact = {i: np.full(nr, False) for i in ids}
 
     def add(self, nid: int, data: bytes) -> None:
         """A batch of telemetry rows of node `nid`, stored by step; a row of a step already
