@@ -40,7 +40,7 @@ from shared.keys import FleetKeys
 from agent import loop
 from agent.counters import Counters
 from agent.node import (T_ASSIGN, T_CLOCK, T_LV, T_OUT, add_node_args, control_sample, fetch_bundle, link_keys, load_bundle_file,
-                        out_keys, out_sample)
+                        out_keys, out_sample, parse_token)
 from agent.process import DEFAULT_MEAS_STALE, PLANT_LOST_EXIT, AgentNode, NonFinite, PlantLost, prepare_run
 from agent.zenoh_io import make_config, open_session
 
@@ -115,8 +115,20 @@ class AgentHost:
                     self.nodes[src].c.bad(exc.reason)
                     return
             self.nodes[src].handle(item)     # decoded as a lone agent does
-        elif tag in (T_CLOCK, T_LV):
-            if tag == T_CLOCK and self.verifier is not None:
+        elif tag == T_LV:
+            # parsed once; an edge token concerns its source only (the agents' own tokens: all)
+            tok = parse_token(src)
+            if tok is None:
+                return
+            if tok[0] == "edge":
+                n = self.nodes.get(tok[1])
+                if n is not None:
+                    n.on_token(tok, data)
+                return
+            for n in self.all:
+                n.on_token(tok, data)
+        elif tag == T_CLOCK:
+            if self.verifier is not None:
                 try:
                     item = (tag, src, self.verifier.open(self.keys.clock, data))
                 except wire.Invalid as exc:

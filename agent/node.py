@@ -35,6 +35,16 @@ TELEMETRY_CACHE_STEPS = 1 << 14   # steps of telemetry a node keeps for a resume
 DEFAULT_WAIT = 30.0          # s to wait for the coordinator (bundle, start, rejoin; and a lost one)
 
 
+def parse_token(key: str) -> tuple | None:
+    """A liveliness key: ("edge", src, dst, slot), ("alive", role, id), or None (not cornet's).
+    Parsed once per change (a host hands the result to its agents, agent/host.py)."""
+    e = parse_edge_token(key)
+    if e is not None:
+        return ("edge", *e)
+    a = parse_alive(key)
+    return None if a is None else ("alive", *a)
+
+
 class Node:
     """Session, inbox, clock messages, liveliness and progress of one node (see module doc)."""
 
@@ -143,21 +153,25 @@ class Node:
                 self.on_rejoin(n, J)
 
     def on_liveliness(self, key: str, put: bool) -> None:
-        e = parse_edge_token(key)
-        if e is not None:
-            src, dst, slot = e
+        self.on_token(parse_token(key), put)
+
+    def on_token(self, tok: tuple | None, put: bool) -> None:
+        """A liveliness change, parsed once (`parse_token`): an edge token naming this node as
+        source (the readiness barrier's report), or a node's own token."""
+        if tok is None:
+            return
+        if tok[0] == "edge":
+            _, src, dst, slot = tok
             if src == self.id:
                 self.out_edges.seen(dst, slot, put)
             return
-        a = parse_alive(key)
-        if a is not None:
-            role, nid = a
-            if role == "coordinator":
-                self.coordinator_alive = put
-            elif not put:
-                self.on_dead(nid)
-            elif self.report_key is None:   # secure: a token is a hint, a node comes back by the signed rejoin
-                self.on_alive(nid)
+        _, role, nid = tok
+        if role == "coordinator":
+            self.coordinator_alive = put
+        elif not put:
+            self.on_dead(nid)
+        elif self.report_key is None:   # secure: a token is a hint, a node comes back by the signed rejoin
+            self.on_alive(nid)
 
     def on_out(self, src: int, data: bytes) -> None: ...
     def on_assign(self, data: bytes) -> None: ...

@@ -20,9 +20,10 @@ SPEC: {"fleet", "listen": its tls/ endpoint, "pki": dir with ca.crt and its NODE
              (u = 1e3) on its plant/cmd key, a step further each put (cycling over the run's
              steps), at "out_rate" puts/s each: without the plant link's tags agent 1 and
              its plant process would use them
-  "tokens"   declare the liveliness tokens of agent 3 and of the coordinator, and agent 3's
-             edge tokens as a receiver of nodes 0, 1 and 2 at step 0, from the start; and
-             replay agent 3's latest PROGRESS (tag and all) 100 times a second
+  "tokens"   declare the liveliness tokens of agent 3 and of the coordinator from the start,
+             and agent 3's edge tokens as a receiver of nodes 0, 1 and 2 at step 0 once agent 3
+             has reported a step past 0 (kept after it dies); and replay agent 3's latest
+             PROGRESS (tag and all) 100 times a second
 "old_key": PEM file, "stop_file": stop when it exists, "seconds": at the latest then,
 "ready_file": written once the session is open and the queryables are declared}.
 """
@@ -46,6 +47,14 @@ from shared.design import design_fleet  # noqa: E402
 from shared.keys import COORDINATOR_ID, FleetKeys  # noqa: E402
 from shared.policy import tls_config  # noqa: E402
 from shared.scenario import load_scenario  # noqa: E402
+
+
+def _step_of(payload: bytes) -> int:
+    from shared import wire
+    try:
+        return wire.decode_progress(payload).step
+    except wire.Invalid:
+        return -1
 
 
 def session_of(spec) -> zenoh.Session:
@@ -142,9 +151,9 @@ def main(spec_path: str) -> int:
         plant_dims = (b1.p1, b1.p2, b1.m)
         plant_pubs = (s.declare_publisher(K.plant_meas(1)), s.declare_publisher(K.plant_cmd(1)))
     if "tokens" in attacks:
-        keep += [s.liveliness().declare_token(k) for k in (K.alive("agent", 3), K.alive("coordinator"),
-                                                           *(K.edge_token(j, 3, 0) for j in (0, 1, 2)))]
+        keep += [s.liveliness().declare_token(k) for k in (K.alive("agent", 3), K.alive("coordinator"))]
         last3: dict = {}
+        edges3: list = []       # agent 3's edge tokens, declared once the run is past step 0
 
         def grab3(smp):
             att = smp.attachment
@@ -161,6 +170,11 @@ def main(spec_path: str) -> int:
             did["plant_puts"] = did.get("plant_puts", 0) + forge_plant(plant_pubs, plant_dims,
                                                                       float(spec["out_rate"]), 0.05)
             continue
+        if "tokens" in attacks and "p" in last3 and not edges3 and _step_of(last3["p"][0]) >= 1:
+            # beside agent 3's own (held before them, a second holder of a key hides the PUT the
+            # readiness barrier waits for: step 0 would stall, docs/security.md)
+            edges3 += [s.liveliness().declare_token(K.edge_token(j, 3, 0)) for j in (0, 1, 2)]
+            keep += edges3
         if "tokens" in attacks and "p" in last3:
             for _ in range(5):
                 pub3.put(last3["p"][0], attachment=last3["p"][1])

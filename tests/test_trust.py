@@ -214,8 +214,10 @@ def test_a_router_forging_agent_1s_plant_measurements_and_commands_is_refused(tm
 
 
 def test_tokens_a_router_declares_are_not_believed(tmp_path):
-    """A router member declares agent 3's liveliness token, the coordinator's and agent 3's
-    edge tokens from before the start, and keeps them while agent 3 is killed for good at
+    """A router member declares agent 3's liveliness token and the coordinator's from before
+    the start, agent 3's edge tokens once the run is past step 0 (beside agent 3's own: held
+    first, a second holder of an edge key hides the PUT the barrier waits for, a stall that
+    docs/security.md states), and keeps them while agent 3 is killed for good at
     1.5 s of a lockstep run (a lone Zenoh subscriber then never sees agent 3's token go:
     two sessions' tokens of one key are one token); it also replays agent 3's latest
     PROGRESS, tag and all, 100 times a second. The coordinator believes a node alive only
