@@ -221,13 +221,14 @@ def sampled_signals(fd: FleetDesign, n: int, steps: int) -> list[list[tuple[str,
 
 
 def class_certificate(fd: FleetDesign, cls, which: str, samples: int = 0, horizon_steps: int | None = None,
-                      max_len: int = 3) -> dict:
+                      max_len: int = 3, sdp: bool = True) -> dict:
     """The worst case over the class (bound, worst member found, verdict) and, given
-    samples > 0, the sampled Lyapunov exponent, for one system."""
+    samples > 0, the sampled Lyapunov exponent, for one system. `sdp`: also the SDP's
+    common metric (shared.lmi_metric, the tightest bound; seconds of CPU per block)."""
     from shared.class_certificate import growth_resolved, sampled_exponent, worst_case_bound, worst_case_lower
     fams = families(fd, which, cls.graphs)
     lower = worst_case_lower(fams, cls, max_len=max_len)
-    bounds = [worst_case_bound(f, cls, target=lower["rate"]) for f in fams]
+    bounds = [worst_case_bound(f, cls, target=lower["rate"] if sdp else None) for f in fams]
     ub = [b for b in bounds if b["rate_bound"] is not None]
     rate_bound = max(b["rate_bound"] for b in ub) if ub else None
     # a rate within DIVERGE_TOL of zero is growth when its eigenvalue is simple and rounding
@@ -334,7 +335,8 @@ def run_against_certificate(fd: FleetDesign, errors: dict, switches, samples: in
     """For the summary of a run with a non-periodic signal: the measured decay rate beside
     the exact rate of the signal it experienced, the class certificate and the sampled
     rate, and whether they agree (the measured rate is no faster-growing than the class
-    bound, and decays when the class or the experienced signal is certified to converge)."""
+    bound, and decays when the class or the experienced signal is certified to converge).
+    The class bound is the closed-form metrics' (`cornet certify` adds the SDP's)."""
     sc = fd.scenario
     steps = sc.steps
     rows = [(int(k), g) for k, g in switches] + [(steps, None)]
@@ -345,9 +347,12 @@ def run_against_certificate(fd: FleetDesign, errors: dict, switches, samples: in
     out = {"measured_rate": measured, "experienced": exp, "class": None}
     if sc.switching.kind in ("random", "markov", "live"):
         cls = scenario_class(fd)
-        c = class_certificate(fd, cls, runtime, samples=samples if sc.switching.kind != "live" else 0)
+        # closed-form metrics only: the SDP's metric (`cornet certify`, the tightest bound) took
+        # 6 s of the 8 s this summary cost on Example 1, after every random or live run
+        c = class_certificate(fd, cls, runtime, samples=samples if sc.switching.kind != "live" else 0, sdp=False)
         out["class"] = {"verdict": c["worst_case"]["verdict"], "rate_bound": c["worst_case"]["rate_bound"],
-                        "rate_lower": c["worst_case"]["rate_lower"], "sampled": c.get("sampled")}
+                        "rate_lower": c["worst_case"]["rate_lower"], "sampled": c.get("sampled"),
+                        "sdp_metric": False}
     agree = None
     if measured is not None:
         # 0.05 1/s: the windowed fit of a run's error is not exact (transients, the floor)
