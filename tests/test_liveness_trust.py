@@ -26,7 +26,7 @@ class Clock:
 def test_a_token_alone_is_not_believed_an_authenticated_report_after_it_is():
     clock = Clock()
     lv = Liveness({3: os.urandom(32)}, timeout=1.0, clock=clock)
-    assert lv.silence == 3.0
+    assert lv.silence == 2.0
     assert lv.token(3, True) is False              # a PUT: not acted on by itself
     assert lv.heard(3, {"confirmed": []}) is True   # the node's own word after it: believed
     assert lv.heard(4) is False                     # a report without a token: not alive yet
@@ -34,9 +34,9 @@ def test_a_token_alone_is_not_believed_an_authenticated_report_after_it_is():
     assert lv.heard(3) is False                     # its token gone: a late report revives nothing
     lv.token(3, True)
     lv.heard(3)
-    clock.t += 2.9
+    clock.t += 1.9
     assert lv.silent({3}, done=()) == []
-    clock.t += 0.2                                  # 3.1 s without an authenticated report
+    clock.t += 0.2                                  # 2.1 s without an authenticated report
     assert lv.silent({3}, done=()) == [3]
     clock.t += 0.2
     assert lv.silent({3}, done={3: {}}) == []       # a node that reported its end is not lost
@@ -121,3 +121,14 @@ def test_seen_steps_refuse_a_step_taken_and_the_steps_below_the_ring():
     s.took(m[19])
     assert s.refuse(m[11]) == "replay" and s.refuse(m[12]) is None
     assert s.refuse(peek.peek_step(b"\x00junk")) is None   # does not peek: the full path judges it
+
+
+def test_a_silent_node_is_lost_before_its_neighbours_give_up_on_the_grant():
+    from agent.loop import GRANT_TIMEOUTS
+    from agent.node import PROGRESS_EVERY
+    from coordinator.runtime.liveness import MIN_SILENCE, SILENCE_TIMEOUTS
+    for timeout in (1.0, 2.0, 5.0):        # --timeout >= 1 s (below, the 2 s floor comes first)
+        silence = Liveness({3: b"k" * 32}, timeout=timeout).silence
+        assert silence == max(MIN_SILENCE, SILENCE_TIMEOUTS * timeout)
+        assert silence <= GRANT_TIMEOUTS * timeout - 1.0     # a second of margin at least
+        assert PROGRESS_EVERY < silence / 2       # a live node waiting for a grant is heard meanwhile

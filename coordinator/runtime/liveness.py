@@ -31,7 +31,12 @@ import time
 
 from shared.keys import node_of_key
 
-SILENCE_TIMEOUTS = 3       # a node silent for this many --timeout (at least MIN_SILENCE s) is lost
+# a node silent for this many --timeout (at least MIN_SILENCE s) is lost: fewer than the
+# GRANT_TIMEOUTS x --timeout a lockstep agent waits for a grant before it gives up
+# (agent/loop.py), so that a dead neighbour whose token a router keeps is found lost (and
+# the fleet told) before its neighbours give the run up (tests/test_liveness_trust.py);
+# a live node reports every PROGRESS_EVERY s while it waits (agent/node.py)
+SILENCE_TIMEOUTS = 2
 MIN_SILENCE = 2.0
 
 
