@@ -79,26 +79,29 @@ class TelemetryStore:
         flags = rows[:, -1]
         if not np.all((flags == 0.0) | (flags == 1.0)):
             raise wire.Invalid("dims", "telemetry exact flag not 0 or 1")
-        cuts = np.cumsum(dims)[:-1]
-        N = self.every
+        # a batch at once (the coordinator of 1,000 agents spent its time splitting rows):
+        # the same floats land in the same places as row by row
+        edges = np.concatenate(([0], np.cumsum(dims)))
         have = self.have[nid]
-        for k, row in zip(steps.tolist(), rows):
-            if have[k]:
-                continue
-            v = np.split(row, cuts)
-            if measured:
-                v = [None, None] + v
-            if k % N == 0:
-                r = k // N
-                if not measured:
-                    self.X[nid][r], self.W[nid][r] = v[0], v[1]
-                    self.truth[nid][r] = True
-                self.U[nid][r], self.Z[nid][r] = v[2], v[3]
-                np.subtract(v[5], v[6], out=self.R[nid][r])
-                self.exact[nid][r] = v[7][0] == 1.0
-            self.have[nid][k] = True
-            if self.rec is not None:
-                self.rec.add_agent_sample(nid, k, *v[:7])
+        new = ~have[steps]
+        ks, rs = steps[new], rows[new]
+        f = [rs[:, a:b] for a, b in zip(edges[:-1], edges[1:])]
+        if measured:
+            f = [None, None] + f
+        N = self.every
+        kept = ks % N == 0
+        r = ks[kept] // N
+        if len(r):
+            if not measured:
+                self.X[nid][r], self.W[nid][r] = f[0][kept], f[1][kept]
+                self.truth[nid][r] = True
+            self.U[nid][r], self.Z[nid][r] = f[2][kept], f[3][kept]
+            self.R[nid][r] = f[5][kept] - f[6][kept]
+            self.exact[nid][r] = f[7][kept, 0] == 1.0
+        have[ks] = True
+        if self.rec is not None:
+            for j, k in enumerate(ks.tolist()):
+                self.rec.add_agent_sample(nid, k, *(None if v is None else v[j] for v in f[:7]))
         if self.slots is not None:
             self.slots.observe(steps)
 
