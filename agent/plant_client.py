@@ -25,6 +25,7 @@ import zenoh
 from shared import wire
 from shared.bundle import AgentBundle
 from shared.errors import ScenarioError
+from shared.out_mac import CMD as _CMD, put_tagged
 
 RESEND = 0.2            # s of silence before a lockstep command is sent again
 WAIT_FRACTION = 0.5     # realtime: how long into the period meas[k] is waited for
@@ -66,6 +67,7 @@ class ZenohPlant:
         q = self.inbox
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
         self.key = options.link_key      # secure fleet: the plant link's key (shared/out_mac.py)
+        self._tag_keys = None if self.key is None else {self.id: self.key}   # put_tagged's
         self._subs = [
             s.declare_subscriber(keys.plant_meas(self.id), self._meas_sample(q)),
             s.liveliness().declare_subscriber(keys.plant_alive(self.id),
@@ -105,11 +107,7 @@ class ZenohPlant:
 
     def _put(self, data: bytes) -> None:
         """A command (or request) to the plant, tagged for the plant link in a secure fleet."""
-        if self.key is None:
-            self.pub.put(data)
-        else:
-            from shared.out_mac import CMD, attach
-            self.pub.put(data, attachment=attach({self.id: self.key}, data, CMD))
+        put_tagged(self.pub, data, self._tag_keys, _CMD)
 
     def _handle(self, item) -> None:
         tag, val = item

@@ -41,6 +41,7 @@ from .adapters import AdapterOptions, open_plant
 from .plant import SimulatedPlant
 from .zenoh_io import add_zenoh_args, make_config
 from shared import json_out
+from shared.out_mac import MEAS as _MEAS, put_tagged
 
 T_CMD, T_CLOCK, T_LV = range(3)
 LAT_CAP = 1 << 20          # latency samples kept (preallocated)
@@ -124,6 +125,7 @@ class PlantServer:
         q = self.inbox
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
         self.key = link_key          # secure fleet: the plant link's key (shared/out_mac.py)
+        self._tag_keys = None if self.key is None else {self.id: self.key}   # put_tagged's
         self._subs = [
             session.declare_subscriber(keys.plant_cmd(self.id), self._cmd_sample(q)),
             session.declare_subscriber(keys.clock, self._clock_sample(q)),
@@ -165,11 +167,7 @@ class PlantServer:
 
     def _put_meas(self, data: bytes) -> None:
         """A measurement, tagged for the plant link in a secure fleet."""
-        if self.key is None:
-            self.pub_meas.put(data)
-        else:
-            from shared.out_mac import MEAS, attach
-            self.pub_meas.put(data, attachment=attach({self.id: self.key}, data, MEAS))
+        put_tagged(self.pub_meas, data, self._tag_keys, _MEAS)
 
     def _clock(self, data: bytes) -> None:
         try:

@@ -70,6 +70,15 @@ def attach(send_keys: dict[int, bytes], payload: bytes, person: bytes = _PERSON)
     return b"".join(int(d).to_bytes(4, "big") + tag(k, payload, person) for d, k in send_keys.items())
 
 
+def put_tagged(pub, payload: bytes, send_keys: dict[int, bytes] | None, person: bytes = _PERSON) -> None:
+    """Put `payload` on a Zenoh publisher, with its tags (`attach`) in a secure fleet
+    (`send_keys` given), bare otherwise."""
+    if send_keys is None:
+        pub.put(payload)
+    else:
+        pub.put(payload, attachment=attach(send_keys, payload, person))
+
+
 def verify(attachment: bytes | None, me: int, key: bytes, payload: bytes, person: bytes = _PERSON) -> bool:
     """Whether `attachment` carries a valid tag of `payload` for receiver `me` under `key`."""
     if not attachment or len(attachment) % _ENTRY:
