@@ -7,7 +7,8 @@ and the coordinator's bookkeeping are coordinator/runtime/faults.py. Who enacts 
                 announced ahead like a switch, so the receiver undeclares its subscription
                 exactly from step `start` (deterministic in lockstep) - `plan_assignments`
     kill        this injector (in the `cornet run` process, which owns the children):
-                SIGKILL when the node has completed step `start`; an agent or the leader is
+                SIGKILL when the node has completed step `start` (the leader in lockstep: and
+                the fleet step `start` - 1, `start_due`); an agent or the leader is
                 started again with --rejoin, the coordinator with --resume, once the fleet
                 has reached step `end` (restart_after)
     pause       SIGSTOP at `start`, SIGCONT once the fleet has reached `end`
@@ -48,7 +49,7 @@ from shared import wire
 from shared.faults import FaultPlan
 from shared.besteffort import best_effort
 from shared.keys import FleetKeys, node_of_key, parse_alive
-from coordinator.runtime.faults import READY, occurrences
+from coordinator.runtime.faults import READY, occurrences, start_due
 
 # --------------------------------------------------------------------------- bad samples
 def bad_payloads(kind: str, node: int, k: int, p2: int, rng: random.Random, genuine: list[bytes]) -> list[bytes]:
@@ -268,6 +269,9 @@ class FaultInjector:
                 # (kill / pause: `end_due`)
                 if ev == "end" and f.kind != "inject":
                     if not self.end_due(f, a, k_at):
+                        break
+                elif ev == "start" and f.kind != "inject":
+                    if not start_due(f, k_at, self.mode, self.step_of(f.agent), self.step_of()):
                         break
                 elif self.step_of(f.agent if ev == "start" else None) < k_at:
                     break

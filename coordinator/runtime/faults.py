@@ -45,6 +45,23 @@ def announced(f) -> bool:
     return f.kind == "drop_link" or (f.kind in ("kill", "pause") and f.agent == 0)
 
 
+def start_due(f, a: int, mode: str, node_step: int, fleet_step: int) -> bool:
+    """Whether the occurrence starting at step `a` of a kill / pause fault f may be enacted
+    (the injector's rule; `node_step`: the last step f's node reported done, `fleet_step`:
+    the least over the nodes not down). Every fault: once its node has done step a. A
+    lockstep kill or pause of the leader also waits until the fleet has done step a - 1:
+    its outage is exactly its edges removed from a (`announced_cuts`), so every sample it
+    published for the steps before a must have reached its receivers - a SIGKILL right
+    after the leader's PROGRESS can lose samples still queued on its links to other peers
+    (found in CI: agent 1 missed the leader's step a - 1 and its host counted it absent).
+    Realtime: from the epoch (node_step and fleet_step are the same clock)."""
+    if node_step < a:
+        return False
+    if mode == "lockstep" and f.agent == 0 and f.kind in ("kill", "pause"):
+        return fleet_step >= a - 1
+    return True
+
+
 def plan_assignments(schedule, ids, K: int, plan: FaultPlan | None):
     """Per agent, [(s, graph, neighbours)] at every step where its in-neighbour set changes:
     the switching signal's, with the edges the plan cuts left out (`announced_cuts`: a

@@ -125,3 +125,34 @@ def test_a_resumed_coordinator_need_not_wait_only_for_the_nodes_its_journal_knew
     book.note("back", 0, 14.0, 190)
     book.note("lost", 0, 15.0, 200)          # the leader lost a second time, not back
     assert book.known_lost() == {2, 0}
+
+
+def _fault(node: str, kind: str = "kill", start: float = 1.5):
+    from shared.faults import parse_faults
+    end = {"restart_after": 0.5} if kind == "kill" else {"end": start + 0.5}
+    return parse_faults([{"kind": kind, "node": node, "start": start, **end}],
+                        SC.agent_ids, SC.dt).faults[0]
+
+
+@pytest.mark.parametrize("kind", ["kill", "pause"])
+def test_a_lockstep_leader_outage_starts_once_the_fleet_has_used_its_samples_before_it(kind):
+    """The leader's outage is its edges removed from step a exactly: it goes down only once
+    every other node has done step a - 1 (a sample still queued on its links when it is
+    killed would be missing at a - 1 - the CI failure of session 8)."""
+    from coordinator.runtime.faults import start_due
+    f = _fault("leader", kind)
+    a = f.start
+    assert a == 150
+    assert not start_due(f, a, "lockstep", a - 1, a - 1)          # the leader has not done step a
+    assert not start_due(f, a, "lockstep", a + 20, a - 2)         # a receiver has not done a - 1
+    assert start_due(f, a, "lockstep", a + 20, a - 1)
+    assert start_due(f, a, "realtime", a, a)
+
+
+@pytest.mark.parametrize("node", ["agent/2", "coordinator"])
+def test_other_kills_start_when_their_node_has_done_the_step(node):
+    from coordinator.runtime.faults import start_due
+    f = _fault(node)
+    a = f.start
+    assert not start_due(f, a, "lockstep", a - 1, a - 1)
+    assert start_due(f, a, "lockstep", a, a - 30)                  # the fleet behind: no wait
