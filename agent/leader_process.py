@@ -35,7 +35,7 @@ class LeaderNode(Node):
     def __init__(self, session, keys, bundle: LeaderBundle, run_mode: str):
         super().__init__(session, keys, LEADER_ID, run_mode)
         self.leader = LeaderStep(bundle)
-        self.tel = wire.TelemetryBatch(wire.TELEM_LEADER, LEADER_ID, (bundle.A0d.shape[0],), self.pub_tel.put)
+        self.tel = wire.TelemetryBatch(wire.TELEM_LEADER, LEADER_ID, (bundle.A0d.shape[0],), self.put_telemetry)
 
     def _execute(self, k: int) -> None:
         """Step k of the leader: publish y_d0[k] (and its telemetry), advance x0."""

@@ -25,6 +25,7 @@ from shared.errors import ScenarioError
 from shared.edge_slots import EdgeSightings
 from shared.keys import FleetKeys, parse_alive, parse_edge_token
 from shared.peek import peek_step
+from shared.out_mac import COORDINATOR, TELEMETRY, put_tagged
 from agent.adapters import network_adapter_refusal
 from agent.counters import Counters
 from agent.zenoh_io import add_zenoh_args
@@ -215,6 +216,12 @@ class Node:
             from shared.out_mac import report_attachment
             self._report_seq = max(self._report_seq + 1, time.time_ns())
             pub.put(data, attachment=report_attachment(self.report_key, data, self._report_seq))
+
+    def put_telemetry(self, data: bytes) -> None:
+        """A telemetry batch (shared/wire.py TelemetryBatch), tagged for the coordinator under
+        this node's report key in a secure fleet: what the coordinator stores and records."""
+        put_tagged(self.pub_tel, data, None if self.report_key is None else {COORDINATOR: self.report_key},
+                   TELEMETRY)
 
     def _wait_until(self, ready, wait: float, what: str, peers=()) -> None:
         """Handle messages until `ready()`, reporting PROGRESS (with the confirmed out-edges

@@ -24,7 +24,10 @@ verifies as another:
                             commands (person "cornet-cmd/1", receiver i)
     node n -> coordinator   key R[n], held by n's process and the coordinator: PROGRESS
                             and REPORT (person "cornet-prog/1", receiver COORDINATOR),
-                            the tag over seq || payload and seq after it (report_attachment)
+                            the tag over seq || payload and seq after it (report_attachment);
+                            telemetry batches (person "cornet-tel/1", receiver COORDINATOR,
+                            the tag over the batch, unnumbered: a batch repeats only steps
+                            the coordinator stored already, refused by its step)
 
 in the key file's parts "plant": {"<i>": hex} and "progress": {"<n>": hex}.
 """
@@ -42,6 +45,7 @@ _PERSON = b"cornet-out/1"
 MEAS = b"cornet-meas/1"             # plant -> agent measurements
 CMD = b"cornet-cmd/1"               # agent -> plant commands
 PROGRESS = b"cornet-prog/1"         # node -> coordinator PROGRESS and REPORT
+TELEMETRY = b"cornet-tel/1"         # node -> coordinator telemetry batches (same key as PROGRESS)
 COORDINATOR = 0xFFFFFFFF            # the receiver id of a tag for the coordinator
 LINK_KINDS = ("plant", "progress")
 KEY_FILE = "out-macs.key"          # in a node's pki directory (shared/node_pki.py: removed at the end)
@@ -110,6 +114,11 @@ def verify_report(attachment: bytes | None, key: bytes, payload: bytes) -> bool:
     seq = report_seq(attachment)
     return seq is not None and verify(attachment[:_ENTRY], COORDINATOR, key,
                                       attachment[_ENTRY:] + payload, PROGRESS)
+
+
+def verify_telemetry(attachment: bytes | None, key: bytes, payload: bytes) -> bool:
+    """Whether a telemetry batch's attachment carries a valid tag of it for the coordinator."""
+    return verify(attachment, COORDINATOR, key, payload, TELEMETRY)
 
 
 def attachment_of(smp) -> bytes | None:

@@ -24,6 +24,11 @@ SPEC: {"fleet", "listen": its tls/ endpoint, "pki": dir with ca.crt and its NODE
              and agent 3's edge tokens as a receiver of nodes 0, 1 and 2 at step 0 once agent 3
              has reported a step past 0 (kept after it dies); and replay agent 3's latest
              PROGRESS (tag and all) 100 times a second
+  "telemetry" put agent 1's telemetry batches with every value 1e3 (x, w, u, z, y, yhat)
+             for steps 0..."tel_steps" - 1, a batch of 16 steps a put, cycling, at "tel_rate"
+             puts/s, alternately untagged and with a made-up tag for the coordinator: without
+             telemetry tags the coordinator would store the first row of a step it gets; and
+             replay agent 1's latest genuine batch (tag and all) 5 times per round
 "old_key": PEM file, "stop_file": stop when it exists, "seconds": at the latest then,
 "ready_file": written once the session is open and the queryables are declared}.
 """
@@ -120,6 +125,25 @@ def forge_plant(pubs, dims, rate: float, seconds: float) -> int:
     return n
 
 
+def forge_telemetry(pub, widths, steps: int, rate: float, seconds: float) -> int:
+    """Agent 1's telemetry batches (rows of 1e3, flag 1.0), `rate` a second for `seconds`."""
+    from shared.out_mac import COORDINATOR, TAG
+    size = wire.TELEMETRY_BATCH
+    n = max(1, int(rate * seconds))
+    for _ in range(n):
+        j = forge_telemetry.j = (getattr(forge_telemetry, "j", -1) + 1) % max(1, steps // size)
+        sent = []
+        tb = wire.TelemetryBatch(wire.TELEM_AGENT, 1, widths, sent.append, size=size)
+        for k in range(j * size, (j + 1) * size):
+            tb.add(k, *(np.full(w, 1e3) for w in widths[:-1]), np.ones(1))
+        if j % 2:
+            pub.put(sent[0], attachment=COORDINATOR.to_bytes(4, "big") + bytes(TAG))
+        else:
+            pub.put(sent[0])
+    time.sleep(seconds)
+    return n
+
+
 def main(spec_path: str) -> int:
     spec = json.loads(Path(spec_path).read_text())
     K = FleetKeys(spec["fleet"])
@@ -150,6 +174,16 @@ def main(spec_path: str) -> int:
         b1 = design_fleet(load_scenario(spec["scenario"])).agents[1]
         plant_dims = (b1.p1, b1.p2, b1.m)
         plant_pubs = (s.declare_publisher(K.plant_meas(1)), s.declare_publisher(K.plant_cmd(1)))
+    if "telemetry" in attacks:
+        b1 = design_fleet(load_scenario(spec["scenario"])).agents[1]
+        tel_widths = wire.agent_row_widths(b1.n, b1.q, b1.m, b1.nz, b1.p1, b1.p2)
+        pub_tel = s.declare_publisher(K.telemetry(1))
+        last1: dict = {}
+
+        def grab1(smp):
+            att = smp.attachment
+            last1["b"] = (smp.payload.to_bytes(), att.to_bytes() if att is not None else None)
+        keep.append(s.declare_subscriber(K.telemetry(1), grab1, allowed_origin=zenoh.Locality.REMOTE))
     if "tokens" in attacks:
         keep += [s.liveliness().declare_token(k) for k in (K.alive("agent", 3), K.alive("coordinator"))]
         last3: dict = {}
@@ -169,6 +203,14 @@ def main(spec_path: str) -> int:
         if "plant" in attacks:
             did["plant_puts"] = did.get("plant_puts", 0) + forge_plant(plant_pubs, plant_dims,
                                                                       float(spec["out_rate"]), 0.05)
+            continue
+        if "telemetry" in attacks:
+            did["tel_puts"] = did.get("tel_puts", 0) + forge_telemetry(pub_tel, tel_widths, int(spec["tel_steps"]),
+                                                                      float(spec["tel_rate"]), 0.05)
+            if "b" in last1:
+                for _ in range(5):
+                    pub_tel.put(last1["b"][0], attachment=last1["b"][1])
+                did["tel_replays"] = did.get("tel_replays", 0) + 5
             continue
         if "tokens" in attacks and "p" in last3 and not edges3 and _step_of(last3["p"][0]) >= 1:
             # beside agent 3's own (held before them, a second holder of a key hides the PUT the

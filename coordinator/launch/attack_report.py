@@ -5,9 +5,10 @@ fails (exit 1) instead of reporting success, with the counts in its summary.
 """
 from __future__ import annotations
 
-# invalid_by_reason reasons that are refused control (shared/wire.py REASONS), and OUT samples
-# without a valid tag of their edge ("mac": a forgery, shared/out_mac.py)
-CONTROL_REASONS = ("unsigned", "signature", "replay", "rate", "bundle", "mac")
+# invalid_by_reason reasons that are refused control (shared/wire.py REASONS), OUT samples
+# without a valid tag of their edge ("mac": a forgery, shared/out_mac.py) and telemetry
+# batches without one of their node's key ("telemetry_mac", coordinator/runtime/telemetry_guard.py)
+CONTROL_REASONS = ("unsigned", "signature", "replay", "rate", "bundle", "mac", "telemetry_mac")
 DEFAULT_MAX_REJECTED = 10
 
 

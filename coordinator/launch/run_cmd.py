@@ -254,7 +254,7 @@ def _run(args) -> int:
                 procs[n.node] = c
         plant_procs = {n.agents[0]: by_node[n.node] for n in plan.by_role("plant")}
         if show:
-            status = FleetStatus(session, FleetKeys(fleet), fd, K)
+            status = FleetStatus(session, FleetKeys(fleet), fd, K, telemetry=not args.secure)
         if active:
             from coordinator.launch.injector import FaultInjector
             restarts = {}

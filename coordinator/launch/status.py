@@ -11,7 +11,7 @@ launcher attached to the fleet like any node (it declares no token and publishes
     running    step of K (the least completed step over live nodes, from PROGRESS),
                steps/s, the largest |e_i| seen in the last second of telemetry
                (e_i = Ds x + Dw w + D0 x0 of each agent's newest row with the leader's x0 of
-               the same step), nodes lost, fault events
+               the same step; a plain fleet's only), nodes lost, fault events
 
 Callbacks only store (the zenoh-python examples' rule); `refresh()`, called from the
 launcher's loop, computes and draws.
@@ -73,7 +73,7 @@ class StepBar:
 class FleetStatus:
     """The live line of `cornet run` (see the module doc)."""
 
-    def __init__(self, session, keys, fleet, K: int):
+    def __init__(self, session, keys, fleet, K: int, telemetry: bool = True):
         import zenoh
         self._PUT = zenoh.SampleKind.PUT
         self.fleet, self.K = fleet, K
@@ -96,9 +96,12 @@ class FleetStatus:
         self._subs = [
             session.liveliness().declare_subscriber(keys.alive_all, self._on_alive, history=True),
             session.declare_subscriber(keys.progress_all, self._on_progress),
-            session.declare_subscriber(keys.telemetry_all, self._on_telemetry),
             session.declare_subscriber(keys.faults, self._on_fault),
         ]
+        # a secure fleet's launcher is sent no telemetry (its role, shared/policy.py), and holds no
+        # key to authenticate a batch (coordinator/runtime/telemetry_guard.py): none is shown
+        if telemetry:
+            self._subs.append(session.declare_subscriber(keys.telemetry_all, self._on_telemetry))
         from rich.live import Live
         self._live = Live("", console=_console(), transient=True, refresh_per_second=4)
         self._live.start()

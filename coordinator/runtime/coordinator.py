@@ -47,6 +47,7 @@ from coordinator.runtime.live_switch import LiveSwitching
 from coordinator.runtime.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_due, grant_limit, ring_length
 from coordinator.runtime.results import run_results
 from coordinator.runtime.telemetry import TelemetryStore
+from coordinator.runtime.telemetry_guard import TelemetryGuard
 
 T_PROGRESS, T_REPORT, T_TELEM, T_LV, T_FAULT, T_SWITCH = range(6)
 HORIZON_EVERY = 0.1        # s between two realtime CLOCK "horizon" messages
@@ -96,6 +97,7 @@ class Coordinator:
         self._realtime_k = 0
         self.ann = Announcements(self.plan, self.ids, self._send_assign, self.edges)
         self.tel = TelemetryStore(fleet, K, recorder, every=record_every)   # joined by step at the end
+        self.tel_guard = TelemetryGuard(report_keys, self.tel.have)    # secure: tagged batches only
         A = fleet.agents
         q = self.inbox
         cb = lambda tag: (lambda smp: q.put((tag, str(smp.key_expr), smp.payload.to_bytes())))
@@ -103,7 +105,7 @@ class Coordinator:
             session.declare_subscriber(keys.progress_all, self.liveness.wrap(cb(T_PROGRESS))),
             session.declare_subscriber(keys.report_all, self.liveness.wrap(cb(T_REPORT))),
             # history: a resumed coordinator gets what the nodes' caches hold (agent/node.py)
-            zext.declare_advanced_subscriber(session, keys.telemetry_all, cb(T_TELEM),
+            zext.declare_advanced_subscriber(session, keys.telemetry_all, self.tel_guard.wrap(cb(T_TELEM)),
                                              history=zext.HistoryConfig(detect_late_publishers=True)),
             session.liveliness().declare_subscriber(
                 keys.alive_all, lambda smp: q.put((T_LV, str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT)),

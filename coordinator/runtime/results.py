@@ -49,7 +49,7 @@ def run_results(co, wall: float) -> dict:
             "steps_per_s": (co.K / wall) if wall > 0 else None, "wall_s": wall,
             "invalid": tot["invalid"], "stale": tot["stale"], "late": tot["late"], "overruns": tot["overruns"],
             "late_switches": co.late_switches, "coordinator_invalid": co.invalid,
-            "coordinator_invalid_by_reason": dict(co.liveness.refused),
+            "coordinator_invalid_by_reason": {**co.liveness.refused, **co.tel_guard.refused},
             "switching": co.switching_report(),
             "died": sorted(n for n in co.died if n not in planned),
             "lost_by_fault": sorted(n for n in co.died if n in planned)}
