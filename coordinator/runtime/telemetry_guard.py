@@ -10,8 +10,9 @@ process and the coordinator only; shared/out_mac.py TELEMETRY), and the coordina
 subscriber callback judges each batch, cheapest first (`refusal`):
 
 - a batch whose last step (read at its fixed place, shared/peek.py peek_step) the store holds
-  already for that node is refused before its tag is checked, "telemetry_repeats": it can
-  only repeat what is stored (the first row of a step is kept) and a resumed coordinator
+  already for that node is refused before its tag is checked, "telemetry_repeats": a node's
+  batches follow each other in step (a rejoin goes on at a later step), so a genuine one can
+  only repeat what is stored (the first row of a step is kept), and a resumed coordinator
   hears its journal's batches again from the nodes' caches, so a repeat is not an attack by
   itself and is not refused control;
 - a batch without a valid tag of its node's key is refused, "telemetry_mac": a forgery,
