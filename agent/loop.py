@@ -21,6 +21,18 @@ import time
 GRANT_TIMEOUTS = 3        # lockstep: give up after this many --timeout without a grant
 
 
+def grant_wait_over(now: float, since: float, timeout: float, wait: float, coordinator_alive: bool) -> bool:
+    """Whether a lockstep node waiting for a grant gives up (`Node.wait_grant`): after
+    `timeout` s without a new grant from a coordinator that is alive, after `wait` s (at
+    least `timeout`) while its token is gone - a lost coordinator may be resumed, or this
+    node's links may come back. `since`: the later of the last grant change and the moment
+    the coordinator's token was last seen coming back, so a node whose links return (a
+    router restarted) gives the coordinator a whole `timeout` to send its rejoin: counted
+    from the last grant instead, it gave up the instant the token came back, before the
+    rejoin message (tests/test_hosts_routed.py, router killed and restarted)."""
+    return now - since > (timeout if coordinator_alive else max(timeout, wait))
+
+
 def run_lockstep(node, K: int, timeout: float, execute, jump, k0: int = 0) -> None:
     """Steps k0..K-1 as the coordinator grants them; returns on stop or a lost coordinator."""
     k = k0

@@ -23,11 +23,12 @@ from shared.reader import read_bytes
 from shared.cli_args import positive_float
 from shared.errors import ScenarioError
 from shared.edge_slots import EdgeSightings
-from shared.keys import FleetKeys, parse_alive, parse_edge_token
+from shared.keys import FleetKeys, node_label, parse_alive, parse_edge_token
 from shared.peek import peek_step
 from shared.out_mac import COORDINATOR, TELEMETRY, put_tagged
 from agent.adapters import network_adapter_refusal
 from agent.counters import Counters
+from agent.loop import grant_wait_over
 from agent.zenoh_io import add_zenoh_args
 
 T_OUT, T_ASSIGN, T_CLOCK, T_LV = range(4)
@@ -66,6 +67,7 @@ class Node:
         self.stopped = False
         self.start_info: dict = {}
         self.coordinator_alive = False
+        self.coordinator_back_at = 0.0      # time.monotonic() its token last came back
         self.out_edges = EdgeSightings()                # (dst, slot) tokens seen, with PUT counts
         self.done = -1                                  # last completed step
         self.rejoin_to: int | None = None               # coordinator: "continue at step J"
@@ -168,6 +170,8 @@ class Node:
             return
         _, role, nid = tok
         if role == "coordinator":
+            if put and not self.coordinator_alive:
+                self.coordinator_back_at = time.monotonic()     # loop.grant_wait_over
             self.coordinator_alive = put
         elif not put:
             self.on_dead(nid)
@@ -281,7 +285,11 @@ class Node:
             now = time.monotonic()
             if self.grant != g:
                 t_last = now
-            elif now - t_last > (timeout if self.coordinator_alive else max(timeout, self.coordinator_wait)):
+            elif grant_wait_over(now, max(t_last, self.coordinator_back_at), timeout, self.coordinator_wait,
+                                 self.coordinator_alive):
+                print(f"cornet {node_label(self.id)}: no grant of step {k} for {now - t_last:.1f} s "
+                      f"(the coordinator {'is there' if self.coordinator_alive else 'is lost'}): stopping",
+                      file=sys.stderr, flush=True)
                 return False
         return True
 

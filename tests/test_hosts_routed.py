@@ -193,7 +193,11 @@ def test_router_killed_and_restarted_its_group_reconnects_and_the_lockstep_run_r
             # back in step: whether it had to jump ahead (its `rejoins` counter) depends on how
             # far the fleet went while it was cut off - on a loaded machine, not at all
             assert f"agent {aid} is back in step with the fleet" in err, (err, {k: doc["agents"][k] for k in ("2", "3")})
-        assert doc["died"] == [] and doc["steps"] == 40000
+        assert doc["died"] == [] and doc["steps"] == 40000 and doc["stopped_early"] == {}
+        # every step of the agent the kill did not cut off is in (its telemetry stopped at the
+        # rejoin step when the cut-off host gave up on the coordinator's return, and the fleet
+        # after it, while the coordinator still reported success: issue 22)
+        assert doc["agents"]["1"]["steps"] == 40000 and doc["leader"]["steps"] == 40000
         for p in procs[2:]:
             p.wait(timeout=15)
             assert p.returncode == 0

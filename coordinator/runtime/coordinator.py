@@ -45,7 +45,7 @@ from coordinator.runtime.faults import READY, FaultBook, plan_assignments
 from coordinator.runtime.journal import Journal
 from coordinator.runtime.live_switch import LiveSwitching
 from coordinator.runtime.grant import DEFAULT_STALE, DEFAULT_TIMEOUT, DEFAULT_WINDOW, grant_due, grant_limit, ring_length
-from coordinator.runtime.results import run_results
+from coordinator.runtime.results import run_results, stopped_short
 from coordinator.runtime.telemetry import TelemetryStore
 from coordinator.runtime.telemetry_guard import TelemetryGuard
 
@@ -93,6 +93,7 @@ class Coordinator:
         self.book = FaultBook(self.faults, K, timeout, self.event)
         self.book.journal = journal
         self.rejoining: dict[int, int] = {}         # node -> J, until it reports step >= J
+        self.report_step: dict[int, int] = {}       # node -> the last step its REPORT says it did
         self._last_rejoin_msg = 0.0
         self._realtime_k = 0
         self.ann = Announcements(self.plan, self.ids, self._send_assign, self.edges)
@@ -230,7 +231,11 @@ class Coordinator:
                     self._believe(nid)
             elif tag == T_REPORT:
                 msg = wire.decode_progress(data, nid, wire.REPORT)
+                if nid not in self.reports and stopped_short(self.mode, self.K, msg.step):
+                    self.event(f"{node_label(nid)} stopped at step {msg.step} of {self.K}: the run is "
+                               f"incomplete", "ERROR")
                 self.reports[nid] = msg.counters
+                self.report_step[nid] = msg.step
                 self.progress[nid] = max(self.progress[nid], msg.step)
                 if self.liveness.heard(nid):
                     self._believe(nid)

@@ -164,6 +164,11 @@ def main(argv: list[str]) -> int:
               f"cannot reach the coordinator; check the Zenoh endpoints (every pair of processes needs a direct "
               f"link, docs/runtime.md)", file=sys.stderr)
         return 1
+    if res["stopped_early"]:
+        print(f"cornet coordinator: the run is incomplete: node(s) stopped early at "
+              f"{ {int(n): k for n, k in res['stopped_early'].items()} } (node: last step done, of "
+              f"{res['steps']}; 0 = leader)", file=sys.stderr)
+        return 1
     return 1 if res["died"] else 0
 
 

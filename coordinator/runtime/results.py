@@ -10,6 +10,13 @@ from shared.keys import node_label
 from shared.metrics import error_metrics, with_measured
 
 
+def stopped_short(mode: str, K: int, step: int) -> bool:
+    """Whether a node's REPORT (its last step done) says it stopped before the end of the
+    run: in lockstep every node that finishes does step K - 1 (a node that gave up waiting
+    for a grant reports where it stopped); realtime nodes follow the clock to K."""
+    return mode == "lockstep" and step < K - 1
+
+
 def run_results(co, wall: float) -> dict:
     """The result document of a run (JSON-ready): per agent error metrics and counters,
     totals, losses, and (with faults) the fault report and the theory check."""
@@ -52,7 +59,10 @@ def run_results(co, wall: float) -> dict:
             "coordinator_invalid_by_reason": {**co.liveness.refused, **co.tel_guard.refused},
             "switching": co.switching_report(),
             "died": sorted(n for n in co.died if n not in planned),
-            "lost_by_fault": sorted(n for n in co.died if n in planned)}
+            "lost_by_fault": sorted(n for n in co.died if n in planned),
+            # nodes that reported the end of their run short of K steps (gave up): a failed run
+            "stopped_early": {str(n): int(k) for n, k in sorted(co.report_step.items())
+                              if stopped_short(co.mode, co.K, k) and n not in planned}}
 
 
 def fault_report(book, agents: dict) -> list[dict]:
@@ -204,6 +214,9 @@ def summary_table(res: dict) -> str:
                      + ", ".join(f"{n} {k}" for n, k in sorted(rc["by_node"].items())) + ")")
     if res["died"]:
         lines.append(f"DIED: {res['died']} (0 = leader)")
+    for n, k in res.get("stopped_early", {}).items():
+        lines.append(f"STOPPED EARLY: {node_label(int(n))} at step {k} of {res['steps']} (it gave up waiting "
+                     f"for a grant): the run is incomplete")
     for n, router in res.get("unreachable", {}).items():
         lines.append(f"UNREACHABLE: {node_label(int(n))} (its process ran on; {router}, "
                      f"the router it is a client of, failed)")

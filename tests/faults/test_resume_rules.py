@@ -156,3 +156,25 @@ def test_other_kills_start_when_their_node_has_done_the_step(node):
     a = f.start
     assert not start_due(f, a, "lockstep", a - 1, a - 1)
     assert start_due(f, a, "lockstep", a, a - 30)                  # the fleet behind: no wait
+
+
+def test_a_node_waiting_for_a_grant_counts_its_patience_from_the_coordinators_return():
+    """A node cut off from the coordinator (its router killed) waits `wait` s while the
+    token is gone; when the token comes back it gives the coordinator a whole `timeout` for
+    the rejoin - counted from the last grant, it gave up at once (agent/loop.py)."""
+    from agent.loop import grant_wait_over
+    timeout, wait = 1.0, 30.0
+    last_grant = 100.0
+    assert not grant_wait_over(110.0, last_grant, timeout, wait, coordinator_alive=False)   # lost: waits
+    assert grant_wait_over(131.0, last_grant, timeout, wait, coordinator_alive=False)
+    back = 112.0                                                                             # the token is back
+    assert not grant_wait_over(112.5, max(last_grant, back), timeout, wait, coordinator_alive=True)
+    assert grant_wait_over(113.5, max(last_grant, back), timeout, wait, coordinator_alive=True)
+    assert grant_wait_over(101.5, last_grant, timeout, wait, coordinator_alive=True)         # there all along
+
+
+def test_a_lockstep_report_short_of_the_last_step_is_an_incomplete_run():
+    from coordinator.runtime.results import stopped_short
+    assert stopped_short("lockstep", 400, 398)
+    assert not stopped_short("lockstep", 400, 399)
+    assert not stopped_short("realtime", 400, 10)
