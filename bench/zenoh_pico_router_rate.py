@@ -34,7 +34,9 @@ SUB_C = r"""
 #include <unistd.h>
 #include <zenoh-pico.h>
 static volatile long n;
-static void cb(z_loaned_sample_t *s, void *a) { (void)s; (void)a; n++; }
+static int stall_ms;
+/* the first sample stalls the read task stall_ms (a client descheduled on a loaded machine) */
+static void cb(z_loaned_sample_t *s, void *a) { (void)s; (void)a; if (n++ == 0 && stall_ms) usleep(1000 * stall_ms); }
 int main(int argc, char **argv) {
     z_owned_config_t c; z_config_default(&c);
     zp_config_insert(z_loan_mut(c), Z_CONFIG_MODE_KEY, "client");
@@ -49,6 +51,7 @@ int main(int argc, char **argv) {
     z_publisher_options_t po; z_publisher_options_default(&po); po.congestion_control = Z_CONGESTION_CONTROL_DROP;
     z_declare_publisher(z_loan(s), &pub, z_loan(pk), &po);
     int ms = atoi(argv[2]), size = atoi(argv[3]);
+    stall_ms = atoi(argv[4]);
     static char buf[1024];
     for (int i = 0; i < ms; i++) {
         usleep(1000);
@@ -115,7 +118,6 @@ def python_client(a, conf) -> int:
 
 def main() -> int:
     import zenoh
-    from coordinator.embedded import c_build
     p = argparse.ArgumentParser()
     p.add_argument("--rate", type=float, default=1000.0)
     p.add_argument("--seconds", type=float, default=5.0)
@@ -124,12 +126,16 @@ def main() -> int:
     p.add_argument("--burst", type=int, default=0, help="samples put at once on each key before the steady rate")
     p.add_argument("--client", choices=("zenoh-pico", "python", "python-noqos"), default="zenoh-pico")
     p.add_argument("--heartbeat", action="store_true", help="also a congestion-BLOCK sample 10 times a second")
+    p.add_argument("--router-cfg", action="append", default=[], metavar="KEY:JSON5",
+                   help="a setting of the router's config (repeatable), e.g. "
+                        "transport/link/tx/queue/congestion_control/drop/wait_before_drop:50000")
+    p.add_argument("--client-stall", type=int, default=0, metavar="MS",
+                   help="the zenoh-pico client's first sample holds its read task MS ms (a congestion for sure)")
+    p.add_argument("--without-qos", action="store_true",
+                   help="zenoh-pico built without cornet's QoS patches (what 1.9.0 negotiates: no QoS)")
+    p.add_argument("--compare", action="store_true",
+                   help="the zenoh-pico client without, then with the QoS patches, back to back")
     a = p.parse_args()
-    zp = c_build.zenoh_pico()
-    work = Path(tempfile.mkdtemp(prefix="zp-rate-"))
-    (work / "sub.c").write_text(SUB_C)
-    subprocess.run(["cc", "-O2", "-DZENOH_LINUX", f"-I{zp}/include", str(work / "sub.c"), str(zp / "lib" / "libzenohpico.a"),
-                    "-lpthread", "-Wl,--gc-sections", "-o", str(work / "sub")], check=True)
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -139,18 +145,39 @@ def main() -> int:
         c.insert_json5("mode", f'"{mode}"')
         c.insert_json5(f"{key}/endpoints", f'["tcp/127.0.0.1:{port}"]')
         c.insert_json5("scouting/multicast/enabled", "false")
+        if mode == "router":
+            for kv in a.router_cfg:
+                k, _, v = kv.partition(":")
+                c.insert_json5(k, v)
         return c
     if a.client != "zenoh-pico":
         return python_client(a, conf)
-    got = [0]
-    with zenoh.open(conf("router", "listen")), zenoh.open(conf("peer", "connect")) as peer, \
+    for without_qos in ((True, False) if a.compare else (a.without_qos,)):
+        pico_client(a, conf, f"tcp/127.0.0.1:{port}", without_qos)
+    return 0
+
+
+def pico_client(a, conf, endpoint: str, without_qos: bool) -> None:
+    """The zenoh-pico client (built with or without the QoS patches) behind the router."""
+    import zenoh
+    from coordinator.embedded import c_build
+    patches = tuple(p for p in c_build.ZENOH_PICO_PATCHES if not (without_qos and p[3].startswith("QoS")))
+    zp = c_build.zenoh_pico(patches=patches)
+    work = Path(tempfile.mkdtemp(prefix="zp-rate-"))
+    (work / "sub.c").write_text(SUB_C)
+    subprocess.run(["cc", "-O2", "-DZENOH_LINUX", f"-I{zp}/include", str(work / "sub.c"), str(zp / "lib" / "libzenohpico.a"),
+                    "-lpthread", "-Wl,--gc-sections", "-o", str(work / "sub")], check=True)
+    got, qos = [0], []
+    with zenoh.open(conf("router", "listen")) as router, zenoh.open(conf("peer", "connect")) as peer, \
             zenoh.open(conf("peer", "connect")) as peer2:
         s2 = peer2.declare_subscriber("cbench/**", lambda _s: got.__setitem__(0, got[0] + 1))
         run_ms = int(1000 * (a.seconds + 3))
-        sub = subprocess.Popen([str(work / "sub"), f"tcp/127.0.0.1:{port}", str(run_ms), str(a.size)],
+        sub = subprocess.Popen([str(work / "sub"), endpoint, str(run_ms), str(a.size),
+                                str(a.client_stall)],
                                stdout=subprocess.PIPE, text=True)
         try:
             time.sleep(1.5)               # the client's subscription reaches the peer
+            qos = [t.is_qos for t in router.info.transports() if str(t.whatami).lower().endswith("client")]
             pubs = [peer.declare_publisher(f"bench/out/{i}", congestion_control=zenoh.CongestionControl.DROP)
                     for i in range(a.publishers)]
             k = steady(a, peer, pubs, lambda: None)
@@ -162,13 +189,13 @@ def main() -> int:
         del s2
     load = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
     per_s = [int(x) for x in out.split()[:-1]]
-    print("zenoh-pico client, samples received by each second:", per_s)
+    what = "without" if without_qos else "with"
+    print(f"zenoh-pico client {what} cornet's QoS patches (the router's link to it: QoS {qos}), "
+          f"samples received by each second:", per_s)
     print(f"Python peer -> router -> zenoh-pico client: {int(out.split()[-1]):,} of {(k + a.burst) * a.publishers:,} "
           f"samples ({a.publishers} key(s), a burst of {a.burst} each, then {a.rate:g}/s); "
           f"zenoh-pico -> router -> Python peer: {got[0]:,} of ~{run_ms:,} at 1 kHz (the client publishes "
           f"{a.seconds + 3:g} s, from before the peer's first sample to after its last); load: {load}")
-    return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -189,14 +189,124 @@ ZENOH_PICO_PATCHES = (
      "                ret = _Z_RES_OK;\n"
      "            }\n            break;\n",
      "a declaration on an unknown key expression id is dropped"),
+    # QoS on the unicast link (docs/embedded.md, "Topology: why a router"). zenoh-pico 1.9.0 asks
+    # for no QoS in its InitSyn, so a router's link to it has one TX queue for all priorities, and
+    # there the router's pipeline (zenoh io/zenoh-transport/src/common/pipeline.rs) sets the
+    # congested bit of Priority::DEFAULT (Data) when a congestion-DROP sample finds no batch in
+    # time (TransmissionPipelineProducer::push_network_message) but its refill clears the bit of
+    # the queue's index (TransmissionPipelineConsumer::refill: stage 0, Priority::Control): after
+    # one congestion every later DROP sample to the client is dropped for good (the 1 kHz fleet's
+    # stall, bench/zenoh_pico_router_rate.py --burst). With QoS the queue index is the priority
+    # and the bit is cleared. So the InitSyn carries the QoS extension (0x01, unit), and the RX
+    # side does what QoS asks of a receiver: a frame or fragment may carry the QoS extension
+    # (0x31: id 1, z64, mandatory; its low 3 bits the priority, Data when absent), and each
+    # priority has its own sequence numbers (all starting at the peer's initial SN). zenoh-pico's
+    # own frames carry no extension: the router takes them as Data, one SN space, as before. A
+    # fragment chain interrupted by a fragment of another priority is dropped (not mixed).
+    ("include/zenoh-pico/protocol/definitions/transport.h",
+     "    _z_zbuf_t *_payload;\n    _z_zint_t _sn;\n} _z_t_msg_frame_t;",
+     "    _z_zbuf_t *_payload;\n    _z_zint_t _sn;\n    uint8_t _cornet_prio;   /* cornet patch: QoS priority */\n"
+     "} _z_t_msg_frame_t;",
+     "QoS: a frame's priority"),
+    ("include/zenoh-pico/protocol/definitions/transport.h",
+     "    bool first;\n    bool drop;\n} _z_t_msg_fragment_t;",
+     "    bool first;\n    bool drop;\n    uint8_t _cornet_prio;   /* cornet patch: QoS priority */\n} _z_t_msg_fragment_t;",
+     "QoS: a fragment's priority"),
+    ("include/zenoh-pico/transport/transport.h",
+     "    // SN numbers\n    _z_zint_t _sn_rx_reliable;\n    _z_zint_t _sn_rx_best_effort;\n    bool _pending;",
+     "    // SN numbers (cornet patch: one per QoS priority)\n    _z_zint_t _sn_rx_reliable[Z_PRIORITIES_NUM];\n"
+     "    _z_zint_t _sn_rx_best_effort[Z_PRIORITIES_NUM];\n"
+     "    uint8_t _cornet_dbuf_prio_reliable;   /* the priority of the fragment chain being reassembled */\n"
+     "    uint8_t _cornet_dbuf_prio_best_effort;\n    bool _pending;",
+     "QoS: sequence numbers per priority"),
+    ("src/transport/peer.c",
+     "    dst->_sn_rx_reliable = src->_sn_rx_reliable;\n    dst->_sn_rx_best_effort = src->_sn_rx_best_effort;\n",
+     "    for (int p = 0; p < Z_PRIORITIES_NUM; p++) {   /* cornet patch: per priority */\n"
+     "        dst->_sn_rx_reliable[p] = src->_sn_rx_reliable[p];\n"
+     "        dst->_sn_rx_best_effort[p] = src->_sn_rx_best_effort[p];\n    }\n"
+     "    dst->_cornet_dbuf_prio_reliable = src->_cornet_dbuf_prio_reliable;\n"
+     "    dst->_cornet_dbuf_prio_best_effort = src->_cornet_dbuf_prio_best_effort;\n",
+     "QoS: the per-priority SNs copied"),
+    ("src/transport/peer.c",
+     "    peer->_sn_rx_reliable = initial_sn_rx;\n    peer->_sn_rx_best_effort = initial_sn_rx;\n",
+     "    for (int p = 0; p < Z_PRIORITIES_NUM; p++) {   /* cornet patch: every priority starts there */\n"
+     "        peer->_sn_rx_reliable[p] = initial_sn_rx;\n        peer->_sn_rx_best_effort[p] = initial_sn_rx;\n    }\n"
+     "    peer->_cornet_dbuf_prio_reliable = Z_PRIORITY_DATA;\n    peer->_cornet_dbuf_prio_best_effort = Z_PRIORITY_DATA;\n",
+     "QoS: the per-priority SNs initialised"),
+    ("src/protocol/codec/transport.c",
+     "    if (msg->_patch != _Z_NO_PATCH) {\n        if (_Z_HAS_FLAG(header, _Z_FLAG_T_Z)) {\n",
+     "    if (msg->_patch != _Z_NO_PATCH) {\n        if (_Z_HAS_FLAG(header, _Z_FLAG_T_Z)) {\n"
+     "            if (!_Z_HAS_FLAG(header, _Z_FLAG_T_INIT_A)) {   /* cornet patch: QoS asked for in InitSyn */\n"
+     "                _Z_RETURN_IF_ERR(_z_uint8_encode(wbf, 0x01 | _Z_MSG_EXT_ENC_UNIT | _Z_MSG_EXT_FLAG_Z));\n"
+     "            }\n",
+     "QoS: the InitSyn's QoS extension"),
+    ("src/protocol/codec/transport.c",
+     "z_result_t _z_frame_decode(_z_t_msg_frame_t *msg, _z_zbuf_t *zbf, uint8_t header) {\n",
+     "#define _Z_CORNET_EXT_QOS (0x01 | _Z_MSG_EXT_ENC_ZINT | _Z_MSG_EXT_FLAG_M)   /* cornet patch */\n"
+     "static z_result_t _z_cornet_frame_decode_ext(_z_msg_ext_t *extension, void *ctx) {\n"
+     "    if (_Z_EXT_FULL_ID(extension->_header) == _Z_CORNET_EXT_QOS) {\n"
+     "        *(uint8_t *)ctx = (uint8_t)(extension->_body._zint._val & 0x07);\n"
+     "    } else if (_Z_MSG_EXT_IS_MANDATORY(extension->_header)) {\n"
+     "        _Z_ERROR_LOG(_Z_ERR_MESSAGE_EXTENSION_MANDATORY_AND_UNKNOWN);\n"
+     "        return _Z_ERR_MESSAGE_EXTENSION_MANDATORY_AND_UNKNOWN;\n    }\n    return _Z_RES_OK;\n}\n\n"
+     "z_result_t _z_frame_decode(_z_t_msg_frame_t *msg, _z_zbuf_t *zbf, uint8_t header) {\n",
+     "QoS: a frame's extension decoded"),
+    ("src/protocol/codec/transport.c",
+     "    if (_Z_HAS_FLAG(header, _Z_FLAG_T_Z)) {\n        _Z_RETURN_IF_ERR(_z_msg_ext_skip_non_mandatories(zbf, 0x04));\n    }\n",
+     "    msg->_cornet_prio = Z_PRIORITY_DATA;   /* cornet patch: Data without the QoS extension */\n"
+     "    if (_Z_HAS_FLAG(header, _Z_FLAG_T_Z)) {\n"
+     "        _Z_RETURN_IF_ERR(_z_msg_ext_decode_iter(zbf, _z_cornet_frame_decode_ext, &msg->_cornet_prio));\n    }\n",
+     "QoS: a frame's priority read"),
+    ("src/protocol/codec/transport.c",
+     "    } else if (_Z_EXT_FULL_ID(extension->_header) == _Z_MSG_EXT_ID_FRAGMENT_DROP) {\n        msg->drop = true;\n",
+     "    } else if (_Z_EXT_FULL_ID(extension->_header) == _Z_MSG_EXT_ID_FRAGMENT_DROP) {\n        msg->drop = true;\n"
+     "    } else if (_Z_EXT_FULL_ID(extension->_header) == _Z_CORNET_EXT_QOS) {   /* cornet patch */\n"
+     "        msg->_cornet_prio = (uint8_t)(extension->_body._zint._val & 0x07);\n",
+     "QoS: a fragment's priority read"),
+    ("src/protocol/codec/transport.c",
+     "    msg->first = false;\n    msg->drop = false;\n",
+     "    msg->first = false;\n    msg->drop = false;\n    msg->_cornet_prio = Z_PRIORITY_DATA;   /* cornet patch */\n",
+     "QoS: a fragment's default priority"),
+    ("src/transport/unicast/rx.c",
+     "        if (_z_sn_precedes(ztu->_common._sn_res, peer->_sn_rx_reliable, msg->_sn)) {\n"
+     "            peer->_sn_rx_reliable = msg->_sn;\n",
+     "        if (_z_sn_precedes(ztu->_common._sn_res, peer->_sn_rx_reliable[msg->_cornet_prio], msg->_sn)) {\n"
+     "            peer->_sn_rx_reliable[msg->_cornet_prio] = msg->_sn;   /* cornet patch: per priority */\n",
+     "QoS: a reliable frame's SN per priority"),
+    ("src/transport/unicast/rx.c",
+     "        if (_z_sn_precedes(ztu->_common._sn_res, peer->_sn_rx_best_effort, msg->_sn)) {\n"
+     "            peer->_sn_rx_best_effort = msg->_sn;\n",
+     "        if (_z_sn_precedes(ztu->_common._sn_res, peer->_sn_rx_best_effort[msg->_cornet_prio], msg->_sn)) {\n"
+     "            peer->_sn_rx_best_effort[msg->_cornet_prio] = msg->_sn;   /* cornet patch: per priority */\n",
+     "QoS: a best-effort frame's SN per priority"),
+    ("src/transport/unicast/rx.c",
+     "        if (_z_sn_precedes(ztu->_common._sn_res, peer->_sn_rx_reliable, msg->_sn)) {\n"
+     "            consecutive = _z_sn_consecutive(ztu->_common._sn_res, peer->_sn_rx_reliable, msg->_sn);\n"
+     "            peer->_sn_rx_reliable = msg->_sn;\n",
+     "        if (_z_sn_precedes(ztu->_common._sn_res, peer->_sn_rx_reliable[msg->_cornet_prio], msg->_sn)) {\n"
+     "            consecutive = _z_sn_consecutive(ztu->_common._sn_res, peer->_sn_rx_reliable[msg->_cornet_prio], msg->_sn) &&\n"
+     "                          peer->_cornet_dbuf_prio_reliable == msg->_cornet_prio;   /* cornet patch */\n"
+     "            peer->_cornet_dbuf_prio_reliable = msg->_cornet_prio;\n"
+     "            peer->_sn_rx_reliable[msg->_cornet_prio] = msg->_sn;\n",
+     "QoS: a reliable fragment's SN per priority"),
+    ("src/transport/unicast/rx.c",
+     "        if (_z_sn_precedes(ztu->_common._sn_res, peer->_sn_rx_best_effort, msg->_sn)) {\n"
+     "            consecutive = _z_sn_consecutive(ztu->_common._sn_res, peer->_sn_rx_best_effort, msg->_sn);\n"
+     "            peer->_sn_rx_best_effort = msg->_sn;\n",
+     "        if (_z_sn_precedes(ztu->_common._sn_res, peer->_sn_rx_best_effort[msg->_cornet_prio], msg->_sn)) {\n"
+     "            consecutive = _z_sn_consecutive(ztu->_common._sn_res, peer->_sn_rx_best_effort[msg->_cornet_prio], msg->_sn) &&\n"
+     "                          peer->_cornet_dbuf_prio_best_effort == msg->_cornet_prio;   /* cornet patch */\n"
+     "            peer->_cornet_dbuf_prio_best_effort = msg->_cornet_prio;\n"
+     "            peer->_sn_rx_best_effort[msg->_cornet_prio] = msg->_sn;\n",
+     "QoS: a best-effort fragment's SN per priority"),
     # -Os instead of its -O3 for Release on Unix: 179 kB of program text instead of 357 kB
     ("CMakeLists.txt", "  if(UNIX)\n    add_compile_options(-pipe -O3)", "  if(UNIX)\n    add_compile_options(-pipe -Os)",
      "zenoh-pico built for size"),
 )
 
 
-def _patch(tree: Path) -> None:
-    for rel, old, new, why in ZENOH_PICO_PATCHES:
+def _patch(tree: Path, patches: tuple = ZENOH_PICO_PATCHES) -> None:
+    for rel, old, new, why in patches:
         f = tree / rel
         text = f.read_text()
         if text.count(old) != 1:
@@ -214,11 +324,12 @@ def zenoh_pico_options() -> tuple[str, ...]:
     return ZENOH_PICO_OPTIONS + ((f"-DZENOH_LOG={level.upper()}",) if level else ())
 
 
-def zenoh_pico(jobs: int = 2) -> Path:
+def zenoh_pico(jobs: int = 2, patches: tuple = ZENOH_PICO_PATCHES) -> Path:
     """The install prefix of zenoh-pico built from its source (static library, Release),
-    built once per source hash and cached."""
+    built once per source hash and cached. `patches`: ZENOH_PICO_PATCHES, or a subset of it
+    for a before/after comparison (bench/zenoh_pico_router_rate.py --without-qos)."""
     src = zenoh_pico_source()
-    key = hashlib.sha256((_tree_hash(src) + " ".join(zenoh_pico_options()) + repr(ZENOH_PICO_PATCHES) + c_compiler()).encode()
+    key = hashlib.sha256((_tree_hash(src) + " ".join(zenoh_pico_options()) + repr(patches) + c_compiler()).encode()
                          ).hexdigest()[:16]
     d = cache_root() / "zenoh-pico" / key
     inst = d / "install"
@@ -238,7 +349,7 @@ def zenoh_pico(jobs: int = 2) -> Path:
         else:                          # a source tree: patched in a copy, never in place
             tree = work / "zenoh-pico"
             shutil.copytree(src, tree, ignore=shutil.ignore_patterns("build"))
-        _patch(tree)
+        _patch(tree, patches)
         build = d / "build"
         _run(["cmake", "-S", str(tree), "-B", str(build), *zenoh_pico_options(), f"-DCMAKE_INSTALL_PREFIX={inst}"],
              "configuring zenoh-pico", log=d / "configure.log")
