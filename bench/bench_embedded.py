@@ -179,6 +179,7 @@ def realtime(dt: float, duration: float, repeat: int = 1) -> None:
             print(f"realtime Example 1 at dt {dt:g} s for {duration:g} s, {what}: overruns "
                   + ", ".join(f"agent {i} {v['overruns']} ({100 * v['overruns'] / steps:.2f} %)" for i, v in a.items())
                   + "; final |e| " + ", ".join(f"{v['final_abs_e']:.2g}" for v in a.values())
+                  + f"; agent 2 received {a['2']['received']:,}, stale {a['2']['stale']:,}, held {a['2']['held']:,}"
                   + f"; load before: {before}; after: {load()}", flush=True)
         pairs.append((got["agent 2 in C"], got["all Python"]))
     print(f"agent 2 overruns at dt {dt:g} s, C against Python, per pair: "

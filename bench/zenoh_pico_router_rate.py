@@ -28,42 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-SUB_C = r"""
-#include <stdio.h>
-#include <stdlib.h>
-#include <unistd.h>
-#include <zenoh-pico.h>
-static volatile long n;
-static int stall_ms;
-/* the first sample stalls the read task stall_ms (a client descheduled on a loaded machine) */
-static void cb(z_loaned_sample_t *s, void *a) { (void)s; (void)a; if (n++ == 0 && stall_ms) usleep(1000 * stall_ms); }
-int main(int argc, char **argv) {
-    z_owned_config_t c; z_config_default(&c);
-    zp_config_insert(z_loan_mut(c), Z_CONFIG_MODE_KEY, "client");
-    zp_config_insert(z_loan_mut(c), Z_CONFIG_CONNECT_KEY, argv[1]);
-    z_owned_session_t s;
-    if (z_open(&s, z_move(c), NULL) < 0) { fprintf(stderr, "zenoh-pico: open failed\n"); return 1; }
-    z_owned_closure_sample_t cl; z_closure(&cl, cb, NULL, NULL);
-    z_view_keyexpr_t ke; z_view_keyexpr_from_str(&ke, "bench/**");
-    z_owned_subscriber_t sub;
-    if (z_declare_subscriber(z_loan(s), &sub, z_loan(ke), z_move(cl), NULL) < 0) return 1;
-    z_owned_publisher_t pub; z_view_keyexpr_t pk; z_view_keyexpr_from_str(&pk, "cbench/c");
-    z_publisher_options_t po; z_publisher_options_default(&po); po.congestion_control = Z_CONGESTION_CONTROL_DROP;
-    z_declare_publisher(z_loan(s), &pub, z_loan(pk), &po);
-    int ms = atoi(argv[2]), size = atoi(argv[3]);
-    stall_ms = atoi(argv[4]);
-    static char buf[1024];
-    for (int i = 0; i < ms; i++) {
-        usleep(1000);
-        z_owned_bytes_t b; z_bytes_copy_from_buf(&b, (uint8_t *)buf, (size_t)size);
-        z_publisher_put(z_loan(pub), z_move(b), NULL);
-        if (i % 1000 == 999) printf("%ld ", n);      /* received by each second */
-    }
-    printf("\n%ld\n", n);
-    z_drop(z_move(pub)); z_drop(z_move(sub)); z_drop(z_move(s));
-    return 0;
-}
-"""
+SUB_C = ROOT / "bench" / "zenoh_pico_sub.c"      # the zenoh-pico client (also tests/test_zenoh_pico_qos.py)
 
 
 def steady(a, peer, pubs, mark) -> int:
@@ -164,8 +129,7 @@ def pico_client(a, conf, endpoint: str, without_qos: bool) -> None:
     patches = tuple(p for p in c_build.ZENOH_PICO_PATCHES if not (without_qos and p[3].startswith("QoS")))
     zp = c_build.zenoh_pico(patches=patches)
     work = Path(tempfile.mkdtemp(prefix="zp-rate-"))
-    (work / "sub.c").write_text(SUB_C)
-    subprocess.run(["cc", "-O2", "-DZENOH_LINUX", f"-I{zp}/include", str(work / "sub.c"), str(zp / "lib" / "libzenohpico.a"),
+    subprocess.run(["cc", "-O2", "-DZENOH_LINUX", f"-I{zp}/include", str(SUB_C), str(zp / "lib" / "libzenohpico.a"),
                     "-lpthread", "-Wl,--gc-sections", "-o", str(work / "sub")], check=True)
     got, qos = [0], []
     with zenoh.open(conf("router", "listen")) as router, zenoh.open(conf("peer", "connect")) as peer, \
