@@ -162,11 +162,16 @@ def lockstep(duration: float) -> None:
         print(f"lockstep Example 1, {what}: {', '.join(f'{r:,.0f}' for r in rates)} steps/s; load: {load()}")
 
 
+# a realtime run of Example 1 "converged": every agent's final |e| at most this (at 1 kHz for
+# 10 s the all-Python fleet at load 2-4 ends at 0.0003-0.018; a fleet that lost its inputs, at 0.1-15)
+CONVERGED = 0.05
+
+
 def realtime(dt: float, duration: float, repeat: int = 1) -> None:
     """Example 1 in realtime at `dt`, agent 2 in C and the all-Python fleet back to back (the
     order alternating between repeats, so that a change of load favours neither), each line
     with the load it ran at; then agent 2's overrun fraction side by side per pair."""
-    pairs = []
+    pairs, conv = [], {"agent 2 in C": 0, "all Python": 0}
     for r in range(repeat):
         runs = [(["--c-agents", "2"], "agent 2 in C"), ([], "all Python")]
         got = {}
@@ -176,6 +181,7 @@ def realtime(dt: float, duration: float, repeat: int = 1) -> None:
             a = doc["agents"]
             steps = doc["steps"]
             got[what] = 100 * a["2"]["overruns"] / steps
+            conv[what] += max(v["final_abs_e"] for v in a.values()) <= CONVERGED
             print(f"realtime Example 1 at dt {dt:g} s for {duration:g} s, {what}: overruns "
                   + ", ".join(f"agent {i} {v['overruns']} ({100 * v['overruns'] / steps:.2f} %)" for i, v in a.items())
                   + "; final |e| " + ", ".join(f"{v['final_abs_e']:.2g}" for v in a.values())
@@ -183,7 +189,9 @@ def realtime(dt: float, duration: float, repeat: int = 1) -> None:
                   + f"; load before: {before}; after: {load()}", flush=True)
         pairs.append((got["agent 2 in C"], got["all Python"]))
     print(f"agent 2 overruns at dt {dt:g} s, C against Python, per pair: "
-          + "; ".join(f"{c:.2f} % / {py:.2f} %" for c, py in pairs))
+          + "; ".join(f"{c:.2f} % / {py:.2f} %" for c, py in pairs)
+          + f"; converged (every agent's final |e| <= {CONVERGED:g}): agent 2 in C {conv['agent 2 in C']} of {repeat}, "
+          f"all Python {conv['all Python']} of {repeat}")
 
 
 def main() -> int:

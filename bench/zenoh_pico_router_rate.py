@@ -3,15 +3,20 @@ zenoh-python router (what `cornet router` is) to a zenoh-pico client (the cached
 coordinator/embedded/c_build.py, the C agent's), which also publishes at 1 kHz back to a
 second Python peer: the samples each side got, per second (docs/embedded.md, the 1 kHz row).
 
---burst N first puts N samples at once on each key: the router's queue to the client
-congests and drops (congestion control DROP). A zenoh-pico link has no QoS (zenoh-pico
-negotiates none on unicast), and on such a link the router then drops every later DROP
-sample for good: --client python-noqos shows the same with a zenoh-python client whose QoS is
-off (slow for its first 3,000 samples), --client python a QoS client recovering, and
---heartbeat a 10/s congestion-BLOCK sample that unsticks the link.
+--burst N first puts N samples at once on each key, and --client-stall MS holds the
+zenoh-pico client's read task MS ms on its first sample: the router's queue to the client
+congests and drops (congestion control DROP). zenoh-pico 1.9.0 negotiates no QoS on unicast,
+and on a link without QoS the router then drops every later DROP sample for good (its
+pipeline sets Data's congested bit and clears Control's: docs/embedded.md, "Topology: why a
+router"). cornet's build patches zenoh-pico to negotiate QoS; --without-qos builds it without
+those patches, --compare runs both back to back (the router's view of the link, is_qos, is
+printed). --client python-noqos shows the same stall with a zenoh-python client whose QoS is
+off (slow for its first 3,000 samples), --client python a QoS client recovering, --heartbeat
+adds a 10/s congestion-BLOCK sample, --router-cfg KEY:JSON5 sets the router's config.
 
     python bench/zenoh_pico_router_rate.py [--rate 1000] [--seconds 5] [--size 48] [--publishers 3]
-        [--burst 20000] [--client zenoh-pico|python|python-noqos] [--heartbeat]
+        [--burst 20000] [--client-stall 1000] [--client zenoh-pico|python|python-noqos] [--heartbeat]
+        [--without-qos | --compare] [--router-cfg KEY:JSON5 ...]
 
 Prints `uptime` beside the figures: the machine is shared.
 """
