@@ -299,6 +299,15 @@ ZENOH_PICO_PATCHES = (
      "            peer->_cornet_dbuf_prio_best_effort = msg->_cornet_prio;\n"
      "            peer->_sn_rx_best_effort[msg->_cornet_prio] = msg->_sn;\n",
      "QoS: a best-effort fragment's SN per priority"),
+    ("src/protocol/definitions/transport.c",
+     "void _z_t_msg_copy_frame(_z_t_msg_frame_t *clone, _z_t_msg_frame_t *msg) {\n    clone->_sn = msg->_sn;\n",
+     "void _z_t_msg_copy_frame(_z_t_msg_frame_t *clone, _z_t_msg_frame_t *msg) {\n    clone->_sn = msg->_sn;\n"
+     "    clone->_cornet_prio = msg->_cornet_prio;   /* cornet patch */\n",
+     "QoS: a copied frame keeps its priority"),
+    ("src/protocol/definitions/transport.c",
+     "    clone->first = msg->first;\n    clone->drop = msg->drop;\n",
+     "    clone->first = msg->first;\n    clone->drop = msg->drop;\n    clone->_cornet_prio = msg->_cornet_prio;   /* cornet patch */\n",
+     "QoS: a copied fragment keeps its priority"),
     # -Os instead of its -O3 for Release on Unix: 179 kB of program text instead of 357 kB
     ("CMakeLists.txt", "  if(UNIX)\n    add_compile_options(-pipe -O3)", "  if(UNIX)\n    add_compile_options(-pipe -Os)",
      "zenoh-pico built for size"),
