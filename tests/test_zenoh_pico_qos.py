@@ -5,7 +5,7 @@ zenoh-pico 1.9.0 asks for no QoS on unicast; on such a link zenoh's router, once
 congestion-DROP sample found its queue full, drops every later DROP sample to that client for
 good (its pipeline sets the congested bit of priority Data and clears the bit of queue 0:
 docs/embedded.md, "Topology: why a router"): the 1 kHz mixed fleet's C agent heard nothing
-after its start. cornet's zenoh-pico patches (coordinator/embedded/c_build.py, "QoS: ...")
+after its start. cornet's zenoh-pico patches (coordinator/embedded/pico_patches.py, "QoS: ...")
 make zenoh-pico ask for QoS. Here the client's read task stalls 1 s on its first sample while
 a Python peer puts a burst of 3 x 20,000 samples and then 3 keys at 1 kHz: the router's queue
 congests and drops; afterwards the client must hear the steady samples. Without the patches
