@@ -103,6 +103,7 @@ def pico_after_congestion(tmp_path, patches=c_build.ZENOH_PICO_PATCHES) -> tuple
 
 def test_zenoh_pico_client_negotiates_qos_and_hears_after_a_congestion(tmp_path):
     qos, last_2s, got, put = pico_after_congestion(tmp_path)
+    print(f"\nzenoh-pico client: QoS {qos}, {last_2s:,} received in the last 2 s at 3 kHz, {got:,} of {put:,} in all")
     assert qos == [True], f"the router's link to the zenoh-pico client: QoS {qos}"
     # the last 2 s of the steady phase: 3 keys at 1 kHz = 6,000 put; without QoS the client
     # hears 0 of them (the link dropped everything after the stall). Bound 1,500: a quarter
