@@ -3,15 +3,20 @@ zenoh-python router (what `cornet router` is) to a zenoh-pico client (the cached
 coordinator/embedded/c_build.py, the C agent's), which also publishes at 1 kHz back to a
 second Python peer: the samples each side got, per second (docs/embedded.md, the 1 kHz row).
 
---burst N first puts N samples at once on each key: the router's queue to the client
-congests and drops (congestion control DROP). A zenoh-pico link has no QoS (zenoh-pico
-negotiates none on unicast), and on such a link the router then drops every later DROP
-sample for good: --client python-noqos shows the same with a zenoh-python client whose QoS is
-off (slow for its first 3,000 samples), --client python a QoS client recovering, and
---heartbeat a 10/s congestion-BLOCK sample that unsticks the link.
+--burst N first puts N samples at once on each key, and --client-stall MS holds the
+zenoh-pico client's read task MS ms on its first sample: the router's queue to the client
+congests and drops (congestion control DROP). zenoh-pico 1.9.0 negotiates no QoS on unicast,
+and on a link without QoS the router then drops every later DROP sample for good (its
+pipeline sets Data's congested bit and clears Control's: docs/embedded.md, "Topology: why a
+router"). cornet's build patches zenoh-pico to negotiate QoS; --without-qos builds it without
+those patches, --compare runs both back to back (the router's view of the link, is_qos, is
+printed). --client python-noqos shows the same stall with a zenoh-python client whose QoS is
+off (slow for its first 3,000 samples), --client python a QoS client recovering, --heartbeat
+adds a 10/s congestion-BLOCK sample, --router-cfg KEY:JSON5 sets the router's config.
 
     python bench/zenoh_pico_router_rate.py [--rate 1000] [--seconds 5] [--size 48] [--publishers 3]
-        [--burst 20000] [--client zenoh-pico|python|python-noqos] [--heartbeat]
+        [--burst 20000] [--client-stall 1000] [--client zenoh-pico|python|python-noqos] [--heartbeat]
+        [--without-qos | --compare] [--router-cfg KEY:JSON5 ...]
 
 Prints `uptime` beside the figures: the machine is shared.
 """
@@ -28,39 +33,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-SUB_C = r"""
-#include <stdio.h>
-#include <stdlib.h>
-#include <unistd.h>
-#include <zenoh-pico.h>
-static volatile long n;
-static void cb(z_loaned_sample_t *s, void *a) { (void)s; (void)a; n++; }
-int main(int argc, char **argv) {
-    z_owned_config_t c; z_config_default(&c);
-    zp_config_insert(z_loan_mut(c), Z_CONFIG_MODE_KEY, "client");
-    zp_config_insert(z_loan_mut(c), Z_CONFIG_CONNECT_KEY, argv[1]);
-    z_owned_session_t s;
-    if (z_open(&s, z_move(c), NULL) < 0) { fprintf(stderr, "zenoh-pico: open failed\n"); return 1; }
-    z_owned_closure_sample_t cl; z_closure(&cl, cb, NULL, NULL);
-    z_view_keyexpr_t ke; z_view_keyexpr_from_str(&ke, "bench/**");
-    z_owned_subscriber_t sub;
-    if (z_declare_subscriber(z_loan(s), &sub, z_loan(ke), z_move(cl), NULL) < 0) return 1;
-    z_owned_publisher_t pub; z_view_keyexpr_t pk; z_view_keyexpr_from_str(&pk, "cbench/c");
-    z_publisher_options_t po; z_publisher_options_default(&po); po.congestion_control = Z_CONGESTION_CONTROL_DROP;
-    z_declare_publisher(z_loan(s), &pub, z_loan(pk), &po);
-    int ms = atoi(argv[2]), size = atoi(argv[3]);
-    static char buf[1024];
-    for (int i = 0; i < ms; i++) {
-        usleep(1000);
-        z_owned_bytes_t b; z_bytes_copy_from_buf(&b, (uint8_t *)buf, (size_t)size);
-        z_publisher_put(z_loan(pub), z_move(b), NULL);
-        if (i % 1000 == 999) printf("%ld ", n);      /* received by each second */
-    }
-    printf("\n%ld\n", n);
-    z_drop(z_move(pub)); z_drop(z_move(sub)); z_drop(z_move(s));
-    return 0;
-}
-"""
+SUB_C = ROOT / "bench" / "zenoh_pico_sub.c"      # the zenoh-pico client (also tests/test_zenoh_pico_qos.py)
 
 
 def steady(a, peer, pubs, mark) -> int:
@@ -115,7 +88,6 @@ def python_client(a, conf) -> int:
 
 def main() -> int:
     import zenoh
-    from coordinator.embedded import c_build
     p = argparse.ArgumentParser()
     p.add_argument("--rate", type=float, default=1000.0)
     p.add_argument("--seconds", type=float, default=5.0)
@@ -124,12 +96,16 @@ def main() -> int:
     p.add_argument("--burst", type=int, default=0, help="samples put at once on each key before the steady rate")
     p.add_argument("--client", choices=("zenoh-pico", "python", "python-noqos"), default="zenoh-pico")
     p.add_argument("--heartbeat", action="store_true", help="also a congestion-BLOCK sample 10 times a second")
+    p.add_argument("--router-cfg", action="append", default=[], metavar="KEY:JSON5",
+                   help="a setting of the router's config (repeatable), e.g. "
+                        "transport/link/tx/queue/congestion_control/drop/wait_before_drop:50000")
+    p.add_argument("--client-stall", type=int, default=0, metavar="MS",
+                   help="the zenoh-pico client's first sample holds its read task MS ms (a congestion for sure)")
+    p.add_argument("--without-qos", action="store_true",
+                   help="zenoh-pico built without cornet's QoS patches (what 1.9.0 negotiates: no QoS)")
+    p.add_argument("--compare", action="store_true",
+                   help="the zenoh-pico client without, then with the QoS patches, back to back")
     a = p.parse_args()
-    zp = c_build.zenoh_pico()
-    work = Path(tempfile.mkdtemp(prefix="zp-rate-"))
-    (work / "sub.c").write_text(SUB_C)
-    subprocess.run(["cc", "-O2", "-DZENOH_LINUX", f"-I{zp}/include", str(work / "sub.c"), str(zp / "lib" / "libzenohpico.a"),
-                    "-lpthread", "-Wl,--gc-sections", "-o", str(work / "sub")], check=True)
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -139,18 +115,38 @@ def main() -> int:
         c.insert_json5("mode", f'"{mode}"')
         c.insert_json5(f"{key}/endpoints", f'["tcp/127.0.0.1:{port}"]')
         c.insert_json5("scouting/multicast/enabled", "false")
+        if mode == "router":
+            for kv in a.router_cfg:
+                k, _, v = kv.partition(":")
+                c.insert_json5(k, v)
         return c
     if a.client != "zenoh-pico":
         return python_client(a, conf)
-    got = [0]
-    with zenoh.open(conf("router", "listen")), zenoh.open(conf("peer", "connect")) as peer, \
+    for without_qos in ((True, False) if a.compare else (a.without_qos,)):
+        pico_client(a, conf, f"tcp/127.0.0.1:{port}", without_qos)
+    return 0
+
+
+def pico_client(a, conf, endpoint: str, without_qos: bool) -> None:
+    """The zenoh-pico client (built with or without the QoS patches) behind the router."""
+    import zenoh
+    from coordinator.embedded import c_build
+    patches = tuple(p for p in c_build.ZENOH_PICO_PATCHES if not (without_qos and p[3].startswith("QoS")))
+    zp = c_build.zenoh_pico(patches=patches)
+    work = Path(tempfile.mkdtemp(prefix="zp-rate-"))
+    subprocess.run(["cc", "-O2", "-DZENOH_LINUX", f"-I{zp}/include", str(SUB_C), str(zp / "lib" / "libzenohpico.a"),
+                    "-lpthread", "-Wl,--gc-sections", "-o", str(work / "sub")], check=True)
+    got, qos = [0], []
+    with zenoh.open(conf("router", "listen")) as router, zenoh.open(conf("peer", "connect")) as peer, \
             zenoh.open(conf("peer", "connect")) as peer2:
         s2 = peer2.declare_subscriber("cbench/**", lambda _s: got.__setitem__(0, got[0] + 1))
         run_ms = int(1000 * (a.seconds + 3))
-        sub = subprocess.Popen([str(work / "sub"), f"tcp/127.0.0.1:{port}", str(run_ms), str(a.size)],
+        sub = subprocess.Popen([str(work / "sub"), endpoint, str(run_ms), str(a.size),
+                                str(a.client_stall)],
                                stdout=subprocess.PIPE, text=True)
         try:
             time.sleep(1.5)               # the client's subscription reaches the peer
+            qos = [t.is_qos for t in router.info.transports() if str(t.whatami).lower().endswith("client")]
             pubs = [peer.declare_publisher(f"bench/out/{i}", congestion_control=zenoh.CongestionControl.DROP)
                     for i in range(a.publishers)]
             k = steady(a, peer, pubs, lambda: None)
@@ -162,13 +158,13 @@ def main() -> int:
         del s2
     load = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
     per_s = [int(x) for x in out.split()[:-1]]
-    print("zenoh-pico client, samples received by each second:", per_s)
+    what = "without" if without_qos else "with"
+    print(f"zenoh-pico client {what} cornet's QoS patches (the router's link to it: QoS {qos}), "
+          f"samples received by each second:", per_s)
     print(f"Python peer -> router -> zenoh-pico client: {int(out.split()[-1]):,} of {(k + a.burst) * a.publishers:,} "
           f"samples ({a.publishers} key(s), a burst of {a.burst} each, then {a.rate:g}/s); "
           f"zenoh-pico -> router -> Python peer: {got[0]:,} of ~{run_ms:,} at 1 kHz (the client publishes "
           f"{a.seconds + 3:g} s, from before the peer's first sample to after its last); load: {load}")
-    return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coordinator.embedded.pico_patches import ZENOH_PICO_PATCHES   # applied before zenoh-pico is built
 from shared.codegen import bundle_sha256, kernel_sources
 from shared.errors import ScenarioError
 
@@ -112,10 +113,10 @@ def _tree_hash(p: Path) -> str:
 # zenoh-pico's build options: Release, static; batches of 64 KiB instead of its 2 KiB default
 # (a flood of large samples through a router - the fault plans' "oversized" kind at 600/s -
 # otherwise backs the router's queue to this client up until the lockstep fleet stalls); for
-# size (the C agent's binary and RSS, docs/embedded.md): -Os (a patch below) with a section per
-# function so that the program's --gc-sections drops what it does not call, and the features a
-# TCP client of a router does not use left out (UDP links, scouting, queryables, the encoding
-# table). Z_FEATURE_MATCHING and Z_FEATURE_MULTICAST_TRANSPORT stay: 1.9.0 does not link without.
+# size (the C agent's binary and RSS, docs/embedded.md): -Os (a patch, pico_patches.py) with a
+# section per function so that the program's --gc-sections drops what it does not call, and the
+# features a TCP client of a router does not use left out (UDP links, scouting, queryables, the
+# encoding table). Z_FEATURE_MATCHING and Z_FEATURE_MULTICAST_TRANSPORT stay: 1.9.0 does not link without.
 ZENOH_PICO_OPTIONS = ("-DBUILD_SHARED_LIBS=OFF", "-DBUILD_EXAMPLES=OFF", "-DBUILD_TESTING=OFF",
                       "-DBUILD_INTEGRATION=OFF", "-DCMAKE_BUILD_TYPE=Release", "-DBATCH_UNICAST_SIZE=65535",
                       "-DCMAKE_C_FLAGS=-ffunction-sections -fdata-sections", "-DZ_FEATURE_SCOUTING=0",
@@ -123,85 +124,13 @@ ZENOH_PICO_OPTIONS = ("-DBUILD_SHARED_LIBS=OFF", "-DBUILD_EXAMPLES=OFF", "-DBUIL
                       "-DZ_FEATURE_QUERYABLE=0", "-DZ_FEATURE_ENCODING_VALUES=0")
 
 
-# Patches applied to the zenoh-pico source before it is built: (file, text, replacement, why).
-# 1.9.0 treats an UndeclareToken of a liveliness token it never saw as a fatal processing error:
-# the read task closes the session ("Connection compromised due to message processing error"),
-# and freeing the transport while the main thread publishes crashes the program (SIGSEGV in
-# _z_wbuf_put, seen on a restarted C agent at a graph switch, when edge tokens go). Such an
-# undeclare is harmless (there is nothing to remove): it is logged and ignored.
-ZENOH_PICO_PATCHES = (
-    ("src/session/liveliness.c",
-     "    } else {\n        _Z_ERROR_LOG(_Z_ERR_ENTITY_UNKNOWN);\n        ret = _Z_ERR_ENTITY_UNKNOWN;\n    }\n"
-     "    _z_session_mutex_unlock(zn);\n\n    if (_z_keyexpr_check(&key)) {",
-     "    } else {\n        _Z_INFO(\"cornet patch: undeclare of an unknown liveliness token %u ignored\", (unsigned)id);\n"
-     "    }\n    _z_session_mutex_unlock(zn);\n\n    if (_z_keyexpr_check(&key)) {",
-     "an undeclare of an unknown liveliness token is not fatal"),
-    # The race behind that crash, still in upstream's main (0ffe44a0, Jul 2026; open upstream: issues
-    # #1033 and #1293, PR #1205 unmerged): when the read or lease task finds the link broken it
-    # tears the transport down (_zp_unicast_failed_result: _z_transport_clear frees the TX
-    # buffer and destroys the TX mutex) holding only the session's transport mutex, while an
-    # application thread's put (_z_send_n_msg) writes into that buffer under the TX mutex alone.
-    # A client's send now takes the transport mutex (recursive; the teardown and the reconnect
-    # hold it) and finds the transport gone instead of freed memory: the put fails, the
-    # session reconnects. Peer mode is left as it is (its peers are dropped under the peer
-    # mutex its sends hold; taking the transport mutex there would invert that lock order).
-    ("src/transport/common/tx.c", '#include "zenoh-pico/transport/common/tx.h"\n',
-     '#include "zenoh-pico/transport/common/tx.h"\n#include "zenoh-pico/session/utils.h"\n',
-     "the transport mutex in tx.c"),
-    ("src/transport/common/tx.c",
-     "            if (zn->_mode == Z_WHATAMI_CLIENT) {\n"
-     "                ret = _z_transport_tx_send_n_msg(ztc, z_msg, reliability, cong_ctrl, NULL);\n"
-     "            } else if",
-     "            if (zn->_mode == Z_WHATAMI_CLIENT) {\n"
-     "                _z_session_transport_mutex_lock(zn);   /* cornet patch: not under a teardown */\n"
-     "                ret = zn->_tp._type == _Z_TRANSPORT_UNICAST_TYPE\n"
-     "                          ? _z_transport_tx_send_n_msg(ztc, z_msg, reliability, cong_ctrl, NULL)\n"
-     "                          : _Z_ERR_TRANSPORT_NOT_AVAILABLE;\n"
-     "                _z_session_transport_mutex_unlock(zn);\n"
-     "            } else if",
-     "a client's send excluded from the transport's teardown"),
-    # What tore the transport down in the fuzzed mixed-fleet test (diagnosed from zenoh-pico's
-    # debug log, CORNET_ZENOH_PICO_LOG=debug: "Handling _Z_N_PUSH" then "Connection compromised
-    # due to message processing error: -109", 2 runs of 4): at a graph switch the C agent
-    # unsubscribes from a neighbour, which undeclares the subscriber's local key expression id;
-    # samples the router had already sent on that id arrive after it and cannot be resolved
-    # (_Z_ERR_KEYEXPR_UNKNOWN), which 1.9.0 (and upstream main) treats as fatal for the whole
-    # session. A sample or declaration on a key expression id no longer known is dropped and
-    # counted instead (_z_cornet_unknown_keyexpr_drops; the C agent reports it at exit).
-    ("src/session/rx.c", '#include "zenoh-pico/utils/logging.h"\n',
-     '#include "zenoh-pico/utils/logging.h"\n\nsize_t _z_cornet_unknown_keyexpr_drops = 0;   /* cornet patch */\n',
-     "the unknown key expression counter"),
-    ("src/session/rx.c",
-     "            ret = _z_trigger_push(zn, &msg->_body._push, msg->_reliability, peer);\n            break;\n",
-     "            ret = _z_trigger_push(zn, &msg->_body._push, msg->_reliability, peer);\n"
-     "            if (ret == _Z_ERR_KEYEXPR_UNKNOWN) {   /* cornet patch: undeclared while in flight */\n"
-     "                _z_cornet_unknown_keyexpr_drops++;\n"
-     "                _Z_INFO(\"cornet patch: a sample on an unknown key expression id dropped\");\n"
-     "                ret = _Z_RES_OK;\n"
-     "            }\n            break;\n",
-     "a sample on an unknown key expression id is dropped"),
-    ("src/session/rx.c",
-     "            ret = _z_handle_declare(zn, &msg->_body._declare, peer);\n            break;\n",
-     "            ret = _z_handle_declare(zn, &msg->_body._declare, peer);\n"
-     "            if (ret == _Z_ERR_KEYEXPR_UNKNOWN) {   /* cornet patch */\n"
-     "                _z_cornet_unknown_keyexpr_drops++;\n"
-     "                _Z_INFO(\"cornet patch: a declaration on an unknown key expression id dropped\");\n"
-     "                ret = _Z_RES_OK;\n"
-     "            }\n            break;\n",
-     "a declaration on an unknown key expression id is dropped"),
-    # -Os instead of its -O3 for Release on Unix: 179 kB of program text instead of 357 kB
-    ("CMakeLists.txt", "  if(UNIX)\n    add_compile_options(-pipe -O3)", "  if(UNIX)\n    add_compile_options(-pipe -Os)",
-     "zenoh-pico built for size"),
-)
-
-
-def _patch(tree: Path) -> None:
-    for rel, old, new, why in ZENOH_PICO_PATCHES:
+def _patch(tree: Path, patches: tuple = ZENOH_PICO_PATCHES) -> None:
+    for rel, old, new, why in patches:
         f = tree / rel
         text = f.read_text()
         if text.count(old) != 1:
             raise ScenarioError(f"zenoh-pico patch '{why}': {rel} does not hold the expected code once "
-                                f"(another zenoh-pico version?); see coordinator/embedded/c_build.py ZENOH_PICO_PATCHES")
+                                f"(another zenoh-pico version?); see coordinator/embedded/pico_patches.py")
         f.write_text(text.replace(old, new))
 
 
@@ -214,11 +143,12 @@ def zenoh_pico_options() -> tuple[str, ...]:
     return ZENOH_PICO_OPTIONS + ((f"-DZENOH_LOG={level.upper()}",) if level else ())
 
 
-def zenoh_pico(jobs: int = 2) -> Path:
+def zenoh_pico(jobs: int = 2, patches: tuple = ZENOH_PICO_PATCHES) -> Path:
     """The install prefix of zenoh-pico built from its source (static library, Release),
-    built once per source hash and cached."""
+    built once per source hash and cached. `patches`: ZENOH_PICO_PATCHES, or a subset of it
+    for a before/after comparison (bench/zenoh_pico_router_rate.py --without-qos)."""
     src = zenoh_pico_source()
-    key = hashlib.sha256((_tree_hash(src) + " ".join(zenoh_pico_options()) + repr(ZENOH_PICO_PATCHES) + c_compiler()).encode()
+    key = hashlib.sha256((_tree_hash(src) + " ".join(zenoh_pico_options()) + repr(patches) + c_compiler()).encode()
                          ).hexdigest()[:16]
     d = cache_root() / "zenoh-pico" / key
     inst = d / "install"
@@ -238,7 +168,7 @@ def zenoh_pico(jobs: int = 2) -> Path:
         else:                          # a source tree: patched in a copy, never in place
             tree = work / "zenoh-pico"
             shutil.copytree(src, tree, ignore=shutil.ignore_patterns("build"))
-        _patch(tree)
+        _patch(tree, patches)
         build = d / "build"
         _run(["cmake", "-S", str(tree), "-B", str(build), *zenoh_pico_options(), f"-DCMAKE_INSTALL_PREFIX={inst}"],
              "configuring zenoh-pico", log=d / "configure.log")
