@@ -2,7 +2,9 @@
 
   1. lockstep steps/s of Example 1 and of the 20-agent fleet, secure (`cornet run
      --secure`: mutual TLS, ACL, signed ASSIGN/CLOCK) versus plain, measured side by side
-     in one run, alternating, median of each (goal: secure at most 15 % slower)
+     in one run, alternating, median of each (goal: secure at most 15 % slower); and the
+     steady-state CPU per step of the whole fleet (long run minus short run: start-up
+     cancels, and CPU time is steadier than wall time on a loaded machine)
   2. connection set-up: zenoh.open to the first peer over tcp/ versus tls/ (mutual TLS)
   3. signing OUT samples too: Ed25519 sign + verify per sample, against the per-step cost
      of a lockstep step (what an option to sign OUT would add)
@@ -63,6 +65,35 @@ def side_by_side(scenario: str, duration: str, rounds: int) -> dict:
     p, s = statistics.median(plain), statistics.median(secure)
     return {"plain": p, "secure": s, "slowdown": 1.0 - s / p, "plain_all": plain, "secure_all": secure,
             "signed": signed, "cpu_plain": statistics.median(cpu_p), "cpu_secure": statistics.median(cpu_s)}
+
+
+def marginal_cpu(scenario: str, short: float, long: float, rounds: int) -> dict:
+    """CPU seconds per step of the whole fleet (every process, user + sys) in the steady
+    state, plain and secure: (CPU of a `long` run - CPU of a `short` run) / the steps
+    between them, so start-up (PKI, TLS handshakes, bundles) cancels out. CPU time, not wall
+    time: on a shared machine the load stretches wall time far more than the CPU a run
+    needs. Runs alternate plain/secure, short/long; medians of `rounds`."""
+    dt = 0.01
+    per = {"plain": [], "secure": []}
+    for _ in range(rounds):
+        for kind, extra in (("plain", ()), ("secure", ("--secure",))):
+            cs = _one_run(scenario, f"{short:g}", *extra)[1]
+            cl = _one_run(scenario, f"{long:g}", *extra)[1]
+            if cs > 0 and cl > 0:
+                per[kind].append((cl - cs) / ((long - short) / dt))
+    if not per["plain"] or not per["secure"]:
+        raise RuntimeError(f"{scenario}: no pair of runs completed")
+    p, s = statistics.median(per["plain"]), statistics.median(per["secure"])
+    return {"plain_us": 1e6 * p, "secure_us": 1e6 * s, "extra": s / p - 1.0,
+            "plain_all": [1e6 * x for x in per["plain"]], "secure_all": [1e6 * x for x in per["secure"]]}
+
+
+def print_marginal(m1: dict) -> None:
+    print(f"steady-state CPU per lockstep step of the whole fleet, Example 1 ((CPU of a long run - CPU of a "
+          f"short one) / the steps between): plain {m1['plain_us']:.0f} us, secure {m1['secure_us']:.0f} us "
+          f"(+{100 * m1['extra']:.1f} %; goal <= 15 %)\n"
+          f"  all: plain {[round(x) for x in m1['plain_all']]}, secure {[round(x) for x in m1['secure_all']]}",
+          flush=True)
 
 
 def connect_time(tries: int) -> dict:
@@ -186,8 +217,14 @@ def mac_out_cost(n: int) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="shorter runs, fewer rounds")
+    ap.add_argument("--only-cpu", action="store_true", help="only the steady-state CPU per step (Example 1)")
     a = ap.parse_args()
     rounds = 3 if a.quick else 5
+    if a.only_cpu:
+        print(f"cores: {os.cpu_count()}; load average {os.getloadavg()[0]:.1f} at the start")
+        print_marginal(marginal_cpu("scenarios/paper-example-1.toml", 10.0, 40.0 if a.quick else 80.0, rounds))
+        print(f"load average {os.getloadavg()[0]:.1f} at the end")
+        return 0
     print(f"cores: {os.cpu_count()}; load average {os.getloadavg()[0]:.1f} at the start; {rounds} alternating "
           "rounds of plain and secure, medians")
     d1 = "30" if a.quick else "60"
@@ -198,6 +235,7 @@ def main() -> int:
           f"{e1['signed']} signed ASSIGN/CLOCK in {float(d1) / 0.01:.0f} steps, each verified by 4 nodes\n"
           f"  CPU of a whole run (all processes, start-up included): plain {e1['cpu_plain']:.2f} s, "
           f"secure {e1['cpu_secure']:.2f} s (+{100 * (e1['cpu_secure'] / e1['cpu_plain'] - 1):.1f} %)")
+    print_marginal(marginal_cpu("scenarios/paper-example-1.toml", 10.0, 40.0 if a.quick else 80.0, rounds))
     with tempfile.TemporaryDirectory() as td:
         sc20 = str(fleet_20(Path(td) / "fleet20.toml"))
         e20 = side_by_side(sc20, "5" if a.quick else "10", rounds)

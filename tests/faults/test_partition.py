@@ -9,14 +9,14 @@ on, multicast off; the lease is 1 s here (--cfg), so the loss is detected within
 second on the cut-off side. Measured on this machine (see the printout): the coordinator
 logs the loss of agent 2 or 3 within 1 s of the cut or, when Zenoh's transmit side is
 stuck on the dead link (zenoh PR #1896), only when the link comes back; typical run:
-both lost at step 751, both rejoined at step 1085 (3.3 s later), tails 2e-3 / 2e-3 / 6e-3
-(this session: 2.6e-3 / 3.7e-3 / 5.6e-3 and 1.6e-3 / 1.5e-3 / 4.3e-3).
+both lost at step 751, both rejoined at step 1085 (3.3 s later); tails 2e-3 / 2e-3 / 6e-3
+with the paper's design, 2e-5 / 6e-5 with the executed design at load ~10 (below).
 
 Asserted: no process crashes (agents and leader exit 0, the coordinator writes its
 result, nothing prints a traceback), the coordinator detects the loss (liveliness),
 telemetry of every agent resumes after the heal, the agent that was not cut off
 (agent 1) stays converged, and the cut-off agents rejoin (the coordinator's "alive
-again" / rejoin of docs/runtime.md) and reconverge: every tail within 15x the fault-free one.
+again" / rejoin of docs/runtime.md) and reconverge (bounds below).
 """
 import json
 import re
@@ -38,23 +38,18 @@ CUT_AT, CUT_FOR = 7.0, 3.0          # run seconds after step 0, seconds down
 pytestmark = [pytest.mark.netns, pytest.mark.slow]
 
 
-# The tails (max |e_i| over the last 3 s) against the same run without the partition
-# (simulate, 30 s: 1.5e-3 / 1.8e-3 / 3.6e-3). Measured in three runs at load 10-20: at most
-# 1.8x / 2.1x / 1.6x of those (2.6e-3 / 3.7e-3 / 5.6e-3 the worst); at load ~40, 3.6x /
-# 6.0x / 6.4x (agent 3: 2.3e-2). Realtime on two shared cores adds overruns (held u):
-# FACTOR = 15 leaves a margin of 2.3 over the worst and still fails an agent that did not
-# reconverge (bounds 2.2e-2 .. 5.4e-2; the transient peaks at 2 .. 22).
-FACTOR = 15.0
-
-
-def _fault_free_tails() -> dict[str, float]:
-    from coordinator.analysis.simulate import simulate
-    from shared.design import design_fleet
-    from shared.metrics import error_metrics
-    from shared.scenario import load_scenario
-    sc = load_scenario(SCEN).with_overrides(duration=DURATION)
-    sim = simulate(design_fleet(sc))
-    return {str(i): error_metrics(sc.dt, sim.e[i], sim.u[i])["max_abs_e_tail"] for i in sc.agent_ids}
+# The bounds. The executed design's fault-free tails (simulate, 30 s) are ~1e-10, far below
+# what a realtime run on two shared cores keeps: an overrun in the last 3 s (u held a step)
+# leaves ~1e-5 (measured 1.8e-5 / 6.3e-5 at load ~10 beside a full test run), so "15 x the
+# fault-free tail" (this file's bound while the design was the paper's) failed whenever the
+# load made one (issue 22's fault suite run 5 times under load: run 2). And the executed
+# design keeps a cut-off agent's estimates exact by its model, so a 3 s partition barely
+# shows (simulate of this partition: agents 2, 3 at 0.018 / 3e-4 just after the heal, as
+# without it; never healed, tails 1.7e-4): the run shows the heal by the rejoins and the
+# telemetry (above), and bounds every tail as tests/test_netns_routed.py does - agent 1,
+# never cut off, at most 0.01; agents 2 and 3 at most 0.05 (an unstable agent 2 not
+# regulating grows to O(1) within seconds).
+CUT_OFF_MAX, AGENT1_MAX = 0.05, 0.01
 
 
 def _run_start(net, deadline: float) -> float:
@@ -134,15 +129,13 @@ def test_partition_telemetry_resumes_after_the_heal_and_agent_1_stays_converged(
         # the last 3 s are 15 s after the heal: every agent's telemetry reaches the coordinator again
         assert seen.mean() >= 0.9, (i, seen.mean())
     # agent 1 hears the leader in every graph and nobody on host C in g2, g3; losing agent 2
-    # in g1 may slow it. Bound: FACTOR x its fault-free tail (below)
-    free = _fault_free_tails()
-    assert doc["agents"]["1"]["max_abs_e_tail"] <= FACTOR * free["1"], (doc["agents"]["1"], free)
+    # in g1 may slow it, not unsettle it
+    assert doc["agents"]["1"]["max_abs_e_tail"] <= AGENT1_MAX, doc["agents"]["1"]
 
 
 def test_partition_the_cut_off_agents_reconverge_after_the_heal(partitioned_run):
     doc = partitioned_run["doc"]
     assert doc is not None, partitioned_run["summary"]
-    free = _fault_free_tails()
     for i in ("2", "3"):
-        # 18 s after the heal (one g0 interval among them): within FACTOR x the fault-free tail
-        assert doc["agents"][i]["max_abs_e_tail"] <= FACTOR * free[i], (i, doc["agents"][i], free)
+        # 17 s after the heal (one g0 interval among them)
+        assert doc["agents"][i]["max_abs_e_tail"] <= CUT_OFF_MAX, (i, doc["agents"][i])
