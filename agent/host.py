@@ -135,8 +135,13 @@ class AgentHost:
                     for n in self.all:       # each agent counts it, as lone agents do
                         n.c.bad(exc.reason)
                     return
+            try:            # decoded once for all (250 decodes per grant cost a 250-agent host its time)
+                msg = wire.decode_clock(item[2])
+            except wire.Invalid as exc:
+                self._bad_all(exc.reason)
+                return
             for n in self.all:
-                n.handle(item)
+                n.on_clock(msg)
 
     def subscribe(self, node: AgentNode, j: int) -> None:
         self.readers.setdefault(j, []).append(node)

@@ -30,9 +30,21 @@ from agent.counters import Counters
 from agent.zenoh_io import add_zenoh_args
 
 T_OUT, T_ASSIGN, T_CLOCK, T_LV = range(4)
-PROGRESS_EVERY = 0.02        # s between two unforced PROGRESS messages
+PROGRESS_EVERY = 0.02        # s between two unforced PROGRESS messages with news (step or edges)
+PROGRESS_REPEAT = 0.25       # s between two unforced PROGRESS messages without news (progress_due)
 TELEMETRY_CACHE_STEPS = 1 << 14   # steps of telemetry a node keeps for a resumed coordinator
 DEFAULT_WAIT = 30.0          # s to wait for the coordinator (bundle, start, rejoin; and a lost one)
+
+
+def progress_due(since: float, news: bool, force: bool = False) -> bool:
+    """Whether an unforced PROGRESS goes out `since` s after the last one: with news (a new
+    step done, or an edge token seen or gone: what the coordinator's frontier and readiness
+    barrier wait for) after PROGRESS_EVERY, without news only as a repeat every
+    PROGRESS_REPEAT (a sample lost on the way; a secure coordinator's silence rule, >= 2 s).
+    A waiting node repeated an unchanged PROGRESS every 20 ms: 1,000 agents waiting for a
+    grant sent the coordinator 50,000 a second, its peers' queues to it stayed full for
+    Zenoh's 5 s block limit and Zenoh closed their transports (every agent "lost")."""
+    return force or since > PROGRESS_REPEAT or (news and since > PROGRESS_EVERY)
 
 
 def parse_token(key: str) -> tuple | None:
@@ -73,6 +85,7 @@ class Node:
         # `cornet coordinator --resume` takes the fleet over meanwhile (docs/faults.md)
         self.coordinator_wait = DEFAULT_WAIT
         self._last_progress = 0.0
+        self._progress_mark = None                      # (done, edge sightings version) last reported
         self.verifier = None        # secure fleet: ASSIGN and CLOCK verified (shared/signing.py)
         self.out_send = None        # secure fleet: receiver -> key of its OUT edge (shared/out_mac.py)
         self.out_recv = None        # source -> key of its OUT edge to this node
@@ -202,8 +215,9 @@ class Node:
 
     def progress(self, force: bool = False) -> None:
         now = time.monotonic()
-        if force or now - self._last_progress > PROGRESS_EVERY:
-            self._last_progress = now
+        mark = (self.done, self.out_edges.version)
+        if progress_due(now - self._last_progress, mark != self._progress_mark, force):
+            self._last_progress, self._progress_mark = now, mark
             self.put_report(self.pub_progress, wire.encode(wire.PROGRESS, self.id, self.done, self._body()))
 
     def put_report(self, pub, data: bytes) -> None:

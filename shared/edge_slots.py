@@ -61,9 +61,11 @@ class EdgeSightings:
         self.epoch = new_epoch()
         self.puts: dict[tuple[int, int], int] = {}   # (dst, slot) -> PUTs seen (bounded: R per dst)
         self.present: set[tuple[int, int]] = set()
+        self.version = 0                             # changes with every sighting (news to report)
 
     def seen(self, dst: int, slot: int, put: bool) -> None:
         k = (dst, slot)
+        self.version += 1
         if put:
             self.puts[k] = self.puts.get(k, 0) + 1
             self.present.add(k)

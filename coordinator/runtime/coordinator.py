@@ -321,15 +321,18 @@ class Coordinator:
         self.rejoining[n] = J
         self.progress[n] = max(self.progress[n], J - 1)
         self.ann.rejoin(n, J)
-        self.send_rejoin(force=True)
+        self.send_rejoin(only=n)
         self.event(f"{node_label(n)} alive again: rejoins at step {J}")
 
-    def send_rejoin(self, force: bool = False) -> None:
+    def send_rejoin(self, only: int | None = None) -> None:
+        """The rejoin message of every rejoining node, every 0.2 s; `only`: node n's at once
+        (a host of 250 agents back at once is 250 messages, not 250 x 250)."""
         now = time.monotonic()
-        if not self.rejoining or (not force and now - self._last_rejoin_msg < 0.2):
+        if only is None and (not self.rejoining or now - self._last_rejoin_msg < 0.2):
             return
-        self._last_rejoin_msg = now
-        for n, J in self.rejoining.items():
+        if only is None:
+            self._last_rejoin_msg = now
+        for n, J in ([(only, self.rejoining[only])] if only is not None else self.rejoining.items()):
             self.publish_clock("rejoin", J, {**self.start_info(self._t0_wall), "agent": n, "step": J})
 
     def fault_events(self, k: int) -> None:
