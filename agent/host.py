@@ -235,7 +235,7 @@ class AgentHost:
             for n in run:
                 n.complete_lockstep(km)
                 k[n.id] = km + 1
-            if (km & 7) == 7 and self.all:
+            if (km & 15) == 15 and self.all:      # a host's agents report every 16 steps (window 32)
                 self.all[0].pump(0)
                 for n in run:
                     n.progress(force=True)
