@@ -13,6 +13,12 @@ every process of the fleet (sampled from /proc every 0.2 s). With --realtime it 
 100 agents in hosts of 25 behind 4 routers at 100 Hz for 60 s and counts overruns; with
 --cost N, N agents in one host against `simulate` of the same fleet (the math alone).
 Writes bench/scale.png (the growth curves) and prints a markdown table for docs/runtime.md.
+
+With --goals (issue 22's rows only, nothing else run): 100 agents in hosts of 25 (--duration
+s) and 1,000 agents in 4 hosts of 250 (--goals-duration s, 2 by default: one run is bounded
+by the launch plan's budget), each beside `cornet simulate --agent-path` of the same fleet
+and duration (the math alone, one process): launch to first step, lockstep steps/s, total
+RSS, simulate steps/s and the ratio, with the load average before each run.
 """
 from __future__ import annotations
 
@@ -101,10 +107,15 @@ def main() -> int:
     ap.add_argument("--cost", type=int, default=0, metavar="N", help="also N agents in ONE host vs `simulate` "
                     "of the same fleet in this process (the math alone): steps/s side by side")
     ap.add_argument("--replot", metavar="FILE", help="only redraw bench/scale.png from a --json FILE")
+    ap.add_argument("--goals", action="store_true", help="only issue 22's rows: 100 agents in hosts of 25 and "
+                    "1,000 in 4 hosts, each beside `cornet simulate --agent-path` of the same fleet")
+    ap.add_argument("--goals-duration", type=float, default=2.0, help="scenario seconds of the 1,000-agent run")
     args = ap.parse_args()
     if args.replot:
         plot(json.loads(Path(args.replot).read_text())["rows"], ROOT / "bench" / "scale.png")
         return 0
+    if args.goals:
+        return goals(args)
     sizes = [int(s) for s in args.sizes.split(",")]
     tmp = Path(tempfile.mkdtemp(prefix="cornet-scale-"))
     rows = []
@@ -171,6 +182,66 @@ def main() -> int:
     if args.json:
         Path(args.json).write_text(json.dumps({"rows": rows, "realtime_100": rt, "cost": cost}, indent=1))
     plot(rows, ROOT / "bench" / "scale.png")
+    return 0
+
+
+def simulate_rate(scenario: Path, duration: float, timeout: float) -> dict:
+    """`cornet simulate --agent-path --json` of the scenario: its steps/s (the simulation's
+    own time, `wall_time_s`: design excluded)."""
+    out_f = tempfile.TemporaryFile("w+")
+    p = subprocess.Popen([sys.executable, "-m", "coordinator.cli", "simulate", str(scenario), "--agent-path", "--json",
+                          "--duration", str(duration)], cwd=ROOT, stdout=out_f, stderr=subprocess.DEVNULL,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    try:
+        p.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait()
+        return {"error": f"simulate: no result within {timeout:.0f} s"}
+    out_f.seek(0)
+    try:
+        doc = json.loads(out_f.read())
+    except ValueError:
+        return {"error": f"simulate exited {p.returncode} without a document"}
+    return {"steps_per_s": doc["steps"] / doc["wall_time_s"], "wall_s": doc["wall_time_s"]}
+
+
+def goals(args) -> int:
+    """Issue 22's two fleet rows, each run beside simulate --agent-path of the same fleet."""
+    tmp = Path(tempfile.mkdtemp(prefix="cornet-goals-"))
+    rows = []
+    for n, per, dur in ((100, 25, args.duration), (1000, 250, args.goals_duration)):
+        scen = tmp / f"fleet-{n}.toml"
+        scen.write_text(dumps(generated_fleet(n)))
+        load = os.getloadavg()
+        doc = run(scen, ["--duration", str(dur), "--agents-per-process", str(per)], args.timeout)
+        load_sim = os.getloadavg()
+        sim = simulate_rate(scen, dur, args.timeout)
+        row = {"n": n, "hosts": -(-n // per), "per_host": per, "steps": int(round(dur / 0.01)),
+               "load_run": load[0], "load_sim": load_sim[0]}
+        if "error" in doc:
+            row["error"] = doc["error"]
+        else:
+            row.update(steps_per_s=doc["steps_per_s"], launch_s=doc.get("launch_to_first_step_s"),
+                       rss_mb=doc["rss_peak"] / 2**20, stale=doc["stale"], died=doc["died"])
+        row["simulate"] = sim
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    print("\n| agents | hosts | steps | load (1 min) | launch to first step (s) | lockstep steps/s | total RSS (MB) "
+          "| simulate --agent-path steps/s | lockstep / simulate |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        sim = r["simulate"].get("steps_per_s")
+        simt = f"{sim:.0f}" if sim else r["simulate"].get("error", "")
+        if "error" in r:
+            print(f"| {r['n']} | {r['hosts']} x {r['per_host']} | {r['steps']} | {r['load_run']:.1f} | "
+                  f"{r['error']} | | | {simt} | |")
+            continue
+        ratio = f"{r['steps_per_s'] / sim:.2f}" if sim else ""
+        print(f"| {r['n']} | {r['hosts']} x {r['per_host']} | {r['steps']} | {r['load_run']:.1f} / {r['load_sim']:.1f} | "
+              f"{r['launch_s']:.1f} | {r['steps_per_s']:.0f} | {r['rss_mb']:.0f} | {simt} | {ratio} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"goals": rows}, indent=1))
     return 0
 
 

@@ -30,6 +30,7 @@ from shared.errors import ScenarioError
 # grace (s) a child has between SIGINT and SIGKILL when the fleet stops
 GRACE = 1.5
 RECORDING_GRACE = 10.0          # the coordinator completing a recording
+LOCKSTEP_AGENT_STEP_S = 2e-4        # a launch plan's budget per agent step in lockstep (make_plan)
 
 PLAN_VERSION = 1
 AGENT_ROLES = ("agent", "c-agent", "host")      # the processes that hold agents
@@ -383,6 +384,8 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
                               zenoh=zd, pki=v.get("pki")))
     K = sc.steps
     budget = 60.0 + (K * sc.dt if opts.run_mode == "realtime" else K / 200.0) + 0.5 * len(names)   # start-up
+    # lockstep: the work, 0.2 ms an agent step (1,000 hosted agents ran 0.14 ms at load 10 on 2 cores)
+    budget += 0 if opts.run_mode == "realtime" else K * len(sc.agent_ids) * LOCKSTEP_AGENT_STEP_S
     budget += sum(10.0 for f in faults.faults if f.kind in ("kill", "pause"))
     return LaunchPlan(PLAN_VERSION, opts.scenario, fleet, run_id, opts.run_mode, K, str(work),
                       None if out is None else str(out), result, opts.topology, tuple(nodes), budget, secure)
