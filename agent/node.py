@@ -33,9 +33,6 @@ T_OUT, T_ASSIGN, T_CLOCK, T_LV = range(4)
 PROGRESS_EVERY = 0.02        # s between two unforced PROGRESS messages with news (step or edges)
 PROGRESS_REPEAT = 0.25       # s between two unforced PROGRESS messages without news (progress_due)
 TELEMETRY_CACHE_STEPS = 1 << 14   # steps of telemetry a node keeps for a resumed coordinator
-# a hosted lockstep agent batches 4x as many steps per telemetry sample: the coordinator's
-# cost is per sample (1,000 agents at 16 steps: 62 samples a step to decode in one process)
-HOSTED_TELEMETRY_BATCH = 4 * wire.TELEMETRY_BATCH
 DEFAULT_WAIT = 30.0          # s to wait for the coordinator (bundle, start, rejoin; and a lost one)
 
 
@@ -106,8 +103,7 @@ class Node:
         ]
         self.pub_out = session.declare_publisher(keys.out(node_id), congestion_control=cc,
                                                  express=not self.lockstep)
-        self.tel_batch = HOSTED_TELEMETRY_BATCH if host is not None and self.lockstep else wire.TELEMETRY_BATCH
-        self.pub_tel = telemetry_publisher(session, keys.telemetry(node_id), cc, self.tel_batch)
+        self.pub_tel = telemetry_publisher(session, keys.telemetry(node_id), cc)
         self.pub_progress = session.declare_publisher(keys.progress(node_id))
 
     def declare_alive(self) -> None:
@@ -321,14 +317,14 @@ class Node:
         return time.monotonic() + (t0_wall - time.time()), float(self.start_info["dt"])
 
 
-def telemetry_publisher(session: zenoh.Session, key: str, cc, batch: int = wire.TELEMETRY_BATCH):
+def telemetry_publisher(session: zenoh.Session, key: str, cc):
     """The telemetry publisher: a Zenoh advanced publisher whose cache keeps the last
     TELEMETRY_CACHE_STEPS steps of batches, so that a coordinator started with --resume
     (whose advanced subscriber asks for history) gets what was sent while no coordinator
     listened (docs/faults.md). Needs timestamping (agent.zenoh_io.make_config turns it on);
     a session configured without it gets a plain publisher, and says so."""
     import zenoh.ext as zext
-    n = -(-TELEMETRY_CACHE_STEPS // batch)          # samples of `batch` steps each
+    n = -(-TELEMETRY_CACHE_STEPS // wire.TELEMETRY_BATCH)
     try:
         return zext.declare_advanced_publisher(session, key, congestion_control=cc,
                                                cache=zext.CacheConfig(max_samples=n), publisher_detection=True)

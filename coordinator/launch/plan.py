@@ -31,6 +31,12 @@ from shared.errors import ScenarioError
 GRACE = 1.5
 RECORDING_GRACE = 10.0          # the coordinator completing a recording
 LOCKSTEP_AGENT_STEP_S = 2e-4        # a launch plan's budget per agent step in lockstep (make_plan)
+# lockstep: a put blocked on a full queue (a receiver slower than its senders: a coordinator
+# starved of CPU) waits this long before Zenoh closes the link (its default: 5 s; 1,000 agents
+# at load 12 lost every host's link to the coordinator, each agent "lost", the run undone);
+# a dead or paused peer is still found by the lease (--lease), which does not wait for this
+BLOCK_CLOSE_KEY = "transport/link/tx/queue/congestion_control/block/wait_before_close"
+LOCKSTEP_BLOCK_CLOSE_S = 60.0
 
 PLAN_VERSION = 1
 AGENT_ROLES = ("agent", "c-agent", "host")      # the processes that hold agents
@@ -272,6 +278,8 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
     if len(ports) != len(names):
         raise ValueError(f"make_plan: {len(names)} ports needed, {len(ports)} given")
     cfg = [f"transport/link/tx/lease:{opts.lease_ms}"] if opts.lease_ms else []
+    if opts.run_mode == "lockstep":     # back-pressure, not a closed link (LOCKSTEP_BLOCK_CLOSE_S)
+        cfg.append(f"{BLOCK_CLOSE_KEY}:{int(LOCKSTEP_BLOCK_CLOSE_S * 1e6)}")
     c_router = None
     n_routers = (opts.routers or 1) if opts.topology == "routed" else 0
     if len(router_ports) != n_routers + (1 if opts.c_agents and opts.topology == "mesh" else 0):
