@@ -31,7 +31,7 @@ from agent.zenoh_io import add_zenoh_args
 
 T_OUT, T_ASSIGN, T_CLOCK, T_LV = range(4)
 PROGRESS_EVERY = 0.02        # s between two unforced PROGRESS messages with news (step or edges)
-PROGRESS_REPEAT = 0.25       # s between two unforced PROGRESS messages without news (progress_due)
+PROGRESS_REPEAT = 0.5        # s between two unforced PROGRESS messages without news (progress_due)
 TELEMETRY_CACHE_STEPS = 1 << 14   # steps of telemetry a node keeps for a resumed coordinator
 DEFAULT_WAIT = 30.0          # s to wait for the coordinator (bundle, start, rejoin; and a lost one)
 

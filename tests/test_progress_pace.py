@@ -41,7 +41,7 @@ def _sent(polls: int, dt: float, news_every: int | None) -> int:
 
 
 def test_a_node_waiting_without_news_sends_at_most_one_report_per_repeat_period():
-    # 10 s of a wait loop polling every 20 ms (Node.wait_grant): 40 reports, not 500
+    # 10 s of a wait loop polling every 20 ms (Node.wait_grant): 20 reports, not 500
     assert _sent(500, 0.02, None) <= int(10 / PROGRESS_REPEAT) + 1
     assert _sent(500, 0.02, None) >= int(10 / PROGRESS_REPEAT) - 1
 
