@@ -270,9 +270,8 @@ class Node:
         (--wait) without one: a lost coordinator may be resumed (docs/faults.md).
         `peers`: the other agents of a host (one inbox), whose progress is reported meanwhile."""
         t_last = time.monotonic()
-        self.progress(force=True)
-        for p in peers:
-            p.progress(force=True)
+        for n in (self, *peers):       # at once, unless the last report says it already
+            n.progress(force=(n.done, n.out_edges.version) != n._progress_mark)
         while self.grant < k:
             # the coordinator's token may go and come back (this node was paused and lost
             # its links): give up only after `timeout` s without a grant
