@@ -71,6 +71,10 @@ def format_agent_list(ids) -> str:
     return ",".join(id_ranges(ids))
 
 
+BIG_HOST = 100      # hosted agents from which telemetry goes in 64-step samples (AgentHost)
+HOST_REPORT_EVERY = 16   # steps between a lockstep host's reports of every agent (< the grant window, 32)
+
+
 class AgentHost:
     """The shared session side of several AgentNodes (see the module doc)."""
 
@@ -83,6 +87,12 @@ class AgentHost:
         self._buf: dict[int, np.ndarray] = {}               # p2 -> decode buffer (no allocation per sample)
         self.verifier = None        # secure fleet: ASSIGN and CLOCK verified once here (shared/signing.py)
         self.all: list = []
+        # a large lockstep host batches 64 steps per telemetry sample (else 16): the coordinator's
+        # Zenoh computes each received sample's route against all its resources (docs/runtime.md,
+        # "1,000 agents"); not below BIG_HOST agents, where the larger samples cost more memory
+        # (+77 MB coordinator, +27 MB a host at 100 agents in hosts of 25) than they save
+        self.tel_batch = 4 * wire.TELEMETRY_BATCH if len(bundles) >= BIG_HOST and run_mode == "lockstep" \
+            else wire.TELEMETRY_BATCH
         q = self.inbox
         self._subs = [
             session.declare_subscriber(keys.clock, control_sample(self, T_CLOCK, 0, keys.clock, q, self._bad_all)),
@@ -235,7 +245,7 @@ class AgentHost:
             for n in run:
                 n.complete_lockstep(km)
                 k[n.id] = km + 1
-            if (km & 15) == 15 and self.all:      # a host's agents report every 16 steps (window 32)
+            if km % HOST_REPORT_EVERY == HOST_REPORT_EVERY - 1 and self.all:
                 self.all[0].pump(0)
                 for n in run:
                     n.progress(force=True)

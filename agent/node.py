@@ -32,6 +32,7 @@ from agent.zenoh_io import add_zenoh_args
 T_OUT, T_ASSIGN, T_CLOCK, T_LV = range(4)
 PROGRESS_EVERY = 0.02        # s between two unforced PROGRESS messages with news (step or edges)
 PROGRESS_REPEAT = 0.5        # s between two unforced PROGRESS messages without news (progress_due)
+WAIT_REPORT_STEPS = 8        # a hosted node's new step is news this many steps past its last report (has_news)
 TELEMETRY_CACHE_STEPS = 1 << 14   # steps of telemetry a node keeps for a resumed coordinator
 DEFAULT_WAIT = 30.0          # s to wait for the coordinator (bundle, start, rejoin; and a lost one)
 
@@ -45,6 +46,20 @@ def progress_due(since: float, news: bool, force: bool = False) -> bool:
     grant sent the coordinator 50,000 a second, its peers' queues to it stayed full for
     Zenoh's 5 s block limit and Zenoh closed their transports (every agent "lost")."""
     return force or since > PROGRESS_REPEAT or (news and since > PROGRESS_EVERY)
+
+
+def has_news(reported: tuple | None, done: int, version: int, hosted: bool) -> bool:
+    """Whether a node's PROGRESS has news for the coordinator (progress_due). `reported`:
+    (step, edge sightings version) of its last PROGRESS. New edge sightings: always news (the
+    readiness barrier waits for them). A new step: news for a lone node; for a hosted one
+    only WAIT_REPORT_STEPS or more past its last report. A host reports every 16 steps
+    anyway (agent/host.py), so with the grant window of 32 the slowest host never waits for
+    a grant and the frontier never needs a waiting host's report; 500 hosted agents that
+    reported at every grant wait sent the coordinator 38,350 PROGRESS in 200 steps. A report
+    held back here goes out within PROGRESS_REPEAT all the same."""
+    if reported is None or reported[1] != version:
+        return True
+    return done - reported[0] >= (WAIT_REPORT_STEPS if hosted else 1)
 
 
 def parse_token(key: str) -> tuple | None:
@@ -86,6 +101,7 @@ class Node:
         self.coordinator_wait = DEFAULT_WAIT
         self._last_progress = 0.0
         self._progress_mark = None                      # (done, edge sightings version) last reported
+        self.hosted = host is not None
         self.verifier = None        # secure fleet: ASSIGN and CLOCK verified (shared/signing.py)
         self.out_send = None        # secure fleet: receiver -> key of its OUT edge (shared/out_mac.py)
         self.out_recv = None        # source -> key of its OUT edge to this node
@@ -103,7 +119,8 @@ class Node:
         ]
         self.pub_out = session.declare_publisher(keys.out(node_id), congestion_control=cc,
                                                  express=not self.lockstep)
-        self.pub_tel = telemetry_publisher(session, keys.telemetry(node_id), cc)
+        self.tel_batch = getattr(host, "tel_batch", wire.TELEMETRY_BATCH)     # steps a telemetry sample
+        self.pub_tel = telemetry_publisher(session, keys.telemetry(node_id), cc, self.tel_batch)
         self.pub_progress = session.declare_publisher(keys.progress(node_id))
 
     def declare_alive(self) -> None:
@@ -213,11 +230,13 @@ class Node:
         body["edge_epoch"] = self.out_edges.epoch
         return body
 
+    def news(self) -> bool:
+        return has_news(self._progress_mark, self.done, self.out_edges.version, self.hosted)
+
     def progress(self, force: bool = False) -> None:
         now = time.monotonic()
-        mark = (self.done, self.out_edges.version)
-        if progress_due(now - self._last_progress, mark != self._progress_mark, force):
-            self._last_progress, self._progress_mark = now, mark
+        if progress_due(now - self._last_progress, self.news(), force):
+            self._last_progress, self._progress_mark = now, (self.done, self.out_edges.version)
             self.put_report(self.pub_progress, wire.encode(wire.PROGRESS, self.id, self.done, self._body()))
 
     def put_report(self, pub, data: bytes) -> None:
@@ -270,8 +289,8 @@ class Node:
         (--wait) without one: a lost coordinator may be resumed (docs/faults.md).
         `peers`: the other agents of a host (one inbox), whose progress is reported meanwhile."""
         t_last = time.monotonic()
-        for n in (self, *peers):       # at once, unless the last report says it already
-            n.progress(force=(n.done, n.out_edges.version) != n._progress_mark)
+        for n in (self, *peers):       # at once if there is news (has_news)
+            n.progress(force=n.news())
         while self.grant < k:
             # the coordinator's token may go and come back (this node was paused and lost
             # its links): give up only after `timeout` s without a grant
@@ -316,14 +335,14 @@ class Node:
         return time.monotonic() + (t0_wall - time.time()), float(self.start_info["dt"])
 
 
-def telemetry_publisher(session: zenoh.Session, key: str, cc):
+def telemetry_publisher(session: zenoh.Session, key: str, cc, batch: int = wire.TELEMETRY_BATCH):
     """The telemetry publisher: a Zenoh advanced publisher whose cache keeps the last
     TELEMETRY_CACHE_STEPS steps of batches, so that a coordinator started with --resume
     (whose advanced subscriber asks for history) gets what was sent while no coordinator
     listened (docs/faults.md). Needs timestamping (agent.zenoh_io.make_config turns it on);
     a session configured without it gets a plain publisher, and says so."""
     import zenoh.ext as zext
-    n = -(-TELEMETRY_CACHE_STEPS // wire.TELEMETRY_BATCH)
+    n = -(-TELEMETRY_CACHE_STEPS // batch)          # samples of `batch` steps each
     try:
         return zext.declare_advanced_publisher(session, key, congestion_control=cc,
                                                cache=zext.CacheConfig(max_samples=n), publisher_detection=True)

@@ -100,11 +100,11 @@ class AgentNode(Node):
         self.ckpt_path: str | None = None         # checkpoint file (written atomically)
         self.ckpt_every = CHECKPOINT_EVERY
         self.tel = wire.TelemetryBatch(wire.TELEM_AGENT, self.id, wire.agent_row_widths(b.n, b.q, b.m, b.nz, b.p1, b.p2),
-                                       self.pub_tel.put)
+                                       self.pub_tel.put, self.tel_batch)
         # a plant without ground truth: rows of what is measured and computed only
         self.tel_m = wire.TelemetryBatch(wire.TELEM_MEASURED, self.id,
                                          wire.agent_row_widths(b.n, b.q, b.m, b.nz, b.p1, b.p2, truth=False),
-                                         self.pub_tel.put)
+                                         self.pub_tel.put, self.tel_batch)
         # the step whose z the lockstep computation reached (the row's `exact` flag): z[k] is
         # exact when the advance of k - 1 used exactly the values of its step from every
         # neighbour of the assignment; a prediction, a rejoin or a missing value leaves it behind

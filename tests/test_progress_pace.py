@@ -58,3 +58,29 @@ def test_every_sighting_is_news():
     v1 = e.version
     e.seen(3, 5, False)
     assert v0 != v1 != e.version
+
+
+def test_a_new_step_is_news_for_a_lone_node_and_for_a_hosted_one_only_some_steps_on():
+    from agent.node import WAIT_REPORT_STEPS, has_news
+    last = (10, 3)                      # step 10 and edge sightings version 3 reported
+    assert not has_news(last, 10, 3, hosted=False)
+    assert has_news(last, 11, 3, hosted=False)
+    assert not has_news(last, 10 + WAIT_REPORT_STEPS - 1, 3, hosted=True)
+    assert has_news(last, 10 + WAIT_REPORT_STEPS, 3, hosted=True)
+
+
+def test_new_edge_sightings_and_a_first_report_are_news_for_every_node():
+    from agent.node import has_news
+    for hosted in (False, True):
+        assert has_news((10, 3), 10, 4, hosted)      # the readiness barrier waits for them
+        assert has_news(None, -1, 0, hosted)
+
+
+def test_the_hosted_report_gap_leaves_the_slowest_host_granted():
+    # a host reports every HOST_REPORT_EVERY steps; below the grant window the frontier lags
+    # the slowest host by less than the window, so its grant is ahead of it and it never
+    # waits on a report another host holds back
+    from agent.host import HOST_REPORT_EVERY
+    from agent.node import WAIT_REPORT_STEPS
+    from coordinator.runtime.grant import DEFAULT_WINDOW
+    assert HOST_REPORT_EVERY < DEFAULT_WINDOW and WAIT_REPORT_STEPS <= HOST_REPORT_EVERY
