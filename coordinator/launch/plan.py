@@ -30,6 +30,13 @@ from shared.errors import ScenarioError
 # grace (s) a child has between SIGINT and SIGKILL when the fleet stops
 GRACE = 1.5
 RECORDING_GRACE = 10.0          # the coordinator completing a recording
+LOCKSTEP_AGENT_STEP_S = 2e-4        # a launch plan's budget per agent step in lockstep (make_plan)
+# lockstep: a put blocked on a full queue (a receiver slower than its senders: a coordinator
+# starved of CPU) waits this long before Zenoh closes the link (its default: 5 s; 1,000 agents
+# at load 12 lost every host's link to the coordinator, each agent "lost", the run undone);
+# a dead or paused peer is still found by the lease (--lease), which does not wait for this
+BLOCK_CLOSE_KEY = "transport/link/tx/queue/congestion_control/block/wait_before_close"
+LOCKSTEP_BLOCK_CLOSE_S = 60.0
 
 PLAN_VERSION = 1
 AGENT_ROLES = ("agent", "c-agent", "host")      # the processes that hold agents
@@ -271,6 +278,8 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
     if len(ports) != len(names):
         raise ValueError(f"make_plan: {len(names)} ports needed, {len(ports)} given")
     cfg = [f"transport/link/tx/lease:{opts.lease_ms}"] if opts.lease_ms else []
+    if opts.run_mode == "lockstep":     # back-pressure, not a closed link (LOCKSTEP_BLOCK_CLOSE_S)
+        cfg.append(f"{BLOCK_CLOSE_KEY}:{int(LOCKSTEP_BLOCK_CLOSE_S * 1e6)}")
     c_router = None
     n_routers = (opts.routers or 1) if opts.topology == "routed" else 0
     if len(router_ports) != n_routers + (1 if opts.c_agents and opts.topology == "mesh" else 0):
@@ -383,6 +392,8 @@ def make_plan(opts: RunOptions, sc, faults, *, fleet: str, run_id: str, work: Pa
                               zenoh=zd, pki=v.get("pki")))
     K = sc.steps
     budget = 60.0 + (K * sc.dt if opts.run_mode == "realtime" else K / 200.0) + 0.5 * len(names)   # start-up
+    # lockstep: the work, 0.2 ms an agent step (1,000 hosted agents ran 0.14 ms at load 10 on 2 cores)
+    budget += 0 if opts.run_mode == "realtime" else K * len(sc.agent_ids) * LOCKSTEP_AGENT_STEP_S
     budget += sum(10.0 for f in faults.faults if f.kind in ("kill", "pause"))
     return LaunchPlan(PLAN_VERSION, opts.scenario, fleet, run_id, opts.run_mode, K, str(work),
                       None if out is None else str(out), result, opts.topology, tuple(nodes), budget, secure)
