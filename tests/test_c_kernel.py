@@ -9,6 +9,7 @@
   agent/c/cornet_harness.c, built with the C agent's flags) are equal bit for bit.
 - The generated matrices are the bundle's bit for bit (exact hex floats).
 """
+import os
 import re
 import shutil
 
@@ -63,6 +64,8 @@ def test_cortex_m4_kernel_under_qemu_equals_the_host_kernel_bit_for_bit(example,
     soft-float, correctly rounded IEEE like the host's SSE2) computes what the host computes."""
     why = c_build.arm_toolchain_missing()
     if why:
+        # .ci/run sets CORNET_REQUIRE_ARM=1 when the tools are installed: then this is a failure
+        assert os.environ.get("CORNET_REQUIRE_ARM") != "1", f"CORNET_REQUIRE_ARM=1 but {why}"
         pytest.skip(why)
     fd, res = example
     i = fd.scenario.agent_ids[-1]
