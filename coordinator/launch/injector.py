@@ -12,12 +12,15 @@ and the coordinator's bookkeeping are coordinator/runtime/faults.py. Who enacts 
                 started again with --rejoin, the coordinator with --resume, once the fleet
                 has reached step `end` (restart_after)
     pause       SIGSTOP at `start`, SIGCONT once the fleet has reached `end`
+                (both rules pure functions: coordinator/runtime/faults.py start_due, end_due)
 
     "The fleet has reached step end", lockstep: for an agent, its least PROGRESS over the
     nodes not down; for the leader, end - 1 (the coordinator holds the fleet there: the
     leader rejoins at end exactly) and the outage has lasted (end - start) dt of wall time;
     for the coordinator, (end - start) dt of wall time only - without a coordinator a
-    lockstep fleet stands still. Realtime: the run's epoch, for every node.
+    lockstep fleet stands still. Realtime: the run's epoch, for every node, and the outage
+    has lasted (end - start) dt; a node's fault starts once the node itself has reported
+    step `start` (a node still starting after an earlier fault is not hit before it is back).
     inject      this injector's own Zenoh session is the rogue: bad samples on the agent's
                 output key at `rate` per second while the fault is active (`bad_payloads`)
     partition   transport level, needs network namespaces (deploy/, tests/faults/test_partition.py)
@@ -49,7 +52,7 @@ from shared import wire
 from shared.faults import FaultPlan
 from shared.besteffort import best_effort
 from shared.keys import FleetKeys, node_of_key, parse_alive
-from coordinator.runtime.faults import READY, occurrences, start_due
+from coordinator.runtime.faults import READY, end_due, occurrences, start_due
 
 # --------------------------------------------------------------------------- bad samples
 def bad_payloads(kind: str, node: int, k: int, p2: int, rng: random.Random, genuine: list[bytes]) -> list[bytes]:
@@ -207,12 +210,15 @@ class FaultInjector:
         best_effort("telling the coordinator of a fault event", self._pub.put, msgpack.packb(doc))
 
     def end_due(self, f, a: int, b: int) -> bool:
-        """Whether the occurrence [a, b) of kill / pause fault f is over (module doc)."""
-        if self.mode == "realtime" or f.agent not in (0, None):
-            return self.step_of() >= b
+        """Whether the occurrence [a, b) of kill / pause fault f is over (faults.end_due)."""
         t = self._started_at.get((f.index, a))
-        lasted = t is not None and self.dt is not None and time.time() - t >= (b - a) * self.dt
-        return lasted and (f.agent is None or self.step_of() >= b - 1)
+        return end_due(f, a, b, self.mode, self.step_of(), None if t is None else time.time() - t, self.dt)
+
+    def node_step(self, f) -> int:
+        """The step fault f's node has done, for start_due: its own PROGRESS (in realtime too,
+        so that a node still starting after an earlier fault is not hit before it is back);
+        the coordinator's: the fleet's (it reports none)."""
+        return self.step_of() if f.agent is None else self.progress[f.agent]
 
     def _coordinator_seen(self) -> None:
         """Report the coordinator's token going / coming back during a coordinator fault;
@@ -271,7 +277,7 @@ class FaultInjector:
                     if not self.end_due(f, a, k_at):
                         break
                 elif ev == "start" and f.kind != "inject":
-                    if not start_due(f, k_at, self.mode, self.step_of(f.agent), self.step_of()):
+                    if not start_due(f, k_at, self.mode, self.node_step(f), self.step_of()):
                         break
                 elif self.step_of(f.agent if ev == "start" else None) < k_at:
                     break

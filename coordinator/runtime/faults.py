@@ -54,12 +54,34 @@ def start_due(f, a: int, mode: str, node_step: int, fleet_step: int) -> bool:
     published for the steps before a must have reached its receivers - a SIGKILL right
     after the leader's PROGRESS can lose samples still queued on its links to other peers
     (found in CI: agent 1 missed the leader's step a - 1 and its host counted it absent).
-    Realtime: from the epoch (node_step and fleet_step are the same clock)."""
+    Realtime: `fleet_step` is the epoch's clock and `node_step` the node's own PROGRESS
+    (the clock for the coordinator, which reports none), so a node still starting again
+    after an earlier fault is not killed or paused before it is back: the leader killed at
+    1 s and restarted at 2 s was, under load, still starting when its pause at 3 s came,
+    the coordinator did not yet believe it alive and never saw it lost (fault suite under a
+    full test run, 1 of 5)."""
     if node_step < a:
         return False
     if mode == "lockstep" and f.agent == 0 and f.kind in ("kill", "pause"):
         return fleet_step >= a - 1
     return True
+
+
+def end_due(f, a: int, b: int, mode: str, fleet_step: int, lasted_s: float | None, dt: float | None) -> bool:
+    """Whether the occurrence [a, b) of kill / pause fault f is over (the injector's rule;
+    `fleet_step`: the least step over the nodes not down in lockstep, the epoch's clock in
+    realtime; `lasted_s`: wall seconds since the occurrence was enacted, None if it was not).
+    Lockstep: an agent's once the fleet has reached b (the coordinator holds it there); the
+    leader's once the outage has lasted (b - a) dt and the fleet has reached b - 1 (it
+    rejoins at b exactly); the coordinator's once it has lasted (without a coordinator a
+    lockstep fleet stands still). Realtime: once the clock has reached b and the outage has
+    lasted (b - a) dt - its start may come late (start_due), its length is the plan's."""
+    lasted = lasted_s is not None and dt is not None and lasted_s >= (b - a) * dt
+    if mode == "realtime":
+        return fleet_step >= b and lasted
+    if f.agent not in (0, None):
+        return fleet_step >= b
+    return lasted and (f.agent is None or fleet_step >= b - 1)
 
 
 def plan_assignments(schedule, ids, K: int, plan: FaultPlan | None):

@@ -158,6 +158,39 @@ def test_other_kills_start_when_their_node_has_done_the_step(node):
     assert start_due(f, a, "lockstep", a, a - 30)                  # the fleet behind: no wait
 
 
+@pytest.mark.parametrize("kind", ["kill", "pause"])
+def test_a_realtime_outage_waits_for_its_node_to_be_back_and_lasts_as_planned(kind):
+    """Realtime: a node's fault starts once the node itself has reported step a, however far
+    the clock is (a node still starting after an earlier fault is not hit: the fault suite's
+    leader, killed at 1 s and paused at 3 s, was still starting at 3 s under load, and its
+    pause was never seen); it ends once the clock has reached b and it has lasted (b - a) dt,
+    so a late start does not shorten it below the lease that detects it."""
+    from coordinator.runtime.faults import end_due, start_due
+    f = _fault("leader", kind)
+    a, dt = f.start, SC.dt
+    b = f.end if f.end is not None else a + round(0.5 / dt)
+    assert not start_due(f, a, "realtime", 100, a + 40)            # still starting: clock past a
+    assert start_due(f, a, "realtime", a, a + 40)
+    assert not end_due(f, a, b, "realtime", b, None, dt)          # not enacted
+    assert not end_due(f, a, b, "realtime", b, 0.5 * (b - a) * dt, dt)   # started late: not lasted
+    assert not end_due(f, a, b, "realtime", b - 1, (b - a) * dt, dt)     # lasted, clock before b
+    assert end_due(f, a, b, "realtime", b, (b - a) * dt, dt)
+
+
+def test_lockstep_outages_end_by_the_fleet_and_the_leader_and_coordinator_by_time_too():
+    from coordinator.runtime.faults import end_due
+    dt = SC.dt
+    ag, ld, co = _fault("agent/2"), _fault("leader"), _fault("coordinator")
+    a = ag.start
+    b = a + 50
+    assert end_due(ag, a, b, "lockstep", b, None, dt) and not end_due(ag, a, b, "lockstep", b - 1, 1e9, dt)
+    assert not end_due(ld, a, b, "lockstep", b - 1, 0.1 * (b - a) * dt, dt)
+    assert not end_due(ld, a, b, "lockstep", b - 2, (b - a) * dt, dt)
+    assert end_due(ld, a, b, "lockstep", b - 1, (b - a) * dt, dt)
+    assert end_due(co, a, b, "lockstep", a, (b - a) * dt, dt)          # the fleet stands still
+    assert not end_due(co, a, b, "lockstep", a, 0.9 * (b - a) * dt, dt)
+
+
 def test_a_node_waiting_for_a_grant_counts_its_patience_from_the_coordinators_return():
     """A node cut off from the coordinator (its router killed) waits `wait` s while the
     token is gone; when the token comes back it gives the coordinator a whole `timeout` for
