@@ -1,4 +1,5 @@
 """Fleet scale figures (not a test): python bench/bench_scale.py [--sizes 10,50,100,200] [--realtime]
+[--realtime-shape hosts|routed|mesh] (`--sizes "" --realtime`: the realtime run alone)
 
 For N generated agents (Example 1's plant types; chain / star switched every 2 s, as the
 20-agent bench) and three shapes of the same fleet, side by side in one run:
@@ -103,6 +104,8 @@ def main() -> int:
     ap.add_argument("--mesh-max", type=int, default=200, help="largest N run with one process per agent")
     ap.add_argument("--timeout", type=float, default=400.0, help="seconds per run before it counts as failed")
     ap.add_argument("--realtime", action="store_true", help="also 100 agents realtime at 100 Hz for 60 s")
+    ap.add_argument("--realtime-shape", choices=list(SHAPES), default="hosts",
+                    help="the realtime run's layout (default: hosts of 25, issue 22's goal)")
     ap.add_argument("--json", metavar="FILE", help="write every figure to FILE")
     ap.add_argument("--cost", type=int, default=0, metavar="N", help="also N agents in ONE host vs `simulate` "
                     "of the same fleet in this process (the math alone): steps/s side by side")
@@ -116,7 +119,7 @@ def main() -> int:
         return 0
     if args.goals:
         return goals(args)
-    sizes = [int(s) for s in args.sizes.split(",")]
+    sizes = [int(s) for s in args.sizes.split(",") if s.strip()]       # --sizes "": no lockstep rows
     tmp = Path(tempfile.mkdtemp(prefix="cornet-scale-"))
     rows = []
     print(f"load average before: {os.getloadavg()}", flush=True)
@@ -156,11 +159,16 @@ def main() -> int:
     if args.realtime:
         scen = tmp / "fleet-100.toml"
         scen.write_text(dumps(generated_fleet(100)))
-        doc = run(scen, ["--run-mode", "realtime", "--duration", "60", *SHAPES["routed"](100)], 300)
+        load = os.getloadavg()[0]
+        doc = run(scen, ["--run-mode", "realtime", "--duration", "60", *SHAPES[args.realtime_shape](100)], 300)
         if "error" not in doc:
             over = sum(a["overruns"] for a in doc["agents"].values()) + doc["leader"].get("overruns", 0)
-            rt = {"overruns": over, "steps": 101 * doc["steps"], "rate": over / (101 * doc["steps"]),
-                  "late": doc.get("late"), "stale": doc["stale"], "rss_mb": doc["rss_peak"] / 2**20}
+            worst = max(doc["agents"].items(), key=lambda kv: kv[1]["overruns"])
+            rt = {"shape": args.realtime_shape, "overruns": over, "steps": 101 * doc["steps"],
+                  "rate": over / (101 * doc["steps"]), "worst_agent": int(worst[0]),
+                  "worst_overruns": worst[1]["overruns"], "late": doc.get("late"), "stale": doc["stale"],
+                  "rss_mb": doc["rss_peak"] / 2**20, "load_before": load, "load_after": os.getloadavg()[0],
+                  "max_final_abs_e": max((a.get("final_abs_e") or 0.0) for a in doc["agents"].values())}
         else:
             rt = doc
         print(json.dumps({"realtime_100": rt}), flush=True)
@@ -181,7 +189,8 @@ def main() -> int:
               f"{(ok[(b, 'hosts')]['rss_mb'] - ok[(a, 'hosts')]['rss_mb']) / (b - a):.2f} MB")
     if args.json:
         Path(args.json).write_text(json.dumps({"rows": rows, "realtime_100": rt, "cost": cost}, indent=1))
-    plot(rows, ROOT / "bench" / "scale.png")
+    if rows:            # --sizes "" (a realtime run only) leaves the plot of the last lockstep rows
+        plot(rows, ROOT / "bench" / "scale.png")
     return 0
 
 
