@@ -174,10 +174,17 @@ def parse_faults(items: list, agent_ids: list[int], dt: float, source: str = "fa
         kw = dict(kind=kind, start=start, end=end, every=every, index=n)
 
         def agent_key(key="agent", allow_leader=False):
+            """A node id, or its name as kill / pause name it ("leader" = 0, "agent/<i>")."""
             v = doc.get(key)
             ok = (nodes if allow_leader else set(agent_ids))
+            if isinstance(v, str) and v == LEADER and allow_leader:
+                return 0
+            if isinstance(v, str) and v.startswith("agent/") and v[6:].isdigit() and int(v[6:]) in agent_ids:
+                return int(v[6:])
             if isinstance(v, bool) or not isinstance(v, int) or v not in ok:
-                raise ScenarioError(f"{where}: {key} = {describe(v)} must be one of {sorted(ok)}")
+                names = ([LEADER] if allow_leader else []) + [f"agent/{i}" for i in agent_ids]
+                raise ScenarioError(f"{where}: {key} = {describe(v)} must be one of {sorted(ok)} "
+                                    f"(or a name: one of {names})")
             return v
         if kind == "drop_link":
             kw["src"] = agent_key("from", allow_leader=True)

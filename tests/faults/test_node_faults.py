@@ -32,7 +32,17 @@ def test_a_plan_names_the_leader_the_coordinator_or_an_agent_and_agent_stays_a_s
     assert plan.faults[0].end == 150 and plan.faults[0].describe().startswith("kill leader")
 
 
+def test_a_dropped_link_names_its_ends_by_id_or_by_node_name():
+    by_id = parse_faults([{"kind": "drop_link", "from": 0, "to": 1, "start": 5.0, "end": 150.0}], [1, 2, 3], 0.01)
+    by_name = parse_faults([{"kind": "drop_link", "from": "leader", "to": "agent/1", "start": 5.0, "end": 150.0}],
+                           [1, 2, 3], 0.01)
+    assert [(f.src, f.dst, f.start, f.end) for f in by_name.faults] == \
+           [(f.src, f.dst, f.start, f.end) for f in by_id.faults] == [(0, 1, 500, 15000)]
+
+
 @pytest.mark.parametrize("doc,msg", [
+    ({"kind": "drop_link", "from": "leader", "to": "leader", "start": 1.0}, "to = 'leader' .*agent/1"),
+    ({"kind": "drop_link", "from": "agent/9", "to": 1, "start": 1.0}, "from = 'agent/9' .*one of \\[0, 1, 2, 3\\]"),
     ({"kind": "kill", "node": "agnet/2", "start": 1.0}, "node = 'agnet/2' must be one of"),
     ({"kind": "kill", "node": "agent/9", "start": 1.0}, "node = 'agent/9' must be one of"),
     ({"kind": "pause", "node": "host/a", "start": 1.0, "end": 2.0}, "hosts and routers are not nodes"),
