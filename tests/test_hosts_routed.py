@@ -133,8 +133,10 @@ def _spawn(args, log):
                             stdout=subprocess.PIPE, stderr=open(log, "wb"), stdin=subprocess.DEVNULL)
 
 
-def _wait_progress(endpoint, fleet, node, step, timeout):
-    """Block until `node` reports a completed step >= `step` (a client of the router)."""
+def _wait_progress(endpoint, fleet, node, step, timeout, run=None):
+    """Block until `node` reports a completed step >= `step` (a client of the router). With
+    `run` (the process of the fleet), fail at once if it ended first; the failure says the
+    newest step seen."""
     import zenoh
     from shared import wire
     from shared.keys import FleetKeys
@@ -153,7 +155,10 @@ def _wait_progress(endpoint, fleet, node, step, timeout):
         sub = s.declare_subscriber(FleetKeys(fleet).progress(node), on_progress)
         deadline = time.monotonic() + timeout
         while seen[0] < step:
-            assert time.monotonic() < deadline, f"node {node} did not reach step {step} in {timeout} s"
+            assert run is None or run.poll() is None, \
+                f"the run ended (exit {run.returncode}) before node {node} was seen at step {step} (newest seen {seen[0]})"
+            assert time.monotonic() < deadline, \
+                f"node {node} did not reach step {step} in {timeout} s (newest seen {seen[0]})"
             time.sleep(0.01)
         sub.undeclare()
 
@@ -259,7 +264,13 @@ def test_a_router_killed_by_hand_reports_its_clients_unreachable_not_dead(tmp_pa
             for pid, argv in children(p.pid):
                 if "router" in argv:                     # router-1 dials router-0 (-e)
                     routers["router-1" if "-e" in argv else "router-0"] = (pid, argv[argv.index("-l") + 1])
-        _wait_progress(routers["router-0"][1], fleet, node=1, step=1000, timeout=60)
+        try:
+            _wait_progress(routers["router-0"][1], fleet, node=1, step=1000, timeout=60, run=p)
+        except AssertionError as exc:       # what the fleet said of itself, with the failure
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+            out, err = p.communicate(timeout=30)
+            raise AssertionError(f"{exc}\nrun's summary: {out[-2000:]}\nrun's stderr: {err[-3000:]}") from None
         os.kill(routers["router-1"][0], signal.SIGKILL)
         out, err = p.communicate(timeout=150)
     finally:
