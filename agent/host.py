@@ -156,12 +156,23 @@ class AgentHost:
     def subscribe(self, node: AgentNode, j: int) -> None:
         self.readers.setdefault(j, []).append(node)
         if j not in self.local and j not in self._remote:
-            q = self.inbox
-            # secure fleet: checked against the tag of the agent subscribing first (the key of
-            # edge j -> node is known to j and node only, shared/out_mac.py)
-            self._remote[j] = self.s.declare_subscriber(
-                self.keys.out(j), out_sample(node, j, q, (node.out_recv or {}).get(j), node.id),
-                allowed_origin=zenoh.Locality.REMOTE)     # co-hosted sources come in memory
+            self._declare_remote(j, node)
+
+    def _declare_remote(self, j: int, node: AgentNode) -> None:
+        # secure fleet: checked against the tag of the agent subscribing first (the key of
+        # edge j -> node is known to j and node only, shared/out_mac.py)
+        self._remote[j] = self.s.declare_subscriber(
+            self.keys.out(j), out_sample(node, j, self.inbox, (node.out_recv or {}).get(j), node.id),
+            allowed_origin=zenoh.Locality.REMOTE)         # co-hosted sources come in memory
+
+    def resubscribe(self, j: int) -> None:
+        """The one subscription to remote source j declared again (a hosted agent found it
+        silent, agent/neighbours.py resubscribe_due); co-hosted sources come in memory."""
+        sub = self._remote.pop(j, None)
+        if sub is None:
+            return
+        sub.undeclare()
+        self._declare_remote(j, self.readers[j][0])
 
     def unsubscribe(self, node: AgentNode, j: int) -> None:
         r = self.readers.get(j, [])

@@ -11,10 +11,18 @@ rejoining; and the rules of the protocol (docs/runtime.md):
 - realtime: the newest r_j[m'] with m - stale <= m' <= m whose own value of the same step
   m' exists, paired with it (`take_realtime`);
 - admissibility: an emulated design has observer matrices for prepared in-degrees only; if
-  absent edges leave a degree that was not prepared, every edge is dropped for the step.
+  absent edges leave a degree that was not prepared, every edge is dropped for the step;
+- realtime, samples over liveliness: a node believed dead (its liveliness token gone) that
+  sends a step later than the newest it had sent when it was lost is alive (`revives`: a
+  liveliness DELETE can come late, after the node's return, and nothing would undo it); a
+  current neighbour believed alive that has sent nothing new for `quiet` steps is
+  subscribed to anew (`resubscribe_due`: a subscription lost below cornet, e.g. in a
+  transport that closed after the node's return, is declared again). Both are counted
+  (`revived`, `resubscribed`).
 
 The Zenoh side (subscriptions, edge tokens) is the caller's: the hooks `subscribe(j)`,
-`unsubscribe(j)`, `confirm(j, s)` (declare the edge token of switch s) and `release(j, s)`.
+`unsubscribe(j)`, `resubscribe(j)` (declare the subscription to j again), `confirm(j, s)`
+(declare the edge token of switch s) and `release(j, s)`.
 Arrays are preallocated; the per-step rules do no allocation and no dict lookup of rings.
 """
 from __future__ import annotations
@@ -27,21 +35,42 @@ from agent.counters import Counters
 NEVER = 2**62      # first_needed of a ring no assignment needs any more
 MAX_NEIGHBOURS = 64
 MIN_RING = 8       # ring length before the start message says the window
+QUIET_S = 1.0      # realtime: a live current neighbour silent this long is subscribed to anew
 
 
 def _noop(*_):
     return None
 
 
+def quiet_steps(dt: float) -> int:
+    """The `quiet` of a realtime table at step dt: QUIET_S in steps, at least 20 (above a
+    lease of liveliness at the shortest steps, so a paused node is found lost first)."""
+    return max(20, int(round(QUIET_S / dt)))
+
+
+def revives(dead_at: int, k: int) -> bool:
+    """A sample of step k from a node believed dead whose newest step was `dead_at` when it
+    was lost: a later step is a step it computed since, so it is alive."""
+    return k > dead_at
+
+
+def resubscribe_due(m: int, newest: int, since: int, quiet: int) -> bool:
+    """At step m, a current neighbour whose newest sample is of step `newest`, subscribed to
+    (or last subscribed to anew) at step `since`: nothing new for more than `quiet` steps."""
+    return m - max(newest, since) > quiet
+
+
 class NeighbourRing:
     """r_j by step index for one source node: H slots, slot = step % H."""
-    __slots__ = ("steps", "vals", "H", "first_needed")
+    __slots__ = ("steps", "vals", "H", "first_needed", "newest", "since")
 
-    def __init__(self, H: int, p2: int, first_needed: int = 0):
+    def __init__(self, H: int, p2: int, first_needed: int = 0, newest: int = -1):
         self.H = H
         self.first_needed = first_needed     # samples of earlier steps were never needed
         self.steps = np.full(H, -1, dtype=np.int64)
         self.vals = np.zeros((H, p2))
+        self.newest = newest                 # the newest step stored
+        self.since = first_needed            # realtime: step of the last (re)subscription
 
     def has(self, k: int) -> bool:
         return self.steps[k % self.H] == k
@@ -52,12 +81,13 @@ class NeighbourTable:
 
     def __init__(self, p2: int, counters: Counters, prepared=lambda degree: True, realtime: bool = False,
                  subscribe=_noop, unsubscribe=_noop, confirm=_noop, release=_noop,
-                 nmax: int = MAX_NEIGHBOURS):
+                 nmax: int = MAX_NEIGHBOURS, resubscribe=_noop, quiet: int = 2**62):
         self.p2 = p2
         self.c = counters
         self.prepared = prepared                  # AgentBundle.prepared: in-degree has matrices
         self.realtime = realtime
         self.subscribe, self.unsubscribe, self.confirm, self.release = subscribe, unsubscribe, confirm, release
+        self.resubscribe, self.quiet = resubscribe, quiet     # realtime: quiet_steps(dt)
         self.H = 0
         self.rings: dict[int, NeighbourRing] = {}
         self.subscribed: set[int] = set()
@@ -67,6 +97,7 @@ class NeighbourTable:
         self.cur_rings: tuple = ()                # the rings of self.cur, resolved once per assignment
         self.cur_graph = ""
         self.dead: set[int] = set()
+        self.dead_at: dict[int, int] = {}         # dead node -> its newest step when it was lost
         self.absent_before: dict[int, int] = {}   # rejoined neighbour j: no value of steps < J
         self.joined = 0                           # first step this process ran (rejoin: J)
         self.weights = np.zeros(nmax)
@@ -81,7 +112,7 @@ class NeighbourTable:
         """Ring length H (from the start message): rings are rebuilt empty."""
         self.H = H
         for j in list(self.rings):
-            self.rings[j] = NeighbourRing(H, self.p2, self.rings[j].first_needed)
+            self.rings[j] = NeighbourRing(H, self.p2, self.rings[j].first_needed, self.rings[j].newest)
         self.cur_rings = tuple(self.rings.get(j) for j, _ in self.cur)
         if self.realtime:
             self.own_steps = np.full(H, -1, dtype=np.int64)
@@ -98,15 +129,27 @@ class NeighbourTable:
         except wire.Invalid as exc:
             self.c.bad(exc.reason)
             return False
-        return self._store(ring, k, self._tmp)
+        if not self._store(ring, k, self._tmp):
+            return False
+        if self.dead and src in self.dead:
+            self._revive(src, k)
+        return True
 
     def receive_decoded(self, src: int, k: int, value: np.ndarray) -> bool:
         """An OUT sample of node `src` already decoded and validated by wire.decode_out for
         this table's p2 (a host decodes once for all its agents): the same rules as receive."""
         ring = self.rings.get(src)
-        if ring is None:
+        if ring is None or not self._store(ring, k, value):
             return False
-        return self._store(ring, k, value)
+        if self.dead and src in self.dead:
+            self._revive(src, k)
+        return True
+
+    def _revive(self, src: int, k: int) -> None:
+        """Realtime: a node believed dead sent a step it computed since it was lost."""
+        if self.realtime and revives(self.dead_at.get(src, -1), k):
+            self.dead.discard(src)
+            self.c.revived += 1
 
     def _store(self, ring: NeighbourRing, k: int, value: np.ndarray) -> bool:
         if k < self.lo:
@@ -122,6 +165,8 @@ class NeighbourTable:
             return False
         ring.steps[slot] = k
         ring.vals[slot] = value
+        if k > ring.newest:
+            ring.newest = k
         self.c.received += 1
         return True
 
@@ -152,7 +197,7 @@ class NeighbourTable:
         if j not in self.rings:
             self.rings[j] = NeighbourRing(max(self.H, MIN_RING), self.p2, s)
         else:
-            self.rings[j].first_needed = s
+            self.rings[j].first_needed = self.rings[j].since = s
         self.subscribed.add(j)
         self.subscribe(j)
 
@@ -180,6 +225,9 @@ class NeighbourTable:
 
     # ------------------------------------------------------------------ liveliness
     def on_dead(self, nid: int) -> None:
+        if nid not in self.dead:
+            ring = self.rings.get(nid)
+            self.dead_at[nid] = -1 if ring is None else ring.newest
         self.dead.add(nid)
 
     def on_alive(self, nid: int) -> None:
@@ -190,8 +238,10 @@ class NeighbourTable:
         self.absent_before[nid] = step
         self.dead.discard(nid)
         ring = self.rings.get(nid)
-        if ring is not None and ring.first_needed < step:
-            ring.first_needed = step       # its steps < J were never going to come
+        if ring is not None:
+            ring.since = max(ring.since, step)   # nothing new is due from it before J
+            if ring.first_needed < step:
+                ring.first_needed = step       # its steps < J were never going to come
 
     def jumped(self, J: int, delay: int) -> None:
         """This agent continues at step J: neighbour values of steps < J - delay are never used."""
@@ -257,6 +307,10 @@ class NeighbourTable:
                 self.c.stale += 1
                 if j in self.dead:
                     self.c.absent_dead += 1
+                elif ring is not None and resubscribe_due(m, ring.newest, ring.since, self.quiet):
+                    ring.since = m
+                    self.c.resubscribed += 1
+                    self.resubscribe(j)
         return self.admissible(count)
 
     def admissible(self, count: int) -> int:

@@ -44,7 +44,7 @@ from shared.keys import FleetKeys
 from shared.out_mac import attach
 from agent import checkpoint, loop
 from agent.horizon import beyond_horizon
-from agent.neighbours import NeighbourTable
+from agent.neighbours import NeighbourTable, quiet_steps
 from agent.node import (T_ASSIGN, Node, add_node_args, control_sample, fetch_bundle, link_keys, load_bundle_file, out_keys,
                         out_sample)
 from agent.adapters import AdapterOptions, SimPlant, open_plant
@@ -95,7 +95,7 @@ class AgentNode(Node):
         self.tokens: dict[tuple[int, int], tuple] = {}   # (src, slot) -> (switch step, edge token)
         self.nt = NeighbourTable(b.p2, self.c, prepared=b.prepared, realtime=run_mode == "realtime",
                                  subscribe=self._subscribe, unsubscribe=self._unsubscribe,
-                                 confirm=self._confirm, release=self._release)
+                                 confirm=self._confirm, release=self._release, resubscribe=self._resubscribe)
         self.log = None                           # agent.rerun_log.AgentSideLogger (--rerun)
         self.ckpt_path: str | None = None         # checkpoint file (written atomically)
         self.ckpt_every = CHECKPOINT_EVERY
@@ -147,6 +147,14 @@ class AgentNode(Node):
             self.host.unsubscribe(self, j)
             return
         self.nb_subs.pop(j).undeclare()
+
+    def _resubscribe(self, j: int) -> None:
+        """The subscription to j declared again (agent/neighbours.py resubscribe_due)."""
+        if self.host is not None:
+            self.host.resubscribe(j)
+            return
+        self._unsubscribe(j)
+        self._subscribe(j)
 
     def send_out(self, data: bytes) -> None:
         """Publish OUT (with a tag per receiver in a secure fleet, shared/out_mac.py); a host
@@ -459,6 +467,7 @@ class AgentNode(Node):
 
     def begin_realtime(self, stale: int, k0: int = 0) -> None:
         self._stale = stale
+        self.nt.quiet = quiet_steps(float(self.start_info["dt"]))
         self._prev = -1
         self._slot_steps.fill(-1)
         self.nt.own_slot_step = -1

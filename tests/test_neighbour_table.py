@@ -10,7 +10,7 @@ import pytest
 
 from shared import wire
 from agent.counters import Counters
-from agent.neighbours import NEVER, NeighbourTable
+from agent.neighbours import NEVER, NeighbourTable, quiet_steps, resubscribe_due, revives
 
 P2 = 2
 
@@ -27,7 +27,8 @@ class Hooks:
     def kw(self):
         return dict(subscribe=lambda j: self.log.append(("sub", j)), unsubscribe=lambda j: self.log.append(("unsub", j)),
                     confirm=lambda j, s: self.log.append(("confirm", j, s)),
-                    release=lambda j, s: self.log.append(("release", j, s)))
+                    release=lambda j, s: self.log.append(("release", j, s)),
+                    resubscribe=lambda j: self.log.append(("resub", j)))
 
 
 def table(nbrs=((0, 1.0), (2, 0.5)), H=8, realtime=False, prepared=lambda d: True, hooks=None):
@@ -146,6 +147,69 @@ def test_realtime_uses_newest_value_within_stale_paired_with_own_value():
     assert c.late == 1 and c.stale == 1
     t.on_dead(2)
     assert t.take_realtime(6, stale=2) == 1 and c.absent_dead == 1
+
+
+def test_revives_and_resubscribe_due_rules():
+    assert not revives(dead_at=5, k=5) and not revives(5, 3) and revives(5, 6)
+    assert revives(-1, 0)                          # lost before it sent anything: any step
+    assert not resubscribe_due(m=13, newest=10, since=0, quiet=3)
+    assert resubscribe_due(14, 10, 0, 3)
+    assert not resubscribe_due(14, 10, since=12, quiet=3)   # subscribed to anew at 12
+    assert not resubscribe_due(14, -1, since=20, quiet=3)   # rejoins at 20: nothing due yet
+    assert quiet_steps(0.01) == 100 and quiet_steps(0.001) == 1000 and quiet_steps(0.1) == 20
+
+
+def _realtime_own(t, ks):
+    for k in ks:
+        t.record_own(k, np.array([float(k), 0.0]))
+
+
+def test_realtime_a_node_believed_dead_that_sends_a_later_step_is_alive_again():
+    # a liveliness DELETE that comes after the node's return would leave it dead for good:
+    # its next step proves it alive; a step it had sent before it was lost does not
+    t, c = table(nbrs=((2, 1.0),), realtime=True)
+    _realtime_own(t, range(4, 8))
+    t.receive(2, out(2, 5, [1, 1], [0, 0]))
+    t.on_dead(2)
+    t.own_slot_step = 5
+    assert t.take_realtime(5, stale=2) == 0 and c.absent_dead == 1   # dead: not used
+    assert not t.receive(2, out(2, 5, [1, 1], [0, 0]))               # the same step again: dropped
+    assert 2 in t.dead and c.revived == 0
+    assert t.receive(2, out(2, 4, [1, 1], [0, 0]))                   # older than when lost: stays dead
+    assert 2 in t.dead and c.revived == 0
+    assert t.receive(2, out(2, 6, [2, 2], [0, 0]))                   # a step it computed since
+    assert 2 not in t.dead and c.revived == 1
+    t.own_slot_step = 6
+    assert t.take_realtime(6, stale=2) == 1 and c.absent_dead == 1
+    np.testing.assert_array_equal(t.r_nb[0], [2.0, 2.0])
+    # lockstep: liveliness and the coordinator's rejoin decide; a sample does not
+    t, c = table(nbrs=((2, 1.0),))
+    t.on_dead(2)
+    t.receive(2, out(2, 1, [1, 1], [0, 0]))
+    assert 2 in t.dead and c.revived == 0
+
+
+def test_realtime_a_live_neighbour_silent_for_quiet_steps_is_subscribed_to_anew_once_per_quiet():
+    h = Hooks()
+    t, c = table(nbrs=((2, 1.0),), realtime=True, hooks=h, H=16)
+    t.quiet = 3
+    _realtime_own(t, range(0, 16))
+    t.receive(2, out(2, 1, [1, 1], [0, 0]))
+    for m in range(1, 13):
+        t.own_slot_step = m
+        t.take_realtime(m, stale=0)
+    # newest 1: due at m = 5 (5 - 1 > 3), then 3 steps after each resubscription (9, 13, ...)
+    assert [e for e in h.log if e[0] == "resub"] == [("resub", 2)] * 2 and c.resubscribed == 2
+    assert t.rings[2].since == 9
+    t.on_dead(2)                                   # a dead neighbour is not subscribed to anew
+    for m in range(13, 16):
+        t.own_slot_step = m
+        t.take_realtime(m, stale=0)
+    assert c.resubscribed == 2
+    t.on_rejoin(2, 20)                             # back from step 20: nothing due before it
+    t.own_slot_step = 15
+    t.take_realtime(15, stale=0)
+    assert c.resubscribed == 2 and t.rings[2].since == 20
 
 
 def test_realtime_without_own_value_of_the_step_is_absent():

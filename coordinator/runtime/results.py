@@ -32,7 +32,7 @@ def run_results(co, wall: float) -> dict:
         row["steps"] = int((tel.have[i] & (tel.have[0] | tel.computed0)).sum())   # every step, kept or not; x0 from the model where the leader was down
         c = co.reports.get(i) or co.counters.get(i) or {}
         for key in ("received", "invalid", "stale", "late", "overruns", "timeouts", "absent_dead", "rejoins", "held",
-                    "plant_lost", "plant_older", "plant_resent", "plant_invalid"):
+                    "plant_lost", "plant_older", "plant_resent", "plant_invalid", "revived", "resubscribed"):
             row[key] = int(c.get(key, 0))
         row["on_plant_loss"] = getattr(b, "on_plant_loss", "hold")
         row["invalid_by_reason"] = c.get("invalid_by_reason", {})

@@ -138,12 +138,17 @@ def test_realtime_leader_kill_pause_and_coordinator_kill_complete_and_reconverge
     # planned (detection, restart) and vary with the machine's load, so the fault-free run
     # and the plan's simulation are no reference (measured 16x and 470x the plan's
     # simulation in two runs); the decay is: measured 1e-5 .. 2.5e-4 of the level after the
-    # faults; bound 1e-2
+    # faults; bound 1e-2. A level after the faults that is small already meets realtime's own
+    # floor (late and stale samples at load: max |e| over the last 6 s of a fault-free 60 s
+    # realtime run 2e-4 .. 1e-3, README): a tail at or below 1e-3 has reconverged too (agent 3
+    # once at load ~6: tail 7.8e-5, 1.02e-2 of a level of 7.6e-3). Not reconverging is ~1 (7.74)
     for i in ids:
         e = np.abs(got[f"e_{i}"])
         tail, peak = _tail(e), float(np.nanmax(e[1000:1500]))     # 10 - 15 s: just after the faults
         print(f"agent {i}: tail {tail:.3g}, {tail / peak:.3g} of the level after the faults")
-        assert tail <= 1e-2 * peak, (i, tail, peak)
+        # on failure: what the agents counted and what the coordinator said, to diagnose by
+        assert tail <= max(1e-2 * peak, 1e-3), (i, tail, peak, {a: doc["agents"][str(a)] for a in ids},
+                                     doc["faults"], r.stderr[-4000:])
     # the coordinator's outage outlasted the announced horizon: the agents held the assignment
     # in force (no switch in the outage: the same graph), and counted it
     assert all(doc["agents"][str(i)]["held"] > 0 for i in ids)
