@@ -132,3 +132,14 @@ def test_a_silent_node_is_lost_before_its_neighbours_give_up_on_the_grant():
         assert silence == max(MIN_SILENCE, SILENCE_TIMEOUTS * timeout)
         assert silence <= GRANT_TIMEOUTS * timeout - 1.0     # a second of margin at least
         assert PROGRESS_EVERY < silence / 2       # a live node waiting for a grant is heard meanwhile
+
+
+def test_a_plain_fleet_believes_a_lost_node_back_by_its_progress_a_secure_one_by_its_rule():
+    # plain: a PROGRESS after the loss came over a new transport (the old one's close gave
+    # the DELETE, after everything it carried), so the node runs again, token or not
+    plain = Liveness(None, timeout=1.0)
+    assert plain.reported_back(0, lost=[0]) and plain.reported_back(3, lost=[1, 3])
+    assert not plain.reported_back(2, lost=[0])          # not lost: nothing to do
+    # secure: a report alone never brings a node back (a token must be present: `heard`)
+    secure = Liveness({0: b"k" * 32}, timeout=1.0)
+    assert not secure.reported_back(0, lost=[0])

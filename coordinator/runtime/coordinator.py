@@ -229,6 +229,10 @@ class Coordinator:
                 self.edges[nid] = parse_report(body)
                 if self.liveness.heard(nid, body):
                     self._believe(nid)
+                elif self.liveness.reported_back(nid, self.died) and nid not in self.alive:
+                    self.event(f"{node_label(nid)} reports again after it was lost (step {msg.step}): "
+                               f"believed alive by its PROGRESS, before or without its liveliness token")
+                    self._believe(nid)
             elif tag == T_REPORT:
                 msg = wire.decode_progress(data, nid, wire.REPORT)
                 if nid not in self.reports and stopped_short(self.mode, self.K, msg.step):

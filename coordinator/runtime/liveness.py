@@ -23,7 +23,12 @@ coordinator acts on a token only together with what the node itself says under i
   report) *and* the receiver i reports it declared it (`confirmed`): a token the router
   declares for i does not make the edge ready.
 
-Without report keys (a plain fleet) every method answers as the token alone would.
+Without report keys (a plain fleet) every method answers as the token alone would, but
+for one rule (`reported_back`): a node believed lost whose PROGRESS arrives after the loss
+is alive. Its token's DELETE came when the coordinator's transport to it closed, and on one
+transport samples come before its close, so that PROGRESS came over a new transport, from
+the node running again; its token's PUT should have come first, and once in a CI rehearsal
+did not (a paused leader's: the fleet waited for it, it gave up, docs/faults.md).
 """
 from __future__ import annotations
 
@@ -101,6 +106,12 @@ class Liveness:
         if body is not None and "confirmed" in body:
             self.recv[nid] = {(int(s), int(w)) for s, w in body["confirmed"]}
         return nid in self.tokens
+
+    def reported_back(self, nid: int, lost) -> bool:
+        """A PROGRESS of nid was handled in a plain fleet: whether it makes nid, believed lost
+        (`lost`: lost and not back), alive again without its token (see the module doc). A
+        secure fleet has its own rule (`heard`: the token and an authenticated report)."""
+        return not self.secure and nid in lost
 
     def silent(self, alive: set, done) -> list[int]:
         """The nodes believed alive, not finished (`done`), silent for more than `silence` s."""
