@@ -2,11 +2,12 @@
 planned for a step the realtime coordinator has already passed (it was stalled, or took the
 fleet over) comes into force at one later step for every agent of the switch, and the
 switching report says the step the fleet experienced, not the planned one."""
-from hypothesis import given, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from coordinator.runtime.announce import Announcements
 from coordinator.runtime.faults import plan_assignments
 from scenario_util import example_path
+from shared.edge_slots import EdgeSightings, edge_slot, parse_report
 from shared.scenario import load_scenario
 from shared.switching import SwitchSchedule
 
@@ -86,3 +87,69 @@ def test_every_agent_of_a_switch_gets_it_at_the_same_step_whatever_the_stalls(st
     assert all(len(v) == 1 for v in actual_of.values()), actual_of
     for s0, s1 in ann.moved.items():
         assert s1 > s0
+
+
+def _lockstep_run(advances, rejoins, lag, forget):
+    """A lockstep coordinator's use of Announcements (coordinator.py run_lockstep), pure:
+    announce ahead of the frontier, grant up to the first unconfirmed switch, and each
+    source see an announced edge's token `lag` iterations after its ASSIGN went out;
+    `rejoins` {iteration: node} rejoin at the first step not granted. With `forget`, what is
+    past is forgotten after every grant. Returns the barrier's answers, the grants and what
+    was sent."""
+    sent, edges = [], {}
+    ann = Announcements(PLAN, SC.agent_ids, lambda i, s, g, nb: sent.append((s, i, g, nb)), edges)
+    sources = {j: EdgeSightings() for j in [0, *SC.agent_ids]}
+    for j, src in sources.items():
+        src.epoch = 100 + j                          # the same sessions in both runs
+    alive = set(sources)
+    answers, grants, grant, out_at, forgot = [], [], -1, [], 0
+    for it, adv in enumerate(advances):
+        ann.until(grant + 1 + 20)
+        if it in rejoins:
+            ann.rejoin(rejoins[it], grant + 1)
+        out_at.extend([it] * (len(sent) - len(out_at)))
+        for (s, i, g, nb), t in zip(sent, out_at):
+            if t == it - lag:
+                for j, _ in nb:
+                    sources[j].seen(i, edge_slot(s), True)
+                    edges[j] = parse_report({"edges": sources[j].report(), "edge_epoch": sources[j].epoch})
+        first = ann.first_unconfirmed(alive, edges)
+        answers.append(first)
+        g = min(grant + adv, K - 1) if first is None else min(grant + adv, first - 1, K - 1)
+        if g > grant:
+            grant = g
+            if forget:
+                forgot += ann.forget_before(grant + 1, slack=4)
+        grants.append(grant)
+    return (answers, grants, sent), forgot
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.integers(0, 120), min_size=20, max_size=150), st.integers(0, 3),
+       st.dictionaries(st.integers(0, 149), st.sampled_from([0, *SC.agent_ids]), max_size=4))
+def test_forgetting_what_is_past_changes_nothing_the_coordinator_does(advances, lag, rejoins):
+    """forget_before at the first step not granted: the same barrier answers, grants and
+    ASSIGNs as keeping every announcement, whatever the pace, the sources' lag and rejoins."""
+    (kept, forgot), (whole, _) = _lockstep_run(advances, rejoins, lag, True), _lockstep_run(advances, rejoins, lag, False)
+    assert kept == whole
+    if sum(advances) > 3000:                     # past several switches: something was forgotten
+        assert forgot > 0
+
+
+def test_forgetting_what_is_past_bounds_the_announcements_of_a_long_run():
+    """The coordinator's last steady memory growth (docs/runtime.md): every announcement of
+    the run kept (~440 B each). With forget_before(floor) at the fleet's step, what is kept is
+    bounded by the window ahead, however long the run."""
+    long_k = 400_000                                  # 4,000 s of Example 1: 800 switches
+    plan = plan_assignments(SCHED, SC.agent_ids, long_k, None)
+    ann = Announcements(plan, SC.agent_ids, lambda *a: None, {})
+    peak = 0
+    ann.until(20)                                     # before the start
+    for k in range(10, long_k, 10):
+        ann.until(k + 20, floor=k + 5)
+        assert ann.first_unconfirmed(set(), {}) is None      # no source alive: confirmed at once
+        ann.forget_before(k)
+        peak = max(peak, len(ann.announced), len(ann.confirmed), len(ann.base))
+    total = sum(len(plan[i]) for i in plan)
+    assert total > 1_500 and peak <= 200, (total, peak)
+    assert ann.moved == {} and ann.last == max(s for i in plan for s, _, _ in plan[i] if s < long_k + 20)

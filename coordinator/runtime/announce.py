@@ -27,15 +27,38 @@ class Announcements:
         self.base: dict[tuple[int, int], dict] = {}    # (s, i) -> {j: baseline at the announcement}
         self.todo: list[Assignment] = sorted((s, i, g, nb) for i in ids for (s, g, nb) in plan[i])
         self.next_todo = 0
-        self.announced: list[Assignment] = []
+        self.announced: list[Assignment] = []  # since the last `forget_before`, in announcement order
         self.confirmed: set[tuple[int, int]] = set()
         self.moved: dict[int, int] = {}        # planned switch step -> the step it came into force
+        self.last = -1                         # the latest step ever announced
+        self._kept = 0                         # len(announced) after the last forget_before
 
     def _announce(self, s: int, i: int, g: str, nb: tuple) -> None:
         # the baseline before the ASSIGN goes out: a PUT counted above it came after
         self.base[(s, i)] = {j: baseline(self.edges.get(j, NO_REPORT), i, s) for j, _ in nb}
         self.send(i, s, g, nb)
         self.announced.append((s, i, g, nb))
+        self.last = max(self.last, s)
+
+    def forget_before(self, floor: int, slack: int = 64) -> int:
+        """Forget the confirmed announcements of steps before `floor`, the step the fleet is
+        at (lockstep: the first step not granted; realtime: the clock's step): nothing reads
+        them again (a rejoin at J >= floor touches steps >= J; only unconfirmed ones are
+        given up or waited for), and kept they would grow with the run (~440 B each, 0.6 a
+        second for Example 1: the coordinator's last steady growth, docs/runtime.md) and make
+        every `first_unconfirmed` scan the whole run. Amortized O(1): the list is filtered
+        once it has doubled (plus `slack`) since the last time. Returns how many were forgotten."""
+        n = len(self.announced)
+        if n < 2 * self._kept + slack:
+            return 0
+        keep, drop = [], []
+        for a in self.announced:
+            (drop if a[0] < floor and (a[0], a[1]) in self.confirmed else keep).append(a)
+        for s, i, _, _ in drop:
+            self.confirmed.discard((s, i))
+            self.base.pop((s, i), None)
+        self.announced, self._kept = keep, len(keep)
+        return len(drop)
 
     def until(self, s_max: int, floor: int | None = None) -> None:
         """Announce every planned assignment whose first step is <= s_max, in step order.
@@ -87,8 +110,7 @@ class Announcements:
         plan after the last announced step is announced from then on. The caller chose the
         switch step after every announced one, so the two plans agree up to it."""
         self.plan = plan
-        last = max((a[0] for a in self.announced), default=-1)
-        rest = sorted((s, i, g, nb) for i in plan for (s, g, nb) in plan[i] if s > last)
+        rest = sorted((s, i, g, nb) for i in plan for (s, g, nb) in plan[i] if s > self.last)
         self.todo = self.todo[:self.next_todo] + rest
 
     def give_up(self, s: int) -> None:

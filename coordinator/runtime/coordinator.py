@@ -389,6 +389,7 @@ class Coordinator:
                 self.grant = g
                 self.publish_clock("grant", g)
                 self._took_over(g)
+                self.ann.forget_before(g + 1)
             now = time.monotonic()
             if now - last_start > 0.25:   # repeated: a late subscriber still gets start and grant
                 last_start = now
@@ -437,6 +438,7 @@ class Coordinator:
                     self.event(f"switch at step {s} reached before its edges were confirmed", "WARN")
                     self.ann.give_up(s)
                     s = self.first_unconfirmed()
+                self.ann.forget_before(k)
             self.send_rejoin()
             if k < 1 and now - last_start > 0.1:
                 last_start = now

@@ -46,7 +46,7 @@ class LiveSwitching:
             # announced ahead: after every step already granted (lockstep) or a lookahead
             # ahead of the clock (realtime), and after everything announced so far
             base = now if co.mode == "lockstep" else now + co.lookahead
-            announced = max((a[0] for a in co.ann.announced), default=0)
+            announced = max(co.ann.last, 0)
             d = decide_live_switch(graph, co.sc.graphs, now, max(base, announced + 1), sch.last_switch_step,
                                    sch.dwell_min_steps, co.K)
         d["id"] = cid
