@@ -12,13 +12,11 @@ rejoining; and the rules of the protocol (docs/runtime.md):
   m' exists, paired with it (`take_realtime`);
 - admissibility: an emulated design has observer matrices for prepared in-degrees only; if
   absent edges leave a degree that was not prepared, every edge is dropped for the step;
-- realtime, samples over liveliness: a node believed dead (its liveliness token gone) that
-  sends a step later than the newest it had sent when it was lost is alive (`revives`: a
-  liveliness DELETE can come late, after the node's return, and nothing would undo it); a
-  current neighbour believed alive that has sent nothing new for `quiet` steps is
-  subscribed to anew (`resubscribe_due`: a subscription lost below cornet, e.g. in a
-  transport that closed after the node's return, is declared again). Both are counted
-  (`revived`, `resubscribed`).
+- realtime, samples over liveliness (shared/neighbour_rules.py, the C agent's too): a node
+  believed dead that sends a step later than the newest it had sent when it was lost is
+  alive (`revives`); a current neighbour believed alive that has sent nothing new for
+  `quiet` steps is subscribed to anew (`resubscribe_due`). Both are counted (`revived`,
+  `resubscribed`).
 
 The Zenoh side (subscriptions, edge tokens) is the caller's: the hooks `subscribe(j)`,
 `unsubscribe(j)`, `resubscribe(j)` (declare the subscription to j again), `confirm(j, s)`
@@ -30,34 +28,15 @@ from __future__ import annotations
 import numpy as np
 
 from shared import wire
+from shared.neighbour_rules import MAX_NEIGHBOURS, QUIET_S, quiet_steps, resubscribe_due, revives  # noqa: F401 (re-exported)
 from agent.counters import Counters
 
 NEVER = 2**62      # first_needed of a ring no assignment needs any more
-MAX_NEIGHBOURS = 64
 MIN_RING = 8       # ring length before the start message says the window
-QUIET_S = 1.0      # realtime: a live current neighbour silent this long is subscribed to anew
 
 
 def _noop(*_):
     return None
-
-
-def quiet_steps(dt: float) -> int:
-    """The `quiet` of a realtime table at step dt: QUIET_S in steps, at least 20 (above a
-    lease of liveliness at the shortest steps, so a paused node is found lost first)."""
-    return max(20, int(round(QUIET_S / dt)))
-
-
-def revives(dead_at: int, k: int) -> bool:
-    """A sample of step k from a node believed dead whose newest step was `dead_at` when it
-    was lost: a later step is a step it computed since, so it is alive."""
-    return k > dead_at
-
-
-def resubscribe_due(m: int, newest: int, since: int, quiet: int) -> bool:
-    """At step m, a current neighbour whose newest sample is of step `newest`, subscribed to
-    (or last subscribed to anew) at step `since`: nothing new for more than `quiet` steps."""
-    return m - max(newest, since) > quiet
 
 
 class NeighbourRing:

@@ -33,8 +33,8 @@ import numpy as np
 
 from shared.bundle import AgentBundle, to_bytes
 from shared.edge_slots import EDGE_TOKEN_SLOTS
+from shared.neighbour_rules import MAX_NEIGHBOURS, quiet_steps
 
-MAX_NEIGHBOURS = 64          # = agent/neighbours.py MAX_NEIGHBOURS (the C agent's table)
 
 
 class CodegenError(ValueError):
@@ -100,6 +100,7 @@ _HEADER = """\
 #define CORNET_DIM(n) ((n) > 0 ? (n) : 1)
 #define CORNET_BUNDLE_SHA256 "{sha}"
 #define CORNET_DT {dt}
+#define CORNET_QUIET_STEPS {quiet}  /* realtime: a live neighbour silent this long is subscribed to anew (shared/neighbour_rules.py) */
 #define CORNET_OWN_RESIDUAL {residual}  /* own value in nu: 1 r_i (exact design), 0 y_di (emulation) */
 
 typedef struct {{
@@ -358,7 +359,7 @@ def kernel_sources(bundle: AgentBundle) -> dict[str, str]:
     sha = bundle_sha256(b)
     dims = dict(aid=b.agent_id, n=b.n, q=b.q, m=b.m, p1=b.p1, p2=b.p2, nz=b.nz, nx=b.E.shape[0],
                 K=len(b.degrees), delay=int(b.delay), nmax=MAX_NEIGHBOURS, slots=EDGE_TOKEN_SLOTS, sha=sha,
-                dt=_hex(b.dt), residual=int(b.own_ref == "residual"))
+                dt=_hex(b.dt), quiet=quiet_steps(float(b.dt)), residual=int(b.own_ref == "residual"))
     has_open = b.Phi_open is not None
     arrays = [_array("DEGREES", b.degrees, "prepared in-degrees"), _array("PHI", b.Phi, "Phi[d]"),
               _array("GAMMA", b.Gamma, "Gamma[d]"), _array("GS", b.Gs, "Gs[d]"), _array("GD", b.Gd, "Gd[d]"),

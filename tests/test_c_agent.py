@@ -266,6 +266,28 @@ def test_c_agent_killed_and_restarted_rejoins_and_the_fleet_reconverges(tmp_path
         assert a["max_abs_e_tail"] <= 1e-2 * peak, (aid, a["max_abs_e_tail"], peak)
 
 
+
+def test_realtime_a_live_neighbour_silent_for_a_second_is_subscribed_to_anew_by_c_and_python(tmp_path):
+    """shared/neighbour_rules.py resubscribe_due in both languages: under Zenoh's default lease
+    (10 s) a 1.6 s pause leaves the paused node's token in place, so its readers believe it
+    alive and hear nothing; after QUIET_S (1 s) each declares its subscription again.
+    Agent 1 paused in g1 (0-6 s): the C agent 2 hears it; the C agent 2 paused in g2 (6-12 s):
+    the Python agent 3 hears it. Both readers count it (resubscribed), and the fleet completes.
+    (A leader outage is not this case: the plan cuts the leader's edges while it is down.)"""
+    faults = [{"kind": "pause", "agent": 1, "start": 2.0, "end": 3.6},
+              {"kind": "pause", "agent": 2, "start": 7.0, "end": 8.6}]
+    plan = tmp_path / "faults.toml"
+    plan.write_text(dumps({"fault": faults}))
+    argv = [sys.executable, "-m", "coordinator.cli", "run", SCEN, "--faults", str(plan), "--json",
+            "--run-mode", "realtime", "--duration", "11", "--logs", str(tmp_path / "logs"), "--c-agents", "2"]
+    proc = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=150)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    doc = json.loads(proc.stdout)
+    assert doc["failed"] == {} and doc["died"] == [], doc
+    ag = doc["agents"]
+    assert ag["2"]["resubscribed"] >= 1, (ag["2"], proc.stderr[-2000:])      # the C agent, of agent 1
+    assert ag["3"]["resubscribed"] >= 1, (ag["3"], proc.stderr[-2000:])      # Python agent 3, of agent 2
+
 def test_c_agent_refuses_a_fleet_whose_bundle_differs():
     sc = load_scenario(example_path(1))
     fd = design_fleet(sc)

@@ -11,6 +11,9 @@
  *   - lockstep: CLOCK grant, neighbour values of exactly step m = k - delay, a dead or silent
  *     neighbour an absent edge after --timeout; rejoin (after a pause, or --rejoin);
  *     realtime: absolute deadlines t0 + k dt, overruns skipped with the model predicted;
+ *     realtime, samples over liveliness (shared/neighbour_rules.py): a node believed dead
+ *     that sends a later step is alive again, a live neighbour silent CORNET_QUIET_STEPS steps
+ *     is subscribed to anew (counted: revived, resubscribed);
  *   - OUT per step, telemetry in batches (TELEM_AGENT rows), PROGRESS with the counters and
  *     the confirmed out-edges, REPORT until "stop".
  *
@@ -251,7 +254,7 @@ static int declare_sub(z_owned_subscriber_t *s, const char *key, void (*cb)(z_lo
 
 /* ------------------------------------------------------------------ counters (agent/counters.py) */
 static struct {
-    long long received, stale, late, overruns, timeouts, absent_dead, rejoins, held, plant_lost;
+    long long received, stale, late, overruns, timeouts, absent_dead, rejoins, held, plant_lost, revived, resubscribed;
     long long invalid[CW_NREASONS];
 } c;
 
@@ -271,6 +274,8 @@ typedef struct {
     int32_t src;
     int used, subscribed;
     int64_t first_needed;
+    int64_t newest;                    /* the newest step stored */
+    int64_t since;                     /* realtime: step of the last (re)subscription */
     z_owned_subscriber_t sub;
     int64_t steps[RING_MAX];
     double vals[RING_MAX][CORNET_DIM(CORNET_P2)];
@@ -287,6 +292,7 @@ static int n_pending;
 static assignment_t cur;
 static ring_t *cur_rings[CORNET_NMAX];
 static int32_t dead[MAX_NODES];
+static int64_t dead_at[MAX_NODES];     /* its newest step when it was lost (shared/neighbour_rules.py revives) */
 static int n_dead;
 static int32_t absent_node[MAX_NODES];
 static int64_t absent_J[MAX_NODES];
@@ -316,16 +322,32 @@ static int is_dead(int32_t j)
     return 0;
 }
 
+static ring_t *ring_of(int32_t j);
+
 static void set_dead(int32_t j, int d)
 {
     for (int i = 0; i < n_dead; i++)
         if (dead[i] == j) {
-            if (!d)
-                dead[i] = dead[--n_dead];
+            if (!d) {
+                n_dead--;
+                dead[i] = dead[n_dead];
+                dead_at[i] = dead_at[n_dead];
+            }
             return;
         }
-    if (d && n_dead < MAX_NODES)
+    if (d && n_dead < MAX_NODES) {
+        ring_t *r = ring_of(j);
+        dead_at[n_dead] = r == NULL ? -1 : r->newest;
         dead[n_dead++] = j;
+    }
+}
+
+static int64_t dead_since(int32_t j)
+{
+    for (int i = 0; i < n_dead; i++)
+        if (dead[i] == j)
+            return dead_at[i];
+    return -1;
 }
 
 static int64_t absent_before(int32_t j)
@@ -414,9 +436,10 @@ static void need(int32_t j, int64_t s)
             return;              /* bounded by announce: at most CORNET_NMAX sources */
         r->used = 1;
         r->src = j;
+        r->newest = -1;
         ring_clear(r);
     }
-    r->first_needed = s;
+    r->first_needed = r->since = s;
     subscribe(r);
 }
 
@@ -502,6 +525,8 @@ static void on_rejoin(int32_t nid, int64_t J)
         absent_J[i] = J;
     set_dead(nid, 0);
     ring_t *r = ring_of(nid);
+    if (r != NULL && r->since < J)
+        r->since = J;                  /* nothing new is due from it before J */
     if (r != NULL && r->first_needed < J)
         r->first_needed = J;
 }
@@ -577,6 +602,12 @@ static int take_realtime(int64_t m, int64_t stale)
             c.stale++;
             if (is_dead(j))
                 c.absent_dead++;
+            else if (r != NULL && m - (r->newest > r->since ? r->newest : r->since) > CORNET_QUIET_STEPS) {
+                r->since = m;          /* shared/neighbour_rules.py resubscribe_due */
+                c.resubscribed++;
+                unsubscribe(r);
+                subscribe(r);
+            }
         }
     }
     return admissible(count);
@@ -607,7 +638,13 @@ static void receive(int32_t src, const uint8_t *data, size_t len)
     if (r->steps[slot] == k) { bad(CW_R_DUPLICATE); return; }
     r->steps[slot] = k;
     memcpy(r->vals[slot], yv, sizeof(double) * CORNET_P2);
+    if (k > r->newest)
+        r->newest = k;
     c.received++;
+    if (!lockstep && n_dead && is_dead(src) && k > dead_since(src)) {
+        set_dead(src, 0);              /* shared/neighbour_rules.py revives */
+        c.revived++;
+    }
 }
 
 static void on_assign(const uint8_t *data, size_t len)
@@ -823,7 +860,7 @@ static void counters_body(cw_writer *w)
         nr += c.invalid[i] != 0;
     }
     nr += ib_oversize && !c.invalid[CW_R_DECODE];
-    cw_map(w, 14);
+    cw_map(w, 16);
     cw_str(w, "received"); cw_int64(w, c.received);
     cw_str(w, "invalid"); cw_int64(w, inv);
     cw_str(w, "invalid_by_reason");
@@ -841,6 +878,8 @@ static void counters_body(cw_writer *w)
     cw_str(w, "rejoins"); cw_int64(w, c.rejoins);
     cw_str(w, "held"); cw_int64(w, c.held);
     cw_str(w, "plant_lost"); cw_int64(w, c.plant_lost);
+    cw_str(w, "revived"); cw_int64(w, c.revived);
+    cw_str(w, "resubscribed"); cw_int64(w, c.resubscribed);
     cw_str(w, "inbox_full"); cw_int64(w, ib_full);
     int np = 0;
     for (int i = 0; i < n_out_edges; i++)
@@ -1442,8 +1481,10 @@ int main(int argc, char **argv)
     }
     H = info.ring;
     for (int i = 0; i < CORNET_NMAX; i++)     /* rebuilt empty (NeighbourTable.set_window); unused rings untouched */
-        if (rings[i].used)
+        if (rings[i].used) {
             ring_clear(&rings[i]);
+            rings[i].since = rings[i].first_needed;
+        }
     for (int i = 0; i < H; i++)
         own_steps[i] = -1;
     int64_t k0 = 0;

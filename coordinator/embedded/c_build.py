@@ -180,11 +180,13 @@ def zenoh_pico(jobs: int = 2, patches: tuple = ZENOH_PICO_PATCHES) -> Path:
 
 # --------------------------------------------------------------------------- programs
 def build_dir(bundle) -> Path:
-    """$CORNET_CACHE/c-agents/<key>: the key hashes the bundle and every template, so an edited
-    codec or main is rebuilt, not reused."""
+    """$CORNET_CACHE/c-agents/<key>: the key hashes the bundle, every template and the generated
+    sources, so an edited codec, main or code generator is rebuilt, not reused."""
     h = hashlib.sha256(bundle_sha256(bundle).encode())
     for name in TEMPLATE_FILES:
         h.update((TEMPLATES / name).read_bytes())
+    for name, src in sorted(kernel_sources(bundle).items()):
+        h.update(name.encode() + b"\0" + src.encode())
     h.update((" ".join(KERNEL_CFLAGS + zenoh_pico_options()) + repr(ZENOH_PICO_PATCHES) + c_compiler()).encode())
     return cache_root() / "c-agents" / f"agent{bundle.agent_id}-{h.hexdigest()[:16]}"
 
