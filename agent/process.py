@@ -117,6 +117,8 @@ class AgentNode(Node):
         self._residual = b.own_ref == "residual"
         self._stale = 0
         self._timeout = 0.0
+        # the collectors of the step body's second half, bound once (no method object a step)
+        self._take_lockstep, self._take_realtime = self._collect_lockstep, self._collect_realtime
         q, me = self.inbox, self.id
         holder = host if host is not None else self      # whoever verifies (a host: once for all)
         self._subs.append(session.declare_subscriber(keys.assign(self.id), control_sample(
@@ -332,43 +334,66 @@ class AgentNode(Node):
         self.publish_lockstep(k)
         self.complete_lockstep(k)
 
-    def publish_lockstep(self, k: int) -> None:
-        """First half of lockstep step k: measure, observe, publish OUT(k) and telemetry."""
+    # ------------------------------------------------------------------ the step body (both modes)
+    def _publish(self, k: int, realtime: bool) -> bool:
+        """The first half of step k in either mode: measure, observe, publish OUT(k) and
+        telemetry, actuate u[k] = Ku z[k] (known now: before waiting for the neighbours, so a
+        plant process computes meas[k+1] meanwhile; the advance does not change u[k]).
+        Realtime also keeps its own value of step k (neighbour values are paired with it).
+        False: no measurement (plant_lost has been counted; what follows is the mode's)."""
         step, plant = self.step, self.plant
         ys, yd = self.y_s, self.y_d
         if not plant.measure(k, ys, yd):
             self.plant_lost(k)
-            why = getattr(plant, "lost_reason", "") or f"none within {self.plant_options.timeout:g} s"
-            raise PlantLost(f"agent {self.id}: no measurement for step {k} ({why}); safe action "
-                            f"{self.b.on_plant_loss!r} commanded; leaving the fleet (lockstep: the plant is the clock)")
+            return False
         step.observe(k, ys, yd)
         truth = plant.truth()
         self.check_finite(k, truth)
+        if realtime:
+            self._slot_steps[k % (self.delay + 1)] = k
+            self.nt.record_own(k, step.r if self._residual else yd)
         self.send_out(wire.encode_out(self.id, k, yd, step.yhat))
         self._telemetry(k, truth)
-        # u[k] = Ku z[k] is known now: actuate before waiting for the neighbours, so a plant
-        # process computes meas[k+1] meanwhile (the advance does not change u[k]; same values)
         plant.actuate(k, step.u)
+        return True
 
-    def complete_lockstep(self, k: int) -> None:
-        """Second half: collect r_j[k - delay] and advance (a host runs every agent's first
-        half before any second half, so co-hosted values are there without waiting)."""
-        step, nt = self.step, self.nt
+    def _advance(self, k: int, collect) -> None:
+        """The second half of step k in either mode: the assignments in force at m = k - delay,
+        the neighbour values `collect(m)` takes -> (count, exact), and the advance."""
+        nt = self.nt
         m = k - self.delay
         count = 0
         exact = True
         if m >= 0:
             if nt.pending and nt.pending[0][0] <= m:
                 nt.apply_assignments(m)
-            if nt.cur and m >= nt.joined:   # own values of steps < joined do not exist
-                count = self.collect_lockstep(m, self._timeout)
-            exact = count == len(nt.cur)
-            nt.lo = m + 1
-        step.advance(count, nt.weights, nt.r_nb)
+            count, exact = collect(m)
+        self.step.advance(count, nt.weights, nt.r_nb)
         self._advanced(k, exact)
-        self.done = k
         if self.log is not None:
             self._log_step(k, count)
+
+    # ------------------------------------------------------------------ lockstep
+    def publish_lockstep(self, k: int) -> None:
+        """First half of lockstep step k (`_publish`); no measurement ends the agent."""
+        if not self._publish(k, False):
+            why = getattr(self.plant, "lost_reason", "") or f"none within {self.plant_options.timeout:g} s"
+            raise PlantLost(f"agent {self.id}: no measurement for step {k} ({why}); safe action "
+                            f"{self.b.on_plant_loss!r} commanded; leaving the fleet (lockstep: the plant is the clock)")
+
+    def _collect_lockstep(self, m: int) -> tuple[int, bool]:
+        nt = self.nt
+        count = 0
+        if nt.cur and m >= nt.joined:   # own values of steps < joined do not exist
+            count = self.collect_lockstep(m, self._timeout)
+        nt.lo = m + 1
+        return count, count == len(nt.cur)
+
+    def complete_lockstep(self, k: int) -> None:
+        """Second half: collect r_j[k - delay] and advance (a host runs every agent's first
+        half before any second half, so co-hosted values are there without waiting)."""
+        self._advance(k, self._take_lockstep)
+        self.done = k
         if self.ckpt_path and k % self.ckpt_every == 0:
             self.write_checkpoint(k, k + 1)      # after the advance: z[k+1]
 
@@ -396,26 +421,16 @@ class AgentNode(Node):
 
     # ------------------------------------------------------------------ realtime
     def _execute_realtime(self, k: int) -> None:
-        step, plant = self.step, self.plant
-        ys, yd = self.y_s, self.y_d
         if self._prev >= 0:            # advance of step k-1 at the start of period k
             self._advance_rt(self._prev)
             self._prev = -1
-        if not plant.measure(k, ys, yd):
-            self.plant_lost(k)         # no measurement fresh enough: the safe action, and on
-            # the neighbour window moves with the clock as if step k had advanced, so that
-            # the neighbours' samples of the steps to come are stored as what they are (they
-            # were counted invalid, "ahead", while the window stood at the last advance)
+        if not self._publish(k, True):
+            # no measurement fresh enough: the safe action, and on; the neighbour window
+            # moves with the clock as if step k had advanced, so that the neighbours' samples
+            # of the steps to come are stored as what they are (they were counted invalid,
+            # "ahead", while the window stood at the last advance)
             self.nt.lo = max(self.nt.lo, k - self.delay + 1 - self._stale)
             return
-        step.observe(k, ys, yd)
-        truth = plant.truth()
-        self.check_finite(k, truth)
-        self._slot_steps[k % (self.delay + 1)] = k
-        self.nt.record_own(k, step.r if self._residual else yd)
-        self.send_out(wire.encode_out(self.id, k, yd, step.yhat))
-        self._telemetry(k, truth)
-        plant.actuate(k, step.u)
         self._prev = k
         self.done = k
         if self.ckpt_path and k % self.ckpt_every == 0:
@@ -443,27 +458,21 @@ class AgentNode(Node):
         if self._prev >= 0:
             self._advance_rt(self._prev)
 
-    def _advance_rt(self, kp: int) -> None:
+    def _collect_realtime(self, m: int) -> tuple[int, bool]:
         nt = self.nt
-        m = kp - self.delay
+        if beyond_horizon(m, self.horizon):    # the coordinator is gone: assignment held
+            self.c.held += 1
+        nt.own_slot_step = int(self._slot_steps[m % (self.delay + 1)])
+        late = self.c.late
         count = 0
-        exact = True
-        if m >= 0:
-            if nt.pending and nt.pending[0][0] <= m:
-                nt.apply_assignments(m)
-            if beyond_horizon(m, self.horizon):    # the coordinator is gone: assignment held
-                self.c.held += 1
-            nt.own_slot_step = int(self._slot_steps[m % (self.delay + 1)])
-            late = self.c.late
-            if nt.cur and m >= nt.joined:
-                count = nt.take_realtime(m, self._stale)
-            # exact: every neighbour's value of step m itself (none older), own slot of step m
-            exact = count == len(nt.cur) and self.c.late == late and nt.own_slot_step == m
-            nt.lo = m + 1 - self._stale
-        self.step.advance(count, nt.weights, nt.r_nb)
-        self._advanced(kp, exact)
-        if self.log is not None:
-            self._log_step(kp, count)
+        if nt.cur and m >= nt.joined:
+            count = nt.take_realtime(m, self._stale)
+        nt.lo = m + 1 - self._stale
+        # exact: every neighbour's value of step m itself (none older), own slot of step m
+        return count, count == len(nt.cur) and self.c.late == late and nt.own_slot_step == m
+
+    def _advance_rt(self, kp: int) -> None:
+        self._advance(kp, self._take_realtime)
 
     def begin_realtime(self, stale: int, k0: int = 0) -> None:
         self._stale = stale
