@@ -183,7 +183,12 @@ def test_router_killed_and_restarted_its_group_reconnects_and_the_lockstep_run_r
                   _spawn(["host", "--agents", "1", "-e", r0, *com], tmp_path / "h1.err")]
         hb = _spawn(["host", "--agents", "2,3", "-e", r1, *com], tmp_path / "h23.err")
         procs.append(hb)
-        _wait_progress(r0, fleet, node=3, step=1000, timeout=60)
+        try:
+            _wait_progress(r0, fleet, node=3, step=1000, timeout=60, run=co)
+        except AssertionError as exc:      # what every process said (a CI rehearsal timed out here once)
+            logs = {f: (tmp_path / f).read_text()[-1500:] for f in ("co.err", "leader.err", "h1.err", "h23.err",
+                                                                    "r0.err", "r1.err")}
+            raise AssertionError(f"{exc}; logs: {logs}") from None
         procs[1].send_signal(signal.SIGKILL)
         procs[1].wait(5)
         time.sleep(1.5)                    # agents 2, 3 are cut off: lost by their tokens
