@@ -64,8 +64,6 @@ class AgentStep:
             degree += weights[j]
         if degree != self._degree:
             self._set_mode(degree)
-        mode = self._mode
-        b = self.bundle
         nu = self._nu
         if count:
             own = self._own_hist[(self.k - self.delay) % (self.delay + 1)]
@@ -76,9 +74,9 @@ class AgentStep:
         else:
             nu.fill(0.0)
         zn = self._z_next
-        np.matmul(b.Phi[mode], self.z, out=zn)
-        np.matmul(b.Gamma[mode], self.u, out=self._acc); np.add(zn, self._acc, out=zn)
-        np.matmul(b.Gs[mode], self._ys_cur, out=self._acc); np.add(zn, self._acc, out=zn)
+        np.matmul(self._Phi, self.z, out=zn)
+        np.matmul(self._Gamma, self.u, out=self._acc); np.add(zn, self._acc, out=zn)
+        np.matmul(self._Gs, self._ys_cur, out=self._acc); np.add(zn, self._acc, out=zn)
         np.matmul(self._Gd, nu, out=self._acc); np.add(zn, self._acc, out=zn)
         self.z, self._z_next = zn, self.z
 
@@ -99,8 +97,11 @@ class AgentStep:
 
     # ------------------------------------------------------------------ helpers
     def _set_mode(self, degree: float) -> None:
-        self._mode = self.bundle.mode_of(degree)
-        self._Gd = self.bundle.network_gain(degree)      # Gd, or Gd / degree (normalised)
+        b = self.bundle
+        self._mode = mode = b.mode_of(degree)
+        # the mode's matrices as views held until the next change (no view made per step)
+        self._Phi, self._Gamma, self._Gs = b.Phi[mode], b.Gamma[mode], b.Gs[mode]
+        self._Gd = b.network_gain(degree)      # Gd, or Gd / degree (normalised)
         self._degree = degree
 
     def estimate(self) -> np.ndarray:
