@@ -41,7 +41,6 @@ class AgentStep:
         self._acc = np.zeros(b.nz)
         self.max_neighbours = max_neighbours
         self._degree = None
-        self._mode = 0
         self._set_mode(0.0)
 
     # ------------------------------------------------------------------ per step
@@ -98,7 +97,7 @@ class AgentStep:
     # ------------------------------------------------------------------ helpers
     def _set_mode(self, degree: float) -> None:
         b = self.bundle
-        self._mode = mode = b.mode_of(degree)
+        mode = b.mode_of(degree)
         # the mode's matrices as views held until the next change (no view made per step)
         self._Phi, self._Gamma, self._Gs = b.Phi[mode], b.Gamma[mode], b.Gs[mode]
         self._Gd = b.network_gain(degree)      # Gd, or Gd / degree (normalised)

@@ -39,17 +39,21 @@ def conf(port: int, listen: bool):
     return c
 
 
-def publisher(port: int) -> None:
-    import zenoh
-    s = zenoh.open(conf(port, listen=True))
-    pub = s.declare_publisher("rp/out")
-    tok = s.liveliness().declare_token("rp/alive/p")
+def publish_forever(session, key: str, token: str) -> None:
+    """Hold a liveliness token on `token` and put a counter on `key` at 100 Hz, until killed
+    (also bench/zenoh_pause_token.py's leader)."""
+    pub = session.declare_publisher(key)
+    tok = session.liveliness().declare_token(token)  # noqa: F841 (held while the loop runs)
     k = 0
     while True:
         pub.put(str(k))
         k += 1
         time.sleep(0.01)
-    del tok
+
+
+def publisher(port: int) -> None:
+    import zenoh
+    publish_forever(zenoh.open(conf(port, listen=True)), "rp/out", "rp/alive/p")
 
 
 def one(port: int) -> bool:

@@ -44,15 +44,8 @@ def conf(listen: int, connect: list[int], lease: int):
 
 def leader(listen: int, c_port: int, lease: int) -> None:
     import zenoh
-    s = zenoh.open(conf(listen, [c_port], lease))
-    pub = s.declare_publisher(KEY)
-    tok = s.liveliness().declare_token(TOKEN)
-    k = 0
-    while True:
-        pub.put(str(k))
-        k += 1
-        time.sleep(0.01)
-    del tok
+    from zenoh_pause_subscription import publish_forever     # bench/ is this script's path
+    publish_forever(zenoh.open(conf(listen, [c_port], lease)), KEY, TOKEN)
 
 
 class Watcher:

@@ -44,7 +44,7 @@ class Announcements:
         """Forget the confirmed announcements of steps before `floor`, the step the fleet is
         at (lockstep: the first step not granted; realtime: the clock's step): nothing reads
         them again (a rejoin at J >= floor touches steps >= J; only unconfirmed ones are
-        given up or waited for), and kept they would grow with the run (~440 B each, 0.6 a
+        given up or waited for), and kept they would grow with the run (~590 B each with its baseline and confirmation, 0.6 a
         second for Example 1: the coordinator's last steady growth, docs/runtime.md) and make
         every `first_unconfirmed` scan the whole run. Amortized O(1): the list is filtered
         once it has doubled (plus `slack`) since the last time. Returns how many were forgotten."""
